@@ -1,0 +1,68 @@
+"""arns-pin: adaptive reaction-null-space planning and control of free-floating space robots.
+
+Reference: Ye, Dong, Hong, "Research on Adaptive Reaction Null Space Planning and Control Strategy
+Based on VFF-RLS and SSADE-ELM Algorithm for Free-Floating Space Robot", Electronics 8 (2019).
+Equation numbers in docstrings (``Eq. 19``) are that paper's.
+
+Conventions, everywhere in the package (SI units):
+
+- Configuration ``q = [p_WB (3) [m], quat_WB (x, y, z, w), q_arm]``: Pinocchio's free flyer.
+- Velocity ``v = [v_B (3) [m/s], omega_B (3) [rad/s], qdot_arm]``: the base twist is expressed in
+  the *base* frame (``pin.LOCAL``).
+- ``L_g``: angular momentum of the system about its CoM, in *world* axes [N m s]. ``H_w`` maps
+  ``omega_B`` (base axes) and ``H_wphi`` maps ``qdot_arm`` to it (Eq. 18).
+- Frames follow Pinocchio's ``aMb`` = placement of b in a; ``oMi`` = joint i in the world.
+
+The data flows one way: model -> momentum -> estimation and planning -> control -> sim -> results.
+"""
+
+from .exceptions import (
+    ArnsPinError,
+    ControlError,
+    EstimatorError,
+    FrameNotFound,
+    ModelError,
+    OptimizerError,
+    ScenarioError,
+    SimulationError,
+    ViewerError,
+)
+from .model import EXAMPLE_ROBOTS, Base, Payload, SpaceRobot, attach_payload, load_robot
+from .momentum import (
+    Coupling,
+    GeneralizedJacobian,
+    Momentum,
+    NullSpace,
+    coupling_matrices,
+    generalized_jacobian,
+    momentum,
+    reaction_null_space,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EXAMPLE_ROBOTS",
+    "ArnsPinError",
+    "Base",
+    "ControlError",
+    "Coupling",
+    "EstimatorError",
+    "FrameNotFound",
+    "GeneralizedJacobian",
+    "ModelError",
+    "Momentum",
+    "NullSpace",
+    "OptimizerError",
+    "Payload",
+    "ScenarioError",
+    "SimulationError",
+    "SpaceRobot",
+    "ViewerError",
+    "attach_payload",
+    "coupling_matrices",
+    "generalized_jacobian",
+    "load_robot",
+    "momentum",
+    "reaction_null_space",
+]

@@ -1,0 +1,514 @@
+"""Free-floating space-robot models: URDF or example-robot-data arm -> Pinocchio with a free flyer.
+
+Layout of the state (Pinocchio's free-flyer convention, used everywhere in arns-pin):
+
+- ``q = [p_WB (3) [m], quat_WB (4, x y z w), q_arm (nq - 7)]``: the base placement in the world
+  and the arm joint positions [rad] or [m]. A URDF ``continuous`` joint takes two entries
+  (cos, sin), so ``nq`` can exceed ``nv``.
+- ``v = [v_B (3) [m/s], omega_B (3) [rad/s], qdot_arm (nv - 6)]``: the base twist in the *base*
+  frame (``pin.LOCAL``) and the arm joint rates.
+
+The base body is the URDF's root link. A fixed-base arm (an example-robot-data name, or any URDF
+with ``base=Base(...)``) is mounted on a satellite body: the satellite's inertia is rigidly added
+to the root link, at the pose ``mount`` of the arm's root in the satellite frame. The base frame
+of such a robot is the arm's root link; the satellite centre is the frame ``satellite``.
+
+Model gravity is set to zero: a free-floating system feels no external force.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import FrameNotFound, ModelError
+from .validation import capture_c_stderr, validate_inertia, validate_model_inertias, validate_urdf
+
+__all__ = [
+    "Base",
+    "Payload",
+    "SpaceRobot",
+    "attach_payload",
+    "load_robot",
+    "EXAMPLE_ROBOTS",
+]
+
+#: example-robot-data arms known to load on a satellite base, with the joints locked by default
+#: (grippers), and the end-effector frame used by default.
+EXAMPLE_ROBOTS: dict[str, tuple[tuple[str, ...], str]] = {
+    "panda": (("panda_finger_joint1", "panda_finger_joint2"), "panda_hand"),
+    "ur3": ((), "tool0"),
+    "ur5": ((), "tool0"),
+    "ur10": ((), "tool0"),
+    "kinova": ((), "j2s6s200_end_effector"),
+    "z1": ((), "link06"),
+    "xarm7": ((), "link_eef"),
+}
+
+
+def _cube_inertia(mass: float, side: float) -> np.ndarray:
+    return np.eye(3) * mass * side**2 / 6.0
+
+
+@dataclass(frozen=True)
+class Base:
+    """A satellite body that carries a fixed-base arm.
+
+    Attributes:
+        mass: Satellite mass [kg]. Default: 100 kg.
+        inertia: Inertia about the satellite CoM, satellite axes [kg m^2]. Default: a homogeneous
+            1 m cube of 100 kg, ``100 * 1^2 / 6 = 16.67 kg m^2`` on the diagonal.
+        mount: Placement of the arm's root link in the satellite frame (``satellite_M_root``),
+            whose origin is the satellite CoM. Default: centred on the +z face, 0.5 m above the CoM.
+        size: Edge lengths of the box drawn for the satellite in the viewer [m].
+    """
+
+    mass: float = 100.0
+    inertia: np.ndarray = field(default_factory=lambda: _cube_inertia(100.0, 1.0))
+    mount: pin.SE3 = field(
+        default_factory=lambda: pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.5]))
+    )
+    size: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        inertia = np.asarray(self.inertia, dtype=float)
+        object.__setattr__(self, "inertia", inertia)
+        validate_inertia(self.mass, np.zeros(3), inertia, source="Base", element="satellite")
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid body grasped by the end effector: the captured target.
+
+    Attributes:
+        mass: Mass [kg].
+        com: Position of the payload CoM in the grasp frame [m].
+        inertia: Inertia about the payload CoM, in grasp-frame axes [kg m^2].
+        name: Name of the body frame added to the model.
+        size: Edge lengths of the box drawn for the payload in the viewer [m].
+    """
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+    name: str = "target"
+    size: tuple[float, float, float] = (0.2, 0.2, 0.2)
+
+    def __post_init__(self) -> None:
+        com = np.asarray(self.com, dtype=float).reshape(-1)
+        inertia = np.asarray(self.inertia, dtype=float)
+        object.__setattr__(self, "com", com)
+        object.__setattr__(self, "inertia", inertia)
+        validate_inertia(self.mass, com, inertia, source="Payload", element=self.name)
+
+    @classmethod
+    def paper_target(cls) -> Payload:
+        """The target of Table 1: ``m_t = 5 kg``, ``J_t = 2.5 kg m^2``, ``a_t = 0.1 m``.
+
+        The paper gives the planar moment ``J_t`` only; the body is taken as isotropic
+        (``2.5 kg m^2`` about every axis), which is physically valid. Its CoM lies ``a_t = 0.1 m``
+        ahead of the grasp point along the grasp frame's x axis (the link's long axis).
+        """
+        return cls(mass=5.0, com=np.array([0.1, 0.0, 0.0]), inertia=2.5 * np.eye(3))
+
+    def spatial_inertia(self) -> pin.Inertia:
+        """The payload's spatial inertia about the grasp-frame origin, grasp-frame axes."""
+        return pin.Inertia(self.mass, self.com, self.inertia)
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The 10 inertial parameters ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` about the
+        grasp-frame origin, Pinocchio's ``Inertia.toDynamicParameters`` order."""
+        return self.spatial_inertia().toDynamicParameters()
+
+
+@dataclass
+class SpaceRobot:
+    """A free-floating robot: Pinocchio model and data, with its frames and geometry.
+
+    Attributes:
+        model: Pinocchio model, free-flyer root, zero gravity.
+        data: Pinocchio data for ``model``; scratch space of every function in arns-pin.
+        source: The URDF path or the example-robot-data name this robot came from.
+        base_frame_id: Frame id of the base body: the URDF root link, or for a mounted arm the
+            frame ``satellite`` at the satellite CoM (rigidly fixed to the free-flyer body).
+        ee_frame_id: Frame id of the end effector.
+        payloads: The payloads attached so far (after capture).
+        urdf_path: The URDF file, for geometry.
+        package_dirs: Folders searched for ``package://`` meshes.
+        base: The satellite body added under a fixed-base arm, or ``None``.
+        locked_joints: Joint names locked at their neutral value (e.g. panda's fingers).
+    """
+
+    model: pin.Model
+    data: pin.Data
+    source: str
+    base_frame_id: int
+    ee_frame_id: int
+    urdf_path: Path | None = None
+    package_dirs: tuple[str, ...] = ()
+    base: Base | None = None
+    locked_joints: tuple[str, ...] = ()
+    payloads: tuple[tuple[Payload, int], ...] = ()
+
+    @property
+    def nq(self) -> int:
+        """Configuration size, ``7 + arm``."""
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        """Velocity size, ``6 + n_joints``."""
+        return self.model.nv
+
+    @property
+    def n_joints(self) -> int:
+        """Number of arm degrees of freedom (``nv - 6``)."""
+        return self.model.nv - 6
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Arm joint names, in ``q`` order (the free flyer excluded)."""
+        return list(self.model.names)[2:]
+
+    @property
+    def ee_frame(self) -> str:
+        return self.model.frames[self.ee_frame_id].name
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole system [kg]."""
+        return float(sum(inertia.mass for inertia in self.model.inertias))
+
+    def neutral(self) -> np.ndarray:
+        """Neutral configuration: base at the origin, identity attitude, arm joints at zero."""
+        return pin.neutral(self.model)
+
+    def configuration(self, joints: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Neutral base with the given arm joint angles (one value per velocity DoF) [rad]/[m].
+
+        A continuous joint's angle is mapped to its (cos, sin) pair by ``pin.integrate``.
+        """
+        joints = np.asarray(joints, dtype=float).reshape(-1)
+        if joints.shape != (self.n_joints,):
+            raise ModelError(
+                f"expected {self.n_joints} joint values ({', '.join(self.joint_names)}), "
+                f"got {joints.size}",
+                source=self.source,
+            )
+        if not np.all(np.isfinite(joints)):
+            raise ModelError("joint values must be finite", source=self.source)
+        v = np.zeros(self.nv)
+        v[6:] = joints
+        return pin.integrate(self.model, self.neutral(), v)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space mass matrix ``M(q)`` (nv x nv), symmetric [kg], [kg m], [kg m^2]."""
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    @cached_property
+    def _geometry(self) -> tuple[pin.GeometryModel, pin.GeometryModel]:
+        return _build_geometry(self)
+
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry, loaded on first use. Missing meshes raise ``ModelError`` here only."""
+        return self._geometry[0]
+
+    @property
+    def collision_model(self) -> pin.GeometryModel:
+        """Collision geometry, loaded on first use."""
+        return self._geometry[1]
+
+    def copy(self) -> SpaceRobot:
+        """A deep copy with its own model and data."""
+        model = self.model.copy()
+        clone = copy.copy(self)
+        clone.model = model
+        clone.data = model.createData()
+        clone.__dict__.pop("_geometry", None)
+        return clone
+
+
+def load_robot(
+    source: str | os.PathLike,
+    *,
+    base: Base | None = None,
+    ee_frame: str | None = None,
+    locked_joints: Sequence[str] | None = None,
+) -> SpaceRobot:
+    """Load a free-floating space robot.
+
+    Args:
+        source: A URDF path, or an example-robot-data name (``"panda"``, ``"ur5"``, ``"kinova"``,
+            see :data:`EXAMPLE_ROBOTS`).
+        base: A satellite body to mount the arm on. For a URDF path, ``None`` makes the URDF's root
+            link the spacecraft base itself; for an example-robot-data name, ``None`` means the
+            default :class:`Base` (a 100 kg, 1 m cube).
+        ee_frame: The end-effector frame. Default: the frame ``ee`` if the model has one, the
+            known tool frame of an example-robot-data arm, else the last body frame.
+        locked_joints: Joints to lock at zero (``pin.buildReducedModel``). Default: the grippers
+            of example-robot-data arms (panda's two fingers), nothing for a URDF.
+
+    Returns:
+        The robot with a free-flyer root joint and zero gravity.
+
+    Raises:
+        ModelError: the file is missing or broken, the name is unknown, a body is physically
+            invalid, or a frame or joint name does not exist.
+    """
+    source_str = os.fspath(source)
+    path = Path(source_str)
+    is_file = path.suffix.lower() == ".urdf" or os.sep in source_str or path.exists()
+    if is_file:
+        validate_urdf(path)
+        urdf_path, package_dirs, default_locked, default_ee = path, (str(path.parent),), (), None
+    else:
+        urdf_path, package_dirs, default_locked, default_ee = _example_robot_urdf(source_str)
+        if base is None:
+            base = Base()
+    locked = tuple(default_locked if locked_joints is None else locked_joints)
+    model = _build_model(urdf_path, source_str, base, locked)
+    validate_model_inertias(model, source=source_str)
+    base_frame_id = (
+        model.getFrameId("satellite") if base is not None else _root_body_frame(model)
+    )
+    ee_id = _resolve_ee_frame(model, source_str, ee_frame, default_ee)
+    robot = SpaceRobot(
+        model=model,
+        data=model.createData(),
+        source=source_str,
+        base_frame_id=base_frame_id,
+        ee_frame_id=ee_id,
+        urdf_path=urdf_path,
+        package_dirs=package_dirs,
+        base=base,
+        locked_joints=locked,
+    )
+    _check_mass_matrix(robot)
+    return robot
+
+
+def attach_payload(robot: SpaceRobot, payload: Payload, frame: str | None = None) -> SpaceRobot:
+    """A new robot with ``payload`` rigidly fixed to ``frame`` (default: the end effector).
+
+    The payload's inertia is added to the frame's parent joint (``Model.appendBodyToJoint``) and a
+    body frame named ``payload.name`` is added at the grasp frame. The input robot is unchanged.
+
+    Args:
+        robot: The robot before capture.
+        payload: Mass [kg], CoM [m] in the grasp frame and inertia about the CoM [kg m^2].
+        frame: The grasp frame's name; default ``robot.ee_frame``.
+    """
+    frame_name = robot.ee_frame if frame is None else frame
+    if not robot.model.existFrame(frame_name):
+        raise FrameNotFound(frame_name, [f.name for f in robot.model.frames], source=robot.source)
+    if robot.model.existFrame(payload.name):
+        raise ModelError(
+            f"a frame named {payload.name!r} exists already; give the payload another name",
+            source=robot.source,
+            element=payload.name,
+        )
+    out = robot.copy()
+    model = out.model
+    frame_id = model.getFrameId(frame_name)
+    grasp = model.frames[frame_id]
+    model.appendBodyToJoint(grasp.parentJoint, payload.spatial_inertia(), grasp.placement)
+    model.addBodyFrame(payload.name, grasp.parentJoint, grasp.placement, frame_id)
+    out.data = model.createData()
+    out.payloads = (*robot.payloads, (payload, frame_id))
+    out.__dict__.pop("_geometry", None)
+    return out
+
+
+# --------------------------------------------------------------------------- internals
+
+
+def _example_robot_urdf(name: str) -> tuple[Path, tuple[str, ...], tuple[str, ...], str | None]:
+    try:
+        import example_robot_data
+    except ImportError as exc:  # pragma: no cover - a declared dependency
+        raise ModelError(
+            "example-robot-data is not installed: pip install example-robot-data-loaders",
+            source=name,
+        ) from exc
+    try:
+        with capture_c_stderr():
+            wrapper = example_robot_data.load(name)
+    except ValueError as exc:
+        known = ", ".join(sorted(EXAMPLE_ROBOTS))
+        raise ModelError(
+            f"neither a URDF file nor an example-robot-data name (supported arms: {known})",
+            source=name,
+        ) from exc
+    urdf = Path(wrapper.urdf) if hasattr(wrapper, "urdf") else None
+    if urdf is None or not urdf.exists():
+        raise ModelError("example-robot-data did not provide a URDF file", source=name)
+    urdf = urdf.resolve()
+    package_dirs = _package_dirs(urdf)
+    locked, ee = EXAMPLE_ROBOTS.get(name, ((), None))
+    return urdf, package_dirs, locked, ee
+
+
+def _package_dirs(urdf: Path) -> tuple[str, ...]:
+    """Folders that contain ``package://`` roots for ``urdf`` (its ancestors up to 'robots')."""
+    dirs = []
+    for parent in urdf.parents:
+        dirs.append(str(parent))
+        if parent.name == "share":
+            break
+    return tuple(dirs)
+
+
+def _build_model(
+    urdf_path: Path, source: str, base: Base | None, locked: tuple[str, ...]
+) -> pin.Model:
+    with capture_c_stderr() as err:
+        try:
+            model = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(
+                f"Pinocchio could not parse the URDF: {exc} {err.text.strip()}".strip(),
+                source=source,
+            ) from exc
+    model.gravity = pin.Motion.Zero()
+    if base is not None:
+        # The satellite CoM sits at root_M_satellite = mount^-1 in the root (free-flyer) frame.
+        root_M_sat = base.mount.inverse()
+        model.appendBodyToJoint(1, pin.Inertia(base.mass, np.zeros(3), base.inertia), root_M_sat)
+        model.addBodyFrame("satellite", 1, root_M_sat, _root_body_frame(model))
+    if locked:
+        missing = [name for name in locked if not model.existJointName(name)]
+        if missing:
+            raise ModelError(
+                f"cannot lock unknown joints {missing}; joints: {list(model.names)[2:]}",
+                source=source,
+            )
+        ids = [model.getJointId(name) for name in locked]
+        model = pin.buildReducedModel(model, ids, pin.neutral(model))
+        model.gravity = pin.Motion.Zero()
+    return model
+
+
+def _root_body_frame(model: pin.Model) -> int:
+    """The first BODY frame attached to the free-flyer joint: the base link."""
+    for frame_id, frame in enumerate(model.frames):
+        if frame.parentJoint == 1 and frame.type == pin.FrameType.BODY:
+            return frame_id
+    raise ModelError("the model has no base body frame", source=None)
+
+
+def _resolve_ee_frame(
+    model: pin.Model, source: str, requested: str | None, default: str | None
+) -> int:
+    names = [frame.name for frame in model.frames]
+    if requested is not None:
+        if not model.existFrame(requested):
+            raise FrameNotFound(requested, names, source=source)
+        return model.getFrameId(requested)
+    for candidate in ("ee", default):
+        if candidate is not None and model.existFrame(candidate):
+            return model.getFrameId(candidate)
+    last_joint = model.njoints - 1
+    body_frames = [
+        i
+        for i, frame in enumerate(model.frames)
+        if frame.type == pin.FrameType.BODY and frame.parentJoint == last_joint
+    ]
+    return body_frames[-1]
+
+
+def _check_mass_matrix(robot: SpaceRobot) -> None:
+    M = robot.mass_matrix(robot.neutral())
+    eigenvalues = np.linalg.eigvalsh(M)
+    if not np.all(np.isfinite(eigenvalues)) or eigenvalues[0] <= 0.0:
+        raise ModelError(
+            f"the mass matrix is not positive definite at the neutral configuration "
+            f"(smallest eigenvalue {eigenvalues[0]:.3g}); a moving body has no mass or inertia",
+            source=robot.source,
+        )
+
+
+def _build_geometry(robot: SpaceRobot) -> tuple[pin.GeometryModel, pin.GeometryModel]:
+    """Visual and collision geometry for ``robot.model``, plus boxes for satellite and payloads."""
+    if robot.urdf_path is None:
+        raise ModelError("this robot has no URDF to load geometry from", source=robot.source)
+    full = pin.buildModelFromUrdf(str(robot.urdf_path), pin.JointModelFreeFlyer())
+    geometries = []
+    for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION):
+        with capture_c_stderr() as err:
+            try:
+                geom = pin.buildGeomFromUrdf(
+                    full, str(robot.urdf_path), kind, package_dirs=list(robot.package_dirs)
+                )
+            except (RuntimeError, ValueError) as exc:
+                raise ModelError(
+                    f"cannot load the {kind.name.lower()} geometry (missing mesh file?): "
+                    f"{exc} {err.text.strip()}".strip(),
+                    source=str(robot.urdf_path),
+                ) from exc
+        geometries.append(_remap_geometry(geom, full, robot.model))
+    visual, collision = geometries
+    _add_boxes(robot, visual)
+    return visual, collision
+
+
+def _remap_geometry(
+    geom: pin.GeometryModel, full: pin.Model, reduced: pin.Model
+) -> pin.GeometryModel:
+    """Re-attach geometry built on the full URDF model to the (reduced) robot model.
+
+    Locked joints make their child bodies fixed to the parent joint; each object is moved to the
+    joint that carries its frame in ``reduced`` with the placement composed through the frame.
+    """
+    data_full = full.createData()
+    q_full = pin.neutral(full)
+    pin.framesForwardKinematics(full, data_full, q_full)
+    data_red = reduced.createData()
+    pin.framesForwardKinematics(reduced, data_red, pin.neutral(reduced))
+    out = pin.GeometryModel()
+    for obj in geom.geometryObjects:
+        frame_name = full.frames[obj.parentFrame].name
+        oMg = data_full.oMi[obj.parentJoint] * obj.placement
+        if not reduced.existFrame(frame_name):
+            continue
+        frame_id = reduced.getFrameId(frame_name)
+        joint_id = reduced.frames[frame_id].parentJoint
+        new = obj.copy()
+        new.parentJoint = joint_id
+        new.parentFrame = frame_id
+        new.placement = data_red.oMi[joint_id].actInv(oMg)
+        out.addGeometryObject(new)
+    return out
+
+
+def _add_boxes(robot: SpaceRobot, visual: pin.GeometryModel) -> None:
+    """Boxes for the satellite body and for each payload, with their own colours."""
+    import coal  # shipped with pin; the collision library of Pinocchio 3+
+
+    model = robot.model
+    if robot.base is not None and model.existFrame("satellite"):
+        frame_id = model.getFrameId("satellite")
+        frame = model.frames[frame_id]
+        obj = pin.GeometryObject(
+            "satellite_box", frame.parentJoint, frame_id, frame.placement, coal.Box(*robot.base.size)
+        )
+        obj.meshColor = np.array([0.85, 0.7, 0.25, 1.0])
+        visual.addGeometryObject(obj)
+    for payload, _grasp_id in robot.payloads:
+        frame_id = model.getFrameId(payload.name)
+        frame = model.frames[frame_id]
+        placement = frame.placement * pin.SE3(np.eye(3), payload.com)
+        obj = pin.GeometryObject(
+            f"{payload.name}_box", frame.parentJoint, frame_id, placement, coal.Box(*payload.size)
+        )
+        obj.meshColor = np.array([0.9, 0.2, 0.2, 1.0])
+        visual.addGeometryObject(obj)

@@ -1,0 +1,890 @@
+"""Validation of robot models before and after Pinocchio parses them.
+
+Pinocchio's URDF parser (urdfdom) and yourdfpy accept many broken files silently: a NaN mass
+becomes 0, an unparseable inertia becomes zero, a zero joint axis gives a non-orthogonal
+"rotation", ``floating`` joints add a second free-flyer, negative and indefinite inertias pass,
+and the real parse errors go to the C stderr only. This module checks a URDF itself and raises
+:class:`~arns_pin.exceptions.ModelError` on the first broken rule, with a message of the form
+``"<file>: <link or joint>: <rule> (line N)"`` that says the fix where there is one.
+
+Notation: ``m`` is a body's mass [kg], ``c`` its centre of mass (CoM) in the body frame [m],
+``I_c`` its 3x3 rotational inertia about the CoM [kg m^2]. A URDF gives ``I_c`` in the frame of
+``<inertial><origin rpy>``; Pinocchio's ``pin.Inertia`` stores ``I_c`` in the joint frame. The
+checks on ``I_c`` (symmetry, positive semi-definiteness, triangle inequality) depend on its
+principal moments only, which a rotation does not change, so they need not apply the ``rpy``.
+
+A rigid body is physically valid iff its pseudo-inertia matrix
+
+    J = [[S + m c c^T, m c], [m c^T, m]],  S = 0.5 tr(I_c) 1 - I_c,
+
+is positive semi-definite (Wensing, Kim and Slotine, "Linear matrix inequalities for physically
+consistent inertial parameter identification", IEEE RA-L 2018, eq. 9). For ``m > 0`` this holds
+iff ``S`` is PSD, i.e. iff the principal moments satisfy ``I1 + I2 >= I3`` for every permutation;
+that in turn implies ``I_c`` is PSD. :func:`validate_inertia` checks the two rules in that order,
+so the message names the more basic one.
+
+Decisions:
+    * A movable joint's axis must have norm >= :data:`AXIS_MIN_NORM`. A non-unit axis is
+      accepted: Pinocchio normalises it (``<axis xyz="0 0 2"/>`` gives a ``RevoluteUnaligned``
+      joint whose angle is ``q`` [rad], checked against ``pin.forwardKinematics``). A missing
+      ``<axis>`` means ``(1, 0, 0)``, as the URDF specification says.
+    * A body may have zero mass (a frame link, an intermediate wrist link) as long as every
+      movable joint moves a subtree with total mass > 0 and the whole robot has mass > 0.
+    * Missing mesh files do not fail validation: they stop the viewer only. They are listed in
+      :attr:`UrdfSummary.missing_meshes`, and ``package://`` URIs that cannot be resolved in
+      :attr:`UrdfSummary.unresolved_meshes`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import TYPE_CHECKING
+
+import numpy as np
+from lxml import etree
+from numpy.typing import ArrayLike
+
+from arns_pin.exceptions import ModelError
+
+if TYPE_CHECKING:
+    import pinocchio as pin
+
+__all__ = [
+    "AXIS_MIN_NORM",
+    "INERTIA_ATOL",
+    "INERTIA_RTOL",
+    "MOVABLE_JOINT_TYPES",
+    "SUPPORTED_JOINT_TYPES",
+    "CapturedText",
+    "MeshReference",
+    "UrdfSummary",
+    "capture_c_stderr",
+    "validate_inertia",
+    "validate_model_inertias",
+    "validate_urdf",
+]
+
+SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
+AXIS_MIN_NORM = 1e-9  # [m] or [-]: a joint axis shorter than this counts as zero
+INERTIA_RTOL = 1e-6  # [-] tolerance of the PSD and triangle tests, relative to the largest moment
+INERTIA_ATOL = 1e-12  # [kg m^2] absolute floor of that tolerance: 0.25 % of a 1 g, 1 mm sphere
+SYMMETRY_RTOL = 1e-9  # [-] tolerance of the symmetry test, relative to the largest entry
+
+_XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
+_DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)\Z", re.IGNORECASE)
+_SHAPES = ("box", "cylinder", "sphere", "mesh")
+_INERTIA_ATTRIBUTES = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+# Numeric attributes of URDF elements: tag -> {attribute: number of components}.
+_NUMERIC_ATTRIBUTES: Mapping[str, Mapping[str, int]] = MappingProxyType(
+    {
+        "origin": {"xyz": 3, "rpy": 3},
+        "axis": {"xyz": 3},
+        "mass": {"value": 1},
+        "inertia": dict.fromkeys(_INERTIA_ATTRIBUTES, 1),
+        "limit": {"lower": 1, "upper": 1, "effort": 1, "velocity": 1},
+        "dynamics": {"damping": 1, "friction": 1},
+        "safety_controller": {
+            "soft_lower_limit": 1,
+            "soft_upper_limit": 1,
+            "k_position": 1,
+            "k_velocity": 1,
+        },
+        "calibration": {"rising": 1, "falling": 1},
+        "mimic": {"multiplier": 1, "offset": 1},
+        "box": {"size": 3},
+        "cylinder": {"radius": 1, "length": 1},
+        "sphere": {"radius": 1},
+        "mesh": {"scale": 3},
+        "color": {"rgba": 4},
+    }
+)
+# Attributes urdfdom requires (it drops or rejects the element without them).
+_REQUIRED_ATTRIBUTES: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        "mass": ("value",),
+        "inertia": _INERTIA_ATTRIBUTES,
+        "limit": ("effort", "velocity"),
+        "box": ("size",),
+        "cylinder": ("radius", "length"),
+        "sphere": ("radius",),
+        "mesh": ("filename",),
+        "color": ("rgba",),
+        "mimic": ("joint",),
+    }
+)
+
+
+@dataclass(frozen=True)
+class MeshReference:
+    """One ``<mesh filename=...>`` of a link.
+
+    Attributes:
+        link: Name of the link that holds the mesh.
+        element: ``"visual"`` or ``"collision"``.
+        uri: The ``filename`` attribute as written in the URDF.
+        path: The file it resolves to, or ``None`` when it cannot be resolved.
+    """
+
+    link: str
+    element: str
+    uri: str
+    path: str | None
+
+
+@dataclass(frozen=True)
+class UrdfSummary:
+    """What :func:`validate_urdf` learned about a valid URDF.
+
+    Names keep the order of the file. Pinocchio may order its joints differently (depth-first
+    over the tree), so use ``model.names`` for indices into ``q`` and ``v``.
+
+    Attributes:
+        source: The file, as given to :func:`validate_urdf`.
+        robot_name: ``<robot name=...>``.
+        root_link: The one link that is no joint's child; arns-pin attaches the free-flyer here.
+        links: All link names.
+        joints: All joint names.
+        joint_types: Joint name -> type (one of :data:`SUPPORTED_JOINT_TYPES`).
+        joint_parent: Joint name -> parent link name.
+        joint_child: Joint name -> child link name.
+        parent_joint: Link name -> the joint whose child it is (the root link is absent).
+        movable_joints: Names of the revolute, continuous and prismatic joints (one DoF each).
+        link_masses: Link name -> mass [kg] (0 for a link without ``<inertial>``).
+        total_mass: Sum of the link masses [kg].
+        meshes: Every mesh reference.
+        missing_meshes: Mesh references that resolve to a file that does not exist.
+        unresolved_meshes: Mesh references that cannot be resolved (``package://`` without the
+            package nearby, ``http://``, ...).
+    """
+
+    source: str
+    robot_name: str
+    root_link: str
+    links: tuple[str, ...]
+    joints: tuple[str, ...]
+    joint_types: Mapping[str, str]
+    joint_parent: Mapping[str, str]
+    joint_child: Mapping[str, str]
+    parent_joint: Mapping[str, str]
+    movable_joints: tuple[str, ...]
+    link_masses: Mapping[str, float]
+    total_mass: float
+    meshes: tuple[MeshReference, ...]
+    missing_meshes: tuple[MeshReference, ...]
+    unresolved_meshes: tuple[MeshReference, ...]
+
+    @property
+    def nv(self) -> int:
+        """Number of degrees of freedom of the arm, without the free-flyer."""
+        return len(self.movable_joints)
+
+
+@dataclass
+class CapturedText:
+    """Text captured by :func:`capture_c_stderr`; ``text`` is filled when the block exits."""
+
+    text: str = ""
+
+
+@contextlib.contextmanager
+def capture_c_stderr() -> Iterator[CapturedText]:
+    """Capture what C/C++ code writes to file descriptor 2.
+
+    Pinocchio prints its real URDF parse errors (``Failed to find root link: Two root links
+    found``) to fd 2 and raises only ``ValueError("... does not contain a valid URDF model")``.
+    Python's ``sys.stderr`` is flushed before and after, so its output is captured too.
+
+    Yields:
+        An object whose ``text`` holds the captured output once the ``with`` block has exited
+        (also when it exits by an exception). fd 2 is restored in any case.
+    """
+    captured = CapturedText()
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        _flush_stderr()
+        saved_fd = os.dup(2)
+        try:
+            os.dup2(sink.fileno(), 2)
+            try:
+                yield captured
+            finally:
+                _flush_stderr()
+                os.dup2(saved_fd, 2)
+        finally:
+            os.close(saved_fd)
+            sink.seek(0)
+            captured.text = sink.read().decode("utf-8", errors="replace")
+
+
+def _flush_stderr() -> None:
+    """Flush Python's stderr so its buffered text lands on the right side of a dup2."""
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        sys.stderr.flush()
+
+
+def validate_inertia(
+    mass: float,
+    com: ArrayLike,
+    inertia: ArrayLike,
+    *,
+    source: str | None,
+    element: str,
+    moving: bool = True,
+    rtol: float = INERTIA_RTOL,
+    atol: float = INERTIA_ATOL,
+) -> None:
+    """Check the physical validity of one rigid body.
+
+    Used for URDF links, example-robot-data models and payloads.
+
+    Args:
+        mass: Mass ``m`` [kg]; finite, > 0 if ``moving`` else >= 0.
+        com: Centre of mass ``c`` [m], shape (3,), finite.
+        inertia: Rotational inertia ``I_c`` about the CoM [kg m^2], shape (3, 3), finite,
+            symmetric, positive semi-definite, principal moments satisfying the triangle
+            inequality. Any frame: the rules do not depend on the orientation.
+        source: File or model name for the message, or ``None``.
+        element: The body, e.g. ``"link 'link3'"``, for the message.
+        moving: Whether the body moves on its own, so that it needs a mass > 0.
+        rtol: Tolerance [-] of the PSD and triangle tests, relative to the largest principal
+            moment; in [0, 1).
+        atol: Absolute floor [kg m^2] of that tolerance, >= 0, so that a point mass written
+            with round-off noise (eigenvalues +-1e-35) passes.
+
+    Raises:
+        ModelError: On the first rule broken.
+    """
+    if not 0.0 <= rtol < 1.0:
+        raise ValueError(f"rtol must be in [0, 1), got {rtol}")
+    if not atol >= 0.0:
+        raise ValueError(f"atol must be >= 0, got {atol}")
+
+    def fail(rule: str) -> ModelError:
+        return ModelError(rule, source=source, element=element)
+
+    try:
+        m = float(mass)
+    except (TypeError, ValueError) as exc:
+        raise fail(f"mass must be a number, got {mass!r}") from exc
+    if not math.isfinite(m):
+        raise fail(f"non-finite mass {m}")
+    if m < 0.0:
+        raise fail(f"negative mass {m:g} [kg]; a mass must be >= 0")
+    if moving and m == 0.0:
+        raise fail("a moving body needs a mass > 0 [kg], got 0")
+
+    c = np.asarray(com, dtype=float)
+    if c.shape != (3,):
+        raise fail(f"centre of mass must have shape (3,), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise fail(f"non-finite centre of mass {c.tolist()}")
+
+    inertia_matrix = np.asarray(inertia, dtype=float)
+    if inertia_matrix.shape != (3, 3):
+        raise fail(f"inertia must have shape (3, 3), got {inertia_matrix.shape}")
+    if not np.all(np.isfinite(inertia_matrix)):
+        raise fail(f"non-finite inertia {inertia_matrix.tolist()}")
+    scale = float(np.max(np.abs(inertia_matrix)))
+    asymmetry = float(np.max(np.abs(inertia_matrix - inertia_matrix.T)))
+    if asymmetry > SYMMETRY_RTOL * scale:
+        raise fail(f"inertia not symmetric (max |I - I^T| = {asymmetry:.3g} [kg m^2])")
+    if m == 0.0 and scale > 0.0:
+        raise fail("zero mass with non-zero inertia; give the body its mass or remove its inertia")
+
+    off_diagonal = inertia_matrix - np.diag(np.diag(inertia_matrix))
+    if np.all(off_diagonal == 0.0):
+        moments = np.diag(inertia_matrix).copy()
+        names = ("Ixx", "Iyy", "Izz")
+    else:
+        moments = np.linalg.eigvalsh(0.5 * (inertia_matrix + inertia_matrix.T))
+        names = ("I1", "I2", "I3")
+    tolerance = max(rtol * float(np.max(np.abs(moments))), atol)
+    if np.min(moments) < -tolerance:
+        listed = ", ".join(f"{value:.6g}" for value in np.sort(moments))
+        raise fail(
+            f"inertia not positive semi-definite (eigenvalues {listed} [kg m^2]); "
+            "every principal moment must be >= 0"
+        )
+    for k in range(3):
+        i, j = (k + 1) % 3, (k + 2) % 3
+        a, b = sorted((i, j))
+        if moments[a] + moments[b] < moments[k] - tolerance:
+            raise fail(
+                f"triangle inequality violated: {names[a]} + {names[b]} < {names[k]} "
+                f"({moments[a]:.6g} + {moments[b]:.6g} < {moments[k]:.6g} [kg m^2]); "
+                "no rigid body has such principal moments: recompute the inertia from the "
+                "geometry (pseudo-inertia not positive semi-definite)"
+            )
+
+
+def validate_model_inertias(model: pin.Model, *, source: str) -> None:
+    """Check every body of a Pinocchio model and the mass every joint moves.
+
+    Each body ``model.inertias[i]`` (``i >= 1``, named after ``model.names[i]``) must pass
+    :func:`validate_inertia` with ``moving=False`` (a massless intermediate body is fine), and
+    every joint ``i >= 1`` must move a subtree ``model.subtrees[i]`` of total mass > 0.
+
+    Args:
+        model: The model, e.g. from ``pin.buildModelFromUrdf`` or example-robot-data.
+        source: File or model name for the message.
+
+    Raises:
+        ModelError: On the first body or joint that breaks a rule.
+    """
+    for i in range(1, model.njoints):
+        body = model.inertias[i]
+        validate_inertia(
+            body.mass,
+            body.lever,
+            body.inertia,
+            source=source,
+            element=f"body of joint {model.names[i]!r}",
+            moving=False,
+        )
+    for i in range(1, model.njoints):
+        subtree_mass = sum(model.inertias[j].mass for j in model.subtrees[i])
+        if not subtree_mass > 0.0:
+            raise ModelError(
+                f"moves a body with no mass (subtree mass {subtree_mass:g} [kg]); "
+                "give one of the bodies it moves a mass > 0",
+                source=source,
+                element=f"joint {model.names[i]!r}",
+            )
+
+
+def validate_urdf(path: str | os.PathLike[str]) -> UrdfSummary:
+    """Check a URDF file before Pinocchio sees it.
+
+    Args:
+        path: The URDF file.
+
+    Returns:
+        The summary of the robot.
+
+    Raises:
+        ModelError: On the first broken rule; the message names the file, the link or joint,
+            the rule and the line.
+    """
+    return _UrdfChecker(path).run()
+
+
+class _UrdfChecker:
+    """One validation run over one URDF file."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.source = os.fspath(path)
+
+    def fail(
+        self, rule: str, element: str | None = None, node: etree._Element | None = None
+    ) -> ModelError:
+        """Build the error, with the line of ``node`` appended."""
+        line = getattr(node, "sourceline", None)
+        suffix = f" (line {line})" if line is not None else ""
+        return ModelError(f"{rule}{suffix}", source=self.source, element=element)
+
+    def run(self) -> UrdfSummary:
+        """Run every check in order and build the summary."""
+        robot = self.parse()
+        links = self.check_links(robot)
+        joints = self.check_joints(robot)
+        for material in robot.iterchildren("material"):
+            self.check_numbers(material, f"material {material.get('name')!r}")
+        for name, link in links.items():
+            self.check_link_elements(link, name)
+        for name, joint in joints.items():
+            self.check_joint_elements(joint, name)
+
+        joint_types = {name: joint.get("type") for name, joint in joints.items()}
+        joint_parent, joint_child = self.check_references(joints, links)
+        parent_joint = self.check_single_parents(joint_child, joints, links)
+        self.check_loops(joint_parent, joint_child, parent_joint)
+        root_link = self.check_roots(links, parent_joint)
+        for name, joint in joints.items():
+            self.check_joint_values(joint, name, joints)
+
+        link_masses = {name: self.check_inertial(link, name) for name, link in links.items()}
+        self.check_moving_masses(
+            root_link, link_masses, joint_types, joint_child, joint_parent, joints
+        )
+        meshes = tuple(self.mesh_references(links))
+        return UrdfSummary(
+            source=self.source,
+            robot_name=robot.get("name"),
+            root_link=root_link,
+            links=tuple(links),
+            joints=tuple(joints),
+            joint_types=MappingProxyType(joint_types),
+            joint_parent=MappingProxyType(joint_parent),
+            joint_child=MappingProxyType(joint_child),
+            parent_joint=MappingProxyType(parent_joint),
+            movable_joints=tuple(n for n, t in joint_types.items() if t in MOVABLE_JOINT_TYPES),
+            link_masses=MappingProxyType(link_masses),
+            total_mass=float(sum(link_masses.values())),
+            meshes=meshes,
+            missing_meshes=tuple(m for m in meshes if m.path and not os.path.isfile(m.path)),
+            unresolved_meshes=tuple(m for m in meshes if m.path is None),
+        )
+
+    # --- file and XML ---------------------------------------------------------------------
+
+    def parse(self) -> etree._Element:
+        """Read the file and return its ``<robot>`` element."""
+        if not self.path.exists():
+            raise self.fail("file not found; check the path (relative paths start at the cwd)")
+        if self.path.is_dir():
+            raise self.fail("is a directory, not a URDF file")
+        try:
+            data = self.path.read_bytes()
+        except PermissionError as exc:
+            raise self.fail("permission denied; make the file readable") from exc
+        except OSError as exc:
+            raise self.fail(f"cannot read the file: {exc.strerror or exc}") from exc
+        parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False)
+        try:
+            root = etree.fromstring(data, parser)
+        except etree.XMLSyntaxError as exc:
+            line, column = exc.position
+            raise self.fail(
+                f"not well-formed XML at line {line}, column {column}: {exc.msg}"
+            ) from exc
+        if root.tag != "robot":
+            raise self.fail(
+                f"the root element is <{root.tag}>, not <robot>; this is not a URDF", node=root
+            )
+        for node in root.iter():
+            if isinstance(node.tag, str) and node.tag.startswith(f"{{{_XACRO_NAMESPACE}}}"):
+                raise self.fail(
+                    "xacro element found; expand the file first: xacro robot.urdf.xacro > "
+                    "robot.urdf",
+                    node=node,
+                )
+        if not root.get("name"):
+            raise self.fail('<robot> has no name; add name="..."', node=root)
+        return root
+
+    def check_links(self, robot: etree._Element) -> dict[str, etree._Element]:
+        """Links must exist, have a name, and have unique names."""
+        links: dict[str, etree._Element] = {}
+        for link in robot.iterchildren("link"):
+            name = link.get("name")
+            if not name:
+                raise self.fail('<link> has no name; add name="..."', node=link)
+            if name in links:
+                raise self.fail(
+                    f"duplicate link name (first at line {links[name].sourceline}); "
+                    "link names must be unique",
+                    f"link {name!r}",
+                    link,
+                )
+            links[name] = link
+        if not links:
+            raise self.fail("the robot has no links; a URDF needs at least one <link>", node=robot)
+        return links
+
+    def check_joints(self, robot: etree._Element) -> dict[str, etree._Element]:
+        """Joints must have a unique name and a supported type."""
+        joints: dict[str, etree._Element] = {}
+        for joint in robot.iterchildren("joint"):
+            name = joint.get("name")
+            if not name:
+                raise self.fail('<joint> has no name; add name="..."', node=joint)
+            element = f"joint {name!r}"
+            if name in joints:
+                raise self.fail(
+                    f"duplicate joint name (first at line {joints[name].sourceline}); "
+                    "joint names must be unique",
+                    element,
+                    joint,
+                )
+            joint_type = joint.get("type")
+            if joint_type is None:
+                raise self.fail(
+                    f'no type; add type="...", one of {", ".join(SUPPORTED_JOINT_TYPES)}',
+                    element,
+                    joint,
+                )
+            if joint_type in ("floating", "planar"):
+                raise self.fail(
+                    f"unsupported {joint_type} joint: the free-flyer root is added by arns-pin; "
+                    "the URDF must not contain floating/planar joints",
+                    element,
+                    joint,
+                )
+            if joint_type not in SUPPORTED_JOINT_TYPES:
+                raise self.fail(
+                    f"unknown joint type {joint_type!r}; supported types: "
+                    f"{', '.join(SUPPORTED_JOINT_TYPES)}",
+                    element,
+                    joint,
+                )
+            joints[name] = joint
+        return joints
+
+    # --- numbers and element structure ----------------------------------------------------
+
+    def check_numbers(self, owner: etree._Element, element: str) -> None:
+        """Every numeric attribute below ``owner`` is finite with the right component count."""
+        for node in owner.iter():
+            if not isinstance(node.tag, str):
+                continue
+            for attribute in _REQUIRED_ATTRIBUTES.get(node.tag, ()):
+                if node.get(attribute) is None:
+                    raise self.fail(
+                        f"{self.describe(owner, node)} has no {attribute}=...; urdfdom requires it",
+                        element,
+                        node,
+                    )
+            for attribute, count in _NUMERIC_ATTRIBUTES.get(node.tag, {}).items():
+                text = node.get(attribute)
+                if text is not None:
+                    self.parse_numbers(text, count, owner, node, attribute, element)
+
+    def parse_numbers(
+        self,
+        text: str,
+        count: int,
+        owner: etree._Element,
+        node: etree._Element,
+        attribute: str,
+        element: str,
+    ) -> tuple[float, ...]:
+        """Parse ``count`` finite decimal numbers from an attribute, or raise."""
+        where = f"{self.describe(owner, node, attribute)}"
+        tokens = text.split()
+        if len(tokens) != count:
+            plural = "number" if count == 1 else "numbers"
+            raise self.fail(f"{where}: expected {count} {plural}, got {len(tokens)}", element, node)
+        values = []
+        for token in tokens:
+            if _NON_FINITE.match(token):
+                raise self.fail(f"{where}: non-finite number", element, node)
+            if not _DECIMAL.match(token):
+                raise self.fail(f"{where}: {token!r} is not a number", element, node)
+            value = float(token)
+            if not math.isfinite(value):
+                raise self.fail(f"{where}: non-finite number ({token} overflows)", element, node)
+            values.append(value)
+        return tuple(values)
+
+    @staticmethod
+    def describe(owner: etree._Element, node: etree._Element, attribute: str | None = None) -> str:
+        """``<visual><geometry><box size='1 nan 1'>``: the path from ``owner`` to ``node``."""
+        chain = []
+        ancestor = node.getparent()
+        while ancestor is not None and ancestor is not owner:
+            chain.append(f"<{ancestor.tag}>")
+            ancestor = ancestor.getparent()
+        chain.reverse()
+        shown = f" {attribute}='{node.get(attribute)}'" if attribute else ""
+        return "".join(chain) + f"<{node.tag}{shown}>"
+
+    def at_most_one(self, parent: etree._Element, tags: tuple[str, ...], element: str) -> None:
+        """urdfdom reads the first of repeated children and ignores the rest: reject that."""
+        for tag in tags:
+            found = list(parent.iterchildren(tag))
+            if len(found) > 1:
+                raise self.fail(
+                    f"{len(found)} <{tag}> elements in <{parent.tag}>; keep one "
+                    "(urdfdom ignores all but the first)",
+                    element,
+                    found[1],
+                )
+
+    def check_link_elements(self, link: etree._Element, name: str) -> None:
+        """Numbers, unique ``<inertial>`` children and well-formed geometry of one link."""
+        element = f"link {name!r}"
+        self.check_numbers(link, element)
+        self.at_most_one(link, ("inertial",), element)
+        for inertial in link.iterchildren("inertial"):
+            self.at_most_one(inertial, ("origin", "mass", "inertia"), element)
+            for tag in ("mass", "inertia"):
+                if inertial.find(tag) is None:
+                    raise self.fail(
+                        f"<inertial> has no <{tag}>; add it or remove the <inertial>",
+                        element,
+                        inertial,
+                    )
+        for visual in (*link.iterchildren("visual"), *link.iterchildren("collision")):
+            self.at_most_one(visual, ("origin", "geometry"), element)
+            geometry = visual.find("geometry")
+            if geometry is None:
+                raise self.fail(f"<{visual.tag}> has no <geometry>", element, visual)
+            shapes = [child for child in geometry if isinstance(child.tag, str)]
+            if len(shapes) != 1 or shapes[0].tag not in _SHAPES:
+                found = ", ".join(f"<{s.tag}>" for s in shapes) or "nothing"
+                raise self.fail(
+                    f"<{visual.tag}><geometry> must hold one of "
+                    f"{', '.join(f'<{s}>' for s in _SHAPES)}; found {found} "
+                    "(urdfdom silently drops it)",
+                    element,
+                    geometry,
+                )
+
+    def check_joint_elements(self, joint: etree._Element, name: str) -> None:
+        """Numbers, unique children and ``<parent>``/``<child>`` of one joint."""
+        element = f"joint {name!r}"
+        self.check_numbers(joint, element)
+        self.at_most_one(
+            joint, ("origin", "parent", "child", "axis", "limit", "dynamics", "mimic"), element
+        )
+        for tag in ("parent", "child"):
+            node = joint.find(tag)
+            if node is None:
+                raise self.fail(f'no <{tag} link="..."/>', element, joint)
+            if not node.get("link"):
+                raise self.fail(f'<{tag}> has no link="..."', element, node)
+
+    # --- tree -----------------------------------------------------------------------------
+
+    def check_references(
+        self, joints: dict[str, etree._Element], links: dict[str, etree._Element]
+    ) -> tuple[dict[str, str], dict[str, str]]:
+        """Parent and child of every joint name existing links."""
+        joint_parent: dict[str, str] = {}
+        joint_child: dict[str, str] = {}
+        for name, joint in joints.items():
+            for tag, table in (("parent", joint_parent), ("child", joint_child)):
+                node = joint.find(tag)
+                link = node.get("link")
+                if link not in links:
+                    raise self.fail(
+                        f"{tag} link {link!r} does not exist; links: {', '.join(links)}",
+                        f"joint {name!r}",
+                        node,
+                    )
+                table[name] = link
+        return joint_parent, joint_child
+
+    def check_single_parents(
+        self,
+        joint_child: dict[str, str],
+        joints: dict[str, etree._Element],
+        links: dict[str, etree._Element],
+    ) -> dict[str, str]:
+        """No link is the child of two joints."""
+        parent_joint: dict[str, str] = {}
+        for name, child in joint_child.items():
+            if child in parent_joint:
+                raise self.fail(
+                    f"is the child of two joints: {parent_joint[child]!r} and {name!r}; a URDF "
+                    "robot must be a tree (close kinematic loops in code, not in the URDF)",
+                    f"link {child!r}",
+                    joints[name],
+                )
+            parent_joint[child] = name
+        return parent_joint
+
+    def check_loops(
+        self,
+        joint_parent: dict[str, str],
+        joint_child: dict[str, str],
+        parent_joint: dict[str, str],
+    ) -> None:
+        """Following parents from any link ends at a root: no cycles."""
+        done: set[str] = set()
+        for start in parent_joint:
+            path: list[str] = []
+            on_path: set[str] = set()
+            link = start
+            while link in parent_joint and link not in done:
+                if link in on_path:
+                    cycle = path[path.index(link) :]
+                    chain = [*reversed(cycle), cycle[-1]]  # parent -> child -> ... -> parent
+                    names = ", ".join(repr(parent_joint[k]) for k in chain[1:])
+                    shown = " -> ".join(repr(k) for k in chain)
+                    raise self.fail(
+                        f"kinematic loop through joints {names} (links {shown}); a URDF robot "
+                        "must be a tree: remove one of these joints"
+                    )
+                path.append(link)
+                on_path.add(link)
+                link = joint_parent[parent_joint[link]]
+            done.update(path)
+
+    def check_roots(self, links: dict[str, etree._Element], parent_joint: dict[str, str]) -> str:
+        """Exactly one link is no joint's child."""
+        roots = [name for name in links if name not in parent_joint]
+        if len(roots) > 1:
+            raise self.fail(
+                f"several root links: {', '.join(roots)}; a URDF robot must be one tree "
+                "(connect them with joints or delete the extra links)"
+            )
+        return roots[0]  # a root exists: no link has two parents and there are no loops
+
+    # --- joint values ---------------------------------------------------------------------
+
+    def check_joint_values(
+        self, joint: etree._Element, name: str, joints: dict[str, etree._Element]
+    ) -> None:
+        """Axis, limits and mimic of one joint."""
+        element = f"joint {name!r}"
+        joint_type = joint.get("type")
+        axis_node = joint.find("axis")
+        if joint_type in MOVABLE_JOINT_TYPES and axis_node is not None:
+            text = axis_node.get("xyz")
+            if text is None:
+                raise self.fail(
+                    '<axis> has no xyz="..."; write <axis xyz="x y z"/>', element, axis_node
+                )
+            axis = np.array(self.parse_numbers(text, 3, joint, axis_node, "xyz", element))
+            if np.linalg.norm(axis) < AXIS_MIN_NORM:
+                raise self.fail(
+                    f"zero joint axis <axis xyz='{text}'>; give a non-zero direction "
+                    "(Pinocchio would build a non-orthogonal rotation from it)",
+                    element,
+                    axis_node,
+                )
+        limit = joint.find("limit")
+        if joint_type in ("revolute", "prismatic") and limit is None:
+            raise self.fail(
+                f"a {joint_type} joint needs <limit lower=... upper=... effort=... "
+                'velocity=...>; use type="continuous" for an unlimited revolute joint',
+                element,
+                joint,
+            )
+        if limit is not None:
+            values = {
+                key: self.parse_numbers(limit.get(key), 1, joint, limit, key, element)[0]
+                for key in ("lower", "upper", "effort", "velocity")
+                if limit.get(key) is not None
+            }
+            for key in ("effort", "velocity"):
+                if values[key] < 0.0:
+                    raise self.fail(
+                        f"<limit {key}='{limit.get(key)}'>: must be >= 0", element, limit
+                    )
+            if "lower" in values and "upper" in values and values["lower"] > values["upper"]:
+                raise self.fail(
+                    f"<limit lower='{limit.get('lower')}' upper='{limit.get('upper')}'>: "
+                    "lower > upper; swap them",
+                    element,
+                    limit,
+                )
+        mimic = joint.find("mimic")
+        if mimic is not None:
+            target = mimic.get("joint")
+            if target not in joints or target == name:
+                raise self.fail(
+                    f"<mimic joint='{target}'>: no other joint of that name", element, mimic
+                )
+
+    # --- masses ---------------------------------------------------------------------------
+
+    def check_inertial(self, link: etree._Element, name: str) -> float:
+        """Validate the ``<inertial>`` of one link and return its mass [kg]."""
+        inertial = link.find("inertial")
+        if inertial is None:
+            return 0.0
+        element = f"link {name!r}"
+        mass_node = inertial.find("mass")
+        mass = self.parse_numbers(mass_node.get("value"), 1, link, mass_node, "value", element)[0]
+        inertia_node = inertial.find("inertia")
+        ixx, ixy, ixz, iyy, iyz, izz = (
+            self.parse_numbers(inertia_node.get(key), 1, link, inertia_node, key, element)[0]
+            for key in _INERTIA_ATTRIBUTES
+        )
+        origin = inertial.find("origin")
+        com = (0.0, 0.0, 0.0)
+        if origin is not None and origin.get("xyz") is not None:
+            com = self.parse_numbers(origin.get("xyz"), 3, link, origin, "xyz", element)
+        # The tensor is checked as written, in the <inertial><origin rpy> frame: the rules
+        # depend on its principal moments only, so the rpy rotation would not change them.
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        try:
+            validate_inertia(mass, com, inertia, source=self.source, element=element, moving=False)
+        except ModelError as exc:
+            raise self.fail(exc.rule, element, inertial) from None
+        return mass
+
+    def check_moving_masses(
+        self,
+        root_link: str,
+        link_masses: dict[str, float],
+        joint_types: dict[str, str],
+        joint_child: dict[str, str],
+        joint_parent: dict[str, str],
+        joints: dict[str, etree._Element],
+    ) -> None:
+        """Every movable joint, and the free-flyer at the root, moves a mass > 0."""
+        child_joints: dict[str, list[str]] = {}
+        for name, parent in joint_parent.items():
+            child_joints.setdefault(parent, []).append(name)
+        subtree_mass: dict[str, float] = {}
+        order = [root_link]  # links in breadth-first order; parents before children
+        for link in order:
+            order.extend(joint_child[j] for j in child_joints.get(link, ()))
+        for link in reversed(order):
+            subtree_mass[link] = link_masses[link] + sum(
+                subtree_mass[joint_child[j]] for j in child_joints.get(link, ())
+            )
+        for name, joint_type in joint_types.items():
+            child = joint_child[name]
+            if joint_type in MOVABLE_JOINT_TYPES and not subtree_mass[child] > 0.0:
+                raise self.fail(
+                    f"moves a body with no mass: link {child!r} and the links below it have "
+                    "total mass 0; give one of them an <inertial> with mass > 0, or make the "
+                    "joint fixed",
+                    f"joint {name!r}",
+                    joints[name],
+                )
+        if not subtree_mass[root_link] > 0.0:
+            raise self.fail(
+                "the robot has no mass; the free-flyer root added by arns-pin needs links with "
+                "<inertial> mass > 0",
+                f"link {root_link!r}",
+            )
+
+    # --- meshes ---------------------------------------------------------------------------
+
+    def mesh_references(self, links: dict[str, etree._Element]) -> Iterator[MeshReference]:
+        """Every ``<mesh filename>``, resolved against the URDF's folder."""
+        for name, link in links.items():
+            for kind in ("visual", "collision"):
+                for holder in link.iterchildren(kind):
+                    for mesh in holder.iter("mesh"):
+                        uri = mesh.get("filename")
+                        yield MeshReference(name, kind, uri, self.resolve(uri))
+
+    def resolve(self, uri: str) -> str | None:
+        """The file a mesh URI names, or ``None`` if it cannot be resolved.
+
+        ``package://pkg/rest`` is looked for as ``A/pkg/rest`` and, when ``A`` is named
+        ``pkg``, as ``A/rest``, for ``A`` the URDF's folder and each folder above it, then as
+        ``P/pkg/rest`` for each ``P`` in ``ROS_PACKAGE_PATH``. The first file that exists wins;
+        if none exists but a package folder does, the URI resolves to the (missing) file in the
+        first such folder; if no package folder exists it is unresolved. Another URL scheme
+        (``http://``, ...) is unresolved.
+        """
+        folder = self.path.resolve().parent
+        if uri.startswith("file://"):
+            return os.fspath(folder / uri[len("file://") :])
+        if uri.startswith("package://"):
+            package, _, rest = uri[len("package://") :].partition("/")
+            roots = []  # candidate package folders
+            for ancestor in (folder, *folder.parents):
+                roots.append(ancestor / package)
+                if ancestor.name == package:
+                    roots.append(ancestor)
+            for entry in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+                if entry:
+                    roots.append(Path(entry) / package)
+            roots = [root for root in roots if package and root.is_dir()]
+            for root in roots:
+                if (root / rest).is_file():
+                    return os.fspath(root / rest)
+            return os.fspath(roots[0] / rest) if roots else None
+        if re.match(r"[A-Za-z][A-Za-z0-9+.-]*://", uri):
+            return None
+        return os.fspath(folder / uri)
