@@ -18,7 +18,7 @@ A rigid body is physically valid iff its pseudo-inertia matrix
     J = [[S + m c c^T, m c], [m c^T, m]],  S = 0.5 tr(I_c) 1 - I_c,
 
 is positive semi-definite (Wensing, Kim and Slotine, "Linear matrix inequalities for physically
-consistent inertial parameter identification", IEEE RA-L 2018, eq. 9). For ``m > 0`` this holds
+consistent inertial parameter identification", IEEE RA-L 2018). For ``m > 0`` this holds
 iff ``S`` is PSD, i.e. iff the principal moments satisfy ``I1 + I2 >= I3`` for every permutation;
 that in turn implies ``I_c`` is PSD. :func:`validate_inertia` checks the two rules in that order,
 so the message names the more basic one.
@@ -204,7 +204,8 @@ def capture_c_stderr() -> Iterator[CapturedText]:
 
     Pinocchio prints its real URDF parse errors (``Failed to find root link: Two root links
     found``) to fd 2 and raises only ``ValueError("... does not contain a valid URDF model")``.
-    Python's ``sys.stderr`` is flushed before and after, so its output is captured too.
+    Python's ``sys.stderr`` and ``sys.__stderr__`` are flushed before and after, so what they
+    write to fd 2 is captured too (a replaced ``sys.stderr``, as under pytest, is not fd 2).
 
     Yields:
         An object whose ``text`` holds the captured output once the ``with`` block has exited
@@ -229,8 +230,9 @@ def capture_c_stderr() -> Iterator[CapturedText]:
 
 def _flush_stderr() -> None:
     """Flush Python's stderr so its buffered text lands on the right side of a dup2."""
-    with contextlib.suppress(AttributeError, ValueError, OSError):
-        sys.stderr.flush()
+    for stream in (sys.stderr, sys.__stderr__):
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            stream.flush()
 
 
 def validate_inertia(
@@ -571,7 +573,8 @@ class _UrdfChecker:
             if _NON_FINITE.match(token):
                 raise self.fail(f"{where}: non-finite number", element, node)
             if not _DECIMAL.match(token):
-                raise self.fail(f"{where}: {token!r} is not a number", element, node)
+                hint = "; run xacro on the file first" if "${" in token else ""
+                raise self.fail(f"{where}: {token!r} is not a number{hint}", element, node)
             value = float(token)
             if not math.isfinite(value):
                 raise self.fail(f"{where}: non-finite number ({token} overflows)", element, node)

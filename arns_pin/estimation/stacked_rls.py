@@ -1,0 +1,81 @@
+"""RLS for a matrix regressor ``y = Phi theta`` (several equations per sample, shared theta).
+
+The vector-output estimators of this package fit ``y = Theta^T phi`` (one regressor vector, many
+outputs). The inertial planner instead has six momentum equations per sample, each with its own
+row of regressors, and one parameter vector. The block update with forgetting factor ``lambda``::
+
+    S = lambda I_m + Phi P Phi^T,   K = P Phi^T S^{-1},
+    theta += K (y - Phi theta),     P = (P - K Phi P) / lambda,
+
+(symmetrized, trace bounded by ``trace_max`` like the vector estimators).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..exceptions import EstimatorError
+
+__all__ = ["StackedRLS"]
+
+
+class StackedRLS:
+    """Block RLS for ``y = Phi theta``: ``Phi`` (m, p), ``theta`` (p,).
+
+    Args:
+        n_params: p >= 1.
+        forgetting_factor: ``lambda`` in (0, 1] (1: plain RLS).
+        delta: ``P0 = delta I`` > 0 (parameters normalized to O(1)).
+        trace_max: Bound on ``trace P`` (anti wind-up), >= ``p delta``; default ``100 p delta``.
+    """
+
+    def __init__(
+        self,
+        n_params: int,
+        *,
+        forgetting_factor: float = 0.999,
+        delta: float = 1.4,
+        trace_max: float | None = None,
+    ):
+        if not (isinstance(n_params, int) and n_params >= 1):
+            raise EstimatorError(f"n_params must be an integer >= 1, got {n_params!r}")
+        if not (0.0 < forgetting_factor <= 1.0):
+            raise EstimatorError(
+                f"forgetting_factor must be in (0, 1], got {forgetting_factor}"
+            )
+        if not delta > 0.0:
+            raise EstimatorError(f"delta must be > 0, got {delta}")
+        self.n_params = n_params
+        self.forgetting_factor = float(forgetting_factor)
+        self.delta = float(delta)
+        self.trace_max = 100.0 * n_params * delta if trace_max is None else float(trace_max)
+        if self.trace_max < n_params * delta:
+            raise EstimatorError(f"trace_max must be >= p delta = {n_params * delta}")
+        self.theta = np.zeros(n_params)
+        self.P = np.eye(n_params) * delta
+        self.k = 0
+
+    def reset(self, theta0: np.ndarray | None = None) -> None:
+        self.theta = np.zeros(self.n_params) if theta0 is None else np.array(theta0, float)
+        self.P = np.eye(self.n_params) * self.delta
+        self.k = 0
+
+    def update(self, Phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Fold one block sample in; returns the a-priori residual ``y - Phi theta``."""
+        if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(y))):
+            raise EstimatorError("StackedRLS.update got non-finite Phi or y")
+        lam = self.forgetting_factor
+        PPhiT = self.P @ Phi.T
+        S = Phi @ PPhiT
+        S[np.diag_indices_from(S)] += lam
+        K = np.linalg.solve(S, PPhiT.T).T
+        error = y - Phi @ self.theta
+        self.theta += K @ error
+        P = (self.P - K @ PPhiT.T) / lam
+        P = 0.5 * (P + P.T)
+        trace = np.trace(P)
+        if trace > self.trace_max:
+            P *= self.trace_max / trace
+        self.P = P
+        self.k += 1
+        return error

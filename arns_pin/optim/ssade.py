@@ -1,0 +1,347 @@
+r"""Strategy Self-Adaptation Differential Evolution (SSADE), §3.2 of Ye, Dong & Hong (2019).
+
+SSADE is a differential evolution whose mutation strategy follows the evolutionary stage,
+estimated from how crowded the population is around its best individual (Step 2 of §3.2).
+The implementation is vectorized over the population: one fitness call per generation, no
+Python loop over individuals.
+
+Algorithm (one generation ``g``; notation of :mod:`arns_pin.optim.base`):
+
+1. **Stage** (Eq. 36--38). ``d_ave = mean_r ||T_r - T_best||`` (Eq. 36), ``T_best`` the
+   current best; ``d_max`` is the running maximum of ``d_ave`` over the run, ``d_min = 0``, so
+   ``d_bar = d_ave / d_max`` (Eq. 37) and, with the stage control factor ``c``,
+   S1 if ``d_bar > c``, S2 if ``1 - c <= d_bar <= c``, S3 if ``d_bar < 1 - c`` (Eq. 38; the
+   printed Eq. 38 leaves ``d_bar == c`` to "otherwise", i.e. S3, which would jump over S2; we
+   put it in S2). The first generation has ``d_bar = 1``, i.e. S1.
+2. **Mutation** with per-individual ``F_i ~ Cauchy(0.5, 0.1)`` (Eq. 39):
+
+   - S1, DE/rand/1 (Eq. 39): ``V_i = T_r1 + F_i (T_r2 - T_r3)``;
+   - S2, DE/pbest/1 (Eq. 40): ``V_i = T_pbest + F_i (T_r1 - T_r2)``;
+   - S3, DE/current-to-best/1 (Eq. 41):
+     ``V_i = T_i + F_i (T_best - T_i) + lambda (T_r1 - T_r2)``, with ``r1, r2 != best``.
+
+   ``r1, r2, r3`` are distinct and differ from ``i``; they are drawn for the whole population
+   at once by sorting one row of random keys per individual (excluded indices get key +inf);
+   this costs O(N^2 log N) per generation, negligible for the N_p = 30 of Table 2.
+3. **Boundary** (Eq. 42): a mutant component outside ``[t^L, t^U]`` is re-drawn uniformly in
+   its range.
+4. **Crossover** (Eq. 43): binomial, ``CR_i ~ N(0.5, 0.3)`` clipped to [0, 1], with one
+   guaranteed mutant component ``j_rand`` (standard DE; Eq. 43 omits it, but without it a
+   trial with ``CR_i = 0`` would be a copy of its target, a wasted evaluation).
+5. **Selection** (Eq. 44), see :func:`arns_pin.optim.base.select_trials`. As printed, Eq. 44
+   keeps the trial only if ``f_trial <= f_target`` AND ``||beta_trial|| < ||beta_target||``,
+   which throws away strictly better trials whose norm is larger. We implement the E-ELM rule
+   of Zhu et al. (2005) that Eq. 44 paraphrases ("select the one with the smaller objective
+   function ... at the same time, consider the party with the smaller ELM weight"): the trial
+   wins if its fitness is lower by more than ``tie_tolerance * |f_target|``; inside that band
+   the smaller secondary value (``||beta||``) wins. Without a secondary value this is plain
+   greedy selection ``f_trial <= f_target``.
+6. **Stop** (Step 5): after ``max_iter`` generations, or once the best fitness reaches
+   ``f_target + tol``.
+
+Readings of the paper, where it is ambiguous:
+
+- ``T_pbest`` in Eq. 40 is "the optimal individual among the historical optimal solutions
+  before the g-generation of the target individual". Read as the target's own historical
+  best, it is the target itself under greedy selection (the slot ``i`` always holds the best
+  solution it has seen), and Eq. 40 would collapse to DE/current/1. Read as the best of all
+  historical bests, it is ``T_best`` and Eq. 40 becomes DE/best/1, the greediest strategy,
+  contradicting the text's "balance diversity and convergence". We therefore take the JADE
+  reading (Zhang & Sanderson, 2009) that the name "pbest" comes from: ``T_pbest`` is drawn,
+  per individual, uniformly from the ``max(2, round(p N))`` best individuals of the current
+  population (each slot holding its historical best), ``p = pbest_fraction``.
+- ``lambda`` in Eq. 41 is not given; by default ``lambda = F_i`` (the usual
+  DE/current-to-best/1, and JADE's current-to-pbest). ``difference_weight`` fixes it.
+- ``F ~ C(0.5, 0.1)`` is unbounded: as in JADE, a draw ``<= 0`` is regenerated and a draw
+  ``> 1`` truncated to 1. ``CR ~ N(0.5, 0.3)`` is clipped to [0, 1].
+- Every random number of a generation is drawn in one batch by :func:`draw_generation`, in a
+  fixed order and whatever the stage, so that a per-individual reference implementation can
+  replay the same stream (``benchmarks/optimizers.py`` does, and the tests compare the two).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from arns_pin.optim.base import (
+    Callback,
+    Fitness,
+    Optimizer,
+    OptimizeResult,
+    PopulationState,
+    binomial_crossover,
+    check_float,
+    evaluate,
+    redraw_out_of_bounds,
+    select_trials,
+)
+
+STAGE_EXPLORE = 1
+"""S1 of Eq. 38: dispersed population, DE/rand/1 (Eq. 39)."""
+STAGE_BALANCE = 2
+"""S2 of Eq. 38: DE/pbest/1 (Eq. 40)."""
+STAGE_EXPLOIT = 3
+"""S3 of Eq. 38: clustered population, DE/current-to-best/1 (Eq. 41)."""
+
+
+class GenerationDraws(NamedTuple):
+    """All random numbers one SSADE generation uses, drawn in one batch.
+
+    Attributes:
+        scale_factor: ``(N,)`` ``F_i`` in (0, 1], Cauchy (Eq. 39).
+        crossover_rate: ``(N,)`` ``CR_i`` in [0, 1], normal (Eq. 43).
+        keys: ``(N, N)`` uniform keys; row ``i`` sorted gives the random indices
+            ``r1, r2, r3`` of individual ``i`` (after excluding ``i`` and, in S3, the best).
+        pbest_u: ``(N,)`` uniform in [0, 1); picks ``T_pbest`` among the top ``p N`` (Eq. 40).
+        redraw_u: ``(N, D)`` uniform in [0, 1) for the boundary re-draw (Eq. 42).
+        crossover_u: ``(N, D)`` uniform ``R`` in [0, 1) (Eq. 43).
+        j_rand: ``(N,)`` ints in [0, D), the guaranteed crossover component.
+    """
+
+    scale_factor: np.ndarray
+    crossover_rate: np.ndarray
+    keys: np.ndarray
+    pbest_u: np.ndarray
+    redraw_u: np.ndarray
+    crossover_u: np.ndarray
+    j_rand: np.ndarray
+
+
+def draw_generation(
+    rng: np.random.Generator,
+    n: int,
+    d: int,
+    *,
+    f_location: float = 0.5,
+    f_scale: float = 0.1,
+    cr_mean: float = 0.5,
+    cr_std: float = 0.3,
+) -> GenerationDraws:
+    """Draw the random numbers of one SSADE generation, in a fixed order.
+
+    Args:
+        rng: Random generator.
+        n: Population size ``N``.
+        d: Dimension ``D``.
+        f_location: Location of the Cauchy law of ``F`` (Eq. 39) [-].
+        f_scale: Scale of the Cauchy law of ``F`` (Eq. 39) [-].
+        cr_mean: Mean of the normal law of ``CR`` (Eq. 43) [-].
+        cr_std: Standard deviation of the normal law of ``CR`` (Eq. 43) [-].
+
+    Returns:
+        The :class:`GenerationDraws`.
+    """
+    f = f_location + f_scale * rng.standard_cauchy(n)
+    bad = f <= 0.0
+    while bad.any():  # regenerate non-positive F (JADE); loops over redraws, not individuals
+        f[bad] = f_location + f_scale * rng.standard_cauchy(int(bad.sum()))
+        bad = f <= 0.0
+    np.minimum(f, 1.0, out=f)
+    cr = np.clip(rng.normal(cr_mean, cr_std, n), 0.0, 1.0)
+    keys = rng.random((n, n))
+    pbest_u = rng.random(n)
+    redraw_u = rng.random((n, d))
+    crossover_u = rng.random((n, d))
+    j_rand = rng.integers(0, d, n)
+    return GenerationDraws(f, cr, keys, pbest_u, redraw_u, crossover_u, j_rand)
+
+
+def mean_distance_to_best(x: np.ndarray, best: int) -> float:
+    """Average Euclidean distance of the individuals to the best one, ``d_ave`` (Eq. 36).
+
+    Args:
+        x: ``(N, D)`` population.
+        best: Row index of the best individual.
+
+    Returns:
+        ``d_ave`` [unit of x].
+    """
+    return float(np.sqrt(np.square(x - x[best]).sum(axis=1)).mean())
+
+
+def evolution_stage(d_bar: float, stage_factor: float) -> int:
+    """Evolutionary stage from the normalized mean distance (Eq. 38).
+
+    Args:
+        d_bar: Normalized mean distance ``d_bar = d_ave / d_max`` in [0, 1] (Eq. 37).
+        stage_factor: Stage control factor ``c`` in (0.5, 1).
+
+    Returns:
+        1 (S1) if ``d_bar > c``; 2 (S2) if ``1 - c <= d_bar <= c``; 3 (S3) otherwise.
+    """
+    if d_bar > stage_factor:
+        return STAGE_EXPLORE
+    if d_bar >= 1.0 - stage_factor:
+        return STAGE_BALANCE
+    return STAGE_EXPLOIT
+
+
+@dataclass
+class _SSADEState(PopulationState):
+    d_max: float = 0.0  # running maximum of d_ave (Eq. 37) [unit of x]
+
+
+class SSADE(Optimizer):
+    r"""Strategy Self-Adaptation Differential Evolution (§3.2, Eq. 36--44).
+
+    See the module docstring for the algorithm and how the ambiguous points are read.
+
+    Args:
+        pop_size: Population size ``N_p`` [-], integer >= 4 (Table 2: 30).
+        max_iter: Maximum number of generations ``t_max`` [-], integer >= 1 (Table 2: 1000).
+        stage_factor: Stage control factor ``c`` [-], in (0.5, 1) so that ``1 - c < c``
+            (Eq. 38; Table 2: 0.85). Larger ``c`` leaves S1 sooner.
+        tie_tolerance: Relative fitness tie band ``epsilon`` [-], >= 0, inside which the
+            smaller secondary value (``||beta||``) wins the selection (Eq. 44; E-ELM's
+            "tolerance rate"). Not given in the paper; default 1e-3. Unused when the fitness
+            returns no secondary value.
+        pbest_fraction: ``p`` in (0, 1] [-]: ``T_pbest`` of Eq. 40 is drawn among the
+            ``max(2, round(p N))`` best individuals (JADE reading; default 0.2, the top of
+            JADE's recommended 0.05--0.2, i.e. 6 of the 30 individuals of Table 2).
+        difference_weight: ``lambda`` of Eq. 41 [-], in (0, 2]; ``None`` (default) uses each
+            individual's ``F_i``.
+        f_location: Location of the Cauchy law ``C(., 0.1)`` of the scale factor ``F``, in
+            (0, 1] [-] (Eq. 39; paper: 0.5).
+        f_scale: Scale of the Cauchy law of ``F``, > 0 [-] (Eq. 39; paper: 0.1).
+        cr_mean: Mean of the normal law of the crossover rate ``CR``, in [0, 1] [-] (Eq. 43;
+            paper: 0.5).
+        cr_std: Standard deviation of the normal law of ``CR``, >= 0 [-] (Eq. 43; paper: 0.3).
+        f_target: Stop once the best fitness is ``<= f_target + tol`` (Step 5); ``None`` runs
+            ``max_iter`` generations.
+        tol: Absolute tolerance on ``f_target`` [unit of f], >= 0.
+
+    Raises:
+        OptimizerError: On an invalid hyper-parameter.
+    """
+
+    has_stages = True
+
+    def __init__(
+        self,
+        pop_size: int = 30,
+        max_iter: int = 1000,
+        stage_factor: float = 0.85,
+        *,
+        tie_tolerance: float = 1e-3,
+        pbest_fraction: float = 0.2,
+        difference_weight: float | None = None,
+        f_location: float = 0.5,
+        f_scale: float = 0.1,
+        cr_mean: float = 0.5,
+        cr_std: float = 0.3,
+        f_target: float | None = None,
+        tol: float = 0.0,
+    ) -> None:
+        super().__init__(pop_size=pop_size, max_iter=max_iter, f_target=f_target, tol=tol)
+        self.stage_factor = check_float(
+            "stage_factor", stage_factor, 0.5, 1.0, low_open=True, high_open=True
+        )
+        self.tie_tolerance = check_float("tie_tolerance", tie_tolerance, 0.0, 1.0, high_open=True)
+        self.pbest_fraction = check_float(
+            "pbest_fraction", pbest_fraction, 0.0, 1.0, low_open=True
+        )
+        self.difference_weight = (
+            None
+            if difference_weight is None
+            else check_float("difference_weight", difference_weight, 0.0, 2.0, low_open=True)
+        )
+        self.f_location = check_float("f_location", f_location, 0.0, 1.0, low_open=True)
+        self.f_scale = check_float("f_scale", f_scale, 0.0, low_open=True)
+        self.cr_mean = check_float("cr_mean", cr_mean, 0.0, 1.0)
+        self.cr_std = check_float("cr_std", cr_std, 0.0)
+
+    @property
+    def n_pbest(self) -> int:
+        """Number of best individuals ``T_pbest`` is drawn from (Eq. 40)."""
+        return min(self.pop_size, max(2, round(self.pbest_fraction * self.pop_size)))
+
+    def _start(
+        self, state: PopulationState, fitness: Fitness, rng: np.random.Generator
+    ) -> _SSADEState:
+        return _SSADEState(state.x, state.fun, state.secondary, state.lower, state.upper)
+
+    def _generation(
+        self, state: PopulationState, fitness: Fitness, rng: np.random.Generator
+    ) -> int:
+        if not isinstance(state, _SSADEState):  # pragma: no cover - internal misuse
+            raise TypeError("SSADE._generation needs the state built by SSADE._start")
+        x, fun = state.x, state.fun
+        n, d = x.shape
+        draws = draw_generation(
+            rng,
+            n,
+            d,
+            f_location=self.f_location,
+            f_scale=self.f_scale,
+            cr_mean=self.cr_mean,
+            cr_std=self.cr_std,
+        )
+        best = int(np.argmin(fun))
+        d_ave = mean_distance_to_best(x, best)  # Eq. 36
+        state.d_max = max(state.d_max, d_ave)
+        d_bar = d_ave / state.d_max if state.d_max > 0.0 else 0.0  # Eq. 37, d_min = 0
+        stage = evolution_stage(d_bar, self.stage_factor)  # Eq. 38
+
+        keys = draws.keys
+        rows = np.arange(n)
+        keys[rows, rows] = np.inf  # r_k != i
+        if stage == STAGE_EXPLOIT:
+            keys[:, best] = np.inf  # r1, r2 != best (Eq. 41)
+        r = np.argsort(keys, axis=1)[:, :3]
+        f = draws.scale_factor[:, None]
+        if stage == STAGE_EXPLORE:  # DE/rand/1, Eq. 39
+            v = x[r[:, 0]] + f * (x[r[:, 1]] - x[r[:, 2]])
+        elif stage == STAGE_BALANCE:  # DE/pbest/1, Eq. 40
+            top = np.argsort(fun, kind="stable")[: self.n_pbest]
+            pbest = top[(draws.pbest_u * self.n_pbest).astype(np.intp)]
+            v = x[pbest] + f * (x[r[:, 0]] - x[r[:, 1]])
+        else:  # DE/current-to-best/1, Eq. 41
+            lam = f if self.difference_weight is None else self.difference_weight
+            v = x + f * (x[best] - x) + lam * (x[r[:, 0]] - x[r[:, 1]])
+        redraw_out_of_bounds(v, state.lower, state.upper, draws.redraw_u)  # Eq. 42
+        trial = binomial_crossover(x, v, draws.crossover_rate, draws.crossover_u, draws.j_rand)
+
+        f_trial, s_trial = evaluate(fitness, trial, state.secondary is not None)
+        keep = select_trials(f_trial, fun, s_trial, state.secondary, self.tie_tolerance)
+        x[keep] = trial[keep]
+        fun[keep] = f_trial[keep]
+        if state.secondary is not None and s_trial is not None:
+            state.secondary[keep] = s_trial[keep]
+        return stage
+
+
+def ssade(
+    fitness: Fitness,
+    bounds: object,
+    *,
+    rng: np.random.Generator,
+    dim: int | None = None,
+    x0: np.ndarray | None = None,
+    callback: Callback | None = None,
+    pop_size: int = 30,
+    max_iter: int = 1000,
+    stage_factor: float = 0.85,
+    **kw: object,
+) -> OptimizeResult:
+    """Minimize ``fitness`` with :class:`SSADE` (Table 2 settings by default).
+
+    Args:
+        fitness: Vectorized fitness, ``(N, D)`` -> ``(N,)`` or ``((N,), (N,))``.
+        bounds: ``(D, 2)`` array or tuple ``(lower, upper)`` (with ``dim``).
+        rng: Random generator.
+        dim: Dimension ``D`` for scalar bounds.
+        x0: Optional initial guesses, ``(D,)`` or ``(k, D)``.
+        callback: Optional ``callback(generation, best_fun, stage)``; ``True`` stops.
+        pop_size: ``N_p`` (Table 2: 30).
+        max_iter: ``t_max`` (Table 2: 1000).
+        stage_factor: ``c`` (Table 2: 0.85).
+        **kw: Further keyword arguments of :class:`SSADE`.
+
+    Returns:
+        The :class:`~arns_pin.optim.base.OptimizeResult`.
+    """
+    opt = SSADE(pop_size, max_iter, stage_factor, **kw)  # type: ignore[arg-type]
+    return opt.minimize(fitness, bounds, rng=rng, dim=dim, x0=x0, callback=callback)

@@ -1,0 +1,21 @@
+"""Planners: the RNS oracle, the passive arm, and the adaptive (ARNS) planners."""
+
+from .arns import ARNSPlanner, RegressionScales
+from .base import Measurement, NullSpaceMotion, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from .inertial import InertialARNSPlanner, project_physical
+from .rns import HoldPlanner, RNSPlanner
+
+__all__ = [
+    "ARNSPlanner",
+    "HoldPlanner",
+    "InertialARNSPlanner",
+    "Measurement",
+    "NullSpaceMotion",
+    "Planner",
+    "PlannerStep",
+    "RNSPlanner",
+    "RNSSettings",
+    "RegressionScales",
+    "project_physical",
+    "rns_joint_rates",
+]

@@ -1,0 +1,163 @@
+"""Adaptive reaction-null-space planning (ARNS, §3.1): the coupling estimated online by RLS.
+
+Why not the paper's regression. Eq. 21 regresses ``y = qdot_d|RNS - qdot`` on
+``[1, omega_0, xi_dot]``, but ``qdot_d|RNS`` is the plan of the *true* model (Eq. 19): it is what
+is unknown, so ``y`` cannot be measured. The measurable relation is the momentum balance itself.
+
+Derivation of the measurable regression. After capture no external torque acts, so the angular
+momentum about the CoM is a constant ``L_g`` (world axes), and Eq. 18 holds at every instant::
+
+    L_g = H_w(q) omega_b + H_wphi(q) qdot.
+
+Split the coupling into the known nominal part (the robot without the target, from Pinocchio)
+and the unknown part due to the target: ``H = H_nom + Delta_H``. The nominal momentum is
+computable from the measurements, and it is linear in the unknowns::
+
+    y := H_w,nom omega_b + H_wphi,nom qdot = L_g - Delta_H_w omega_b - Delta_H_wphi qdot
+       = Theta^T phi,      phi = [1; omega_b / s_w; qdot / s_q],                     (cf. Eq. 23)
+    Theta^T = [L_g, -Delta_H_w s_w, -Delta_H_wphi s_q] / s_L.
+
+This has the paper's regressor structure ``Phi = [1 omega_0 xi_dot]`` (with the measured
+``qdot`` in place of ``xi_dot``), and its parameters are the paper's unknowns: the momentum and
+the target's share of the coupling. The estimator (VFF-RLS, Eq. 24–26, or RLS as the baseline)
+updates ``Theta``; the estimated coupling and momentum are::
+
+    H_w_hat = H_w,nom(q) - s_L / s_w Theta[1:4]^T,   H_wphi_hat = H_wphi,nom(q) - s_L / s_q Theta[4:]^T,
+    L_g_hat = s_L Theta[0],
+
+and the plan is Eq. 19 with them (the RNS motion follows). ``Delta_H`` depends on ``q``: the
+forgetting factor lets the estimate follow it, which plain RLS, whose gain decays as ``1/k``,
+cannot (its "saturation").
+
+Normalization and conditioning. The regressor entries and the parameters are scaled to O(1), so
+that the paper's prior ``P(0) = delta I`` (``delta = 1.4``) means the same uncertainty for every
+parameter: ``s_q`` [rad/s] is the null-space rate scale ``max |xi_dot|``; ``s_w`` [rad/s] a base
+rate scale (default 0.05 rad/s); ``s_L = |H_wphi,nom(q_0)|_F s_q`` [N m s] the momentum the arm
+moves at that rate, so ``Delta_H`` of the size of the nominal coupling is O(1). The prior is the
+nominal model: ``Delta_H = 0`` and ``L_g`` from the nominal momentum measured just after capture.
+
+Excitation. With a constant ``xi_dot`` and the base held still, ``phi`` barely changes, so only
+the combination ``Theta^T phi`` along the current motion is identified: the plan can still keep
+the base still (it needs only that combination), while ``Delta_H`` itself is not identified.
+A sinusoidal ``xi_dot(t)`` (:class:`~arns_pin.planning.base.NullSpaceMotion`) excites it without
+disturbing the base.
+
+The estimator runs at ``estimator_period`` [s] (default 0.01 s): the paper's ``lambda_max = 0.99``
+is a memory of about 100 updates, 1 s at this rate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..estimation import Estimator
+from ..exceptions import ScenarioError
+from ..model import SpaceRobot
+from ..momentum import Coupling
+from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+
+__all__ = ["ARNSPlanner", "RegressionScales"]
+
+
+class RegressionScales:
+    """Scales ``s_w`` [rad/s], ``s_q`` [rad/s], ``s_L`` [N m s] of the normalized regression."""
+
+    def __init__(self, omega: float, qdot: float, momentum: float):
+        for name, value in (("omega", omega), ("qdot", qdot), ("momentum", momentum)):
+            if not (np.isfinite(value) and value > 0.0):
+                raise ScenarioError(f"regression scale {name} must be > 0, got {value}")
+        self.omega = float(omega)
+        self.qdot = float(qdot)
+        self.momentum = float(momentum)
+
+
+class ARNSPlanner(Planner):
+    """ARNS with an online estimate of the coupling (Eq. 18–27, measurable form above).
+
+    Args:
+        nominal: The robot model *without* the target (what the spacecraft knows).
+        estimator: An :class:`~arns_pin.estimation.Estimator` with ``n_params = 4 + n`` and
+            ``n_outputs = 3`` (VFF-RLS for the paper's planner, RLS for the baseline).
+        settings: Null-space motion, damping threshold, rate bound, attitude feedback.
+        estimator_period: Time between estimator updates [s], >= the control period.
+        omega_scale: ``s_w`` [rad/s].
+    """
+
+    name = "arns"
+
+    def __init__(
+        self,
+        nominal: SpaceRobot,
+        estimator: Estimator,
+        settings: RNSSettings,
+        *,
+        estimator_period: float = 0.01,
+        omega_scale: float = 0.05,
+    ):
+        super().__init__(settings)
+        n = nominal.n_joints
+        if (estimator.n_params, estimator.n_outputs) != (4 + n, 3):
+            raise ScenarioError(
+                f"the ARNS estimator needs n_params = {4 + n} and n_outputs = 3, "
+                f"got {estimator.n_params} and {estimator.n_outputs}"
+            )
+        if not estimator_period > 0.0:
+            raise ScenarioError(f"estimator_period must be > 0 [s], got {estimator_period}")
+        self.robot = nominal
+        self.data = nominal.model.createData()
+        self.estimator = estimator
+        self.estimator_period = float(estimator_period)
+        self.omega_scale = float(omega_scale)
+        self._phi = np.ones(4 + n)
+        self._next_update = -np.inf
+        self._last = (float("nan"), float("nan"), float("nan"))
+        self.scales: RegressionScales | None = None
+
+    def _nominal(self, q: np.ndarray) -> Coupling:
+        A_g = pin.computeCentroidalMap(self.robot.model, self.data, q)
+        return Coupling(A_g[3:6, 3:6], A_g[3:6, 6:])
+
+    def reset(self, meas: Measurement) -> None:
+        super().reset(meas)
+        nominal = self._nominal(meas.q)
+        qdot_scale = max(float(np.max(np.abs(self.settings.null_space.xi_dot))), 0.1)
+        momentum_scale = max(float(np.linalg.norm(nominal.H_wphi)) * qdot_scale, 1e-6)
+        self.scales = RegressionScales(self.omega_scale, qdot_scale, momentum_scale)
+        theta0 = np.zeros((self.estimator.n_params, 3))
+        theta0[0] = (nominal.H_w @ meas.v[3:6] + nominal.H_wphi @ meas.v[6:]) / momentum_scale
+        self.estimator.reset(theta0=theta0)
+        self._next_update = meas.t
+
+    def _regression(self, meas: Measurement, nominal: Coupling) -> np.ndarray:
+        scales = self.scales
+        self._phi[1:4] = meas.v[3:6] / scales.omega
+        self._phi[4:] = meas.v[6:] / scales.qdot
+        y = nominal.H_w @ meas.v[3:6] + nominal.H_wphi @ meas.v[6:]
+        return y / scales.momentum
+
+    def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
+        """The coupling and ``L_g`` the current ``Theta`` implies, at the nominal ``H(q)``."""
+        scales = self.scales
+        theta = self.estimator.theta
+        H_w = nominal.H_w - (scales.momentum / scales.omega) * theta[1:4].T
+        H_wphi = nominal.H_wphi - (scales.momentum / scales.qdot) * theta[4:].T
+        return Coupling(H_w, H_wphi), scales.momentum * theta[0]
+
+    def plan(self, meas: Measurement) -> PlannerStep:
+        if self.scales is None:
+            self.reset(meas)
+        nominal = self._nominal(meas.q)
+        if meas.t >= self._next_update - 1e-12:
+            y = self._regression(meas, nominal)
+            update = self.estimator.update(self._phi, y)
+            self._last = (
+                update.forgetting_factor,
+                update.trace_P,
+                float(np.linalg.norm(update.prior_error)),
+            )
+            self._next_update += self.estimator_period
+        coupling, L_g = self.estimate(nominal)
+        xi_dot = self.settings.null_space(meas.t)
+        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
+        return PlannerStep(qdot_d, coupling, L_g, *self._last)

@@ -1,0 +1,165 @@
+"""Planner interface: measurements in, desired joint rates (and the coupling believed) out.
+
+Every planner solves the reaction-null-space problem (Eq. 19) with the coupling it has::
+
+    qdot_d = H_wphi^+ (L_g - H_w omega_des) + (1 - H_wphi^+ H_wphi) xi_dot(t)
+
+``omega_des = 0`` keeps the base still (the paper's plan). The paper's Eq. 20 instead subtracts
+``H_wphi^+ H_w omega_0`` of the *measured* base rate: as a command that holds whatever base rate
+there is, so with any tracking lag the base drifts; it is not used. An optional attitude feedback
+``omega_des = -k_att theta_err`` (base axes, ``theta_err = log3(R_0^T R)``) removes drift that has
+built up; it is off in the paper reproduction.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from ..exceptions import ScenarioError
+from ..linalg import bound_rates, damped_pinv
+from ..momentum import Coupling
+
+__all__ = [
+    "Measurement",
+    "NullSpaceMotion",
+    "Planner",
+    "PlannerStep",
+    "RNSSettings",
+    "rns_joint_rates",
+]
+
+
+class Measurement(NamedTuple):
+    """What the spacecraft measures at one control step.
+
+    Attributes:
+        t: Time [s].
+        q: (nq,) configuration: base pose (navigation, star tracker) and joint encoders.
+        v: (nv,) ``[v_b, omega_b, qdot]``: base twist in base axes (navigation, gyro) [m/s],
+            [rad/s] and joint rates [rad/s].
+    """
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+
+
+class PlannerStep(NamedTuple):
+    """One planner output.
+
+    Attributes:
+        qdot_d: (n,) desired joint rates [rad/s].
+        coupling: The coupling ``(H_w, H_wphi)`` the planner believes at this step.
+        L_g: (3,) the angular momentum about the CoM the planner believes, world axes [N m s].
+        forgetting_factor: ``lambda(k)`` of the estimator (NaN without one).
+        trace_P: trace of the estimator covariance (NaN without one).
+        prior_error: norm of the estimator's a-priori residual (NaN without one).
+    """
+
+    qdot_d: np.ndarray
+    coupling: Coupling
+    L_g: np.ndarray
+    forgetting_factor: float = float("nan")
+    trace_P: float = float("nan")
+    prior_error: float = float("nan")
+
+
+@dataclass(frozen=True)
+class NullSpaceMotion:
+    """The free vector ``xi_dot(t)`` of Eq. 19 [rad/s].
+
+    ``xi_dot(t) = xi_dot_0 + a * sin(2 pi f t + phi_i)`` with phases ``phi_i = 2 pi i / n``: the
+    sinusoid (off by default, ``a = 0`` as in Table 2) supplies excitation for the estimator while
+    staying in the reaction null space.
+
+    Attributes:
+        xi_dot: (n,) constant part [rad/s]; Table 2: ``[1, 1, 1]``.
+        amplitude: ``a`` [rad/s], >= 0.
+        frequency: ``f`` [Hz], > 0.
+    """
+
+    xi_dot: np.ndarray
+    amplitude: float = 0.0
+    frequency: float = 0.2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "xi_dot", np.asarray(self.xi_dot, dtype=float).reshape(-1))
+        if not np.all(np.isfinite(self.xi_dot)):
+            raise ScenarioError(f"xi_dot must be finite, got {self.xi_dot}")
+        if not (self.amplitude >= 0.0 and np.isfinite(self.amplitude)):
+            raise ScenarioError(f"excitation amplitude must be >= 0, got {self.amplitude}")
+        if not self.frequency > 0.0:
+            raise ScenarioError(f"excitation frequency must be > 0 [Hz], got {self.frequency}")
+
+    def __call__(self, t: float) -> np.ndarray:
+        if self.amplitude == 0.0:
+            return self.xi_dot
+        n = self.xi_dot.size
+        phases = 2.0 * np.pi * np.arange(n) / n
+        return self.xi_dot + self.amplitude * np.sin(2.0 * np.pi * self.frequency * t + phases)
+
+
+@dataclass(frozen=True)
+class RNSSettings:
+    """Settings shared by every planner.
+
+    Attributes:
+        null_space: ``xi_dot(t)`` (Eq. 19).
+        singular_threshold: ``eps`` of the damped pseudo-inverse of ``H_wphi`` [kg m^2]; below it
+            the inverse is damped (see :func:`arns_pin.linalg.damped_pinv`). Default 0.05.
+        qdot_max: (n,) bound on the commanded joint rates [rad/s]; the command is scaled.
+        attitude_gain: ``k_att`` of the optional attitude feedback [1/s], >= 0 (0: off).
+    """
+
+    null_space: NullSpaceMotion
+    qdot_max: np.ndarray
+    singular_threshold: float = 0.05
+    attitude_gain: float = 0.0
+
+
+def rns_joint_rates(
+    coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray, omega_des: np.ndarray,
+    settings: RNSSettings,
+) -> np.ndarray:
+    """Eq. 19 with the damped pseudo-inverse and the rate bound."""
+    pinv = damped_pinv(coupling.H_wphi, settings.singular_threshold)
+    particular = pinv @ (L_g - coupling.H_w @ omega_des)
+    homogeneous = xi_dot - pinv @ (coupling.H_wphi @ xi_dot)
+    qdot, _ = bound_rates(particular + homogeneous, settings.qdot_max)
+    return qdot
+
+
+def attitude_error(R0: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """``log3(R_0^T R)`` (3,), base axes [rad]."""
+    R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+    return pin.log3(R0.T @ R)
+
+
+class Planner(ABC):
+    """A joint-rate planner. ``reset`` at capture, then ``plan`` every control step."""
+
+    name: str = "planner"
+
+    def __init__(self, settings: RNSSettings):
+        self.settings = settings
+        self._R0 = np.eye(3)
+
+    def reset(self, meas: Measurement) -> None:
+        """Start planning from this measurement (just after capture)."""
+        q = meas.q
+        self._R0 = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+
+    def omega_des(self, meas: Measurement) -> np.ndarray:
+        """Desired base rate: zero, or the attitude feedback ``-k theta_err`` [rad/s]."""
+        if self.settings.attitude_gain == 0.0:
+            return np.zeros(3)
+        return -self.settings.attitude_gain * attitude_error(self._R0, meas.q)
+
+    @abstractmethod
+    def plan(self, meas: Measurement) -> PlannerStep:
+        """Desired joint rates for this measurement."""

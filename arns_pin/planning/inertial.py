@@ -1,0 +1,212 @@
+"""Inertial ARNS: identify the target's 10 inertial parameters from momentum (beyond the paper).
+
+The black-box ARNS regression estimates ``Delta_H(q)``, which changes as fast as the arm moves.
+Here the unknowns are constant instead. The spatial momentum of the whole system about the world
+origin, in world axes, is conserved and linear in the payload's parameters ``pi`` (Pinocchio's
+``Inertia.toDynamicParameters`` order, about the grasp-frame origin, grasp axes)::
+
+    h_0 = h_O,nom(q, v) + X_g^*(q) Y(V_g) pi,                                   (h_O = sum X_i^T I_i v_i)
+
+where ``h_O,nom`` is the nominal robot's momentum (Pinocchio, without the target), ``V_g`` the
+grasp-frame twist (``pin.LOCAL``), ``Y(V_g) = pin.bodyRegressor(0, V_g)`` gives ``I_t V_g = Y pi``,
+and ``X_g^*`` is the dual action of ``oMg`` (grasp frame to world). Unknowns
+``theta = [h_0 (6); pi (10)]`` enter a six-row regression ``y = h_O,nom = [I_6, -X^* Y] theta``,
+solved by block RLS (:class:`~arns_pin.estimation.StackedRLS`) with normalized parameters.
+
+The coupling is then Pinocchio's, on the nominal model with the estimated payload, so ``H_hat``
+stays physically consistent, and ``L_g_hat = L_O_hat - c_hat x p_hat`` about the estimated CoM.
+
+Guard against non-physical early estimates (a negative mass makes the plan diverge): the
+nominal model is used until the mass is confident (relative standard deviation below
+``confidence``), and from then on the estimate is projected onto physically consistent inertias
+by clipping the eigenvalues of its 4 x 4 pseudo-inertia ``J = [[Sigma, m c], [m c^T, m]]``
+(``Sigma = tr(I_O)/2 1 - I_O``) at a small floor: ``J`` positive definite is exactly physical
+consistency (mass > 0, inertia about the CoM positive definite with the triangle inequality).
+The base linear velocity is assumed measured (relative navigation): the linear momentum rows
+identify the mass and first moment.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..estimation import StackedRLS
+from ..exceptions import ScenarioError
+from ..model import SpaceRobot
+from ..momentum import Coupling
+from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+
+__all__ = ["InertialARNSPlanner", "project_physical"]
+
+
+def _pseudo_inertia(params: np.ndarray) -> np.ndarray:
+    m, h = params[0], params[1:4]
+    Ixx, Ixy, Iyy, Ixz, Iyz, Izz = params[4:]
+    I_O = np.array([[Ixx, Ixy, Ixz], [Ixy, Iyy, Iyz], [Ixz, Iyz, Izz]])
+    J = np.empty((4, 4))
+    J[:3, :3] = 0.5 * np.trace(I_O) * np.eye(3) - I_O
+    J[:3, 3] = J[3, :3] = h
+    J[3, 3] = m
+    return J
+
+
+def project_physical(params: np.ndarray, floor: float) -> np.ndarray:
+    """Nearest (Frobenius, on the pseudo-inertia) physically consistent parameters.
+
+    Args:
+        params: (10,) ``[m, m c, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]`` about the frame origin.
+        floor: Smallest eigenvalue allowed for the pseudo-inertia [kg m^2] (> 0).
+    """
+    w, V = np.linalg.eigh(_pseudo_inertia(params))
+    J = (V * np.maximum(w, floor)) @ V.T
+    Sigma = J[:3, :3]
+    I_O = np.trace(Sigma) * np.eye(3) - Sigma
+    return np.array([J[3, 3], *J[:3, 3], I_O[0, 0], I_O[0, 1], I_O[1, 1], I_O[0, 2],
+                     I_O[1, 2], I_O[2, 2]])
+
+
+class InertialARNSPlanner(Planner):
+    """ARNS with the target identified as a rigid body from the conserved momentum.
+
+    Args:
+        nominal: The robot *without* the target; the target is grasped at its end effector.
+        settings: Null-space motion, damping threshold, rate bound, attitude feedback.
+        estimator_period: Time between estimator updates [s].
+        forgetting_factor: ``lambda`` of the block RLS, in (0, 1]; < 1 lets the momentum
+            estimate follow an external impulse.
+        confidence: Relative standard deviation of the mass below which the estimate is used;
+            the deviation is ``sqrt(P_mm sigma^2)``, with ``sigma^2`` a running mean of the
+            squared a-priori residuals (RLS's ``P`` is the covariance only up to that factor).
+        delta: ``P(0) = delta I`` of the normalized parameters.
+    """
+
+    name = "arns_inertial"
+
+    def __init__(
+        self,
+        nominal: SpaceRobot,
+        settings: RNSSettings,
+        *,
+        estimator_period: float = 0.001,
+        forgetting_factor: float = 1.0,
+        confidence: float = 0.2,
+        delta: float = 10.0,
+    ):
+        super().__init__(settings)
+        if not estimator_period > 0.0:
+            raise ScenarioError(f"estimator_period must be > 0 [s], got {estimator_period}")
+        if not 0.0 < confidence < 1.0:
+            raise ScenarioError(f"confidence must be in (0, 1), got {confidence}")
+        self.robot = nominal
+        self.data = nominal.model.createData()
+        self.model_est = nominal.model.copy()
+        self.data_est = self.model_est.createData()
+        frame = nominal.model.frames[nominal.ee_frame_id]
+        self.grasp_joint = frame.parentJoint
+        self.grasp_placement = frame.placement
+        self.nominal_joint_inertia = nominal.model.inertias[self.grasp_joint].copy()
+        self.estimator = StackedRLS(16, forgetting_factor=forgetting_factor, delta=delta)
+        self.estimator_period = float(estimator_period)
+        self.confidence = float(confidence)
+        self._next_update = -np.inf
+        self._scales: np.ndarray | None = None
+        self._Phi = np.zeros((6, 16))
+        self._Phi[:, :6] = np.eye(6)
+        self.payload_estimate = np.zeros(10)
+        self.confident = False
+        self.min_updates = 50
+        self._residual_var = 0.0
+        self._last_error = float("nan")
+
+    # --------------------------------------------------------------- regression
+
+    def _nominal_momentum_origin(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        h_g = pin.computeCentroidalMomentum(self.robot.model, self.data, q, v)
+        c = self.data.com[0]
+        h = h_g.vector.copy()
+        h[3:6] += np.cross(c, h[:3])
+        return h
+
+    def _payload_regressor(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        model, data = self.robot.model, self.data
+        pin.forwardKinematics(model, data, q, v)
+        pin.updateFramePlacement(model, data, self.robot.ee_frame_id)
+        V_g = pin.getFrameVelocity(model, data, self.robot.ee_frame_id, pin.LOCAL)
+        Y = pin.bodyRegressor(pin.Motion.Zero(), V_g)
+        return data.oMf[self.robot.ee_frame_id].toDualActionMatrix() @ Y
+
+    def reset(self, meas: Measurement) -> None:
+        super().reset(meas)
+        model = self.robot.model
+        pin.framesForwardKinematics(model, self.data, meas.q)
+        reach = float(np.linalg.norm(self.data.oMf[self.robot.ee_frame_id].translation
+                                     - self.data.oMf[self.robot.base_frame_id].translation))
+        reach = max(reach, 0.1)
+        arm_mass = max(sum(model.inertias[i].mass for i in range(2, model.njoints)), 1e-3)
+        h0 = self._nominal_momentum_origin(meas.q, meas.v)
+        total_mass = sum(inertia.mass for inertia in model.inertias)
+        qdot_scale = max(float(np.max(np.abs(self.settings.null_space.xi_dot))), 0.1)
+        momentum_scale = max(float(np.linalg.norm(h0)), total_mass * reach * qdot_scale * 0.1)
+        self._momentum_scale = momentum_scale
+        self._scales = np.concatenate([
+            np.full(6, momentum_scale),
+            [arm_mass], np.full(3, arm_mass * reach), np.full(6, arm_mass * reach**2),
+        ])
+        self._floor = 1e-6 * arm_mass * reach**2
+        theta0 = np.zeros(16)
+        theta0[:6] = h0 / self._scales[:6]
+        self.estimator.reset(theta0)
+        self.payload_estimate = np.zeros(10)
+        self.confident = False
+        self._set_payload(np.zeros(10))
+        self._next_update = meas.t
+
+    def _update_estimate(self, meas: Measurement) -> None:
+        y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
+        self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
+        Phi = self._Phi * (self._scales / self._momentum_scale)
+        error = self.estimator.update(Phi, y)
+        self._last_error = float(np.linalg.norm(error))
+        # P is the covariance up to the residual variance; estimate it from the a-priori errors.
+        mean_sq = float(error @ error) / error.size
+        self._residual_var = mean_sq if self.estimator.k == 1 else (
+            0.99 * self._residual_var + 0.01 * mean_sq
+        )
+        params = self.estimator.theta[6:] * self._scales[6:]
+        sigma_m = np.sqrt(self.estimator.P[6, 6] * self._residual_var) * self._scales[6]
+        if (
+            not self.confident
+            and self.estimator.k >= self.min_updates
+            and params[0] > 0.0
+            and sigma_m < self.confidence * params[0]
+        ):
+            self.confident = True
+        if self.confident:
+            self.payload_estimate = project_physical(params, self._floor)
+            self._set_payload(self.payload_estimate)
+
+    def _set_payload(self, params: np.ndarray) -> None:
+        payload = pin.Inertia.FromDynamicParameters(params) if params[0] > 0.0 else None
+        inertia = self.nominal_joint_inertia.copy()
+        if payload is not None:
+            inertia += self.grasp_placement.act(payload)
+        self.model_est.inertias[self.grasp_joint] = inertia
+
+    # --------------------------------------------------------------- plan
+
+    def plan(self, meas: Measurement) -> PlannerStep:
+        if self._scales is None:
+            self.reset(meas)
+        if meas.t >= self._next_update - 1e-12:
+            self._update_estimate(meas)
+            self._next_update += self.estimator_period
+        A_g = pin.computeCentroidalMap(self.model_est, self.data_est, meas.q)
+        coupling = Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
+        h0 = self.estimator.theta[:6] * self._scales[:6]
+        L_g = h0[3:6] - np.cross(self.data_est.com[0], h0[:3])
+        xi_dot = self.settings.null_space(meas.t)
+        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
+        trace_P = float(np.trace(self.estimator.P))
+        return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor, trace_P,
+                           self._last_error)

@@ -1,0 +1,62 @@
+"""Planners with a known model: the RNS oracle (Eq. 19) and the passive arm (``free``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..model import SpaceRobot
+from ..momentum import Coupling
+from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+
+__all__ = ["HoldPlanner", "RNSPlanner"]
+
+
+def _coupling(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> Coupling:
+    A_g = pin.computeCentroidalMap(robot.model, data, q)
+    return Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
+
+
+class RNSPlanner(Planner):
+    """The exact reaction-null-space plan (Eq. 19) from the *true* model: a reference only.
+
+    ``L_g`` is computed from the measured ``omega_b``, ``qdot`` with the true coupling (Eq. 18).
+
+    Args:
+        robot: The true robot, target attached.
+        settings: Null-space motion, damping threshold, rate bound, attitude feedback.
+    """
+
+    name = "rns_oracle"
+
+    def __init__(self, robot: SpaceRobot, settings: RNSSettings):
+        super().__init__(settings)
+        self.robot = robot
+        self.data = robot.model.createData()
+
+    def plan(self, meas: Measurement) -> PlannerStep:
+        coupling = _coupling(self.robot, self.data, meas.q)
+        L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
+        xi_dot = self.settings.null_space(meas.t)
+        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
+        return PlannerStep(qdot_d, coupling, L_g)
+
+
+class HoldPlanner(Planner):
+    """The arm does nothing after capture (``free``): ``qdot_d = 0``.
+
+    It reports the coupling of the *nominal* model (without target), what the robot believes.
+    """
+
+    name = "free"
+
+    def __init__(self, nominal: SpaceRobot, settings: RNSSettings):
+        super().__init__(settings)
+        self.robot = nominal
+        self.data = nominal.model.createData()
+        self._zero = np.zeros(nominal.n_joints)
+
+    def plan(self, meas: Measurement) -> PlannerStep:
+        coupling = _coupling(self.robot, self.data, meas.q)
+        L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
+        return PlannerStep(self._zero, coupling, L_g)

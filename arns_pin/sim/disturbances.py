@@ -1,0 +1,99 @@
+"""Disturbances of §4.1 and §5: joint disturbance, pendulum strike, sensor noise."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..exceptions import ScenarioError
+
+__all__ = ["Impulse", "JointDisturbance", "SensorNoise", "pendulum_strike_torque"]
+
+
+@dataclass(frozen=True)
+class JointDisturbance:
+    """``d_i = bias + scale * U(0, 1) * sign(qdot_i)`` on every joint [N m] (§4.1).
+
+    The paper writes ``d = 0.5 + rand(0, 1) sign(qdot)``: ``bias = 0.5``, ``scale = 1``. A fresh
+    uniform number per joint and control step comes from the run's seeded generator. The torque
+    acts between neighbouring bodies, so it is internal and conserves the system momentum.
+
+    Attributes:
+        bias: Constant part [N m].
+        scale: Amplitude of the random, velocity-signed part [N m], >= 0.
+    """
+
+    bias: float = 0.5
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.bias) and np.isfinite(self.scale) and self.scale >= 0.0):
+            raise ScenarioError(
+                f"joint disturbance needs finite bias and scale >= 0, got {self.bias}, {self.scale}"
+            )
+
+    def sample(self, qdot: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self.bias + self.scale * rng.random(qdot.shape) * np.sign(qdot)
+
+
+def pendulum_strike_torque(
+    mass: float = 5.0,
+    length: float = 0.2,
+    alpha_0_deg: float = 10.0,
+    alpha_t_deg: float = 3.8,
+    theta_deg: float = 30.0,
+    lever: float = 0.1,
+    duration: float = 0.01,
+    g: float = 9.8,
+) -> float:
+    """The yaw torque of the pendulum strike, Eq. 50–51 [N m].
+
+    ``v_0 = sqrt(2 g l (1 - cos alpha_0))``, ``v_t = sqrt(2 g l (1 - cos alpha_t))`` (Eq. 51),
+    ``tau_e = m (v_0 - v_t) / dt * sin(theta) * a_t`` (Eq. 50). With §5.1's values,
+    ``F = m (v_0 - v_t) / dt = 12.7 N`` (the paper rounds to 10 N) and ``tau_e = 0.64 N m``
+    (the paper: about 0.5 N m, with F = 10 N).
+    """
+    v0 = np.sqrt(2.0 * g * length * (1.0 - np.cos(np.radians(alpha_0_deg))))
+    vt = np.sqrt(2.0 * g * length * (1.0 - np.cos(np.radians(alpha_t_deg))))
+    force = mass * (v0 - vt) / duration
+    return float(force * np.sin(np.radians(theta_deg)) * lever)
+
+
+@dataclass(frozen=True)
+class Impulse:
+    """An external couple on the target: ``torque`` [N m] (world axes) during
+    ``[start, start + duration]`` [s]. It changes ``L_g`` by ``torque * duration``.
+
+    Default: §5's pendulum strike rounded as in the paper, 0.5 N m about z for 10 ms.
+    """
+
+    torque: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.5]))
+    start: float = 5.0
+    duration: float = 0.01
+
+    def __post_init__(self) -> None:
+        torque = np.asarray(self.torque, dtype=float).reshape(3)
+        object.__setattr__(self, "torque", torque)
+        if not (np.all(np.isfinite(torque)) and self.duration > 0.0 and self.start >= 0.0):
+            raise ScenarioError("impulse needs a finite torque, start >= 0 and duration > 0")
+
+    def active(self, t: float, dt: float) -> bool:
+        # The step [t, t + dt) is inside the strike: exactly round(duration / dt) steps.
+        return self.start - 1e-12 <= t < self.start + self.duration - 1e-12
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """White Gaussian noise on the measured ``omega_b`` [rad/s] and ``qdot`` [rad/s] (std)."""
+
+    omega_std: float = 0.0
+    qdot_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.omega_std >= 0.0 and self.qdot_std >= 0.0):
+            raise ScenarioError("sensor noise standard deviations must be >= 0")
+
+    @property
+    def enabled(self) -> bool:
+        return self.omega_std > 0.0 or self.qdot_std > 0.0
