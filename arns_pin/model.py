@@ -498,9 +498,8 @@ def _add_boxes(robot: SpaceRobot, visual: pin.GeometryModel) -> None:
     if robot.base is not None and model.existFrame("satellite"):
         frame_id = model.getFrameId("satellite")
         frame = model.frames[frame_id]
-        obj = pin.GeometryObject(
-            "satellite_box", frame.parentJoint, frame_id, frame.placement, coal.Box(*robot.base.size)
-        )
+        box = coal.Box(*robot.base.size)
+        obj = pin.GeometryObject("satellite_box", frame.parentJoint, frame_id, frame.placement, box)
         obj.meshColor = np.array([0.85, 0.7, 0.25, 1.0])
         visual.addGeometryObject(obj)
     for payload, _grasp_id in robot.payloads:

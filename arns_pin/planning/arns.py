@@ -22,7 +22,8 @@ This has the paper's regressor structure ``Phi = [1 omega_0 xi_dot]`` (with the 
 the target's share of the coupling. The estimator (VFF-RLS, Eq. 24–26, or RLS as the baseline)
 updates ``Theta``; the estimated coupling and momentum are::
 
-    H_w_hat = H_w,nom(q) - s_L / s_w Theta[1:4]^T,   H_wphi_hat = H_wphi,nom(q) - s_L / s_q Theta[4:]^T,
+    H_w_hat = H_w,nom(q) - s_L / s_w Theta[1:4]^T,
+    H_wphi_hat = H_wphi,nom(q) - s_L / s_q Theta[4:]^T,
     L_g_hat = s_L Theta[0],
 
 and the plan is Eq. 19 with them (the RNS motion follows). ``Delta_H`` depends on ``q``: the

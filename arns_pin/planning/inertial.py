@@ -5,7 +5,7 @@ Here the unknowns are constant instead. The spatial momentum of the whole system
 origin, in world axes, is conserved and linear in the payload's parameters ``pi`` (Pinocchio's
 ``Inertia.toDynamicParameters`` order, about the grasp-frame origin, grasp axes)::
 
-    h_0 = h_O,nom(q, v) + X_g^*(q) Y(V_g) pi,                                   (h_O = sum X_i^T I_i v_i)
+    h_0 = h_O,nom(q, v) + X_g^*(q) Y(V_g) pi,          (h_O = sum_i X_i^T I_i v_i)
 
 where ``h_O,nom`` is the nominal robot's momentum (Pinocchio, without the target), ``V_g`` the
 grasp-frame twist (``pin.LOCAL``), ``Y(V_g) = pin.bodyRegressor(0, V_g)`` gives ``I_t V_g = Y pi``,
