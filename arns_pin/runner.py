@@ -71,7 +71,8 @@ def build_robot(scenario: Scenario) -> SpaceRobot:
     if "base" in section:
         b = section["base"]
         rpy = np.asarray(b.get("mount_rpy", [0.0, 0.0, 0.0]), dtype=float)
-        mount = pin.SE3(pin.rpy.rpyToMatrix(rpy), np.asarray(b.get("mount_xyz", [0, 0, 0.5]), float))
+        xyz = np.asarray(b.get("mount_xyz", [0.0, 0.0, 0.5]), dtype=float)
+        mount = pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz)
         base = Base(
             mass=float(b.get("mass", 100.0)),
             inertia=_inertia(b.get("inertia", [16.67, 16.67, 16.67]), "[robot.base] inertia"),
@@ -112,7 +113,9 @@ def build_config(scenario: Scenario, motion: TargetMotion) -> SimConfig:
         project_momentum=bool(s.get("project_momentum", True)),
         disturbance=JointDisturbance(float(d.get("bias", 0.5)), float(d.get("scale", 1.0))),
         impulse=impulse,
-        noise=SensorNoise(float(d.get("omega_noise_std", 0.0)), float(d.get("qdot_noise_std", 0.0))),
+        noise=SensorNoise(
+            float(d.get("omega_noise_std", 0.0)), float(d.get("qdot_noise_std", 0.0))
+        ),
         target_motion=motion,
     )
 
