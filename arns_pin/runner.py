@@ -218,11 +218,11 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     captured = attach_payload(robot, payload)
     planner = build_planner(scenario, planner_name, robot, captured)
     rng = np.random.default_rng(spec.seed)
-    trained, optimize_s = None, None
+    trained, optimize_s, history = None, None, None
     if controller_name != "pd":
-        from .control.identification import train_for_scenario
+        from .identification import train_for_scenario
 
-        trained, optimize_s = train_for_scenario(
+        trained, optimize_s, history = train_for_scenario(
             scenario, controller_name, robot, payload, config, planner_name, spec.seed,
         )
     controller = build_controller(scenario, controller_name, robot.n_joints, trained)
@@ -239,6 +239,7 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
                        planner=planner_name, controller=controller_name, robot=robot.source)
     if optimize_s is not None:
         result.meta["optimize_s"] = optimize_s
+        result.meta["optimizer"] = history
     return result
 
 

@@ -120,7 +120,8 @@ _SCHEMA: dict[str, set[str]] = {
     "inertial": {"estimator_period", "forgetting_factor", "delta", "confidence"},
     "controller": {"type", "K", "Lambda", "E_max", "mu", "boundary_layer", "beta_bound"},
     "training": {"duration", "hidden_nodes", "max_iter", "pop_size", "stage_factor",
-                 "pso_c1", "pso_c2", "pso_w", "ridge", "validation_fraction", "seed"},
+                 "pso_c1", "pso_c2", "pso_w", "ridge", "validation_fraction", "seed",
+                 "stride"},
 }
 
 
