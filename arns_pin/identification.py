@@ -81,7 +81,12 @@ def _compute_training_data(scenario: Scenario, planner_name: str, seed: int):
     log = identification_run(scenario, robot, payload, config, planner, seed, duration)
     from .control.training import disturbance_targets
 
-    sl = log.after_capture
+    # The grasp itself is an impulse: the first ``skip`` seconds after it are a transient the
+    # online law never meets again, and they would dominate the least-squares fit.
+    skip = int(round(float(t.get("skip", 1.0)) / config.dt))
+    if log.capture_index + skip >= log.t.size - 10:
+        raise ScenarioError("[training] duration leaves no samples after the skipped transient")
+    sl = slice(log.capture_index + skip, None)
     stride = max(1, int(t.get("stride", 5)))
     X, targets = disturbance_targets(
         log.t[sl][::stride], log.q[sl, 7:][::stride], log.v[sl, 6:][::stride],

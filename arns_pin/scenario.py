@@ -121,7 +121,7 @@ _SCHEMA: dict[str, set[str]] = {
     "controller": {"type", "K", "Lambda", "E_max", "mu", "boundary_layer", "beta_bound"},
     "training": {"duration", "hidden_nodes", "max_iter", "pop_size", "stage_factor",
                  "pso_c1", "pso_c2", "pso_w", "ridge", "validation_fraction", "seed",
-                 "stride"},
+                 "stride", "skip"},
 }
 
 

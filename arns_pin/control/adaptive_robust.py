@@ -1,0 +1,234 @@
+r"""Adaptive robust control with an ELM disturbance compensator (Eq. 28, 34, 46–47).
+
+Per joint ``i`` (sign convention of :mod:`arns_pin.control.base`)::
+
+    u_i = M_ii (qddot_r,i - K_i r_i - h_i beta_hat_i - E_max s(r_i))       (Eq. 47)
+    beta_hat_i <- beta_hat_i + dt mu_i h_i r_i                             (Eq. 34, Euler)
+
+with ``qddot_r = qddot_d - Lambda edot``, ``r = edot + Lambda e`` (Eq. 6), the ELM hidden
+output ``h_i = g(A_i x_i + b_i)`` of ``x_i = [qddot_d, qdot_d, q_d, e, edot]_i`` (Eq. 30–31),
+and ``s = sign`` (Eq. 46) or the boundary-layer saturation ``sat(r / phi)``.
+
+Every term inside the bracket is an acceleration [rad/s^2]; ``M_ii`` [kg m^2] turns it into a
+torque [N m]. So ``E_max`` (Table 2: 1) is a bound on the ELM's residual *acceleration* error
+[rad/s^2] (Eq. 45), and ``beta`` is in [rad/s^2] because ``h`` is dimensionless.
+
+Adaptation speed. Linearizing around ``r = 0`` with a slowly varying ``h``, the adaptive loop
+is ``rdot = -K r + (d' - h beta_hat)``, ``d/dt (h beta_hat) = mu |h|^2 r``: a second-order
+system whose slow pole is ``~ mu |h|^2 / K`` [1/s]. With Table 2's ``mu = 1``, ``K = 100``
+[1/s] and ``|h|^2 ~ l / 4 = 15``, that is ~0.15 [1/s]: the online law only corrects slow
+drifts, and the offline-trained ``beta`` (Eq. 33) carries most of the compensation. The
+controller therefore starts from the trained ``beta`` and :meth:`reset` restores it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.special import expit
+
+from ..exceptions import ControlError
+from .base import JointController, JointReference
+from .elm import ELM, N_INPUTS
+
+__all__ = ["AdaptiveRobustController"]
+
+
+class AdaptiveRobustController(JointController):
+    """ELM-compensated sliding-mode control (Eq. 47) with the online adaptation of Eq. 34.
+
+    Args:
+        K: (n,) feedback gains ``K_i`` [1/s], > 0 (Table 2: 100, 50).
+        Lam: (n,) sliding-surface slopes ``Lambda_i`` [1/s], > 0 (Table 2: 2, 1).
+        elms: One trained :class:`~arns_pin.control.elm.ELM` per joint, all with 5 inputs
+            and the same number of hidden nodes ``l``; their ``beta`` is the initial
+            ``beta_hat``.
+        E_max: Robust gain ``E_tau_a^max`` [rad/s^2], >= 0, scalar or (n,) (Eq. 46;
+            Table 2: 1). 0 disables the robust term.
+        mu: Adaptation step ``mu_ij`` [1/s^2] (``beta_hat_dot`` [rad/s^3] = ``mu h r`` with
+            ``r`` in [rad/s]), >= 0, scalar, (n,) or (n, l) (Eq. 34; Table 2 text: 1).
+            0 freezes ``beta_hat`` at the trained value.
+        boundary_layer: ``None`` (default) for the paper's ``sign(r)`` (Eq. 46), or the
+            width ``phi`` [rad/s] > 0 of the boundary layer ``sat(r / phi)``, which trades a
+            residual ``|r| <= phi`` for a continuous torque (less chattering).
+        beta_bound: ``None`` (default, the paper's unconstrained law) or a radius ``B``
+            [rad/s^2] > 0: after each update ``beta_hat_i`` is projected onto the ball
+            ``||beta_hat_i|| <= B`` (scaled back radially). A standard robustness fix
+            against parameter drift under noise; it keeps the Lyapunov argument of Eq. 49
+            valid as long as ``||beta_i^*|| <= B``.
+        name: Label of the controller in results ("elm", "pso_elm", "ssade_elm", ...).
+
+    Raises:
+        ControlError: On invalid gains, ELMs or hyper-parameters.
+    """
+
+    def __init__(
+        self,
+        K: np.ndarray,
+        Lam: np.ndarray,
+        elms: Sequence[ELM],
+        *,
+        E_max: float | np.ndarray = 1.0,
+        mu: float | np.ndarray = 1.0,
+        boundary_layer: float | None = None,
+        beta_bound: float | None = None,
+        name: str = "elm",
+    ) -> None:
+        super().__init__(K, Lam)
+        n = self.n_joints
+        elms = list(elms)
+        if len(elms) != n or not all(isinstance(m, ELM) for m in elms):
+            raise ControlError(f"need one ELM per joint: {n} joints, got {len(elms)} ELMs")
+        sizes = {m.hidden_nodes for m in elms}
+        if len(sizes) != 1 or any(m.n_inputs != N_INPUTS for m in elms):
+            raise ControlError(
+                f"all ELMs need {N_INPUTS} inputs and the same hidden size; got hidden sizes "
+                f"{[m.hidden_nodes for m in elms]}, inputs {[m.n_inputs for m in elms]}"
+            )
+        l_nodes = sizes.pop()
+        self.elms = tuple(elms)
+        self.hidden_nodes = l_nodes
+        self.name = name
+        self.E_max = _broadcast_nonneg("E_max", E_max, (n,))
+        self.mu = _broadcast_nonneg("mu", mu, (n, l_nodes))
+        if boundary_layer is not None:
+            boundary_layer = float(boundary_layer)
+            if not (math.isfinite(boundary_layer) and boundary_layer > 0):
+                raise ControlError(
+                    f"boundary_layer (phi) must be None or > 0 [rad/s], got {boundary_layer}"
+                )
+        self.boundary_layer = boundary_layer
+        if beta_bound is not None:
+            beta_bound = float(beta_bound)
+            if not (math.isfinite(beta_bound) and beta_bound > 0):
+                raise ControlError(f"beta_bound must be None or > 0 [rad/s^2], got {beta_bound}")
+        self.beta_bound = beta_bound
+
+        # Block-diagonal effective input layer: z = A_blk x_flat + b_flat, x_flat = (n*5,)
+        # joint-major, so one matvec evaluates every joint's pre-activation.
+        self._a_blk = np.zeros((n * l_nodes, n * N_INPUTS))
+        self._b = np.empty(n * l_nodes)
+        for i, m in enumerate(elms):
+            a_eff, b_eff = m.effective_layer()
+            rows = slice(i * l_nodes, (i + 1) * l_nodes)
+            self._a_blk[rows, i * N_INPUTS : (i + 1) * N_INPUTS] = a_eff
+            self._b[rows] = b_eff
+        self._beta0 = np.stack([m.beta for m in elms])  # (n, l) trained weights
+        self._beta = self._beta0.copy()
+        # Preallocated work buffers.
+        self._x = np.empty((n, N_INPUTS))
+        self._x_flat = self._x.reshape(-1)
+        self._e = self._x[:, 3]  # views written in place each step
+        self._edot = self._x[:, 4]
+        self._mu_joint = self.mu[:, 0].copy() if (self.mu == self.mu[:, :1]).all() else None
+        self._z = np.empty(n * l_nodes)
+        self._h = self._z.reshape(n, l_nodes)  # sigmoid is applied in place on _z
+        self._hb = np.empty((n, l_nodes))
+        self._shape = (n,)
+        self.last_adaptive = np.zeros(n)
+        """(n,) the last ELM term ``h_i beta_hat_i`` [rad/s^2] (before the update)."""
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(n, l) current ``beta_hat`` [rad/s^2] (a copy)."""
+        return self._beta.copy()
+
+    def reset(self) -> None:
+        """Restore the trained output weights ``beta_hat = beta`` (Eq. 33)."""
+        self._beta[...] = self._beta0
+        self.last_adaptive = np.zeros(self.n_joints)
+
+    def hidden(self, q: np.ndarray, qdot: np.ndarray, ref: JointReference) -> np.ndarray:
+        """(n, l) hidden outputs ``h_i`` at this state (Eq. 30–31), a copy."""
+        x = np.stack([ref.qddot, ref.qdot, ref.q, q - ref.q, qdot - ref.qdot], axis=1)
+        return expit(self._a_blk @ x.reshape(-1) + self._b).reshape(self._h.shape)
+
+    def torque(
+        self,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        ref: JointReference,
+        inertia_diag: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """Actuation torque (Eq. 47), then one Euler step of the adaptation (Eq. 34).
+
+        Args:
+            q, qdot: (n,) measured joint positions [rad] and rates [rad/s].
+            ref: Desired motion.
+            inertia_diag: (n,) nominal joint inertias ``M_ii`` [kg m^2].
+            dt: Control period [s], > 0.
+
+        Returns:
+            (n,) torque ``u`` [N m].
+
+        Raises:
+            ControlError: On a wrong shape, ``dt <= 0`` or a non-finite torque (NaN in the
+                inputs); ``beta_hat`` is then left unchanged.
+        """
+        shape = self._shape
+        if q.shape != shape or qdot.shape != shape or inertia_diag.shape != shape:
+            raise ControlError(
+                f"q, qdot, inertia_diag must have shape {shape}; got {q.shape}, {qdot.shape}, "
+                f"{inertia_diag.shape}"
+            )
+        if not dt > 0.0:
+            raise ControlError(f"control period dt must be > 0 [s], got {dt}")
+        x = self._x
+        x[:, 0] = ref.qddot
+        x[:, 1] = ref.qdot
+        x[:, 2] = ref.q
+        e = np.subtract(q, ref.q, out=self._e)  # Eq. 5, written into x[:, 3]
+        edot = np.subtract(qdot, ref.qdot, out=self._edot)  # into x[:, 4]
+        r = edot + self.Lam * e  # Eq. 6
+        z = self._z
+        np.matmul(self._a_blk, self._x_flat, out=z)
+        z += self._b
+        expit(z, out=z)  # now self._h = g(A x + b), (n, l), Eq. 31
+        hb = self._hb
+        np.multiply(self._h, self._beta, out=hb)
+        tau_a = hb.sum(axis=1)  # h_i beta_hat_i, Eq. 35
+        if self.boundary_layer is None:
+            s = np.sign(r)  # Eq. 46
+        else:
+            s = np.clip(r / self.boundary_layer, -1.0, 1.0)
+        acc = ref.qddot - self.Lam * edot - self.K * r - tau_a - self.E_max * s
+        u = inertia_diag * acc
+        if not math.isfinite(u.sum()):
+            raise ControlError(
+                f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
+            )
+        # Eq. 34, explicit Euler: beta_hat += dt mu h r
+        if self._mu_joint is not None:  # mu constant over the hidden nodes of each joint
+            np.multiply(self._h, (dt * self._mu_joint * r)[:, None], out=hb)
+        else:
+            np.multiply(self._h, (dt * r)[:, None], out=hb)
+            hb *= self.mu
+        self._beta += hb
+        if self.beta_bound is not None:
+            norms = np.sqrt(np.einsum("ij,ij->i", self._beta, self._beta))
+            over = norms > self.beta_bound
+            if over.any():
+                self._beta[over] *= (self.beta_bound / norms[over])[:, None]
+        self.last_adaptive = tau_a
+        return u
+
+
+def _broadcast_nonneg(name: str, value: float | np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a new float array of ``shape``: a scalar, an (n,) per-joint vector (padded
+    with trailing axes), or the full shape. Raises :class:`ControlError` otherwise or if any
+    entry is negative or not finite."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1 and len(shape) > 1:
+        arr = arr.reshape(arr.shape + (1,) * (len(shape) - 1))  # per joint
+    try:
+        out = np.array(np.broadcast_to(arr, shape))
+    except ValueError:
+        raise ControlError(
+            f"{name} must be a scalar, one value per joint or shape {shape}; got {np.shape(value)}"
+        ) from None
+    if not (np.isfinite(out).all() and (out >= 0).all()):
+        raise ControlError(f"{name} must be finite and >= 0, got {value}")
+    return out

@@ -1,0 +1,724 @@
+r"""Extreme Learning Machine (ELM) of the adaptive compensation term (Eq. 30–33, §3.2).
+
+One single-hidden-layer network per joint ``i`` approximates the lumped disturbance in
+acceleration units, ``d'_i = d_i / M_ii`` [rad/s^2] (Eq. 29, see :mod:`.training`):
+
+- input ``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30), units [rad/s^2, rad/s, rad, rad,
+  rad/s];
+- normalized input ``z = (x - center) / scale`` (:class:`InputNormalizer`, not in the paper);
+- hidden layer ``h = g(A z + b)`` (Eq. 31), ``g`` the logistic sigmoid, ``A`` (l, 5) the input
+  weights, ``b`` (l,) the biases, ``h`` (l,) dimensionless in (0, 1);
+- output ``tau_a = h beta`` (Eq. 32), ``beta`` (l,) the output weights [rad/s^2];
+- ``beta = h^+ tau_a`` (Eq. 33): least squares on a batch of samples, here with a small
+  Tikhonov ridge, by :func:`fit_output_weights`.
+
+Why the inputs are normalized. The five inputs differ by orders of magnitude (``e`` is ~1e-3
+[rad] while ``qddot_d`` may be ~1 [rad/s^2]). Table 2 draws ``A, b ~ U(0, 1)`` for the plain
+ELM and Step 1 of §3.2 searches ``A, b`` in ``[-1, 1]``: with raw inputs the small features
+would not move ``A x + b`` at all and the large ones would saturate the sigmoid, so these
+ranges only make sense on inputs of unit scale. Each feature is therefore centered and scaled
+by its mean and standard deviation over the training data, which puts ``A z + b`` in the
+sigmoid's sensitive range (|A z + b| of a few units). The normalizer is part of the model and
+is applied identically online.
+
+Population encoding (Step 1 of §3.2, ``D = l (n_in + 1)`` with ``n_in = 5`` inputs): an
+individual ``t`` of length ``D`` is ``[A[0, 0..4], A[1, 0..4], ..., A[l-1, 0..4], b[0..l-1]]``,
+i.e. the row-major flattening of the ``(l, 5)`` input weights followed by the ``l`` biases
+(:func:`decode_hidden_layer`, :func:`encode_hidden_layer`).
+
+Ridge. The paper's Moore-Penrose solve is ill-conditioned for sigmoid features (the columns of
+``H`` are nearly collinear); we solve the normal equations
+``(H^T H + lambda I) beta = H^T t`` by Cholesky with ``lambda = ridge * tr(H^T H) / l``, i.e.
+``ridge`` [-] is relative to the mean diagonal of the Gram matrix and does not depend on the
+number of samples. ``ridge -> 0`` recovers ``h^+ t`` on full-rank ``H``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ..exceptions import ControlError
+from ..optim import SSADE, DifferentialEvolution, OptimizeResult, ParticleSwarm
+
+__all__ = [
+    "DEFAULT_RIDGE",
+    "ELM",
+    "FITNESS_CHUNK_BYTES",
+    "N_INPUTS",
+    "TRAINING_METHODS",
+    "InputNormalizer",
+    "TrainedELM",
+    "decode_hidden_layer",
+    "elm_population_fitness",
+    "encode_hidden_layer",
+    "fit_output_weights",
+    "sigmoid",
+    "split_time_series",
+    "train_elm",
+]
+
+N_INPUTS = 5
+"""Number of ELM inputs, ``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30)."""
+
+DEFAULT_RIDGE = 1e-6
+"""Default relative Tikhonov weight ``ridge`` [-] of :func:`fit_output_weights`.
+
+Since the largest eigenvalue of ``H^T H`` is at most its trace, the regularized Gram matrix
+has a condition number below ``l / ridge`` (6e7 for l = 60), so the float64 Cholesky solve is
+accurate to ~1e-8 relative; and the ridge adds only 1e-6 of the mean diagonal, which costs
+about 1 % of training RMS on the 200-node smooth-function test (``tests/test_control.py``).
+"""
+
+FITNESS_CHUNK_BYTES = 2e6
+"""Default memory budget [B] of one population chunk in :func:`elm_population_fitness`.
+
+The batched fitness is memory-bound: each hidden-output array is swept ~5 times (GEMM, exp,
+add, reciprocal, Gram). Chunks that fit in the L2 cache (4 MB per core on the 2-core
+development machine) keep those sweeps in cache. Measured on one thread, N_p = 30, l = 60:
+2000 samples, 18 ms with 2 MB chunks vs 25 ms as one batch (24 ms for a per-individual
+loop); 8000 samples, 68 ms vs 115 ms (104 ms). ``benchmarks/elm_fitness.py`` reproduces it.
+"""
+
+_FITNESS_MAX_BYTES = 200e6  # [B] hard cap of a chunk, whatever the caller asks
+
+
+def sigmoid(z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Logistic sigmoid ``g(z) = 1 / (1 + exp(-z))`` (Eq. 31), overflow-safe.
+
+    For ``z < -709`` ``exp(-z)`` overflows to ``inf`` and ``g`` correctly evaluates to 0; the
+    overflow flag is silenced so that no warning is raised. This form is ~2x faster than
+    :func:`scipy.special.expit` on large arrays and equal to it to 1 ulp.
+
+    Args:
+        z: Pre-activations, any shape.
+        out: Optional output array of the same shape (may be ``z`` itself).
+
+    Returns:
+        ``g(z)``, in [0, 1].
+    """
+    with np.errstate(over="ignore"):
+        out = np.negative(z, out=out)
+        np.exp(out, out=out)
+    np.add(out, 1.0, out=out)
+    return np.reciprocal(out, out=out)
+
+
+@dataclass(frozen=True)
+class InputNormalizer:
+    """Per-feature affine input scaling ``z = (x - center) / scale``.
+
+    Attributes:
+        center: (5,) feature offsets, in the units of ``x`` (Eq. 30).
+        scale: (5,) feature scales > 0, in the units of ``x``.
+    """
+
+    center: np.ndarray
+    scale: np.ndarray
+
+    def __post_init__(self) -> None:
+        center = _readonly(self.center, "normalizer center")
+        scale = _readonly(self.scale, "normalizer scale")
+        if center.shape != scale.shape or center.ndim != 1:
+            raise ControlError(
+                f"normalizer center and scale must be 1-D of equal length, got shapes "
+                f"{center.shape} and {scale.shape}"
+            )
+        if not np.all(scale > 0):
+            raise ControlError(f"normalizer scale must be > 0, got {scale}")
+        object.__setattr__(self, "center", center)
+        object.__setattr__(self, "scale", scale)
+
+    @classmethod
+    def identity(cls, n_inputs: int = N_INPUTS) -> InputNormalizer:
+        """The normalizer that leaves the inputs unchanged."""
+        return cls(np.zeros(n_inputs), np.ones(n_inputs))
+
+    @classmethod
+    def from_data(cls, x: np.ndarray, min_scale: float = 1e-12) -> InputNormalizer:
+        """Center and scale each feature by its mean and standard deviation.
+
+        A feature whose standard deviation is below ``min_scale`` (e.g. ``qddot_d`` of a
+        constant set-point) keeps scale 1, so it maps to ~0 instead of being blown up.
+
+        Args:
+            x: (N, 5) training inputs.
+            min_scale: Smallest standard deviation treated as varying, in the units of ``x``.
+
+        Returns:
+            The normalizer.
+        """
+        x = _check_inputs(x, batch_only=True)
+        std = x.std(axis=0)
+        return cls(x.mean(axis=0), np.where(std > min_scale, std, 1.0))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Normalized inputs ``(x - center) / scale``, same shape as ``x``."""
+        return (x - self.center) / self.scale
+
+
+@dataclass(frozen=True)
+class ELM:
+    """A trained single-hidden-layer network ``tau_a = g(A z + b) beta`` (Eq. 31–32).
+
+    Attributes:
+        input_weights: (l, 5) input weights ``A`` [-] (acting on normalized inputs).
+        biases: (l,) hidden biases ``b`` [-].
+        beta: (l,) output weights ``beta`` [rad/s^2] (Eq. 32–33).
+        normalizer: The input scaling applied before ``A`` (see the module docstring).
+    """
+
+    input_weights: np.ndarray
+    biases: np.ndarray
+    beta: np.ndarray
+    normalizer: InputNormalizer
+
+    def __post_init__(self) -> None:
+        a = _readonly(self.input_weights, "input_weights")
+        b = _readonly(self.biases, "biases")
+        beta = _readonly(self.beta, "beta")
+        if a.ndim != 2 or a.shape[0] == 0:
+            raise ControlError(f"input_weights must have shape (l, n_in), got {a.shape}")
+        l_nodes, n_in = a.shape
+        if b.shape != (l_nodes,):
+            raise ControlError(f"biases must have shape ({l_nodes},) like A's rows, got {b.shape}")
+        if beta.shape != (l_nodes,):
+            raise ControlError(f"beta must have shape ({l_nodes},), got {beta.shape}")
+        if self.normalizer.center.shape != (n_in,):
+            raise ControlError(
+                f"normalizer has {self.normalizer.center.size} features but A has {n_in} inputs"
+            )
+        object.__setattr__(self, "input_weights", a)
+        object.__setattr__(self, "biases", b)
+        object.__setattr__(self, "beta", beta)
+
+    @property
+    def hidden_nodes(self) -> int:
+        """Number of hidden nodes ``l``."""
+        return self.biases.size
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs (5, Eq. 30)."""
+        return self.input_weights.shape[1]
+
+    def effective_layer(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(A', b')`` with the normalizer folded in: ``g(A' x + b') = g(A z + b)``.
+
+        ``A' = A / scale`` (per column) [1/unit of x], ``b' = b - A' center`` [-]. The online
+        controller uses this form to skip the normalization at each step.
+        """
+        a_eff = self.input_weights / self.normalizer.scale
+        return a_eff, self.biases - a_eff @ self.normalizer.center
+
+    def hidden(self, x: np.ndarray) -> np.ndarray:
+        """Hidden-layer output ``h = g(A z + b)`` (Eq. 31).
+
+        Args:
+            x: (5,) one input ``[qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30) or (N, 5) a batch.
+
+        Returns:
+            (l,) or (N, l) hidden outputs in (0, 1) [-].
+
+        Raises:
+            ControlError: On a wrong shape or non-finite input.
+        """
+        x = _check_inputs(x, self.n_inputs)
+        return sigmoid(self.normalizer(x) @ self.input_weights.T + self.biases)
+
+    def predict(self, x: np.ndarray) -> np.ndarray | float:
+        """Network output ``tau_a = h beta`` (Eq. 32) [rad/s^2]: a float for one input (5,),
+        an (N,) array for a batch (N, 5)."""
+        y = self.hidden(x) @ self.beta
+        return float(y) if np.ndim(y) == 0 else y
+
+    def with_beta(self, beta: np.ndarray) -> ELM:
+        """A copy with other output weights (e.g. the adapted ``beta_hat``)."""
+        return ELM(self.input_weights, self.biases, beta, self.normalizer)
+
+
+def _check_inputs(x: object, n_inputs: int = N_INPUTS, *, batch_only: bool = False) -> np.ndarray:
+    """Validate ELM inputs: finite, shape (n_inputs,) or (N, n_inputs).
+
+    Raises:
+        ControlError: On a wrong shape or a NaN / inf entry (the message names the first).
+    """
+    x = np.asarray(x, dtype=float)
+    ok = (x.ndim == 2 and x.shape[0] > 0) or (x.ndim == 1 and not batch_only)
+    if not ok or x.shape[-1] != n_inputs:
+        want = f"(N, {n_inputs})" if batch_only else f"({n_inputs},) or (N, {n_inputs})"
+        raise ControlError(
+            f"ELM inputs x = [qddot_d, qdot_d, q_d, e, edot] (Eq. 30) must have shape {want}, "
+            f"got {x.shape}"
+        )
+    if not np.isfinite(x).all():
+        idx = tuple(int(v[0]) for v in np.nonzero(~np.isfinite(x)))
+        raise ControlError(f"ELM inputs x contain NaN or inf (first at index {idx})")
+    return x
+
+
+def fit_output_weights(
+    H: np.ndarray, target: np.ndarray, ridge: float = DEFAULT_RIDGE
+) -> np.ndarray:
+    """Least-squares output weights ``beta = h^+ t`` (Eq. 33), ridge-regularized.
+
+    Solves ``(H^T H + lambda I) beta = H^T t`` with ``lambda = ridge * tr(H^T H) / l`` by a
+    Cholesky factorization (no SVD / lstsq: the Gram matrix is only (l, l)).
+
+    Args:
+        H: (N, l) hidden outputs of N samples [-].
+        target: (N,) targets ``d'`` [rad/s^2].
+        ridge: Relative Tikhonov weight ``rho`` [-], > 0 (see the module docstring).
+
+    Returns:
+        (l,) output weights ``beta`` [rad/s^2].
+
+    Raises:
+        ControlError: On mismatched shapes, non-finite data, ``ridge <= 0`` or a failed
+            factorization.
+    """
+    H = np.asarray(H, dtype=float)
+    target = np.asarray(target, dtype=float)
+    if H.ndim != 2 or target.shape != (H.shape[0],) or H.shape[0] == 0:
+        raise ControlError(
+            f"H must be (N, l) and target (N,); got H {H.shape} and target {target.shape}"
+        )
+    if not (np.isfinite(H).all() and np.isfinite(target).all()):
+        raise ControlError("H and target must be finite (NaN or inf found)")
+    ridge = _check_ridge(ridge)
+    gram = H.T @ H
+    _add_ridge(gram, ridge)
+    try:
+        c = np.linalg.cholesky(gram)
+    except np.linalg.LinAlgError:
+        raise ControlError(
+            f"H^T H + ridge I is not positive definite (ridge={ridge}); increase ridge"
+        ) from None
+    y = np.linalg.solve(c, H.T @ target)
+    return np.linalg.solve(c.T, y)
+
+
+def decode_hidden_layer(pop: np.ndarray, n_inputs: int = N_INPUTS) -> tuple[np.ndarray, np.ndarray]:
+    """Split a population of encoded hidden layers (Step 1 of §3.2).
+
+    Args:
+        pop: (N, D) or (D,) individuals, ``D = l (n_inputs + 1)``; layout in the module
+            docstring.
+        n_inputs: Number of inputs (5).
+
+    Returns:
+        ``(A, b)``: (N, l, n_inputs) and (N, l) arrays (or (l, n_inputs), (l,) for one
+        individual).
+
+    Raises:
+        ControlError: If ``D`` is not a multiple of ``n_inputs + 1``.
+    """
+    pop = np.asarray(pop, dtype=float)
+    d = pop.shape[-1] if pop.ndim in (1, 2) else 0
+    if d == 0 or d % (n_inputs + 1):
+        raise ControlError(
+            f"an encoded hidden layer has D = l * ({n_inputs} + 1) entries; got shape {pop.shape}"
+        )
+    l_nodes = d // (n_inputs + 1)
+    split = l_nodes * n_inputs
+    a = pop[..., :split].reshape(*pop.shape[:-1], l_nodes, n_inputs)
+    return a, pop[..., split:]
+
+
+def encode_hidden_layer(input_weights: np.ndarray, biases: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`decode_hidden_layer` for one layer: ``(l, 5), (l,) -> (6 l,)``."""
+    return np.concatenate([np.asarray(input_weights, float).ravel(), np.asarray(biases, float)])
+
+
+def elm_population_fitness(
+    pop: np.ndarray,
+    train_z: np.ndarray,
+    train_target: np.ndarray,
+    val_z: np.ndarray,
+    val_target: np.ndarray,
+    *,
+    ridge: float = DEFAULT_RIDGE,
+    max_bytes: float = FITNESS_CHUNK_BYTES,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Held-out RMS error of every candidate hidden layer at once (Step 1 and 4 of §3.2).
+
+    For each individual ``t_r`` (decoded by :func:`decode_hidden_layer`): ``H = g(Z A^T + b)``
+    on the training block, ``beta_r`` by the ridge normal equations (Eq. 33, as in
+    :func:`fit_output_weights`), and ``f_r = sqrt(mean((H_val beta_r - t_val)^2))`` on the
+    validation block; the secondary value is ``||beta_r||`` (tie-break of Eq. 44).
+
+    Vectorized over the population: per chunk of ``C`` individuals, one GEMM gives all the
+    pre-activations ``(C, l, n_samples)`` (bias included), one in-place sigmoid sweep, Gram
+    matrices and right-hand sides by batched matmul, batched Cholesky and solves. The only
+    Python loops are over chunks (``C`` individuals whose hidden outputs fit in
+    ``max_bytes``, see :data:`FITNESS_CHUNK_BYTES`) and, if a factorization fails, over that
+    chunk's individuals to mark the failures with ``f = inf``.
+
+    Args:
+        pop: (N, D) encoded hidden layers, ``D = l (5 + 1)``.
+        train_z: (n_train, 5) *normalized* training inputs (:class:`InputNormalizer`).
+        train_target: (n_train,) training targets [rad/s^2].
+        val_z: (n_val, 5) normalized validation inputs.
+        val_target: (n_val,) validation targets [rad/s^2].
+        ridge: Relative Tikhonov weight [-], > 0.
+        max_bytes: Memory budget of one chunk of hidden outputs [B], capped at 200 MB; at
+            least one individual per chunk.
+
+    Returns:
+        ``(f, beta_norm)``: (N,) validation RMS [rad/s^2] and (N,) ``||beta||`` [rad/s^2].
+    """
+    pop = np.asarray(pop, dtype=float)
+    if pop.ndim != 2:
+        raise ControlError(f"pop must have shape (N, D), got {pop.shape}")
+    n_in = train_z.shape[1] if train_z.ndim == 2 else 0
+    if (
+        n_in == 0
+        or val_z.ndim != 2
+        or val_z.shape[1] != n_in
+        or train_target.shape != train_z.shape[:1]
+        or val_target.shape != val_z.shape[:1]
+    ):
+        raise ControlError(
+            f"need train_z (n_train, n_in), train_target (n_train,), val_z (n_val, n_in), "
+            f"val_target (n_val,); got {train_z.shape}, {train_target.shape}, {val_z.shape}, "
+            f"{val_target.shape}"
+        )
+    a, b = decode_hidden_layer(pop, n_in)
+    n_pop, l_nodes = b.shape
+    ridge = _check_ridge(ridge)
+    per_individual = 8 * l_nodes * max(train_z.shape[0], val_z.shape[0])  # [B] of one H
+    chunk = max(1, int(min(max_bytes, _FITNESS_MAX_BYTES) // per_individual))
+    # Inputs augmented with a row of ones, transposed: (n_in + 1, n_samples). One 2-D GEMM
+    # then gives every individual's pre-activation, bias included, in the (C, l, n) layout
+    # whose (l, n) blocks are contiguous for the Gram products.
+    zt_tr = np.vstack([train_z.T, np.ones(train_z.shape[0])])
+    zt_va = np.vstack([val_z.T, np.ones(val_z.shape[0])])
+    f = np.empty(n_pop)
+    beta_norm = np.empty(n_pop)
+    for start in range(0, n_pop, chunk):
+        sl = slice(start, min(start + chunk, n_pop))
+        n_chunk = sl.stop - sl.start
+        w = np.empty((n_chunk * l_nodes, n_in + 1))  # rows [-A_j, -b_j]: GEMM yields -(A z + b)
+        np.negative(a[sl].reshape(-1, n_in), out=w[:, :n_in])
+        np.negative(b[sl].reshape(-1), out=w[:, n_in])
+        h = _neg_preactivation_sigmoid(w @ zt_tr).reshape(n_chunk, l_nodes, -1)  # (C, l, n_tr)
+        gram = np.matmul(h, h.transpose(0, 2, 1))  # (C, l, l) = H^T H per individual
+        rhs = np.matmul(h, train_target)  # (C, l) = H^T t
+        _add_ridge(gram, ridge)
+        beta = _batched_cholesky_solve(gram, rhs)  # (C, l), NaN where the factorization failed
+        hv = _neg_preactivation_sigmoid(w @ zt_va).reshape(n_chunk, l_nodes, -1)  # (C, l, n_va)
+        resid = np.matmul(beta[:, None, :], hv)[:, 0, :] - val_target  # (C, n_va)
+        rms = np.sqrt(np.mean(np.square(resid), axis=1))
+        bad = ~np.isfinite(rms)
+        rms[bad] = np.inf
+        f[sl] = rms
+        norm = np.linalg.norm(beta, axis=1)
+        norm[bad] = np.inf
+        beta_norm[sl] = norm
+    return f, beta_norm
+
+
+def _neg_preactivation_sigmoid(neg_z: np.ndarray) -> np.ndarray:
+    """In place: ``g(z) = 1 / (1 + exp(-z))`` from ``-z`` (saves the negation pass)."""
+    with np.errstate(over="ignore"):  # exp overflow -> inf -> g = 0, exact
+        np.exp(neg_z, out=neg_z)
+    np.add(neg_z, 1.0, out=neg_z)
+    return np.reciprocal(neg_z, out=neg_z)
+
+
+def _batched_cholesky_solve(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``gram[k] x[k] = rhs[k]`` for a stack of SPD matrices via Cholesky.
+
+    A failed factorization (not positive definite) gives a row of NaN instead of raising.
+    """
+    try:
+        c = np.linalg.cholesky(gram)
+    except np.linalg.LinAlgError:
+        out = np.full(rhs.shape, np.nan)
+        for k in range(gram.shape[0]):  # failure path only: find which ones factorize
+            try:
+                ck = np.linalg.cholesky(gram[k])
+            except np.linalg.LinAlgError:
+                continue
+            out[k] = np.linalg.solve(ck.T, np.linalg.solve(ck, rhs[k]))
+        return out
+    y = np.linalg.solve(c, rhs[..., None])
+    return np.linalg.solve(c.transpose(0, 2, 1), y)[..., 0]
+
+
+def _add_ridge(gram: np.ndarray, ridge: float) -> None:
+    """In place: ``gram += ridge * tr(gram) / l * I`` on the last two axes (stack or single)."""
+    l_nodes = gram.shape[-1]
+    diag = np.einsum("...ii->...i", gram)  # writable view of the diagonals
+    lam = ridge * diag.sum(axis=-1, keepdims=True) / l_nodes
+    diag += lam
+
+
+def _check_ridge(ridge: float) -> float:
+    r = float(ridge)
+    if not (math.isfinite(r) and 0.0 < r < 1.0):
+        raise ControlError(
+            f"ridge (relative Tikhonov weight) must be in (0, 1), got {ridge!r}; "
+            f"default {DEFAULT_RIDGE}"
+        )
+    return r
+
+
+def _readonly(a: object, name: str) -> np.ndarray:
+    arr = np.array(a, dtype=float)  # copy: the dataclass must not alias caller memory
+    if not np.isfinite(arr).all():
+        raise ControlError(f"{name} must be finite")
+    arr.flags.writeable = False
+    return arr
+
+
+# ----------------------------------------------------------------------------------------------
+# Training
+# ----------------------------------------------------------------------------------------------
+
+TrainingMethod = Literal["random", "ssade", "pso", "de"]
+
+TRAINING_METHODS: tuple[str, ...] = ("random", "ssade", "pso", "de")
+"""``random``: plain ELM (Table 2); ``ssade``: SSADE-ELM (§3.2); ``pso``: PSO-ELM; ``de``:
+DE/rand/1 ELM (the "traditional DE" SSADE is compared with)."""
+
+ProgressCallback = Callable[[int, float, int], bool | None]
+"""``progress(generation, best_fitness, stage)``; returning ``True`` stops the optimizer."""
+
+
+@dataclass(frozen=True)
+class TrainedELM:
+    """Result of :func:`train_elm`.
+
+    Attributes:
+        elm: The network; its ``beta`` is refit on *all* samples (train + validation).
+        method: The training method (:data:`TRAINING_METHODS`).
+        train_rms: RMS error on the training block, ``beta`` fit on that block [rad/s^2].
+        validation_rms: RMS error on the held-out validation block with the same ``beta``,
+            i.e. the fitness ``f`` of the selected hidden layer [rad/s^2].
+        fit_rms: RMS error of the final ``elm`` on all samples [rad/s^2].
+        optimize_s: Wall-clock time of the hidden-layer optimization [s] (0 for ``random``).
+        result: The optimizer's result (``None`` for ``random``).
+        n_train: Number of training samples (the first block in time).
+        n_validation: Number of validation samples (the last block in time).
+    """
+
+    elm: ELM
+    method: str
+    train_rms: float
+    validation_rms: float
+    fit_rms: float
+    optimize_s: float
+    result: OptimizeResult | None
+    n_train: int
+    n_validation: int
+
+
+def split_time_series(n_samples: int, validation_fraction: float) -> int:
+    """Number of training samples when the last ``validation_fraction`` is held out.
+
+    The validation set is the *last contiguous block* in time, not a shuffled subset:
+    consecutive samples of a 1 kHz run are strongly correlated, so a shuffled split would put
+    near-duplicates of every validation sample in the training set and measure interpolation
+    between neighbours instead of generalization to a new stretch of the trajectory.
+
+    The run should cover the trajectory's cycle at least twice, so that the last block
+    revisits states the first one saw: on one 6 s period of a 1 rad/s sinusoid the held-out
+    RMS was 2.4x the training RMS (extrapolation), on two periods (12 s) they agree within 1 %
+    (``tests/test_control.py``, joint 1).
+
+    Args:
+        n_samples: Total number of samples N.
+        validation_fraction: Held-out share, in (0, 1) [-].
+
+    Returns:
+        ``n_train``, with ``1 <= n_train <= N - 1``.
+
+    Raises:
+        ControlError: If the fraction is out of range or leaves an empty block.
+    """
+    v = float(validation_fraction)
+    if not (math.isfinite(v) and 0.0 < v < 1.0):
+        raise ControlError(f"validation_fraction must be in (0, 1), got {validation_fraction!r}")
+    n_val = int(round(v * n_samples))
+    n_train = n_samples - n_val
+    if n_val < 1 or n_train < 1:
+        raise ControlError(
+            f"validation_fraction={v} of {n_samples} samples leaves an empty training or "
+            f"validation block; use more samples"
+        )
+    return n_train
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def train_elm(
+    X: np.ndarray,
+    target: np.ndarray,
+    *,
+    method: TrainingMethod,
+    hidden_nodes: int = 60,
+    rng: np.random.Generator,
+    max_iter: int = 1000,
+    pop_size: int = 30,
+    validation_fraction: float = 0.3,
+    ridge: float = DEFAULT_RIDGE,
+    progress: ProgressCallback | bool | None = None,
+    optimizer_options: Mapping[str, object] | None = None,
+    blas_threads: int | None = 1,
+) -> TrainedELM:
+    """Train one joint's ELM on logged samples (Eq. 30–33; Steps 1–5 of §3.2).
+
+    1. Normalize the inputs (:meth:`InputNormalizer.from_data`, statistics of all of ``X``;
+       inputs only, no target information).
+    2. Split in time: the first ``1 - validation_fraction`` of the samples train ``beta``,
+       the last block validates (:func:`split_time_series`).
+    3. Hidden layer:
+
+       - ``random`` (plain ELM, Table 2): ``A, b ~ U(0, 1)``;
+       - ``ssade`` / ``pso`` / ``de``: search ``A, b`` in ``[-1, 1]^D`` (Step 1) with
+         :class:`~arns_pin.optim.SSADE`, :class:`~arns_pin.optim.ParticleSwarm` or
+         :class:`~arns_pin.optim.DifferentialEvolution`, minimizing
+         :func:`elm_population_fitness`. Step 4's "f = e" (the tracking error) is not
+         measurable per candidate without a closed-loop simulation each; we use what the ELM
+         is for, the held-out RMS error of the disturbance prediction, with ``||beta||`` as
+         the Eq. 44 tie-break.
+
+    4. ``beta`` by least squares on the training block (for the reported ``train_rms`` and
+       ``validation_rms``), then refit on all samples for the returned network.
+
+    Args:
+        X: (N, 5) inputs ``[qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30), in time order.
+        target: (N,) disturbance targets ``d' = d / M_ii`` [rad/s^2] (Eq. 29).
+        method: ``"random"``, ``"ssade"``, ``"pso"`` or ``"de"``.
+        hidden_nodes: ``l`` [-], >= 1 (Table 2: 60).
+        rng: Random generator (the run is deterministic given its state).
+        max_iter: Optimizer generations ``t_max`` [-] (Table 2: 1000); unused for random.
+        pop_size: Population size ``N_p`` [-], >= 4 (Table 2: 30); unused for random.
+        validation_fraction: Held-out share of the samples, in (0, 1) [-].
+        ridge: Relative Tikhonov weight of the least squares [-], in (0, 1).
+        progress: ``True`` for a tqdm bar over the generations, or a callback
+            ``progress(generation, best_fitness, stage)`` (returning ``True`` stops).
+        optimizer_options: Extra keyword arguments of the optimizer class (e.g.
+            ``{"stage_factor": 0.85}`` for SSADE, ``{"inertia": 0.7}`` for PSO).
+        blas_threads: BLAS threads during the optimization (``threadpoolctl``), ``None`` to
+            leave the process setting. Default 1: the fitness runs many small GEMMs, and on
+            the 2-core development machine the multithreaded default made a 20-generation
+            SSADE run 4-6x slower (2.0 s vs 0.3-0.55 s).
+
+    Returns:
+        The :class:`TrainedELM`.
+
+    Raises:
+        ControlError: On bad shapes, non-finite data, an unknown method, too few samples.
+    """
+    X = _check_inputs(X, batch_only=True)
+    target = np.asarray(target, dtype=float)
+    if target.shape != (X.shape[0],):
+        raise ControlError(
+            f"target must have shape ({X.shape[0]},) like X's rows, got {target.shape}"
+        )
+    if not np.isfinite(target).all():
+        raise ControlError("target contains NaN or inf")
+    if method not in TRAINING_METHODS:
+        raise ControlError(f"unknown ELM training method {method!r}; use one of {TRAINING_METHODS}")
+    if isinstance(hidden_nodes, bool) or not isinstance(hidden_nodes, (int, np.integer)):
+        raise ControlError(f"hidden_nodes must be an integer >= 1, got {hidden_nodes!r}")
+    if hidden_nodes < 1:
+        raise ControlError(f"hidden_nodes must be an integer >= 1, got {hidden_nodes!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ControlError("rng must be a numpy.random.Generator, e.g. np.random.default_rng(0)")
+    if blas_threads is not None and (
+        isinstance(blas_threads, bool)
+        or not isinstance(blas_threads, (int, np.integer))
+        or blas_threads < 1
+    ):
+        raise ControlError(f"blas_threads must be None or an integer >= 1, got {blas_threads!r}")
+    ridge = _check_ridge(ridge)
+    n_train = split_time_series(X.shape[0], validation_fraction)
+    if n_train < hidden_nodes:
+        raise ControlError(
+            f"{n_train} training samples for {hidden_nodes} hidden nodes: the least squares "
+            f"(Eq. 33) is underdetermined; log a longer run or lower hidden_nodes"
+        )
+    norm = InputNormalizer.from_data(X)
+    z = norm(X)
+    z_tr, z_va = z[:n_train], z[n_train:]
+    t_tr, t_va = target[:n_train], target[n_train:]
+    n_in = X.shape[1]
+
+    result: OptimizeResult | None = None
+    optimize_s = 0.0
+    if method == "random":
+        a = rng.random((hidden_nodes, n_in))  # Table 2: A_i ~ rand(0, 1)
+        b = rng.random(hidden_nodes)  # Table 2: b_i ~ rand(0, 1)
+    else:
+        opts = dict(optimizer_options or {})
+        cls = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}[method]
+        optimizer = cls(pop_size=pop_size, max_iter=max_iter, **opts)
+
+        def fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return elm_population_fitness(pop, z_tr, t_tr, z_va, t_va, ridge=ridge)
+
+        callback, bar = _progress_callback(progress, max_iter, method)
+        t0 = time.perf_counter()
+        try:
+            with threadpool_limits(blas_threads):
+                result = optimizer.minimize(
+                    fitness,
+                    (-1.0, 1.0),  # Step 1: every dimension in [-1, 1]
+                    rng=rng,
+                    dim=hidden_nodes * (n_in + 1),
+                    callback=callback,
+                )
+        finally:
+            if bar is not None:
+                bar.close()
+        optimize_s = time.perf_counter() - t0
+        a, b = decode_hidden_layer(result.x, n_in)
+
+    h_tr = sigmoid(z_tr @ a.T + b)
+    h_va = sigmoid(z_va @ a.T + b)
+    beta = fit_output_weights(h_tr, t_tr, ridge)
+    train_rms = _rms(h_tr @ beta - t_tr)
+    validation_rms = _rms(h_va @ beta - t_va)
+    h_all = np.concatenate([h_tr, h_va])
+    beta_all = fit_output_weights(h_all, target, ridge)
+    return TrainedELM(
+        elm=ELM(a, b, beta_all, norm),
+        method=method,
+        train_rms=train_rms,
+        validation_rms=validation_rms,
+        fit_rms=_rms(h_all @ beta_all - target),
+        optimize_s=optimize_s,
+        result=result,
+        n_train=n_train,
+        n_validation=X.shape[0] - n_train,
+    )
+
+
+def _progress_callback(
+    progress: ProgressCallback | bool | None, total: int, label: str
+) -> tuple[ProgressCallback | None, object | None]:
+    """The optimizer callback for ``progress`` and the tqdm bar to close (or ``None``)."""
+    if progress is None or progress is False:
+        return None, None
+    if callable(progress):
+        return progress, None
+    from tqdm.auto import tqdm  # lazy: optional UI
+
+    bar = tqdm(total=total, desc=f"{label}-ELM", unit="gen", leave=False)
+
+    def update(generation: int, best: float, stage: int) -> None:
+        bar.update(1)
+        bar.set_postfix(best=f"{best:.3g}", stage=stage, refresh=False)
+
+    return update, bar
