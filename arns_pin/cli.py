@@ -64,7 +64,11 @@ def _inspect_report(robot, q: np.ndarray) -> dict:
 
 
 def _print_inspect(report: dict) -> None:
-    np.set_printoptions(precision=5, suppress=True, linewidth=120)
+    with np.printoptions(precision=5, suppress=True, linewidth=120):
+        _print_inspect_body(report)
+
+
+def _print_inspect_body(report: dict) -> None:
     print(f"robot      {report['source']}")
     print(f"nq, nv     {report['nq']}, {report['nv']}   ({report['n_joints']} arm DoF)")
     print(f"base frame {report['base_frame']}    end effector {report['ee_frame']}")

@@ -12,6 +12,8 @@ This module sits above the simulator (it runs one); the controllers themselves d
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from .control import PDController, paper_gains
@@ -59,7 +61,7 @@ _CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 def _training_data(scenario: Scenario, planner_name: str, seed: int):
     """Identification data, computed once per (scenario, planner, seed) in this process."""
-    key = (scenario.path, scenario.name, planner_name, seed)
+    key = (json.dumps(scenario.data, sort_keys=True, default=str), planner_name, seed)
     if key not in _CACHE:
         _CACHE.clear()  # keep one entry: the data are a few MB
         _CACHE[key] = _compute_training_data(scenario, planner_name, seed)

@@ -37,11 +37,17 @@ rate scale (default 0.05 rad/s); ``s_L = |H_wphi,nom(q_0)|_F s_q`` [N m s] the m
 moves at that rate, so ``Delta_H`` of the size of the nominal coupling is O(1). The prior is the
 nominal model: ``Delta_H = 0`` and ``L_g`` from the nominal momentum measured just after capture.
 
-Excitation. With a constant ``xi_dot`` and the base held still, ``phi`` barely changes, so only
-the combination ``Theta^T phi`` along the current motion is identified: the plan can still keep
-the base still (it needs only that combination), while ``Delta_H`` itself is not identified.
-A sinusoidal ``xi_dot(t)`` (:class:`~arns_pin.planning.base.NullSpaceMotion`) excites it without
-disturbing the base.
+Excitation, and what was measured. With a constant ``xi_dot`` and the base nearly still,
+``phi ~ [1, 0, qdot]`` barely changes, so only the combination ``Theta^T phi`` along the current
+motion is identified: ``L_g`` and ``Delta_H qdot`` cannot be separated, and the a-priori residual
+stays small while ``Delta_H`` is not identified. Because ``Delta_H(q)`` changes as fast as the arm
+moves, the next plan's null-space direction is one the data never saw, and the coupling error
+feeds back into the motion. On ``paper_planar`` (``xi_dot = [1, 1, 1]``, Table 2) both RLS and
+VFF-RLS turn the base further than the passive arm; with a slower ``xi_dot = 0.2`` VFF-RLS beats
+RLS and the passive arm, as the paper claims, but still does not identify ``Delta_H``. A
+sinusoidal ``xi_dot(t)`` (:class:`~arns_pin.planning.base.NullSpaceMotion`) adds excitation; in
+closed loop it did not help. The structured estimator of
+:class:`~arns_pin.planning.inertial.InertialARNSPlanner` (constant unknowns) does.
 
 The estimator runs at ``estimator_period`` [s] (default 0.01 s): the paper's ``lambda_max = 0.99``
 is a memory of about 100 updates, 1 s at this rate.

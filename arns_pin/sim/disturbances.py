@@ -50,9 +50,10 @@ def pendulum_strike_torque(
     """The yaw torque of the pendulum strike, Eq. 50–51 [N m].
 
     ``v_0 = sqrt(2 g l (1 - cos alpha_0))``, ``v_t = sqrt(2 g l (1 - cos alpha_t))`` (Eq. 51),
-    ``tau_e = m (v_0 - v_t) / dt * sin(theta) * a_t`` (Eq. 50). With §5.1's values,
-    ``F = m (v_0 - v_t) / dt = 12.7 N`` (the paper rounds to 10 N) and ``tau_e = 0.64 N m``
-    (the paper: about 0.5 N m, with F = 10 N).
+    ``tau_e = m (v_0 - v_t) / dt * sin(theta) * a_t`` (Eq. 50). With §5.1's values
+    (``v_0 = 0.244 m/s``, ``v_t = 0.093 m/s``) Eq. 50 gives ``F = 75.6 N`` and
+    ``tau_e = 3.78 N m``; the paper states ``F ~ 10 N`` and ``tau_e ~ 0.5 N m``, which its own
+    numbers do not reproduce. :class:`Impulse` defaults to the paper's stated 0.5 N m.
     """
     v0 = np.sqrt(2.0 * g * length * (1.0 - np.cos(np.radians(alpha_0_deg))))
     vt = np.sqrt(2.0 * g * length * (1.0 - np.cos(np.radians(alpha_t_deg))))

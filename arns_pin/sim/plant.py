@@ -74,7 +74,8 @@ class Plant:
     def set_external_couple(self, joint_id: int, torque_world: np.ndarray | None) -> None:
         """Apply a pure couple (world axes) [N m] to the body of ``joint_id``; ``None`` clears it.
 
-        The couple is expressed in the joint frame at the start of each step and held over it.
+        The couple stays fixed in world axes: it is re-expressed in the joint frame at every
+        Runge-Kutta stage, so ``L_g`` changes by exactly ``torque * dt`` per step.
         """
         if torque_world is None:
             if self._fext_active:
@@ -86,14 +87,17 @@ class Plant:
         self._couple = (joint_id, np.asarray(torque_world, dtype=float))
         self._fext_active = True
 
-    def _update_fext(self) -> None:
+    def _update_fext(self, q: np.ndarray) -> None:
+        """Express the world-fixed couple in the body's joint frame at configuration ``q``."""
         joint_id, torque = self._couple
-        pin.forwardKinematics(self.model, self.data, self.q)
+        pin.forwardKinematics(self.model, self.data, q)
         R = self.data.oMi[joint_id].rotation
         self._fext[joint_id] = pin.Force(np.zeros(3), R.T @ torque)
 
     def _acceleration(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         if self._fext_active:
+            # At every stage: a couple fixed in world axes turns with the body in its frame.
+            self._update_fext(q)
             return pin.aba(self.model, self.data, q, v, self._tau, self._fext).copy()
         return pin.aba(self.model, self.data, q, v, self._tau).copy()
 
@@ -108,7 +112,6 @@ class Plant:
         model = self.model
         self._tau[6:] = joint_torque
         if self._fext_active:
-            self._update_fext()
             self.h_ref[3:6] += self._couple[1] * dt  # a pure couple changes L_g only
         q0, v0 = self.q, self.v
         a1 = self._acceleration(q0, v0)

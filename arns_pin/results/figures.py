@@ -1,0 +1,433 @@
+"""Figures of a scenario's runs (PNG), the analogues of the paper's Fig. 6-8 and diagnostics.
+
+Each ``fig_*`` function takes ``{run name: SimResult}`` and returns a
+:class:`matplotlib.figure.Figure` (or ``None`` when it has nothing to show);
+:func:`write_figures` saves them all. The figures are drawn with the object-oriented API on
+an Agg canvas (no pyplot, no display, safe in worker threads), and long logs are thinned to at
+most :data:`MAX_POINTS` samples per curve.
+
+- ``fig6_momentum.png``: ``|L_g|`` and its components [N m s] over time, and the relative drift
+  ``|h - h_ref| / |h_ref|`` of the centroidal momentum (paper Fig. 6).
+- ``fig7_attitude.png``: base angle [rad] and base rate [rad/s] of every planner run (planar:
+  signed yaw and yaw rate; otherwise the angle ``|log3(R_c^T R)|`` since capture and ``|omega_B|``),
+  joint angles [rad] and rates [rad/s] of the ARNS (VFF-RLS, RLS), oracle and free runs
+  (paper Fig. 7a-f).
+- ``fig8_tracking.png``: joint tracking error ``e = q - q_d`` [rad], one panel per joint, one line
+  per controller run (runs named ``PLANNER+CONTROLLER``; every run if there is none) (Fig. 8).
+- ``coupling_error.png``: relative error of the base-attitude map ``A = -H_w^-1 H_wphi`` and of
+  ``[H_w H_wphi]`` against Pinocchio's truth, log scale, for the estimating runs.
+- ``estimator.png``: forgetting factor ``lambda(k)`` and ``trace P`` of the estimating runs.
+- ``ssade_convergence.png``: best fitness per generation, per joint ELM, with the SSADE stage
+  (1: exploration, 2: balance, 3: exploitation), when a run's ``meta["optimizer"]`` exists.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..sim.result import SimResult
+from .metrics import base_attitude, relative_errors
+
+__all__ = [
+    "FIGURES",
+    "MAX_POINTS",
+    "fig6_momentum",
+    "fig7_attitude",
+    "fig8_tracking",
+    "fig_coupling_error",
+    "fig_estimator",
+    "fig_ssade_convergence",
+    "write_figures",
+]
+
+#: Most samples drawn per curve; longer logs are strided (a 20 s run at 1 kHz has 20 000).
+MAX_POINTS = 4000
+#: Floor of the log-scale plots (a drift of exactly 0 would not show) [-].
+LOG_FLOOR = 1e-18
+#: Runs shown in the joint panels of Fig. 7, in this order (the paper's VFF-RLS and RLS first).
+FIG7_PLANNERS = ("arns_vffrls", "arns_rls", "rns_oracle", "free")
+DPI = 110
+
+
+def _stride(n: int, max_points: int = MAX_POINTS) -> slice:
+    """A slice that keeps at most ``max_points`` of ``n`` samples, the last one included."""
+    step = max(1, int(np.ceil(n / max_points)))
+    return slice(None, None, step)
+
+
+def _new_figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _planner(name: str, result: SimResult) -> str:
+    return str(result.meta.get("planner") or name.partition("+")[0].partition("@")[0])
+
+
+def _is_estimating(name: str, result: SimResult) -> bool:
+    return _planner(name, result).startswith("arns")
+
+
+def _joints(result: SimResult) -> np.ndarray:
+    """Arm joint positions (N, n) [rad]: ``q[:, 7:]`` (revolute and prismatic joints)."""
+    return result.q[:, 7 : 7 + result.n_joints]
+
+
+def _is_planar(attitudes: dict[str, np.ndarray]) -> bool:
+    """Every base rotation vector (N, 3) [rad] is about z (the paper's planar robot)."""
+    for rot in attitudes.values():
+        scale = max(float(np.abs(rot[:, 2]).max()), 1e-9)
+        if float(np.abs(rot[:, :2]).max()) > 1e-6 * scale + 1e-12:
+            return False
+    return True
+
+
+#: With more runs than this, a legend goes outside its axes, to the right.
+LEGEND_INSIDE_MAX = 5
+
+
+def _legend(ax, **kwargs) -> None:
+    handles, _ = ax.get_legend_handles_labels()
+    if not handles:
+        return
+    if len(handles) > LEGEND_INSIDE_MAX and "loc" not in kwargs:
+        kwargs.update(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax.legend(fontsize="small", **kwargs)
+
+
+def _colours(names) -> dict:
+    """One distinct colour per run (``tab10``, or ``tab20`` beyond 10 runs)."""
+    names = list(names)
+    if len(names) <= 10:
+        return {name: f"C{i}" for i, name in enumerate(names)}
+    cmap = matplotlib.colormaps["tab20"]
+    return {name: cmap(i % 20) for i, name in enumerate(names)}
+
+
+def fig6_momentum(results: dict[str, SimResult]) -> Figure:
+    """Total angular momentum ``|L_g|``, its components, and the momentum drift (paper Fig. 6)."""
+    fig = _new_figure(9.0, 8.0)
+    ax_norm, ax_comp, ax_drift = fig.subplots(3, 1, sharex=True)
+    colours = _colours(results)
+    styles = ("-", "--", ":")
+    for name, r in results.items():
+        s = _stride(r.t.size)
+        L = r.momentum[:, 3:6]
+        ax_norm.plot(r.t[s], np.linalg.norm(L, axis=1)[s], color=colours[name], label=name)
+        for i in range(3):
+            ax_comp.plot(r.t[s], L[s, i], color=colours[name], ls=styles[i])
+        ref = np.maximum(np.linalg.norm(r.momentum_ref, axis=1), 1e-12)
+        drift = np.linalg.norm(r.momentum - r.momentum_ref, axis=1) / ref
+        ax_drift.semilogy(r.t[s], np.maximum(drift[s], LOG_FLOOR), color=colours[name],
+                          label=name)
+    for i, axis in enumerate("xyz"):  # one legend entry per component; colours as above
+        ax_comp.plot([], [], color="k", ls=styles[i], label=f"$L_{axis}$")
+    peak = max(float(np.linalg.norm(r.momentum[:, 3:6], axis=1).max()) for r in results.values())
+    ax_norm.set_ylim(0.0, 1.15 * peak if peak > 0 else 1.0)
+    ax_norm.ticklabel_format(axis="y", useOffset=False)
+    ax_norm.set_ylabel(r"$|L_g|$ [N m s]")
+    ax_norm.set_title("Total angular momentum about the system CoM (world axes)")
+    ax_comp.set_ylabel(r"$L_g$ components [N m s]")
+    ax_drift.set_ylabel(r"$|h - h_{ref}| / |h_{ref}|$ [-]")
+    ax_drift.set_xlabel("time [s]")
+    _legend(ax_norm)
+    _legend(ax_comp, ncol=3, title="component (colour: run)")
+    if len(results) <= LEGEND_INSIDE_MAX:  # otherwise the legend of the top panel serves
+        _legend(ax_drift)
+    for ax in (ax_norm, ax_comp, ax_drift):
+        ax.grid(True, alpha=0.3)
+    return fig
+
+
+def _fig7_runs(results: dict[str, SimResult]) -> list[str]:
+    chosen = []
+    for planner in FIG7_PLANNERS:
+        for name, r in results.items():
+            if _planner(name, r) == planner and "+" not in name and name not in chosen:
+                chosen.append(name)
+                break
+    return chosen or list(results)[:4]
+
+
+def fig7_attitude(results: dict[str, SimResult]) -> Figure:
+    """Base angle and rate, joint angles and rates of the planner runs (paper Fig. 7).
+
+    Panels (a) and (b) show every planner run (runs without ``+CONTROLLER``; every run if there
+    is none); the joint panels show ``arns_vffrls``, ``arns_rls``, ``rns_oracle`` and ``free``.
+    """
+    results = {name: r for name, r in results.items() if "+" not in name} or results
+    attitudes = {name: base_attitude(r) for name, r in results.items()}
+    planar = _is_planar(attitudes)
+    joint_runs = _fig7_runs(results)
+    ncols = max(2, len(joint_runs))
+    fig = _new_figure(3.6 * ncols, 9.5)
+    grid = fig.add_gridspec(3, 2 * ncols)
+    ax_angle = fig.add_subplot(grid[0, :ncols])
+    ax_rate = fig.add_subplot(grid[0, ncols:])
+    colours = _colours(results)
+    for name, r in results.items():
+        s = _stride(r.t.size)
+        rot = attitudes[name]
+        omega = r.v[:, 3:6]
+        if planar:
+            angle, rate = rot[:, 2], omega[:, 2]
+        else:
+            angle, rate = np.linalg.norm(rot, axis=1), np.linalg.norm(omega, axis=1)
+        ax_angle.plot(r.t[s], angle[s], color=colours[name], label=name)
+        ax_rate.plot(r.t[s], rate[s], color=colours[name], label=name)
+    ax_angle.set_title("(a) base angle" + (" (yaw)" if planar else " since capture"))
+    ax_angle.set_ylabel(r"$\theta_0$ [rad]" if planar else r"$|\log_3(R_c^T R)|$ [rad]")
+    ax_rate.set_title("(b) base angular velocity" + (" (z)" if planar else " (norm)"))
+    ax_rate.set_ylabel(r"$\omega_{0}$ [rad/s]" if planar else r"$|\omega_B|$ [rad/s]")
+    for ax in (ax_angle, ax_rate):
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+    if len(results) > LEGEND_INSIDE_MAX:  # one legend, outside (b), for both panels
+        _legend(ax_rate)
+    else:
+        _legend(ax_angle)
+        _legend(ax_rate)
+    letters = "cdefghijkl"
+    for col, name in enumerate(joint_runs):
+        r = results[name]
+        s = _stride(r.t.size)
+        span = slice(2 * col, 2 * col + 2)
+        ax_q = fig.add_subplot(grid[1, span])
+        ax_v = fig.add_subplot(grid[2, span])
+        q, qdot = _joints(r), r.v[:, 6:]
+        for j in range(r.n_joints):
+            ax_q.plot(r.t[s], q[s, j], color=f"C{j}", label=f"joint {j + 1}")
+            ax_v.plot(r.t[s], qdot[s, j], color=f"C{j}", label=f"joint {j + 1}")
+        ax_q.set_title(f"({letters[2 * col]}) joint angles: {name}", fontsize="medium")
+        ax_v.set_title(f"({letters[2 * col + 1]}) joint rates: {name}", fontsize="medium")
+        ax_q.set_ylabel(r"$q$ [rad]")
+        ax_v.set_ylabel(r"$\dot q$ [rad/s]")
+        ax_v.set_xlabel("time [s]")
+        for ax in (ax_q, ax_v):
+            ax.grid(True, alpha=0.3)
+            _legend(ax)
+    return fig
+
+
+def _controller_runs(results: dict[str, SimResult]) -> list[str]:
+    with_controller = [name for name in results if "+" in name]
+    return with_controller or list(results)
+
+
+def fig8_tracking(results: dict[str, SimResult]) -> Figure:
+    """Joint tracking error ``e = q - q_d`` per joint and controller run (paper Fig. 8)."""
+    names = _controller_runs(results)
+    n = max(results[name].n_joints for name in names)
+    fig = _new_figure(9.0, 2.6 * n + 0.6)
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
+    colours = _colours(names)
+    for name in names:
+        r = results[name]
+        s = _stride(r.t.size)
+        e = _joints(r) - r.q_d
+        for j in range(r.n_joints):
+            axes[j].plot(r.t[s], e[s, j], color=colours[name], label=name)
+    for j, ax in enumerate(axes):
+        ax.set_title(f"({'abcdefghij'[j % 10]}) tracking error of joint {j + 1}",
+                     fontsize="medium")
+        ax.set_ylabel(f"$e_{j + 1} = q_{j + 1} - q_{{d,{j + 1}}}$ [rad]")
+        ax.grid(True, alpha=0.3)
+        _legend(ax)
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def fig_coupling_error(results: dict[str, SimResult]) -> Figure | None:
+    """Relative errors of the believed coupling against Pinocchio's truth, after capture.
+
+    The estimating runs are drawn solid; the others (``free`` believes the nominal model) dashed
+    in the attitude-map panel as a reference. ``None`` without an estimating run.
+    """
+    estimating = [name for name, r in results.items() if _is_estimating(name, r)]
+    if not estimating:
+        return None
+    fig = _new_figure(9.0, 6.5)
+    ax_map, ax_H = fig.subplots(2, 1, sharex=True)
+    colours = _colours(results)
+    for name, r in results.items():
+        map_error, H_error = relative_errors(r)
+        t = r.t[r.after_capture]
+        s = _stride(t.size)
+        solid = name in estimating
+        finite = np.isfinite(map_error)
+        if solid or (np.any(finite) and np.nanmax(map_error) > 0.0):
+            ax_map.semilogy(t[s], np.maximum(map_error[s], LOG_FLOOR), color=colours[name],
+                            ls="-" if solid else "--", label=name if solid else f"{name} (ref.)")
+        if solid:
+            ax_H.semilogy(t[s], np.maximum(H_error[s], LOG_FLOOR), color=colours[name],
+                          label=name)
+    ax_map.set_title(r"Attitude map $A = -H_w^{-1} H_{w\phi}$ believed by the planner")
+    ax_map.set_ylabel(r"$|\hat A - A|_F / |A|_F$ [-]")
+    ax_H.set_title(r"Estimated coupling $[\hat H_w\ \hat H_{w\phi}]$")
+    ax_H.set_ylabel(r"$|\hat H - H|_F / |H|_F$ [-]")
+    ax_H.set_xlabel("time [s]")
+    for ax in (ax_map, ax_H):
+        ax.grid(True, alpha=0.3)
+        _legend(ax)
+    return fig
+
+
+def fig_estimator(results: dict[str, SimResult]) -> Figure | None:
+    """Forgetting factor ``lambda(k)`` (Eq. 26) and ``trace P`` of the estimating runs."""
+    estimating = [
+        name for name, r in results.items()
+        if _is_estimating(name, r) and np.any(np.isfinite(r.forgetting_factor))
+    ]
+    if not estimating:
+        return None
+    fig = _new_figure(9.0, 6.5)
+    ax_lam, ax_P = fig.subplots(2, 1, sharex=True)
+    colours = _colours(results)
+    for name in estimating:
+        r = results[name]
+        keep = np.isfinite(r.forgetting_factor) & np.isfinite(r.trace_P)
+        t, lam, trace = r.t[keep], r.forgetting_factor[keep], r.trace_P[keep]
+        s = _stride(t.size)
+        ax_lam.plot(t[s], lam[s], color=colours[name], label=name)
+        positive = bool(np.all(trace > 0.0))
+        (ax_P.semilogy if positive else ax_P.plot)(t[s], trace[s], color=colours[name],
+                                                   label=name)
+    ax_lam.set_title(r"Forgetting factor $\lambda(k)$")
+    ax_lam.set_ylabel(r"$\lambda$ [-]")
+    ax_P.set_title(r"Covariance trace $\mathrm{tr}\,P(k)$")
+    ax_P.set_ylabel(r"$\mathrm{tr}\,P$ [-] (scaled regressor units)")
+    ax_P.set_xlabel("time [s]")
+    for ax in (ax_lam, ax_P):
+        ax.grid(True, alpha=0.3)
+        _legend(ax)
+    return fig
+
+
+STAGE_COLOURS = {1: "#6baed6", 2: "#fdae6b", 3: "#74c476"}
+STAGE_NAMES = {1: "stage 1 (explore)", 2: "stage 2 (balance)", 3: "stage 3 (exploit)"}
+
+
+def _stage_segments(gens: np.ndarray, stages: np.ndarray) -> list[tuple[int, float, float]]:
+    """``(stage, first generation - 0.5, width)`` of each run of equal consecutive stages."""
+    segments = []
+    start = 0
+    for k in range(1, stages.size + 1):
+        if k == stages.size or stages[k] != stages[start]:
+            segments.append((int(stages[start]), gens[start] - 0.5,
+                             float(gens[k - 1] - gens[start] + 1)))
+            start = k
+    return segments
+
+
+def fig_ssade_convergence(results: dict[str, SimResult]) -> Figure | None:
+    """Best fitness per generation per joint ELM, with the SSADE stage; ``None`` without data.
+
+    The fitness is the validation RMS of the joint's ELM [rad/s^2]
+    (:func:`arns_pin.control.elm.elm_population_fitness`). Under each joint's fitness panel a
+    strip shows, for every run that records stages (SSADE), the stage of each generation
+    (Eq. 38: 1 explore, 2 balance, 3 exploit) as colour.
+    """
+    runs = {
+        name: r.meta["optimizer"] for name, r in results.items()
+        if isinstance(r.meta.get("optimizer"), dict) and r.meta["optimizer"].get("joints")
+    }
+    if not runs:
+        return None
+    n = max(len(opt["joints"]) for opt in runs.values())
+    def has_stages(joint: dict) -> bool:  # PSO and DE record stage 0 (no stages)
+        return any(int(x) in STAGE_NAMES for x in joint.get("stage_history", []))
+
+    staged = [name for name, opt in runs.items() if any(has_stages(j) for j in opt["joints"])]
+    strip = 0.35 * max(len(staged), 1)
+    fig = _new_figure(9.0, (2.4 + strip) * n + 0.8)
+    ratios = [h for _ in range(n) for h in (2.4, strip)] if staged else [1.0] * n
+    grid = fig.add_gridspec(len(ratios), 1, height_ratios=ratios)
+    colours = _colours(runs)
+    for j in range(n):
+        ax = fig.add_subplot(grid[2 * j if staged else j])
+        ax_stage = fig.add_subplot(grid[2 * j + 1], sharex=ax) if staged else None
+        log = True
+        for name, opt in runs.items():
+            joints = opt["joints"]
+            if j >= len(joints):
+                continue
+            best = np.asarray(joints[j].get("best_history", []), dtype=float)
+            stages = np.asarray(joints[j].get("stage_history", []), dtype=float)
+            if best.size == 0:
+                continue
+            log &= bool(np.all(best > 0.0))
+            ax.plot(np.arange(best.size), best, color=colours[name], lw=1.6,
+                    label=f"{name} ({opt.get('method', '?')})")
+            if name in staged and ax_stage is not None and stages.size:
+                # best_history starts with the initial population (generation 0), stage_history
+                # with the first generation: stage_history[i] is the stage of generation i + 1.
+                gens = np.arange(stages.size) + (1 if stages.size == best.size - 1 else 0)
+                row = staged.index(name)
+                for stage, left, width in _stage_segments(gens, stages):
+                    ax_stage.broken_barh([(left, width)], (row - 0.4, 0.8),
+                                         color=STAGE_COLOURS.get(stage, "#bbbbbb"))
+        if log:
+            ax.set_yscale("log")
+        ax.set_title(f"joint {j + 1} ELM: best fitness per generation", fontsize="medium")
+        ax.set_ylabel("best fitness\n(validation RMS) [rad/s$^2$]", fontsize="small")
+        ax.grid(True, alpha=0.3)
+        _legend(ax, loc="upper right")
+        if ax_stage is None:
+            ax.set_xlabel("generation [-]")
+            continue
+        ax.tick_params(labelbottom=False)
+        ax_stage.set_yticks(range(len(staged)), [f"{name} stage [-]" for name in staged],
+                            fontsize="x-small")
+        ax_stage.set_ylim(len(staged) - 0.5, -0.5)
+        ax_stage.set_xlabel("generation [-]")
+        if j == 0:
+            for stage, label in STAGE_NAMES.items():
+                ax_stage.bar(0, 0, color=STAGE_COLOURS[stage], label=label)
+            ax_stage.legend(fontsize="x-small", ncol=3, loc="lower right",
+                            bbox_to_anchor=(1.0, 1.0), frameon=False)
+    return fig
+
+
+#: File name -> figure function, in the order written.
+FIGURES: dict[str, Callable[[dict[str, SimResult]], Figure | None]] = {
+    "fig6_momentum.png": fig6_momentum,
+    "fig7_attitude.png": fig7_attitude,
+    "fig8_tracking.png": fig8_tracking,
+    "coupling_error.png": fig_coupling_error,
+    "estimator.png": fig_estimator,
+    "ssade_convergence.png": fig_ssade_convergence,
+}
+
+
+def write_figures(results: dict[str, SimResult], out_dir: str | os.PathLike) -> list[Path]:
+    """Draw every figure of :data:`FIGURES` that has data and save it as PNG in ``out_dir``.
+
+    Args:
+        results: Run name -> its log, in the order the legends list them.
+        out_dir: Folder, created if missing.
+
+    Returns:
+        The files written (a figure without data, e.g. ``ssade_convergence.png`` for PD runs,
+        is not written).
+    """
+    if not results:
+        return []
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for filename, make in FIGURES.items():
+        fig = make(results)
+        if fig is None:
+            continue
+        path = out / filename
+        fig.savefig(path, dpi=DPI)
+        written.append(path)
+    return written

@@ -1,0 +1,319 @@
+"""The report of a scenario run: ``DIR/report.md``, ``DIR/report.html`` and ``DIR/figures/``.
+
+:func:`write_report` reads ``DIR/RUN.npz`` of every run in ``metrics["runs"]``, draws the figures
+(:mod:`arns_pin.results.figures`) and writes two documents with the same content:
+
+- ``report.md``: the scenario name and description, the ARNS table (one row per run), the
+  Table 3 analogue (per joint signed mean, RMS and max of the tracking error ``e = q - q_d``
+  [rad], optimization time [s], beside the paper's published average errors) and links to the
+  figures;
+- ``report.html``: self-contained, the figures embedded as ``data:image/png;base64`` URIs, no
+  external resource (opens offline, can be mailed).
+
+Every run of the scenario appears in both tables, also one whose log file is missing.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..exceptions import ScenarioError, SimulationError
+from ..scenario import Scenario, load_scenario
+from ..sim.result import SimResult
+from .figures import write_figures
+
+__all__ = ["PAPER_TABLE3", "find_run_scenario", "load_runs", "write_report"]
+
+#: The paper's Table 3: average joint tracking error of each controller in simulation [rad].
+PAPER_TABLE3: dict[str, float] = {"ssade_elm": -3.0e-7, "elm": -4.5e-7, "pso_elm": -4.2e-7}
+_PAPER_NAMES = {"ssade_elm": "SSADE-ELM", "elm": "ELM", "pso_elm": "PSO-ELM"}
+
+_CAPTIONS = {
+    "fig6_momentum.png": "Fig. 6 analogue: total angular momentum |L_g| and its components "
+                         "[N m s], and the relative drift of the centroidal momentum.",
+    "fig7_attitude.png": "Fig. 7 analogue: (a) base angle [rad], (b) base rate [rad/s], "
+                         "joint angles [rad] and rates [rad/s] per planner.",
+    "fig8_tracking.png": "Fig. 8 analogue: joint tracking error e = q - q_d [rad] per joint.",
+    "coupling_error.png": "Relative error of the believed attitude map and coupling matrices "
+                          "against Pinocchio's truth (log scale).",
+    "estimator.png": "Estimator: forgetting factor lambda(k) and trace P.",
+    "ssade_convergence.png": "Optimizer convergence: best fitness per generation and SSADE "
+                             "stage, per joint ELM.",
+}
+
+
+def find_run_scenario(
+    metrics: dict | None, run_dir: str | os.PathLike | None = None, meta: dict | None = None
+) -> Scenario | None:
+    """The scenario a run came from, or ``None`` if its file cannot be found any more.
+
+    Tried in order: ``metrics["source"]`` as given (absolute, or relative to the working
+    directory, the run folder and its parents), then the scenario name (``metrics["scenario"]``
+    or ``meta["scenario"]``) in the registry (:func:`arns_pin.scenario.find_scenario`). A file
+    whose ``name`` differs from the run's scenario name is skipped.
+    """
+    metrics = metrics or {}
+    meta = meta or {}
+    name = metrics.get("scenario") or meta.get("scenario")
+    candidates: list[Path] = []
+    source = metrics.get("source")
+    if source:
+        path = Path(source)
+        if path.is_absolute():
+            candidates.append(path)
+        else:
+            candidates.append(Path.cwd() / path)
+            if run_dir is not None:
+                folder = Path(run_dir).resolve()
+                candidates += [parent / path for parent in (folder, *folder.parents[:3])]
+    for candidate in candidates:
+        if candidate.is_file():
+            try:
+                scenario = load_scenario(candidate)
+            except ScenarioError:
+                continue
+            if name is None or scenario.name == name:
+                return scenario
+    if name:
+        try:
+            return load_scenario(str(name))
+        except ScenarioError:
+            return None
+    return None
+
+
+def load_runs(metrics: dict, out_dir: str | os.PathLike) -> tuple[dict[str, SimResult], list[str]]:
+    """``({run: SimResult}, [problems])`` for the runs of ``metrics`` found in ``out_dir``."""
+    results: dict[str, SimResult] = {}
+    problems = []
+    for name in metrics.get("runs", {}):
+        path = Path(out_dir) / f"{name}.npz"
+        if not path.is_file():
+            problems.append(f"{name}: log {path.name} is missing")
+            continue
+        try:
+            results[name] = SimResult.load(path)
+        except SimulationError as exc:
+            problems.append(str(exc))
+    return results, problems
+
+
+# --------------------------------------------------------------------------- tables
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table rendered to Markdown and HTML alike.
+
+    Attributes:
+        title: Heading.
+        headers: Column titles, with units.
+        rows: One list of already formatted cells per row.
+        note: A sentence printed under the table.
+    """
+
+    title: str
+    headers: list[str]
+    rows: list[list[str]]
+    note: str = ""
+
+    def markdown(self) -> str:
+        def cell(text: str) -> str:
+            return text.replace("|", "\\|")
+
+        lines = [f"### {self.title}", "", "| " + " | ".join(map(cell, self.headers)) + " |",
+                 "|" + "|".join("---" for _ in self.headers) + "|"]
+        lines += ["| " + " | ".join(map(cell, row)) + " |" for row in self.rows]
+        if self.note:
+            lines += ["", self.note]
+        return "\n".join(lines)
+
+    def html(self) -> str:
+        head = "".join(f"<th>{html.escape(h)}</th>" for h in self.headers)
+        body = "".join(
+            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+            for row in self.rows
+        )
+        note = f"<p class='note'>{html.escape(self.note)}</p>" if self.note else ""
+        return (f"<h3>{html.escape(self.title)}</h3><table><thead><tr>{head}</tr></thead>"
+                f"<tbody>{body}</tbody></table>{note}")
+
+
+def _fmt(value, spec: str = "{:.3g}") -> str:
+    if value is None:
+        return "-"
+    try:
+        return spec.format(value)
+    except (TypeError, ValueError):
+        return str(value)
+
+
+def _planner_controller(name: str, result: SimResult | None) -> tuple[str, str]:
+    if result is not None and result.meta.get("planner"):
+        return str(result.meta["planner"]), str(result.meta.get("controller", "pd"))
+    planner, _, controller = name.partition("@")[0].partition("+")
+    return planner, controller or "pd"
+
+
+_ARNS_COLUMNS = (
+    ("base_attitude_peak_rad", "peak base angle [rad]", "{:.4g}"),
+    ("base_attitude_final_rad", "final base angle [rad]", "{:.4g}"),
+    ("base_rate_rms", "base rate RMS [rad/s]", "{:.3g}"),
+    ("momentum_drift_rel", "momentum drift [-]", "{:.1e}"),
+    ("coupling_error_rel_final", "map error final [-]", "{:.3g}"),
+    ("coupling_error_rel_mean", "map error mean [-]", "{:.3g}"),
+    ("H_error_rel_final", "H error final [-]", "{:.3g}"),
+    ("H_error_rel_mean", "H error mean [-]", "{:.3g}"),
+    ("wall_s", "wall [s]", "{:.2f}"),
+    ("real_time_factor", "real-time factor [-]", "{:.2f}"),
+)
+
+
+def arns_table(metrics: dict, results: dict[str, SimResult]) -> Table:
+    """One row per run: base attitude, momentum conservation, coupling errors, timing."""
+    rows = []
+    for name, m in metrics["runs"].items():
+        planner, controller = _planner_controller(name, results.get(name))
+        rows.append([name, planner, controller]
+                    + [_fmt(m.get(key), spec) for key, _, spec in _ARNS_COLUMNS])
+    return Table(
+        "ARNS planning: base attitude, momentum and coupling estimate (after capture)",
+        ["run", "planner", "controller"] + [title for _, title, _ in _ARNS_COLUMNS],
+        rows,
+        "Base angle |log3(R_c^T R)| since capture; drift max |h - h_ref| / |h_ref|; map error "
+        "|A_hat - A|_F / |A|_F of A = -H_w^-1 H_wphi; H error for the estimating planners only.",
+    )
+
+
+def tracking_table(metrics: dict, results: dict[str, SimResult]) -> Table:
+    """The Table 3 analogue: tracking error per joint of the controller runs."""
+    names = [name for name in metrics["runs"] if "+" in name] or list(metrics["runs"])
+    n = max((len(metrics["runs"][name].get("tracking_mean_rad", [])) for name in names),
+            default=0)
+    headers = (["run", "controller"]
+               + [f"mean e{j + 1} [rad]" for j in range(n)] + ["mean over joints [rad]"]
+               + [f"RMS e{j + 1} [rad]" for j in range(n)]
+               + [f"max |e{j + 1}| [rad]" for j in range(n)]
+               + ["optimization [s]", "paper Table 3 [rad]"])
+    rows = []
+    for name in names:
+        m = metrics["runs"][name]
+        _, controller = _planner_controller(name, results.get(name))
+        mean = list(m.get("tracking_mean_rad", []))
+        pad = ["-"] * (n - len(mean))
+        overall = sum(mean) / len(mean) if mean else None
+        paper = PAPER_TABLE3.get(controller)
+        rows.append(
+            [name, controller]
+            + [_fmt(x, "{:+.2e}") for x in mean] + pad + [_fmt(overall, "{:+.2e}")]
+            + [_fmt(x, "{:.2e}") for x in m.get("tracking_rms_rad", [])] + pad
+            + [_fmt(x, "{:.2e}") for x in m.get("tracking_max_rad", [])] + pad
+            + [_fmt(m.get("optimize_s"), "{:.2f}"),
+               _fmt(paper, "{:+.1e}") + (f" ({_PAPER_NAMES[controller]})" if paper else "")]
+        )
+    published = ", ".join(f"{_PAPER_NAMES[k]} {v:+.1e} rad" for k, v in PAPER_TABLE3.items())
+    return Table(
+        "Joint tracking (Table 3 analogue): e = q - q_d after capture",
+        headers,
+        rows,
+        f"Paper, Table 3 (simulation, average error): {published}. The paper gives one number "
+        "per controller; it is compared with the mean over joints.",
+    )
+
+
+# --------------------------------------------------------------------------- documents
+
+_CSS = """
+body { font-family: sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.85em; }
+th, td { border: 1px solid #bbb; padding: 3px 6px; text-align: right; }
+th { background: #eee; } td:first-child, th:first-child { text-align: left; }
+figure { margin: 1.5em 0; } img { max-width: 100%; border: 1px solid #ddd; }
+.note, figcaption { color: #555; font-size: 0.9em; }
+"""
+
+
+def _header_lines(metrics: dict, scenario: Scenario | None, results: dict[str, SimResult]):
+    name = metrics.get("scenario", "?")
+    if scenario is not None:
+        description = str(scenario.data.get("description", "")) or "(no description)"
+        source = scenario.path
+    else:
+        description = "(the scenario file was not found; description unavailable)"
+        source = str(metrics.get("source", "?"))
+    durations = sorted({round(float(r.t[-1] - r.t[0] + r.meta.get("dt", 0.0)), 6)
+                        for r in results.values() if r.t.size})
+    facts = [f"scenario file: {source}", f"runs: {', '.join(metrics['runs'])}"]
+    if durations:
+        facts.append("duration: " + ", ".join(f"{d:g}" for d in durations) + " s")
+    return name, description, facts
+
+
+def _markdown(metrics, scenario, results, tables, figures, problems) -> str:
+    name, description, facts = _header_lines(metrics, scenario, results)
+    lines = [f"# {name}", "", description, ""] + [f"- {fact}" for fact in facts] + [""]
+    for problem in problems:
+        lines.append(f"> warning: {problem}")
+    if problems:
+        lines.append("")
+    for table in tables:
+        lines += [table.markdown(), ""]
+    lines += ["## Figures", ""]
+    for fig in figures:
+        caption = _CAPTIONS.get(fig.name, fig.stem)
+        lines += [f"![{fig.stem}](figures/{fig.name})", "", f"*{caption}*", ""]
+    return "\n".join(lines)
+
+
+def _html(metrics, scenario, results, tables, figures, problems) -> str:
+    name, description, facts = _header_lines(metrics, scenario, results)
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        f"<title>{html.escape(str(name))}: arns-pin report</title><style>{_CSS}</style></head>",
+        f"<body><h1>{html.escape(str(name))}</h1><p>{html.escape(description)}</p><ul>",
+        "".join(f"<li>{html.escape(fact)}</li>" for fact in facts),
+        "</ul>",
+        "".join(f"<p class='note'>warning: {html.escape(p)}</p>" for p in problems),
+        "".join(table.html() for table in tables),
+        "<h2>Figures</h2>",
+    ]
+    for fig in figures:
+        data = base64.b64encode(fig.read_bytes()).decode("ascii")
+        caption = html.escape(_CAPTIONS.get(fig.name, fig.stem))
+        parts.append(f"<figure><img alt='{html.escape(fig.stem)}' "
+                     f"src='data:image/png;base64,{data}'><figcaption>{caption}</figcaption>"
+                     "</figure>")
+    parts.append("</body></html>")
+    return "".join(parts)
+
+
+def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = False
+                 ) -> tuple[Path, Path]:
+    """Write ``out_dir/report.md``, ``out_dir/report.html`` and ``out_dir/figures/*.png``.
+
+    Args:
+        metrics: The ``metrics.json`` content written by :func:`arns_pin.runner.run_scenario`.
+        out_dir: The run folder that holds ``RUN.npz`` of every run.
+        quiet: Do not print the paths written.
+
+    Returns:
+        ``(report.md, report.html)``.
+    """
+    out = Path(out_dir)
+    results, problems = load_runs(metrics, out)
+    meta = next(iter(results.values())).meta if results else None
+    scenario = find_run_scenario(metrics, out, meta)
+    figures = write_figures(results, out / "figures")
+    tables = [arns_table(metrics, results), tracking_table(metrics, results)]
+    md_path, html_path = out / "report.md", out / "report.html"
+    md_path.write_text(_markdown(metrics, scenario, results, tables, figures, problems),
+                       encoding="utf-8")
+    html_path.write_text(_html(metrics, scenario, results, tables, figures, problems),
+                         encoding="utf-8")
+    if not quiet:
+        print(f"report: {md_path}, {html_path} ({len(figures)} figures in {out / 'figures'})")
+    return md_path, html_path

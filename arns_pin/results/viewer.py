@@ -1,0 +1,771 @@
+"""Replay a saved run in meshcat: a live browser page, or a self-contained static HTML file.
+
+``arns-pin view RUN`` rebuilds the robot of the run (from its scenario file, or from
+``meta["robot"]`` and the scenario defaults when the file is gone), attaches the target and
+replays the logged configurations ``q(t)`` (Pinocchio free-flyer layout, see
+:mod:`arns_pin.model`) as a meshcat animation in real time, with meshcat's time slider:
+
+- the URDF's visual geometry (``pinocchio.visualize.MeshcatVisualizer``), the satellite box gold
+  and the target its own red body (:func:`arns_pin.model.attach_payload`);
+- the base frame's axes (a triad, x red, y green, z blue) that move with the base;
+- the end-effector trail: a line through the end-effector positions of the whole run [m].
+
+The target is drawn attached to the end effector for the whole replay (the runs of arns-pin
+capture at ``t = 0`` by default). The whole replay is shifted so that the centre of its bounding
+box sits at the viewer's origin, where meshcat's camera aims.
+
+meshcat blocks forever in several failure cases (a zmq request to a server that is not there,
+a server that never prints its URL, a default port held by another program), so this module
+never lets it: the server is a subprocess started on ports checked to be free (the defaults
+6000/7000, or free ones from the OS), its start-up is bounded by a timeout, every zmq request
+has a receive timeout, and the process is terminated (then killed) on exit, by ``atexit`` as well
+as ``finally``. The server also exits by itself when its parent process dies.
+
+A static page (``--html``) needs no server at all: the scene is recorded in-process by meshcat's
+own scene tree and exported with meshcat's own page template (``ZMQWebSocketBridge``), which
+embeds ``main.min.js``, every object, transform and the animation.
+"""
+
+from __future__ import annotations
+
+import atexit
+import base64
+import contextlib
+import difflib
+import json
+import os
+import queue
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import ArnsPinError, ViewerError
+from ..sim.result import SimResult
+
+__all__ = [
+    "DEFAULT_WEB_PORT",
+    "DEFAULT_ZMQ_PORT",
+    "FPS",
+    "SERVER_MARKER",
+    "MeshcatServer",
+    "RunToView",
+    "Scene",
+    "export_static_html",
+    "load_run",
+    "load_scene",
+    "offline_visualizer",
+    "robot_for_run",
+    "static_page_commands",
+    "view_cli",
+]
+
+DEFAULT_ZMQ_PORT = 6000  # meshcat's default zmq port
+DEFAULT_WEB_PORT = 7000  # meshcat's default http port
+FPS = 30.0  # animation frame rate [1/s]
+#: Appears in the command line of every meshcat server process started here.
+SERVER_MARKER = "arns-pin-meshcat-server"
+PREFERRED_RUN = "arns_vffrls"
+#: meshcat node of the replay: ``ROOT_NODE/robot`` (Pinocchio's visuals), ``ROOT_NODE/base_axes``,
+#: ``ROOT_NODE/ee_trail``. It is shifted so that the scene's centre is at the viewer's origin.
+ROOT_NODE = "replay"
+
+_SERVER_SCRIPT = f"""# {SERVER_MARKER}: meshcat's zmq/websocket bridge on given ports and host.
+import os, sys, threading, time
+from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+zmq_url, host, web_port, parent = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+
+
+class Bridge(ZMQWebSocketBridge):
+    def make_app(self):
+        app = super().make_app()
+        listen = app.listen
+        app.listen = lambda port, **kw: listen(port, address=host, **kw)
+        return app
+
+
+def watch_parent():
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(0)
+
+
+threading.Thread(target=watch_parent, daemon=True).start()
+bridge = Bridge(zmq_url=zmq_url, host=host, port=web_port)
+print("zmq_url=" + bridge.zmq_url, flush=True)
+print("web_url=" + bridge.web_url, flush=True)
+bridge.run()
+"""
+
+
+# --------------------------------------------------------------------------- the run
+
+
+@dataclass
+class RunToView:
+    """A run picked for the viewer.
+
+    Attributes:
+        name: Run name (``arns_vffrls``, ...).
+        result: Its log.
+        metrics: The folder's ``metrics.json``, or ``None`` next to a lone ``.npz``.
+        run_dir: The folder of the run.
+    """
+
+    name: str
+    result: SimResult
+    metrics: dict | None
+    run_dir: Path
+
+
+def _read_metrics(path: Path) -> dict:
+    try:
+        with open(path, encoding="utf-8") as f:
+            metrics = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise ViewerError(f"{path}: cannot read the run's metrics ({exc})") from exc
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("runs"), dict):
+        raise ViewerError(f"{path}: not a metrics.json of 'arns-pin run' (no 'runs' table)")
+    return metrics
+
+
+def load_run(path: str | os.PathLike, variant: str | None = None) -> RunToView:
+    """The run to show: ``path`` is a run folder (with ``metrics.json``) or a ``RUN.npz``.
+
+    In a folder, ``variant`` picks the run; by default ``arns_vffrls`` if present, else the first.
+
+    Raises:
+        ViewerError: the path does not exist, is not a run, or the variant is unknown.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise ViewerError(
+            f"{path}: no such run folder or file (expected a folder written by 'arns-pin run', "
+            "with metrics.json and RUN.npz files, or one RUN.npz)"
+        )
+    if p.is_dir():
+        metrics_path = p / "metrics.json"
+        metrics = _read_metrics(metrics_path) if metrics_path.is_file() else None
+        names = list(metrics["runs"]) if metrics else sorted(f.stem for f in p.glob("*.npz"))
+        if not names:
+            raise ViewerError(f"{path}: no metrics.json and no .npz run file in this folder")
+        if variant is None:
+            name = PREFERRED_RUN if PREFERRED_RUN in names else names[0]
+        elif variant in names:
+            name = variant
+        else:
+            close = difflib.get_close_matches(variant, names, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise ViewerError(f"{path}: no run {variant!r}.{hint} Runs: {', '.join(names)}")
+        file = p / f"{name}.npz"
+        if not file.is_file():
+            raise ViewerError(f"{file}: the log of run {name!r} is missing")
+        run_dir = p
+    else:
+        if variant is not None:
+            raise ViewerError(f"{path}: --variant picks a run of a folder, not of a .npz file")
+        file, run_dir, name = p, p.parent, p.stem
+        metrics_path = run_dir / "metrics.json"
+        metrics = None
+        if metrics_path.is_file():
+            with contextlib.suppress(ViewerError):
+                metrics = _read_metrics(metrics_path)
+    try:
+        result = SimResult.load(file)
+    except ArnsPinError as exc:
+        raise ViewerError(str(exc)) from exc
+    if result.t.size == 0:
+        raise ViewerError(f"{file}: the run has no samples")
+    return RunToView(name=result.name or name, result=result, metrics=metrics, run_dir=run_dir)
+
+
+def robot_for_run(run: RunToView):
+    """The captured robot of ``run`` (:class:`arns_pin.model.SpaceRobot` with the target).
+
+    The scenario is found with :func:`arns_pin.results.report.find_run_scenario`; without it,
+    ``meta["robot"]`` and the scenario defaults (the Table 1 target) are used.
+    """
+    from ..model import attach_payload
+    from ..runner import build_payload, build_robot
+    from ..scenario import Scenario
+    from .report import find_run_scenario
+
+    meta = run.result.meta
+    scenario = find_run_scenario(run.metrics, run.run_dir, meta)
+    if scenario is None:
+        source = meta.get("robot")
+        if not source:
+            raise ViewerError(
+                f"{run.name}: cannot rebuild the robot: the scenario file is not found and the "
+                "run has no meta['robot']"
+            )
+        name = str(meta.get("scenario", "unknown"))
+        scenario = Scenario(name=name, path=str(run.run_dir / f"{name}.toml"),
+                            data={"name": name, "robot": {"source": str(source)}})
+    try:
+        robot = build_robot(scenario)
+        payload, _ = build_payload(scenario)
+        captured = attach_payload(robot, payload)
+    except ArnsPinError as exc:
+        raise ViewerError(f"{run.name}: cannot rebuild the robot of the run: {exc}") from exc
+    if captured.nq != run.result.q.shape[1]:
+        raise ViewerError(
+            f"{run.name}: the run has nq = {run.result.q.shape[1]} but the robot of scenario "
+            f"{scenario.name!r} has nq = {captured.nq}; was the scenario changed?"
+        )
+    return captured
+
+
+# --------------------------------------------------------------------------- meshcat plumbing
+
+
+def _import_meshcat() -> None:
+    """Import meshcat (and Pinocchio's meshcat visualizer, which imports it) once.
+
+    meshcat 0.3 imports ``zmq.eventloop.ioloop``, which pyzmq >= 17 deprecates with a
+    ``DeprecationWarning`` at import; that one warning is silenced here, nothing else.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning
+        )
+        import meshcat  # noqa: F401
+        import meshcat.servers.zmqserver  # noqa: F401
+        import pinocchio.visualize  # noqa: F401
+
+
+def _port_free(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def _free_port(host: str, avoid: set[int]) -> int:
+    for _ in range(20):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind((host, 0))
+            port = s.getsockname()[1]
+        if port not in avoid:
+            return port
+    raise ViewerError("could not find a free TCP port for the meshcat server")
+
+
+def _pick_port(host: str, preferred: int, avoid: set[int]) -> int:
+    if preferred not in avoid and _port_free(host, preferred):
+        return preferred
+    return _free_port(host, avoid)
+
+
+def _timeout_window_class():
+    _import_meshcat()
+    import zmq
+    from meshcat.visualizer import ViewerWindow
+
+    class TimeoutWindow(ViewerWindow):
+        """meshcat's client window whose every request gives up after ``timeout`` [s]."""
+
+        def __init__(self, zmq_url: str, web_url: str, timeout: float):
+            self.server_proc = None
+            self.zmq_url = zmq_url
+            self.web_url = web_url
+            self.timeout = timeout
+            self.connect_zmq()
+
+        def connect_zmq(self) -> None:
+            sock = self.context.socket(zmq.REQ)
+            sock.setsockopt(zmq.LINGER, 0)
+            sock.setsockopt(zmq.RCVTIMEO, int(self.timeout * 1000))
+            sock.setsockopt(zmq.SNDTIMEO, int(self.timeout * 1000))
+            sock.connect(self.zmq_url)
+            self.zmq_socket = sock
+
+        def _guard(self, call, *args):
+            try:
+                return call(*args)
+            except zmq.Again as exc:
+                raise ViewerError(
+                    f"the meshcat server at {self.zmq_url} did not answer within "
+                    f"{self.timeout:g} s"
+                ) from exc
+
+        def request_web_url(self) -> str:
+            return self._guard(super().request_web_url)
+
+        def send(self, command) -> None:
+            return self._guard(super().send, command)
+
+        def get_scene(self) -> str:
+            return self._guard(super().get_scene)
+
+        def close(self) -> None:
+            self.zmq_socket.close(linger=0)
+
+    return TimeoutWindow
+
+
+class MeshcatServer:
+    """A meshcat server subprocess on free ports; a context manager that always stops it.
+
+    Attributes:
+        process: The server process.
+        zmq_url: ``tcp://HOST:PORT`` the Python client talks to.
+        web_url: ``http://HOST:PORT/static/``, the page to open in a browser.
+        timeout: Bound on the start-up and on every request [s].
+    """
+
+    def __init__(self, process: subprocess.Popen, zmq_url: str, web_url: str, timeout: float,
+                 stderr, reader: threading.Thread) -> None:
+        self.process = process
+        self.zmq_url = zmq_url
+        self.web_url = web_url
+        self.timeout = timeout
+        self._stderr = stderr
+        self._reader = reader
+        self._windows: list = []
+        atexit.register(self.stop)
+
+    @classmethod
+    def start(
+        cls,
+        *,
+        host: str = "127.0.0.1",
+        zmq_port: int | None = None,
+        web_port: int | None = None,
+        timeout: float = 15.0,
+        attempts: int = 3,
+    ) -> MeshcatServer:
+        """Start a server on ``zmq_port``/``web_port`` (default 6000/7000) or free ports.
+
+        A preferred port that is taken is replaced by a free one from the OS.
+
+        Raises:
+            ViewerError: the server did not print its URLs within ``timeout`` [s], or exited.
+        """
+        if not timeout > 0:
+            raise ViewerError(f"the meshcat start-up timeout must be > 0 [s], got {timeout}")
+        deadline = time.monotonic() + timeout
+        error = "no attempt"
+        for _ in range(attempts):
+            z = _pick_port(host, zmq_port or DEFAULT_ZMQ_PORT, set())
+            w = _pick_port(host, web_port or DEFAULT_WEB_PORT, {z})
+            server, error = cls._launch(host, z, w, deadline, timeout)
+            if server is not None:
+                return server
+            if time.monotonic() >= deadline:
+                break
+        raise ViewerError(f"could not start the meshcat server within {timeout:g} s: {error}")
+
+    @classmethod
+    def _launch(cls, host, zmq_port, web_port, deadline, timeout):
+        stderr = tempfile.TemporaryFile()
+        args = [sys.executable, "-u", "-c", _SERVER_SCRIPT, f"tcp://{host}:{zmq_port}", host,
+                str(web_port), str(os.getpid())]
+        try:
+            process = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                       stderr=stderr)
+        except OSError as exc:
+            stderr.close()
+            return None, f"cannot run {sys.executable}: {exc}"
+        lines: queue.Queue = queue.Queue()
+
+        def drain(stream) -> None:  # keeps the pipe from filling up for the server's lifetime
+            for raw in iter(stream.readline, b""):
+                lines.put(raw.decode("utf-8", "replace").strip())
+            lines.put(None)
+
+        reader = threading.Thread(target=drain, args=(process.stdout,), daemon=True)
+        reader.start()
+        urls: dict[str, str] = {}
+        error = None
+        while len(urls) < 2:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                error = "no answer (timeout)"
+                break
+            try:
+                line = lines.get(timeout=min(remaining, 0.2))
+            except queue.Empty:
+                continue
+            if line is None:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    process.wait(timeout=5)
+                stderr.seek(0)
+                tail = stderr.read().decode("utf-8", "replace").strip().splitlines()[-3:]
+                error = (f"the server exited with code {process.returncode}: "
+                         + " | ".join(tail))
+                break
+            key, sep, value = line.partition("=")
+            if sep and key in ("zmq_url", "web_url"):
+                urls[key] = value
+        if error is None:
+            server = cls(process, urls["zmq_url"], urls["web_url"], timeout, stderr, reader)
+            try:
+                server.window().request_web_url()  # the zmq side answers
+            except ViewerError as exc:
+                server.stop()
+                return None, str(exc)
+            return server, None
+        _release(process, reader, stderr)
+        return None, error
+
+    def window(self):
+        """A new client window (meshcat ``ViewerWindow``) with request timeouts."""
+        window = _timeout_window_class()(self.zmq_url, self.web_url, self.timeout)
+        self._windows.append(window)
+        return window
+
+    def visualizer(self):
+        """A ``meshcat.Visualizer`` connected to this server."""
+        _import_meshcat()
+        import meshcat
+
+        return meshcat.Visualizer(window=self.window())
+
+    @property
+    def zmq_port(self) -> int:
+        return int(self.zmq_url.rsplit(":", 1)[1])
+
+    @property
+    def web_port(self) -> int:
+        return int(self.web_url.rsplit(":", 1)[1].split("/")[0])
+
+    @property
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def stop(self) -> None:
+        """Terminate the server (kill it after 3 s); safe to call twice."""
+        for window in self._windows:
+            with contextlib.suppress(Exception):
+                window.close()
+        self._windows.clear()
+        _release(self.process, self._reader, self._stderr)
+        atexit.unregister(self.stop)
+
+    def __enter__(self) -> MeshcatServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def _terminate(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=5)
+
+
+def _release(process: subprocess.Popen, reader: threading.Thread, stderr) -> None:
+    """Stop ``process``, let ``reader`` see the end of its stdout, close both files."""
+    _terminate(process)
+    reader.join(timeout=2.0)
+    if process.stdout is not None and not reader.is_alive():
+        process.stdout.close()
+    stderr.close()
+
+
+def _offline_window():
+    _import_meshcat()
+    import umsgpack
+    from meshcat.servers.tree import SceneTree
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+    from meshcat.visualizer import ViewerWindow
+
+    class Reply:
+        data = b""
+
+        def send(self, data: bytes) -> None:
+            self.data = data
+
+    class OfflineBridge(ZMQWebSocketBridge):
+        """meshcat's scene bookkeeping and page export (``handle_zmq``), without sockets."""
+
+        def __init__(self) -> None:
+            self.tree = SceneTree()
+            self.websocket_pool = set()
+            self.zmq_socket = Reply()
+
+        def request(self, frames: list[bytes]) -> bytes:
+            self.handle_zmq(frames)
+            return self.zmq_socket.data
+
+    class OfflineWindow(ViewerWindow):
+        """A meshcat window that records the scene in-process; ``get_scene`` exports it."""
+
+        def __init__(self) -> None:
+            self.server_proc = None
+            self.zmq_url = None
+            self.web_url = None
+            self.bridge = OfflineBridge()
+
+        def connect_zmq(self) -> None:
+            pass
+
+        def send(self, command) -> None:
+            data = command.lower()
+            reply = self.bridge.request(
+                [data["type"].encode("utf-8"), data["path"].encode("utf-8"),
+                 umsgpack.packb(data)]
+            )
+            if reply != b"ok":
+                raise ViewerError(f"meshcat rejected a {data['type']} command: {reply!r}")
+
+        def get_scene(self) -> str:
+            return self.bridge.request([b"get_scene"]).decode("utf-8")
+
+        def close(self) -> None:
+            pass
+
+    return OfflineWindow()
+
+
+def offline_visualizer():
+    """A ``meshcat.Visualizer`` without a server, for :func:`export_static_html`."""
+    _import_meshcat()
+    import meshcat
+
+    return meshcat.Visualizer(window=_offline_window())
+
+
+# --------------------------------------------------------------------------- the scene
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What :func:`load_scene` put in the viewer.
+
+    Attributes:
+        frames: Number of animation frames.
+        fps: Frame rate [1/s].
+        duration: Replayed time span [s].
+        objects: Names of the visual geometry objects.
+        ee_trail: (frames, 3) end-effector positions in the world [m].
+        center: Centre of the scene's bounding box, world [m]; extent: its largest edge [m].
+    """
+
+    frames: int
+    fps: float
+    duration: float
+    objects: tuple[str, ...]
+    ee_trail: np.ndarray
+    center: np.ndarray
+    extent: float
+
+
+def frame_indices(t: np.ndarray, fps: float = FPS) -> np.ndarray:
+    """Indices of the log rows shown at ``0, 1/fps, 2/fps, ...`` [s] (real time)."""
+    duration = float(t[-1] - t[0])
+    count = int(np.floor(duration * fps + 1e-9)) + 1
+    targets = t[0] + np.arange(count) / fps
+    return np.clip(np.searchsorted(t, targets - 1e-12), 0, t.size - 1)
+
+
+def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = True) -> Scene:
+    """Load ``robot`` into ``vis`` and the replay of ``result`` as a meshcat animation.
+
+    Args:
+        vis: A ``meshcat.Visualizer`` (live or :func:`offline_visualizer`).
+        robot: The captured robot (:func:`robot_for_run`).
+        result: The run; ``result.q`` rows are Pinocchio configurations of ``robot``.
+        fps: Animation frame rate [1/s]; frame ``i`` is shown at ``i / fps`` [s].
+        play: Start playing when the page opens.
+    """
+    _import_meshcat()
+    import meshcat.geometry as mg
+    import pinocchio as pin
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+
+    model, visual = robot.model, robot.visual_model
+    viz = MeshcatVisualizer(model, None, visual)
+    viz.initViewer(viewer=vis)
+    viz.loadViewerModel(rootNodeName=f"{ROOT_NODE}/robot")
+    data, gdata = viz.data, viz.visual_data
+    names = [viz.getViewerNodeName(obj, pin.GeometryType.VISUAL) for obj in visual.geometryObjects]
+    indices = frame_indices(result.t, fps)
+    anim = Animation(default_framerate=fps)
+    trail = np.zeros((indices.size, 3))
+    radii = np.array([_radius(obj) for obj in visual.geometryObjects])
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for i, k in enumerate(indices):
+        q = result.q[k]
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.updateGeometryPlacements(model, data, visual, gdata)
+        trail[i] = data.oMf[robot.ee_frame_id].translation
+        with anim.at_frame(vis, i) as frame:
+            for gid, node in enumerate(names):
+                M = gdata.oMg[gid]
+                lo = np.minimum(lo, M.translation - radii[gid])
+                hi = np.maximum(hi, M.translation + radii[gid])
+                frame[node].set_transform(M.homogeneous)
+            frame[f"{ROOT_NODE}/base_axes"].set_transform(data.oMf[robot.base_frame_id].homogeneous)
+    lo, hi = np.minimum(lo, trail.min(axis=0)), np.maximum(hi, trail.max(axis=0))
+    center, extent = (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
+
+    viz.display(result.q[indices[0]])
+    pin.updateFramePlacements(model, data)
+    # Long enough to stick out of the base body's geometry (joint 1 is the free flyer).
+    on_base = [r for obj, r in zip(visual.geometryObjects, radii) if obj.parentJoint == 1]
+    axes_length = max(0.5, 0.2 * extent, 1.2 * max(on_base, default=0.0))  # [m]
+    vis[f"{ROOT_NODE}/base_axes"].set_object(mg.triad(scale=axes_length))
+    vis[f"{ROOT_NODE}/base_axes"].set_transform(data.oMf[robot.base_frame_id].homogeneous)
+    if indices.size > 1:
+        vis[f"{ROOT_NODE}/ee_trail"].set_object(
+            mg.Line(mg.PointsGeometry(trail.T.astype(np.float32)),
+                    mg.LineBasicMaterial(color=0x1a9850, linewidth=2))
+        )
+    _set_camera(vis, center, extent)
+    vis.set_animation(anim, play=play, repetitions=1)
+    return Scene(
+        frames=int(indices.size), fps=fps, duration=float(result.t[indices[-1]] - result.t[0]),
+        objects=tuple(obj.name for obj in visual.geometryObjects), ee_trail=trail,
+        center=center, extent=extent,
+    )
+
+
+def _radius(obj) -> float:
+    """Radius of a sphere around a geometry object's origin that holds it [m] (0.1 if unknown)."""
+    geometry = obj.geometry
+    scale = float(np.max(np.abs(obj.meshScale)))
+    try:
+        geometry.computeLocalAABB()
+        radius = float(geometry.aabb_radius)
+    except (AttributeError, RuntimeError):
+        return 0.1
+    radius += float(np.linalg.norm(geometry.aabb_center))
+    return radius * scale if np.isfinite(radius) else 0.1
+
+
+def _set_camera(vis, center: np.ndarray, extent: float) -> None:
+    """Centre the scene and look at it from the front, above, at a distance ~ ``extent`` [m].
+
+    meshcat 0.3's orbit controls always aim at the world origin, so the replay node is shifted
+    by ``-center`` instead of moving the camera's target.
+    """
+    shift = np.eye(4)
+    shift[:3, 3] = -np.asarray(center, dtype=float)
+    vis[ROOT_NODE].set_transform(shift)
+    # The camera's offset in the frame of "rotated" (y up): world (dx, dy, dz) is (dx, dz, -dy).
+    d = 0.7 * extent
+    offset_world = np.array([0.3 * d, -0.8 * d, 1.0 * d])
+    vis["/Cameras/default/rotated/<object>"].set_property(
+        "position", [float(offset_world[0]), float(offset_world[2]), float(-offset_world[1])]
+    )
+
+
+_COMMAND = re.compile(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)")
+
+
+def static_page_commands(page: str) -> list[dict]:
+    """The meshcat commands embedded in a static page, decoded (``{"type": ..., ...}``)."""
+    import umsgpack
+
+    return [umsgpack.unpackb(base64.b64decode(blob)) for blob in _COMMAND.findall(page)]
+
+
+def export_static_html(vis, path: str | os.PathLike) -> Path:
+    """Write ``vis``'s scene and animation as one self-contained HTML page.
+
+    Raises:
+        ViewerError: the page lacks the animation (nothing to replay), or cannot be written.
+    """
+    page = vis.static_html()
+    commands = static_page_commands(page)
+    if not any(c.get("type") == "set_animation" and c.get("animations") for c in commands):
+        raise ViewerError("the exported meshcat page contains no animation")
+    out = Path(path)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(page, encoding="utf-8")
+    except OSError as exc:
+        raise ViewerError(f"{out}: cannot write the page ({exc.strerror})") from exc
+    return out
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def _open_browser(url: str) -> None:
+    """Open ``url`` without blocking (a console browser would otherwise take the terminal)."""
+    import webbrowser
+
+    threading.Thread(target=webbrowser.open, args=(url,), kwargs={"new": 2},
+                     daemon=True).start()
+
+
+def _hold(seconds: float | None) -> None:
+    """Sleep ``seconds`` [s], or until Ctrl-C when ``None``."""
+    try:
+        if seconds is None:
+            print("serving; press Ctrl-C to stop", flush=True)
+            while True:
+                time.sleep(3600)
+        else:
+            time.sleep(seconds)
+    except KeyboardInterrupt:
+        pass
+
+
+def view_cli(args) -> int:
+    """``arns-pin view RUN [--variant NAME] [--html OUT] [--open] [--port P] [--timeout S]
+    [--hold S]``.
+
+    With ``--html`` alone (``--hold 0``) only the static page is written, without a server.
+    Otherwise a meshcat server serves the replay: ``--hold S`` seconds [s], or until Ctrl-C when
+    ``--hold`` is 0 and no ``--html`` is given.
+    """
+    timeout = float(getattr(args, "timeout", 15.0))
+    hold = float(getattr(args, "hold", 0.0) or 0.0)
+    if not timeout > 0:
+        raise ViewerError(f"--timeout must be > 0 [s], got {timeout}")
+    if hold < 0:
+        raise ViewerError(f"--hold must be >= 0 [s], got {hold}")
+    port = getattr(args, "port", None)
+    if port is not None and not 0 < port < 65536:
+        raise ViewerError(f"--port must be a TCP port in 1..65535, got {port}")
+    run = load_run(args.run, getattr(args, "variant", None))
+    robot = robot_for_run(run)
+    html_out = getattr(args, "html", None)
+    open_browser = bool(getattr(args, "open", False))
+    label = f"{run.name} ({run.result.meta.get('scenario', '?')})"
+    if html_out is not None and hold == 0:
+        vis = offline_visualizer()
+        scene = load_scene(vis, robot, run.result)
+        page = export_static_html(vis, html_out)
+        print(f"wrote {page}: {label}, {scene.frames} frames at {scene.fps:g} fps, "
+              f"{scene.duration:.2f} s")
+        if open_browser:
+            _open_browser(page.resolve().as_uri())
+        return 0
+    with MeshcatServer.start(zmq_port=port, timeout=timeout) as server:
+        wanted = port or DEFAULT_ZMQ_PORT
+        if server.zmq_port != wanted or server.web_port != DEFAULT_WEB_PORT:
+            print(f"meshcat: port {wanted} or {DEFAULT_WEB_PORT} is taken; using zmq port "
+                  f"{server.zmq_port} and web port {server.web_port}", flush=True)
+        vis = server.visualizer()
+        scene = load_scene(vis, robot, run.result)
+        print(f"meshcat: {server.web_url}  {label}, {scene.frames} frames at {scene.fps:g} fps, "
+              f"{scene.duration:.2f} s", flush=True)
+        if html_out is not None:
+            print(f"wrote {export_static_html(vis, html_out)}")
+        if open_browser:
+            _open_browser(server.web_url)
+        _hold(hold if hold > 0 else None)
+    return 0

@@ -1,0 +1,206 @@
+"""Every scenario runs headless; metrics and run files; schema errors; the ``run`` CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arns_pin import ScenarioError, reaction_null_space
+from arns_pin.cli import main
+from arns_pin.results.metrics import compute_metrics
+from arns_pin.runner import RunSpec, run_scenario, run_variant
+from arns_pin.scenario import load_scenario
+from arns_pin.sim import SimResult
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+PLANAR_URDF = ROOT / "urdf" / "planar_3dof.urdf"
+DURATION = 0.3  # [s], enough for 300 control steps and 30 estimator updates
+#: ELM training shrunk to a smoke test: the scenario's own settings take ~40 s per controller.
+SMOKE_TRAINING = {"duration": 1.5, "skip": 0.5, "stride": 20, "max_iter": 3, "pop_size": 6,
+                  "hidden_nodes": 8}
+
+REQUIRED_SCALARS = (
+    "base_attitude_peak_rad", "base_attitude_final_rad", "base_rate_rms", "momentum_drift_rel",
+    "coupling_error_rel_final", "coupling_error_rel_mean", "wall_s",
+)
+PER_JOINT = ("tracking_rms_rad", "tracking_mean_rad")
+
+
+def _smoke(scenario):
+    """The scenario with a tiny ELM training, under its own name.
+
+    The name differs because the identification data are cached per (path, name, planner, seed)
+    in the process, whatever the [training] table says.
+    """
+    training = {**scenario.data.get("training", {}), **SMOKE_TRAINING}
+    return dataclasses.replace(scenario, name=f"{scenario.name}_smoke",
+                               data={**scenario.data, "training": training})
+
+
+@pytest.fixture(scope="module", params=SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def scenario_run(request, tmp_path_factory):
+    scenario = _smoke(load_scenario(request.param))
+    out = tmp_path_factory.mktemp(scenario.name)
+    metrics = run_scenario(scenario, out, duration=DURATION)
+    return scenario, out, metrics
+
+
+def test_scenarios_exist():
+    names = {p.stem for p in SCENARIOS}
+    assert {"paper_planar", "panda_satellite"} <= names
+
+
+def test_every_scenario_runs_and_writes_metrics(scenario_run):
+    scenario, out, metrics = scenario_run
+    on_disk = json.loads((out / "metrics.json").read_text())
+    assert on_disk == json.loads(json.dumps(metrics))
+    assert on_disk["scenario"] == scenario.name
+    assert set(on_disk["runs"]) == {name for name, _, _ in scenario.run_names()}
+    for name, m in on_disk["runs"].items():
+        for key in REQUIRED_SCALARS:
+            assert isinstance(m[key], float) and np.isfinite(m[key]), (name, key)
+        estimating = name.startswith("arns")
+        if estimating:
+            assert np.isfinite(m["H_error_rel_final"]), name
+        else:
+            assert m["H_error_rel_final"] is None, name
+        result = SimResult.load(out / f"{name}.npz")
+        for key in PER_JOINT:
+            assert len(m[key]) == result.n_joints, (name, key)
+            assert np.all(np.isfinite(m[key])), (name, key)
+        assert m["finite"] is True
+        # Momentum is projected in both scenarios: conserved to roundoff.
+        assert m["momentum_drift_rel"] < 1e-9, name
+
+
+def test_run_files_load_back_equal_to_the_run(scenario_run):
+    scenario, out, metrics = scenario_run
+    for name, variant, seed in scenario.run_names():
+        loaded = SimResult.load(out / f"{name}.npz")
+        assert np.all(np.isfinite(loaded.q)) and np.all(np.isfinite(loaded.v))
+        # Runs are deterministic (seeded), so a fresh run is the in-memory data of the saved one.
+        fresh = run_variant(RunSpec(scenario, name, variant, seed, DURATION))
+        assert loaded.name == fresh.name and loaded.capture_index == fresh.capture_index
+        for field in fresh.field_names():
+            value = getattr(fresh, field)
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(getattr(loaded, field), value, err_msg=field)
+        timing = {k for k in fresh.meta if k.startswith("time_")} | {"wall_s", "optimize_s"}
+        json_meta = json.loads(json.dumps(fresh.meta))
+        assert {k: v for k, v in loaded.meta.items() if k not in timing} == {
+            k: v for k, v in json_meta.items() if k not in timing
+        }
+        assert len(loaded.t) == round(DURATION / loaded.meta["dt"])
+        # metrics.json holds the metrics of the saved data.
+        assert json.loads(json.dumps(compute_metrics(loaded))) == json.loads(
+            json.dumps(metrics["runs"][name]))
+
+
+def test_panda_reaction_null_space_along_the_run():
+    scenario = load_scenario(ROOT / "scenarios" / "panda_satellite.toml")
+    result = run_variant(RunSpec(scenario, "rns_oracle", "rns_oracle", 1, 1.0))
+    assert result.H_true.shape[1:] == (3, 3 + 7)
+    threshold = scenario.section("planner")["singular_threshold"]
+    for H in result.H_true[result.after_capture][::20]:
+        null = reaction_null_space(H[:, 3:])
+        assert (null.rank, null.dim) == (3, 4)
+        assert null.singular_values.min() > threshold  # the damped inverse is exact here
+    # The arm moves in those 4 dimensions: the configuration changes along the run.
+    assert np.abs(result.q[-1, 7:] - result.q[0, 7:]).max() > 0.1
+
+
+# ----------------------------------------------------------------------------- schema errors
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "scenario.toml"
+    path.write_text(text)
+    return path
+
+
+def _minimal(extra: str = "", source: str | None = None) -> str:
+    source = PLANAR_URDF.as_posix() if source is None else source
+    return f'name = "t"\nvariants = ["free"]\n[robot]\nsource = "{source}"\n{extra}'
+
+
+def test_minimal_scenario_loads(tmp_path):
+    scenario = load_scenario(_write(tmp_path, _minimal()))
+    assert scenario.name == "t" and scenario.variants == ["free"]
+
+
+def test_unknown_key_names_it_and_suggests_the_close_match(tmp_path):
+    path = _write(tmp_path, _minimal("[sim]\nduraton = 1.0\n"))
+    with pytest.raises(ScenarioError, match=r"unknown key 'duraton' at \[sim\]; did you mean "
+                                            r"'duration'\?"):
+        load_scenario(path)
+    path = _write(tmp_path, 'name = "t"\nvariant = ["free"]\n')
+    with pytest.raises(ScenarioError, match=r"unknown key 'variant' at top level; did you mean "
+                                            r"'variants'\?"):
+        load_scenario(path)
+
+
+def test_missing_robot_source(tmp_path):
+    with pytest.raises(ScenarioError, match=r"\[robot\] source is required"):
+        load_scenario(_write(tmp_path, 'name = "t"\n[robot]\nee_frame = "ee"\n'))
+    with pytest.raises(ScenarioError, match=r"source 'nowhere/robot.urdf' not found"):
+        load_scenario(_write(tmp_path, _minimal(source="nowhere/robot.urdf")))
+
+
+def test_bad_toml(tmp_path):
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(_write(tmp_path, 'name = "t"\n[robot\nsource = 1\n'))
+
+
+def test_unknown_variant_suggests_a_planner(tmp_path):
+    text = _minimal().replace('variants = ["free"]', 'variants = ["arns_vffrl"]')
+    with pytest.raises(ScenarioError, match=r"unknown planner 'arns_vffrl'.*Did you mean "
+                                            r"'arns_vffrls'\?"):
+        load_scenario(_write(tmp_path, text))
+    text = _minimal().replace('variants = ["free"]', 'variants = ["free+pid"]')
+    with pytest.raises(ScenarioError, match=r"unknown controller 'pid'"):
+        load_scenario(_write(tmp_path, text))
+
+
+def test_missing_scenario_file(tmp_path):
+    with pytest.raises(ScenarioError, match="no such scenario file or name"):
+        load_scenario(tmp_path / "absent.toml")
+    with pytest.raises(ScenarioError, match="Did you mean 'paper_planar'"):
+        load_scenario("paper_planr")
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def test_cli_run_writes_metrics(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["run", str(ROOT / "scenarios" / "paper_planar.toml"), "--out", str(out),
+                 "--duration", "0.2", "--no-figures", "--quiet",
+                 # the PD variants only: the ELM ones train for minutes (covered above)
+                 "--variants", "free", "rns_oracle", "arns_vffrls"])
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    variants = {"free", "rns_oracle", "arns_vffrls"}
+    assert set(metrics["runs"]) == variants
+    assert all((out / f"{name}.npz").exists() for name in variants)
+    assert "arns_vffrls" in capsys.readouterr().out  # the table
+
+
+def test_cli_bad_scenario_path_returns_2(tmp_path, capsys):
+    code = main(["run", str(tmp_path / "absent.toml"), "--out", str(tmp_path / "o"),
+                 "--duration", "0.2", "--no-figures", "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "arns-pin: error:" in err and "absent.toml" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_rejects_nonpositive_duration(tmp_path, capsys):
+    code = main(["run", str(ROOT / "scenarios" / "paper_planar.toml"), "--out",
+                 str(tmp_path / "o"), "--duration", "-1", "--no-figures", "--quiet"])
+    assert code == 2
+    assert "--duration must be > 0" in capsys.readouterr().err
