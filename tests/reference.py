@@ -71,7 +71,8 @@ def reference_bodies(
         if inertial is not None and inertial.mass > 0.0:
             T = world_T_link @ (inertial.origin if inertial.origin is not None else np.eye(4))
             R = T[:3, :3]
-            bodies.append(Body(inertial.mass, T[:3, 3].copy(), R @ inertial.inertia @ R.T, supports))
+            inertia = R @ inertial.inertia @ R.T
+            bodies.append(Body(inertial.mass, T[:3, 3].copy(), inertia, supports))
         for joint in children.get(name, []):
             T_joint = world_T_link @ (joint.origin if joint.origin is not None else np.eye(4))
             value = joint_values.get(joint.name, 0.0)
@@ -93,9 +94,8 @@ def reference_bodies(
 
     R_root = world_T_root[:3, :3]
     for mass, com, inertia in extra_root_bodies:
-        bodies.append(
-            Body(mass, world_T_root[:3, :3] @ com + world_T_root[:3, 3], R_root @ inertia @ R_root.T, [])
-        )
+        com_world = R_root @ com + world_T_root[:3, 3]
+        bodies.append(Body(mass, com_world, R_root @ inertia @ R_root.T, []))
     add_link(root, world_T_root, [])
     return bodies, joints
 
