@@ -39,7 +39,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
 from arns_pin.runner import RunSpec, run_variant  # noqa: E402
-from arns_pin.scenario import load_scenario  # noqa: E402
+from arns_pin.scenario import Scenario, load_scenario  # noqa: E402
 
 SCENARIOS = ("paper_planar", "panda_satellite")
 PLANNERS = ("free", "rns_oracle", "arns_vffrls", "arns_inertial")
@@ -58,6 +58,34 @@ def time_run(scenario, planner: str, duration: float, repeat: int, seed: int = 1
         row["rtf"] = meta["dt"] * steps / meta["wall_s"]
         rows.append(row)
     return min(rows, key=lambda r: r["total"])
+
+
+CONTROLLERS = ("pd", "elm", "pso_elm", "ssade_elm")
+
+
+def time_controllers(scenario, controllers, duration: float, repeat: int) -> list:
+    """Step times per controller, on the RNS oracle plan (the cheapest planner).
+
+    The ELMs are trained with a tiny budget here: the step time does not depend on it (the
+    optimization time of the full Table 2 budget is in ``metrics.json`` as ``optimize_s``).
+    """
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in scenario.data.items()}
+    data.setdefault("training", {}).update(duration=3.0, max_iter=3, pop_size=6)
+    small = Scenario(scenario.name + "_bench", scenario.path, data)
+    rows = []
+    for controller in controllers:
+        best = None
+        for _ in range(repeat):
+            result = run_variant(RunSpec(small, controller, f"rns_oracle+{controller}", 1,
+                                         duration))
+            meta = result.meta
+            steps = int(meta["steps"])
+            row = {part: meta[f"time_{part}_s"] / steps * 1e6 for part in PARTS}
+            row["total"] = meta["wall_s"] / steps * 1e6
+            row["rtf"] = meta["dt"] * steps / meta["wall_s"]
+            best = row if best is None or row["total"] < best["total"] else best
+        rows.append((scenario.name, f"rns+{controller}", best))
+    return rows
 
 
 def print_table(rows: list[tuple[str, str, dict]]) -> None:
@@ -101,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="planner variants, each with PD")
     parser.add_argument("--repeat", type=int, default=3,
                         help="runs per row; the fastest is shown (default 3)")
+    parser.add_argument("--controllers", nargs="*", default=list(CONTROLLERS),
+                        choices=CONTROLLERS,
+                        help="controllers timed on paper_planar with the oracle plan")
     parser.add_argument("--profile", action="store_true",
                         help="also profile arns_vffrls on paper_planar with cProfile")
     args = parser.parse_args(argv)
@@ -121,6 +152,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"closed loop, {args.duration:g} s simulated per run, PD tracking, 1 BLAS thread, "
               f"fastest of {args.repeat}")
         print_table(rows)
+        if args.controllers:
+            print("\nper controller (paper_planar, RNS oracle plan; the ELM training is not "
+                  "timed here: see optimize_s in metrics.json and benchmarks/optimizers.py)")
+            print_table(time_controllers(load_scenario("paper_planar"), args.controllers,
+                                         args.duration, args.repeat))
         if args.profile:
             print(profile_run(load_scenario("paper_planar"), args.duration))
     return 0
