@@ -267,7 +267,7 @@ def load_robot(
     """
     source_str = os.fspath(source)
     path = Path(source_str)
-    is_file = path.suffix.lower() == ".urdf" or os.sep in source_str or path.exists()
+    is_file = path.suffix.lower() == ".urdf" or os.sep in source_str or path.is_file()
     if is_file:
         validate_urdf(path)
         urdf_path, package_dirs, default_locked, default_ee = path, (str(path.parent),), (), None

@@ -234,7 +234,7 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     variants = data.get("variants", [])
     if not isinstance(variants, list) or not all(isinstance(v, str) for v in variants):
         raise ScenarioError(f"{path}: 'variants' must be a list of strings")
-    scenario = Scenario(name=name, path=str(path), data=data)
+    scenario = Scenario(name=name, path=str(Path(path).resolve()), data=data)
     for variant in scenario.variants:
         parse_variant(variant, scenario.default_controller)
     scenario.robot_source()

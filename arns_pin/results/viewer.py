@@ -55,11 +55,13 @@ __all__ = [
     "DEFAULT_WEB_PORT",
     "DEFAULT_ZMQ_PORT",
     "FPS",
+    "ROOT_NODE",
     "SERVER_MARKER",
     "MeshcatServer",
     "RunToView",
     "Scene",
     "export_static_html",
+    "frame_indices",
     "load_run",
     "load_scene",
     "offline_visualizer",
@@ -702,12 +704,19 @@ def export_static_html(vis, path: str | os.PathLike) -> Path:
 # --------------------------------------------------------------------------- the command
 
 
-def _open_browser(url: str) -> None:
-    """Open ``url`` without blocking (a console browser would otherwise take the terminal)."""
+def _open_browser(url: str, wait: float = 0.0) -> None:
+    """Open ``url`` in a daemon thread, waiting at most ``wait`` [s] for it.
+
+    ``webbrowser.open`` returns once a GUI browser is spawned, but a console browser (lynx, w3m)
+    would take the terminal; the thread keeps the command from blocking on it.
+    """
     import webbrowser
 
-    threading.Thread(target=webbrowser.open, args=(url,), kwargs={"new": 2},
-                     daemon=True).start()
+    thread = threading.Thread(target=webbrowser.open, args=(url,), kwargs={"new": 2},
+                              daemon=True)
+    thread.start()
+    if wait > 0:
+        thread.join(timeout=wait)
 
 
 def _hold(seconds: float | None) -> None:
@@ -752,7 +761,7 @@ def view_cli(args) -> int:
         print(f"wrote {page}: {label}, {scene.frames} frames at {scene.fps:g} fps, "
               f"{scene.duration:.2f} s")
         if open_browser:
-            _open_browser(page.resolve().as_uri())
+            _open_browser(page.resolve().as_uri(), wait=3.0)  # we exit right after
         return 0
     with MeshcatServer.start(zmq_port=port, timeout=timeout) as server:
         wanted = port or DEFAULT_ZMQ_PORT
