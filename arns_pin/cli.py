@@ -162,7 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="output folder (default: runs/<scenario>)")
     run.add_argument("--duration", type=float, default=None, help="override duration [s]")
     run.add_argument("--variants", nargs="+", default=None, help="run only these variants")
-    run.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    run.add_argument(
+        "--jobs", type=int, default=0, help="worker processes (default 0: one per core)"
+    )
     run.add_argument("--no-figures", action="store_true", help="skip figures and report")
     run.add_argument("--quiet", action="store_true", help="no progress bars")
     run.set_defaults(func=cmd_run)

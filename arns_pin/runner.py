@@ -332,7 +332,9 @@ def run_scenario_cli(args) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ScenarioError(f"--duration must be > 0 [s], got {args.duration}")
     out = args.out or os.path.join("runs", scenario.name)
-    jobs = args.jobs if args.jobs else 1
+    if args.jobs < 0:
+        raise ScenarioError(f"--jobs must be >= 0, got {args.jobs}")
+    jobs = args.jobs or (os.cpu_count() or 1)
     start = time.perf_counter()
     metrics = run_scenario(scenario, out, variants=args.variants, duration=args.duration,
                            jobs=jobs, progress=not args.quiet)
