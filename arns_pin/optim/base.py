@@ -87,6 +87,20 @@ class PopulationState:
     lower: np.ndarray
     upper: np.ndarray
 
+    def offer(self, fitness: Fitness, trial: np.ndarray, tie_tolerance: float) -> np.ndarray:
+        """Evaluate ``trial`` (one fitness call) and replace the individuals it beats (Eq. 44).
+
+        Returns:
+            ``(N,)`` bool mask of the replaced individuals.
+        """
+        f_trial, s_trial = evaluate(fitness, trial, self.secondary is not None)
+        keep = select_trials(f_trial, self.fun, s_trial, self.secondary, tie_tolerance)
+        self.x[keep] = trial[keep]
+        self.fun[keep] = f_trial[keep]
+        if self.secondary is not None and s_trial is not None:
+            self.secondary[keep] = s_trial[keep]
+        return keep
+
 
 # ----------------------------------------------------------------------------------------------
 # Validation helpers

@@ -25,9 +25,7 @@ from arns_pin.optim.base import (
     PopulationState,
     binomial_crossover,
     check_float,
-    evaluate,
     redraw_out_of_bounds,
-    select_trials,
 )
 
 
@@ -73,7 +71,7 @@ class DifferentialEvolution(Optimizer):
     def _generation(
         self, state: PopulationState, fitness: Fitness, rng: np.random.Generator
     ) -> int:
-        x, fun = state.x, state.fun
+        x = state.x
         n, d = x.shape
         keys = rng.random((n, n))
         rows = np.arange(n)
@@ -84,12 +82,7 @@ class DifferentialEvolution(Optimizer):
         trial = binomial_crossover(
             x, v, self.crossover_rate, rng.random((n, d)), rng.integers(0, d, n)
         )
-        f_trial, s_trial = evaluate(fitness, trial, state.secondary is not None)
-        keep = select_trials(f_trial, fun, s_trial, state.secondary, self.tie_tolerance)
-        x[keep] = trial[keep]
-        fun[keep] = f_trial[keep]
-        if state.secondary is not None and s_trial is not None:
-            state.secondary[keep] = s_trial[keep]
+        state.offer(fitness, trial, self.tie_tolerance)
         return 0
 
 

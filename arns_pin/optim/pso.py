@@ -32,8 +32,6 @@ from arns_pin.optim.base import (
     OptimizeResult,
     PopulationState,
     check_float,
-    evaluate,
-    select_trials,
 )
 
 
@@ -122,12 +120,7 @@ class ParticleSwarm(Optimizer):
         hit = (pos < state.lower) | (pos > state.upper)
         np.clip(pos, state.lower, state.upper, out=pos)
         vel[hit] = 0.0  # absorbing walls
-        f_new, s_new = evaluate(fitness, pos, state.secondary is not None)
-        keep = select_trials(f_new, state.fun, s_new, state.secondary, self.tie_tolerance)
-        pbest[keep] = pos[keep]
-        state.fun[keep] = f_new[keep]
-        if state.secondary is not None and s_new is not None:
-            state.secondary[keep] = s_new[keep]
+        state.offer(fitness, pos, self.tie_tolerance)
         return 0
 
 

@@ -74,9 +74,7 @@ from arns_pin.optim.base import (
     PopulationState,
     binomial_crossover,
     check_float,
-    evaluate,
     redraw_out_of_bounds,
-    select_trials,
 )
 
 STAGE_EXPLORE = 1
@@ -304,12 +302,7 @@ class SSADE(Optimizer):
         redraw_out_of_bounds(v, state.lower, state.upper, draws.redraw_u)  # Eq. 42
         trial = binomial_crossover(x, v, draws.crossover_rate, draws.crossover_u, draws.j_rand)
 
-        f_trial, s_trial = evaluate(fitness, trial, state.secondary is not None)
-        keep = select_trials(f_trial, fun, s_trial, state.secondary, self.tie_tolerance)
-        x[keep] = trial[keep]
-        fun[keep] = f_trial[keep]
-        if state.secondary is not None and s_trial is not None:
-            state.secondary[keep] = s_trial[keep]
+        state.offer(fitness, trial, self.tie_tolerance)
         return stage
 
 
