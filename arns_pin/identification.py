@@ -12,11 +12,11 @@ This module sits above the simulator (it runs one); the controllers themselves d
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 
-from .control import PDController, paper_gains
 from .control.training import train_joint_elms
 from .exceptions import ScenarioError
 from .model import Payload, SpaceRobot
@@ -39,19 +39,11 @@ def identification_run(
     duration: float,
 ) -> SimResult:
     """The scenario's planner with PD tracking for ``duration`` [s], seed ``seed``."""
-    from .runner import _vector  # the scenario helpers live with the runner
+    from .runner import build_controller, initial_configuration
 
-    c = scenario.section("controller")
-    K0, L0 = paper_gains(robot.n_joints)
-    controller = PDController(
-        _vector(c.get("K", K0), robot.n_joints, "[controller] K"),
-        _vector(c.get("Lambda", L0), robot.n_joints, "[controller] Lambda"),
-    )
-    ident = SimConfig(**{**config.__dict__, "duration": duration})
-    q0 = robot.configuration(
-        _vector(scenario.section("robot").get("initial_joints", 0.0), robot.n_joints,
-                "[robot] initial_joints")
-    )
+    controller = build_controller(scenario, "pd", robot.n_joints)
+    ident = dataclasses.replace(config, duration=duration)
+    q0 = initial_configuration(scenario, robot)
     return simulate(robot, payload, planner, controller, ident, np.random.default_rng(seed),
                     q0=q0, name="identification")
 

@@ -7,6 +7,7 @@ plain data, so they are farmed out to processes (``--jobs``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -195,6 +196,12 @@ def build_controller(scenario: Scenario, controller: str, n: int, trained=None):
     )
 
 
+def initial_configuration(scenario: Scenario, robot: SpaceRobot) -> np.ndarray:
+    """Base at the origin, arm at ``[robot] initial_joints`` (Table 1: all zero, at rest)."""
+    joints = scenario.section("robot").get("initial_joints", 0.0)
+    return robot.configuration(_vector(joints, robot.n_joints, "[robot] initial_joints"))
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One run of a scenario: plain data, so it can be sent to a worker process."""
@@ -214,7 +221,7 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     payload, motion = build_payload(scenario)
     config = build_config(scenario, motion)
     if spec.duration is not None:
-        config = SimConfig(**{**config.__dict__, "duration": spec.duration})
+        config = dataclasses.replace(config, duration=spec.duration)
     captured = attach_payload(robot, payload)
     planner = build_planner(scenario, planner_name, robot, captured)
     rng = np.random.default_rng(spec.seed)
@@ -226,10 +233,7 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
             scenario, controller_name, robot, payload, config, planner_name, spec.seed,
         )
     controller = build_controller(scenario, controller_name, robot.n_joints, trained)
-    q0 = robot.configuration(
-        _vector(scenario.section("robot").get("initial_joints", 0.0), robot.n_joints,
-                "[robot] initial_joints")
-    )
+    q0 = initial_configuration(scenario, robot)
     bar = _progress_bar(spec.name, config.steps) if progress else None
     result = simulate(robot, payload, planner, controller, config, rng, q0=q0, name=spec.name,
                       progress=bar)
