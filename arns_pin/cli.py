@@ -161,7 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="scenario TOML file, or a registered scenario name")
     run.add_argument("--out", default=None, help="output folder (default: runs/<scenario>)")
     run.add_argument("--duration", type=float, default=None, help="override duration [s]")
-    run.add_argument("--variants", nargs="+", default=None, help="run only these variants")
+    run.add_argument(
+        "--variants", nargs="+", default=None,
+        help="run only these variants (the scenario's, or any PLANNER[+CONTROLLER])",
+    )
     run.add_argument(
         "--jobs", type=int, default=0, help="worker processes (default 0: one per core)"
     )

@@ -280,11 +280,19 @@ def run_scenario(
     """Run every variant (and seed), write ``metrics.json`` and the ``.npz`` files."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    specs = [
-        RunSpec(scenario, name, variant, seed, duration)
-        for name, variant, seed in scenario.run_names()
-        if variants is None or variant in variants or name in variants
-    ]
+    runs = scenario.run_names()
+    if variants is not None:
+        # Named runs of the scenario, or any other variant (validated like the file's).
+        known = {name for name, _, _ in runs} | {variant for _, variant, _ in runs}
+        extra = [v for v in variants if v not in known]
+        for variant in extra:
+            parse_variant(variant, scenario.default_controller)
+        runs = [r for r in runs if r[0] in variants or r[1] in variants] + [
+            (variant if len(scenario.seeds) == 1 else f"{variant}@{seed}", variant, seed)
+            for variant in extra
+            for seed in scenario.seeds
+        ]
+    specs = [RunSpec(scenario, name, variant, seed, duration) for name, variant, seed in runs]
     if not specs:
         raise ScenarioError(f"no run of {scenario.name} matches {variants}")
     if jobs > 1 and len(specs) > 1:

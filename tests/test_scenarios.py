@@ -204,3 +204,13 @@ def test_cli_rejects_nonpositive_duration(tmp_path, capsys):
                  str(tmp_path / "o"), "--duration", "-1", "--no-figures", "--quiet"])
     assert code == 2
     assert "--duration must be > 0" in capsys.readouterr().err
+
+
+def test_variants_option_runs_a_variant_the_file_does_not_list(tmp_path):
+    scenario = load_scenario(SCENARIOS[0].parent / "paper_planar.toml")
+    assert "arns_swrls" not in scenario.variants
+    metrics = run_scenario(scenario, tmp_path, variants=["free", "arns_swrls"], duration=0.2)
+    assert set(metrics["runs"]) == {"free", "arns_swrls"}
+    assert (tmp_path / "arns_swrls.npz").exists()
+    with pytest.raises(ScenarioError, match="unknown planner 'arns_nope'"):
+        run_scenario(scenario, tmp_path, variants=["arns_nope"], duration=0.2)
