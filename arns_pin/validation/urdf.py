@@ -1,84 +1,24 @@
-"""Validation of robot models before and after Pinocchio parses them.
-
-Pinocchio's URDF parser (urdfdom) and yourdfpy accept many broken files silently: a NaN mass
-becomes 0, an unparseable inertia becomes zero, a zero joint axis gives a non-orthogonal
-"rotation", ``floating`` joints add a second free-flyer, negative and indefinite inertias pass,
-and the real parse errors go to the C stderr only. This module checks a URDF itself and raises
-:class:`~arns_pin.exceptions.ModelError` on the first broken rule, with a message of the form
-``"<file>: <link or joint>: <rule> (line N)"`` that says the fix where there is one.
-
-Notation: ``m`` is a body's mass [kg], ``c`` its centre of mass (CoM) in the body frame [m],
-``I_c`` its 3x3 rotational inertia about the CoM [kg m^2]. A URDF gives ``I_c`` in the frame of
-``<inertial><origin rpy>``; Pinocchio's ``pin.Inertia`` stores ``I_c`` in the joint frame. The
-checks on ``I_c`` (symmetry, positive semi-definiteness, triangle inequality) depend on its
-principal moments only, which a rotation does not change, so they need not apply the ``rpy``.
-
-A rigid body is physically valid iff its pseudo-inertia matrix
-
-    J = [[S + m c c^T, m c], [m c^T, m]],  S = 0.5 tr(I_c) 1 - I_c,
-
-is positive semi-definite (Wensing, Kim and Slotine, "Linear matrix inequalities for physically
-consistent inertial parameter identification", IEEE RA-L 2018). For ``m > 0`` this holds
-iff ``S`` is PSD, i.e. iff the principal moments satisfy ``I1 + I2 >= I3`` for every permutation;
-that in turn implies ``I_c`` is PSD. :func:`validate_inertia` checks the two rules in that order,
-so the message names the more basic one.
-
-Decisions:
-    * A movable joint's axis must have norm >= :data:`AXIS_MIN_NORM`. A non-unit axis is
-      accepted: Pinocchio normalises it (``<axis xyz="0 0 2"/>`` gives a ``RevoluteUnaligned``
-      joint whose angle is ``q`` [rad], checked against ``pin.forwardKinematics``). A missing
-      ``<axis>`` means ``(1, 0, 0)``, as the URDF specification says.
-    * A body may have zero mass (a frame link, an intermediate wrist link) as long as every
-      movable joint moves a subtree with total mass > 0 and the whole robot has mass > 0.
-    * Missing mesh files do not fail validation: they stop the viewer only. They are listed in
-      :attr:`UrdfSummary.missing_meshes`, and ``package://`` URIs that cannot be resolved in
-      :attr:`UrdfSummary.unresolved_meshes`.
-"""
+"""URDF checks done before Pinocchio sees the file (structure, numbers, joints, masses)."""
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
-import sys
-import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING
 
 import numpy as np
 from lxml import etree
-from numpy.typing import ArrayLike
 
-from arns_pin.exceptions import ModelError
-
-if TYPE_CHECKING:
-    import pinocchio as pin
-
-__all__ = [
-    "AXIS_MIN_NORM",
-    "INERTIA_ATOL",
-    "INERTIA_RTOL",
-    "MOVABLE_JOINT_TYPES",
-    "SUPPORTED_JOINT_TYPES",
-    "CapturedText",
-    "MeshReference",
-    "UrdfSummary",
-    "capture_c_stderr",
-    "validate_inertia",
-    "validate_model_inertias",
-    "validate_urdf",
-]
+from ..exceptions import ModelError
+from .inertia import validate_inertia
 
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
 AXIS_MIN_NORM = 1e-9  # [m] or [-]: a joint axis shorter than this counts as zero
-INERTIA_RTOL = 1e-6  # [-] tolerance of the PSD and triangle tests, relative to the largest moment
-INERTIA_ATOL = 1e-12  # [kg m^2] absolute floor of that tolerance: 0.25 % of a 1 g, 1 mm sphere
-SYMMETRY_RTOL = 1e-9  # [-] tolerance of the symmetry test, relative to the largest entry
 
 _XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
 _DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
@@ -189,180 +129,6 @@ class UrdfSummary:
     def nv(self) -> int:
         """Number of degrees of freedom of the arm, without the free-flyer."""
         return len(self.movable_joints)
-
-
-@dataclass
-class CapturedText:
-    """Text captured by :func:`capture_c_stderr`; ``text`` is filled when the block exits."""
-
-    text: str = ""
-
-
-@contextlib.contextmanager
-def capture_c_stderr() -> Iterator[CapturedText]:
-    """Capture what C/C++ code writes to file descriptor 2.
-
-    Pinocchio prints its real URDF parse errors (``Failed to find root link: Two root links
-    found``) to fd 2 and raises only ``ValueError("... does not contain a valid URDF model")``.
-    Python's ``sys.stderr`` and ``sys.__stderr__`` are flushed before and after, so what they
-    write to fd 2 is captured too (a replaced ``sys.stderr``, as under pytest, is not fd 2).
-
-    Yields:
-        An object whose ``text`` holds the captured output once the ``with`` block has exited
-        (also when it exits by an exception). fd 2 is restored in any case.
-    """
-    captured = CapturedText()
-    with tempfile.TemporaryFile(mode="w+b") as sink:
-        _flush_stderr()
-        saved_fd = os.dup(2)
-        try:
-            os.dup2(sink.fileno(), 2)
-            try:
-                yield captured
-            finally:
-                _flush_stderr()
-                os.dup2(saved_fd, 2)
-        finally:
-            os.close(saved_fd)
-            sink.seek(0)
-            captured.text = sink.read().decode("utf-8", errors="replace")
-
-
-def _flush_stderr() -> None:
-    """Flush Python's stderr so its buffered text lands on the right side of a dup2."""
-    for stream in (sys.stderr, sys.__stderr__):
-        with contextlib.suppress(AttributeError, ValueError, OSError):
-            stream.flush()
-
-
-def validate_inertia(
-    mass: float,
-    com: ArrayLike,
-    inertia: ArrayLike,
-    *,
-    source: str | None,
-    element: str,
-    moving: bool = True,
-    rtol: float = INERTIA_RTOL,
-    atol: float = INERTIA_ATOL,
-) -> None:
-    """Check the physical validity of one rigid body.
-
-    Used for URDF links, example-robot-data models and payloads.
-
-    Args:
-        mass: Mass ``m`` [kg]; finite, > 0 if ``moving`` else >= 0.
-        com: Centre of mass ``c`` [m], shape (3,), finite.
-        inertia: Rotational inertia ``I_c`` about the CoM [kg m^2], shape (3, 3), finite,
-            symmetric, positive semi-definite, principal moments satisfying the triangle
-            inequality. Any frame: the rules do not depend on the orientation.
-        source: File or model name for the message, or ``None``.
-        element: The body, e.g. ``"link 'link3'"``, for the message.
-        moving: Whether the body moves on its own, so that it needs a mass > 0.
-        rtol: Tolerance [-] of the PSD and triangle tests, relative to the largest principal
-            moment; in [0, 1).
-        atol: Absolute floor [kg m^2] of that tolerance, >= 0, so that a point mass written
-            with round-off noise (eigenvalues +-1e-35) passes.
-
-    Raises:
-        ModelError: On the first rule broken.
-    """
-    if not 0.0 <= rtol < 1.0:
-        raise ValueError(f"rtol must be in [0, 1), got {rtol}")
-    if not atol >= 0.0:
-        raise ValueError(f"atol must be >= 0, got {atol}")
-
-    def fail(rule: str) -> ModelError:
-        return ModelError(rule, source=source, element=element)
-
-    try:
-        m = float(mass)
-    except (TypeError, ValueError) as exc:
-        raise fail(f"mass must be a number, got {mass!r}") from exc
-    if not math.isfinite(m):
-        raise fail(f"non-finite mass {m}")
-    if m < 0.0:
-        raise fail(f"negative mass {m:g} [kg]; a mass must be >= 0")
-    if moving and m == 0.0:
-        raise fail("a moving body needs a mass > 0 [kg], got 0")
-
-    c = np.asarray(com, dtype=float)
-    if c.shape != (3,):
-        raise fail(f"centre of mass must have shape (3,), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise fail(f"non-finite centre of mass {c.tolist()}")
-
-    inertia_matrix = np.asarray(inertia, dtype=float)
-    if inertia_matrix.shape != (3, 3):
-        raise fail(f"inertia must have shape (3, 3), got {inertia_matrix.shape}")
-    if not np.all(np.isfinite(inertia_matrix)):
-        raise fail(f"non-finite inertia {inertia_matrix.tolist()}")
-    scale = float(np.max(np.abs(inertia_matrix)))
-    asymmetry = float(np.max(np.abs(inertia_matrix - inertia_matrix.T)))
-    if asymmetry > SYMMETRY_RTOL * scale:
-        raise fail(f"inertia not symmetric (max |I - I^T| = {asymmetry:.3g} [kg m^2])")
-    if m == 0.0 and scale > 0.0:
-        raise fail("zero mass with non-zero inertia; give the body its mass or remove its inertia")
-
-    off_diagonal = inertia_matrix - np.diag(np.diag(inertia_matrix))
-    if np.all(off_diagonal == 0.0):
-        moments = np.diag(inertia_matrix).copy()
-        names = ("Ixx", "Iyy", "Izz")
-    else:
-        moments = np.linalg.eigvalsh(0.5 * (inertia_matrix + inertia_matrix.T))
-        names = ("I1", "I2", "I3")
-    tolerance = max(rtol * float(np.max(np.abs(moments))), atol)
-    if np.min(moments) < -tolerance:
-        listed = ", ".join(f"{value:.6g}" for value in np.sort(moments))
-        raise fail(
-            f"inertia not positive semi-definite (eigenvalues {listed} [kg m^2]); "
-            "every principal moment must be >= 0"
-        )
-    for k in range(3):
-        i, j = (k + 1) % 3, (k + 2) % 3
-        a, b = sorted((i, j))
-        if moments[a] + moments[b] < moments[k] - tolerance:
-            raise fail(
-                f"triangle inequality violated: {names[a]} + {names[b]} < {names[k]} "
-                f"({moments[a]:.6g} + {moments[b]:.6g} < {moments[k]:.6g} [kg m^2]); "
-                "no rigid body has such principal moments: recompute the inertia from the "
-                "geometry (pseudo-inertia not positive semi-definite)"
-            )
-
-
-def validate_model_inertias(model: pin.Model, *, source: str) -> None:
-    """Check every body of a Pinocchio model and the mass every joint moves.
-
-    Each body ``model.inertias[i]`` (``i >= 1``, named after ``model.names[i]``) must pass
-    :func:`validate_inertia` with ``moving=False`` (a massless intermediate body is fine), and
-    every joint ``i >= 1`` must move a subtree ``model.subtrees[i]`` of total mass > 0.
-
-    Args:
-        model: The model, e.g. from ``pin.buildModelFromUrdf`` or example-robot-data.
-        source: File or model name for the message.
-
-    Raises:
-        ModelError: On the first body or joint that breaks a rule.
-    """
-    for i in range(1, model.njoints):
-        body = model.inertias[i]
-        validate_inertia(
-            body.mass,
-            body.lever,
-            body.inertia,
-            source=source,
-            element=f"body of joint {model.names[i]!r}",
-            moving=False,
-        )
-    for i in range(1, model.njoints):
-        subtree_mass = sum(model.inertias[j].mass for j in model.subtrees[i])
-        if not subtree_mass > 0.0:
-            raise ModelError(
-                f"moves a body with no mass (subtree mass {subtree_mass:g} [kg]); "
-                "give one of the bodies it moves a mass > 0",
-                source=source,
-                element=f"joint {model.names[i]!r}",
-            )
 
 
 def validate_urdf(path: str | os.PathLike[str]) -> UrdfSummary:
