@@ -98,6 +98,8 @@ def train_for_scenario(
     config: SimConfig,
     planner_name: str,
     seed: int,
+    *,
+    progress: bool = False,
 ) -> tuple[list, float, dict]:
     """Train one ELM per joint for ``controller_name``; returns (trained, seconds, history)."""
     if controller_name not in TRAINING_METHOD:
@@ -124,7 +126,7 @@ def train_for_scenario(
     if options:
         kwargs["optimizer_options"] = options
     rng = np.random.default_rng([ident_seed, list(TRAINING_METHOD.values()).index(method)])
-    trained = train_joint_elms(X, targets, method, rng, **kwargs)
+    trained = train_joint_elms(X, targets, method, rng, progress=progress, **kwargs)
     seconds = float(sum(tr.optimize_s for tr in trained))
     history = {
         "method": method,

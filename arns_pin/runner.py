@@ -231,6 +231,7 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
 
         trained, optimize_s, history = train_for_scenario(
             scenario, controller_name, robot, payload, config, planner_name, spec.seed,
+            progress=progress,
         )
     controller = build_controller(scenario, controller_name, robot.n_joints, trained)
     q0 = initial_configuration(scenario, robot)

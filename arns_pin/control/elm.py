@@ -713,9 +713,13 @@ def _progress_callback(
         return None, None
     if callable(progress):
         return progress, None
+    import sys
+
     from tqdm.auto import tqdm  # lazy: optional UI
 
-    bar = tqdm(total=total, desc=f"{label}-ELM", unit="gen", leave=False)
+    # Quiet when not on a terminal (logs, CI, worker processes).
+    bar = tqdm(total=total, desc=f"{label}-ELM", unit="gen", leave=False, file=sys.stderr,
+               disable=not sys.stderr.isatty())
 
     def update(generation: int, best: float, stage: int) -> None:
         bar.update(1)
