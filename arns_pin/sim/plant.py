@@ -57,6 +57,7 @@ class Plant:
         for _ in range(self.model.njoints):
             self._fext.append(pin.Force.Zero())
         self._fext_active = False
+        self._A_g: np.ndarray | None = None
         self.h_ref = self.centroidal_momentum()
 
     # ----------------------------------------------------------------- queries
@@ -66,8 +67,13 @@ class Plant:
         return pin.computeCentroidalMomentum(self.model, self.data, self.q, self.v).vector.copy()
 
     def centroidal_map(self) -> np.ndarray:
-        """``A_g(q)`` (6, nv); its rows 3:6 are ``[H_w H_wphi]`` (the ground truth)."""
-        return pin.computeCentroidalMap(self.model, self.data, self.q)
+        """``A_g(q)`` (6, nv); its rows 3:6 are ``[H_w H_wphi]`` (the ground truth).
+
+        The projection computes it at the new configuration already; that copy is reused.
+        """
+        if self._A_g is None:
+            self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q).copy()
+        return self._A_g
 
     # ----------------------------------------------------------------- dynamics
 
@@ -131,6 +137,7 @@ class Plant:
         self.q = pin.integrate(model, q0, dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
         self.v = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.last_acceleration = a1
+        self._A_g = None
         if self.project_momentum:
             self._project()
         if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.v))):
@@ -139,7 +146,7 @@ class Plant:
             )
 
     def _project(self) -> None:
-        A_g = pin.computeCentroidalMap(self.model, self.data, self.q)
+        A_g = self.centroidal_map()
         residual = self.h_ref - A_g @ self.v
         correction = np.linalg.solve(A_g[:, :6], residual)
         self.v[:6] += correction
@@ -157,4 +164,5 @@ class Plant:
         for _ in range(self.model.njoints):
             self._fext.append(pin.Force.Zero())
         self._fext_active = False
+        self._A_g = None
         self.h_ref = self.centroidal_momentum()
