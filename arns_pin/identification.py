@@ -83,7 +83,7 @@ def _compute_training_data(scenario: Scenario, planner_name: str, seed: int):
     sl = slice(log.capture_index + skip, None)
     stride = max(1, int(t.get("stride", 5)))
     X, targets = disturbance_targets(
-        log.t[sl][::stride], log.q[sl, 7:][::stride], log.v[sl, 6:][::stride],
+        log.t[sl][::stride], log.joint_positions[sl][::stride], log.v[sl, 6:][::stride],
         log.qddot[sl][::stride], log.tau[sl][::stride], log.inertia_diag[sl][::stride],
         log.q_d[sl][::stride], log.qdot_d[sl][::stride], log.qddot_d[sl][::stride],
     )

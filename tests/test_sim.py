@@ -391,3 +391,40 @@ def test_same_seed_gives_identical_runs_and_another_seed_differs():
     assert first.capture_index == second.capture_index
     assert not np.array_equal(first.disturbance, other.disturbance)
     assert not np.array_equal(first.q, other.q)
+
+
+def test_closed_loop_with_continuous_joints_tracks_unwrapped_angles():
+    """kinova has three continuous (cos, sin) joints: nq = nv + 4. The loop runs on multi-turn
+    joint coordinates; they agree with the angles encoded in q modulo 2 pi."""
+    from arns_pin import Payload, attach_payload, load_robot
+    from arns_pin.control import PDController, paper_gains
+    from arns_pin.planning import NullSpaceMotion, RNSPlanner, RNSSettings
+    from arns_pin.sim import JointDisturbance, SimConfig, simulate
+
+    robot = load_robot("kinova")
+    assert robot.nq == robot.nv + 4
+    payload = Payload(2.0, np.array([0.0, 0.0, 0.1]), 0.05 * np.eye(3))
+    n = robot.n_joints
+    settings = RNSSettings(NullSpaceMotion(np.full(n, 0.3)), qdot_max=np.full(n, 1.5),
+                           singular_threshold=0.01)
+    planner = RNSPlanner(attach_payload(robot, payload), settings)
+    q0 = robot.configuration([0.0, 0.5, 1.0, 3.0, 0.5, -3.0])  # near the +-pi wrap
+    config = SimConfig(duration=1.0, disturbance=JointDisturbance(0.05, 0.1))
+    result = simulate(robot, payload, planner, PDController(*paper_gains(n)), config,
+                      np.random.default_rng(0), q0=q0)
+    assert np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.joint_positions))
+    drift = np.abs(result.momentum - result.momentum_ref).max()
+    assert drift < 1e-9 * np.abs(result.momentum_ref).max()
+    # Independent decoding of every joint from q: revolute q directly, RUBZ atan2(sin, cos).
+    idx_q = 7
+    for j in range(n):
+        joint = robot.model.joints[j + 2]
+        if joint.nq == 2:
+            cos, sin = result.q[:, idx_q], result.q[:, idx_q + 1]
+            wrapped = np.angle(np.exp(1j * (result.joint_positions[:, j] - np.arctan2(sin, cos))))
+            np.testing.assert_allclose(wrapped, 0.0, atol=1e-9)
+        else:
+            np.testing.assert_allclose(result.joint_positions[:, j], result.q[:, idx_q], atol=0)
+        idx_q += joint.nq
+    # The unwrapped angle moves continuously (no 2 pi jumps) even across +-pi.
+    assert np.abs(np.diff(result.joint_positions, axis=0)).max() < 0.05

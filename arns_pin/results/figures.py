@@ -77,8 +77,8 @@ def _is_estimating(name: str, result: SimResult) -> bool:
 
 
 def _joints(result: SimResult) -> np.ndarray:
-    """Arm joint positions (N, n) [rad]: ``q[:, 7:]`` (revolute and prismatic joints)."""
-    return result.q[:, 7 : 7 + result.n_joints]
+    """Arm joint positions (N, n) [rad]: multi-turn, continuous joints unwrapped."""
+    return result.joint_positions
 
 
 def _is_planar(attitudes: dict[str, np.ndarray]) -> bool:

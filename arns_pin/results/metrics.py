@@ -67,7 +67,7 @@ def compute_metrics(result: SimResult) -> dict:
     drift = np.linalg.norm(result.momentum[sl] - result.momentum_ref[sl], axis=1)
     scale = max(float(np.max(np.linalg.norm(result.momentum_ref[sl], axis=1))), 1e-12)
     map_error, H_error = relative_errors(result)
-    e = result.q[sl, 7:] - result.q_d[sl]
+    e = result.joint_positions[sl] - result.q_d[sl]
     estimating = str(result.meta.get("planner", "")).startswith("arns")
     duration = float(result.t[-1] - result.t[0] + result.meta.get("dt", 0.0))
     wall = float(result.meta.get("wall_s", float("nan")))

@@ -30,7 +30,7 @@ from .disturbances import Impulse, JointDisturbance, SensorNoise
 from .plant import Plant
 from .result import SimResult
 
-__all__ = ["SimConfig", "joint_inertia_diagonal", "simulate"]
+__all__ = ["JointOdometer", "SimConfig", "joint_inertia_diagonal", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,33 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
     return np.diag(M[6:, 6:]) - np.einsum("ij,ij->j", M_bm, X)
 
 
+class JointOdometer:
+    """Multi-turn joint coordinates ``theta`` (n,) from configurations, like joint encoders.
+
+    For revolute and prismatic joints ``theta = q[7:]``. A continuous joint is a (cos, sin)
+    pair in ``q``; its angle is accumulated from the tangent differences of successive
+    configurations (``pin.difference``), so it does not wrap at +-pi.
+    """
+
+    def __init__(self, robot: SpaceRobot, q0: np.ndarray):
+        self.model = robot.model
+        self.plain = robot.nq == robot.nv + 1
+        self.q_prev = np.array(q0, dtype=float)
+        self.theta = (
+            self.q_prev[7:].copy()
+            if self.plain
+            else pin.difference(self.model, pin.neutral(self.model), self.q_prev)[6:]
+        )
+
+    def update(self, q: np.ndarray) -> np.ndarray:
+        if self.plain:
+            self.theta = q[7:].copy()
+        else:
+            self.theta = self.theta + pin.difference(self.model, self.q_prev, q)[6:]
+            self.q_prev = q.copy()
+        return self.theta
+
+
 class _Timers:
     def __init__(self) -> None:
         self.plant = self.planner = self.controller = self.other = 0.0
@@ -127,9 +154,8 @@ def simulate(
 
     log = SimResult.allocate(name, steps, robot.nq, robot.nv, n)
     timers = _Timers()
-    q_d = q_init[7:].copy() if robot.nq == robot.nv + 1 else None
-    if q_d is None:
-        raise ScenarioError("closed-loop simulation supports arms with nq = nv + 1 (no cos/sin)")
+    odometer = JointOdometer(robot, q_init)
+    q_d = odometer.theta.copy()
     qdot_d_prev = np.zeros(n)
     zero = np.zeros(n)
     is_captured = False
@@ -148,9 +174,10 @@ def simulate(
             log.capture_index = k
             log.meta["momentum_before_capture"] = h_before.tolist()
             is_captured = True
-            q_d = plant.q[7:].copy()
+            q_d = odometer.update(plant.q).copy()
             qdot_d_prev = None
         meas = _measure(plant, t, config.noise, rng)
+        joints = odometer.update(plant.q)
         if qdot_d_prev is None:
             planner.reset(meas)
         timers.other += time.perf_counter() - tic
@@ -169,7 +196,7 @@ def simulate(
         tic = time.perf_counter()
         inertia = joint_inertia_diagonal(robot, nominal_data, meas.q)
         ref = JointReference(q_d, qdot_d, qddot_d)
-        u = controller.torque(meas.q[7:], meas.v[6:], ref, inertia, dt)
+        u = controller.torque(joints, meas.v[6:], ref, inertia, dt)
         timers.controller += time.perf_counter() - tic
 
         tic = time.perf_counter()
@@ -178,7 +205,7 @@ def simulate(
             active = config.impulse.active(t, dt)
             plant.set_external_couple(payload_joint, config.impulse.torque if active else None)
         A_g = plant.centroidal_map()
-        log.record(k, t, plant, A_g, u, d, ref, step_out, inertia)
+        log.record(k, t, plant, joints, A_g, u, d, ref, step_out, inertia)
         timers.other += time.perf_counter() - tic
 
         tic = time.perf_counter()

@@ -13,7 +13,8 @@ from ..exceptions import SimulationError
 __all__ = ["SimResult"]
 
 _ARRAYS = (
-    "t", "q", "v", "tau", "disturbance", "q_d", "qdot_d", "qddot_d", "qddot", "inertia_diag",
+    "t", "q", "v", "joint_positions", "tau", "disturbance", "q_d", "qdot_d", "qddot_d", "qddot",
+    "inertia_diag",
     "H_true", "H_hat", "L_true", "L_hat", "momentum", "momentum_ref", "forgetting_factor",
     "trace_P", "prior_error",
 )
@@ -27,6 +28,9 @@ class SimResult:
         name: Run name (``arns_vffrls``, ...).
         t: (N,) time [s].
         q: (N, nq) configuration; v: (N, nv) velocity (base twist in base axes).
+        joint_positions: (N, n) multi-turn joint coordinates [rad] / [m]: ``q[7:]`` for
+            revolute and prismatic joints, the unwrapped angle of a continuous (cos, sin) joint.
+            The tracking error is ``joint_positions - q_d``.
         tau: (N, n) actuation torque ``u`` [N m]; disturbance: (N, n) ``d`` [N m].
         q_d, qdot_d, qddot_d: (N, n) the planned motion [rad], [rad/s], [rad/s^2].
         qddot: (N, n) joint accelerations of the plant at the step start [rad/s^2].
@@ -45,6 +49,7 @@ class SimResult:
     t: np.ndarray
     q: np.ndarray
     v: np.ndarray
+    joint_positions: np.ndarray
     tau: np.ndarray
     disturbance: np.ndarray
     q_d: np.ndarray
@@ -73,6 +78,7 @@ class SimResult:
 
         return cls(
             name=name, t=np.zeros(steps), q=np.zeros((steps, nq)), v=np.zeros((steps, nv)),
+            joint_positions=np.zeros((steps, n)),
             tau=np.zeros((steps, n)), disturbance=np.zeros((steps, n)),
             q_d=np.zeros((steps, n)), qdot_d=np.zeros((steps, n)), qddot_d=np.zeros((steps, n)),
             qddot=np.zeros((steps, n)), inertia_diag=np.zeros((steps, n)),
@@ -82,11 +88,12 @@ class SimResult:
             prior_error=nan(steps),
         )
 
-    def record(self, k, t, plant, A_g, u, d, ref, step, inertia) -> None:
+    def record(self, k, t, plant, joints, A_g, u, d, ref, step, inertia) -> None:
         """Store step ``k`` (called by the loop; ``A_g`` is the plant's centroidal map)."""
         self.t[k] = t
         self.q[k] = plant.q
         self.v[k] = plant.v
+        self.joint_positions[k] = joints
         self.tau[k] = u
         self.disturbance[k] = d
         self.q_d[k] = ref.q
@@ -127,7 +134,10 @@ class SimResult:
         """Read a file written by :meth:`save`."""
         try:
             with np.load(path, allow_pickle=False) as npz:
-                kwargs = {name: npz[name] for name in _ARRAYS}
+                kwargs = {name: npz[name] for name in _ARRAYS if name in npz.files}
+                if "joint_positions" not in kwargs:  # files from before the field existed
+                    n = npz["tau"].shape[1]
+                    kwargs["joint_positions"] = npz["q"][:, 7 : 7 + n]
                 kwargs["name"] = str(npz["name"])
                 kwargs["capture_index"] = int(npz["capture_index"])
                 kwargs["meta"] = json.loads(str(npz["meta"]))
