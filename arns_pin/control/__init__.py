@@ -8,15 +8,8 @@
 
 from .adaptive_robust import AdaptiveRobustController
 from .base import JointController, JointReference, paper_gains, sliding_variable
-from .elm import (
-    ELM,
-    TRAINING_METHODS,
-    InputNormalizer,
-    TrainedELM,
-    elm_population_fitness,
-    fit_output_weights,
-    train_elm,
-)
+from .elm import ELM, InputNormalizer, elm_population_fitness, fit_output_weights
+from .elm_fit import TRAINING_METHODS, TrainedELM, train_elm
 from .pd import PDController
 from .training import (
     CONTROLLER_NAMES,

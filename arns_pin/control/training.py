@@ -15,7 +15,7 @@ tracking the planned trajectory under the disturbance); only ``u`` and the measu
 enter the target. Two cautions:
 
 - the run should cover the trajectory's cycle at least twice (see
-  :func:`~arns_pin.control.elm.split_time_series`);
+  :func:`~arns_pin.control.elm_fit.split_time_series`);
 - the inputs ``e, edot`` of the PD run are larger than those the ELM later sees in its own
   closed loop. Networks whose prediction leans on them extrapolate; ``d'`` of a joint
   friction / contact disturbance depends mainly on the motion (``qdot = qdot_d + edot``),
@@ -35,7 +35,7 @@ import numpy as np
 from ..exceptions import ControlError
 from .adaptive_robust import AdaptiveRobustController
 from .base import JointController
-from .elm import TrainedELM, TrainingMethod, train_elm
+from .elm_fit import TrainedELM, TrainingMethod, train_elm
 from .pd import PDController
 
 __all__ = [
@@ -53,7 +53,7 @@ CONTROLLER_METHODS: dict[str, str | None] = {
     "ssade_elm": "ssade",
     "de_elm": "de",
 }
-"""Controller name -> the :func:`~arns_pin.control.elm.train_elm` method its ELMs come from."""
+"""Controller name -> the :func:`~arns_pin.control.elm_fit.train_elm` method its ELMs come from."""
 
 CONTROLLER_NAMES: tuple[str, ...] = tuple(CONTROLLER_METHODS)
 """Names accepted by :func:`make_controller`."""
@@ -150,7 +150,7 @@ def train_joint_elms(
     rng: np.random.Generator,
     **kw: object,
 ) -> list[TrainedELM]:
-    """Train one ELM per joint with :func:`~arns_pin.control.elm.train_elm`.
+    """Train one ELM per joint with :func:`~arns_pin.control.elm_fit.train_elm`.
 
     The joints are trained in order with the same generator, so the result is a
     deterministic function of its state.
@@ -160,11 +160,11 @@ def train_joint_elms(
         targets: (n, N) targets [rad/s^2].
         method: ``"random"``, ``"ssade"``, ``"pso"`` or ``"de"``.
         rng: Random generator.
-        **kw: Further keyword arguments of :func:`~arns_pin.control.elm.train_elm`
+        **kw: Further keyword arguments of :func:`~arns_pin.control.elm_fit.train_elm`
             (``hidden_nodes``, ``max_iter``, ``pop_size``, ``ridge``, ...).
 
     Returns:
-        One :class:`~arns_pin.control.elm.TrainedELM` per joint.
+        One :class:`~arns_pin.control.elm_fit.TrainedELM` per joint.
 
     Raises:
         ControlError: On inconsistent shapes (and whatever ``train_elm`` raises).

@@ -1,0 +1,278 @@
+"""Training one joint's ELM: hidden layer random (plain ELM) or optimized (SSADE, PSO, DE).
+
+Steps 1–5 of §3.2 on logged samples; the network and its vectorized fitness live in
+:mod:`arns_pin.control.elm`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ..exceptions import ControlError
+from ..optim import SSADE, DifferentialEvolution, OptimizeResult, ParticleSwarm
+from .elm import (
+    DEFAULT_RIDGE,
+    ELM,
+    InputNormalizer,
+    _check_inputs,
+    _check_ridge,
+    decode_hidden_layer,
+    elm_population_fitness,
+    fit_output_weights,
+    sigmoid,
+)
+
+__all__ = ["TRAINING_METHODS", "TrainedELM", "split_time_series", "train_elm"]
+
+
+TrainingMethod = Literal["random", "ssade", "pso", "de"]
+
+TRAINING_METHODS: tuple[str, ...] = ("random", "ssade", "pso", "de")
+"""``random``: plain ELM (Table 2); ``ssade``: SSADE-ELM (§3.2); ``pso``: PSO-ELM; ``de``:
+DE/rand/1 ELM (the "traditional DE" SSADE is compared with)."""
+
+ProgressCallback = Callable[[int, float, int], bool | None]
+"""``progress(generation, best_fitness, stage)``; returning ``True`` stops the optimizer."""
+
+
+@dataclass(frozen=True)
+class TrainedELM:
+    """Result of :func:`train_elm`.
+
+    Attributes:
+        elm: The network; its ``beta`` is refit on *all* samples (train + validation).
+        method: The training method (:data:`TRAINING_METHODS`).
+        train_rms: RMS error on the training block, ``beta`` fit on that block [rad/s^2].
+        validation_rms: RMS error on the held-out validation block with the same ``beta``,
+            i.e. the fitness ``f`` of the selected hidden layer [rad/s^2].
+        fit_rms: RMS error of the final ``elm`` on all samples [rad/s^2].
+        optimize_s: Wall-clock time of the hidden-layer optimization [s] (0 for ``random``).
+        result: The optimizer's result (``None`` for ``random``).
+        n_train: Number of training samples (the first block in time).
+        n_validation: Number of validation samples (the last block in time).
+    """
+
+    elm: ELM
+    method: str
+    train_rms: float
+    validation_rms: float
+    fit_rms: float
+    optimize_s: float
+    result: OptimizeResult | None
+    n_train: int
+    n_validation: int
+
+
+def split_time_series(n_samples: int, validation_fraction: float) -> int:
+    """Number of training samples when the last ``validation_fraction`` is held out.
+
+    The validation set is the *last contiguous block* in time, not a shuffled subset:
+    consecutive samples of a 1 kHz run are strongly correlated, so a shuffled split would put
+    near-duplicates of every validation sample in the training set and measure interpolation
+    between neighbours instead of generalization to a new stretch of the trajectory.
+
+    The run should cover the trajectory's cycle at least twice, so that the last block
+    revisits states the first one saw: on one 6 s period of a 1 rad/s sinusoid the held-out
+    RMS was 2.4x the training RMS (extrapolation), on two periods (12 s) they agree within 1 %
+    (``tests/test_control.py``, joint 1).
+
+    Args:
+        n_samples: Total number of samples N.
+        validation_fraction: Held-out share, in (0, 1) [-].
+
+    Returns:
+        ``n_train``, with ``1 <= n_train <= N - 1``.
+
+    Raises:
+        ControlError: If the fraction is out of range or leaves an empty block.
+    """
+    v = float(validation_fraction)
+    if not (math.isfinite(v) and 0.0 < v < 1.0):
+        raise ControlError(f"validation_fraction must be in (0, 1), got {validation_fraction!r}")
+    n_val = int(round(v * n_samples))
+    n_train = n_samples - n_val
+    if n_val < 1 or n_train < 1:
+        raise ControlError(
+            f"validation_fraction={v} of {n_samples} samples leaves an empty training or "
+            f"validation block; use more samples"
+        )
+    return n_train
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def train_elm(
+    X: np.ndarray,
+    target: np.ndarray,
+    *,
+    method: TrainingMethod,
+    hidden_nodes: int = 60,
+    rng: np.random.Generator,
+    max_iter: int = 1000,
+    pop_size: int = 30,
+    validation_fraction: float = 0.3,
+    ridge: float = DEFAULT_RIDGE,
+    progress: ProgressCallback | bool | None = None,
+    optimizer_options: Mapping[str, object] | None = None,
+    blas_threads: int | None = 1,
+) -> TrainedELM:
+    """Train one joint's ELM on logged samples (Eq. 30–33; Steps 1–5 of §3.2).
+
+    1. Normalize the inputs (:meth:`InputNormalizer.from_data`, statistics of all of ``X``;
+       inputs only, no target information).
+    2. Split in time: the first ``1 - validation_fraction`` of the samples train ``beta``,
+       the last block validates (:func:`split_time_series`).
+    3. Hidden layer:
+
+       - ``random`` (plain ELM, Table 2): ``A, b ~ U(0, 1)``;
+       - ``ssade`` / ``pso`` / ``de``: search ``A, b`` in ``[-1, 1]^D`` (Step 1) with
+         :class:`~arns_pin.optim.SSADE`, :class:`~arns_pin.optim.ParticleSwarm` or
+         :class:`~arns_pin.optim.DifferentialEvolution`, minimizing
+         :func:`elm_population_fitness`. Step 4's "f = e" (the tracking error) is not
+         measurable per candidate without a closed-loop simulation each; we use what the ELM
+         is for, the held-out RMS error of the disturbance prediction, with ``||beta||`` as
+         the Eq. 44 tie-break.
+
+    4. ``beta`` by least squares on the training block (for the reported ``train_rms`` and
+       ``validation_rms``), then refit on all samples for the returned network.
+
+    Args:
+        X: (N, 5) inputs ``[qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30), in time order.
+        target: (N,) disturbance targets ``d' = d / M_ii`` [rad/s^2] (Eq. 29).
+        method: ``"random"``, ``"ssade"``, ``"pso"`` or ``"de"``.
+        hidden_nodes: ``l`` [-], >= 1 (Table 2: 60).
+        rng: Random generator (the run is deterministic given its state).
+        max_iter: Optimizer generations ``t_max`` [-] (Table 2: 1000); unused for random.
+        pop_size: Population size ``N_p`` [-], >= 4 (Table 2: 30); unused for random.
+        validation_fraction: Held-out share of the samples, in (0, 1) [-].
+        ridge: Relative Tikhonov weight of the least squares [-], in (0, 1).
+        progress: ``True`` for a tqdm bar over the generations, or a callback
+            ``progress(generation, best_fitness, stage)`` (returning ``True`` stops).
+        optimizer_options: Extra keyword arguments of the optimizer class (e.g.
+            ``{"stage_factor": 0.85}`` for SSADE, ``{"inertia": 0.7}`` for PSO).
+        blas_threads: BLAS threads during the optimization (``threadpoolctl``), ``None`` to
+            leave the process setting. Default 1: the fitness runs many small GEMMs, and on
+            the 2-core development machine the multithreaded default made a 20-generation
+            SSADE run 4-6x slower (2.0 s vs 0.3-0.55 s).
+
+    Returns:
+        The :class:`TrainedELM`.
+
+    Raises:
+        ControlError: On bad shapes, non-finite data, an unknown method, too few samples.
+    """
+    X = _check_inputs(X, batch_only=True)
+    target = np.asarray(target, dtype=float)
+    if target.shape != (X.shape[0],):
+        raise ControlError(
+            f"target must have shape ({X.shape[0]},) like X's rows, got {target.shape}"
+        )
+    if not np.isfinite(target).all():
+        raise ControlError("target contains NaN or inf")
+    if method not in TRAINING_METHODS:
+        raise ControlError(f"unknown ELM training method {method!r}; use one of {TRAINING_METHODS}")
+    if isinstance(hidden_nodes, bool) or not isinstance(hidden_nodes, (int, np.integer)):
+        raise ControlError(f"hidden_nodes must be an integer >= 1, got {hidden_nodes!r}")
+    if hidden_nodes < 1:
+        raise ControlError(f"hidden_nodes must be an integer >= 1, got {hidden_nodes!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ControlError("rng must be a numpy.random.Generator, e.g. np.random.default_rng(0)")
+    if blas_threads is not None and (
+        isinstance(blas_threads, bool)
+        or not isinstance(blas_threads, (int, np.integer))
+        or blas_threads < 1
+    ):
+        raise ControlError(f"blas_threads must be None or an integer >= 1, got {blas_threads!r}")
+    ridge = _check_ridge(ridge)
+    n_train = split_time_series(X.shape[0], validation_fraction)
+    if n_train < hidden_nodes:
+        raise ControlError(
+            f"{n_train} training samples for {hidden_nodes} hidden nodes: the least squares "
+            f"(Eq. 33) is underdetermined; log a longer run or lower hidden_nodes"
+        )
+    norm = InputNormalizer.from_data(X)
+    z = norm(X)
+    z_tr, z_va = z[:n_train], z[n_train:]
+    t_tr, t_va = target[:n_train], target[n_train:]
+    n_in = X.shape[1]
+
+    result: OptimizeResult | None = None
+    optimize_s = 0.0
+    if method == "random":
+        a = rng.random((hidden_nodes, n_in))  # Table 2: A_i ~ rand(0, 1)
+        b = rng.random(hidden_nodes)  # Table 2: b_i ~ rand(0, 1)
+    else:
+        opts = dict(optimizer_options or {})
+        cls = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}[method]
+        optimizer = cls(pop_size=pop_size, max_iter=max_iter, **opts)
+
+        def fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return elm_population_fitness(pop, z_tr, t_tr, z_va, t_va, ridge=ridge)
+
+        callback, bar = _progress_callback(progress, max_iter, method)
+        t0 = time.perf_counter()
+        try:
+            with threadpool_limits(blas_threads):
+                result = optimizer.minimize(
+                    fitness,
+                    (-1.0, 1.0),  # Step 1: every dimension in [-1, 1]
+                    rng=rng,
+                    dim=hidden_nodes * (n_in + 1),
+                    callback=callback,
+                )
+        finally:
+            if bar is not None:
+                bar.close()
+        optimize_s = time.perf_counter() - t0
+        a, b = decode_hidden_layer(result.x, n_in)
+
+    h_tr = sigmoid(z_tr @ a.T + b)
+    h_va = sigmoid(z_va @ a.T + b)
+    beta = fit_output_weights(h_tr, t_tr, ridge)
+    train_rms = _rms(h_tr @ beta - t_tr)
+    validation_rms = _rms(h_va @ beta - t_va)
+    h_all = np.concatenate([h_tr, h_va])
+    beta_all = fit_output_weights(h_all, target, ridge)
+    return TrainedELM(
+        elm=ELM(a, b, beta_all, norm),
+        method=method,
+        train_rms=train_rms,
+        validation_rms=validation_rms,
+        fit_rms=_rms(h_all @ beta_all - target),
+        optimize_s=optimize_s,
+        result=result,
+        n_train=n_train,
+        n_validation=X.shape[0] - n_train,
+    )
+
+
+def _progress_callback(
+    progress: ProgressCallback | bool | None, total: int, label: str
+) -> tuple[ProgressCallback | None, object | None]:
+    """The optimizer callback for ``progress`` and the tqdm bar to close (or ``None``)."""
+    if progress is None or progress is False:
+        return None, None
+    if callable(progress):
+        return progress, None
+    import sys
+
+    from tqdm.auto import tqdm  # lazy: optional UI
+
+    # Quiet when not on a terminal (logs, CI, worker processes).
+    bar = tqdm(total=total, desc=f"{label}-ELM", unit="gen", leave=False, file=sys.stderr,
+               disable=not sys.stderr.isatty())
+
+    def update(generation: int, best: float, stage: int) -> None:
+        bar.update(1)
+        bar.set_postfix(best=f"{best:.3g}", stage=stage, refresh=False)
+
+    return update, bar
