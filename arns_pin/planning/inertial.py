@@ -125,7 +125,7 @@ class InertialARNSPlanner(Planner):
         h_g = pin.computeCentroidalMomentum(self.robot.model, self.data, q, v)
         c = self.data.com[0]
         h = h_g.vector.copy()
-        h[3:6] += np.cross(c, h[:3])
+        h[3:6] += pin.skew(c) @ h[:3]  # c x p; np.cross costs ~16 us per call
         return h
 
     def _payload_regressor(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -204,7 +204,7 @@ class InertialARNSPlanner(Planner):
         A_g = pin.computeCentroidalMap(self.model_est, self.data_est, meas.q)
         coupling = Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
         h0 = self.estimator.theta[:6] * self._scales[:6]
-        L_g = h0[3:6] - np.cross(self.data_est.com[0], h0[:3])
+        L_g = h0[3:6] - pin.skew(self.data_est.com[0]) @ h0[:3]
         xi_dot = self.settings.null_space(meas.t)
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
         trace_P = float(np.trace(self.estimator.P))

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
+from threadpoolctl import threadpool_limits
 
 from ..control import JointController, JointReference
 from ..exceptions import ScenarioError
@@ -79,10 +80,11 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
     it is the "equivalent moment of inertia" ``M_ii`` of Eq. 2 for a free-floating arm.
     """
     M = pin.crba(robot.model, data, q)
-    M_bb = np.triu(M[:6, :6]) + np.triu(M[:6, :6], 1).T
     M_bm = M[:6, 6:]
-    X = np.linalg.solve(M_bb, M_bm)
-    return np.diag(M[6:, 6:]) - np.einsum("ij,ij->j", M_bm, X)
+    # M_bb is the composite inertia of the whole system in the base frame, data.Ycrb[1]:
+    # Pinocchio inverts a spatial inertia in closed form (no 6 x 6 solve, no symmetrization).
+    X = data.Ycrb[1].inverse() @ M_bm
+    return np.diagonal(M)[6:] - np.einsum("ij,ij->j", M_bm, X)
 
 
 class JointOdometer:
@@ -142,6 +144,14 @@ def simulate(
         name: Run name stored in the result.
         progress: Optional callable ``progress(k, steps)`` called every 100 steps.
     """
+    # Small SVDs and solves are 2-7x slower with a multi-threaded BLAS on 2 cores.
+    with threadpool_limits(1):
+        return _simulate(
+            robot, payload, planner, controller, config, rng, q0=q0, name=name, progress=progress
+        )
+
+
+def _simulate(robot, payload, planner, controller, config, rng, *, q0, name, progress):
     wall_start = time.perf_counter()
     n = robot.n_joints
     dt = config.dt

@@ -148,7 +148,7 @@ class Plant:
     def _project(self) -> None:
         A_g = self.centroidal_map()
         residual = self.h_ref - A_g @ self.v
-        correction = np.linalg.solve(A_g[:, :6], residual)
+        correction = np.linalg.solve(A_g[:, :6], residual)  # A_b is not symmetric
         self.v[:6] += correction
         self.projection_norm = max(self.projection_norm, float(np.abs(correction).max()))
 
