@@ -25,6 +25,7 @@ from .exceptions import ScenarioError
 from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
 from .planning import (
     ARNSPlanner,
+    AttitudeARNSPlanner,
     HoldPlanner,
     InertialARNSPlanner,
     NullSpaceMotion,
@@ -158,7 +159,12 @@ def build_planner(
     e = scenario.section("estimator")
     p = scenario.section("planner")
     common = {"delta": float(e.get("delta", 1.4)), "trace_max": e.get("trace_max")}
-    size = (4 + n, 3)
+    regression = str(p.get("regression", "attitude"))
+    if regression not in ("momentum", "attitude"):
+        raise ScenarioError(
+            f"[planner] regression must be 'momentum' or 'attitude', got {regression!r}"
+        )
+    size = ((4 if regression == "momentum" else 1) + n, 3)
     estimators = {
         "arns_rls": lambda: RLS(*size, **common),
         "arns_ffrls": lambda: FFRLS(
@@ -170,7 +176,8 @@ def build_planner(
         ),
         "arns_swrls": lambda: SlidingWindowRLS(*size, window=int(e.get("window", 200)), **common),
     }
-    out = ARNSPlanner(
+    planner_class = ARNSPlanner if regression == "momentum" else AttitudeARNSPlanner
+    out = planner_class(
         robot, estimators[planner](), settings,
         estimator_period=float(p.get("estimator_period", 0.01)),
         omega_scale=float(p.get("omega_scale", 0.05)),

@@ -49,6 +49,7 @@ Schema (every key optional unless marked; units SI; see ``scenarios/paper_planar
     attitude_gain = 0.0                   # attitude feedback k_att [1/s]
     estimator_period = 0.01               # ARNS estimator period [s]
     omega_scale = 0.05                    # regression scale s_w [rad/s]
+    regression = "attitude"               # ARNS regression: "attitude" or "momentum"
 
     [estimator]                           # the ARNS estimators
     delta = 1.4                           # P(0) = delta I (Eq. 25)
@@ -114,7 +115,8 @@ _SCHEMA: dict[str, set[str]] = {
     "disturbance": {"bias", "scale", "impulse_torque", "impulse_start", "impulse_duration",
                     "omega_noise_std", "qdot_noise_std"},
     "planner": {"xi_dot", "excitation_amplitude", "excitation_frequency", "qdot_max",
-                "singular_threshold", "attitude_gain", "estimator_period", "omega_scale"},
+                "singular_threshold", "attitude_gain", "estimator_period", "omega_scale",
+                "regression"},
     "estimator": {"delta", "lambda_max", "sigma1", "sigma2", "forgetting_factor", "window",
                   "trace_max"},
     "inertial": {"estimator_period", "forgetting_factor", "delta", "confidence"},

@@ -17,7 +17,7 @@ from arns_pin import Payload, attach_payload, coupling_matrices, load_robot
 from arns_pin.linalg import damped_pinv
 from arns_pin.momentum import Coupling
 from arns_pin.planning import NullSpaceMotion, RNSSettings, project_physical, rns_joint_rates
-from arns_pin.results.metrics import base_attitude, relative_errors
+from arns_pin.results.metrics import base_attitude, compute_metrics, relative_errors
 from arns_pin.runner import (
     RunSpec,
     build_config,
@@ -320,3 +320,19 @@ def test_project_physical_leaves_a_physical_body_unchanged():
         assert _is_physical(params)
         np.testing.assert_allclose(project_physical(params, 1e-6), params, rtol=0,
                                    atol=1e-12 * np.abs(params).max())
+
+
+def test_vff_rls_attitude_arns_keeps_the_base_stiller_than_rls_and_free():
+    """The paper's Fig. 7 claim, on the measurable attitude regression (planning/arns.py).
+
+    Measured (8 s, seed 1): peak base angle free 0.076, arns_rls 0.046, arns_vffrls 0.034 rad
+    (20 s: 0.197, 0.49, 0.045). Neither estimator identifies the attitude map (error ~0.5).
+    """
+    scenario = load_scenario(ROOT / "scenarios" / "paper_planar.toml")
+    assert scenario.section("planner")["regression"] == "attitude"
+    peaks = {}
+    for variant in ("free", "arns_rls", "arns_vffrls"):
+        result = run_variant(RunSpec(scenario, variant, variant, 1, 8.0))
+        peaks[variant] = compute_metrics(result)["base_attitude_peak_rad"]
+    assert peaks["arns_vffrls"] < 0.6 * peaks["free"], peaks  # measured ratio 0.45
+    assert peaks["arns_vffrls"] < peaks["arns_rls"], peaks  # measured ratio 0.74

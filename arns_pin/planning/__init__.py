@@ -1,12 +1,13 @@
 """Planners: the RNS oracle, the passive arm, and the adaptive (ARNS) planners."""
 
-from .arns import ARNSPlanner, RegressionScales
+from .arns import ARNSPlanner, AttitudeARNSPlanner, RegressionScales
 from .base import Measurement, NullSpaceMotion, Planner, PlannerStep, RNSSettings, rns_joint_rates
 from .inertial import InertialARNSPlanner, project_physical
 from .rns import HoldPlanner, RNSPlanner
 
 __all__ = [
     "ARNSPlanner",
+    "AttitudeARNSPlanner",
     "HoldPlanner",
     "InertialARNSPlanner",
     "Measurement",

@@ -2,52 +2,50 @@
 
 Why not the paper's regression. Eq. 21 regresses ``y = qdot_d|RNS - qdot`` on
 ``[1, omega_0, xi_dot]``, but ``qdot_d|RNS`` is the plan of the *true* model (Eq. 19): it is what
-is unknown, so ``y`` cannot be measured. The measurable relation is the momentum balance itself.
+is unknown, so ``y`` cannot be measured. Two measurable forms follow from the momentum balance.
+After capture no external torque acts, so ``L_g`` (world axes) is constant and Eq. 18 holds at
+every instant: ``L_g = H_w(q) omega_b + H_wphi(q) qdot``. The nominal model (the robot without
+the target, from Pinocchio) is known; the target adds ``Delta``.
 
-Derivation of the measurable regression. After capture no external torque acts, so the angular
-momentum about the CoM is a constant ``L_g`` (world axes), and Eq. 18 holds at every instant::
+Attitude form (:class:`AttitudeARNSPlanner`, the default). Solving Eq. 18 for the base rate::
 
-    L_g = H_w(q) omega_b + H_wphi(q) qdot.
+    omega_b = A(q) qdot + b,     A = -H_w^-1 H_wphi,   b = H_w^-1 L_g,
+    y := (omega_b - A_nom(q) qdot) / s_y = Theta^T phi,   phi = [1; qdot / s_q],
+    Theta^T = [b, Delta_A s_q] / s_y.
 
-Split the coupling into the known nominal part (the robot without the target, from Pinocchio)
-and the unknown part due to the target: ``H = H_nom + Delta_H``. The nominal momentum is
-computable from the measurements, and it is linear in the unknowns::
+The regressor has the paper's shape ``[1, xi_dot]`` with the measured ``qdot``; the output is the
+quantity the plan must null. The plan asks ``A_hat qdot_d + b_hat = omega_des`` (Eq. 19 with the
+equivalent coupling, see the class).
+
+Momentum form (:class:`ARNSPlanner`). The nominal momentum is measurable and linear in the
+unknowns::
 
     y := H_w,nom omega_b + H_wphi,nom qdot = L_g - Delta_H_w omega_b - Delta_H_wphi qdot
        = Theta^T phi,      phi = [1; omega_b / s_w; qdot / s_q],                     (cf. Eq. 23)
-    Theta^T = [L_g, -Delta_H_w s_w, -Delta_H_wphi s_q] / s_L.
-
-This has the paper's regressor structure ``Phi = [1 omega_0 xi_dot]`` (with the measured
-``qdot`` in place of ``xi_dot``), and its parameters are the paper's unknowns: the momentum and
-the target's share of the coupling. The estimator (VFF-RLS, Eq. 24–26, or RLS as the baseline)
-updates ``Theta``; the estimated coupling and momentum are::
-
+    Theta^T = [L_g, -Delta_H_w s_w, -Delta_H_wphi s_q] / s_L,
     H_w_hat = H_w,nom(q) - s_L / s_w Theta[1:4]^T,
-    H_wphi_hat = H_wphi,nom(q) - s_L / s_q Theta[4:]^T,
-    L_g_hat = s_L Theta[0],
+    H_wphi_hat = H_wphi,nom(q) - s_L / s_q Theta[4:]^T,   L_g_hat = s_L Theta[0].
 
-and the plan is Eq. 19 with them (the RNS motion follows). ``Delta_H`` depends on ``q``: the
-forgetting factor lets the estimate follow it, which plain RLS, whose gain decays as ``1/k``,
-cannot (its "saturation").
+Normalization and conditioning. Regressors and parameters are scaled to O(1), so that the
+paper's prior ``P(0) = delta I`` (``delta = 1.4``) means the same uncertainty for every parameter:
+``s_q`` [rad/s] is ``max |xi_dot|``; ``s_w`` [rad/s] a base rate scale (default 0.05 rad/s);
+``s_L = |H_wphi,nom(q_0)|_F s_q`` [N m s] and ``s_y = |A_nom(q_0)|_F s_q`` [rad/s] the output each
+form sees at that rate. The prior is the nominal model, with the momentum term from the first
+measurement after capture.
 
-Normalization and conditioning. The regressor entries and the parameters are scaled to O(1), so
-that the paper's prior ``P(0) = delta I`` (``delta = 1.4``) means the same uncertainty for every
-parameter: ``s_q`` [rad/s] is the null-space rate scale ``max |xi_dot|``; ``s_w`` [rad/s] a base
-rate scale (default 0.05 rad/s); ``s_L = |H_wphi,nom(q_0)|_F s_q`` [N m s] the momentum the arm
-moves at that rate, so ``Delta_H`` of the size of the nominal coupling is O(1). The prior is the
-nominal model: ``Delta_H = 0`` and ``L_g`` from the nominal momentum measured just after capture.
-
-Excitation, and what was measured. With a constant ``xi_dot`` and the base nearly still,
-``phi ~ [1, 0, qdot]`` barely changes, so only the combination ``Theta^T phi`` along the current
-motion is identified: ``L_g`` and ``Delta_H qdot`` cannot be separated, and the a-priori residual
-stays small while ``Delta_H`` is not identified. Because ``Delta_H(q)`` changes as fast as the arm
-moves, the next plan's null-space direction is one the data never saw, and the coupling error
-feeds back into the motion. On ``paper_planar`` (``xi_dot = [1, 1, 1]``, Table 2) both RLS and
-VFF-RLS turn the base further than the passive arm; with a slower ``xi_dot = 0.2`` VFF-RLS beats
-RLS and the passive arm, as the paper claims, but still does not identify ``Delta_H``. A
-sinusoidal ``xi_dot(t)`` (:class:`~arns_pin.planning.base.NullSpaceMotion`) adds excitation; in
-closed loop it did not help. The structured estimator of
-:class:`~arns_pin.planning.inertial.InertialARNSPlanner` (constant unknowns) does.
+What was measured (``paper_planar``, Table 2's ``xi_dot = [1, 1, 1]``, 20 s). Neither form
+identifies the coupling: with ``xi_dot`` constant and the base nearly still, ``phi`` barely
+changes, so only ``Theta^T phi`` along the current motion is identified, and ``Delta(q)``
+changes as fast as the arm moves. The attitude form still keeps the base still: its intercept
+``b_hat`` follows the measured base rate, and the plan nulls the *predicted* rate, which acts
+as a feedback on ``omega_b``. There VFF-RLS holds the peak base angle to 0.045 rad (oracle 0.033,
+passive arm 0.197) while plain RLS, whose gain decays as ``1/k`` ("saturation"), drifts to
+0.49 rad: the paper's Fig. 7 claim. The momentum form has three more, poorly excited parameters
+(``Delta_H_w``) and no such feedback: both RLS and VFF-RLS turn the base further than the passive
+arm (1.7 and 2.0 rad). A sinusoidal ``xi_dot(t)``
+(:class:`~arns_pin.planning.base.NullSpaceMotion`) adds excitation; in closed loop it did not
+help. The structured estimator of :class:`~arns_pin.planning.inertial.InertialARNSPlanner`
+(constant unknowns) identifies the coupling.
 
 The estimator runs at ``estimator_period`` [s] (default 0.01 s): the paper's ``lambda_max = 0.99``
 is a memory of about 100 updates, 1 s at this rate.
@@ -64,7 +62,7 @@ from ..model import SpaceRobot
 from ..momentum import Coupling
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
-__all__ = ["ARNSPlanner", "RegressionScales"]
+__all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
 
 
 class RegressionScales:
@@ -92,6 +90,8 @@ class ARNSPlanner(Planner):
     """
 
     name = "arns"
+    #: Regressor entries before the joint rates: [1, omega_b (3)].
+    leading_params = 4
 
     def __init__(
         self,
@@ -104,9 +104,10 @@ class ARNSPlanner(Planner):
     ):
         super().__init__(settings)
         n = nominal.n_joints
-        if (estimator.n_params, estimator.n_outputs) != (4 + n, 3):
+        p = self.leading_params + n
+        if (estimator.n_params, estimator.n_outputs) != (p, 3):
             raise ScenarioError(
-                f"the ARNS estimator needs n_params = {4 + n} and n_outputs = 3, "
+                f"the {type(self).__name__} estimator needs n_params = {p} and n_outputs = 3, "
                 f"got {estimator.n_params} and {estimator.n_outputs}"
             )
         if not estimator_period > 0.0:
@@ -116,7 +117,7 @@ class ARNSPlanner(Planner):
         self.estimator = estimator
         self.estimator_period = float(estimator_period)
         self.omega_scale = float(omega_scale)
-        self._phi = np.ones(4 + n)
+        self._phi = np.ones(p)
         self._next_update = -np.inf
         self._last = (float("nan"), float("nan"), float("nan"))
         self.scales: RegressionScales | None = None
@@ -168,3 +169,50 @@ class ARNSPlanner(Planner):
         xi_dot = self.settings.null_space(meas.t)
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
         return PlannerStep(qdot_d, coupling, L_g, *self._last)
+
+
+class AttitudeARNSPlanner(ARNSPlanner):
+    """ARNS on the base-attitude regression ``omega_b = A(q) qdot + b`` (an alternative form).
+
+    With zero external torque, ``omega_b = -H_w^-1 H_wphi qdot + H_w^-1 L_g = A qdot + b``.
+    The nominal map ``A_nom(q)`` is known; the regression estimates the target's share and the
+    momentum term::
+
+        y := (omega_b - A_nom(q) qdot) / s_y = Theta^T phi,   phi = [1; qdot / s_q],
+        Theta^T = [b, Delta_A s_q] / s_y,    s_y = |A_nom(q_0)|_F s_q  [rad/s],
+
+    so ``p = 1 + n``. The plan asks ``A_hat qdot_d + b_hat = omega_des``; it is Eq. 19 with the
+    equivalent coupling ``H_w = H_w,nom``, ``H_wphi = -H_w,nom A_hat``, ``L_g = H_w,nom b_hat``
+    (for a full-row-rank ``A_hat``, ``(H_w A)^+ H_w = A^+``). Only the attitude map of this
+    coupling is comparable with the truth (``coupling_error_rel``), not ``H`` itself.
+    """
+
+    name = "arns_attitude"
+    leading_params = 1
+
+    def reset(self, meas: Measurement) -> None:
+        Planner.reset(self, meas)
+        nominal = self._nominal(meas.q)
+        A_nom = -np.linalg.solve(nominal.H_w, nominal.H_wphi)
+        qdot_scale = max(float(np.max(np.abs(self.settings.null_space.xi_dot))), 0.1)
+        output_scale = max(float(np.linalg.norm(A_nom)) * qdot_scale, 1e-6)
+        self.scales = RegressionScales(output_scale, qdot_scale, 1.0)
+        theta0 = np.zeros((self.estimator.n_params, 3))
+        theta0[0] = (meas.v[3:6] - A_nom @ meas.v[6:]) / output_scale
+        self.estimator.reset(theta0=theta0)
+        self._next_update = meas.t
+
+    def _regression(self, meas: Measurement, nominal: Coupling) -> np.ndarray:
+        scales = self.scales
+        self._phi[1:] = meas.v[6:] / scales.qdot
+        A_nom = -np.linalg.solve(nominal.H_w, nominal.H_wphi)
+        return (meas.v[3:6] - A_nom @ meas.v[6:]) / scales.omega
+
+    def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
+        scales = self.scales
+        theta = self.estimator.theta
+        A = -np.linalg.solve(nominal.H_w, nominal.H_wphi) + (
+            scales.omega / scales.qdot
+        ) * theta[1:].T
+        b = scales.omega * theta[0]
+        return Coupling(nominal.H_w.copy(), -nominal.H_w @ A), nominal.H_w @ b
