@@ -12,7 +12,7 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -284,8 +284,13 @@ def run_scenario(
     duration: float | None = None,
     jobs: int = 1,
     progress: bool = False,
+    on_done=None,
 ) -> dict:
-    """Run every variant (and seed), write ``metrics.json`` and the ``.npz`` files."""
+    """Run every variant (and seed), write ``metrics.json`` and the ``.npz`` files.
+
+    Args:
+        on_done: Optional ``on_done(name, index, total)`` called as each run finishes.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs = scenario.run_names()
@@ -303,14 +308,24 @@ def run_scenario(
     specs = [RunSpec(scenario, name, variant, seed, duration) for name, variant, seed in runs]
     if not specs:
         raise ScenarioError(f"no run of {scenario.name} matches {variants}")
+    results: dict[str, dict] = {}
+
+    def finished(name: str, metrics: dict) -> None:
+        results[name] = metrics
+        if on_done is not None:
+            on_done(name, len(results), len(specs))
+
     if jobs > 1 and len(specs) > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(specs))) as pool:
             futures = [pool.submit(_run_and_save, s, str(out), False) for s in specs]
-            results = [f.result() for f in futures]
+            for future in as_completed(futures):
+                finished(*future.result())
     else:
-        results = [_run_and_save(s, str(out), progress) for s in specs]
+        for spec in specs:
+            finished(*_run_and_save(spec, str(out), progress))
+    order = [spec.name for spec in specs]
     metrics = {"scenario": scenario.name, "source": scenario.path,
-               "runs": {name: m for name, m in results}}
+               "runs": {name: results[name] for name in order}}
     with open(out / "metrics.json", "w", encoding="utf-8") as f:
         json.dump(metrics, f, indent=2)
     return metrics
@@ -356,8 +371,13 @@ def run_scenario_cli(args) -> int:
         raise ScenarioError(f"--jobs must be >= 0, got {args.jobs}")
     jobs = args.jobs or (os.cpu_count() or 1)
     start = time.perf_counter()
+    def on_done(name: str, index: int, total: int) -> None:
+        if not args.quiet:
+            print(f"  [{index}/{total}] {name} done ({time.perf_counter() - start:.0f} s)",
+                  file=sys.stderr, flush=True)
+
     metrics = run_scenario(scenario, out, variants=args.variants, duration=args.duration,
-                           jobs=jobs, progress=not args.quiet)
+                           jobs=jobs, progress=not args.quiet, on_done=on_done)
     print(f"scenario {scenario.name}: {len(metrics['runs'])} runs in "
           f"{time.perf_counter() - start:.1f} s -> {out}")
     print(format_table(metrics))
