@@ -17,16 +17,16 @@ import json
 
 import numpy as np
 
-from .control.training import train_joint_elms
+from .control.training import CONTROLLER_METHODS, train_joint_elms
 from .exceptions import ScenarioError
 from .model import Payload, SpaceRobot
 from .scenario import Scenario
 from .sim import SimConfig, SimResult, simulate
 
-__all__ = ["TRAINING_METHOD", "identification_run", "train_for_scenario"]
+__all__ = ["identification_run", "train_for_scenario"]
 
-#: Controller name -> ELM training method.
-TRAINING_METHOD = {"elm": "random", "pso_elm": "pso", "ssade_elm": "ssade", "de_elm": "de"}
+#: Which random stream each training method draws from (fixed, so results stay reproducible).
+_SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 
 
 def identification_run(
@@ -102,12 +102,12 @@ def train_for_scenario(
     progress: bool = False,
 ) -> tuple[list, float, dict]:
     """Train one ELM per joint for ``controller_name``; returns (trained, seconds, history)."""
-    if controller_name not in TRAINING_METHOD:
+    method = CONTROLLER_METHODS.get(controller_name)
+    if method is None:
         raise ScenarioError(f"controller {controller_name!r} has no ELM to train")
     t = scenario.section("training")
     ident_seed = int(t.get("seed", 1000)) + seed
     X, targets = _training_data(scenario, planner_name, ident_seed)
-    method = TRAINING_METHOD[controller_name]
     options: dict = {}
     if method == "ssade" and "stage_factor" in t:
         options["stage_factor"] = float(t["stage_factor"])
@@ -125,7 +125,7 @@ def train_for_scenario(
         kwargs["ridge"] = float(t["ridge"])
     if options:
         kwargs["optimizer_options"] = options
-    rng = np.random.default_rng([ident_seed, list(TRAINING_METHOD.values()).index(method)])
+    rng = np.random.default_rng([ident_seed, _SEED_STREAM[method]])
     trained = train_joint_elms(X, targets, method, rng, progress=progress, **kwargs)
     seconds = float(sum(tr.optimize_s for tr in trained))
     history = {

@@ -48,6 +48,7 @@ __all__ = [
     "GeneralizedJacobian",
     "Momentum",
     "NullSpace",
+    "coupling_from_map",
     "coupling_matrices",
     "generalized_jacobian",
     "momentum",
@@ -133,6 +134,15 @@ def _check_q(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
     return q
 
 
+def coupling_from_map(model: pin.Model, data: pin.Data, q: np.ndarray) -> Coupling:
+    """``(H_w, H_wphi)`` from Pinocchio's centroidal map at ``q``, without input checks.
+
+    The fast path for the control loop; :func:`coupling_matrices` checks ``q`` first.
+    """
+    A_g = pin.computeCentroidalMap(model, data, q)
+    return Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
+
+
 def coupling_matrices(robot: SpaceRobot, q: np.ndarray) -> Coupling:
     """Exact ``H_w`` and ``H_wphi`` at ``q`` from Pinocchio's centroidal map (Eq. 17–18).
 
@@ -144,9 +154,7 @@ def coupling_matrices(robot: SpaceRobot, q: np.ndarray) -> Coupling:
         The coupling, so that ``L_g = H_w omega_b + H_wphi qdot`` with ``omega_b`` in base axes
         and ``L_g`` about the CoM in world axes.
     """
-    q = _check_q(robot, q)
-    A_g = pin.computeCentroidalMap(robot.model, robot.data, q)
-    return Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
+    return coupling_from_map(robot.model, robot.data, _check_q(robot, q))
 
 
 def momentum(robot: SpaceRobot, q: np.ndarray, v: np.ndarray) -> Momentum:

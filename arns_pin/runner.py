@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .control import PDController, paper_gains
+from .control import make_controller, paper_gains
 from .estimation import FFRLS, RLS, VFFRLS, SlidingWindowRLS
 from .exceptions import ScenarioError
 from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
@@ -191,10 +191,6 @@ def build_controller(scenario: Scenario, controller: str, n: int, trained=None):
     K0, L0 = paper_gains(n)
     K = _vector(c.get("K", K0), n, "[controller] K")
     Lam = _vector(c.get("Lambda", L0), n, "[controller] Lambda")
-    if controller == "pd":
-        return PDController(K, Lam)
-    from .control.training import make_controller
-
     boundary = c.get("boundary_layer")
     return make_controller(
         controller, K, Lam, trained,

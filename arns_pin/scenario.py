@@ -84,6 +84,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .control.training import CONTROLLER_NAMES
 from .exceptions import ScenarioError
 
 if sys.version_info >= (3, 11):
@@ -103,7 +104,6 @@ __all__ = [
 PLANNERS = (
     "free", "rns_oracle", "arns_rls", "arns_ffrls", "arns_vffrls", "arns_swrls", "arns_inertial",
 )
-CONTROLLERS = ("pd", "elm", "pso_elm", "ssade_elm")
 
 _SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "variants", "seeds", "robot", "target", "sim", "disturbance",
@@ -155,10 +155,10 @@ def parse_variant(variant: str, default_controller: str) -> tuple[str, str]:
             f"unknown planner {planner!r} in variant {variant!r}.{hint} Planners: "
             f"{', '.join(PLANNERS)}"
         )
-    if controller not in CONTROLLERS:
+    if controller not in CONTROLLER_NAMES:
         raise ScenarioError(
             f"unknown controller {controller!r} in variant {variant!r}; controllers: "
-            f"{', '.join(CONTROLLERS)}"
+            f"{', '.join(CONTROLLER_NAMES)}"
         )
     return planner, controller
 

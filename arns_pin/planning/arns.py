@@ -54,12 +54,11 @@ is a memory of about 100 updates, 1 s at this rate.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from ..estimation import Estimator
 from ..exceptions import ScenarioError
 from ..model import SpaceRobot
-from ..momentum import Coupling
+from ..momentum import Coupling, coupling_from_map
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
 __all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
@@ -123,8 +122,7 @@ class ARNSPlanner(Planner):
         self.scales: RegressionScales | None = None
 
     def _nominal(self, q: np.ndarray) -> Coupling:
-        A_g = pin.computeCentroidalMap(self.robot.model, self.data, q)
-        return Coupling(A_g[3:6, 3:6], A_g[3:6, 6:])
+        return coupling_from_map(self.robot.model, self.data, q)
 
     def reset(self, meas: Measurement) -> None:
         super().reset(meas)
@@ -192,8 +190,8 @@ class AttitudeARNSPlanner(ARNSPlanner):
 
     def reset(self, meas: Measurement) -> None:
         Planner.reset(self, meas)
-        nominal = self._nominal(meas.q)
-        A_nom = -np.linalg.solve(nominal.H_w, nominal.H_wphi)
+        self._nominal(meas.q)
+        A_nom = self._A_nom
         qdot_scale = max(float(np.max(np.abs(self.settings.null_space.xi_dot))), 0.1)
         output_scale = max(float(np.linalg.norm(A_nom)) * qdot_scale, 1e-6)
         self.scales = RegressionScales(output_scale, qdot_scale, 1.0)
@@ -202,17 +200,20 @@ class AttitudeARNSPlanner(ARNSPlanner):
         self.estimator.reset(theta0=theta0)
         self._next_update = meas.t
 
+    def _nominal(self, q: np.ndarray) -> Coupling:
+        """The nominal coupling, and its attitude map ``A_nom(q)`` once per step."""
+        nominal = super()._nominal(q)
+        self._A_nom = nominal.attitude_map
+        return nominal
+
     def _regression(self, meas: Measurement, nominal: Coupling) -> np.ndarray:
         scales = self.scales
         self._phi[1:] = meas.v[6:] / scales.qdot
-        A_nom = -np.linalg.solve(nominal.H_w, nominal.H_wphi)
-        return (meas.v[3:6] - A_nom @ meas.v[6:]) / scales.omega
+        return (meas.v[3:6] - self._A_nom @ meas.v[6:]) / scales.omega
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         scales = self.scales
         theta = self.estimator.theta
-        A = -np.linalg.solve(nominal.H_w, nominal.H_wphi) + (
-            scales.omega / scales.qdot
-        ) * theta[1:].T
+        A = self._A_nom + (scales.omega / scales.qdot) * theta[1:].T
         b = scales.omega * theta[0]
-        return Coupling(nominal.H_w.copy(), -nominal.H_w @ A), nominal.H_w @ b
+        return Coupling(nominal.H_w, -nominal.H_w @ A), nominal.H_w @ b

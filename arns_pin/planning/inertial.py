@@ -34,7 +34,7 @@ import pinocchio as pin
 from ..estimation import StackedRLS
 from ..exceptions import ScenarioError
 from ..model import SpaceRobot
-from ..momentum import Coupling
+from ..momentum import coupling_from_map
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
 __all__ = ["InertialARNSPlanner", "project_physical"]
@@ -201,8 +201,7 @@ class InertialARNSPlanner(Planner):
         if meas.t >= self._next_update - 1e-12:
             self._update_estimate(meas)
             self._next_update += self.estimator_period
-        A_g = pin.computeCentroidalMap(self.model_est, self.data_est, meas.q)
-        coupling = Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
+        coupling = coupling_from_map(self.model_est, self.data_est, meas.q)
         h0 = self.estimator.theta[:6] * self._scales[:6]
         L_g = h0[3:6] - pin.skew(self.data_est.com[0]) @ h0[:3]
         xi_dot = self.settings.null_space(meas.t)

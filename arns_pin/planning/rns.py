@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from ..model import SpaceRobot
-from ..momentum import Coupling
+from ..momentum import coupling_from_map
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
 __all__ = ["HoldPlanner", "RNSPlanner"]
-
-
-def _coupling(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> Coupling:
-    A_g = pin.computeCentroidalMap(robot.model, data, q)
-    return Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
 
 
 class RNSPlanner(Planner):
@@ -35,7 +29,7 @@ class RNSPlanner(Planner):
         self.data = robot.model.createData()
 
     def plan(self, meas: Measurement) -> PlannerStep:
-        coupling = _coupling(self.robot, self.data, meas.q)
+        coupling = coupling_from_map(self.robot.model, self.data, meas.q)
         L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
         xi_dot = self.settings.null_space(meas.t)
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
@@ -57,6 +51,6 @@ class HoldPlanner(Planner):
         self._zero = np.zeros(nominal.n_joints)
 
     def plan(self, meas: Measurement) -> PlannerStep:
-        coupling = _coupling(self.robot, self.data, meas.q)
+        coupling = coupling_from_map(self.robot.model, self.data, meas.q)
         L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
         return PlannerStep(self._zero, coupling, L_g)
