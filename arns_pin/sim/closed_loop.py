@@ -169,6 +169,7 @@ def _simulate(robot, payload, planner, controller, config, rng, *, q0, name, pro
     qdot_d_prev = np.zeros(n)
     zero = np.zeros(n)
     is_captured = False
+    just_captured = False
     step_out = None
 
     for k in range(steps):
@@ -185,10 +186,10 @@ def _simulate(robot, payload, planner, controller, config, rng, *, q0, name, pro
             log.meta["momentum_before_capture"] = h_before.tolist()
             is_captured = True
             q_d = odometer.update(plant.q).copy()
-            qdot_d_prev = None
+            just_captured = True
         meas = _measure(plant, t, config.noise, rng)
         joints = odometer.update(plant.q)
-        if qdot_d_prev is None:
+        if just_captured:
             planner.reset(meas)
         timers.other += time.perf_counter() - tic
 
@@ -198,8 +199,9 @@ def _simulate(robot, payload, planner, controller, config, rng, *, q0, name, pro
             qdot_d = step_out.qdot_d
         else:
             qdot_d = zero
-        if qdot_d_prev is None:  # first step after capture: the plan starts at rest
+        if just_captured:  # first step after capture: the plan starts without a jump term
             qdot_d_prev = qdot_d
+            just_captured = False
         qddot_d = (qdot_d - qdot_d_prev) / dt
         timers.planner += time.perf_counter() - tic
 
