@@ -177,6 +177,25 @@ class Scenario:
     path: str
     data: dict = field(repr=False)
 
+    @classmethod
+    def load(cls, path_or_name: str | os.PathLike) -> Scenario:
+        """Read and validate a scenario file or a registered name (``paper_planar``)."""
+        return load_scenario(path_or_name)
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A validated copy with ``table.key`` values changed: ``replace(**{"target.mass": 3})``."""
+        import copy
+
+        data = copy.deepcopy(self.data)
+        for dotted, value in changes.items():
+            *tables, key = dotted.split(".")
+            node = data
+            for table in tables:
+                node = node.setdefault(table, {})
+            node[key] = value
+        _check_keys(data, "", self.path)
+        return Scenario(name=str(data.get("name", self.name)), path=self.path, data=data)
+
     def section(self, name: str) -> dict[str, Any]:
         return dict(self.data.get(name, {}))
 
