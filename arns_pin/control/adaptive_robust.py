@@ -195,7 +195,7 @@ class AdaptiveRobustController(JointController):
         else:
             s = np.clip(r / self.boundary_layer, -1.0, 1.0)
         acc = ref.qddot - self.Lam * edot - self.K * r - tau_a - self.E_max * s
-        u = inertia_diag * acc
+        u = self._actuate(acc, inertia_diag)
         if not math.isfinite(u.sum()):
             raise ControlError(
                 f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
@@ -214,6 +214,11 @@ class AdaptiveRobustController(JointController):
                 self._beta[over] *= (self.beta_bound / norms[over])[:, None]
         self.last_adaptive = tau_a
         return u
+
+
+    def _actuate(self, acc: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
+        """Torque [N m] from the commanded acceleration [rad/s^2]: ``M_ii acc`` (Eq. 47)."""
+        return inertia_diag * acc
 
 
 def _broadcast_nonneg(name: str, value: float | np.ndarray, shape: tuple[int, ...]) -> np.ndarray:

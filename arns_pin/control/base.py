@@ -96,8 +96,22 @@ class JointController(ABC):
         self.Lam = Lam
         self.n_joints = K.size
 
+    model_based: bool = False
+    """Whether the law uses the robot model and so needs :meth:`observe` every step."""
+
     def reset(self) -> None:
         """Forget any adapted state."""
+
+    def observe(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Hand over the full measured state before :meth:`torque` (no-op by default).
+
+        Args:
+            q: (nq,) configuration ``[p, quat xyzw, joints]`` (Pinocchio free-flyer layout).
+            v: (nv,) velocity ``[v_b, omega_b, qdot]``, base twist in the base frame.
+
+        Model-based controllers (:mod:`.computed_torque`) override it; the simulator calls it
+        every step just before ``torque``.
+        """
 
     @abstractmethod
     def torque(

@@ -1,0 +1,255 @@
+r"""Computed torque on the free-floating dynamics of the nominal robot (controller ``ct``).
+
+Notation: ``q = [p, quat xyzw, joints]`` (nq,), ``v = [v_b, omega_b, qdot]`` (nv,) with the base
+twist ``v_b`` [m/s], ``omega_b`` [rad/s] in the **base** frame (Pinocchio's free flyer);
+``n = nv - 6`` arm joints. The nominal robot is the arm *without* the unknown target
+(:class:`~arns_pin.model.SpaceRobot` before capture), with zero gravity.
+
+Derivation. The joint-space equation of motion of the whole free-floating system is::
+
+    [M_bb  M_bq] [vdot_b]   [b_b]   [0]
+    [M_qb  M_qq] [qddot ] + [b_q] = [u]                                        (1)
+
+with ``M = pin.crba(q)`` (nv, nv) [kg, kg m, kg m^2], ``b = C(q, v) v = pin.nonLinearEffects``
+(nv,) [N, N m] (no gravity), and no external wrench on the base (a free-floating satellite).
+The first block row gives the base acceleration, ``vdot_b = -M_bb^-1 (M_bq qddot + b_b)``.
+Substituting it into the second row eliminates the base::
+
+    Mbar qddot + bbar = u,   Mbar = M_qq - M_qb M_bb^-1 M_bq,
+                             bbar = b_q  - M_qb M_bb^-1 b_b                    (2)
+
+``Mbar`` (n, n) is the Schur complement of ``M_bb``: the inertia the joints feel when the base
+floats (its diagonal is the ``M_ii`` of Eq. 2 that :class:`~arns_pin.control.pd.PDController`
+uses); ``bbar`` (n,) collects the Coriolis and centrifugal coupling with the base and between
+the joints, in [N m]. ``M_bb`` is the composite spatial inertia of the whole system in the base
+frame, ``data.Ycrb[1]`` after ``crba``, which Pinocchio inverts in closed form.
+
+Law. With ``e = q - q_d``, ``r = edot + Lambda e`` and ``qddot_r = qddot_d - Lambda edot``
+(:mod:`arns_pin.control.base`)::
+
+    u = Mbar (qddot_r - K r) + bbar                                            (3)
+
+On the nominal plant (2) the closed loop is ``Mbar (qddot - qddot_r + K r) = 0``, and since
+``qddot - qddot_r = rdot`` and ``Mbar > 0``: ``rdot = -K r`` joint by joint. So ``r -> 0`` at
+rate ``K_i`` [1/s] and then ``e -> 0`` at rate ``Lambda_i`` [1/s], whatever the inertia of the
+joint: the gains are the same for a shoulder and a wrist whose inertias differ by 100-1000x,
+where a decoupled law ``u_i = M_ii (...)`` lets the off-diagonal terms of ``Mbar`` and ``bbar``
+act as disturbances of the small joints. On the true plant (target attached, disturbance
+``d``) the residual ``M_true qddot + b_true - Mbar qddot - bbar - d`` remains: ``ct_elm``
+(:class:`ComputedTorqueELMController`) learns it in acceleration units (Eq. 29 with ``Mbar``
+for ``M_ii``), ``d' = qddot - Mbar^-1 (u - bbar)``.
+
+Cost per control step: one ``crba`` and one ``nonLinearEffects`` on the nominal model, a 6 x n
+product with the closed-form ``M_bb^-1`` and two small GEMVs; all buffers are preallocated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from ..exceptions import ControlError
+from ..model import SpaceRobot
+from .adaptive_robust import AdaptiveRobustController
+from .base import JointController, JointReference, sliding_variable
+from .elm import ELM
+
+__all__ = [
+    "ComputedTorqueController",
+    "ComputedTorqueELMController",
+    "ReducedDynamics",
+    "ReducedJointDynamics",
+]
+
+
+class ReducedDynamics(NamedTuple):
+    """The joint dynamics with the floating base eliminated, ``Mbar qddot + bbar = u`` (2).
+
+    Attributes:
+        inertia: (n, n) ``Mbar = M_qq - M_qb M_bb^-1 M_bq`` [kg m^2] (symmetric positive
+            definite). A view of a buffer that the next update overwrites.
+        bias: (n,) ``bbar = b_q - M_qb M_bb^-1 b_b`` [N m] (Coriolis and centrifugal terms, no
+            gravity). A view as well.
+    """
+
+    inertia: np.ndarray
+    bias: np.ndarray
+
+
+class ReducedJointDynamics:
+    """``Mbar(q)`` and ``bbar(q, v)`` of a free-floating robot, into preallocated buffers.
+
+    Args:
+        robot: The nominal robot (free-flyer root joint, ``nv = 6 + n``).
+
+    Raises:
+        ControlError: If the model has no 6-DOF floating base.
+    """
+
+    def __init__(self, robot: SpaceRobot):
+        model = robot.model
+        if model.njoints < 2 or model.joints[1].nv != 6:
+            raise ControlError(
+                f"computed torque needs a free-flyer root joint (nv 6); {robot.source} has "
+                f"{model.joints[1].nv if model.njoints > 1 else 0}"
+            )
+        self.model = model
+        self.data = model.createData()
+        self.n_joints = model.nv - 6
+        n = self.n_joints
+        self._minv_mbq = np.empty((6, n))  # M_bb^-1 M_bq
+        self._minv_bb = np.empty(6)  # M_bb^-1 b_b
+        self._inertia = np.empty((n, n))
+        self._bias = np.empty(n)
+
+    def update(self, q: np.ndarray, v: np.ndarray) -> ReducedDynamics:
+        """Evaluate (2) at ``q`` (nq,), ``v`` (nv,) (free-flyer layout, base twist in base frame).
+
+        Returns:
+            Views of the internal buffers (valid until the next call).
+        """
+        data = self.data
+        M = pin.crba(self.model, data, q)  # full symmetric (nv, nv) in Pinocchio >= 3
+        b = pin.nonLinearEffects(self.model, data, q, v)  # C(q, v) v, zero gravity
+        m_bb_inv = data.Ycrb[1].inverse()  # closed-form inverse of the composite inertia
+        m_bq = M[:6, 6:]
+        np.matmul(m_bb_inv, m_bq, out=self._minv_mbq)
+        np.matmul(m_bb_inv, b[:6], out=self._minv_bb)
+        np.matmul(m_bq.T, self._minv_mbq, out=self._inertia)
+        np.subtract(M[6:, 6:], self._inertia, out=self._inertia)
+        np.matmul(m_bq.T, self._minv_bb, out=self._bias)
+        np.subtract(b[6:], self._bias, out=self._bias)
+        return ReducedDynamics(self._inertia, self._bias)
+
+
+class _ObservedState:
+    """The full measured state ``(q, v)`` handed over by :meth:`JointController.observe`."""
+
+    def __init__(self, nq: int, nv: int):
+        self.q = np.empty(nq)
+        self.v = np.empty(nv)
+        self.seen = False
+
+    def store(self, q: np.ndarray, v: np.ndarray) -> None:
+        if q.shape != self.q.shape or v.shape != self.v.shape:
+            raise ControlError(
+                f"observe(q, v) needs q ({self.q.size},) and v ({self.v.size},) in Pinocchio's "
+                f"free-flyer layout; got {q.shape} and {v.shape}"
+            )
+        np.copyto(self.q, q)
+        np.copyto(self.v, v)
+        self.seen = True
+
+    def require(self, name: str) -> None:
+        if not self.seen:
+            raise ControlError(
+                f"controller {name!r} is model-based: call observe(q, v) with the full measured "
+                f"state before torque(...) (arns_pin.sim.closed_loop does this each step)"
+            )
+
+
+class ComputedTorqueController(JointController):
+    """``u = Mbar (qddot_r - K r) + bbar`` on the nominal free-floating model (3).
+
+    Args:
+        K: (n,) gains ``K_i`` [1/s], > 0: the rate at which ``r`` decays on the nominal plant.
+        Lam: (n,) slopes ``Lambda_i`` [1/s], > 0 (Eq. 6).
+        robot: The nominal robot (without the target).
+        name: Label in results.
+
+    Raises:
+        ControlError: On invalid gains or a robot whose joint count differs from ``K``.
+    """
+
+    name = "ct"
+    model_based = True
+
+    def __init__(self, K: np.ndarray, Lam: np.ndarray, robot: SpaceRobot, *, name: str = "ct"):
+        super().__init__(K, Lam)
+        self.dynamics = _dynamics_for(robot, self.n_joints)
+        self.state = _ObservedState(robot.nq, robot.nv)
+        self.name = name
+        self._acc = np.empty(self.n_joints)
+        self._u = np.empty(self.n_joints)
+
+    def observe(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Store the measured ``q`` (nq,) and ``v`` (nv,) for the next :meth:`torque`."""
+        self.state.store(q, v)
+
+    def torque(
+        self,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        ref: JointReference,
+        inertia_diag: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """Law (3); ``inertia_diag`` is unused (the full ``Mbar`` replaces it) [N m]."""
+        self.state.require(self.name)
+        _, edot, r = sliding_variable(q, qdot, ref, self.Lam)
+        acc = self._acc
+        np.subtract(ref.qddot, self.Lam * edot, out=acc)
+        acc -= self.K * r
+        reduced = self.dynamics.update(self.state.q, self.state.v)
+        np.matmul(reduced.inertia, acc, out=self._u)
+        self._u += reduced.bias
+        return self._u.copy()
+
+
+class ComputedTorqueELMController(AdaptiveRobustController):
+    """Computed torque plus the ELM and robust terms of Eq. 47 on the residual (``ct_elm``).
+
+    ``u = Mbar (qddot_r - K r - h beta_hat - E_max s(r)) + bbar``, ``beta_hat`` adapted by
+    Eq. 34 as in :class:`~arns_pin.control.adaptive_robust.AdaptiveRobustController`; the ELMs
+    must be trained on ``d' = qddot - Mbar^-1 (u - bbar)``
+    (:func:`~arns_pin.control.training.computed_torque_targets`), the part of the joint
+    acceleration the nominal model does not explain.
+
+    Args:
+        K, Lam: (n,) gains [1/s].
+        elms: One ELM per joint (see the parent class).
+        robot: The nominal robot.
+        **kw: ``E_max``, ``mu``, ``boundary_layer``, ``beta_bound``, ``compensation_bound``,
+            ``name`` of the parent class.
+    """
+
+    model_based = True
+
+    def __init__(
+        self,
+        K: np.ndarray,
+        Lam: np.ndarray,
+        elms: Sequence[ELM],
+        robot: SpaceRobot,
+        **kw,
+    ) -> None:
+        kw.setdefault("name", "ct_elm")
+        super().__init__(K, Lam, elms, **kw)
+        self.dynamics = _dynamics_for(robot, self.n_joints)
+        self.state = _ObservedState(robot.nq, robot.nv)
+
+    def observe(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Store the measured ``q`` (nq,) and ``v`` (nv,) for the next :meth:`torque`."""
+        self.state.store(q, v)
+
+    def _actuate(self, acc: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
+        self.state.require(self.name)
+        reduced = self.dynamics.update(self.state.q, self.state.v)
+        return reduced.inertia @ acc + reduced.bias
+
+
+def _dynamics_for(robot: SpaceRobot, n_joints: int) -> ReducedJointDynamics:
+    if not isinstance(robot, SpaceRobot):
+        raise ControlError(
+            "model-based controllers need the nominal SpaceRobot (robot=...), got "
+            f"{type(robot).__name__}"
+        )
+    dynamics = ReducedJointDynamics(robot)
+    if dynamics.n_joints != n_joints:
+        raise ControlError(
+            f"gains have {n_joints} entries but {robot.source} has {dynamics.n_joints} joints"
+        )
+    return dynamics

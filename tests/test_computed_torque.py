@@ -1,0 +1,173 @@
+"""Computed torque on the free-floating dynamics (controller ``ct``), against independent paths.
+
+- ``Mbar`` against the Schur complement of ``pin.crba`` computed with ``np.linalg.solve``;
+- ``bbar`` against Pinocchio's free-floating forward dynamics ``pin.aba``;
+- the law on a perfect model (plant = nominal robot, no disturbance): the tracking error of a
+  smooth reference stays at integration round-off.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import arns_pin as ap
+from arns_pin.control import JointReference, PDController
+from arns_pin.control.computed_torque import ComputedTorqueController, ReducedJointDynamics
+from arns_pin.exceptions import ControlError
+from arns_pin.sim.closed_loop import joint_inertia_diagonal
+
+URDF = Path(__file__).resolve().parent.parent / "urdf"
+
+
+@pytest.fixture(scope="module", params=["spatial_6dof", "panda"])
+def robot(request):
+    if request.param == "panda":
+        return ap.load_robot("panda")
+    return ap.load_robot(URDF / "spatial_6dof.urdf")
+
+
+def _random_state(robot, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    q = robot.configuration(rng.uniform(-1.5, 1.5, robot.n_joints))
+    # A random base attitude as well: Mbar depends on it only through the base frame.
+    q[3:7] = pin.Quaternion(pin.exp3(rng.normal(size=3))).coeffs()
+    v = rng.normal(size=robot.nv)
+    return q, v
+
+
+def test_reduced_inertia_equals_schur_complement(robot):
+    rng = np.random.default_rng(10)
+    dynamics = ReducedJointDynamics(robot)
+    data = robot.model.createData()
+    for _ in range(5):
+        q, v = _random_state(robot, rng)
+        M = pin.crba(robot.model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T  # whatever triangle crba fills, from one copy
+        schur = M[6:, 6:] - M[6:, :6] @ np.linalg.solve(M[:6, :6], M[:6, 6:])
+        got = dynamics.update(q, v).inertia
+        # Relative to the largest entry: both are float64 paths through a 6 x 6 solve.
+        np.testing.assert_allclose(got, schur, rtol=0, atol=1e-11 * np.abs(schur).max())
+        assert np.all(np.linalg.eigvalsh(got) > 0)
+
+
+def test_reduced_dynamics_match_free_floating_aba(robot):
+    """``qddot = Mbar^-1 (u - bbar)`` is the joint part of ABA with no wrench on the base."""
+    rng = np.random.default_rng(11)
+    dynamics = ReducedJointDynamics(robot)
+    data = robot.model.createData()
+    for _ in range(5):
+        q, v = _random_state(robot, rng)
+        u = rng.normal(scale=2.0, size=robot.n_joints)
+        tau = np.concatenate([np.zeros(6), u])
+        a = pin.aba(robot.model, data, q, v, tau)
+        reduced = dynamics.update(q, v)
+        qddot = np.linalg.solve(reduced.inertia, u - reduced.bias)
+        scale = max(1.0, np.abs(a[6:]).max())
+        np.testing.assert_allclose(qddot, a[6:], rtol=0, atol=1e-9 * scale)
+
+
+def _reference(q0: np.ndarray, t: float) -> JointReference:
+    """``q_d = q0 + a sin(w t)`` per joint: smooth, several frequencies [rad, rad/s, rad/s^2]."""
+    n = q0.size
+    amp = np.linspace(0.3, 0.6, n)
+    w = np.linspace(1.0, 2.5, n)
+    return JointReference(
+        q0 + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w**2 * np.sin(w * t)
+    )
+
+
+def _track(robot, controller, duration: float, dt: float) -> float:
+    """Max |e| [rad] of the closed loop integrated by RKMK4, the law evaluated at every stage.
+
+    Evaluating the controller at the stages (no zero-order hold) makes the closed loop an ODE
+    whose exact solution is ``q = q_d`` for ``ct`` on its own model, so whatever error remains
+    is the integrator's.
+    """
+    model, data = robot.model, robot.model.createData()
+    joints0 = np.array([0.2, -0.5, 0.3, -1.2, 0.4, 1.0, 0.5])[: robot.n_joints]
+    q = robot.configuration(joints0)
+    ref0 = _reference(joints0, 0.0)
+    v = np.concatenate([np.zeros(6), ref0.qdot])
+    tau = np.zeros(robot.nv)
+    neutral = pin.neutral(model)
+
+    def joint_angles(q_s: np.ndarray) -> np.ndarray:
+        # Continuous joints are (cos, sin) pairs in q; the angles stay within (-pi, pi) here.
+        return pin.difference(model, neutral, q_s)[6:]
+
+    def accel(q_s: np.ndarray, v_s: np.ndarray, t: float) -> np.ndarray:
+        controller.observe(q_s, v_s)
+        ref = _reference(joints0, t)
+        inertia = joint_inertia_diagonal(robot, data, q_s)  # M_ii, for the decoupled law
+        tau[6:] = controller.torque(joint_angles(q_s), v_s[6:], ref, inertia, dt)
+        return pin.aba(model, data, q_s, v_s, tau).copy()
+
+    def local_rate(u_s: np.ndarray, v_s: np.ndarray) -> np.ndarray:
+        out = v_s.copy()
+        out[:6] = pin.Jlog6(pin.exp6(u_s[:6])) @ v_s[:6]
+        return out
+
+    worst = 0.0
+    for k in range(int(round(duration / dt))):
+        t = k * dt
+        a1 = accel(q, v, t)
+        k1 = v
+        v2 = v + 0.5 * dt * a1
+        u = 0.5 * dt * k1
+        a2 = accel(pin.integrate(model, q, u), v2, t + 0.5 * dt)
+        k2 = local_rate(u, v2)
+        v3 = v + 0.5 * dt * a2
+        u = 0.5 * dt * k2
+        a3 = accel(pin.integrate(model, q, u), v3, t + 0.5 * dt)
+        k3 = local_rate(u, v3)
+        v4 = v + dt * a3
+        u = dt * k3
+        a4 = accel(pin.integrate(model, q, u), v4, t + dt)
+        k4 = local_rate(u, v4)
+        q = pin.integrate(model, q, dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
+        v = v + dt / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+        error = joint_angles(q) - _reference(joints0, t + dt).q
+        worst = max(worst, float(np.abs(error).max()))
+    return worst
+
+
+def test_perfect_model_tracks_at_integration_error():
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    K, Lam = np.full(robot.n_joints, 50.0), np.full(robot.n_joints, 5.0)
+    coarse = _track(robot, ComputedTorqueController(K, Lam, robot), 2.0, 4e-3)
+    fine = _track(robot, ComputedTorqueController(K, Lam, robot), 2.0, 2e-3)
+    # The exact closed loop has q = q_d; what remains is RK4's global error, O(dt^4): halving
+    # dt divides it by ~16 (measured 3.2e-9 -> 1.9e-10 -> 1.2e-11 at 4, 2, 1 ms). A law error
+    # (a wrong Mbar or bbar) would not shrink with dt.
+    assert fine < 1e-9, fine
+    assert 10.0 < coarse / fine < 24.0, (coarse, fine)
+
+
+def test_decoupled_law_leaves_the_coupling_as_error():
+    """Contrast on the same perfect model: ``u = M_ii (...)`` ignores the off-diagonal terms.
+
+    Low gains, because with ``K = 50`` the decoupled loop ``qddot = Mbar^-1 diag(M_ii) acc`` is
+    unstable on this arm (measured: divergence within 2 s).
+    """
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    K, Lam = np.full(robot.n_joints, 10.0), np.full(robot.n_joints, 1.0)
+    ct_error = _track(robot, ComputedTorqueController(K, Lam, robot), 2.0, 4e-3)
+    pd_error = _track(robot, PDController(K, Lam), 2.0, 4e-3)
+    assert ct_error < 1e-8, ct_error
+    assert pd_error > 1e-2, pd_error  # measured 0.41 rad
+
+
+def test_model_based_controller_needs_observe():
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    n = robot.n_joints
+    ct = ComputedTorqueController(np.ones(n), np.ones(n), robot)
+    ref = JointReference(np.zeros(n), np.zeros(n), np.zeros(n))
+    with pytest.raises(ControlError, match="observe"):
+        ct.torque(np.zeros(n), np.zeros(n), ref, np.ones(n), 1e-3)
+    with pytest.raises(ControlError, match="free-flyer layout"):
+        ct.observe(np.zeros(3), np.zeros(robot.nv))
+    with pytest.raises(ControlError, match="joints"):
+        ComputedTorqueController(np.ones(n + 1), np.ones(n + 1), robot)
