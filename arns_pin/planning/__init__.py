@@ -3,6 +3,7 @@
 from .arns import ARNSPlanner, AttitudeARNSPlanner, RegressionScales
 from .base import Measurement, NullSpaceMotion, Planner, PlannerStep, RNSSettings, rns_joint_rates
 from .inertial import InertialARNSPlanner, project_physical
+from .limits import JointLimits, enforce_limits
 from .rns import HoldPlanner, RNSPlanner
 
 __all__ = [
@@ -10,6 +11,7 @@ __all__ = [
     "AttitudeARNSPlanner",
     "HoldPlanner",
     "InertialARNSPlanner",
+    "JointLimits",
     "Measurement",
     "NullSpaceMotion",
     "Planner",
@@ -17,6 +19,7 @@ __all__ = [
     "RNSPlanner",
     "RNSSettings",
     "RegressionScales",
+    "enforce_limits",
     "project_physical",
     "rns_joint_rates",
 ]

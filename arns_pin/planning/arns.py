@@ -165,7 +165,8 @@ class ARNSPlanner(Planner):
             self._next_update += self.estimator_period
         coupling, L_g = self.estimate(nominal)
         xi_dot = self.settings.null_space(meas.t)
-        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
+        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
+                                 meas.q)
         return PlannerStep(qdot_d, coupling, L_g, *self._last)
 
 

@@ -23,6 +23,7 @@ import pinocchio as pin
 from ..exceptions import ScenarioError
 from ..linalg import bound_rates, damped_pinv
 from ..momentum import Coupling
+from .limits import JointLimits, enforce_limits
 
 __all__ = [
     "Measurement",
@@ -54,7 +55,8 @@ class PlannerStep(NamedTuple):
 
     Attributes:
         qdot_d: (n,) desired joint rates [rad/s].
-        coupling: The coupling ``(H_w, H_wphi)`` the planner believes at this step.
+        coupling: The coupling ``(H_w, H_wphi)`` the planner believes at this step, in
+            Pinocchio's frames (:attr:`H_hat` stacks it).
         L_g: (3,) the angular momentum about the CoM the planner believes, world axes [N m s].
         forgetting_factor: ``lambda(k)`` of the estimator (NaN without one).
         trace_P: trace of the estimator covariance (NaN without one).
@@ -67,6 +69,12 @@ class PlannerStep(NamedTuple):
     forgetting_factor: float = float("nan")
     trace_P: float = float("nan")
     prior_error: float = float("nan")
+
+    @property
+    def H_hat(self) -> np.ndarray:
+        """(3, 3 + n) the believed ``[H_w H_wphi]``: ``L_g`` about the CoM in world axes [N m s]
+        per ``[omega_b (base axes); qdot]``, the frames of :func:`arns_pin.coupling_matrices`."""
+        return np.hstack([self.coupling.H_w, self.coupling.H_wphi])
 
 
 @dataclass(frozen=True)
@@ -113,24 +121,50 @@ class RNSSettings:
         singular_threshold: ``eps`` of the damped pseudo-inverse of ``H_wphi`` [kg m^2]; below it
             the inverse is damped (see :func:`arns_pin.linalg.damped_pinv`). Default 0.05.
         qdot_max: (n,) bound on the commanded joint rates [rad/s]; the command is scaled.
-        attitude_gain: ``k_att`` of the optional attitude feedback [1/s], >= 0 (0: off).
+        attitude_gain: ``k_att`` of the optional attitude feedback [1/s], >= 0 (0: off). The
+            plan asks ``omega_b = -k_att theta_err``; with ``theta_err = log3(R_0^T R)`` and
+            ``d theta_err / dt = J_r^-1(theta_err) omega_b ~ omega_b`` (base axes), the error
+            obeys ``d theta / dt = -k_att theta``: it decays for ``k_att > 0``. Recommended
+            1 [1/s] (a 1 s time constant: faster than the drift it removes, slower than the
+            PD tracking, so the feedback does not fight the estimator's transient).
+        joint_limits: Position and velocity limits enforced in the null space
+            (:mod:`arns_pin.planning.limits`), or ``None`` (the paper's unlimited arm).
     """
 
     null_space: NullSpaceMotion
     qdot_max: np.ndarray
     singular_threshold: float = 0.05
     attitude_gain: float = 0.0
+    joint_limits: JointLimits | None = None
+
+    def __post_init__(self) -> None:
+        if not (self.attitude_gain >= 0.0 and np.isfinite(self.attitude_gain)):
+            raise ScenarioError(
+                f"attitude_gain must be >= 0 [1/s] (k > 0 removes drift), got "
+                f"{self.attitude_gain}"
+            )
 
 
 def rns_joint_rates(
     coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray, omega_des: np.ndarray,
-    settings: RNSSettings,
+    settings: RNSSettings, q: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Eq. 19 with the damped pseudo-inverse and the rate bound."""
+    """Eq. 19 with the damped pseudo-inverse, the joint limits and the rate bound.
+
+    Args:
+        q: (nq,) the configuration, needed when ``settings.joint_limits`` is set.
+    """
     pinv = damped_pinv(coupling.H_wphi, settings.singular_threshold)
     particular = pinv @ (L_g - coupling.H_w @ omega_des)
-    homogeneous = xi_dot - pinv @ (coupling.H_wphi @ xi_dot)
-    qdot, _ = bound_rates(particular + homogeneous, settings.qdot_max)
+    limits = settings.joint_limits
+    if limits is None or q is None:
+        homogeneous = xi_dot - pinv @ (coupling.H_wphi @ xi_dot)
+        qdot, _ = bound_rates(particular + homogeneous, settings.qdot_max)
+        return qdot
+    projector = np.eye(xi_dot.size) - pinv @ coupling.H_wphi
+    qdot = enforce_limits(particular, projector @ xi_dot, projector, limits,
+                          limits.positions(q), settings.qdot_max)
+    qdot, _ = bound_rates(qdot, np.minimum(limits.velocity, settings.qdot_max))
     return qdot
 
 

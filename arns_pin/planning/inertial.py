@@ -205,7 +205,8 @@ class InertialARNSPlanner(Planner):
         h0 = self.estimator.theta[:6] * self._scales[:6]
         L_g = h0[3:6] - pin.skew(self.data_est.com[0]) @ h0[:3]
         xi_dot = self.settings.null_space(meas.t)
-        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
+        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
+                                 meas.q)
         trace_P = float(np.trace(self.estimator.P))
         return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor, trace_P,
                            self._last_error)

@@ -32,7 +32,8 @@ class RNSPlanner(Planner):
         coupling = coupling_from_map(self.robot.model, self.data, meas.q)
         L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
         xi_dot = self.settings.null_space(meas.t)
-        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings)
+        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
+                                 meas.q)
         return PlannerStep(qdot_d, coupling, L_g)
 
 

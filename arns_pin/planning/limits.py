@@ -1,0 +1,156 @@
+"""Joint limits from the URDF, respected inside the reaction null space.
+
+The plan of Eq. 19 is ``qdot = p + N xi_dot`` with the particular part ``p = H_wphi^+ (L_g -
+H_w omega_des)`` (what holds the base) and the null-space projector ``N = 1 - H_wphi^+ H_wphi``.
+Limits are enforced on the null-space part only, so the base sees no more than the plan without
+limits asks:
+
+1. **Position: a velocity damper** (Faverjon & Tournassoud 1987). Within ``margin`` of a limit,
+   the rate towards it is bounded by ``gain (d - safety)``, ``d`` the distance to the limit
+   [rad] or [m]: the distance then decays at most exponentially towards ``safety`` and the
+   joint never crosses. Joints whose plan breaks the bound form the active set ``S``; the
+   correction ``dq = (S N)^+ (v_S - S qdot)`` moves them to the bound and lies in the range of
+   ``N`` (``(S N)^+ = N S^T (S N S^T)^+``), so it moves no momentum. A few passes settle joints
+   that the correction itself pushes over.
+2. **Velocity: clamping in the null space.** ``|qdot_i| <= v_max,i`` with ``v_max`` the smaller
+   of the URDF's ``velocity`` and the planner's ``qdot_max``. The homogeneous part is scaled by
+   the largest ``s`` in [0, 1] that satisfies the bound; only if the particular part alone
+   breaks it is the whole command scaled (the base then moves: the bound wins).
+
+Pinocchio gives an unlimited joint limits of about ``+-1.8e308`` (or ``+-inf``), and a
+continuous joint is a (cos, sin) pair whose limits are meaningless: both count as unlimited.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..exceptions import ScenarioError
+from ..model import SpaceRobot
+
+__all__ = ["JointLimits", "enforce_limits"]
+
+#: A URDF limit beyond this size [rad] or [m] means "unlimited".
+UNLIMITED = 1e10
+#: Passes of the active-set correction (each fixes the joints the previous one pushed over).
+ACTIVE_SET_PASSES = 3
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Position and velocity limits of the arm joints, in multi-turn joint coordinates.
+
+    Attributes:
+        lower, upper: (n,) position limits [rad] or [m], ``-inf`` / ``inf`` if unlimited.
+        velocity: (n,) rate limits [rad/s] or [m/s], ``inf`` if unlimited.
+        q_index: (n,) index of each joint's coordinate in ``q``, -1 for a continuous joint.
+        margin: Distance from a limit below which the damper acts [rad] or [m], > 0.
+        safety: Distance the damper converges to, in [0, margin) [rad] or [m].
+        gain: Rate of the damper ``gain (d - safety)`` [1/s], > 0.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    q_index: np.ndarray
+    margin: float = 0.2
+    safety: float = 0.02
+    gain: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (self.margin > 0.0 and 0.0 <= self.safety < self.margin and self.gain > 0.0):
+            raise ScenarioError(
+                f"joint limits need margin > 0, 0 <= safety < margin and gain > 0 [1/s], got "
+                f"margin={self.margin}, safety={self.safety}, gain={self.gain}"
+            )
+        if np.any(self.lower > self.upper):
+            raise ScenarioError(f"joint limits: lower {self.lower} above upper {self.upper}")
+
+    @classmethod
+    def from_robot(cls, robot: SpaceRobot, **damper: float) -> JointLimits:
+        """The URDF limits of ``robot``'s arm joints (``model.lowerPositionLimit``, ...)."""
+        model = robot.model
+        lower, upper, velocity, q_index = [], [], [], []
+        for joint in model.joints[1:]:
+            if joint.nv == 0 or joint.idx_v < 6:
+                continue
+            plain = joint.nq == joint.nv == 1
+            iq, iv = joint.idx_q, joint.idx_v
+            lo = float(model.lowerPositionLimit[iq]) if plain else -np.inf
+            hi = float(model.upperPositionLimit[iq]) if plain else np.inf
+            lower.append(lo if abs(lo) < UNLIMITED else -np.inf)
+            upper.append(hi if abs(hi) < UNLIMITED else np.inf)
+            rate = float(model.velocityLimit[iv])
+            velocity.append(rate if 0.0 < rate < UNLIMITED else np.inf)
+            q_index.append(iq if plain else -1)
+        return cls(np.array(lower), np.array(upper), np.array(velocity),
+                   np.array(q_index, dtype=int), **damper)
+
+    def positions(self, q: np.ndarray) -> np.ndarray:
+        """(n,) joint coordinates of the limited joints from ``q`` (NaN for continuous ones)."""
+        out = np.full(self.q_index.size, np.nan)
+        plain = self.q_index >= 0
+        out[plain] = q[self.q_index[plain]]
+        return out
+
+    def rate_bounds(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n,) lowest and highest rate the damper allows at these positions [rad/s]."""
+        low = np.full(positions.size, -np.inf)
+        high = np.full(positions.size, np.inf)
+        with np.errstate(invalid="ignore"):
+            d_low = positions - self.lower
+            d_up = self.upper - positions
+            near_low = d_low < self.margin
+            near_up = d_up < self.margin
+        low[near_low] = -self.gain * (d_low[near_low] - self.safety)
+        high[near_up] = self.gain * (d_up[near_up] - self.safety)
+        return low, high
+
+
+def _active_set_correction(qdot: np.ndarray, projector: np.ndarray, low: np.ndarray,
+                           high: np.ndarray) -> np.ndarray:
+    """Move the joints that break ``low <= qdot <= high`` onto their bound, within ``N``."""
+    active = np.zeros(qdot.size, dtype=bool)
+    target = np.zeros(qdot.size)
+    for _ in range(ACTIVE_SET_PASSES):
+        below, above = qdot < low - 1e-12, qdot > high + 1e-12
+        if not (below.any() or above.any()):
+            break
+        active |= below | above
+        target[below], target[above] = low[below], high[above]
+        rows = projector[active]
+        qdot = qdot + np.linalg.pinv(rows, rcond=1e-8) @ (target[active] - qdot[active])
+    return qdot
+
+
+def enforce_limits(
+    particular: np.ndarray, homogeneous: np.ndarray, projector: np.ndarray,
+    limits: JointLimits, positions: np.ndarray, qdot_max: np.ndarray,
+) -> np.ndarray:
+    """The plan ``particular + homogeneous`` with the limits enforced in the null space.
+
+    Args:
+        particular: (n,) ``H_wphi^+ (L_g - H_w omega_des)`` [rad/s].
+        homogeneous: (n,) ``N xi_dot`` [rad/s].
+        projector: (n, n) ``N = 1 - H_wphi^+ H_wphi``.
+        limits: The joint limits.
+        positions: (n,) current joint coordinates [rad] or [m].
+        qdot_max: (n,) the planner's rate bound [rad/s].
+    """
+    low, high = limits.rate_bounds(positions)
+    homogeneous = _active_set_correction(particular + homogeneous, projector, low, high) \
+        - particular
+    bound = np.minimum(limits.velocity, qdot_max)
+    return particular + _null_space_scale(particular, homogeneous, bound) * homogeneous
+
+
+def _null_space_scale(p: np.ndarray, h: np.ndarray, bound: np.ndarray) -> float:
+    """Largest ``s`` in [0, 1] with ``|p + s h| <= bound`` (0 if ``p`` alone breaks it)."""
+    if np.all(np.abs(p + h) <= bound):
+        return 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(h > 0, (bound - p) / h, np.inf)
+        down = np.where(h < 0, (-bound - p) / h, np.inf)
+    return float(np.clip(min(up.min(), down.min()), 0.0, 1.0))
