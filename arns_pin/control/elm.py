@@ -39,6 +39,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.blas import ssyrk as _ssyrk
+from scipy.linalg.lapack import dpotrf as _dpotrf
+from scipy.linalg.lapack import dpotrs as _dpotrs
 
 from ..exceptions import ControlError
 
@@ -46,6 +49,7 @@ __all__ = [
     "DEFAULT_RIDGE",
     "ELM",
     "FITNESS_CHUNK_BYTES",
+    "FLOAT32_FITNESS_RTOL",
     "N_INPUTS",
     "InputNormalizer",
     "decode_hidden_layer",
@@ -285,14 +289,13 @@ def fit_output_weights(
     ridge = _check_ridge(ridge)
     gram = H.T @ H
     _add_ridge(gram, ridge)
-    try:
-        c = np.linalg.cholesky(gram)
-    except np.linalg.LinAlgError:
+    factor, info = _dpotrf(gram, lower=1, clean=0, overwrite_a=1)
+    if info != 0:
         raise ControlError(
             f"H^T H + ridge I is not positive definite (ridge={ridge}); increase ridge"
-        ) from None
-    y = np.linalg.solve(c, H.T @ target)
-    return np.linalg.solve(c.T, y)
+        )
+    beta, _ = _dpotrs(factor, H.T @ target, lower=1)  # the two triangular solves
+    return beta
 
 
 def decode_hidden_layer(pop: np.ndarray, n_inputs: int = N_INPUTS) -> tuple[np.ndarray, np.ndarray]:
@@ -336,6 +339,7 @@ def elm_population_fitness(
     *,
     ridge: float = DEFAULT_RIDGE,
     max_bytes: float = FITNESS_CHUNK_BYTES,
+    precision: str = "float64",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Held-out RMS error of every candidate hidden layer at once (Step 1 and 4 of §3.2).
 
@@ -345,11 +349,19 @@ def elm_population_fitness(
     validation block; the secondary value is ``||beta_r||`` (tie-break of Eq. 44).
 
     Vectorized over the population: per chunk of ``C`` individuals, one GEMM gives all the
-    pre-activations ``(C, l, n_samples)`` (bias included), one in-place sigmoid sweep, Gram
-    matrices and right-hand sides by batched matmul, batched Cholesky and solves. The only
-    Python loops are over chunks (``C`` individuals whose hidden outputs fit in
-    ``max_bytes``, see :data:`FITNESS_CHUNK_BYTES`) and, if a factorization fails, over that
-    chunk's individuals to mark the failures with ``f = inf``.
+    pre-activations ``(C, l, n_samples)`` (bias included), one sigmoid sweep
+    (``g(z) = (1 + tanh(z / 2)) / 2``, the 1/2 folded into the weights), the Gram matrices
+    ``H^T H`` and right-hand sides by batched matmul, then per individual a LAPACK Cholesky
+    factorization and triangular solve (``potrf``/``potrs``) in float64. The loops are over
+    chunks (``C`` individuals whose hidden outputs fit in ``max_bytes``, see
+    :data:`FITNESS_CHUNK_BYTES`) and over the ``C`` small factorizations.
+
+    Precision. ``"float64"`` is the reference. ``"float32"`` computes the pre-activations,
+    hidden outputs, Gram matrices and validation residuals in single precision (half the
+    memory traffic: ~2x faster sigmoid and Gram) and factorizes the Gram matrix in float64.
+    Its error is bounded by the rounding of ``H`` and of the Gram sums (see
+    :data:`FLOAT32_FITNESS_RTOL` and ``tests/test_elm_fitness.py``): it is meant for ranking
+    candidates in the hidden-layer search, and the selected network is refit in float64.
 
     Args:
         pop: (N, D) encoded hidden layers, ``D = l (5 + 1)``.
@@ -360,6 +372,7 @@ def elm_population_fitness(
         ridge: Relative Tikhonov weight [-], > 0.
         max_bytes: Memory budget of one chunk of hidden outputs [B], capped at 200 MB; at
             least one individual per chunk.
+        precision: ``"float64"`` or ``"float32"`` (see above).
 
     Returns:
         ``(f, beta_norm)``: (N,) validation RMS [rad/s^2] and (N,) ``||beta||`` [rad/s^2].
@@ -367,6 +380,75 @@ def elm_population_fitness(
     pop = np.asarray(pop, dtype=float)
     if pop.ndim != 2:
         raise ControlError(f"pop must have shape (N, D), got {pop.shape}")
+    _check_fitness_data(train_z, train_target, val_z, val_target)
+    if precision not in _PRECISIONS:
+        raise ControlError(f"precision must be one of {tuple(_PRECISIONS)}, got {precision!r}")
+    dtype = _PRECISIONS[precision]
+    n_in = train_z.shape[1]
+    a, b = decode_hidden_layer(pop, n_in)
+    n_pop, l_nodes = b.shape
+    ridge = _check_ridge(ridge)
+    itemsize = np.dtype(dtype).itemsize
+    per_individual = itemsize * l_nodes * max(train_z.shape[0], val_z.shape[0])  # [B] of one H
+    chunk = max(1, int(min(max_bytes, _FITNESS_MAX_BYTES) // per_individual))
+    # Inputs augmented with a row of ones, transposed: (n_in + 1, n_samples). One 2-D GEMM
+    # then gives every individual's pre-activation, bias included, in the (C, l, n) layout
+    # whose (l, n) blocks are contiguous for the Gram products.
+    zt_tr = np.vstack([train_z.T, np.ones(train_z.shape[0])]).astype(dtype)
+    zt_va = np.vstack([val_z.T, np.ones(val_z.shape[0])]).astype(dtype)
+    t_tr = np.asarray(train_target, dtype=dtype)
+    t_va = np.asarray(val_target, dtype=dtype)
+    # tanh is the faster transcendental in float32, exp in float64 (benchmarks/elm_fitness.py);
+    # the factor each needs on z (1/2 or -1) is folded into the weights.
+    weight_scale, scaled_sigmoid = (
+        (0.5, _sigmoid_from_half) if dtype is np.float32 else (-1.0, _sigmoid_from_negative)
+    )
+    f = np.empty(n_pop)
+    beta_norm = np.empty(n_pop)
+    for start in range(0, n_pop, chunk):
+        sl = slice(start, min(start + chunk, n_pop))
+        n_chunk = sl.stop - sl.start
+        w = np.empty((n_chunk * l_nodes, n_in + 1), dtype=dtype)  # rows [A_j, b_j] * scale
+        np.multiply(a[sl].reshape(-1, n_in), weight_scale, out=w[:, :n_in])
+        np.multiply(b[sl].reshape(-1), weight_scale, out=w[:, n_in])
+        h = scaled_sigmoid(w @ zt_tr).reshape(n_chunk, l_nodes, -1)  # (C, l, n_tr)
+        gram = _gram_upper(h)  # (C, l, l) float64, upper triangle of H^T H
+        rhs = np.matmul(h, t_tr).astype(float)  # (C, l) = H^T t
+        _add_ridge(gram, ridge)
+        beta = _batched_cholesky_solve(gram, rhs)  # (C, l), NaN where the factorization failed
+        hv = scaled_sigmoid(w @ zt_va).reshape(n_chunk, l_nodes, -1)  # (C, l, n_va)
+        resid = np.matmul(beta.astype(dtype)[:, None, :], hv)[:, 0, :] - t_va  # (C, n_va)
+        rms = np.sqrt(np.mean(np.square(resid, dtype=float), axis=1))
+        bad = ~np.isfinite(rms)
+        rms[bad] = np.inf
+        f[sl] = rms
+        norm = np.linalg.norm(beta, axis=1)
+        norm[bad] = np.inf
+        beta_norm[sl] = norm
+    return f, beta_norm
+
+
+_PRECISIONS = {"float64": np.float64, "float32": np.float32}
+
+FLOAT32_FITNESS_RTOL = 1e-3
+"""Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
+
+Why. The float32 path rounds each hidden output, ``H~ = H (1 + delta)`` with
+``|delta| <= 2^-24 = 6e-8``, and accumulates the Gram sums with a relative error of about
+``sqrt(n) 2^-24`` (pairwise/blocked BLAS sums; 1.6e-6 for n = 700). A relative perturbation
+``eps`` of the regularized Gram matrix moves ``beta`` by at most ``cond(G) eps`` relative,
+with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`): 6e5 for l = 60, ridge = 1e-4, i.e. a
+worst case of ~1 relative. The fitness, however, is the validation residual, and the
+directions in which ``beta`` is poorly determined are those of small singular values of
+``H``, along which the prediction barely moves. Measured on five seeded populations of
+30 x 60 nodes, 700 + 300 samples: the worst relative difference is 5e-5 at the scenario's
+ridge 1e-3, 3e-4 at 1e-4, but 8e-4 at 1e-5 and 1.3e-3 at 1e-6, where the order of close
+candidates then changes (``tests/test_elm_fitness.py``). 1e-3 holds from ridge 1e-4 on.
+At the default ridge 1e-6 the bound does not hold: use float64 there.
+"""
+
+
+def _check_fitness_data(train_z, train_target, val_z, val_target) -> None:
     n_in = train_z.shape[1] if train_z.ndim == 2 else 0
     if (
         n_in == 0
@@ -380,42 +462,16 @@ def elm_population_fitness(
             f"val_target (n_val,); got {train_z.shape}, {train_target.shape}, {val_z.shape}, "
             f"{val_target.shape}"
         )
-    a, b = decode_hidden_layer(pop, n_in)
-    n_pop, l_nodes = b.shape
-    ridge = _check_ridge(ridge)
-    per_individual = 8 * l_nodes * max(train_z.shape[0], val_z.shape[0])  # [B] of one H
-    chunk = max(1, int(min(max_bytes, _FITNESS_MAX_BYTES) // per_individual))
-    # Inputs augmented with a row of ones, transposed: (n_in + 1, n_samples). One 2-D GEMM
-    # then gives every individual's pre-activation, bias included, in the (C, l, n) layout
-    # whose (l, n) blocks are contiguous for the Gram products.
-    zt_tr = np.vstack([train_z.T, np.ones(train_z.shape[0])])
-    zt_va = np.vstack([val_z.T, np.ones(val_z.shape[0])])
-    f = np.empty(n_pop)
-    beta_norm = np.empty(n_pop)
-    for start in range(0, n_pop, chunk):
-        sl = slice(start, min(start + chunk, n_pop))
-        n_chunk = sl.stop - sl.start
-        w = np.empty((n_chunk * l_nodes, n_in + 1))  # rows [-A_j, -b_j]: GEMM yields -(A z + b)
-        np.negative(a[sl].reshape(-1, n_in), out=w[:, :n_in])
-        np.negative(b[sl].reshape(-1), out=w[:, n_in])
-        h = _neg_preactivation_sigmoid(w @ zt_tr).reshape(n_chunk, l_nodes, -1)  # (C, l, n_tr)
-        gram = np.matmul(h, h.transpose(0, 2, 1))  # (C, l, l) = H^T H per individual
-        rhs = np.matmul(h, train_target)  # (C, l) = H^T t
-        _add_ridge(gram, ridge)
-        beta = _batched_cholesky_solve(gram, rhs)  # (C, l), NaN where the factorization failed
-        hv = _neg_preactivation_sigmoid(w @ zt_va).reshape(n_chunk, l_nodes, -1)  # (C, l, n_va)
-        resid = np.matmul(beta[:, None, :], hv)[:, 0, :] - val_target  # (C, n_va)
-        rms = np.sqrt(np.mean(np.square(resid), axis=1))
-        bad = ~np.isfinite(rms)
-        rms[bad] = np.inf
-        f[sl] = rms
-        norm = np.linalg.norm(beta, axis=1)
-        norm[bad] = np.inf
-        beta_norm[sl] = norm
-    return f, beta_norm
 
 
-def _neg_preactivation_sigmoid(neg_z: np.ndarray) -> np.ndarray:
+def _sigmoid_from_half(half_z: np.ndarray) -> np.ndarray:
+    """In place: ``g(z) = (1 + tanh(z / 2)) / 2`` from ``z / 2`` (one transcendental pass)."""
+    np.tanh(half_z, out=half_z)
+    np.multiply(half_z, 0.5, out=half_z)
+    return np.add(half_z, 0.5, out=half_z)
+
+
+def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:
     """In place: ``g(z) = 1 / (1 + exp(-z))`` from ``-z`` (saves the negation pass)."""
     with np.errstate(over="ignore"):  # exp overflow -> inf -> g = 0, exact
         np.exp(neg_z, out=neg_z)
@@ -423,24 +479,38 @@ def _neg_preactivation_sigmoid(neg_z: np.ndarray) -> np.ndarray:
     return np.reciprocal(neg_z, out=neg_z)
 
 
-def _batched_cholesky_solve(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``gram[k] x[k] = rhs[k]`` for a stack of SPD matrices via Cholesky.
+def _gram_upper(h: np.ndarray) -> np.ndarray:
+    """``H^T H`` (C, l, l) float64 of hidden outputs ``h`` (C, l, n); upper triangle valid.
 
-    A failed factorization (not positive definite) gives a row of NaN instead of raising.
+    float32: one BLAS ``ssyrk`` per individual on the Fortran-ordered view ``h[k].T`` (half the
+    flops of a GEMM, no copy; measured 1.6 vs 2.2 ms for 30 x 60 x 700). float64: the batched
+    GEMM, which measured as fast as a ``dsyrk`` loop (2.6 vs 2.7 ms).
     """
-    try:
-        c = np.linalg.cholesky(gram)
-    except np.linalg.LinAlgError:
-        out = np.full(rhs.shape, np.nan)
-        for k in range(gram.shape[0]):  # failure path only: find which ones factorize
-            try:
-                ck = np.linalg.cholesky(gram[k])
-            except np.linalg.LinAlgError:
-                continue
-            out[k] = np.linalg.solve(ck.T, np.linalg.solve(ck, rhs[k]))
-        return out
-    y = np.linalg.solve(c, rhs[..., None])
-    return np.linalg.solve(c.transpose(0, 2, 1), y)[..., 0]
+    if h.dtype == np.float32:
+        gram = np.empty((h.shape[0], h.shape[1], h.shape[1]))
+        for k in range(h.shape[0]):
+            gram[k] = _ssyrk(1.0, h[k].T, trans=1)
+        return gram
+    return np.matmul(h, h.transpose(0, 2, 1))
+
+
+def _batched_cholesky_solve(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``gram[k] x[k] = rhs[k]`` for a stack of SPD float64 matrices via Cholesky.
+
+    Only the upper triangle of each ``gram[k]`` is read.
+
+    LAPACK ``dpotrf`` then the two triangular solves of ``dpotrs`` per matrix (a general LU
+    solve on the factors would cost ~3x more). A failed factorization (not positive definite)
+    gives a row of NaN instead of raising.
+    """
+    out = np.empty(rhs.shape)
+    for k in range(gram.shape[0]):
+        factor, info = _dpotrf(gram[k], lower=0, clean=0)
+        if info != 0:
+            out[k] = np.nan
+            continue
+        out[k], _ = _dpotrs(factor, rhs[k], lower=0)
+    return out
 
 
 def _add_ridge(gram: np.ndarray, ridge: float) -> None:

@@ -124,6 +124,7 @@ def train_elm(
     progress: ProgressCallback | bool | None = None,
     optimizer_options: Mapping[str, object] | None = None,
     blas_threads: int | None = 1,
+    fitness_precision: str | None = None,
 ) -> TrainedELM:
     """Train one joint's ELM on logged samples (Eq. 30–33; Steps 1–5 of §3.2).
 
@@ -163,6 +164,11 @@ def train_elm(
             leave the process setting. Default 1: the fitness runs many small GEMMs, and on
             the 2-core development machine the multithreaded default made a 20-generation
             SSADE run 4-6x slower (2.0 s vs 0.3-0.55 s).
+        fitness_precision: ``"float32"`` or ``"float64"`` for the candidates' fitness
+            (:func:`~arns_pin.control.elm.elm_population_fitness`); ``None`` (default) picks
+            float32 when ``ridge >= 1e-4``, where its relative error is below
+            :data:`~arns_pin.control.elm.FLOAT32_FITNESS_RTOL`, else float64. The returned
+            network is always fit in float64.
 
     Returns:
         The :class:`TrainedELM`.
@@ -215,8 +221,12 @@ def train_elm(
         cls = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}[method]
         optimizer = cls(pop_size=pop_size, max_iter=max_iter, **opts)
 
+        precision = fitness_precision or ("float32" if ridge >= 1e-4 else "float64")
+
         def fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            return elm_population_fitness(pop, z_tr, t_tr, z_va, t_va, ridge=ridge)
+            return elm_population_fitness(
+                pop, z_tr, t_tr, z_va, t_va, ridge=ridge, precision=precision
+            )
 
         callback, bar = _progress_callback(progress, max_iter, method)
         t0 = time.perf_counter()
