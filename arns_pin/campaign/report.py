@@ -1,0 +1,171 @@
+"""The campaign report: ``DIR/report.md``, ``DIR/report.html`` and ``DIR/figures/``.
+
+Order: the claims table first (paired statistics, :mod:`.stats`), then the summary per variant,
+then the figures: the distribution of each metric per variant (box plots over the draws), and
+the peak base angle and tracking RMS against the target's mass and spin. ``report.html`` is
+self-contained (figures embedded as base64 PNG).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .spec import METRICS
+from .stats import ClaimResult
+
+__all__ = ["format_claims", "format_summary", "write_figures", "write_report"]
+
+_STATS = ("median", "p90", "worst")
+
+
+def _num(value: float, fmt: str = "{:.3g}") -> str:
+    return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else (
+        fmt.format(value))
+
+
+def claims_rows(claims: Sequence[ClaimResult]) -> list[list[str]]:
+    head = ["claim", "variant", "baseline", "metric", "draws", "win rate", "median ratio",
+            "95 % CI", "verdict"]
+    rows = [head]
+    for c in claims:
+        rows.append([c.name, c.variant, c.baseline, c.metric, str(c.pairs),
+                     _num(c.win_rate, "{:.2f}"), _num(c.median_ratio),
+                     f"[{_num(c.ci_low)}, {_num(c.ci_high)}]", c.verdict])
+    return rows
+
+
+def summary_rows(summary: pd.DataFrame) -> list[list[str]]:
+    head = ["variant", "tasks", "failed"] + [f"{METRICS[m].split(' [')[0]} {s}"
+                                             for m in METRICS for s in _STATS]
+    rows = [head]
+    for variant, rec in summary.iterrows():
+        cells = [str(variant), str(int(rec["tasks"])), str(int(rec["failed"]))]
+        cells += [_num(rec[f"{m}_{s}"]) for m in METRICS for s in _STATS]
+        rows.append(cells)
+    return rows
+
+
+def _markdown(rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
+    lines += ["| " + " | ".join(r) + " |" for r in rows[1:]]
+    return "\n".join(lines)
+
+
+def _html_table(rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
+                   for r in rows[1:])
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def format_claims(claims: Sequence[ClaimResult]) -> str:
+    """The claims table as Markdown (also printed by the CLI)."""
+    return _markdown(claims_rows(claims))
+
+
+def format_summary(summary: pd.DataFrame) -> str:
+    return _markdown(summary_rows(summary))
+
+
+def _box_figure(table: pd.DataFrame, variants: Sequence[str], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    ok = table[table["status"] == "ok"]
+    fig, axes = plt.subplots(len(METRICS), 1, figsize=(max(6, 0.8 * len(variants)), 11))
+    for ax, (metric, label) in zip(axes, METRICS.items()):
+        data, names = [], []
+        for v in variants:
+            if metric in ok:
+                values = pd.to_numeric(ok.loc[ok["variant"] == v, metric], errors="coerce")
+                values = values[np.isfinite(values) & (values > 0)].to_numpy()
+                if values.size:
+                    data.append(values)
+                    names.append(v)
+        if data:
+            ax.boxplot(data, tick_labels=names, showfliers=True)
+            ax.set_yscale("log")
+        ax.set_ylabel(label, fontsize=8)
+        ax.tick_params(axis="x", labelrotation=30, labelsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _scatter_figure(table: pd.DataFrame, variants: Sequence[str], x: str, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    ok = table[table["status"] == "ok"]
+    metrics = ("base_attitude_peak_rad", "tracking_rms_max_rad")
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for ax, metric in zip(axes, metrics):
+        for v in variants:
+            rows = ok[ok["variant"] == v]
+            if metric in rows and x in rows and len(rows):
+                ax.scatter(rows[x], pd.to_numeric(rows[metric], errors="coerce"), s=12, label=v)
+        ax.set_yscale("log")
+        ax.set_xlabel(x + (" [kg]" if x.endswith("mass") else " [rad/s]"))
+        ax.set_ylabel(METRICS[metric], fontsize=8)
+    axes[0].legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_figures(table: pd.DataFrame, variants: Sequence[str], out_dir: Path) -> list[Path]:
+    """The figures (Agg backend); those whose columns are missing are skipped."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    folder = out_dir / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    written = [folder / "distributions.png"]
+    _box_figure(table, variants, written[0])
+    for x, name in (("target.mass", "vs_mass.png"), ("target.spin", "vs_spin.png")):
+        if x in table:
+            _scatter_figure(table, variants, x, folder / name)
+            written.append(folder / name)
+    return written
+
+
+_CAPTIONS = {
+    "distributions.png": "Distribution over the draws of each metric per variant (log scale).",
+    "vs_mass.png": "Peak base angle and worst-joint tracking RMS against the target mass.",
+    "vs_spin.png": "Peak base angle and worst-joint tracking RMS against the target spin.",
+}
+
+
+def write_report(
+    out_dir: str | Path, title: str, description: str, claims: Sequence[ClaimResult],
+    summary: pd.DataFrame, table: pd.DataFrame, *, figures: bool = True,
+) -> tuple[Path, Path]:
+    """Write ``report.md`` and ``report.html`` (claims first, then summary and figures)."""
+    out = Path(out_dir)
+    images = write_figures(table, list(summary.index), out) if figures else []
+    failed = table[table["status"] != "ok"] if "status" in table else table.iloc[0:0]
+    intro = (f"{description}\n\n{len(table)} tasks, {len(failed)} failed. Claims: paired on the "
+             "same draws; ratio = variant / baseline (< 1: the variant is lower, better).")
+    md = [f"# Campaign {title}", "", intro, "", "## Claims", "", format_claims(claims), "",
+          "## Summary per variant", "", format_summary(summary), ""]
+    md += [f"![{_CAPTIONS[p.name]}](figures/{p.name})\n\n{_CAPTIONS[p.name]}\n" for p in images]
+    (out / "report.md").write_text("\n".join(md), encoding="utf-8")
+    parts = [f"<h1>Campaign {html.escape(title)}</h1>", f"<p>{html.escape(intro)}</p>",
+             "<h2>Claims</h2>", _html_table(claims_rows(claims)), "<h2>Summary per variant</h2>",
+             _html_table(summary_rows(summary)), "<h2>Figures</h2>"]
+    for p in images:
+        data = base64.b64encode(p.read_bytes()).decode()
+        parts.append(f'<figure><img src="data:image/png;base64,{data}">'
+                     f"<figcaption>{html.escape(_CAPTIONS[p.name])}</figcaption></figure>")
+    style = ("<style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
+             "table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #bbb;"
+             "padding:2px 6px}img{max-width:100%}</style>")
+    page = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
+            f"</title>{style}</head><body>{''.join(parts)}</body></html>")
+    (out / "report.html").write_text(page, encoding="utf-8")
+    return out / "report.md", out / "report.html"
