@@ -8,6 +8,7 @@ campaign grown from 10 to 100 draws reuses the first 10.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import os
@@ -16,7 +17,6 @@ from typing import Any, NamedTuple
 
 from ..exceptions import ArnsPinError, ScenarioError
 from ..scenario import Scenario
-from .draws import draw
 from .spec import CampaignError, CampaignSpec, load_campaign_spec
 
 __all__ = ["Campaign", "TaskKey", "load_campaign"]
@@ -96,6 +96,28 @@ def _replace_errors(base: Scenario, table: str, values: dict[str, Any]) -> list[
     return errors
 
 
+def _key_errors(base: Scenario, table: str, keys: list[str]) -> list[str]:
+    """Keys that name no scenario value. Only the names: a drawn value outside a key's range
+    is that draw's failed task, not an error of the file."""
+    to_dict = getattr(base, "to_dict", None)
+    if not callable(to_dict):  # older scenario layer: try the first draw's value instead
+        return []
+    content, errors = to_dict(), []
+    for key in keys:
+        node: Any = content
+        for part in key.split("."):
+            if node is None:  # an optional table left unset: nothing to check against
+                break
+            if not isinstance(node, dict) or part not in node:
+                options = list(node) if isinstance(node, dict) else []
+                close = difflib.get_close_matches(part, options, n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                errors.append(f"[{table}] {key}: the scenario has no key {part!r}{hint}")
+                break
+            node = node[part]
+    return errors
+
+
 def _variant_errors(base: Scenario, variants: list[str]) -> list[str]:
     try:
         from ..scenario import parse_variant
@@ -147,8 +169,7 @@ def load_campaign(
         base = base.replace(**spec.set)
         if duration is not None:
             base = base.replace(**{"sim.duration": float(duration)})
-        sample = draw(spec, 0).overrides
-        errors += _replace_errors(base, "parameters", sample)
+        errors += _key_errors(base, "parameters", list(spec.parameters))
     if errors:
         raise CampaignError(f"{spec.path}: " + "; ".join(errors))
     return Campaign(spec=spec, base=base, variants=tuple(chosen),

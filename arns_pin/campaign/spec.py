@@ -10,7 +10,8 @@ Schema (units SI; see ``scenarios/paper_planar_campaign.toml``)::
     variants = ["free", "arns_vffrls"]    # default: the base scenario's
     draws = 100                           # number of draws (targets) [-], >= 1
     seed = 2019                           # campaign seed: draw i uses default_rng([seed, i])
-    log_decimation = 10                   # --keep-logs keeps every 10th step [-], >= 1
+    log_decimation = 1                    # --keep-logs keeps every k-th row of the run's log
+                                          # (itself at sim.log_rate) [-], >= 1
 
     [set]                                 # fixed overrides of the base scenario (table.key)
     "sim.duration" = 20.0
@@ -157,7 +158,7 @@ class CampaignTable(_Strict):
     variants: list[str] | None = Field(default=None, min_length=1)
     draws: int = Field(ge=1, description="[-] number of draws")
     seed: int = Field(ge=0, description="[-] campaign seed")
-    log_decimation: int = Field(default=10, ge=1, description="[-] steps per kept log row")
+    log_decimation: int = Field(default=1, ge=1, description="[-] log rows per kept row")
 
 
 class TargetDraw(_Strict):
@@ -274,6 +275,9 @@ def format_validation_error(path: str, exc: ValidationError) -> str:
         if error["type"] == "extra_forbidden":
             rule = "unknown key" + _hint(error["loc"])
         value = error.get("input")
+        if error["type"] == "union_tag_invalid":  # the distribution's name
+            key, value = f"{key}.dist", error["ctx"]["tag"]
+            rule = f"must be one of {error['ctx']['expected_tags']}"
         shown = "" if isinstance(value, dict) or error["type"] == "missing" else f" = {value!r}"
         messages.append(f"{table} {key}{shown}: {rule}")
     return f"{path}: " + "; ".join(messages)
