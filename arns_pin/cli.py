@@ -1,15 +1,25 @@
-"""arns-pin: free-floating space robots on Pinocchio (inspect models, run scenarios, view runs)."""
+"""arns-pin: free-floating space robots on Pinocchio (inspect models, run scenarios, view runs).
+
+Exit codes: 0 done; 1 a run failed at run time (diverged, solver error); 2 bad usage or bad
+input (scenario, model, arguments); 130 interrupted (Ctrl-C, SIGTERM).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
+import signal
 import sys
+import time
 from collections.abc import Sequence
 
 import numpy as np
 
-from .exceptions import ArnsPinError
+from .exceptions import ArnsPinError, RunFailed, UsageError
+
+log = logging.getLogger("arns_pin")
 
 
 def _payload_from_spec(spec: str):
@@ -113,10 +123,57 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from .runner import run_scenario_cli
+def _split_variants(items: list[str] | None) -> list[str] | None:
+    """``--variants a,b c`` -> ``[a, b, c]``."""
+    if not items:
+        return None
+    return [v for item in items for v in item.split(",") if v]
 
-    return run_scenario_cli(args)
+
+def _take_scenario(args: argparse.Namespace) -> None:
+    """``run --variants a b SCENARIO``: argparse gives SCENARIO to --variants; take it back."""
+    if args.scenario is None and args.variants:
+        args.scenario = args.variants.pop()
+    if args.scenario is None:
+        raise UsageError("run: give a SCENARIO (a TOML file or a registered name)")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .results.report import write_report
+    from .runner import format_table, run_scenario
+    from .scenario import load_scenario
+
+    _take_scenario(args)
+    if args.jobs < 0:
+        raise UsageError(f"--jobs must be >= 0, got {args.jobs}")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be > 0 [s], got {args.duration}")
+    scenario = load_scenario(args.scenario)
+    if args.full_log:
+        scenario = scenario.replace(**{"sim.full_log": True})
+    out = args.out or os.path.join("runs", scenario.name)
+    jobs = args.jobs or (os.cpu_count() or 1)
+    start = time.perf_counter()
+
+    def on_done(outcome, index: int, total: int) -> None:
+        state = "done" if outcome.error is None else f"FAILED: {outcome.error}"
+        log.info("  [%d/%d] %s %s (%.0f s)", index, total, outcome.name, state,
+                 time.perf_counter() - start)
+        if outcome.error is not None:
+            log.debug("%s", outcome.detail)
+
+    metrics = run_scenario(scenario, out, variants=_split_variants(args.variants),
+                           duration=args.duration, jobs=jobs, resume=args.resume,
+                           progress=args.verbosity >= 0, on_done=on_done)
+    n_ok, n_failed = len(metrics["runs"]), len(metrics["failed"])
+    print(f"scenario {scenario.name}: {n_ok} runs in {time.perf_counter() - start:.1f} s -> {out}")
+    print(format_table(metrics))
+    if not args.no_figures and n_ok:
+        write_report(metrics, out, quiet=args.verbosity < 0)
+    if n_failed:
+        runs = ", ".join(f"{name} ({f['error']})" for name, f in metrics["failed"].items())
+        raise RunFailed(f"{n_failed} of {n_ok + n_failed} runs failed: {runs}")
+    return 0
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -125,75 +182,206 @@ def cmd_view(args: argparse.Namespace) -> int:
     return view_cli(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="arns-pin", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+def cmd_schema(args: argparse.Namespace) -> int:
+    from .scenario import json_schema
 
+    text = json.dumps(json_schema(), indent=2)
+    if args.out:
+        from pathlib import Path
+
+        from .store import atomic_write_bytes
+
+        atomic_write_bytes(Path(args.out), (text + "\n").encode("utf-8"))
+        print(f"wrote {args.out}")
+    else:
+        print(text)
+    return 0
+
+
+def cmd_init(args: argparse.Namespace) -> int:
+    from .sizing import write_scenario_file
+
+    path = write_scenario_file(args.source, args.out, name=args.name, force=args.force)
+    print(f"wrote {path}: run it with  arns-pin run {path}")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from . import registry
+
+    if args.what == "planners":
+        rows = [(s.name, s.description) for s in registry.PLANNERS.values()]
+    elif args.what == "controllers":
+        rows = [(s.name, s.description) for s in registry.CONTROLLERS.values()]
+    elif args.what == "estimators":
+        rows = [(s.name, s.description) for s in registry.ESTIMATORS.values()]
+    elif args.what == "scenarios":
+        from .scenario import list_scenarios
+
+        rows = [(name, str(path)) for name, path in list_scenarios().items()]
+    else:
+        from .model import loadable_arms
+
+        rows = [(name, f"{n} joints") for name, n in loadable_arms().items()]
+    width = max((len(name) for name, _ in rows), default=0)
+    for name, text in rows:
+        print(f"{name:<{width}}  {text}")
+    return 0
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import run_campaign_cli
+
+    return run_campaign_cli(args)
+
+
+def _add_inspect(sub) -> None:
     inspect = sub.add_parser(
-        "inspect", help="print a robot's bodies and exact coupling matrices H_w, H_wphi"
-    )
+        "inspect", help="print a robot's bodies and exact coupling matrices H_w, H_wphi")
     inspect.add_argument("source", help="URDF path or example-robot-data name (panda, ur5, ...)")
     inspect.add_argument(
-        "--q",
-        type=float,
-        nargs="+",
-        metavar="Q",
-        help="arm joint values [rad]/[m], one per DoF (or a full nq configuration); "
-        "default: neutral",
-    )
+        "--q", type=float, nargs="+", metavar="Q",
+        help="arm joint values [rad] or [m], one per DoF (or a full nq configuration); "
+        "default: neutral")
     inspect.add_argument(
-        "--payload",
-        type=_payload_from_spec,
+        "--payload", type=_payload_from_spec,
         help="attach a payload at the end effector: 'paper' (Table 1 target) or "
-        "m,cx,cy,cz,Ixx,Iyy,Izz in [kg], [m], [kg m^2]",
-    )
+        "m,cx,cy,cz,Ixx,Iyy,Izz in [kg], [m], [kg m^2]")
     inspect.add_argument("--ee-frame", help="end-effector frame name (default: auto)")
     inspect.add_argument(
-        "--json",
-        nargs="?",
-        const="-",
-        metavar="FILE",
-        help="write JSON (keys nq, nv, joints, H_w, H_wphi, ...) to FILE, or stdout without FILE",
-    )
+        "--json", nargs="?", const="-", metavar="FILE",
+        help="write JSON (keys nq, nv, joints, H_w [kg m^2], H_wphi [kg m^2], ...) to FILE, or "
+        "stdout without FILE")
     inspect.set_defaults(func=cmd_inspect)
 
+
+def _add_run(sub) -> None:
     run = sub.add_parser("run", help="run every variant of a scenario and write metrics")
-    run.add_argument("scenario", help="scenario TOML file, or a registered scenario name")
+    run.add_argument("scenario", nargs="?", help="scenario TOML file, or a registered name")
     run.add_argument("--out", default=None, help="output folder (default: runs/<scenario>)")
-    run.add_argument("--duration", type=float, default=None, help="override duration [s]")
+    run.add_argument("--duration", type=float, default=None,
+                     help="override sim.duration [s]")
     run.add_argument(
-        "--variants", nargs="+", default=None,
-        help="run only these variants (the scenario's, or any PLANNER[+CONTROLLER])",
-    )
-    run.add_argument(
-        "--jobs", type=int, default=0, help="worker processes (default 0: one per core)"
-    )
+        "--variants", nargs="+", default=None, metavar="VARIANT",
+        help="run only these (comma- or space-separated): the scenario's run names, or any "
+        "PLANNER[+CONTROLLER] (arns-pin list planners|controllers)")
+    run.add_argument("--jobs", type=int, default=0,
+                     help="worker processes (default 0: one per core)")
+    run.add_argument("--resume", action="store_true",
+                     help="run only the runs missing from --out (same scenario only)")
+    run.add_argument("--full-log", action="store_true",
+                     help="keep every step in the .npz (default: sim.log_rate [Hz])")
     run.add_argument("--no-figures", action="store_true", help="skip figures and report")
-    run.add_argument("--quiet", action="store_true", help="no progress bars")
     run.set_defaults(func=cmd_run)
 
+
+def _add_view(sub) -> None:
     view = sub.add_parser("view", help="replay a saved run in meshcat (browser)")
     view.add_argument("run", help="a run folder (with metrics.json) or a run .npz file")
     view.add_argument("--variant", default=None, help="which run of the folder to show")
     view.add_argument("--html", default=None, metavar="OUT.html", help="write a static page")
     view.add_argument("--open", action="store_true", help="open the browser")
     view.add_argument("--port", type=int, default=None, help="preferred zmq port")
-    view.add_argument(
-        "--timeout", type=float, default=15.0, help="give up starting meshcat after [s]"
-    )
+    view.add_argument("--timeout", type=float, default=15.0,
+                      help="give up starting meshcat after [s]")
     view.add_argument("--hold", type=float, default=0.0, help="keep the server up for [s]")
     view.set_defaults(func=cmd_view)
+
+
+def _add_tools(sub) -> None:
+    schema = sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    schema.add_argument("--out", default=None, help="write it to this file instead")
+    schema.set_defaults(func=cmd_schema)
+
+    init = sub.add_parser("init", help="write a complete scenario sized to a robot")
+    init.add_argument("source", help="URDF path or example-robot-data name")
+    init.add_argument("--out", required=True, help="scenario file to write (.toml)")
+    init.add_argument("--name", default=None, help="scenario name (default: the file's stem)")
+    init.add_argument("--force", action="store_true", help="overwrite an existing file")
+    init.set_defaults(func=cmd_init)
+
+    lister = sub.add_parser("list", help="list planners, controllers, estimators, scenarios "
+                            "or the example-robot-data arms that load")
+    lister.add_argument("what", choices=["planners", "controllers", "estimators", "scenarios",
+                                         "robots"])
+    lister.set_defaults(func=cmd_list)
+
+
+def _add_campaign(sub) -> None:
+    try:
+        from .campaign import add_campaign_arguments
+    except ImportError:  # the campaign engine is optional until its package is present
+        return
+    campaign = sub.add_parser("campaign", help="many captures of drawn targets, on Dask")
+    add_campaign_arguments(campaign)
+    campaign.set_defaults(func=cmd_campaign)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="arns-pin", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"arns-pin {__version__}")
+    parser.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1,
+                        default=0, help="debug logging, tracebacks of errors")
+    parser.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
+                        help="only results and errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_inspect(sub)
+    _add_run(sub)
+    _add_view(sub)
+    _add_tools(sub)
+    _add_campaign(sub)
     return parser
+
+
+def _exit_code(exc: BaseException) -> int:
+    from .exceptions import ControlError, EstimatorError, OptimizerError, SimulationError
+
+    runtime = (RunFailed, SimulationError, ControlError, EstimatorError, OptimizerError)
+    return 1 if isinstance(exc, runtime) else 2
+
+
+def _raise_interrupt(signum, frame) -> None:  # SIGTERM -> the same path as Ctrl-C
+    raise KeyboardInterrupt
+
+
+def _setup_output(verbosity: int) -> None:
+    # A non-UTF-8 locale must not turn a non-ASCII path into a UnicodeEncodeError.
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
+    level = {1: logging.DEBUG, 0: logging.INFO, -1: logging.WARNING}[verbosity]
+    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr, force=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _setup_output(args.verbosity)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         return int(args.func(args) or 0)
+    except KeyboardInterrupt as exc:
+        from .runner import Interrupted
+
+        message = str(exc) if isinstance(exc, Interrupted) else "interrupted"
+        print(f"arns-pin: {message}", file=sys.stderr)
+        return 130
     except ArnsPinError as exc:
-        print(f"arns-pin: error: {exc}", file=sys.stderr)
-        return 2
+        from .runner import Interrupted
+
+        if isinstance(exc, Interrupted):
+            print(f"arns-pin: {exc}", file=sys.stderr)
+            return 130
+        if args.verbosity > 0:
+            log.exception("arns-pin: error")
+        lines = str(exc).splitlines() or [type(exc).__name__]
+        for line in lines:
+            print(f"arns-pin: error: {line}", file=sys.stderr)
+        return _exit_code(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover

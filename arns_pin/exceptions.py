@@ -76,3 +76,15 @@ class SimulationError(ArnsPinError, RuntimeError):
 
 class ViewerError(ArnsPinError, RuntimeError):
     """The meshcat viewer could not start, or a run file cannot be replayed."""
+
+
+class UsageError(ArnsPinError, ValueError):
+    """A command-line argument or an output folder is unusable (exit code 2)."""
+
+
+class OutputLocked(UsageError):
+    """Another arns-pin process is writing into the same output folder."""
+
+
+class RunFailed(ArnsPinError, RuntimeError):
+    """One or more runs failed at run time (diverged, solver error); exit code 1."""

@@ -12,16 +12,14 @@ This module sits above the simulator (it runs one); the controllers themselves d
 
 from __future__ import annotations
 
-import dataclasses
-import json
-
 import numpy as np
 
-from .control.training import CONTROLLER_METHODS, train_joint_elms
+from . import registry
+from .builders import build_controller, build_planner, build_run
+from .control.training import disturbance_targets, train_joint_elms
 from .exceptions import ScenarioError
-from .model import Payload, SpaceRobot
 from .scenario import Scenario
-from .sim import SimConfig, SimResult, simulate
+from .sim import SimResult, simulate
 
 __all__ = ["identification_run", "train_for_scenario"]
 
@@ -29,23 +27,13 @@ __all__ = ["identification_run", "train_for_scenario"]
 _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 
 
-def identification_run(
-    scenario: Scenario,
-    robot: SpaceRobot,
-    payload: Payload,
-    config: SimConfig,
-    planner,
-    seed: int,
-    duration: float,
-) -> SimResult:
-    """The scenario's planner with PD tracking for ``duration`` [s], seed ``seed``."""
-    from .runner import build_controller, initial_configuration
-
-    controller = build_controller(scenario, "pd", robot.n_joints)
-    ident = dataclasses.replace(config, duration=duration)
-    q0 = initial_configuration(scenario, robot)
-    return simulate(robot, payload, planner, controller, ident, np.random.default_rng(seed),
-                    q0=q0, name="identification")
+def identification_run(scenario: Scenario, planner_name: str, seed: int) -> SimResult:
+    """The scenario's planner with PD tracking for ``[training] duration`` [s], seed ``seed``."""
+    objects = build_run(scenario, duration=scenario.training.duration)
+    planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
+    controller = build_controller(scenario, "pd", objects.robot)
+    return simulate(objects.robot, objects.payload, planner, controller, objects.config,
+                    np.random.default_rng(seed), q0=objects.q0, name="identification")
 
 
 _CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
@@ -53,7 +41,7 @@ _CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 def _training_data(scenario: Scenario, planner_name: str, seed: int):
     """Identification data, computed once per (scenario, planner, seed) in this process."""
-    key = (json.dumps(scenario.data, sort_keys=True, default=str), planner_name, seed)
+    key = (scenario.fingerprint(), planner_name, seed)
     if key not in _CACHE:
         _CACHE.clear()  # keep one entry: the data are a few MB
         _CACHE[key] = _compute_training_data(scenario, planner_name, seed)
@@ -61,74 +49,62 @@ def _training_data(scenario: Scenario, planner_name: str, seed: int):
 
 
 def _compute_training_data(scenario: Scenario, planner_name: str, seed: int):
-    from .model import attach_payload
-    from .runner import build_config, build_payload, build_planner, build_robot
-
-    t = scenario.section("training")
-    robot = build_robot(scenario)
-    payload, motion = build_payload(scenario)
-    config = build_config(scenario, motion)
-    planner = build_planner(scenario, planner_name, robot, attach_payload(robot, payload))
-    duration = float(t.get("duration", 5.0))
-    if not 0.0 < duration:
-        raise ScenarioError(f"[training] duration must be > 0 [s], got {duration}")
-    log = identification_run(scenario, robot, payload, config, planner, seed, duration)
-    from .control.training import disturbance_targets
-
+    t = scenario.training
+    log = identification_run(scenario, planner_name, seed)
     # The grasp itself is an impulse: the first ``skip`` seconds after it are a transient the
     # online law never meets again, and they would dominate the least-squares fit.
-    skip = int(round(float(t.get("skip", 1.0)) / config.dt))
+    skip = int(round(t.skip / scenario.sim.dt))
     if log.capture_index + skip >= log.t.size - 10:
-        raise ScenarioError("[training] duration leaves no samples after the skipped transient")
+        raise ScenarioError(
+            f"{scenario.path}: training.duration = {t.duration}: leaves no samples after the "
+            f"skipped transient (training.skip = {t.skip} s after capture)"
+        )
     sl = slice(log.capture_index + skip, None)
-    stride = max(1, int(t.get("stride", 5)))
-    X, targets = disturbance_targets(
+    stride = t.stride
+    return disturbance_targets(
         log.t[sl][::stride], log.joint_positions[sl][::stride], log.v[sl, 6:][::stride],
         log.qddot[sl][::stride], log.tau[sl][::stride], log.inertia_diag[sl][::stride],
         log.q_d[sl][::stride], log.qdot_d[sl][::stride], log.qddot_d[sl][::stride],
     )
-    return X, targets
+
+
+def _training_options(scenario: Scenario, method: str) -> dict:
+    t = scenario.training
+    kwargs: dict = {
+        "hidden_nodes": t.hidden_nodes, "max_iter": t.max_iter, "pop_size": t.pop_size,
+        "validation_fraction": t.validation_fraction, "ridge": t.ridge,
+    }
+    if method == "ssade":
+        kwargs["optimizer_options"] = {"stage_factor": t.stage_factor}
+    elif method == "pso":
+        kwargs["optimizer_options"] = {"inertia": t.pso_w, "cognitive": t.pso_c1,
+                                       "social": t.pso_c2}
+    return kwargs
 
 
 def train_for_scenario(
     scenario: Scenario,
     controller_name: str,
-    robot: SpaceRobot,
-    payload: Payload,
-    config: SimConfig,
     planner_name: str,
     seed: int,
     *,
     progress: bool = False,
 ) -> tuple[list, float, dict]:
     """Train one ELM per joint for ``controller_name``; returns (trained, seconds, history)."""
-    method = CONTROLLER_METHODS.get(controller_name)
+    method = registry.controller_spec(controller_name).training_method
     if method is None:
         raise ScenarioError(f"controller {controller_name!r} has no ELM to train")
-    t = scenario.section("training")
-    ident_seed = int(t.get("seed", 1000)) + seed
+    ident_seed = scenario.training.seed + seed
     X, targets = _training_data(scenario, planner_name, ident_seed)
-    options: dict = {}
-    if method == "ssade" and "stage_factor" in t:
-        options["stage_factor"] = float(t["stage_factor"])
-    if method == "pso":
-        for key, name in (("pso_w", "inertia"), ("pso_c1", "cognitive"), ("pso_c2", "social")):
-            if key in t:
-                options[name] = float(t[key])
-    kwargs = {
-        "hidden_nodes": int(t.get("hidden_nodes", 60)),
-        "max_iter": int(t.get("max_iter", 1000)),
-        "pop_size": int(t.get("pop_size", 30)),
-        "validation_fraction": float(t.get("validation_fraction", 0.3)),
-    }
-    if "ridge" in t:
-        kwargs["ridge"] = float(t["ridge"])
-    if options:
-        kwargs["optimizer_options"] = options
     rng = np.random.default_rng([ident_seed, _SEED_STREAM[method]])
-    trained = train_joint_elms(X, targets, method, rng, progress=progress, **kwargs)
+    trained = train_joint_elms(X, targets, method, rng, progress=progress,
+                               **_training_options(scenario, method))
     seconds = float(sum(tr.optimize_s for tr in trained))
-    history = {
+    return trained, seconds, _history(method, trained)
+
+
+def _history(method: str, trained: list) -> dict:
+    return {
         "method": method,
         "joints": [
             {
@@ -142,4 +118,3 @@ def train_for_scenario(
             for tr in trained
         ],
     }
-    return trained, seconds, history

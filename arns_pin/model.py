@@ -278,6 +278,7 @@ def load_robot(
     locked = tuple(default_locked if locked_joints is None else locked_joints)
     model = _build_model(urdf_path, source_str, base, locked)
     validate_model_inertias(model, source=source_str)
+    _check_base_mass(model, source_str, mounted=base is not None)
     base_frame_id = (
         model.getFrameId("satellite") if base is not None else _root_body_frame(model)
     )
@@ -330,6 +331,27 @@ def attach_payload(robot: SpaceRobot, payload: Payload, frame: str | None = None
 
 
 # --------------------------------------------------------------------------- internals
+
+
+#: Below this a free-floating root body is "massless" [kg]: a URDF's placeholder world link.
+MIN_BASE_MASS = 1e-6
+
+
+def _check_base_mass(model: pin.Model, source: str, *, mounted: bool) -> None:
+    """A free-floating root needs mass, else its acceleration is undefined and the run diverges.
+
+    Pinocchio accepts a massless root body silently (its joint-space inertia is then singular).
+    """
+    if mounted or model.njoints < 2 or model.inertias[1].mass > MIN_BASE_MASS:
+        return
+    root = model.frames[next(i for i, f in enumerate(model.frames) if f.parentJoint == 1)].name
+    raise ModelError(
+        f"root link {root!r} has no mass (no <inertial>), but it is the free-floating base: "
+        "add a [robot.base] table to mount the arm on a satellite, or give the root link an "
+        "<inertial>",
+        source=source,
+        element=root,
+    )
 
 
 def _example_robot_urdf(name: str) -> tuple[Path, tuple[str, ...], tuple[str, ...], str | None]:
@@ -511,3 +533,38 @@ def _add_boxes(robot: SpaceRobot, visual: pin.GeometryModel) -> None:
         )
         obj.meshColor = np.array([0.9, 0.2, 0.2, 1.0])
         visual.addGeometryObject(obj)
+
+
+def loadable_arms() -> dict[str, int]:
+    """Every example-robot-data name that loads here as an arm on a satellite: ``{name: n}``.
+
+    An arm is a fixed-base robot of example-robot-data (its loader has no free flyer) that
+    :func:`load_robot` accepts on the default :class:`Base`. Trying all of them takes tens of
+    seconds, so the answer is cached per example-robot-data version in the user's cache folder.
+    """
+    import json
+
+    import example_robot_data
+    from example_robot_data.robots_loader import ROBOTS
+
+    version = getattr(example_robot_data, "__version__", "unknown")
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "arns-pin"
+    cache_file = cache / f"arms-{version}.json"
+    try:
+        return dict(json.loads(cache_file.read_text(encoding="utf-8")))
+    except (OSError, ValueError):
+        pass
+    arms: dict[str, int] = {}
+    for name, loader in ROBOTS.items():
+        if getattr(loader, "free_flyer", True):
+            continue
+        try:
+            arms[name] = load_robot(name).n_joints
+        except Exception:  # noqa: BLE001 - a robot that does not load is simply not listed
+            continue
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        cache_file.write_text(json.dumps(arms), encoding="utf-8")
+    except OSError:
+        pass  # no cache folder: answer anyway
+    return arms

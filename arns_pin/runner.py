@@ -1,208 +1,51 @@
-"""Run a scenario: build every variant from the TOML data, simulate, and write the results.
+"""Run a scenario: plan the runs, check them before any work, farm them out, keep every result.
 
-``DIR/metrics.json`` is ``{"scenario": name, "runs": {RUN: {metric: value}}}`` and every run is
-saved as ``DIR/RUN.npz`` (:class:`~arns_pin.sim.SimResult`). Runs are independent and built from
-plain data, so they are farmed out to processes (``--jobs``).
+The runner only orchestrates: :mod:`arns_pin.builders` turns the scenario into objects,
+:mod:`arns_pin.store` writes the folder, :mod:`arns_pin.results.metrics` scores a run. Runs are
+independent and built from plain data, so they go to worker processes (``jobs``). A run that
+fails at run time (a diverged simulation, a solver error) is recorded with its error and the
+others go on; an interrupt stops the workers and keeps every finished run.
+
+Python front end::
+
+    import arns_pin as ap
+    scenario = ap.Scenario.load("paper_planar").replace(**{"sim.duration": 5.0})
+    results = ap.run(scenario, variants=["free", "arns_inertial"], jobs=2)
+    results.metrics                  # pandas DataFrame, one row per run
+    results["arns_inertial"]         # the SimResult
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
+import signal
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
-from .control import make_controller, paper_gains
-from .estimation import FFRLS, RLS, VFFRLS, SlidingWindowRLS
-from .exceptions import ScenarioError
-from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
-from .planning import (
-    ARNSPlanner,
-    AttitudeARNSPlanner,
-    HoldPlanner,
-    InertialARNSPlanner,
-    NullSpaceMotion,
-    Planner,
-    RNSPlanner,
-    RNSSettings,
-)
+from . import registry
+from .builders import build_controller, build_planner, build_run
+from .exceptions import ArnsPinError, ScenarioError, UsageError
 from .results.metrics import compute_metrics
-from .scenario import Scenario, load_scenario, parse_variant
-from .sim import (
-    Impulse,
-    JointDisturbance,
-    SensorNoise,
-    SimConfig,
-    SimResult,
-    TargetMotion,
-    simulate,
-)
+from .scenario import Scenario, load_scenario
+from .sim import SimResult, simulate
+from .store import RunFolder
 
-__all__ = ["RunSpec", "build_robot", "run_scenario", "run_variant"]
-
-
-def _vector(value, n: int, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.size == 1:
-        arr = np.full(n, float(arr[0]))
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{name} must have {n} finite entries, got {value!r}")
-    return arr
-
-
-def _inertia(value, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape == (3,):
-        return np.diag(arr)
-    if arr.shape == (3, 3):
-        return arr
-    raise ScenarioError(f"{name} must be 3 principal moments or a 3x3 matrix [kg m^2]")
-
-
-def build_robot(scenario: Scenario) -> SpaceRobot:
-    """The robot before capture, as the scenario describes it."""
-    section = scenario.section("robot")
-    base = None
-    if "base" in section:
-        b = section["base"]
-        rpy = np.asarray(b.get("mount_rpy", [0.0, 0.0, 0.0]), dtype=float)
-        xyz = np.asarray(b.get("mount_xyz", [0.0, 0.0, 0.5]), dtype=float)
-        mount = pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz)
-        base = Base(
-            mass=float(b.get("mass", 100.0)),
-            inertia=_inertia(b.get("inertia", [16.67, 16.67, 16.67]), "[robot.base] inertia"),
-            mount=mount,
-            size=tuple(b.get("size", (1.0, 1.0, 1.0))),
-        )
-    return load_robot(scenario.robot_source(), base=base, ee_frame=section.get("ee_frame"))
-
-
-def build_payload(scenario: Scenario) -> tuple[Payload, TargetMotion]:
-    t = scenario.section("target")
-    payload = Payload(
-        mass=float(t.get("mass", 5.0)),
-        com=np.asarray(t.get("com", [0.1, 0.0, 0.0]), dtype=float),
-        inertia=_inertia(t.get("inertia", [2.5, 2.5, 2.5]), "[target] inertia"),
-        size=tuple(t.get("size", (0.2, 0.2, 0.2))),
-    )
-    motion = TargetMotion(
-        angular_velocity=_vector(t.get("angular_velocity", [0, 0, 0.5]), 3, "angular_velocity"),
-        com_velocity=_vector(t.get("com_velocity", [0, 0, 0]), 3, "com_velocity"),
-    )
-    return payload, motion
-
-
-def build_config(scenario: Scenario, motion: TargetMotion) -> SimConfig:
-    s, d = scenario.section("sim"), scenario.section("disturbance")
-    impulse = None
-    if "impulse_torque" in d:
-        impulse = Impulse(
-            torque=_vector(d["impulse_torque"], 3, "impulse_torque"),
-            start=float(d.get("impulse_start", 5.0)),
-            duration=float(d.get("impulse_duration", 0.01)),
-        )
-    return SimConfig(
-        duration=float(s.get("duration", 20.0)),
-        dt=float(s.get("dt", 1e-3)),
-        capture_time=float(s.get("capture_time", 0.0)),
-        project_momentum=bool(s.get("project_momentum", True)),
-        disturbance=JointDisturbance(float(d.get("bias", 0.5)), float(d.get("scale", 1.0))),
-        impulse=impulse,
-        noise=SensorNoise(
-            float(d.get("omega_noise_std", 0.0)), float(d.get("qdot_noise_std", 0.0))
-        ),
-        target_motion=motion,
-    )
-
-
-def _settings(scenario: Scenario, n: int) -> RNSSettings:
-    p = scenario.section("planner")
-    motion = NullSpaceMotion(
-        _vector(p.get("xi_dot", 1.0), n, "[planner] xi_dot"),
-        amplitude=float(p.get("excitation_amplitude", 0.0)),
-        frequency=float(p.get("excitation_frequency", 0.2)),
-    )
-    return RNSSettings(
-        null_space=motion,
-        qdot_max=_vector(p.get("qdot_max", 3.0), n, "[planner] qdot_max"),
-        singular_threshold=float(p.get("singular_threshold", 0.05)),
-        attitude_gain=float(p.get("attitude_gain", 0.0)),
-    )
-
-
-def build_planner(
-    scenario: Scenario, planner: str, robot: SpaceRobot, captured: SpaceRobot
-) -> Planner:
-    n = robot.n_joints
-    settings = _settings(scenario, n)
-    if planner == "free":
-        return HoldPlanner(robot, settings)
-    if planner == "rns_oracle":
-        return RNSPlanner(captured, settings)
-    if planner == "arns_inertial":
-        i = scenario.section("inertial")
-        out = InertialARNSPlanner(
-            robot, settings,
-            estimator_period=float(i.get("estimator_period", 0.001)),
-            forgetting_factor=float(i.get("forgetting_factor", 1.0)),
-            delta=float(i.get("delta", 10.0)),
-            confidence=float(i.get("confidence", 0.2)),
-        )
-        return out
-    e = scenario.section("estimator")
-    p = scenario.section("planner")
-    common = {"delta": float(e.get("delta", 1.4)), "trace_max": e.get("trace_max")}
-    regression = str(p.get("regression", "attitude"))
-    if regression not in ("momentum", "attitude"):
-        raise ScenarioError(
-            f"[planner] regression must be 'momentum' or 'attitude', got {regression!r}"
-        )
-    size = ((4 if regression == "momentum" else 1) + n, 3)
-    estimators = {
-        "arns_rls": lambda: RLS(*size, **common),
-        "arns_ffrls": lambda: FFRLS(
-            *size, forgetting_factor=float(e.get("forgetting_factor", 0.98)), **common
-        ),
-        "arns_vffrls": lambda: VFFRLS(
-            *size, lambda_max=float(e.get("lambda_max", 0.99)),
-            sigma1=float(e.get("sigma1", 0.1)), sigma2=float(e.get("sigma2", 0.04)), **common,
-        ),
-        "arns_swrls": lambda: SlidingWindowRLS(*size, window=int(e.get("window", 200)), **common),
-    }
-    planner_class = ARNSPlanner if regression == "momentum" else AttitudeARNSPlanner
-    out = planner_class(
-        robot, estimators[planner](), settings,
-        estimator_period=float(p.get("estimator_period", 0.01)),
-        omega_scale=float(p.get("omega_scale", 0.05)),
-    )
-    out.name = planner
-    return out
-
-
-def build_controller(scenario: Scenario, controller: str, n: int, trained=None):
-    c = scenario.section("controller")
-    K0, L0 = paper_gains(n)
-    K = _vector(c.get("K", K0), n, "[controller] K")
-    Lam = _vector(c.get("Lambda", L0), n, "[controller] Lambda")
-    boundary = c.get("boundary_layer")
-    return make_controller(
-        controller, K, Lam, trained,
-        E_max=float(c.get("E_max", 1.0)), mu=float(c.get("mu", 1.0)),
-        boundary_layer=float(boundary) if boundary else None,
-    )
-
-
-def initial_configuration(scenario: Scenario, robot: SpaceRobot) -> np.ndarray:
-    """Base at the origin, arm at ``[robot] initial_joints`` (Table 1: all zero, at rest)."""
-    joints = scenario.section("robot").get("initial_joints", 0.0)
-    return robot.configuration(_vector(joints, robot.n_joints, "[robot] initial_joints"))
+__all__ = [
+    "Interrupted",
+    "ResultSet",
+    "RunOutcome",
+    "RunSpec",
+    "plan_runs",
+    "run",
+    "run_scenario",
+    "run_variant",
+]
 
 
 @dataclass(frozen=True)
@@ -216,35 +59,58 @@ class RunSpec:
     duration: float | None = None
 
 
+@dataclass(frozen=True)
+class RunOutcome:
+    """What one run gave: its metrics, or the error that stopped it.
+
+    Attributes:
+        name, variant, seed: Which run.
+        metrics: :func:`~arns_pin.results.metrics.compute_metrics` of the run, or ``None``.
+        error: ``"ErrorType: message"`` of a failed run, else ``None``.
+        detail: The failed run's traceback (printed with ``-v``).
+        result: The log, when kept in memory (``out=None``).
+    """
+
+    name: str
+    variant: str
+    seed: int
+    metrics: dict | None
+    error: str | None = None
+    detail: str | None = None
+    result: SimResult | None = None
+
+
+class Interrupted(ArnsPinError):
+    """Ctrl-C or SIGTERM stopped a scenario; the finished runs are kept."""
+
+    def __init__(self, kept: int, total: int, where: str):
+        super().__init__(f"interrupted: {kept} of {total} runs kept in {where}")
+        self.kept, self.total, self.where = kept, total, where
+
+
 def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     """Build and simulate one run; the result's ``meta`` carries the metrics' inputs."""
-    scenario = spec.scenario
-    planner_name, controller_name = parse_variant(spec.variant, scenario.default_controller)
-    robot = build_robot(scenario)
-    payload, motion = build_payload(scenario)
-    config = build_config(scenario, motion)
-    if spec.duration is not None:
-        config = dataclasses.replace(config, duration=spec.duration)
-    captured = attach_payload(robot, payload)
-    planner = build_planner(scenario, planner_name, robot, captured)
-    rng = np.random.default_rng(spec.seed)
-    trained, optimize_s, history = None, None, None
-    if controller_name != "pd":
-        from .identification import train_for_scenario
+    from .identification import train_for_scenario
 
+    scenario = spec.scenario
+    planner_name, controller_name = registry.parse_variant(spec.variant,
+                                                           scenario.default_controller)
+    objects = build_run(scenario, spec.duration)
+    planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
+    trained, optimize_s, history = None, None, None
+    if registry.controller_spec(controller_name).needs_training:
         trained, optimize_s, history = train_for_scenario(
-            scenario, controller_name, robot, payload, config, planner_name, spec.seed,
-            progress=progress,
-        )
-    controller = build_controller(scenario, controller_name, robot.n_joints, trained)
-    q0 = initial_configuration(scenario, robot)
-    bar = _progress_bar(spec.name, config.steps) if progress else None
-    result = simulate(robot, payload, planner, controller, config, rng, q0=q0, name=spec.name,
+            scenario, controller_name, planner_name, spec.seed, progress=progress)
+    controller = build_controller(scenario, controller_name, objects.robot, trained)
+    bar = _progress_bar(spec.name, objects.config.steps) if progress else None
+    result = simulate(objects.robot, objects.payload, planner, controller, objects.config,
+                      np.random.default_rng(spec.seed), q0=objects.q0, name=spec.name,
                       progress=bar)
     if bar is not None:
-        bar(config.steps, config.steps)
+        bar(objects.config.steps, objects.config.steps)
     result.meta.update(scenario=scenario.name, variant=spec.variant, seed=spec.seed,
-                       planner=planner_name, controller=controller_name, robot=robot.source)
+                       planner=planner_name, controller=controller_name,
+                       robot=objects.robot.source, joint_names=list(objects.robot.joint_names))
     if optimize_s is not None:
         result.meta["optimize_s"] = optimize_s
         result.meta["optimizer"] = history
@@ -259,17 +125,126 @@ def _progress_bar(name: str, total: int):
 
     def update(k: int, steps: int) -> None:
         bar.n = k
-        bar.refresh() if k % 1000 == 0 else None
+        if k % 1000 == 0:
+            bar.refresh()
         if k >= steps:
             bar.close()
 
     return update
 
 
-def _run_and_save(spec: RunSpec, out_dir: str, progress: bool) -> tuple[str, dict]:
-    result = run_variant(spec, progress=progress)
-    result.save(Path(out_dir) / f"{spec.name}.npz")
-    return spec.name, compute_metrics(result)
+def _run_one(spec: RunSpec, out_dir: str | None, progress: bool) -> RunOutcome:
+    """One run in a worker: never raises, so a failure cannot take the pool down."""
+    try:
+        result = run_variant(spec, progress=progress)
+        metrics = compute_metrics(result)
+        metrics["joint_names"] = result.meta["joint_names"]
+        if out_dir is not None:
+            RunFolder.save_run_file(Path(out_dir), spec.name, result)
+            result = None
+        return RunOutcome(spec.name, spec.variant, spec.seed, metrics, result=result)
+    except Exception as exc:  # recorded and reported by the parent, never lost
+        error = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        return RunOutcome(spec.name, spec.variant, spec.seed, None, error=error,
+                          detail=traceback.format_exc())
+
+
+def _ignore_sigint() -> None:
+    # The parent owns Ctrl-C: it stops the workers and keeps what finished. A worker that
+    # also caught SIGINT would print its own KeyboardInterrupt traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# -- planning and checking the runs -------------------------------------------------------------
+
+def plan_runs(scenario: Scenario, variants: Iterable[str] | None = None,
+              seeds: Iterable[int] | None = None, duration: float | None = None) -> list[RunSpec]:
+    """The runs of ``scenario``: its variants (or ``variants``, any registered variant or run
+    name) times its seeds (or ``seeds``)."""
+    if duration is not None:
+        scenario = scenario.replace(**{"sim.duration": duration})
+    if seeds is not None:
+        scenario = scenario.replace(seeds=[int(s) for s in seeds])
+    runs = scenario.run_names()
+    if variants is not None:
+        wanted = list(variants)
+        named = {name: (name, v, s) for name, v, s in runs}
+        picked = []
+        for item in wanted:
+            if item in named:
+                picked.append(named[item])
+                continue
+            registry.parse_variant(item, scenario.default_controller)
+            picked += [(item if len(scenario.seeds) == 1 else f"{item}@{s}", item, s)
+                       for s in scenario.seeds]
+        runs = list(dict.fromkeys(picked))
+    if not runs:
+        raise ScenarioError(f"no run of {scenario.name} matches {variants}")
+    return [RunSpec(scenario, name, variant, seed) for name, variant, seed in runs]
+
+
+def _log_bytes(objects, n_runs: int) -> int:
+    """Memory of the logs held at once [bytes] (one per worker, float64 while running)."""
+    config, robot = objects.config, objects.robot
+    rate = getattr(config, "log_rate", None)
+    rows = config.steps
+    if rate is not None and not getattr(config, "full_log", False):
+        rows = min(rows, int(np.ceil(config.duration * rate)) + 2)
+    n = robot.n_joints
+    per_row = 12 + robot.nq + robot.nv + 8 * n + 6 * (3 + n) + 12
+    return 8 * rows * per_row * n_runs
+
+
+def preflight(specs: list[RunSpec], jobs: int) -> None:
+    """Build every run's robot, planner and controller before any work, and check the logs fit
+    in memory: bad input fails here, once, with its one-line error."""
+    scenario = specs[0].scenario
+    objects = build_run(scenario)
+    for spec in specs:
+        planner, controller = registry.parse_variant(spec.variant, scenario.default_controller)
+        build_planner(scenario, planner, objects.robot, objects.captured)
+        if not registry.controller_spec(controller).needs_training:
+            build_controller(scenario, controller, objects.robot)
+    need = _log_bytes(objects, min(jobs, len(specs)))
+    free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if need > 0.8 * free:
+        raise UsageError(
+            f"{scenario.path}: sim.duration = {scenario.sim.duration}: the logs of "
+            f"{min(jobs, len(specs))} concurrent run(s) need {need / 2**30:.1f} GiB, more than "
+            f"the {free / 2**30:.1f} GiB free: shorten the run, lower sim.log_rate or --jobs"
+        )
+
+
+# -- executing ----------------------------------------------------------------------------------
+
+def _execute(specs: list[RunSpec], jobs: int, out_dir: str | None, progress: bool,
+             on_outcome: Callable[[RunOutcome], None]) -> None:
+    """Run ``specs`` serially or on ``jobs`` processes; ``on_outcome`` as each one ends."""
+    if jobs <= 1 or len(specs) <= 1:
+        for spec in specs:
+            on_outcome(_run_one(spec, out_dir, progress))
+        return
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(specs)), initializer=_ignore_sigint)
+    try:
+        pending: set[Future] = {pool.submit(_run_one, s, out_dir, False) for s in specs}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                on_outcome(future.result())
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and terminate the workers (no orphan keeps computing)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # no public handle before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=5)
 
 
 def run_scenario(
@@ -277,54 +252,159 @@ def run_scenario(
     out_dir: str | os.PathLike,
     *,
     variants: list[str] | None = None,
+    seeds: list[int] | None = None,
     duration: float | None = None,
     jobs: int = 1,
+    resume: bool = False,
     progress: bool = False,
-    on_done=None,
+    on_done: Callable[[RunOutcome, int, int], None] | None = None,
 ) -> dict:
-    """Run every variant (and seed), write ``metrics.json`` and the ``.npz`` files.
+    """Run the scenario into ``out_dir``; returns the final ``metrics.json`` content.
+
+    Raises:
+        Interrupted: On Ctrl-C or SIGTERM, after ``metrics.json`` lists the finished runs.
+        ArnsPinError: On bad input, before any run starts.
+    """
+    specs = plan_runs(scenario, variants, seeds, duration)
+    scenario = specs[0].scenario
+    preflight(specs, jobs)
+    header = {"scenario": scenario.name, "source": scenario.path,
+              "fingerprint": scenario.fingerprint()}
+    folder = RunFolder(out_dir, header)
+    with folder.locked():
+        todo = _resume_or_clear(folder, specs, header["fingerprint"], resume)
+        total = len(specs)
+
+        def finished(outcome: RunOutcome) -> None:
+            failure = None if outcome.error is None else {
+                "variant": outcome.variant, "seed": outcome.seed, "error": outcome.error}
+            folder.record(outcome.name, outcome.metrics, failure)
+            if on_done is not None:
+                on_done(outcome, len(folder.runs) + len(folder.failed), total)
+
+        try:
+            _execute(todo, jobs, str(folder.path), progress, finished)
+        except KeyboardInterrupt:
+            folder.write_metrics(complete=False, order=[s.name for s in specs])
+            raise Interrupted(len(folder.runs), total, str(folder.path)) from None
+        return folder.write_metrics(complete=not folder.failed, order=[s.name for s in specs])
+
+
+def _resume_or_clear(folder: RunFolder, specs: list[RunSpec], fingerprint: str,
+                     resume: bool) -> list[RunSpec]:
+    if not resume:
+        folder.clear_foreign()
+        return specs
+    done = folder.finished_runs(fingerprint)
+    folder.runs.update({s.name: done[s.name] for s in specs if s.name in done})
+    return [s for s in specs if s.name not in done]
+
+
+# -- the Python front end -----------------------------------------------------------------------
+
+class ResultSet:
+    """The runs of one :func:`run`: ``.metrics`` (one row per run), ``[name]`` the log.
+
+    Attributes:
+        scenario: The scenario that was run.
+        outcomes: Every run's :class:`RunOutcome`, in the scenario's order.
+        folder: The run folder, if the results were written to disk.
+    """
+
+    def __init__(self, scenario: Scenario, outcomes: list[RunOutcome], folder: Path | None):
+        self.scenario, self.outcomes, self.folder = scenario, outcomes, folder
+        self._by_name = {o.name: o for o in outcomes}
+
+    @property
+    def names(self) -> list[str]:
+        return [o.name for o in self.outcomes]
+
+    def __getitem__(self, name: str) -> SimResult:
+        outcome = self._by_name.get(name)
+        if outcome is None:
+            raise KeyError(f"no run {name!r}; runs: {', '.join(self.names)}")
+        if outcome.error is not None:
+            raise KeyError(f"run {name!r} failed: {outcome.error}")
+        if outcome.result is not None:
+            return outcome.result
+        return SimResult.load(self.folder / f"{name}.npz")
+
+    @property
+    def metrics(self):
+        """A pandas DataFrame, one row per run; per-joint metrics as ``metric[joint]`` columns."""
+        import pandas as pd
+
+        rows = []
+        for o in self.outcomes:
+            planner, controller = registry.parse_variant(o.variant,
+                                                         self.scenario.default_controller)
+            row = {"run": o.name, "variant": o.variant, "planner": planner,
+                   "controller": controller, "seed": o.seed, "error": o.error}
+            row.update(_flatten(o.metrics or {}, (o.metrics or {}).get("joint_names")))
+            rows.append(row)
+        return pd.DataFrame(rows).set_index("run")
+
+    def show(self, name: str | None = None):
+        """The meshcat replay of run ``name`` (default: the first), inline in Jupyter."""
+        from .results.viewer import show
+
+        return show(self[name or self.names[0]])
+
+
+def _flatten(metrics: dict, joint_names: list[str] | None) -> dict:
+    out = {}
+    for key, value in metrics.items():
+        if key == "joint_names":
+            continue
+        if isinstance(value, list) and value and not isinstance(value[0], (list, dict)):
+            names = joint_names if joint_names and len(joint_names) == len(value) else range(
+                len(value))
+            out.update({f"{key}[{j}]": v for j, v in zip(names, value)})
+        elif not isinstance(value, (list, dict)):
+            out[key] = value
+    return out
+
+
+def run(
+    scenario: Scenario | str | os.PathLike,
+    variants: Iterable[str] | None = None,
+    seeds: Iterable[int] | None = None,
+    *,
+    jobs: int = 1,
+    duration: float | None = None,
+    out: str | os.PathLike | None = None,
+    resume: bool = False,
+) -> ResultSet:
+    """Run a scenario (a :class:`Scenario`, a file or a registered name).
 
     Args:
-        on_done: Optional ``on_done(name, index, total)`` called as each run finishes.
+        variants: Variants or run names (default: the scenario's).
+        seeds: Seeds (default: the scenario's ``seeds``).
+        jobs: Worker processes (1: in this process).
+        duration: Override ``sim.duration`` [s].
+        out: Write the run folder there (as ``arns-pin run``); default: keep results in memory.
+        resume: With ``out``, run only what the folder is missing.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = scenario.run_names()
-    if variants is not None:
-        # Named runs of the scenario, or any other variant (validated like the file's).
-        known = {name for name, _, _ in runs} | {variant for _, variant, _ in runs}
-        extra = [v for v in variants if v not in known]
-        for variant in extra:
-            parse_variant(variant, scenario.default_controller)
-        runs = [r for r in runs if r[0] in variants or r[1] in variants] + [
-            (variant if len(scenario.seeds) == 1 else f"{variant}@{seed}", variant, seed)
-            for variant in extra
-            for seed in scenario.seeds
-        ]
-    specs = [RunSpec(scenario, name, variant, seed, duration) for name, variant, seed in runs]
-    if not specs:
-        raise ScenarioError(f"no run of {scenario.name} matches {variants}")
-    results: dict[str, dict] = {}
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    specs = plan_runs(scenario, variants, seeds, duration)
+    if out is not None:
+        run_scenario(specs[0].scenario, out, variants=[s.name for s in specs],
+                     jobs=jobs, resume=resume)
+        data = RunFolder(out, {}).previous() or {}
+        outcomes = [_outcome_from_folder(s, data) for s in specs]
+        return ResultSet(specs[0].scenario, outcomes, Path(out))
+    preflight(specs, jobs)
+    collected: dict[str, RunOutcome] = {}
+    _execute(specs, jobs, None, False, lambda o: collected.__setitem__(o.name, o))
+    return ResultSet(specs[0].scenario, [collected[s.name] for s in specs], None)
 
-    def finished(name: str, metrics: dict) -> None:
-        results[name] = metrics
-        if on_done is not None:
-            on_done(name, len(results), len(specs))
 
-    if jobs > 1 and len(specs) > 1:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(specs))) as pool:
-            futures = [pool.submit(_run_and_save, s, str(out), False) for s in specs]
-            for future in as_completed(futures):
-                finished(*future.result())
-    else:
-        for spec in specs:
-            finished(*_run_and_save(spec, str(out), progress))
-    order = [spec.name for spec in specs]
-    metrics = {"scenario": scenario.name, "source": scenario.path,
-               "runs": {name: results[name] for name in order}}
-    with open(out / "metrics.json", "w", encoding="utf-8") as f:
-        json.dump(metrics, f, indent=2)
-    return metrics
+def _outcome_from_folder(spec: RunSpec, data: dict) -> RunOutcome:
+    failed = data.get("failed", {}).get(spec.name)
+    metrics = data.get("runs", {}).get(spec.name)
+    return RunOutcome(spec.name, spec.variant, spec.seed, metrics,
+                      error=failed["error"] if failed else None)
 
 
 TABLE_COLUMNS = (
@@ -338,47 +418,22 @@ TABLE_COLUMNS = (
 )
 
 
-def format_table(metrics: dict) -> str:
-    """The comparison table printed by ``arns-pin run``."""
+def format_table(metrics: dict, joint_names: list[str] | None = None) -> str:
+    """The comparison table printed by ``arns-pin run``, per-joint columns by joint name."""
     header = f"{'run':<24}" + "".join(f"{title:>17}" for _, title, _ in TABLE_COLUMNS)
     lines = [header, "-" * len(header)]
     for name, m in metrics["runs"].items():
-        cells = []
-        for key, _, fmt in TABLE_COLUMNS:
-            value = m.get(key)
-            cells.append(f"{'-' if value is None else fmt.format(value):>17}")
+        cells = [f"{'-' if m.get(k) is None else fmt.format(m[k]):>17}"
+                 for k, _, fmt in TABLE_COLUMNS]
         lines.append(f"{name:<24}" + "".join(cells))
-    lines.append("")
-    lines.append(f"{'run':<24} tracking rms per joint [rad]        signed mean per joint [rad]")
+    for name, failure in metrics.get("failed", {}).items():
+        lines.append(f"{name:<24} FAILED: {failure['error']}")
+    first = next(iter(metrics["runs"].values()), {})
+    names = joint_names or first.get("joint_names") or [
+        f"j{i}" for i in range(len(first.get("tracking_rms_rad", [])))]
+    lines += ["", f"tracking RMS [rad] and signed mean [rad] per joint: {', '.join(names)}"]
     for name, m in metrics["runs"].items():
-        rms = " ".join(f"{x:.2e}" for x in m["tracking_rms_rad"])
-        mean = " ".join(f"{x:+.2e}" for x in m["tracking_mean_rad"])
-        lines.append(f"{name:<24} {rms:<35} {mean}")
+        rms = " ".join(f"{x:.2e}" for x in m.get("tracking_rms_rad", []))
+        mean = " ".join(f"{x:+.2e}" for x in m.get("tracking_mean_rad", []))
+        lines.append(f"{name:<24} rms {rms}   mean {mean}")
     return "\n".join(lines)
-
-
-def run_scenario_cli(args) -> int:
-    """``arns-pin run SCENARIO [--out DIR]``."""
-    scenario = load_scenario(args.scenario)
-    if args.duration is not None and not args.duration > 0:
-        raise ScenarioError(f"--duration must be > 0 [s], got {args.duration}")
-    out = args.out or os.path.join("runs", scenario.name)
-    if args.jobs < 0:
-        raise ScenarioError(f"--jobs must be >= 0, got {args.jobs}")
-    jobs = args.jobs or (os.cpu_count() or 1)
-    start = time.perf_counter()
-    def on_done(name: str, index: int, total: int) -> None:
-        if not args.quiet:
-            print(f"  [{index}/{total}] {name} done ({time.perf_counter() - start:.0f} s)",
-                  file=sys.stderr, flush=True)
-
-    metrics = run_scenario(scenario, out, variants=args.variants, duration=args.duration,
-                           jobs=jobs, progress=not args.quiet, on_done=on_done)
-    print(f"scenario {scenario.name}: {len(metrics['runs'])} runs in "
-          f"{time.perf_counter() - start:.1f} s -> {out}")
-    print(format_table(metrics))
-    if not args.no_figures:
-        from .results.report import write_report
-
-        write_report(metrics, out, quiet=args.quiet)
-    return 0

@@ -1,90 +1,45 @@
-"""Scenario files (TOML): what to simulate and which variants to compare.
+"""Scenario files (TOML), as typed data: one class per table owns its keys, defaults, units, rules.
 
-Schema (every key optional unless marked; units SI; see ``scenarios/paper_planar.toml``)::
+A scenario says what to simulate and which variants to compare. The schema is the code below;
+``arns-pin schema`` prints it as JSON Schema (for editors), and every default, unit and rule is
+written once, on its field. ``scenarios/paper_planar.toml`` is the paper's setup;
+``arns-pin init SOURCE`` writes a complete, commented file sized to any arm.
 
-    name = "paper_planar"                 # required
-    description = "..."
-    variants = ["free", "rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial"]
-    seeds = [1]                           # one run per variant and seed
+Validation is total and happens at load: every table, whether or not a variant uses it, and
+every error at once, each as ``FILE: table.key = VALUE: rule``. Per-joint keys (a number for every
+joint, or a list with one entry per joint) are checked against the robot in the same pass once
+it is loaded (:meth:`Scenario.check_robot`).
 
-    [robot]
-    source = "../urdf/planar_3dof.urdf"   # required: URDF (relative to this file) or an
-                                          # example-robot-data name ("panda", "ur5", ...)
-    ee_frame = "ee"                       # grasp frame (default: automatic)
-    initial_joints = [0.0, 0.0, 0.0]      # [rad]
-    [robot.base]                          # satellite for a fixed-base arm (default 100 kg cube)
-    mass = 100.0                          # [kg]
-    inertia = [16.67, 16.67, 16.67]       # principal moments about the CoM [kg m^2] or 3x3
-    mount_xyz = [0.0, 0.0, 0.5]           # arm root in the satellite frame [m]
-    mount_rpy = [0.0, 0.0, 0.0]           # [rad]
-
-    [target]                              # the captured body (Table 1 by default)
-    mass = 5.0                            # [kg]
-    com = [0.1, 0.0, 0.0]                 # CoM in the grasp frame [m] (a_t)
-    inertia = [2.5, 2.5, 2.5]             # about the CoM [kg m^2] (principal, or 3x3)
-    angular_velocity = [0.0, 0.0, 0.5]    # before capture, world axes [rad/s]
-    com_velocity = [0.0, 0.0, 0.0]        # [m/s]
-
-    [sim]
-    duration = 20.0                       # [s]
-    dt = 0.001                            # [s]
-    capture_time = 0.0                    # [s]
-    project_momentum = true
-
-    [disturbance]
-    bias = 0.5                            # d = bias + scale U(0,1) sign(qdot) [N m] (§4.1)
-    scale = 1.0
-    impulse_torque = [0.0, 0.0, 0.5]      # optional pendulum strike on the target [N m]
-    impulse_start = 5.0                   # [s]
-    impulse_duration = 0.01               # [s]
-    omega_noise_std = 0.0                 # gyro noise [rad/s]
-    qdot_noise_std = 0.0                  # joint-rate noise [rad/s]
-
-    [planner]
-    xi_dot = [1.0, 1.0, 1.0]              # Table 2 [rad/s]
-    excitation_amplitude = 0.0            # sinusoid added to xi_dot [rad/s]
-    excitation_frequency = 0.2            # [Hz]
-    qdot_max = 3.0                        # rate bound [rad/s], scalar or per joint
-    singular_threshold = 0.05             # damped pseudo-inverse threshold [kg m^2]
-    attitude_gain = 0.0                   # attitude feedback k_att [1/s]
-    estimator_period = 0.01               # ARNS estimator period [s]
-    omega_scale = 0.05                    # regression scale s_w [rad/s]
-    regression = "attitude"               # ARNS regression: "attitude" or "momentum"
-
-    [estimator]                           # the ARNS estimators
-    delta = 1.4                           # P(0) = delta I (Eq. 25)
-    lambda_max = 0.99                     # VFF-RLS (Eq. 26)
-    sigma1 = 0.1
-    sigma2 = 0.04
-    forgetting_factor = 0.98              # FF-RLS
-    window = 200                          # SW-RLS
-    trace_max = 140.0                     # anti wind-up bound on trace P
-
-    [inertial]                            # the inertial ARNS planner
-    estimator_period = 0.001
-    forgetting_factor = 1.0
-    delta = 10.0
-    confidence = 0.2
-
-    [controller]
-    type = "pd"                           # default controller of the variants
-    K = [100.0, 50.0, 50.0]               # [1/s] (Table 2, third entry chosen)
-    Lambda = [2.0, 1.0, 1.0]              # [1/s]
-
-A variant is ``PLANNER`` or ``PLANNER+CONTROLLER``. Planners: ``free``, ``rns_oracle``,
-``arns_rls``, ``arns_ffrls``, ``arns_vffrls``, ``arns_swrls``, ``arns_inertial``.
+A variant is ``PLANNER`` or ``PLANNER+CONTROLLER``; the names are those of
+:mod:`arns_pin.registry`, the only place they live.
 """
 
 from __future__ import annotations
 
+import copy
 import difflib
+import hashlib
+import json
+import math
 import os
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from .control.training import CONTROLLER_NAMES
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    ValidationError,
+    WithJsonSchema,
+    field_validator,
+    model_validator,
+)
+
+from . import registry
+from .control.elm_fit import DEFAULT_RIDGE
 from .exceptions import ScenarioError
 
 if sys.version_info >= (3, 11):
@@ -93,200 +48,553 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
-    "PLANNERS",
     "Scenario",
     "find_scenario",
     "list_scenarios",
     "load_scenario",
     "parse_variant",
+    "scenario_dirs",
 ]
 
-PLANNERS = (
-    "free", "rns_oracle", "arns_rls", "arns_ffrls", "arns_vffrls", "arns_swrls", "arns_inertial",
-)
 
-_SCHEMA: dict[str, set[str]] = {
-    "": {"name", "description", "variants", "seeds", "robot", "target", "sim", "disturbance",
-         "planner", "estimator", "inertial", "controller", "training"},
-    "robot": {"source", "ee_frame", "initial_joints", "base"},
-    "robot.base": {"mass", "inertia", "mount_xyz", "mount_rpy", "size"},
-    "target": {"mass", "com", "inertia", "angular_velocity", "com_velocity", "size"},
-    "sim": {"duration", "dt", "capture_time", "project_momentum"},
-    "disturbance": {"bias", "scale", "impulse_torque", "impulse_start", "impulse_duration",
-                    "omega_noise_std", "qdot_noise_std"},
-    "planner": {"xi_dot", "excitation_amplitude", "excitation_frequency", "qdot_max",
-                "singular_threshold", "attitude_gain", "estimator_period", "omega_scale",
-                "regression"},
-    "estimator": {"delta", "lambda_max", "sigma1", "sigma2", "forgetting_factor", "window",
-                  "trace_max"},
-    "inertial": {"estimator_period", "forgetting_factor", "delta", "confidence"},
-    "controller": {"type", "K", "Lambda", "E_max", "mu", "boundary_layer", "beta_bound"},
-    "training": {"duration", "hidden_nodes", "max_iter", "pop_size", "stage_factor",
-                 "pso_c1", "pso_c2", "pso_w", "ridge", "validation_fraction", "seed",
-                 "stride", "skip"},
-}
+# --- value types with one clear message each -------------------------------------------------
+
+def _number(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError("must be a number")
+    if not math.isfinite(value):
+        raise ValueError("must be finite (no nan or inf)")
+    return float(value)
 
 
-def _check_keys(table: dict, section: str, path: str) -> None:
-    allowed = _SCHEMA[section]
-    for key, value in table.items():
-        if key not in allowed:
-            close = difflib.get_close_matches(key, sorted(allowed), n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            where = f"[{section}]" if section else "top level"
-            raise ScenarioError(f"{path}: unknown key {key!r} at {where}{hint}")
-        sub = f"{section}.{key}" if section else key
-        if isinstance(value, dict):
-            if sub not in _SCHEMA:
-                raise ScenarioError(f"{path}: {sub!r} must be a value, not a table")
-            _check_keys(value, sub, path)
-        elif sub in _SCHEMA and key in _SCHEMA[section] and sub != "":
-            raise ScenarioError(f"{path}: [{sub}] must be a table")
+def _per_joint(value: Any) -> float | list[float]:
+    if isinstance(value, list):
+        if not value:
+            raise ValueError("must be a number or a non-empty list of numbers, one per joint")
+        try:
+            return [_number(v) for v in value]
+        except ValueError as exc:
+            raise ValueError(f"every entry {exc}") from None
+    try:
+        return _number(value)
+    except ValueError:
+        raise ValueError("must be a number or a list of numbers, one per joint") from None
+
+
+def _vector3(value: Any) -> list[float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise ValueError("must be a list of 3 numbers")
+    try:
+        return [_number(v) for v in value]
+    except ValueError as exc:
+        raise ValueError(f"every entry {exc}") from None
+
+
+def _inertia(value: Any) -> list[float] | list[list[float]]:
+    """3 principal moments, or a 3x3 symmetric positive-definite matrix, obeying the triangle
+    inequality of a rigid body (``I1 + I2 >= I3`` for the principal moments) [kg m^2]."""
+    if isinstance(value, list) and len(value) == 3 and all(isinstance(r, list) for r in value):
+        rows = [_vector3(r) for r in value]
+        matrix = np.array(rows)
+        if not np.allclose(matrix, matrix.T, rtol=1e-9, atol=1e-12):
+            raise ValueError("must be a symmetric 3x3 matrix")
+        out: list[float] | list[list[float]] = rows
+    else:
+        try:
+            out = _vector3(value)
+        except ValueError:
+            raise ValueError("must be 3 principal moments or a 3x3 matrix [kg m^2]") from None
+        matrix = np.diag(out)
+    moments = np.sort(np.linalg.eigvalsh(matrix))
+    if moments[0] <= 0.0:
+        raise ValueError("must be positive definite (every principal moment > 0)")
+    if moments[0] + moments[1] < moments[2] * (1.0 - 1e-9):
+        raise ValueError(
+            f"principal moments {moments.round(6).tolist()} break the triangle inequality "
+            "I1 + I2 >= I3 of a rigid body"
+        )
+    return out
+
+
+_NUMBER_SCHEMA = {"type": "number"}
+PerJoint = Annotated[
+    float | list[float],
+    PlainValidator(_per_joint),
+    WithJsonSchema({"anyOf": [_NUMBER_SCHEMA, {"type": "array", "items": _NUMBER_SCHEMA,
+                                               "minItems": 1}]}),
+]
+Vector3 = Annotated[
+    list[float], PlainValidator(_vector3),
+    WithJsonSchema({"type": "array", "items": _NUMBER_SCHEMA, "minItems": 3, "maxItems": 3}),
+]
+Inertia = Annotated[
+    list[float] | list[list[float]], PlainValidator(_inertia),
+    WithJsonSchema({"anyOf": [
+        {"type": "array", "items": _NUMBER_SCHEMA, "minItems": 3, "maxItems": 3},
+        {"type": "array", "minItems": 3, "maxItems": 3,
+         "items": {"type": "array", "items": _NUMBER_SCHEMA, "minItems": 3, "maxItems": 3}},
+    ]}),
+]
+
+
+class _Table(BaseModel):
+    # strict: no "1.0" -> 1.0 or true -> 1 coercion; forbid: a typo is an error.
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+
+# --- the tables --------------------------------------------------------------------------------
+
+class BaseTable(_Table):
+    """``[robot.base]``: the satellite a fixed-base arm is mounted on."""
+
+    mass: float = Field(100.0, gt=0, description="[kg] satellite mass")
+    inertia: Inertia = Field([16.67, 16.67, 16.67],
+                             description="[kg m^2] about the satellite CoM, satellite axes")
+    mount_xyz: Vector3 = Field([0.0, 0.0, 0.5],
+                               description="[m] arm root in the satellite frame (origin at CoM)")
+    mount_rpy: Vector3 = Field([0.0, 0.0, 0.0], description="[rad] arm root orientation")
+    size: Vector3 = Field([1.0, 1.0, 1.0], description="[m] box drawn in the viewer")
+
+    @field_validator("size")
+    @classmethod
+    def _positive_size(cls, v: list[float]) -> list[float]:
+        if min(v) <= 0:
+            raise ValueError("every edge must be > 0")
+        return v
+
+
+class RobotTable(_Table):
+    """``[robot]``: the arm."""
+
+    source: str = Field(min_length=1, description="URDF path (relative to the scenario file) or "
+                        "an example-robot-data name (panda, ur5, ...)")
+    ee_frame: str | None = Field(None, min_length=1,
+                                 description="grasp frame; default: automatic (ee, tool frame)")
+    initial_joints: PerJoint = Field(0.0, description="[rad] or [m] arm posture at t = 0")
+    ignore_joint_limits: bool = Field(False, description="plan as if the URDF had no joint limits")
+    base: BaseTable | None = Field(None, description="satellite for a fixed-base arm; default: "
+                                   "the URDF root is the base (example-robot-data: 100 kg cube)")
+
+
+class TargetTable(_Table):
+    """``[target]``: the captured body (Table 1 by default)."""
+
+    mass: float = Field(5.0, gt=0, description="[kg] m_t")
+    com: Vector3 = Field([0.1, 0.0, 0.0], description="[m] CoM in the grasp frame (a_t)")
+    inertia: Inertia = Field([2.5, 2.5, 2.5], description="[kg m^2] about the CoM, grasp axes")
+    angular_velocity: Vector3 = Field([0.0, 0.0, 0.5],
+                                      description="[rad/s] before capture, world axes")
+    com_velocity: Vector3 = Field([0.0, 0.0, 0.0], description="[m/s] before capture, world")
+    size: Vector3 = Field([0.2, 0.2, 0.2], description="[m] box drawn in the viewer")
+
+
+class SimTable(_Table):
+    """``[sim]``: time and integration."""
+
+    duration: float = Field(20.0, gt=0, description="[s] simulated time")
+    dt: float = Field(0.001, gt=0, le=0.1, description="[s] control and integration period")
+    capture_time: float = Field(0.0, ge=0, description="[s] time of the grasp, < duration")
+    project_momentum: bool = Field(True, description="project v on the conserved momentum")
+    log_rate: float = Field(100.0, gt=0, description="[Hz] rate of the stored log")
+    full_log: bool = Field(False, description="store every step (ignores log_rate)")
+
+    @model_validator(mode="after")
+    def _times(self) -> SimTable:
+        if self.capture_time >= self.duration:
+            raise ValueError(f"capture_time = {self.capture_time} must be < duration = "
+                             f"{self.duration} [s]")
+        if self.duration < self.dt:
+            raise ValueError(f"duration = {self.duration} must hold at least one step of dt = "
+                             f"{self.dt} [s]")
+        return self
+
+
+class DisturbanceTable(_Table):
+    """``[disturbance]``: d = bias + scale U(0,1) sign(qdot) per joint (§4.1), impulse, noise."""
+
+    bias: PerJoint = Field(0.5, description="[N m] constant part, per joint")
+    scale: PerJoint = Field(1.0, description="[N m] amplitude of the random part, >= 0")
+    impulse_torque: Vector3 | None = Field(None, description="[N m] pendulum strike on the "
+                                           "target, world axes; none by default")
+    impulse_start: float = Field(5.0, ge=0, description="[s]")
+    impulse_duration: float = Field(0.01, gt=0, description="[s]")
+    omega_noise_std: float = Field(0.0, ge=0, description="[rad/s] gyro noise")
+    qdot_noise_std: float = Field(0.0, ge=0, description="[rad/s] joint-rate noise")
+
+    @field_validator("scale")
+    @classmethod
+    def _nonnegative_scale(cls, v: float | list[float]) -> float | list[float]:
+        if min(np.atleast_1d(v)) < 0:
+            raise ValueError("must be >= 0")
+        return v
+
+
+class PlannerTable(_Table):
+    """``[planner]``: the reaction-null-space motion and the ARNS estimator's regression."""
+
+    xi_dot: PerJoint = Field(1.0, description="[rad/s] null-space rate (Table 2)")
+    excitation_amplitude: float = Field(0.0, ge=0, description="[rad/s] sinusoid on xi_dot")
+    excitation_frequency: float = Field(0.2, gt=0, description="[Hz]")
+    qdot_max: PerJoint = Field(3.0, description="[rad/s] joint-rate bound, > 0")
+    singular_threshold: float = Field(0.05, gt=0, description="[kg m^2] damped pseudo-inverse")
+    attitude_gain: float = Field(0.0, ge=0, description="[1/s] attitude feedback of the plain "
+                                 "planners (0: the paper's open loop)")
+    feedback_gain: float = Field(1.0, gt=0, description="[1/s] attitude feedback of the *_fb "
+                                 "planners")
+    estimator_period: float = Field(0.01, gt=0, description="[s] ARNS estimator period")
+    omega_scale: float = Field(0.05, gt=0, description="[rad/s] regression scale s_w")
+    regression: Literal["attitude", "momentum"] = Field(
+        "attitude", description="ARNS regression (planning/arns.py)")
+
+    @field_validator("qdot_max")
+    @classmethod
+    def _positive_rate(cls, v: float | list[float]) -> float | list[float]:
+        if min(np.atleast_1d(v)) <= 0:
+            raise ValueError("must be > 0")
+        return v
+
+
+class EstimatorTable(_Table):
+    """``[estimator]``: the ARNS recursive least squares (Eq. 24-26)."""
+
+    delta: float = Field(1.4, gt=0, description="P(0) = delta I (Eq. 25)")
+    lambda_max: float = Field(0.99, gt=0, le=1, description="VFF-RLS lambda_max (Eq. 26)")
+    sigma1: float = Field(0.1, ge=0, lt=1, description="VFF-RLS sigma_1 (Eq. 26)")
+    sigma2: float = Field(0.04, gt=0, description="VFF-RLS sigma_2 [1/update] (Eq. 26)")
+    forgetting_factor: float = Field(0.98, gt=0, le=1, description="FF-RLS lambda")
+    window: int = Field(200, ge=2, description="SW-RLS window [updates]")
+    trace_max: float | None = Field(None, gt=0, description="anti wind-up bound on trace P; "
+                                    "default 1e4 trace P(0)")
+
+    @model_validator(mode="after")
+    def _lambda_positive(self) -> EstimatorTable:
+        if self.lambda_max - self.sigma1 <= 0:
+            raise ValueError("lambda_max - sigma1 must be > 0 (lambda(0) of Eq. 26)")
+        return self
+
+
+class InertialTable(_Table):
+    """``[inertial]``: the inertial ARNS planner (the target's 10 parameters)."""
+
+    estimator_period: float = Field(0.001, gt=0, description="[s]")
+    forgetting_factor: float = Field(1.0, gt=0, le=1, description="RLS lambda")
+    delta: float = Field(10.0, gt=0, description="P(0) = delta I")
+    confidence: float = Field(0.2, gt=0, lt=1, description="relative covariance below which "
+                              "the estimate is trusted")
+
+
+class ControllerTable(_Table):
+    """``[controller]``: the joint tracking law (Eq. 28-47)."""
+
+    type: str = Field("pd", description="controller of variants that name none")
+    K: PerJoint | None = Field(None, description="[1/s] gains K_i > 0; default Table 2 "
+                               "(100, 50, 50, ...)")
+    Lambda: PerJoint | None = Field(None, description="[1/s] slopes > 0; default Table 2 "
+                                    "(2, 1, 1, ...)")
+    E_max: float = Field(1.0, ge=0, description="[rad/s^2] robust gain (Table 2)")
+    mu: float = Field(1.0, ge=0, description="[1/s^2] ELM adaptation step (Eq. 34)")
+    boundary_layer: float | None = Field(None, gt=0, description="[rad/s] smooth sign(r); "
+                                         "default sign")
+
+    @field_validator("type")
+    @classmethod
+    def _known_controller(cls, v: str) -> str:
+        registry.controller_spec(v)
+        return v
+
+    @field_validator("K", "Lambda")
+    @classmethod
+    def _positive_gains(cls, v: float | list[float] | None) -> float | list[float] | None:
+        if v is not None and min(np.atleast_1d(v)) <= 0:
+            raise ValueError("must be > 0")
+        return v
+
+
+class TrainingTable(_Table):
+    """``[training]``: the identification run and the ELM training (§3.2, Table 2)."""
+
+    duration: float = Field(5.0, gt=0, description="[s] identification run (PD tracking)")
+    skip: float = Field(1.0, ge=0, description="[s] grasp transient dropped after capture")
+    stride: int = Field(5, ge=1, description="use every stride-th logged sample")
+    ridge: float = Field(DEFAULT_RIDGE, gt=0, lt=1, description="relative Tikhonov weight")
+    hidden_nodes: int = Field(60, ge=1, description="l (Table 2)")
+    max_iter: int = Field(1000, ge=1, description="t_max (Table 2)")
+    pop_size: int = Field(30, ge=4, description="NP (Table 2)")
+    stage_factor: float = Field(0.85, gt=0, lt=1, description="SSADE c (Table 2)")
+    pso_c1: float = Field(0.2, ge=0, description="PSO c_1 (Table 2)")
+    pso_c2: float = Field(0.2, ge=0, description="PSO c_2 (Table 2)")
+    pso_w: float = Field(2.0, ge=0, description="PSO inertia w (Table 2)")
+    validation_fraction: float = Field(0.3, gt=0, lt=1, description="held-out share")
+    seed: int = Field(1000, ge=0, description="identification seed offset")
+
+
+class ScenarioData(_Table):
+    """A whole scenario file."""
+
+    name: str = Field(min_length=1, description="scenario name (folder of its runs)")
+    description: str = Field("", description="one line for the report")
+    variants: list[str] = Field(
+        ["free", "rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial"], min_length=1,
+        description="PLANNER or PLANNER+CONTROLLER (arns-pin list planners|controllers)")
+    seeds: list[Annotated[int, Field(ge=0)]] = Field([1], min_length=1,
+                                                    description="one run per variant and seed")
+    robot: RobotTable
+    target: TargetTable = TargetTable()
+    sim: SimTable = SimTable()
+    disturbance: DisturbanceTable = DisturbanceTable()
+    planner: PlannerTable = PlannerTable()
+    estimator: EstimatorTable = EstimatorTable()
+    inertial: InertialTable = InertialTable()
+    controller: ControllerTable = ControllerTable()
+    training: TrainingTable = TrainingTable()
+
+    @field_validator("variants")
+    @classmethod
+    def _known_variants(cls, v: list[str]) -> list[str]:
+        for variant in v:
+            registry.parse_variant(variant, "pd")
+        if len(set(v)) != len(v):
+            raise ValueError("lists a variant twice")
+        return v
+
+
+# --- errors ------------------------------------------------------------------------------------
+
+def _format_errors(path: str, exc: ValidationError, data: dict | None) -> str:
+    lines = []
+    for err in exc.errors(include_url=False):
+        loc = ".".join(str(p) for p in err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            lines.append(f"{path}: {loc}: unknown key{_did_you_mean(err['loc'])}")
+            continue
+        if err["type"] == "missing":
+            lines.append(f"{path}: {loc}: required key is missing")
+            continue
+        value = _value_at(data, err["loc"])
+        shown = "" if value is _MISSING else f" = {value!r}"
+        lines.append(f"{path}: {loc or 'top level'}{shown}: {msg}")
+    return "\n".join(lines)
+
+
+_MISSING = object()
+
+
+def _value_at(data: Any, loc: tuple) -> Any:
+    node = data
+    for part in loc:
+        try:
+            node = node[part]
+        except (KeyError, IndexError, TypeError):
+            return _MISSING
+    return node
+
+
+def _did_you_mean(loc: tuple) -> str:
+    model: type[BaseModel] = ScenarioData
+    for part in loc[:-1]:
+        field = model.model_fields.get(str(part))
+        inner = getattr(field, "annotation", None) if field else None
+        inner = next((a for a in getattr(inner, "__args__", (inner,))
+                      if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if inner is None:
+            return ""
+        model = inner
+    close = difflib.get_close_matches(str(loc[-1]), list(model.model_fields), n=1)
+    return f"; did you mean {close[0]!r}?" if close else f"; keys: {', '.join(model.model_fields)}"
 
 
 def parse_variant(variant: str, default_controller: str) -> tuple[str, str]:
     """``"arns_vffrls+elm"`` -> ``("arns_vffrls", "elm")``; the controller defaults."""
-    planner, _, controller = variant.partition("+")
-    controller = controller or default_controller
-    if planner not in PLANNERS:
-        close = difflib.get_close_matches(planner, PLANNERS, n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
-        raise ScenarioError(
-            f"unknown planner {planner!r} in variant {variant!r}.{hint} Planners: "
-            f"{', '.join(PLANNERS)}"
-        )
-    if controller not in CONTROLLER_NAMES:
-        raise ScenarioError(
-            f"unknown controller {controller!r} in variant {variant!r}; controllers: "
-            f"{', '.join(CONTROLLER_NAMES)}"
-        )
-    return planner, controller
+    try:
+        return registry.parse_variant(variant, default_controller)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
-@dataclass(frozen=True)
+# --- the scenario ------------------------------------------------------------------------------
+
 class Scenario:
-    """A parsed scenario: plain data, picklable, so runs can go to other processes.
+    """A validated scenario: typed tables, the file it came from, picklable plain data.
 
     Attributes:
-        name: Scenario name.
-        path: The file it was read from.
-        data: The TOML tables, validated against the schema.
+        data: The typed tables (:class:`ScenarioData`); ``scenario.sim.duration`` etc. read
+            through to it.
+        path: The file it was read from (``None`` when built in Python).
     """
 
-    name: str
-    path: str
-    data: dict = field(repr=False)
+    def __init__(self, data: ScenarioData, path: str | None = None):
+        self.data = data
+        self.path = path
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ScenarioData.model_fields:
+            return getattr(self.__dict__["data"], name)
+        raise AttributeError(name)
+
+    def __getstate__(self) -> dict:
+        return {"data": self.data.model_dump(), "path": self.path}
+
+    def __setstate__(self, state: dict) -> None:
+        self.data = ScenarioData.model_validate(state["data"])
+        self.path = state["path"]
+
+    def __repr__(self) -> str:
+        return f"Scenario({self.name!r}, path={self.path!r})"
 
     @classmethod
     def load(cls, path_or_name: str | os.PathLike) -> Scenario:
         """Read and validate a scenario file or a registered name (``paper_planar``)."""
         return load_scenario(path_or_name)
 
-    def replace(self, **changes: Any) -> Scenario:
-        """A validated copy with ``table.key`` values changed: ``replace(**{"target.mass": 3})``."""
-        import copy
+    @classmethod
+    def from_dict(cls, data: dict, path: str | None = None) -> Scenario:
+        """Validate TOML-like nested tables; ``path`` anchors relative robot sources."""
+        where = path or "<scenario>"
+        try:
+            return cls(ScenarioData.model_validate(data), path)
+        except ValidationError as exc:
+            raise ScenarioError(_format_errors(where, exc, data)) from None
 
-        data = copy.deepcopy(self.data)
+    def to_dict(self) -> dict:
+        """Every table with every key, defaults filled in (``None`` for 'not set')."""
+        return self.data.model_dump()
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A validated copy with values changed: ``replace(**{"target.mass": 3.0})``.
+
+        Keys are ``table.key`` (``robot.base.mass``) or top-level names (``variants``).
+        """
+        data = copy.deepcopy(self.data.model_dump(exclude_none=True))
         for dotted, value in changes.items():
             *tables, key = dotted.split(".")
             node = data
             for table in tables:
                 node = node.setdefault(table, {})
+                if not isinstance(node, dict):
+                    raise ScenarioError(f"replace: {dotted!r}: {table!r} is not a table")
             node[key] = value
-        _check_keys(data, "", self.path)
-        return Scenario(name=str(data.get("name", self.name)), path=self.path, data=data)
+        return Scenario.from_dict(data, self.path)
 
-    def section(self, name: str) -> dict[str, Any]:
-        return dict(self.data.get(name, {}))
-
-    @property
-    def variants(self) -> list[str]:
-        return list(self.data.get("variants", ["free", "rns_oracle", "arns_rls", "arns_vffrls",
-                                               "arns_inertial"]))
-
-    @property
-    def seeds(self) -> list[int]:
-        return [int(s) for s in self.data.get("seeds", [1])]
+    def fingerprint(self) -> str:
+        """SHA-256 of the validated tables (with defaults) and the robot file's bytes."""
+        text = json.dumps(self.data.model_dump(), sort_keys=True)
+        digest = hashlib.sha256(text.encode())
+        source = self.robot_source()
+        if os.path.isfile(source):
+            digest.update(Path(source).read_bytes())
+        return digest.hexdigest()
 
     @property
     def default_controller(self) -> str:
-        return str(self.section("controller").get("type", "pd"))
+        return self.controller.type
 
     def run_names(self) -> list[tuple[str, str, int]]:
         """``(run name, variant, seed)`` for every run of the scenario."""
-        runs = []
-        for variant in self.variants:
-            for seed in self.seeds:
-                name = variant if len(self.seeds) == 1 else f"{variant}@{seed}"
-                runs.append((name, variant, seed))
-        return runs
+        return [
+            (variant if len(self.seeds) == 1 else f"{variant}@{seed}", variant, seed)
+            for variant in self.variants
+            for seed in self.seeds
+        ]
 
     def robot_source(self) -> str:
-        source = self.section("robot").get("source")
-        if not isinstance(source, str):
-            raise ScenarioError(f"{self.path}: [robot] source is required (a URDF or a name)")
-        candidate = Path(self.path).parent / source
-        if source.endswith(".urdf") or os.sep in source or "/" in source:
-            if candidate.exists():
+        """The robot's URDF path (absolute) or example-robot-data name."""
+        source = self.robot.source
+        if not (source.endswith(".urdf") or "/" in source or os.sep in source):
+            return source
+        anchor = Path(self.path).parent if self.path else Path.cwd()
+        for candidate in (anchor / source, Path(source)):
+            if candidate.is_file():
                 return str(candidate.resolve())
-            if Path(source).exists():
-                return str(Path(source).resolve())
-            raise ScenarioError(
-                f"{self.path}: [robot] source {source!r} not found (relative paths are "
-                "resolved against the scenario file's folder)"
-            )
-        return source
+        raise ScenarioError(
+            f"{self.path or '<scenario>'}: robot.source = {source!r}: no such file (a relative "
+            "path is resolved against the scenario file's folder)"
+        )
+
+    def check_robot(self, n_joints: int, joint_names: list[str], source: str) -> None:
+        """Every per-joint key has 1 or ``n_joints`` entries; all errors in one message."""
+        lines = []
+        for dotted in _PER_JOINT_KEYS:
+            table, key = dotted.split(".")
+            value = getattr(getattr(self, table), key)
+            if isinstance(value, list) and len(value) != n_joints:
+                lines.append(
+                    f"{self.path or '<scenario>'}: {dotted} = {value!r}: has {len(value)} "
+                    f"entries; {source} has {n_joints} joints ({', '.join(joint_names)}): give "
+                    f"one number or {n_joints}"
+                )
+        if lines:
+            raise ScenarioError("\n".join(lines))
+
+
+_PER_JOINT_KEYS = ("robot.initial_joints", "disturbance.bias", "disturbance.scale",
+                   "planner.xi_dot", "planner.qdot_max", "controller.K", "controller.Lambda")
+
+
+def read_toml(path: Path) -> dict:
+    """The tables of a TOML file, or a :class:`ScenarioError` naming the file."""
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}): save it as UTF-8") \
+            from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read and validate a scenario file (or a registered name, see :func:`find_scenario`)."""
-    path = find_scenario(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the scenario file ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
-    _check_keys(data, "", str(path))
-    name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(f"{path}: 'name' (a non-empty string) is required")
-    variants = data.get("variants", [])
-    if not isinstance(variants, list) or not all(isinstance(v, str) for v in variants):
-        raise ScenarioError(f"{path}: 'variants' must be a list of strings")
-    scenario = Scenario(name=name, path=str(Path(path).resolve()), data=data)
-    for variant in scenario.variants:
-        parse_variant(variant, scenario.default_controller)
+    file = find_scenario(path)
+    data = read_toml(file)
+    scenario = Scenario.from_dict(data, str(file.resolve()))
     scenario.robot_source()
     return scenario
 
 
-def _scenario_dirs() -> list[Path]:
+def scenario_dirs() -> list[Path]:
+    """Where registered scenarios are looked up: ``./scenarios``, then the shipped ones."""
     here = Path(__file__).resolve().parent
-    return [Path.cwd() / "scenarios", here.parent / "scenarios"]
+    return [Path.cwd() / "scenarios", here / "data" / "scenarios"]
 
 
 def list_scenarios() -> dict[str, Path]:
-    """The registry: scenario name -> file, from ``./scenarios`` and the repository's."""
+    """The registry of scenario files: name -> file (``./scenarios`` first, then shipped)."""
     found: dict[str, Path] = {}
-    for folder in _scenario_dirs():
+    for folder in scenario_dirs():
         for file in sorted(folder.glob("*.toml")) if folder.is_dir() else []:
-            found.setdefault(file.stem, file)
+            if not file.stem.endswith("_campaign"):
+                found.setdefault(file.stem, file)
     return found
 
 
 def find_scenario(name_or_path: str | os.PathLike) -> Path:
     """A path as given, or a registered scenario name (``paper_planar``)."""
     path = Path(name_or_path)
-    if path.exists():
+    if path.exists() or path.suffix == ".toml" or os.sep in str(name_or_path):
+        if not path.exists():
+            raise ScenarioError(f"{path}: no such scenario file")
         return path
-    registry = list_scenarios()
-    if str(name_or_path) in registry:
-        return registry[str(name_or_path)]
-    close = difflib.get_close_matches(str(name_or_path), list(registry), n=1)
+    registered = list_scenarios()
+    if str(name_or_path) in registered:
+        return registered[str(name_or_path)]
+    close = difflib.get_close_matches(str(name_or_path), list(registered), n=1)
     hint = f" Did you mean {close[0]!r}?" if close else ""
     raise ScenarioError(
         f"{name_or_path}: no such scenario file or name.{hint} Registered: "
-        f"{', '.join(registry) or 'none'}"
+        f"{', '.join(registered) or 'none'}"
     )
+
+
+def json_schema() -> dict:
+    """The JSON Schema of a scenario file (``arns-pin schema``)."""
+    schema = ScenarioData.model_json_schema()
+    schema["title"] = "arns-pin scenario"
+    return schema

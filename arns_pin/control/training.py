@@ -29,6 +29,7 @@ online from there.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,6 +42,8 @@ from .pd import PDController
 __all__ = [
     "CONTROLLER_METHODS",
     "CONTROLLER_NAMES",
+    "CONTROLLER_SPECS",
+    "ControllerSpec",
     "disturbance_targets",
     "make_controller",
     "train_joint_elms",
@@ -57,6 +60,40 @@ CONTROLLER_METHODS: dict[str, str | None] = {
 
 CONTROLLER_NAMES: tuple[str, ...] = tuple(CONTROLLER_METHODS)
 """Names accepted by :func:`make_controller`."""
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """What a controller name means (read by :mod:`arns_pin.registry`).
+
+    Attributes:
+        name: Registry name.
+        training_method: The :func:`~arns_pin.control.elm_fit.train_elm` method its ELMs come
+            from, or ``None`` for a law that needs no training.
+        model_based: Uses the nominal free-floating dynamics (needs the nominal robot).
+        paper_law: The paper's law exactly as written (Eq. 47).
+        description: One line.
+    """
+
+    name: str
+    training_method: str | None
+    model_based: bool = False
+    paper_law: bool = False
+    description: str = ""
+
+    @property
+    def needs_training(self) -> bool:
+        return self.training_method is not None
+
+
+CONTROLLER_SPECS: dict[str, ControllerSpec] = {
+    "pd": ControllerSpec("pd", None, description="u = M_ii (qddot_d - Lambda edot - K r), Eq. 5-8"),
+    "elm": ControllerSpec("elm", "random", description="Eq. 47, ELM with a random hidden layer"),
+    "pso_elm": ControllerSpec("pso_elm", "pso", description="Eq. 47, PSO-tuned ELM (§3.2)"),
+    "ssade_elm": ControllerSpec("ssade_elm", "ssade", description="Eq. 47, SSADE-tuned ELM"),
+    "de_elm": ControllerSpec("de_elm", "de", description="Eq. 47, DE-tuned ELM"),
+}
+"""Controller name -> its spec; the names of :func:`make_controller`."""
 
 
 def _as_series(name: str, a: object, n_samples: int, n_joints: int | None) -> np.ndarray:

@@ -32,6 +32,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .. import registry
 from ..sim.result import SimResult
 from .metrics import base_attitude, relative_errors
 
@@ -73,7 +74,7 @@ def _planner(name: str, result: SimResult) -> str:
 
 
 def _is_estimating(name: str, result: SimResult) -> bool:
-    return _planner(name, result).startswith("arns")
+    return registry.estimates_coupling(_planner(name, result))
 
 
 def _joints(result: SimResult) -> np.ndarray:

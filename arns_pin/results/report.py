@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..exceptions import ScenarioError, SimulationError
-from ..scenario import Scenario, load_scenario
+from ..scenario import ControllerTable, Scenario, load_scenario
 from ..sim.result import SimResult
 from .figures import write_figures
 
@@ -156,7 +156,7 @@ def _planner_controller(name: str, result: SimResult | None) -> tuple[str, str]:
     if result is not None and result.meta.get("planner"):
         return str(result.meta["planner"]), str(result.meta.get("controller", "pd"))
     planner, _, controller = name.partition("@")[0].partition("+")
-    return planner, controller or "pd"
+    return planner, controller or ControllerTable.model_fields["type"].default
 
 
 _ARNS_COLUMNS = (
@@ -240,7 +240,7 @@ figure { margin: 1.5em 0; } img { max-width: 100%; border: 1px solid #ddd; }
 def _header_lines(metrics: dict, scenario: Scenario | None, results: dict[str, SimResult]):
     name = metrics.get("scenario", "?")
     if scenario is not None:
-        description = str(scenario.data.get("description", "")) or "(no description)"
+        description = scenario.description or "(no description)"
         source = scenario.path
     else:
         description = "(the scenario file was not found; description unavailable)"

@@ -165,8 +165,8 @@ def robot_for_run(run: RunToView):
     The scenario is found with :func:`arns_pin.results.report.find_run_scenario`; without it,
     ``meta["robot"]`` and the scenario defaults (the Table 1 target) are used.
     """
+    from ..builders import build_payload, build_robot
     from ..model import attach_payload
-    from ..runner import build_payload, build_robot
     from ..scenario import Scenario
     from .report import find_run_scenario
 
@@ -180,8 +180,8 @@ def robot_for_run(run: RunToView):
                 "run has no meta['robot']"
             )
         name = str(meta.get("scenario", "unknown"))
-        scenario = Scenario(name=name, path=str(run.run_dir / f"{name}.toml"),
-                            data={"name": name, "robot": {"source": str(source)}})
+        scenario = Scenario.from_dict({"name": name, "robot": {"source": str(source)}},
+                                      str(run.run_dir / f"{name}.toml"))
     try:
         robot = build_robot(scenario)
         payload, _ = build_payload(scenario)

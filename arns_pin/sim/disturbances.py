@@ -24,11 +24,13 @@ class JointDisturbance:
         scale: Amplitude of the random, velocity-signed part [N m], >= 0.
     """
 
-    bias: float = 0.5
-    scale: float = 1.0
+    bias: float | np.ndarray = 0.5
+    scale: float | np.ndarray = 1.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.bias) and np.isfinite(self.scale) and self.scale >= 0.0):
+        # Scalars or (n,) per-joint arrays: a wrist needs a far smaller torque than a shoulder.
+        bias, scale = np.asarray(self.bias, dtype=float), np.asarray(self.scale, dtype=float)
+        if not (np.all(np.isfinite(bias)) and np.all(np.isfinite(scale)) and np.all(scale >= 0)):
             raise ScenarioError(
                 f"joint disturbance needs finite bias and scale >= 0, got {self.bias}, {self.scale}"
             )

@@ -1,0 +1,196 @@
+"""Builders: a validated :class:`~arns_pin.scenario.Scenario` -> the objects of one run.
+
+The scenario is data; these functions turn it into the robot, the target, the simulation
+settings, the planner and the controller. The runner, the identification runs and the viewer all
+build through here, so a scenario means the same thing everywhere. The builders read every value
+from the scenario's typed tables, where each default lives; they hold none of their own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from . import registry
+from .control import make_controller, paper_gains
+from .control.base import JointController
+from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
+from .planning import (
+    ARNSPlanner,
+    AttitudeARNSPlanner,
+    HoldPlanner,
+    InertialARNSPlanner,
+    NullSpaceMotion,
+    Planner,
+    RNSPlanner,
+    RNSSettings,
+)
+from .scenario import Scenario
+from .sim import Impulse, JointDisturbance, SensorNoise, SimConfig, TargetMotion
+
+__all__ = [
+    "RunObjects",
+    "build_config",
+    "build_controller",
+    "build_payload",
+    "build_planner",
+    "build_robot",
+    "build_run",
+    "initial_configuration",
+    "per_joint",
+]
+
+
+def per_joint(value: float | list[float], n: int) -> np.ndarray:
+    """A scalar broadcast to ``n`` joints, or the list as an (n,) array (lengths are checked
+    at load by :meth:`Scenario.check_robot`)."""
+    return np.full(n, float(value)) if np.isscalar(value) else np.asarray(value, dtype=float)
+
+
+def _inertia_matrix(value: list) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    return np.diag(arr) if arr.shape == (3,) else arr
+
+
+def build_robot(scenario: Scenario, *, check: bool = True) -> SpaceRobot:
+    """The robot before capture; with ``check``, the scenario's per-joint keys are checked."""
+    table = scenario.robot
+    base = None
+    if table.base is not None:
+        b = table.base
+        mount = pin.SE3(pin.rpy.rpyToMatrix(np.asarray(b.mount_rpy)), np.asarray(b.mount_xyz))
+        base = Base(mass=b.mass, inertia=_inertia_matrix(b.inertia), mount=mount,
+                    size=tuple(b.size))
+    source = scenario.robot_source()
+    robot = load_robot(source, base=base, ee_frame=table.ee_frame)
+    if check:
+        scenario.check_robot(robot.n_joints, robot.joint_names, table.source)
+    return robot
+
+
+def build_payload(scenario: Scenario) -> tuple[Payload, TargetMotion]:
+    """The target (true inertial parameters) and its twist before capture."""
+    t = scenario.target
+    payload = Payload(mass=t.mass, com=np.asarray(t.com), inertia=_inertia_matrix(t.inertia),
+                      size=tuple(t.size))
+    motion = TargetMotion(angular_velocity=np.asarray(t.angular_velocity),
+                          com_velocity=np.asarray(t.com_velocity))
+    return payload, motion
+
+
+def build_config(scenario: Scenario, motion: TargetMotion, n_joints: int) -> SimConfig:
+    """The closed-loop settings: time, disturbances, noise, the target's motion."""
+    s, d = scenario.sim, scenario.disturbance
+    impulse = None
+    if d.impulse_torque is not None:
+        impulse = Impulse(torque=np.asarray(d.impulse_torque), start=d.impulse_start,
+                          duration=d.impulse_duration)
+    return SimConfig(
+        duration=s.duration,
+        dt=s.dt,
+        capture_time=s.capture_time,
+        project_momentum=s.project_momentum,
+        disturbance=JointDisturbance(per_joint(d.bias, n_joints), per_joint(d.scale, n_joints)),
+        impulse=impulse,
+        noise=SensorNoise(d.omega_noise_std, d.qdot_noise_std),
+        target_motion=motion,
+        **_log_options(s),
+    )
+
+
+def _log_options(sim_table) -> dict:
+    """``log_rate`` / ``full_log`` for a :class:`SimConfig` that has them."""
+    fields = getattr(SimConfig, "__dataclass_fields__", {})
+    return {k: getattr(sim_table, k) for k in ("log_rate", "full_log") if k in fields}
+
+
+def _settings(scenario: Scenario, spec: registry.PlannerSpec, n: int) -> RNSSettings:
+    p = scenario.planner
+    motion = NullSpaceMotion(per_joint(p.xi_dot, n), amplitude=p.excitation_amplitude,
+                             frequency=p.excitation_frequency)
+    gain = p.feedback_gain if spec.attitude_feedback else p.attitude_gain
+    return RNSSettings(null_space=motion, qdot_max=per_joint(p.qdot_max, n),
+                       singular_threshold=p.singular_threshold, attitude_gain=gain)
+
+
+def _estimator(scenario: Scenario, spec: registry.PlannerSpec, n: int):
+    est_spec = registry.ESTIMATORS[spec.estimator]
+    e = scenario.estimator
+    options = {arg: getattr(e, key) for key, arg in est_spec.options}
+    size = registry.estimator_size(scenario.planner.regression, n)
+    return est_spec.estimator_class(*size, delta=e.delta, trace_max=e.trace_max, **options)
+
+
+def build_planner(scenario: Scenario, name: str, robot: SpaceRobot,
+                  captured: SpaceRobot) -> Planner:
+    """The planner ``name`` (:data:`arns_pin.registry.PLANNERS`) on the nominal ``robot``;
+    only the oracle is given the ``captured`` robot (Pinocchio's truth)."""
+    spec = registry.planner_spec(name)
+    settings = _settings(scenario, spec, robot.n_joints)
+    if spec.family == "hold":
+        planner: Planner = HoldPlanner(robot, settings)
+    elif spec.family == "oracle":
+        planner = RNSPlanner(captured, settings)
+    elif spec.family == "inertial":
+        i = scenario.inertial
+        planner = InertialARNSPlanner(
+            robot, settings, estimator_period=i.estimator_period,
+            forgetting_factor=i.forgetting_factor, delta=i.delta, confidence=i.confidence,
+        )
+    else:
+        p = scenario.planner
+        planner_class = ARNSPlanner if p.regression == "momentum" else AttitudeARNSPlanner
+        planner = planner_class(robot, _estimator(scenario, spec, robot.n_joints), settings,
+                                estimator_period=p.estimator_period, omega_scale=p.omega_scale)
+    planner.name = name
+    return planner
+
+
+def controller_gains(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, Lambda)`` per joint [1/s]: the scenario's, else Table 2's (:func:`paper_gains`)."""
+    c = scenario.controller
+    K0, L0 = paper_gains(n)
+    K = K0 if c.K is None else per_joint(c.K, n)
+    Lam = L0 if c.Lambda is None else per_joint(c.Lambda, n)
+    return K, Lam
+
+
+def build_controller(scenario: Scenario, name: str, robot: SpaceRobot,
+                     trained=None) -> JointController:
+    """The controller ``name`` (:data:`arns_pin.registry.CONTROLLERS`) with its trained ELMs."""
+    registry.controller_spec(name)
+    c = scenario.controller
+    K, Lam = controller_gains(scenario, robot.n_joints)
+    kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer}
+    if registry.CONTROLLERS[name].model_based:
+        kwargs["robot"] = robot
+    return make_controller(name, K, Lam, trained, **kwargs)
+
+
+def initial_configuration(scenario: Scenario, robot: SpaceRobot) -> np.ndarray:
+    """Base at the origin, arm at ``robot.initial_joints`` (Table 1: all zero, at rest)."""
+    return robot.configuration(per_joint(scenario.robot.initial_joints, robot.n_joints))
+
+
+@dataclass(frozen=True)
+class RunObjects:
+    """Everything one run is built from (the planner and controller are built per run)."""
+
+    robot: SpaceRobot
+    captured: SpaceRobot
+    payload: Payload
+    config: SimConfig
+    q0: np.ndarray
+
+
+def build_run(scenario: Scenario, duration: float | None = None) -> RunObjects:
+    """Robot, captured robot, target, settings and initial configuration of a scenario."""
+    robot = build_robot(scenario)
+    payload, motion = build_payload(scenario)
+    if duration is not None:
+        scenario = scenario.replace(**{"sim.duration": duration})
+    config = build_config(scenario, motion, robot.n_joints)
+    return RunObjects(robot, attach_payload(robot, payload), payload, config,
+                      initial_configuration(scenario, robot))

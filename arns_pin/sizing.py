@@ -1,0 +1,312 @@
+"""``arns-pin init``: a complete, commented scenario sized to the user's own arm.
+
+Every value below is derived from the robot, with the reason next to it; whatever is not sized
+here keeps the schema's default (:mod:`arns_pin.scenario`), and the comments of the written file
+are the schema's own field descriptions, so the file and the schema cannot disagree.
+
+Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-space inertia at ``q0``):
+
+- ``robot.initial_joints``: among seeded draws inside the position limits, the posture that
+  maximizes ``σ_min(J_ee) · margin``, with ``J_ee`` the end effector's 6×n Jacobian scaled by the
+  reach (well away from kinematic singularities) and ``margin`` the normalized distance to the
+  nearest limit.
+- ``controller.K``: ``K_0``, lowered per joint where the coupling to the other joints would make
+  the sampled loop unstable (:func:`_sampled_gains`); ``Λ_i = min(Λ_0, K_i / 4)`` [1/s].
+- ``disturbance.bias``, ``scale``: the paper's §4.1 law gives joint 1 of its arm ``0.5`` and
+  ``1 N m`` on ``M̄_11 ≈ 50 kg m^2``, about ``0.01`` and ``0.02 rad/s^2``; every joint here
+  gets the same accelerations, ``bias_i = 0.01 M̄_ii``, so a wrist is not drowned.
+- ``planner.qdot_max``: half the URDF's velocity limit (1.5 rad/s where it has none).
+  ``planner.xi_dot``: the end effector's null-space speed about ``0.05 m/s`` (``0.05 / reach``),
+  at most a quarter of ``qdot_max`` and of the joint's range per duration.
+- ``target``: 20 % of the arm's mass, a cube of a quarter of the reach, its CoM half an edge ahead
+  of the grasp frame along the arm's reach, spinning about the arm's joint axis if the arm is planar, else about a
+  skew axis, at the rate whose momentum turns the passive base at 0.01 rad/s (0.1-2 rad/s).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import ModelError, UsageError
+from .model import Base, SpaceRobot, load_robot
+from .scenario import Scenario, ScenarioData
+from .store import atomic_write_bytes
+
+__all__ = ["ScenarioSizing", "size_scenario", "write_scenario_file"]
+
+GAIN_K0 = 100.0  # [1/s] base feedback gain of every joint (Table 2's K_1)
+STEP_GAIN = 0.2  # [-] gain times period of the sampled loop: well inside RK4/ZOH stability
+PASSIVE_BASE_RATE = 0.01  # [rad/s] base rate the target's momentum gives the passive arm
+GAIN_LAMBDA0 = 5.0  # [1/s] sliding-surface slope
+DISTURBANCE_ACCEL = 0.01  # [rad/s^2] the paper's bias on its joint 1, per unit inertia
+EE_NULL_SPEED = 0.05  # [m/s] end-effector speed of the null-space motion
+DURATION = 10.0  # [s]
+POSTURE_DRAWS = 300
+
+
+def _free_floating_inertia(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
+    """``M̄ = M_qq - M_qb M_bb⁻¹ M_bq`` (n, n) [kg m^2] at ``q``."""
+    data = robot.model.createData()
+    M = pin.crba(robot.model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+    return M[6:, 6:] - M[6:, :6] @ np.linalg.solve(M[:6, :6], M[:6, 6:])
+
+
+def _limits(robot: SpaceRobot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arm joints' lower, upper position limits and velocity limits (inf where none)."""
+    model = robot.model
+    lower, upper, vmax = [], [], []
+    for j in range(2, model.njoints):
+        joint = model.joints[j]
+        if joint.nv != 1:
+            continue
+        idx_q, idx_v = joint.idx_q, joint.idx_v
+        bounded = joint.nq == 1 and model.upperPositionLimit[idx_q] < 1e10
+        lower.append(model.lowerPositionLimit[idx_q] if bounded else -np.inf)
+        upper.append(model.upperPositionLimit[idx_q] if bounded else np.inf)
+        v = model.velocityLimit[idx_v]
+        vmax.append(v if 0 < v < 1e10 else np.inf)
+    return np.array(lower), np.array(upper), np.array(vmax)
+
+
+def _reach(robot: SpaceRobot, q: np.ndarray) -> float:
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    arm_root = data.oMi[2].translation
+    return max(float(np.linalg.norm(data.oMf[robot.ee_frame_id].translation - arm_root)), 0.05)
+
+
+def _posture_score(robot: SpaceRobot, joints: np.ndarray, lower, upper, reach: float) -> float:
+    q = robot.configuration(joints)
+    data = robot.model.createData()
+    J = pin.computeFrameJacobian(robot.model, data, q, robot.ee_frame_id, pin.LOCAL)[:, 6:]
+    J = np.vstack([J[:3] / reach, J[3:]])  # metres per reach, radians: comparable rows
+    sigma = np.linalg.svd(J, compute_uv=False)
+    rank = min(J.shape)
+    bounded = np.isfinite(lower)
+    span = np.where(bounded, upper - lower, 1.0)
+    margin = np.min(np.where(bounded, np.minimum(joints - lower, upper - joints) / span, 0.5))
+    return float(sigma[rank - 1] * max(margin, 0.0))
+
+
+def _initial_joints(robot: SpaceRobot, lower, upper, rng: np.random.Generator) -> np.ndarray:
+    reach = _reach(robot, robot.neutral())
+    lo = np.where(np.isfinite(lower), lower, -np.pi)
+    hi = np.where(np.isfinite(upper), upper, np.pi)
+    best, best_score = 0.5 * (lo + hi), -1.0
+    for _ in range(POSTURE_DRAWS):
+        # Stay in the middle 70 % of each range: postures at the limits leave no room to move.
+        draw = lo + (hi - lo) * (0.15 + 0.7 * rng.random(lo.size))
+        score = _posture_score(robot, draw, lower, upper, reach)
+        if score > best_score:
+            best, best_score = draw, score
+    return best
+
+
+def _spin_axis(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    axes = []
+    for j in range(2, robot.model.njoints):
+        S = robot.model.joints[j].shortname()
+        local = {"X": [1, 0, 0], "Y": [0, 1, 0], "Z": [0, 0, 1]}.get(S[-1:], None)
+        if local is not None and "R" in S:
+            axes.append(data.oMi[j].rotation @ np.array(local, dtype=float))
+    if axes and all(abs(abs(a @ axes[0]) - 1.0) < 1e-9 for a in axes):
+        return axes[0]  # a planar arm: spin where its reaction null space can absorb it
+    skew = np.array([1.0, 1.0, 2.0])
+    return skew / np.linalg.norm(skew)
+
+
+def _sampled_gains(Mbar: np.ndarray, dt: float) -> np.ndarray:
+    """Per-joint ``K_i`` [1/s] that keep the sampled decoupled loop (Eq. 28) stable.
+
+    ``u_i = M̄_ii K_i r_i`` accelerates joint ``i`` by ``(M̄⁻¹)_ii M̄_ii K_i r_i``: the coupling
+    to the other joints amplifies a joint's own gain by ``a_i = (M̄⁻¹)_ii M̄_ii >= 1``, most at
+    a wrist. Each ``K_i`` keeps ``a_i K_i dt <= STEP_GAIN``, and the whole loop is scaled so
+    that the spectral radius of ``M̄⁻¹ diag(M̄) K dt`` stays below ``STEP_GAIN`` too.
+    """
+    diag = np.diag(Mbar)
+    Minv = np.linalg.inv(Mbar)
+    amplification = np.diag(Minv) * diag
+    K = np.minimum(GAIN_K0, STEP_GAIN / (dt * amplification))
+    radius = max(abs(np.linalg.eigvals(Minv @ np.diag(diag * K) * dt)))
+    return K * min(1.0, STEP_GAIN / radius)
+
+
+class ScenarioSizing:
+    """The sized values of one robot, as ``table.key -> value`` plus the reasons."""
+
+    def __init__(self, values: dict, notes: list[str]):
+        self.values, self.notes = values, notes
+
+
+def _arm_tables(robot: SpaceRobot, rng: np.random.Generator, dt: float) -> dict:
+    lower, upper, vmax = _limits(robot)
+    joints = _initial_joints(robot, lower, upper, rng)
+    q0 = robot.configuration(joints)
+    Mbar = _free_floating_inertia(robot, q0)
+    diag = np.diag(Mbar)
+    K = _sampled_gains(Mbar, dt)
+    qdot_max = np.where(np.isfinite(vmax), 0.5 * vmax, 1.5)
+    reach = _reach(robot, q0)
+    span = np.where(np.isfinite(lower), upper - lower, np.inf)
+    xi = np.minimum.reduce([np.full(diag.size, EE_NULL_SPEED / reach), 0.25 * qdot_max,
+                            span / (4.0 * DURATION)])
+    return {
+        "robot.initial_joints": joints, "controller.K": K,
+        "controller.Lambda": np.minimum(GAIN_LAMBDA0, K / 4.0),
+        "disturbance.bias": DISTURBANCE_ACCEL * diag, "disturbance.scale": 2 * DISTURBANCE_ACCEL
+        * diag, "planner.qdot_max": qdot_max, "planner.xi_dot": xi, "_reach": reach, "_q0": q0,
+    }
+
+
+def _target_table(robot: SpaceRobot, q0: np.ndarray, reach: float) -> dict:
+    arm_mass = robot.total_mass - float(robot.model.inertias[1].mass)
+    mass = max(0.2 * arm_mass, 0.1)
+    edge = 0.25 * reach
+    inertia = mass * edge**2 / 6.0
+    axis = _spin_axis(robot, q0)
+    spin = _spin_rate(robot, q0, mass, com_offset=0.5 * edge, inertia=inertia, axis=axis)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q0)
+    oMee = data.oMf[robot.ee_frame_id]
+    outward = oMee.translation - data.oMi[2].translation
+    outward = oMee.rotation.T @ (outward / max(np.linalg.norm(outward), 1e-9))
+    return {"target.mass": mass, "target.com": (0.5 * edge * outward).tolist(),
+            "target.inertia": [inertia] * 3, "target.size": [edge] * 3,
+            "target.angular_velocity": (spin * axis).tolist()}
+
+
+def _spin_rate(robot: SpaceRobot, q0: np.ndarray, mass: float, *, com_offset: float,
+               inertia: float, axis: np.ndarray) -> float:
+    """Spin [rad/s] whose momentum turns the passive base at :data:`PASSIVE_BASE_RATE`.
+
+    A capture matters to the base only through the target's momentum: sized so, the passive
+    arm's base angle is well above what tracking errors alone produce, on any arm. After a
+    grasp with the arm at rest, ``omega_b = H_w⁻¹ L`` with ``L ≈ I_t omega`` (world axes).
+    """
+    from .model import Payload, attach_payload
+    from .momentum import coupling_matrices
+
+    payload = Payload(mass, np.array([0.0, 0.0, com_offset]), inertia * np.eye(3))
+    H_w = coupling_matrices(attach_payload(robot, payload), q0).H_w
+    per_unit_spin = float(np.linalg.norm(np.linalg.solve(H_w, inertia * axis)))
+    return float(np.clip(PASSIVE_BASE_RATE / per_unit_spin, 0.1, 2.0))
+
+
+def size_scenario(source: str, name: str, *, seed: int = 0) -> ScenarioSizing:
+    """Size a scenario to the robot ``source`` (URDF path or example-robot-data name)."""
+    notes = []
+    base_needed = False
+    try:
+        robot = load_robot(source)
+    except ModelError as exc:
+        if "has no mass" not in str(exc):
+            raise
+        robot, base_needed = load_robot(source, base=Base()), True
+        notes.append("the URDF's root link has no mass: the arm is mounted on the default "
+                     "100 kg satellite ([robot.base])")
+    dt = ScenarioData.model_fields["sim"].default.dt
+    values = _arm_tables(robot, np.random.default_rng(seed), dt)
+    values.update(_target_table(robot, values.pop("_q0"), values.pop("_reach")))
+    values.update({"name": name, "robot.source": source, "robot.ee_frame": robot.ee_frame,
+                   "sim.duration": DURATION,
+                   "description": f"{Path(source).stem} captures a target sized to its reach"})
+    if base_needed:
+        values["robot.base.mass"] = Base().mass
+    return ScenarioSizing({k: _plain(v) for k, v in values.items()}, notes)
+
+
+def _plain(value):
+    if isinstance(value, (np.ndarray, list)):
+        return [_plain(x) for x in value]
+    if isinstance(value, np.floating):
+        value = float(value)
+    if isinstance(value, float):
+        return float(f"{value:.6g}")
+    return value
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def _render(values: dict, notes: list[str]) -> str:
+    """The TOML text: every table and key of the schema, sized or default, with its doc."""
+    lines = ["# Written by arns-pin init: a complete scenario sized to this robot (see",
+             "# arns_pin/sizing.py for the rules). Units are SI; each key's comment is its",
+             "# schema description (arns-pin schema).", *(f"# Note: {n}" for n in notes), ""]
+    top = ScenarioData.model_fields
+    for key in ("name", "description", "variants", "seeds"):
+        value = values.get(key, top[key].default)
+        lines.append(f"{key} = {_toml_value(value)}  # {top[key].description}")
+    for table, field in top.items():
+        if key_is_table(field):
+            lines += _render_table(table, field, values)
+    return "\n".join(lines) + "\n"
+
+
+def key_is_table(field) -> bool:
+    return hasattr(field.annotation, "model_fields") or table_class(field) is not None
+
+
+def table_class(field):
+    for arg in getattr(field.annotation, "__args__", (field.annotation,)):
+        if hasattr(arg, "model_fields"):
+            return arg
+    return None
+
+
+def _render_table(prefix: str, field, values: dict) -> list[str]:
+    cls = table_class(field)
+    if field.default is None and not any(k.startswith(prefix + ".") for k in values):
+        return []  # an optional table (robot.base) that this robot does not need
+    doc = cls.__doc__.splitlines()[0].split(":", 1)[-1].strip()
+    lines = ["", f"[{prefix}]  # {doc}"]
+    subtables = []
+    for key, sub in cls.model_fields.items():
+        dotted = f"{prefix}.{key}"
+        if key_is_table(sub):
+            subtables.append((dotted, sub))
+            continue
+        value = values.get(dotted, sub.default)
+        if value is None:
+            lines.append(f"# {key} =  # {sub.description}")
+        else:
+            lines.append(f"{key} = {_toml_value(_plain(value))}  # {sub.description}")
+    for dotted, sub in subtables:
+        lines += _render_table(dotted, sub, values)
+    return lines
+
+
+def write_scenario_file(source: str, out: str | os.PathLike, *, name: str | None = None,
+                        force: bool = False) -> Path:
+    """Size a scenario to ``source`` and write it to ``out``; it is validated before writing."""
+    path = Path(out)
+    if path.exists() and not force:
+        raise UsageError(f"--out {path}: exists already (pass --force to overwrite)")
+    if path.suffix != ".toml":
+        raise UsageError(f"--out {path}: a scenario file ends in .toml")
+    is_file = source.endswith(".urdf") or os.sep in source or Path(source).is_file()
+    written_source = os.path.relpath(Path(source).resolve(), path.resolve().parent) \
+        if is_file else source
+    sizing = size_scenario(source, name or path.stem)
+    sizing.values["robot.source"] = written_source
+    text = _render(sizing.values, sizing.notes)
+    from .scenario import tomllib
+
+    Scenario.from_dict(tomllib.loads(text), str(path.resolve()))  # never write a broken file
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, text.encode("utf-8"))
+    return path

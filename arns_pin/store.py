@@ -1,0 +1,190 @@
+"""The run folder: atomic files, ``metrics.json`` after every run, a writer lock, resume.
+
+Layout of a run folder ``DIR``::
+
+    DIR/metrics.json    {"scenario", "source", "fingerprint", "runs": {RUN: metrics},
+                         "failed": {RUN: {"variant", "seed", "error"}}, "complete": bool}
+    DIR/RUN.npz         one run's log (:class:`~arns_pin.sim.SimResult`)
+    DIR/.arns-pin.lock  held (``flock``) by the process writing the folder
+
+Every file is written to a temporary name in ``DIR`` and renamed, so a reader (or a crash, or a
+Ctrl-C) never sees half a file. ``metrics.json`` is rewritten after each run finishes, so the
+finished runs survive an interruption and ``--resume`` redoes only the missing ones, and only
+when the scenario's fingerprint is unchanged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import socket
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from .exceptions import OutputLocked, UsageError
+
+__all__ = ["RunFolder", "atomic_write_bytes", "atomic_write_json", "check_output_folder"]
+
+LOCK_NAME = ".arns-pin.lock"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# mkstemp makes files private (0600); results are ordinary files, readable as the umask allows.
+_FILE_MODE = 0o666 & ~_umask()
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, _FILE_MODE)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode("utf-8"))
+
+
+def check_output_folder(path: str | os.PathLike) -> Path:
+    """Create the folder if needed and prove it writable; one clear :class:`UsageError` if not."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if exc.errno == errno.ENOTDIR:
+            reason = "a parent of it is a file"
+        raise UsageError(f"--out {out}: cannot write there ({reason})") from None
+    return out
+
+
+class RunFolder:
+    """The output folder of one scenario, held by this process while it writes.
+
+    Args:
+        path: The folder (created and checked).
+        header: ``scenario``, ``source`` and ``fingerprint`` of the scenario written.
+    """
+
+    def __init__(self, path: str | os.PathLike, header: dict[str, Any]):
+        self.path = check_output_folder(path)
+        self.header = dict(header)
+        self.runs: dict[str, dict] = {}
+        self.failed: dict[str, dict] = {}
+        self._lock_file = None
+
+    # -- the lock -------------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[RunFolder]:
+        """Hold the folder's lock; a second writer gets :class:`OutputLocked` naming this one."""
+        lock_path = self.path / LOCK_NAME
+        f = open(lock_path, "a+", encoding="utf-8")  # noqa: SIM115 - held for the with block
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            f.close()
+            raise OutputLocked(
+                f"--out {self.path}: another arns-pin run is writing there ({holder}); wait for "
+                "it or choose another --out"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()} on {socket.gethostname()} since "
+                f"{time.strftime('%Y-%m-%d %H:%M:%S')}")
+        f.flush()
+        self._lock_file = f
+        try:
+            yield self
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+            f.close()
+            self._lock_file = None
+
+    # -- what is there ----------------------------------------------------------------------------
+    def previous(self) -> dict | None:
+        """The folder's ``metrics.json``, or ``None`` if there is none (or it is unreadable)."""
+        try:
+            with open(self.path / "metrics.json", encoding="utf-8") as f:
+                data = json.load(f)
+        except (OSError, ValueError):
+            return None
+        return data if isinstance(data, dict) else None
+
+    def finished_runs(self, fingerprint: str) -> dict[str, dict]:
+        """Runs of the same scenario already complete on disk (metrics and a loadable file)."""
+        previous = self.previous()
+        if previous is None:
+            return {}
+        if previous.get("fingerprint") != fingerprint:
+            raise UsageError(
+                f"--resume: {self.path} holds results of another scenario (or of this one "
+                "before it changed): start a new --out, or run without --resume to replace them"
+            )
+        runs = previous.get("runs", {})
+        return {name: m for name, m in runs.items() if (self.path / f"{name}.npz").is_file()}
+
+    def clear_foreign(self) -> None:
+        """Remove the run files a previous ``metrics.json`` of this folder lists."""
+        previous = self.previous() or {}
+        for name in list(previous.get("runs", {})) + list(previous.get("failed", {})):
+            with contextlib.suppress(OSError):
+                (self.path / f"{name}.npz").unlink()
+        with contextlib.suppress(OSError):
+            (self.path / "metrics.json").unlink()
+
+    # -- writing --------------------------------------------------------------------------------
+    @staticmethod
+    def save_run_file(folder: Path, name: str, result) -> None:
+        """Write ``folder/name.npz`` atomically (the rename is the commit); safe in a worker."""
+        final = folder / f"{name}.npz"
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".npz", dir=folder)
+        os.close(fd)
+        os.chmod(tmp, _FILE_MODE)
+        try:
+            result.save(tmp)
+            os.replace(tmp, final)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+    def record(self, name: str, metrics: dict | None, failure: dict | None = None) -> None:
+        """Add a finished (or failed) run and rewrite ``metrics.json``."""
+        if failure is None:
+            self.runs[name] = metrics or {}
+            self.failed.pop(name, None)
+        else:
+            self.failed[name] = failure
+        self.write_metrics(complete=False)
+
+    def write_metrics(self, *, complete: bool, order: list[str] | None = None) -> dict:
+        runs = self.runs
+        if order is not None:
+            runs = {n: self.runs[n] for n in order if n in self.runs}
+        data = {**self.header, "runs": runs, "failed": self.failed, "complete": complete}
+        atomic_write_json(self.path / "metrics.json", data)
+        return data
