@@ -101,7 +101,7 @@ def test_reports_name_every_run_and_embed_the_figures(run_dir):
     metrics = _metrics(run_dir)
     md = (run_dir / "report.md").read_text(encoding="utf-8")
     page = (run_dir / "report.html").read_text(encoding="utf-8")
-    description = load_scenario("paper_planar").data["description"]
+    description = load_scenario("paper_planar").data.description
     for text in (md, page):
         assert "paper_planar" in text
         assert description.split(" (")[0] in text

@@ -11,6 +11,17 @@ All quantities are taken after capture.
   planners (``free`` believes the nominal model, the oracle the truth).
 - ``H_error_rel_*``: ``|[H_w_hat H_wphi_hat] - [H_w H_wphi]|_F / |[H_w H_wphi]|_F``, for the
   planners that estimate the matrices (``None`` otherwise).
+- ``H_error_identifiable_rel_*`` (``_final``, ``_at_2s`` after capture): the ``H`` error on the
+  identifiable part only, :func:`identifiable_H_error`: ``|(H_hat - H) V|_F / |H V|_F`` with ``V``
+  an orthonormal basis of the subspace of ``[omega_b; qdot]`` that the motion since capture
+  excites (:func:`excited_subspace`). A direction no sample moves along leaves ``L_g = H v``
+  unchanged whatever ``H`` does there, so no estimator can learn that part; ``H_error_rel_*``
+  mixes both.
+- ``joint_limit_violations``: number of crossings of a position limit (a joint entering the
+  outside of ``[lower, upper]``, counted once per excursion), and ``joint_limit_excess_max``
+  per joint the largest excess beyond it [rad] or [m] (0 inside), when ``meta["joint_limits"]``
+  (``{"lower": (n,), "upper": (n,)}``, multi-turn joint coordinates, ``inf`` if unlimited) is
+  present; ``None`` otherwise.
 - ``tracking_*_rad``: per joint, of ``e = q - q_d``: signed mean (Table 3), RMS, max |e|.
 """
 
@@ -19,9 +30,23 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .. import registry
 from ..sim.result import SimResult
+from ..sim.run_metrics import LoopMetrics, coupling_errors
 
-__all__ = ["base_attitude", "compute_metrics", "relative_errors"]
+__all__ = [
+    "base_attitude",
+    "compute_metrics",
+    "excited_subspace",
+    "excited_subspace_from_information",
+    "identifiable_H_error",
+    "joint_limit_crossings",
+    "relative_errors",
+]
+
+#: Directions of ``[omega_b; qdot]`` whose mean square rate is below this share of the largest
+#: are not excited (1e-4: an RMS rate 1 % of the fastest direction's).
+EXCITATION_REL_TOL = 1e-4
 
 
 
@@ -43,52 +68,104 @@ def base_attitude(result: SimResult) -> np.ndarray:
 def relative_errors(result: SimResult) -> tuple[np.ndarray, np.ndarray]:
     """(attitude-map error, H error) per step after capture (relative, Frobenius)."""
     sl = result.after_capture
-    H_true, H_hat = result.H_true[sl], result.H_hat[sl]
-    A_true = -np.linalg.solve(H_true[:, :, :3], H_true[:, :, 3:])
-    with np.errstate(all="ignore"):
-        try:
-            A_hat = -np.linalg.solve(H_hat[:, :, :3], H_hat[:, :, 3:])
-        except np.linalg.LinAlgError:
-            A_hat = np.full_like(A_true, np.nan)
-    map_error = np.linalg.norm(A_hat - A_true, axis=(1, 2)) / np.linalg.norm(A_true, axis=(1, 2))
-    H_error = np.linalg.norm(H_hat - H_true, axis=(1, 2)) / np.linalg.norm(H_true, axis=(1, 2))
-    return map_error, H_error
+    return coupling_errors(result.H_true[sl], result.H_hat[sl])
+
+
+def excited_subspace(rates: np.ndarray, rel_tol: float = EXCITATION_REL_TOL) -> np.ndarray:
+    """Orthonormal basis ``V`` (3 + n, r) of the rates the motion excites.
+
+    Args:
+        rates: (N, 3 + n) samples of ``[omega_b; qdot]`` (base axes [rad/s], joints [rad/s] or
+            [m/s]).
+        rel_tol: Eigenvalues of the information matrix ``sum v v^T / N`` below ``rel_tol`` times
+            the largest are not excited.
+    """
+    return excited_subspace_from_information(rates.T @ rates / max(rates.shape[0], 1), rel_tol)
+
+
+def excited_subspace_from_information(
+    info: np.ndarray, rel_tol: float = EXCITATION_REL_TOL
+) -> np.ndarray:
+    """:func:`excited_subspace` from the information matrix ``sum v v^T / N`` (3 + n, 3 + n).
+
+    The loop accumulates ``sum v v^T`` on every step (:class:`arns_pin.sim.LoopMetrics`).
+    """
+    w, V = np.linalg.eigh(info)
+    if not w[-1] > 0.0:
+        return V[:, :0]
+    return V[:, w > rel_tol * w[-1]]
+
+
+def identifiable_H_error(H_hat: np.ndarray, H_true: np.ndarray, basis: np.ndarray) -> float:
+    """``|(H_hat - H) V|_F / |H V|_F``: the ``H`` error on the excited subspace ``V``.
+
+    Args:
+        H_hat, H_true: (3, 3 + n) believed and true ``[H_w H_wphi]`` (``L_g`` about the CoM in
+            world axes, per ``[omega_b (base axes); qdot]``).
+        basis: (3 + n, r) orthonormal basis from :func:`excited_subspace`.
+    """
+    scale = float(np.linalg.norm(H_true @ basis))
+    if basis.shape[1] == 0 or scale == 0.0:
+        return float("nan")
+    return float(np.linalg.norm((H_hat - H_true) @ basis)) / scale
+
+
+def joint_limit_crossings(
+    positions: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> tuple[int, np.ndarray]:
+    """(number of excursions outside ``[lower, upper]``, (n,) largest excess per joint).
+
+    Args:
+        positions: (N, n) multi-turn joint coordinates [rad] or [m].
+        lower, upper: (n,) limits, ``-inf`` / ``inf`` for an unlimited joint.
+    """
+    excess = np.maximum(positions - upper, lower - positions)
+    outside = excess > 0.0
+    entering = outside[1:] & ~outside[:-1]
+    count = int(entering.sum() + outside[0].sum())
+    return count, np.maximum(excess, 0.0).max(axis=0)
 
 
 def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def compute_metrics(result: SimResult) -> dict:
-    """The metrics dict of one run (see the module docstring for definitions)."""
+def _metrics_from_log(result: SimResult) -> dict:
+    """The signal metrics of a full-rate log that has no ``meta["loop_metrics"]`` (old files)."""
     sl = result.after_capture
-    attitude = np.linalg.norm(base_attitude(result)[sl], axis=1)
-    omega = np.linalg.norm(result.v[sl, 3:6], axis=1)
-    drift = np.linalg.norm(result.momentum[sl] - result.momentum_ref[sl], axis=1)
-    scale = max(float(np.max(np.linalg.norm(result.momentum_ref[sl], axis=1))), 1e-12)
-    map_error, H_error = relative_errors(result)
-    e = result.joint_positions[sl] - result.q_d[sl]
-    estimating = str(result.meta.get("planner", "")).startswith("arns")
-    duration = float(result.t[-1] - result.t[0] + result.meta.get("dt", 0.0))
+    limits = result.meta.get("joint_limits")
+    if limits:
+        limits = (np.asarray(limits["lower"], float), np.asarray(limits["upper"], float))
+    dt = float(result.meta.get("dt", 0.0)) or float(result.t[1] - result.t[0])
+    return LoopMetrics.from_arrays(
+        result.q[sl], result.v[sl], result.H_true[sl], result.momentum[sl],
+        result.momentum_ref[sl], result.H_hat[sl], result.joint_positions[sl], result.q_d[sl],
+        dt, joint_limits=limits or None,
+    ).finish()
+
+
+def compute_metrics(result: SimResult) -> dict:
+    """The metrics dict of one run (see the module docstring for definitions).
+
+    The signal metrics come from ``meta["loop_metrics"]``, computed by the loop on every step
+    (:class:`~arns_pin.sim.LoopMetrics`), so a decimated log gives the same numbers as a full
+    one; a log without them (written before) is reduced here, at its own rate.
+    """
+    metrics = dict(result.meta.get("loop_metrics") or _metrics_from_log(result))
+    metrics.pop("metric_steps", None)
+    if not registry.estimates_coupling(str(result.meta.get("planner", ""))):
+        for key in ("H_error_rel_final", "H_error_rel_mean", "H_error_identifiable_rel_final",
+                    "H_error_identifiable_rel_at_2s"):
+            metrics[key] = None
+    duration = result.meta.get("duration_s")
+    if duration is None:  # older logs: every step is a row
+        duration = float(result.t[-1] - result.t[0] + result.meta.get("dt", 0.0))
     wall = float(result.meta.get("wall_s", float("nan")))
-    metrics = {
-        "base_attitude_peak_rad": float(attitude.max()),
-        "base_attitude_final_rad": float(attitude[-1]),
-        "base_rate_rms": float(np.sqrt(np.mean(omega**2))),
-        "momentum_drift_rel": float(drift.max() / scale),
-        "coupling_error_rel_final": _finite(map_error[-1]),
-        "coupling_error_rel_mean": _finite(np.mean(map_error)),
-        "H_error_rel_final": _finite(H_error[-1]) if estimating else None,
-        "H_error_rel_mean": _finite(np.mean(H_error)) if estimating else None,
-        "tracking_mean_rad": e.mean(axis=0).tolist(),
-        "tracking_rms_rad": np.sqrt(np.mean(e**2, axis=0)).tolist(),
-        "tracking_max_rad": np.abs(e).max(axis=0).tolist(),
-        "joint_rate_max": float(np.abs(result.v[sl, 6:]).max()),
-        "projection_max": result.meta.get("projection_max"),
-        "wall_s": wall,
-        "real_time_factor": duration / wall if wall > 0 else None,
-        "finite": bool(np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.v))),
-    }
+    metrics.update(
+        projection_max=result.meta.get("projection_max"),
+        wall_s=wall,
+        real_time_factor=float(duration) / wall if wall > 0 else None,
+    )
     if "optimize_s" in result.meta:
         metrics["optimize_s"] = result.meta["optimize_s"]
     return metrics

@@ -6,10 +6,12 @@ from .disturbances import Impulse, JointDisturbance, SensorNoise, pendulum_strik
 from .plant import Plant
 from .prescribed import simulate_prescribed
 from .result import SimResult
+from .run_metrics import LoopMetrics
 
 __all__ = [
     "Impulse",
     "JointDisturbance",
+    "LoopMetrics",
     "Plant",
     "SensorNoise",
     "SimConfig",

@@ -11,6 +11,17 @@ One control step of period ``dt`` (zero-order hold):
    impulse, if any.
 
 Before capture the arm holds its initial posture.
+
+Logging and metrics. The metrics are accumulated on every step after capture
+(:class:`~arns_pin.sim.run_metrics.LoopMetrics`, into ``meta["loop_metrics"]``); the stored log
+keeps one row every ``1 / log_rate`` [s] and the capture step (every step with ``full_log``).
+Nothing else differs between a decimated and a full run: the state, the plan and the torques
+are bit for bit the same.
+
+Cost. The measurement hands the plant's own ``q`` and ``v`` to the planner and controller
+(read-only arrays, replaced by new ones each step, so no copies are needed), the plant reuses
+its buffers (:mod:`.plant`), and the true centroidal map the projection computed at the end of
+a step serves the next step's metrics and log.
 """
 
 from __future__ import annotations
@@ -23,13 +34,14 @@ import pinocchio as pin
 from threadpoolctl import threadpool_limits
 
 from ..control import JointController, JointReference
-from ..exceptions import ScenarioError
+from ..exceptions import ScenarioError, SimulationError
 from ..model import Payload, SpaceRobot, attach_payload
 from ..planning import Measurement, Planner
 from .capture import TargetMotion, capture_velocity
 from .disturbances import Impulse, JointDisturbance, SensorNoise
 from .plant import Plant
 from .result import SimResult
+from .run_metrics import LoopMetrics
 
 __all__ = ["JointOdometer", "SimConfig", "joint_inertia_diagonal", "simulate"]
 
@@ -47,6 +59,11 @@ class SimConfig:
         impulse: External couple on the target (§5 pendulum strike), or ``None``.
         noise: Sensor noise on ``omega_b`` and ``qdot``.
         target_motion: The target's twist before capture.
+        log_rate: Rows of the stored log per second [Hz], > 0 (100 Hz: a 20 s run of the
+            planar robot is ~0.3 MB); at most one row per step. The metrics do not depend on it.
+        full_log: Store every step (overrides ``log_rate``).
+        joint_limits: ``(lower, upper)`` (n,) position limits in multi-turn joint coordinates
+            [rad] / [m] (``inf`` where unlimited) for the joint-limit metrics, or ``None``.
     """
 
     duration: float = 20.0
@@ -57,6 +74,9 @@ class SimConfig:
     impulse: Impulse | None = None
     noise: SensorNoise = field(default_factory=SensorNoise)
     target_motion: TargetMotion = field(default_factory=TargetMotion)
+    log_rate: float = 100.0
+    full_log: bool = False
+    joint_limits: tuple[np.ndarray, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         if not (self.duration > 0.0 and np.isfinite(self.duration)):
@@ -68,9 +88,22 @@ class SimConfig:
                 f"capture_time must be in [0, duration) [s], got {self.capture_time}"
             )
 
+        if not (self.log_rate > 0.0 and np.isfinite(self.log_rate)):
+            raise ScenarioError(f"log_rate must be > 0 [Hz], got {self.log_rate}")
+        if self.steps < 1:
+            raise ScenarioError(
+                f"duration {self.duration} [s] is shorter than one step of dt = {self.dt} [s]"
+            )
+
     @property
     def steps(self) -> int:
+        """Number of control steps."""
         return int(round(self.duration / self.dt))
+
+    @property
+    def log_stride(self) -> int:
+        """Steps between stored rows (1 with ``full_log``)."""
+        return 1 if self.full_log else max(1, int(round(1.0 / (self.log_rate * self.dt))))
 
 
 def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> np.ndarray:
@@ -131,123 +164,185 @@ def simulate(
     name: str = "run",
     progress=None,
 ) -> SimResult:
-    """Run the closed loop and log every signal.
+    """Run the closed loop; log every ``config.log_stride``-th step, measure every step.
 
     Args:
         robot: The robot *before* capture (the nominal model the controller uses).
         payload: The true target, grasped at ``robot.ee_frame``.
         planner: Plans the joint rates after capture.
         controller: Tracks the plan.
-        config: Durations, disturbances, noise.
+        config: Durations, disturbances, noise, log rate.
         rng: The run's only random generator (disturbance and noise).
         q0: Initial configuration; default neutral (Table 1: all zero, at rest).
         name: Run name stored in the result.
         progress: Optional callable ``progress(k, steps)`` called every 100 steps.
+
+    Raises:
+        SimulationError: The state became non-finite (the message names the step's torques).
     """
     # Small SVDs and solves are 2-7x slower with a multi-threaded BLAS on 2 cores.
     with threadpool_limits(1):
-        return _simulate(
-            robot, payload, planner, controller, config, rng, q0=q0, name=name, progress=progress
-        )
+        loop = _Loop(robot, payload, planner, controller, config, rng, q0, name)
+        return loop.run(progress)
 
 
-def _simulate(robot, payload, planner, controller, config, rng, *, q0, name, progress):
-    wall_start = time.perf_counter()
-    n = robot.n_joints
-    dt = config.dt
-    steps = config.steps
-    q_init = robot.neutral() if q0 is None else np.asarray(q0, dtype=float)
-    captured = attach_payload(robot, payload)
-    plant = Plant(robot, q_init, np.zeros(robot.nv), project_momentum=config.project_momentum)
-    nominal_data = robot.model.createData()
-    payload_joint = captured.model.frames[captured.model.getFrameId(payload.name)].parentJoint
+def capture_step(config: SimConfig) -> int:
+    """Index of the step at which the grasp happens (the first with ``t >= capture_time``)."""
+    k = max(0, int(config.capture_time / config.dt) - 1)
+    while k * config.dt < config.capture_time - 1e-12:
+        k += 1
+    return k
 
-    log = SimResult.allocate(name, steps, robot.nq, robot.nv, n)
-    timers = _Timers()
-    odometer = JointOdometer(robot, q_init)
-    q_d = odometer.theta.copy()
-    qdot_d_prev = np.zeros(n)
-    zero = np.zeros(n)
-    is_captured = False
-    just_captured = False
-    step_out = None
 
-    for k in range(steps):
+def log_steps(config: SimConfig) -> np.ndarray:
+    """The steps stored in the log: every ``log_stride``-th and the capture step (sorted)."""
+    steps = np.arange(0, config.steps, config.log_stride)
+    return np.union1d(steps, [capture_step(config)])
+
+
+class _Loop:
+    """The objects and state of one run (built by :func:`simulate`)."""
+
+    def __init__(self, robot, payload, planner, controller, config, rng, q0, name):
+        self.robot, self.payload, self.config, self.rng = robot, payload, config, rng
+        self.planner, self.controller = planner, controller
+        q_init = robot.neutral() if q0 is None else np.asarray(q0, dtype=float)
+        self.captured = attach_payload(robot, payload)
+        self.plant = Plant(robot, q_init, np.zeros(robot.nv),
+                           project_momentum=config.project_momentum)
+        _freeze(self.plant)
+        self.nominal_data = robot.model.createData()
+        frame = self.captured.model.getFrameId(payload.name)
+        self.payload_joint = self.captured.model.frames[frame].parentJoint
+        self.capture_step = capture_step(config)
+        self.rows = log_steps(config)
+        self.log = SimResult.allocate(name, self.rows.size, robot.nq, robot.nv, robot.n_joints)
+        self.metrics = LoopMetrics(robot.nq, robot.nv, robot.n_joints, config.dt,
+                                   joint_limits=config.joint_limits)
+        self.timers = _Timers()
+        self.odometer = JointOdometer(robot, q_init)
+        self.q_d = self.odometer.theta.copy()
+        self.zero = np.zeros(robot.n_joints)
+
+    def _capture(self, k: int, row: int) -> None:
+        """The grasp: momentum-conserving velocity jump, model switch, reference restart."""
+        robot, plant = self.robot, self.plant
+        v_plus = capture_velocity(robot, self.captured, plant.q, plant.v, self.payload,
+                                  self.config.target_motion, robot.ee_frame_id)
+        h_before = plant.centroidal_momentum()
+        plant.replace_robot(self.captured, v_plus)
+        _freeze(plant)
+        self.log.capture_index = row
+        self.log.meta["momentum_before_capture"] = h_before.tolist()
+        self.q_d = self.odometer.update(plant.q).copy()
+
+    def run(self, progress) -> SimResult:
+        wall_start = time.perf_counter()
+        steps = self.config.steps
+        rows = self.rows.tolist() + [-1]
+        row = 0
+        self.qdot_d_prev, self.step_out, self.is_captured = self.zero, None, False
+        for k in range(steps):
+            if k == self.capture_step:
+                self._capture(k, rows.index(k))
+                self.is_captured = True
+            logged = rows[row] == k
+            self._step(k, row if logged else -1)
+            row += logged
+            if progress is not None and k % 100 == 0:
+                progress(k, steps)
+        return self._finish(wall_start)
+
+    def _step(self, k: int, row: int) -> None:
+        """One control step; ``row >= 0`` stores it in that log row."""
+        config, plant, timers, rng = self.config, self.plant, self.timers, self.rng
+        dt, zero, is_captured, clock = config.dt, self.zero, self.is_captured, time.perf_counter
         t = k * dt
-        tic = time.perf_counter()
-        if not is_captured and t >= config.capture_time - 1e-12:
-            v_plus = capture_velocity(
-                robot, captured, plant.q, plant.v, payload, config.target_motion,
-                robot.ee_frame_id,
-            )
-            h_before = plant.centroidal_momentum()
-            plant.replace_robot(captured, v_plus)
-            log.capture_index = k
-            log.meta["momentum_before_capture"] = h_before.tolist()
-            is_captured = True
-            q_d = odometer.update(plant.q).copy()
-            just_captured = True
+        just_captured = k == self.capture_step
+        tic = clock()
         meas = _measure(plant, t, config.noise, rng)
-        joints = odometer.update(plant.q)
+        joints = self.odometer.update(plant.q)
         if just_captured:
-            planner.reset(meas)
-        timers.other += time.perf_counter() - tic
-
-        tic = time.perf_counter()
+            self.planner.reset(meas)
+        toc = clock()
+        timers.other += toc - tic
         if is_captured:
-            step_out = planner.plan(meas)
-            qdot_d = step_out.qdot_d
+            self.step_out = self.planner.plan(meas)
+            qdot_d = self.step_out.qdot_d
         else:
             qdot_d = zero
         if just_captured:  # first step after capture: the plan starts without a jump term
-            qdot_d_prev = qdot_d
-            just_captured = False
-        qddot_d = (qdot_d - qdot_d_prev) / dt
-        timers.planner += time.perf_counter() - tic
-
-        tic = time.perf_counter()
-        inertia = joint_inertia_diagonal(robot, nominal_data, meas.q)
-        ref = JointReference(q_d, qdot_d, qddot_d)
-        u = controller.torque(joints, meas.v[6:], ref, inertia, dt)
-        timers.controller += time.perf_counter() - tic
-
-        tic = time.perf_counter()
+            self.qdot_d_prev = qdot_d
+        ref = JointReference(self.q_d, qdot_d, (qdot_d - self.qdot_d_prev) / dt)
+        tic = clock()
+        timers.planner += tic - toc
+        inertia = joint_inertia_diagonal(self.robot, self.nominal_data, meas.q)
+        self.controller.observe(meas.q, meas.v)
+        u = self.controller.torque(joints, meas.v[6:], ref, inertia, dt)
+        toc = clock()
+        timers.controller += toc - tic
         d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
-        if config.impulse is not None and is_captured:
-            active = config.impulse.active(t, dt)
-            plant.set_external_couple(payload_joint, config.impulse.torque if active else None)
+        impulse = config.impulse
+        if impulse is not None and is_captured:
+            plant.set_external_couple(
+                self.payload_joint, impulse.torque if impulse.active(t, dt) else None)
         A_g = plant.centroidal_map()
-        log.record(k, t, plant, joints, A_g, u, d, ref, step_out, inertia)
-        timers.other += time.perf_counter() - tic
-
-        tic = time.perf_counter()
+        if is_captured:
+            self.metrics.record(plant.q, plant.v, A_g, plant.h_ref, self.step_out.coupling,
+                                joints, self.q_d)
+        if row >= 0:
+            self.log.record(row, t, plant, joints, A_g, u, d, ref, self.step_out, inertia)
+        tic = clock()
+        timers.other += tic - toc
         plant.step(u + d, dt)
-        log.qddot[k] = plant.last_acceleration[6:]
-        timers.plant += time.perf_counter() - tic
+        _freeze(plant)
+        if row >= 0:
+            self.log.qddot[row] = plant.last_acceleration[6:]
+        timers.plant += clock() - tic
+        self.q_d = self.q_d + dt * qdot_d
+        self.qdot_d_prev = qdot_d
 
-        q_d = q_d + dt * qdot_d
-        qdot_d_prev = qdot_d
-        if progress is not None and k % 100 == 0:
-            progress(k, steps)
+    def _finish(self, wall_start: float) -> SimResult:
+        plant, config, log = self.plant, self.config, self.log
+        if not (np.isfinite(plant.q).all() and np.isfinite(plant.v).all()):
+            raise SimulationError("the simulation diverged (non-finite final state)")
+        log.meta["loop_metrics"] = self.metrics.finish()
+        if config.joint_limits is not None:
+            lower, upper = config.joint_limits
+            log.meta["joint_limits"] = {"lower": np.asarray(lower, float).tolist(),
+                                        "upper": np.asarray(upper, float).tolist()}
+        timers = self.timers
+        log.meta.update(
+            wall_s=time.perf_counter() - wall_start,
+            time_plant_s=timers.plant,
+            time_planner_s=timers.planner,
+            time_controller_s=timers.controller,
+            time_other_s=timers.other,
+            projection_max=plant.projection_norm,
+            dt=config.dt,
+            steps=config.steps,
+            duration_s=config.steps * config.dt,
+            log_stride=config.log_stride,
+            capture_step=self.capture_step,
+            joint_names=list(self.robot.joint_names),
+            planner=self.planner.name,
+            controller=self.controller.name,
+        )
+        return log
 
-    log.meta.update(
-        wall_s=time.perf_counter() - wall_start,
-        time_plant_s=timers.plant,
-        time_planner_s=timers.planner,
-        time_controller_s=timers.controller,
-        time_other_s=timers.other,
-        projection_max=plant.projection_norm,
-        dt=dt,
-        steps=steps,
-        planner=planner.name,
-        controller=controller.name,
-    )
-    return log
+
+def _freeze(plant: Plant) -> None:
+    """Make the plant's state read-only: the loop hands it out without copies."""
+    plant.q.flags.writeable = False
+    plant.v.flags.writeable = False
 
 
 def _measure(plant: Plant, t: float, noise: SensorNoise, rng: np.random.Generator) -> Measurement:
+    """The measurement: the plant's (read-only) state, or a noisy copy."""
+    if not noise.enabled:
+        return Measurement(t, plant.q, plant.v)
     v = plant.v.copy()
-    if noise.enabled:
-        v[3:6] += noise.omega_std * rng.standard_normal(3)
-        v[6:] += noise.qdot_std * rng.standard_normal(v.size - 6)
-    return Measurement(t, plant.q.copy(), v)
+    v[3:6] += noise.omega_std * rng.standard_normal(3)
+    v[6:] += noise.qdot_std * rng.standard_normal(v.size - 6)
+    v.flags.writeable = False
+    return Measurement(t, plant.q, v)

@@ -15,12 +15,25 @@ projection moves the base twist after each step so that ``A_g(q) v`` equals the 
 momentum exactly: ``v_base += A_b^{-1} (h_ref - A_g v)``, with ``A_b`` the 6 x 6 base block of
 the centroidal map. It leaves the joint rates untouched, and is reported by the size of the
 correction.
+
+Cost (one step, 1 kHz loop): the step is four ``aba``, four ``integrate``, three ``Jlog6(exp6)``
+and, with the projection, one ``computeCentroidalMap`` (reused by the next step's log and
+metrics) and one 6 x 6 LAPACK ``dgesv``. The stage arithmetic runs in preallocated buffers, in
+the same floating-point order as the textbook form, so the state is bit for bit that of the
+straightforward implementation (``tests/reference_loop.py``). ``dgesv`` is called directly
+(``scipy.linalg.lapack``): the same LU as ``np.linalg.solve``, bit for bit, without its 3 us of
+gufunc set-up; closed forms through ``pin.Inertia`` cost more Python calls than they save.
+Divergence is caught from a number the step computes anyway: the projection's correction (or
+``v . v`` without projection) is non-finite as soon as ``v`` or ``q`` is.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from ..exceptions import SimulationError
 from ..model import SpaceRobot
@@ -33,43 +46,65 @@ class Plant:
 
     Args:
         robot: The true robot, target attached.
-        q: (nq,) initial configuration.
-        v: (nv,) initial velocity, base twist in the base frame.
+        q: (nq,) initial configuration ``[p, quat xyzw, joints]``.
+        v: (nv,) initial velocity ``[v_b, omega_b, qdot]``, base twist in the base frame.
         project_momentum: Project ``v`` onto the reference momentum after every step.
 
     Attributes:
+        q, v: The state. Each step makes new arrays (never changed in place afterwards), so a
+            caller may keep references to them without copying.
         h_ref: (6,) reference centroidal momentum ``[p; L_g]`` (world axes) [kg m/s], [N m s].
-        projection_norm: Largest base-velocity correction applied by the projection so far.
+        projection_norm: Largest base-velocity correction applied by the projection so far
+            [m/s] / [rad/s].
+        last_acceleration: (nv,) ``vdot`` at the start of the last step (its first ABA stage).
     """
 
     def __init__(
         self, robot: SpaceRobot, q: np.ndarray, v: np.ndarray, *, project_momentum: bool = False
     ):
+        self.project_momentum = project_momentum
+        self.projection_norm = 0.0
+        self.q = np.array(q, dtype=float)
+        self._set_model(robot, v)
+
+    def _set_model(self, robot: SpaceRobot, v: np.ndarray) -> None:
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
-        self.q = np.array(q, dtype=float)
+        nv = self.model.nv
         self.v = np.array(v, dtype=float)
-        self.project_momentum = project_momentum
-        self.projection_norm = 0.0
-        self._tau = np.zeros(self.model.nv)
+        self._tau = np.zeros(nv)
         self._fext = pin.StdVec_Force()
         for _ in range(self.model.njoints):
             self._fext.append(pin.Force.Zero())
         self._fext_active = False
+        self._couple: tuple[int, np.ndarray] | None = None
         self._A_g: np.ndarray | None = None
+        # Stage buffers: the step allocates only what Pinocchio returns.
+        self._u = np.empty(nv)
+        self._v_stage = np.empty(nv)
+        self._k2 = np.empty(nv)
+        self._k3 = np.empty(nv)
+        self._k4 = np.empty(nv)
+        self._k_sum = np.empty(nv)
+        self._a_sum = np.empty(nv)
+        self._u_base = self._u[:6]  # views made once: slicing costs 0.1 us per call
+        self._v_stage_base, self._v_stage_joints = self._v_stage[:6], self._v_stage[6:]
+        self._k_views = {id(k): (k[:6], k[6:]) for k in (self._k2, self._k3, self._k4)}
+        self.last_acceleration = np.zeros(nv)
         self.h_ref = self.centroidal_momentum()
 
     # ----------------------------------------------------------------- queries
 
     def centroidal_momentum(self) -> np.ndarray:
-        """``[p; L_g]`` (6,) of the current state, world axes."""
+        """``[p; L_g]`` (6,) of the current state, world axes [kg m/s], [N m s]."""
         return pin.computeCentroidalMomentum(self.model, self.data, self.q, self.v).vector.copy()
 
     def centroidal_map(self) -> np.ndarray:
-        """``A_g(q)`` (6, nv); its rows 3:6 are ``[H_w H_wphi]`` (the ground truth).
+        """``A_g(q)`` (6, nv) at the current ``q``; rows 3:6 are ``[H_w H_wphi]`` (ground truth).
 
-        The projection computes it at the new configuration already; that copy is reused.
+        The projection computes it at the new configuration already; that copy is reused. The
+        array is owned by the plant until the next step: read it, do not keep it.
         """
         if self._A_g is None:
             self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q).copy()
@@ -93,76 +128,92 @@ class Plant:
         self._couple = (joint_id, np.asarray(torque_world, dtype=float))
         self._fext_active = True
 
-    def _update_fext(self, q: np.ndarray) -> None:
-        """Express the world-fixed couple in the body's joint frame at configuration ``q``."""
-        joint_id, torque = self._couple
-        pin.forwardKinematics(self.model, self.data, q)
-        R = self.data.oMi[joint_id].rotation
-        self._fext[joint_id] = pin.Force(np.zeros(3), R.T @ torque)
-
     def _acceleration(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``vdot`` (nv,) by ABA; Pinocchio returns a new array, so no copy is needed."""
         if self._fext_active:
             # At every stage: a couple fixed in world axes turns with the body in its frame.
-            self._update_fext(q)
-            return pin.aba(self.model, self.data, q, v, self._tau, self._fext).copy()
-        return pin.aba(self.model, self.data, q, v, self._tau).copy()
+            joint_id, torque = self._couple
+            pin.forwardKinematics(self.model, self.data, q)
+            R = self.data.oMi[joint_id].rotation
+            self._fext[joint_id] = pin.Force(np.zeros(3), R.T @ torque)
+            return pin.aba(self.model, self.data, q, v, self._tau, self._fext)
+        return pin.aba(self.model, self.data, q, v, self._tau)
 
-    def _local_rate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """``udot = J_r(u)^{-1} v``: only the free-flyer block differs from the identity."""
-        udot = v.copy()
-        udot[:6] = pin.Jlog6(pin.exp6(u[:6])) @ v[:6]
-        return udot
+    def _local_rate(self, out: np.ndarray) -> np.ndarray:
+        """``udot = J_r(u)^{-1} v`` of the current stage (``u``, ``v`` buffers) into ``out``.
+
+        Only the free-flyer block of ``J_r`` is not the identity.
+        """
+        base, joints = self._k_views[id(out)]
+        joints[:] = self._v_stage_joints
+        base[:] = pin.Jlog6(pin.exp6(self._u_base)) @ self._v_stage_base
+        return out
+
+    def _stage(self, q0, v0, a, k, h: float) -> np.ndarray:
+        """The acceleration of the next RK stage, at ``u = h k``, ``v = v0 + h a``.
+
+        ``u`` and ``v`` stay in the stage buffers for :meth:`_local_rate`.
+        """
+        u, v_stage = self._u, self._v_stage
+        np.multiply(k, h, out=u)
+        np.multiply(a, h, out=v_stage)
+        np.add(v0, v_stage, out=v_stage)
+        return self._acceleration(pin.integrate(self.model, q0, u), v_stage)
 
     def step(self, joint_torque: np.ndarray, dt: float) -> None:
         """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4)."""
-        model = self.model
         self._tau[6:] = joint_torque
         if self._fext_active:
             self.h_ref[3:6] += self._couple[1] * dt  # a pure couple changes L_g only
         q0, v0 = self.q, self.v
+        half = 0.5 * dt
+        # k_i: local rates (k1 = v0), a_i: accelerations. The sums k1 + 2 k2 + 2 k3 + k4 are
+        # accumulated in the order of the textbook expression: the results are bit-identical.
         a1 = self._acceleration(q0, v0)
-        k1 = v0
-        u = 0.5 * dt * k1
-        v2 = v0 + 0.5 * dt * a1
-        a2 = self._acceleration(pin.integrate(model, q0, u), v2)
-        k2 = self._local_rate(u, v2)
-        u = 0.5 * dt * k2
-        v3 = v0 + 0.5 * dt * a2
-        a3 = self._acceleration(pin.integrate(model, q0, u), v3)
-        k3 = self._local_rate(u, v3)
-        u = dt * k3
-        v4 = v0 + dt * a3
-        a4 = self._acceleration(pin.integrate(model, q0, u), v4)
-        k4 = self._local_rate(u, v4)
-        self.q = pin.integrate(model, q0, dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
-        self.v = v0 + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        a2 = self._stage(q0, v0, a1, v0, half)
+        k2 = self._local_rate(self._k2)
+        a3 = self._stage(q0, v0, a2, k2, half)
+        k3 = self._local_rate(self._k3)
+        a4 = self._stage(q0, v0, a3, k3, dt)
+        k4 = self._local_rate(self._k4)
+        q_rate, acc = self._k_sum, self._a_sum
+        np.multiply(k2, 2.0, out=q_rate)
+        np.add(v0, q_rate, out=q_rate)
+        k3 *= 2.0
+        q_rate += k3
+        q_rate += k4
+        q_rate *= dt / 6.0
+        self.q = pin.integrate(self.model, q0, q_rate)
+        np.multiply(a2, 2.0, out=acc)
+        np.add(a1, acc, out=acc)
+        a3 *= 2.0
+        acc += a3
+        acc += a4
+        acc *= dt / 6.0
+        self.v = v0 + acc  # a new array: references to the previous state stay valid
         self.last_acceleration = a1
         self._A_g = None
-        if self.project_momentum:
-            self._project()
-        if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.v))):
+        check = self._project() if self.project_momentum else float(self.v @ self.v)
+        if not math.isfinite(check):
             raise SimulationError(
                 f"the simulation diverged (non-finite state); torques were {joint_torque}"
             )
 
-    def _project(self) -> None:
+    def _project(self) -> float:
+        """Project the base twist onto ``h_ref``; returns the correction's largest entry."""
         A_g = self.centroidal_map()
         residual = self.h_ref - A_g @ self.v
-        correction = np.linalg.solve(A_g[:, :6], residual)  # A_b is not symmetric
+        # dgesv is numpy.linalg.solve's LU without the gufunc set-up (A_b is not symmetric).
+        _, _, correction, info = lapack.dgesv(A_g[:, :6], residual)
+        size = max(map(abs, correction.tolist()))  # 0.7 us; np.abs(x).max() costs 1.2
+        if info != 0 and math.isfinite(size):
+            raise SimulationError(f"singular base block of the centroidal map (dgesv info {info})")
         self.v[:6] += correction
-        self.projection_norm = max(self.projection_norm, float(np.abs(correction).max()))
+        self.projection_norm = max(self.projection_norm, size)
+        return size
 
     def replace_robot(self, robot: SpaceRobot, v: np.ndarray) -> None:
         """Switch to another model of the same kinematics (capture) with the new velocity."""
         if robot.nq != self.model.nq or robot.nv != self.model.nv:
             raise SimulationError("the captured robot must have the same joints as before")
-        self.robot = robot
-        self.model = robot.model
-        self.data = robot.model.createData()
-        self.v = np.array(v, dtype=float)
-        self._fext = pin.StdVec_Force()
-        for _ in range(self.model.njoints):
-            self._fext.append(pin.Force.Zero())
-        self._fext_active = False
-        self._A_g = None
-        self.h_ref = self.centroidal_momentum()
+        self._set_model(robot, v)

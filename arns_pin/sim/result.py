@@ -1,9 +1,27 @@
-"""The log of one run: plain arrays and a JSON-able ``meta`` dict, saved as ``.npz``."""
+"""The log of one run: plain arrays and a JSON-able ``meta`` dict, saved as ``.npz``.
+
+The loop stores one row every ``1 / log_rate`` seconds (:class:`~arns_pin.sim.SimConfig`,
+100 Hz by default; every step with ``full_log``), plus the capture step; the metrics are
+computed on every step in the loop and kept in ``meta["loop_metrics"]``, so a decimated log
+loses none of them. Files are compressed (``np.savez_compressed``) and most signals are stored
+as float32 (7 significant digits, plenty for plots and replays). Kept in float64:
+
+- ``t``: exact sample times;
+- ``q``: the quaternion must stay unit to 1e-15 for ``log3`` of the base attitude and for the
+  viewer, and float32 joint angles would blur the tracking error ``joint_positions - q_d``;
+- ``joint_positions``, ``q_d``: their difference is the tracking error, ~1e-4 of their size;
+- ``momentum``, ``momentum_ref``: their difference is the momentum drift, ~1e-14 of their size.
+
+``meta["dims"]`` names the dimensions of every array (``time``, ``joint``, ``nq``, ``nv``...),
+and ``meta["joint_names"]`` the joints, from which :meth:`SimResult.to_xarray` builds a dataset.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -19,10 +37,27 @@ _ARRAYS = (
     "trace_P", "prior_error",
 )
 
+#: Arrays kept in float64 on disk (see the module docstring); the others are float32.
+FLOAT64 = frozenset({"t", "q", "joint_positions", "q_d", "momentum", "momentum_ref"})
+
+#: Named dimensions of every array, in order (``to_xarray``).
+DIMS: dict[str, tuple[str, ...]] = {
+    "t": ("time",), "q": ("time", "nq"), "v": ("time", "nv"),
+    **{name: ("time", "joint") for name in (
+        "joint_positions", "tau", "disturbance", "q_d", "qdot_d", "qddot_d", "qddot",
+        "inertia_diag")},
+    "H_true": ("time", "axis", "coupling_column"), "H_hat": ("time", "axis", "coupling_column"),
+    "L_true": ("time", "axis"), "L_hat": ("time", "axis"),
+    "momentum": ("time", "momentum_component"), "momentum_ref": ("time", "momentum_component"),
+    "forgetting_factor": ("time",), "trace_P": ("time",), "prior_error": ("time",),
+}
+
 
 @dataclass
 class SimResult:
-    """Every signal of one run, one row per control step (the state at the start of the step).
+    """Every signal of one run, one row per logged control step (the state at the step's start).
+
+    Rows are every ``meta["log_stride"]`` steps (and the capture step); ``t`` gives their times.
 
     Attributes:
         name: Run name (``arns_vffrls``, ...).
@@ -89,7 +124,7 @@ class SimResult:
         )
 
     def record(self, k, t, plant, joints, A_g, u, d, ref, step, inertia) -> None:
-        """Store step ``k`` (called by the loop; ``A_g`` is the plant's centroidal map)."""
+        """Store row ``k`` (called by the loop; ``A_g`` is the plant's centroidal map)."""
         self.t[k] = t
         self.q[k] = plant.q
         self.v[k] = plant.v
@@ -122,28 +157,65 @@ class SimResult:
         return slice(self.capture_index, None)
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write an ``.npz`` with every array, the name, the capture index and ``meta`` (JSON)."""
-        arrays = {name: getattr(self, name) for name in _ARRAYS}
-        np.savez(
+        """Write a compressed ``.npz``: every array, the name, the capture row and ``meta``.
+
+        Arrays outside :data:`FLOAT64` are stored as float32; ``meta`` records the dimensions.
+        """
+        arrays = {
+            name: getattr(self, name).astype(np.float64 if name in FLOAT64 else np.float32)
+            for name in _ARRAYS
+        }
+        meta = dict(self.meta, dims={name: list(DIMS[name]) for name in _ARRAYS})
+        np.savez_compressed(
             path, **arrays, name=np.array(self.name), capture_index=np.array(self.capture_index),
-            meta=np.array(json.dumps(self.meta)),
+            meta=np.array(json.dumps(meta)),
         )
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> SimResult:
-        """Read a file written by :meth:`save`."""
+        """Read a file written by :meth:`save` (arrays as float64), or by earlier versions.
+
+        Raises:
+            SimulationError: One line naming the file, if it is missing, empty, truncated,
+                corrupt or not a run file of arns-pin.
+        """
         try:
-            with np.load(path, allow_pickle=False) as npz:
-                kwargs = {name: npz[name] for name in _ARRAYS if name in npz.files}
+            # Our own file object: numpy leaks its handle when the zip directory is corrupt.
+            with open(path, "rb") as f, np.load(f, allow_pickle=False) as npz:
+                missing = [name for name in ("t", "q", "tau", "name", "meta") if name not in npz]
+                if missing:
+                    raise KeyError(f"no {', '.join(missing)}")
+                kwargs = {name: npz[name].astype(float) for name in _ARRAYS if name in npz}
                 if "joint_positions" not in kwargs:  # files from before the field existed
-                    n = npz["tau"].shape[1]
-                    kwargs["joint_positions"] = npz["q"][:, 7 : 7 + n]
+                    n = kwargs["tau"].shape[1]
+                    kwargs["joint_positions"] = kwargs["q"][:, 7 : 7 + n]
                 kwargs["name"] = str(npz["name"])
                 kwargs["capture_index"] = int(npz["capture_index"])
                 kwargs["meta"] = json.loads(str(npz["meta"]))
-        except (OSError, KeyError, ValueError) as exc:
-            raise SimulationError(f"{os.fspath(path)}: not a run file of arns-pin ({exc})") from exc
-        return cls(**kwargs)
+            result = cls(**kwargs)
+        except FileNotFoundError as exc:
+            raise SimulationError(f"{os.fspath(path)}: no such run file") from exc
+        except (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile,
+                zlib.error) as exc:
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise SimulationError(
+                f"{os.fspath(path)}: not a run file of arns-pin ({reason})"
+            ) from None
+        return result
+
+    def to_xarray(self):
+        """The log as an ``xarray.Dataset``: dims ``time``, ``joint`` (the URDF's joint names),
+        ``nq``, ``nv``..., coordinate ``time`` [s]; ``name``, ``capture_index`` and ``meta``
+        (JSON) as attributes. Needs ``xarray``."""
+        import xarray as xr
+
+        coords = {"time": self.t}
+        if "joint_names" in self.meta:
+            coords["joint"] = list(self.meta["joint_names"])
+        data = {name: (DIMS[name], getattr(self, name)) for name in _ARRAYS if name != "t"}
+        attrs = {"name": self.name, "capture_index": self.capture_index,
+                 "meta": json.dumps(self.meta)}
+        return xr.Dataset(data, coords=coords, attrs=attrs)
 
     def field_names(self) -> list[str]:
         return [f.name for f in fields(self)]
