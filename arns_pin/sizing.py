@@ -7,8 +7,9 @@ are the schema's own field descriptions, so the file and the schema cannot disag
 Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-space inertia at ``q0``):
 
 - ``robot.initial_joints``: among seeded draws inside the position limits, the posture that
-  maximizes ``σ_min(J_ee) · margin``, with ``J_ee`` the end effector's 6×n Jacobian scaled by the
-  reach (well away from kinematic singularities) and ``margin`` the normalized distance to the
+  maximizes ``σ_min(J_ee) · σ_min(H_wphi) / σ_max(H_wphi) · margin``, with ``J_ee`` the end
+  effector's 6×n Jacobian scaled by the reach (away from kinematic singularities), ``H_wphi``'s
+  condition (away from reaction singularities) and ``margin`` the normalized distance to the
   nearest limit.
 - ``controller.K``: ``K_0``, lowered per joint where the coupling to the other joints would make
   the sampled loop unstable (:func:`_sampled_gains`); ``Λ_i = min(Λ_0, K_i / 4)`` [1/s].
@@ -18,9 +19,11 @@ Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-spac
 - ``planner.qdot_max``: half the URDF's velocity limit (1.5 rad/s where it has none).
   ``planner.xi_dot``: the end effector's null-space speed about ``0.05 m/s`` (``0.05 / reach``),
   at most a quarter of ``qdot_max`` and of the joint's range per duration.
-- ``target``: 20 % of the arm's mass, a cube of a quarter of the reach, its CoM half an edge ahead
-  of the grasp frame along the arm's reach, spinning about the arm's joint axis if the arm is planar, else about a
-  skew axis, at the rate whose momentum turns the passive base at 0.01 rad/s (0.1-2 rad/s).
+- ``planner.singular_threshold``: 2 % of the largest singular value of ``H_wphi(q0)``: the
+  damping of Eq. 19's pseudo-inverse is in [kg m^2], and a small arm's ``H_wphi`` is small.
+- ``target``: 20 % of the arm's mass, a cube of a quarter of the reach, its CoM half an edge
+  ahead of the grasp frame along the arm's reach, spinning about the arm's joint axis if the
+  arm is planar, else about a skew axis, at the rate whose momentum turns the passive base at 0.01 rad/s (0.1-2 rad/s).
 """
 
 from __future__ import annotations
@@ -32,7 +35,8 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import ModelError, UsageError
-from .model import Base, SpaceRobot, load_robot
+from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
+from .momentum import coupling_matrices
 from .scenario import Scenario, ScenarioData
 from .store import atomic_write_bytes
 
@@ -40,6 +44,7 @@ __all__ = ["ScenarioSizing", "size_scenario", "write_scenario_file"]
 
 GAIN_K0 = 100.0  # [1/s] base feedback gain of every joint (Table 2's K_1)
 STEP_GAIN = 0.2  # [-] gain times period of the sampled loop: well inside RK4/ZOH stability
+SINGULAR_FRACTION = 0.02  # [-] damping threshold of H_wphi's pseudo-inverse, of sigma_max
 PASSIVE_BASE_RATE = 0.01  # [rad/s] base rate the target's momentum gives the passive arm
 GAIN_LAMBDA0 = 5.0  # [1/s] sliding-surface slope
 DISTURBANCE_ACCEL = 0.01  # [rad/s^2] the paper's bias on its joint 1, per unit inertia
@@ -87,10 +92,13 @@ def _posture_score(robot: SpaceRobot, joints: np.ndarray, lower, upper, reach: f
     J = np.vstack([J[:3] / reach, J[3:]])  # metres per reach, radians: comparable rows
     sigma = np.linalg.svd(J, compute_uv=False)
     rank = min(J.shape)
+    # A reaction singularity (H_wphi losing rank) leaves a momentum direction the arm cannot
+    # absorb: the null-space plan of Eq. 19 would need unbounded rates there.
+    reaction = np.linalg.svd(coupling_matrices(robot, q).H_wphi, compute_uv=False)
     bounded = np.isfinite(lower)
     span = np.where(bounded, upper - lower, 1.0)
     margin = np.min(np.where(bounded, np.minimum(joints - lower, upper - joints) / span, 0.5))
-    return float(sigma[rank - 1] * max(margin, 0.0))
+    return float(sigma[rank - 1] * reaction[-1] / reaction[0] * max(margin, 0.0))
 
 
 def _initial_joints(robot: SpaceRobot, lower, upper, rng: np.random.Generator) -> np.ndarray:
@@ -122,19 +130,19 @@ def _spin_axis(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
     return skew / np.linalg.norm(skew)
 
 
-def _sampled_gains(Mbar: np.ndarray, dt: float) -> np.ndarray:
-    """Per-joint ``K_i`` [1/s] that keep the sampled decoupled loop (Eq. 28) stable.
+def _sampled_gains(M_nominal: np.ndarray, M_true: np.ndarray, dt: float) -> np.ndarray:
+    """Per-joint ``K_i`` [1/s] for the decoupled law (Eq. 28) on the arm *with* its target.
 
-    ``u_i = M̄_ii K_i r_i`` accelerates joint ``i`` by ``(M̄⁻¹)_ii M̄_ii K_i r_i``: the coupling
-    to the other joints amplifies a joint's own gain by ``a_i = (M̄⁻¹)_ii M̄_ii >= 1``, most at
-    a wrist. Each ``K_i`` keeps ``a_i K_i dt <= STEP_GAIN``, and the whole loop is scaled so
-    that the spectral radius of ``M̄⁻¹ diag(M̄) K dt`` stays below ``STEP_GAIN`` too.
+    The law scales by the nominal ``M̄_ii`` (the controller does not know the target), so
+    ``u_i = M̄_ii K_i r_i`` accelerates joint ``i`` by ``a_i K_i r_i`` with
+    ``a_i = (M̄_true⁻¹)_ii M̄_ii``: below 1 where the target's inertia dominates a wrist, above
+    1 where the coupling to other joints amplifies it. ``K_i = K_0 / a_i`` gives every joint the
+    same effective gain ``K_0``; then the whole loop is scaled so that the spectral radius of
+    ``M̄_true⁻¹ diag(M̄) K dt`` stays below :data:`STEP_GAIN` (stable sampling).
     """
-    diag = np.diag(Mbar)
-    Minv = np.linalg.inv(Mbar)
-    amplification = np.diag(Minv) * diag
-    K = np.minimum(GAIN_K0, STEP_GAIN / (dt * amplification))
-    radius = max(abs(np.linalg.eigvals(Minv @ np.diag(diag * K) * dt)))
+    loop = np.linalg.solve(M_true, np.diag(np.diag(M_nominal)))
+    K = GAIN_K0 / np.diag(loop)
+    radius = max(abs(np.linalg.eigvals(loop * K[None, :] * dt)))
     return K * min(1.0, STEP_GAIN / radius)
 
 
@@ -145,15 +153,14 @@ class ScenarioSizing:
         self.values, self.notes = values, notes
 
 
-def _arm_tables(robot: SpaceRobot, rng: np.random.Generator, dt: float) -> dict:
+def _arm_tables(robot: SpaceRobot, payload: Payload, joints: np.ndarray, dt: float) -> dict:
     lower, upper, vmax = _limits(robot)
-    joints = _initial_joints(robot, lower, upper, rng)
     q0 = robot.configuration(joints)
+    reach = _reach(robot, q0)
     Mbar = _free_floating_inertia(robot, q0)
     diag = np.diag(Mbar)
-    K = _sampled_gains(Mbar, dt)
+    K = _sampled_gains(Mbar, _free_floating_inertia(attach_payload(robot, payload), q0), dt)
     qdot_max = np.where(np.isfinite(vmax), 0.5 * vmax, 1.5)
-    reach = _reach(robot, q0)
     span = np.where(np.isfinite(lower), upper - lower, np.inf)
     xi = np.minimum.reduce([np.full(diag.size, EE_NULL_SPEED / reach), 0.25 * qdot_max,
                             span / (4.0 * DURATION)])
@@ -161,11 +168,12 @@ def _arm_tables(robot: SpaceRobot, rng: np.random.Generator, dt: float) -> dict:
         "robot.initial_joints": joints, "controller.K": K,
         "controller.Lambda": np.minimum(GAIN_LAMBDA0, K / 4.0),
         "disturbance.bias": DISTURBANCE_ACCEL * diag, "disturbance.scale": 2 * DISTURBANCE_ACCEL
-        * diag, "planner.qdot_max": qdot_max, "planner.xi_dot": xi, "_reach": reach, "_q0": q0,
+        * diag, "planner.qdot_max": qdot_max, "planner.xi_dot": xi,
     }
 
 
-def _target_table(robot: SpaceRobot, q0: np.ndarray, reach: float) -> dict:
+def _target_table(robot: SpaceRobot, q0: np.ndarray) -> tuple[dict, Payload]:
+    reach = _reach(robot, q0)
     arm_mass = robot.total_mass - float(robot.model.inertias[1].mass)
     mass = max(0.2 * arm_mass, 0.1)
     edge = 0.25 * reach
@@ -177,9 +185,14 @@ def _target_table(robot: SpaceRobot, q0: np.ndarray, reach: float) -> dict:
     oMee = data.oMf[robot.ee_frame_id]
     outward = oMee.translation - data.oMi[2].translation
     outward = oMee.rotation.T @ (outward / max(np.linalg.norm(outward), 1e-9))
-    return {"target.mass": mass, "target.com": (0.5 * edge * outward).tolist(),
-            "target.inertia": [inertia] * 3, "target.size": [edge] * 3,
-            "target.angular_velocity": (spin * axis).tolist()}
+    com = 0.5 * edge * outward
+    payload = Payload(mass, com, inertia * np.eye(3))
+    sigma = np.linalg.svd(coupling_matrices(attach_payload(robot, payload), q0).H_wphi,
+                          compute_uv=False)
+    table = {"planner.singular_threshold": SINGULAR_FRACTION * float(sigma[0]),
+             "target.mass": mass, "target.com": com.tolist(), "target.inertia": [inertia] * 3,
+             "target.size": [edge] * 3, "target.angular_velocity": (spin * axis).tolist()}
+    return table, payload
 
 
 def _spin_rate(robot: SpaceRobot, q0: np.ndarray, mass: float, *, com_offset: float,
@@ -190,9 +203,6 @@ def _spin_rate(robot: SpaceRobot, q0: np.ndarray, mass: float, *, com_offset: fl
     arm's base angle is well above what tracking errors alone produce, on any arm. After a
     grasp with the arm at rest, ``omega_b = H_w⁻¹ L`` with ``L ≈ I_t omega`` (world axes).
     """
-    from .model import Payload, attach_payload
-    from .momentum import coupling_matrices
-
     payload = Payload(mass, np.array([0.0, 0.0, com_offset]), inertia * np.eye(3))
     H_w = coupling_matrices(attach_payload(robot, payload), q0).H_w
     per_unit_spin = float(np.linalg.norm(np.linalg.solve(H_w, inertia * axis)))
@@ -212,8 +222,10 @@ def size_scenario(source: str, name: str, *, seed: int = 0) -> ScenarioSizing:
         notes.append("the URDF's root link has no mass: the arm is mounted on the default "
                      "100 kg satellite ([robot.base])")
     dt = ScenarioData.model_fields["sim"].default.dt
-    values = _arm_tables(robot, np.random.default_rng(seed), dt)
-    values.update(_target_table(robot, values.pop("_q0"), values.pop("_reach")))
+    lower, upper, _ = _limits(robot)
+    joints = _initial_joints(robot, lower, upper, np.random.default_rng(seed))
+    values, payload = _target_table(robot, robot.configuration(joints))
+    values.update(_arm_tables(robot, payload, joints, dt))
     values.update({"name": name, "robot.source": source, "robot.ee_frame": robot.ee_frame,
                    "sim.duration": DURATION,
                    "description": f"{Path(source).stem} captures a target sized to its reach"})
