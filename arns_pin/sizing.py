@@ -23,7 +23,8 @@ Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-spac
   damping of Eq. 19's pseudo-inverse is in [kg m^2], and a small arm's ``H_wphi`` is small.
 - ``target``: 20 % of the arm's mass, a cube of a quarter of the reach, its CoM half an edge
   ahead of the grasp frame along the arm's reach, spinning about the arm's joint axis if the
-  arm is planar, else about a skew axis, at the rate whose momentum turns the passive base at 0.01 rad/s (0.1-2 rad/s).
+  arm is planar, else about a skew axis, at the rate whose momentum turns the passive base at
+  0.01 rad/s (0.1-2 rad/s).
 """
 
 from __future__ import annotations
