@@ -35,16 +35,19 @@ base attitude undisturbed (Eq. 19).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from .exceptions import ModelError
 from .model import SpaceRobot
 
 __all__ = [
     "Coupling",
+    "CouplingEvaluator",
     "GeneralizedJacobian",
     "Momentum",
     "NullSpace",
@@ -74,8 +77,15 @@ class Coupling(NamedTuple):
 
     @property
     def attitude_map(self) -> np.ndarray:
-        """``-H_w^{-1} H_wphi`` (3, n) [1]: ``qdot`` -> ``omega_b`` (base axes) at zero ``L_g``."""
-        return -np.linalg.solve(self.H_w, self.H_wphi)
+        """``-H_w^{-1} H_wphi`` (3, n) [1]: ``qdot`` -> ``omega_b`` (base axes) at zero ``L_g``.
+
+        LAPACK's ``dgesv`` directly: the LU of ``np.linalg.solve`` (equal bit for bit here)
+        without its ~3 us of gufunc set-up, for the planners that need it every step.
+        """
+        _, _, X, info = lapack.dgesv(self.H_w, self.H_wphi)
+        if info != 0:
+            raise np.linalg.LinAlgError("Singular matrix: H_w is not invertible")
+        return -X
 
 
 class Momentum(NamedTuple):
@@ -129,7 +139,9 @@ def _check_q(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape != (robot.nq,):
         raise ModelError(f"q must have shape ({robot.nq},), got {q.shape}", source=robot.source)
-    if not np.all(np.isfinite(q)):
+    # One reduction instead of isfinite's temporary (2 us): a NaN or inf makes the sum
+    # non-finite, and finite entries cannot overflow it (|q| ~ 1e308 is no configuration).
+    if not math.isfinite(q.sum()):
         raise ModelError("q contains non-finite values", source=robot.source)
     return q
 
@@ -137,24 +149,55 @@ def _check_q(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
 def coupling_from_map(model: pin.Model, data: pin.Data, q: np.ndarray) -> Coupling:
     """``(H_w, H_wphi)`` from Pinocchio's centroidal map at ``q``, without input checks.
 
-    The fast path for the control loop; :func:`coupling_matrices` checks ``q`` first.
+    The fast path for the control loop; :func:`coupling_matrices` checks ``q`` first. The two
+    matrices are views of one new array (``computeCentroidalMap`` returns a copy of
+    ``data.Ag``): nothing else refers to it, and no further copy is made.
     """
     A_g = pin.computeCentroidalMap(model, data, q)
-    return Coupling(A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy())
+    return Coupling(A_g[3:6, 3:6], A_g[3:6, 6:])
 
 
-def coupling_matrices(robot: SpaceRobot, q: np.ndarray) -> Coupling:
+class CouplingEvaluator:
+    """``(H_w, H_wphi)`` at many configurations of one robot: the loop's fast path.
+
+    Owns its ``pin.Data`` (independent of ``robot.data`` and of other evaluators) and checks
+    nothing: ``q`` must be a finite float array of shape ``(nq,)``. Same result as
+    :func:`coupling_matrices`, bit for bit.
+
+    Example::
+
+        evaluate = CouplingEvaluator(robot)
+        for q in trajectory:
+            c = evaluate(q)          # c.H_w (3, 3), c.H_wphi (3, n) [kg m^2]
+    """
+
+    def __init__(self, robot: SpaceRobot):
+        self.model = robot.model
+        self.data = robot.model.createData()
+
+    def __call__(self, q: np.ndarray) -> Coupling:
+        return coupling_from_map(self.model, self.data, q)
+
+
+def coupling_matrices(robot: SpaceRobot, q: np.ndarray, *, check: bool = True) -> Coupling:
     """Exact ``H_w`` and ``H_wphi`` at ``q`` from Pinocchio's centroidal map (Eq. 17–18).
 
     Args:
         robot: The robot (with any payload attached).
         q: Configuration ``[p, quat xyzw, joints]`` (nq,).
+        check: Validate ``q`` (shape, finite). ``check=False`` is the fast path for loops
+            whose ``q`` is known to be valid (or use :class:`CouplingEvaluator`).
 
     Returns:
         The coupling, so that ``L_g = H_w omega_b + H_wphi qdot`` with ``omega_b`` in base axes
         and ``L_g`` about the CoM in world axes.
+
+    Raises:
+        ModelError: ``q`` has the wrong shape or a non-finite entry (with ``check``).
     """
-    return coupling_from_map(robot.model, robot.data, _check_q(robot, q))
+    if check:
+        q = _check_q(robot, q)
+    return coupling_from_map(robot.model, robot.data, q)
 
 
 def momentum(robot: SpaceRobot, q: np.ndarray, v: np.ndarray) -> Momentum:

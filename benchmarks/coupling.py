@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = []
     with threadpool_limits(1):
-        for source in (str(ROOT / "urdf" / "planar_3dof.urdf"), "panda"):
+        for source in (str(ROOT / "arns_pin" / "data" / "urdf" / "planar_3dof.urdf"), "panda"):
             robot = load_robot(source)
             rng = np.random.default_rng(0)
             joints = rng.uniform(-1, 1, robot.n_joints)

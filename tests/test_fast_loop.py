@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from loop_cases import PLANNERS, SCENARIOS, build_case
-from reference_loop import reference_metrics, reference_simulate
+from reference_loop import ReferenceInertialPlanner, reference_metrics, reference_simulate
 from threadpoolctl import threadpool_limits
 
 from arns_pin.exceptions import ScenarioError, SimulationError
@@ -174,3 +174,22 @@ def test_unreadable_files_give_one_clear_line(tmp_path):
         assert str(path) in message, kind
         assert "\n" not in message, kind
         assert info.value.__cause__ is None or kind == "missing", kind
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_inertial_regressor_evaluation_is_unchanged(scenario):
+    """One forward-kinematics pass per update and the cached trace give the same run, bit for
+    bit, as the regressor evaluation of 3f21f97 (``ReferenceInertialPlanner``)."""
+    logs = []
+    for reference in (True, False):
+        case = build_case(scenario, "arns_inertial", 1.0, full_log=True)
+        if reference:
+            p = case.planner
+            case.planner = ReferenceInertialPlanner(case.robot, p.settings,
+                                                    estimator_period=p.estimator_period)
+        with threadpool_limits(1):
+            logs.append(simulate(case.robot, case.payload, case.planner, case.controller,
+                                 case.config, case.rng, q0=case.q0))
+    for name in LOGGED:
+        np.testing.assert_array_equal(getattr(logs[1], name), getattr(logs[0], name),
+                                      err_msg=name)

@@ -10,6 +10,7 @@ import pytest
 from reference import reference_bodies, reference_coupling, skew
 
 from arns_pin import (
+    ModelError,
     Payload,
     attach_payload,
     coupling_matrices,
@@ -18,8 +19,9 @@ from arns_pin import (
     momentum,
     reaction_null_space,
 )
+from arns_pin.momentum import Coupling, CouplingEvaluator
 
-URDF = Path(__file__).resolve().parent.parent / "urdf"
+URDF = Path(__file__).resolve().parent.parent / "arns_pin" / "data" / "urdf"
 PLANAR = URDF / "planar_3dof.urdf"
 
 
@@ -185,3 +187,41 @@ def test_reaction_null_space_planar_and_panda():
     assert (null.rank, null.dim) == (3, 4)
     np.testing.assert_allclose(coupling.H_wphi @ null.basis, 0.0, atol=1e-12)
     np.testing.assert_allclose(null.basis.T @ null.basis, np.eye(4), atol=1e-12)
+
+
+@pytest.mark.parametrize("source", [str(PLANAR), "panda"])
+def test_fast_paths_equal_the_checked_call(source):
+    """``check=False`` and :class:`CouplingEvaluator` give the checked result, bit for bit."""
+    robot = load_robot(source)
+    evaluate = CouplingEvaluator(robot)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = robot.configuration(rng.uniform(-1.5, 1.5, robot.n_joints))
+        q[:3] = rng.standard_normal(3)
+        q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3))).coeffs()
+        checked = coupling_matrices(robot, q)
+        for fast in (coupling_matrices(robot, q, check=False), evaluate(q)):
+            np.testing.assert_array_equal(fast.H_w, checked.H_w)
+            np.testing.assert_array_equal(fast.H_wphi, checked.H_wphi)
+        # The attitude map by dgesv against numpy's solve (the same LU; 1e-14 to allow for a
+        # different LAPACK build).
+        expected = -np.linalg.solve(checked.H_w, checked.H_wphi)
+        np.testing.assert_allclose(checked.attitude_map, expected, rtol=1e-14,
+                                   atol=1e-14 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_coupling_checks_q_once_at_the_edge(bad):
+    robot = load_robot(str(PLANAR))
+    q = robot.configuration([0.1, 0.2, 0.3])
+    q[8] = bad
+    with pytest.raises(ModelError, match="non-finite"):
+        coupling_matrices(robot, q)
+    with pytest.raises(ModelError, match="shape"):
+        coupling_matrices(robot, q[:-1])
+
+
+def test_attitude_map_of_a_singular_H_w_raises():
+    singular = Coupling(np.zeros((3, 3)), np.ones((3, 2)))
+    with pytest.raises(np.linalg.LinAlgError):
+        _ = singular.attitude_map

@@ -31,7 +31,7 @@ from arns_pin.sim import (
     target_momentum_world,
 )
 
-URDF = Path(__file__).resolve().parent.parent / "urdf"
+URDF = Path(__file__).resolve().parent.parent / "arns_pin" / "data" / "urdf"
 PLANAR = URDF / "planar_3dof.urdf"
 SPATIAL = URDF / "spatial_6dof.urdf"
 
