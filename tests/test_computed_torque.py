@@ -17,8 +17,10 @@ import pytest
 import arns_pin as ap
 from arns_pin.control import JointReference, PDController
 from arns_pin.control.computed_torque import ComputedTorqueController, ReducedJointDynamics
+from arns_pin.control.training import CONTROLLER_SPECS, computed_torque_targets, make_controller
 from arns_pin.exceptions import ControlError
 from arns_pin.sim.closed_loop import joint_inertia_diagonal
+from arns_pin.sim.plant import Plant
 
 URDF = Path(__file__).resolve().parent.parent / "urdf"
 
@@ -158,6 +160,51 @@ def test_decoupled_law_leaves_the_coupling_as_error():
     pd_error = _track(robot, PDController(K, Lam), 2.0, 4e-3)
     assert ct_error < 1e-8, ct_error
     assert pd_error > 1e-2, pd_error  # measured 0.41 rad
+
+
+def test_residual_targets_recover_a_known_disturbance():
+    """On the nominal plant with a known joint torque ``d``: ``d' = Mbar^-1 d`` (ct_elm targets)."""
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    n = robot.n_joints
+    rng = np.random.default_rng(12)
+    ct = ComputedTorqueController(np.full(n, 20.0), np.full(n, 2.0), robot)
+    plant = Plant(robot, robot.configuration(rng.uniform(-1, 1, n)), np.zeros(robot.nv))
+    data = robot.model.createData()
+    neutral = pin.neutral(robot.model)
+    rows = {k: [] for k in ("t", "q", "v", "qddot", "u", "joints", "want")}
+    for k in range(60):
+        joints = pin.difference(robot.model, neutral, plant.q)[6:]
+        ref = _reference(np.zeros(n), 0.01 * k)
+        ct.observe(plant.q, plant.v)
+        u = ct.torque(joints, plant.v[6:], ref, np.ones(n), 0.01)
+        d = 0.3 * np.sin(np.arange(n) + 0.1 * k)  # known disturbance [N m]
+        M = pin.crba(robot.model, data, plant.q)
+        schur = M[6:, 6:] - M[6:, :6] @ np.linalg.solve(M[:6, :6], M[:6, 6:])
+        for key, value in (("t", 0.01 * k), ("q", plant.q.copy()), ("v", plant.v.copy()),
+                           ("u", u), ("joints", joints), ("want", np.linalg.solve(schur, d))):
+            rows[key].append(value)
+        plant.step(u + d, 0.01)
+        rows["qddot"].append(plant.last_acceleration[6:].copy())
+    arr = {key: np.array(value) for key, value in rows.items()}
+    zeros = np.zeros_like(arr["u"])
+    X, target = computed_torque_targets(robot, arr["t"], arr["q"], arr["v"], arr["qddot"],
+                                        arr["u"], arr["joints"], zeros, zeros, zeros)
+    assert X.shape == (n, 60, 5)
+    np.testing.assert_allclose(target.T, arr["want"], rtol=0, atol=1e-9)
+
+
+def test_make_controller_builds_every_name():
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    n = robot.n_joints
+    for name, spec in CONTROLLER_SPECS.items():
+        if spec.needs_training:
+            continue
+        controller = make_controller(name, np.ones(n), np.ones(n), None, robot=robot)
+        assert controller.model_based == spec.model_based
+    with pytest.raises(ControlError, match="model-based"):
+        make_controller("ct", np.ones(n), np.ones(n), None)
+    with pytest.raises(ControlError, match="did you mean 'ct_elm'"):
+        make_controller("ct_elmm", np.ones(n), np.ones(n), None)
 
 
 def test_model_based_controller_needs_observe():

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import expit
@@ -33,7 +34,40 @@ from ..exceptions import ControlError
 from .base import JointController, JointReference
 from .elm import ELM, N_INPUTS
 
-__all__ = ["AdaptiveRobustController"]
+__all__ = ["AdaptiveRobustController", "CompensationGuard"]
+
+
+@dataclass(frozen=True)
+class CompensationGuard:
+    """Bounds that keep the ELM term of Eq. 47 inside what the training data support.
+
+    Attributes:
+        input_low, input_high: (n, 5) box of the training inputs ``x`` per joint, in the units
+            of Eq. 30 ``[rad/s^2, rad/s, rad, rad, rad/s]``; online inputs are clipped into it.
+        target_low, target_high: (n,) range of the training targets ``d'`` [rad/s^2];
+            ``tau_a`` is clipped into it.
+    """
+
+    input_low: np.ndarray
+    input_high: np.ndarray
+    target_low: np.ndarray
+    target_high: np.ndarray
+
+    def __post_init__(self) -> None:
+        arrays = [np.array(getattr(self, f), dtype=float) for f in
+                  ("input_low", "input_high", "target_low", "target_high")]
+        lo, hi, tlo, thi = arrays
+        n = lo.shape[0] if lo.ndim == 2 else -1
+        if lo.shape != hi.shape or n < 0 or tlo.shape != (n,) or thi.shape != (n,):
+            raise ControlError(
+                f"guard needs (n, 5) input bounds and (n,) target bounds, got {lo.shape}, "
+                f"{hi.shape}, {tlo.shape}, {thi.shape}"
+            )
+        if not all(np.isfinite(a).all() for a in arrays) or (lo > hi).any() or (tlo > thi).any():
+            raise ControlError("guard bounds must be finite with low <= high")
+        for f, a in zip(("input_low", "input_high", "target_low", "target_high"), arrays):
+            a.flags.writeable = False
+            object.__setattr__(self, f, a)
 
 
 class AdaptiveRobustController(JointController):
@@ -58,6 +92,9 @@ class AdaptiveRobustController(JointController):
             ``||beta_hat_i|| <= B`` (scaled back radially). A standard robustness fix
             against parameter drift under noise; it keeps the Lyapunov argument of Eq. 49
             valid as long as ``||beta_i^*|| <= B``.
+        guard: ``None`` (the paper's law) or a :class:`CompensationGuard`: the ELM inputs are
+            clipped into the box of the training data before the hidden layer (no
+            extrapolation), and ``tau_a`` into the range of the training targets.
         name: Label of the controller in results ("elm", "pso_elm", "ssade_elm", ...).
 
     Raises:
@@ -74,6 +111,7 @@ class AdaptiveRobustController(JointController):
         mu: float | np.ndarray = 1.0,
         boundary_layer: float | None = None,
         beta_bound: float | None = None,
+        guard: CompensationGuard | None = None,
         name: str = "elm",
     ) -> None:
         super().__init__(K, Lam)
@@ -105,6 +143,12 @@ class AdaptiveRobustController(JointController):
             if not (math.isfinite(beta_bound) and beta_bound > 0):
                 raise ControlError(f"beta_bound must be None or > 0 [rad/s^2], got {beta_bound}")
         self.beta_bound = beta_bound
+        if guard is not None and guard.input_low.shape != (n, N_INPUTS):
+            raise ControlError(
+                f"guard bounds must be ({n}, {N_INPUTS}) inputs and ({n},) targets, got "
+                f"{guard.input_low.shape}"
+            )
+        self.guard = guard
 
         # Block-diagonal effective input layer: z = A_blk x_flat + b_flat, x_flat = (n*5,)
         # joint-major, so one matvec evaluates every joint's pre-activation.
@@ -123,6 +167,7 @@ class AdaptiveRobustController(JointController):
         self._e = self._x[:, 3]  # views written in place each step
         self._edot = self._x[:, 4]
         self._mu_joint = self.mu[:, 0].copy() if (self.mu == self.mu[:, :1]).all() else None
+        self._x_in = np.empty((n, N_INPUTS))  # the ELM's input: x, clipped by the guard
         self._z = np.empty(n * l_nodes)
         self._h = self._z.reshape(n, l_nodes)  # sigmoid is applied in place on _z
         self._hb = np.empty((n, l_nodes))
@@ -183,13 +228,19 @@ class AdaptiveRobustController(JointController):
         e = np.subtract(q, ref.q, out=self._e)  # Eq. 5, written into x[:, 3]
         edot = np.subtract(qdot, ref.qdot, out=self._edot)  # into x[:, 4]
         r = edot + self.Lam * e  # Eq. 6
+        x_in = self._x_flat
+        if self.guard is not None:  # no extrapolation: stay in the training data's box
+            x_in = np.clip(x, self.guard.input_low, self.guard.input_high, out=self._x_in)
+            x_in = x_in.reshape(-1)
         z = self._z
-        np.matmul(self._a_blk, self._x_flat, out=z)
+        np.matmul(self._a_blk, x_in, out=z)
         z += self._b
         expit(z, out=z)  # now self._h = g(A x + b), (n, l), Eq. 31
         hb = self._hb
         np.multiply(self._h, self._beta, out=hb)
         tau_a = hb.sum(axis=1)  # h_i beta_hat_i, Eq. 35
+        if self.guard is not None:
+            np.clip(tau_a, self.guard.target_low, self.guard.target_high, out=tau_a)
         if self.boundary_layer is None:
             s = np.sign(r)  # Eq. 46
         else:

@@ -38,6 +38,10 @@ TRAINING_METHODS: tuple[str, ...] = ("random", "ssade", "pso", "de")
 """``random``: plain ELM (Table 2); ``ssade``: SSADE-ELM (§3.2); ``pso``: PSO-ELM; ``de``:
 DE/rand/1 ELM (the "traditional DE" SSADE is compared with)."""
 
+TARGET_QUANTILE = 0.01
+"""Lower quantile [-] of the training targets that bounds the guarded compensation ``tau_a``
+(:class:`~arns_pin.control.adaptive_robust.CompensationGuard`); the upper one is ``1 -`` it."""
+
 ProgressCallback = Callable[[int, float, int], bool | None]
 """``progress(generation, best_fitness, stage)``; returning ``True`` stops the optimizer."""
 
@@ -57,6 +61,10 @@ class TrainedELM:
         result: The optimizer's result (``None`` for ``random``).
         n_train: Number of training samples (the first block in time).
         n_validation: Number of validation samples (the last block in time).
+        input_low, input_high: (5,) per-input minimum and maximum of the training data
+            ``X`` (units of Eq. 30): the box the network has seen.
+        target_low, target_high: The range of the training targets [rad/s^2] (the
+            :data:`TARGET_QUANTILE` and ``1 -`` it quantiles, robust to single spikes).
     """
 
     elm: ELM
@@ -68,6 +76,10 @@ class TrainedELM:
     result: OptimizeResult | None
     n_train: int
     n_validation: int
+    input_low: np.ndarray | None = None
+    input_high: np.ndarray | None = None
+    target_low: float = -math.inf
+    target_high: float = math.inf
 
 
 def split_time_series(n_samples: int, validation_fraction: float) -> int:
@@ -262,6 +274,10 @@ def train_elm(
         result=result,
         n_train=n_train,
         n_validation=X.shape[0] - n_train,
+        input_low=X.min(axis=0),
+        input_high=X.max(axis=0),
+        target_low=float(np.quantile(target, TARGET_QUANTILE)),
+        target_high=float(np.quantile(target, 1.0 - TARGET_QUANTILE)),
     )
 
 

@@ -28,14 +28,17 @@ online from there.
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..exceptions import ControlError
-from .adaptive_robust import AdaptiveRobustController
+from ..model import SpaceRobot
+from .adaptive_robust import AdaptiveRobustController, CompensationGuard
 from .base import JointController
+from .computed_torque import ComputedTorqueController, ComputedTorqueELMController
 from .elm_fit import TrainedELM, TrainingMethod, train_elm
 from .pd import PDController
 
@@ -44,23 +47,13 @@ __all__ = [
     "CONTROLLER_NAMES",
     "CONTROLLER_SPECS",
     "ControllerSpec",
+    "compensation_guard",
+    "computed_torque_targets",
     "disturbance_targets",
     "make_controller",
+    "training_data_from_log",
     "train_joint_elms",
 ]
-
-CONTROLLER_METHODS: dict[str, str | None] = {
-    "pd": None,
-    "elm": "random",
-    "pso_elm": "pso",
-    "ssade_elm": "ssade",
-    "de_elm": "de",
-}
-"""Controller name -> the :func:`~arns_pin.control.elm_fit.train_elm` method its ELMs come from."""
-
-CONTROLLER_NAMES: tuple[str, ...] = tuple(CONTROLLER_METHODS)
-"""Names accepted by :func:`make_controller`."""
-
 
 @dataclass(frozen=True)
 class ControllerSpec:
@@ -70,9 +63,16 @@ class ControllerSpec:
         name: Registry name.
         training_method: The :func:`~arns_pin.control.elm_fit.train_elm` method its ELMs come
             from, or ``None`` for a law that needs no training.
-        model_based: Uses the nominal free-floating dynamics (needs the nominal robot).
-        paper_law: The paper's law exactly as written (Eq. 47).
+        model_based: Uses the nominal free-floating dynamics (needs the nominal robot, and
+            ``observe(q, v)`` every step).
+        paper_law: The paper's law exactly as written (Eq. 47, no guard).
         description: One line.
+        training_targets: ``"diagonal"`` (Eq. 29, ``d' = qddot - u / M_ii``,
+            :func:`disturbance_targets`), ``"reduced"`` (the residual of the nominal
+            free-floating dynamics, ``d' = qddot - Mbar^-1 (u - bbar)``,
+            :func:`computed_torque_targets`), or ``None`` without training.
+        identification_controller: The controller that flies the identification run whose
+            log trains this one (the law the residual is learned under).
     """
 
     name: str
@@ -80,20 +80,56 @@ class ControllerSpec:
     model_based: bool = False
     paper_law: bool = False
     description: str = ""
+    training_targets: str | None = None
+    identification_controller: str = "pd"
 
     @property
     def needs_training(self) -> bool:
         return self.training_method is not None
 
 
+def _elm_specs(name: str, method: str, label: str) -> dict[str, ControllerSpec]:
+    """The guarded law ``name`` and the paper's law ``name_paper`` for one training method."""
+    return {
+        name: ControllerSpec(
+            name, method, training_targets="diagonal",
+            description=f"Eq. 47 with a {label} ELM, inputs clipped to the training box and "
+            f"tau_a to the training targets' range (never extrapolates)",
+        ),
+        f"{name}_paper": ControllerSpec(
+            f"{name}_paper", method, paper_law=True, training_targets="diagonal",
+            description=f"Eq. 47 with a {label} ELM, exactly as the paper writes it",
+        ),
+    }
+
+
 CONTROLLER_SPECS: dict[str, ControllerSpec] = {
     "pd": ControllerSpec("pd", None, description="u = M_ii (qddot_d - Lambda edot - K r), Eq. 5-8"),
-    "elm": ControllerSpec("elm", "random", description="Eq. 47, ELM with a random hidden layer"),
-    "pso_elm": ControllerSpec("pso_elm", "pso", description="Eq. 47, PSO-tuned ELM (§3.2)"),
-    "ssade_elm": ControllerSpec("ssade_elm", "ssade", description="Eq. 47, SSADE-tuned ELM"),
-    "de_elm": ControllerSpec("de_elm", "de", description="Eq. 47, DE-tuned ELM"),
+    "ct": ControllerSpec(
+        "ct", None, model_based=True,
+        description="computed torque on the nominal free-floating dynamics, u = Mbar (qddot_r - "
+        "K r) + bbar",
+    ),
+    **_elm_specs("elm", "random", "random-hidden-layer (Table 2)"),
+    **_elm_specs("pso_elm", "pso", "PSO-tuned (§3.2)"),
+    **_elm_specs("ssade_elm", "ssade", "SSADE-tuned (§3.2)"),
+    **_elm_specs("de_elm", "de", "DE-tuned"),
+    "ct_elm": ControllerSpec(
+        "ct_elm", "ssade", model_based=True, training_targets="reduced",
+        identification_controller="ct",
+        description="computed torque plus a guarded SSADE-ELM (Eq. 47) on the residual of the "
+        "nominal model",
+    ),
 }
 """Controller name -> its spec; the names of :func:`make_controller`."""
+
+CONTROLLER_METHODS: dict[str, str | None] = {
+    name: spec.training_method for name, spec in CONTROLLER_SPECS.items()
+}
+"""Controller name -> the :func:`~arns_pin.control.elm_fit.train_elm` method its ELMs come from."""
+
+CONTROLLER_NAMES: tuple[str, ...] = tuple(CONTROLLER_SPECS)
+"""Names accepted by :func:`make_controller`."""
 
 
 def _as_series(name: str, a: object, n_samples: int, n_joints: int | None) -> np.ndarray:
@@ -218,40 +254,165 @@ def train_joint_elms(
     ]
 
 
+def computed_torque_targets(
+    robot: SpaceRobot,
+    t: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    qddot: np.ndarray,
+    u: np.ndarray,
+    joints: np.ndarray,
+    q_d: np.ndarray,
+    qdot_d: np.ndarray,
+    qddot_d: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """ELM inputs (Eq. 30) and the residual targets of ``ct_elm`` from a logged run.
+
+    The nominal free-floating joint dynamics are ``Mbar qddot + bbar = u``
+    (:mod:`~arns_pin.control.computed_torque`); on the true plant ``Mbar qddot + bbar = u + d``
+    with ``d`` everything the nominal model misses (the target, the joint disturbance). In
+    acceleration units, with the law ``u = Mbar (qddot_r - K r - tau_a) + bbar``,
+    ``qddot = qddot_r - K r - tau_a + d'`` and the residual the ELM must cancel is::
+
+        d' = Mbar^-1 d = qddot - Mbar^-1 (u - bbar)
+
+    (the sign that makes ``tau_a = d'`` cancel it, as in Eq. 29).
+
+    Args:
+        robot: The nominal robot (without the target).
+        t: (N,) sample times [s].
+        q: (N, nq) configurations, v: (N, nv) velocities (free-flyer layout, base twist in
+            the base frame).
+        qddot: (N, n) joint accelerations [rad/s^2] (the plant's, logged).
+        u: (N, n) actuation torques [N m].
+        joints: (N, n) multi-turn joint positions [rad] (``q_d`` is in these coordinates).
+        q_d, qdot_d, qddot_d: (N, n) desired motion.
+
+    Returns:
+        ``(X, target)`` shaped as :func:`disturbance_targets`'s.
+    """
+    from .computed_torque import ReducedJointDynamics  # the model-based part, lazily
+
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if q.ndim != 2 or v.shape != (q.shape[0], robot.nv) or q.shape[1] != robot.nq:
+        raise ControlError(
+            f"q must be (N, {robot.nq}) and v (N, {robot.nv}); got {q.shape} and {v.shape}"
+        )
+    dynamics = ReducedJointDynamics(robot)
+    explained = np.empty_like(u)  # Mbar^-1 (u - bbar) per sample
+    for k in range(q.shape[0]):
+        reduced = dynamics.update(q[k], v[k])
+        explained[k] = np.linalg.solve(reduced.inertia, u[k] - reduced.bias)
+    # Eq. 29 with M_ii = 1 and u replaced by the explained acceleration: d' = qddot - it.
+    ones = np.ones(u.shape[1])
+    return disturbance_targets(t, joints, v[:, 6:], qddot, explained, ones, q_d, qdot_d, qddot_d)
+
+
+def training_data_from_log(
+    name: str, log, robot: SpaceRobot | None = None, *, start: int = 0, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(X, targets)`` for controller ``name`` from a logged run (a :class:`SimResult`).
+
+    Picks :func:`disturbance_targets` or :func:`computed_torque_targets` by the spec's
+    ``training_targets``. The log must hold every control step it is sampled at: the
+    accelerations ``qddot`` are instantaneous, so a decimated log gives fewer samples, not
+    wrong ones.
+
+    Args:
+        name: A controller that needs training (:data:`CONTROLLER_SPECS`).
+        log: The identification run (fields ``t, q, v, joint_positions, qddot, tau,
+            inertia_diag, q_d, qdot_d, qddot_d``).
+        robot: The nominal robot, for ``"reduced"`` targets.
+        start: First sample used (skip the grasp transient).
+        stride: Use every ``stride``-th sample.
+    """
+    spec = _spec(name)
+    if spec.training_targets is None:
+        raise ControlError(f"controller {name!r} needs no training data")
+    sl = slice(start, None, max(1, int(stride)))
+    series = {f: np.asarray(getattr(log, f))[sl] for f in
+              ("t", "joint_positions", "v", "qddot", "tau", "q_d", "qdot_d", "qddot_d")}
+    if spec.training_targets == "reduced":
+        if robot is None:
+            raise ControlError(f"controller {name!r} trains on the nominal model: pass robot=")
+        return computed_torque_targets(
+            robot, series["t"], np.asarray(log.q)[sl], series["v"], series["qddot"],
+            series["tau"], series["joint_positions"], series["q_d"], series["qdot_d"],
+            series["qddot_d"],
+        )
+    return disturbance_targets(
+        series["t"], series["joint_positions"], series["v"][:, 6:], series["qddot"],
+        series["tau"], np.asarray(log.inertia_diag)[sl], series["q_d"], series["qdot_d"],
+        series["qddot_d"],
+    )
+
+
+def _spec(name: str) -> ControllerSpec:
+    if name not in CONTROLLER_SPECS:
+        close = difflib.get_close_matches(name, CONTROLLER_NAMES, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        known = ", ".join(CONTROLLER_NAMES)
+        raise ControlError(f"unknown controller {name!r}{hint} Known: {known}")
+    return CONTROLLER_SPECS[name]
+
+
+def compensation_guard(trained: Sequence[TrainedELM]) -> CompensationGuard:
+    """The guard of the safe laws from the training data each ELM saw (:class:`TrainedELM`)."""
+    if any(tr.input_low is None for tr in trained):
+        raise ControlError("the trained ELMs carry no training ranges; retrain with train_elm")
+    return CompensationGuard(
+        np.stack([tr.input_low for tr in trained]),
+        np.stack([tr.input_high for tr in trained]),
+        np.array([tr.target_low for tr in trained]),
+        np.array([tr.target_high for tr in trained]),
+    )
+
+
 def make_controller(
     name: str,
     K: np.ndarray,
     Lam: np.ndarray,
     trained: Sequence[TrainedELM] | None,
     *,
+    robot: SpaceRobot | None = None,
     E_max: float = 1.0,
     mu: float = 1.0,
     boundary_layer: float | None = None,
+    beta_bound: float | None = None,
 ) -> JointController:
-    """Build a controller by name (:data:`CONTROLLER_NAMES`).
+    """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
     Args:
-        name: ``"pd"`` (Eq. 47 without the ELM and robust terms), ``"elm"`` (plain ELM,
-            Table 2), ``"pso_elm"``, ``"ssade_elm"`` or ``"de_elm"``.
+        name: ``"pd"``, ``"ct"``, an ELM law (``"elm"``, ``"pso_elm"``, ``"ssade_elm"``,
+            ``"de_elm"``: guarded; with ``_paper``: the paper's law as written) or
+            ``"ct_elm"``.
         K: (n,) gains [1/s] (Table 2: 100, 50; :func:`~arns_pin.control.base.paper_gains`).
         Lam: (n,) slopes [1/s] (Table 2: 2, 1).
-        trained: One trained ELM per joint, trained with the method matching ``name``
-            (:data:`CONTROLLER_METHODS`); ignored (may be ``None``) for ``"pd"``.
+        trained: One trained ELM per joint, trained with the spec's method on the spec's
+            targets; ignored (may be ``None``) for ``"pd"`` and ``"ct"``.
+        robot: The nominal robot (without the target); required by model-based laws.
         E_max: Robust gain [rad/s^2] (Table 2: 1).
         mu: Adaptation step [1/s^2] (Eq. 34: 1).
         boundary_layer: ``None`` for ``sign(r)`` or the boundary-layer width [rad/s].
+        beta_bound: Projection radius of Eq. 34 [rad/s^2], or ``None``.
 
     Returns:
         The controller, with ``name`` set.
 
     Raises:
-        ControlError: On an unknown name, missing or mismatched ELMs, or invalid gains.
+        ControlError: On an unknown name, missing or mismatched ELMs, a missing robot, or
+            invalid gains.
     """
-    if name not in CONTROLLER_METHODS:
-        raise ControlError(f"unknown controller {name!r}; use one of {CONTROLLER_NAMES}")
+    spec = _spec(name)
+    if spec.model_based and robot is None:
+        raise ControlError(f"controller {name!r} is model-based: pass robot=<nominal SpaceRobot>")
     if name == "pd":
         return PDController(K, Lam)
-    want = CONTROLLER_METHODS[name]
+    if name == "ct":
+        return ComputedTorqueController(K, Lam, robot)
+    want = spec.training_method
     if not trained:
         raise ControlError(
             f"controller {name!r} needs one ELM per joint trained with method {want!r} "
@@ -262,12 +423,9 @@ def make_controller(
         raise ControlError(
             f"controller {name!r} expects ELMs trained with method {want!r}, got {methods}"
         )
-    return AdaptiveRobustController(
-        K,
-        Lam,
-        [tr.elm for tr in trained],
-        E_max=E_max,
-        mu=mu,
-        boundary_layer=boundary_layer,
-        name=name,
-    )
+    kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
+              guard=None if spec.paper_law else compensation_guard(trained), name=name)
+    elms = [tr.elm for tr in trained]
+    if spec.model_based:
+        return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
+    return AdaptiveRobustController(K, Lam, elms, **kw)
