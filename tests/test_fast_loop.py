@@ -193,3 +193,12 @@ def test_inertial_regressor_evaluation_is_unchanged(scenario):
     for name in LOGGED:
         np.testing.assert_array_equal(getattr(logs[1], name), getattr(logs[0], name),
                                       err_msg=name)
+
+
+def test_memory_estimate_matches_the_allocation():
+    config = SimConfig(duration=3.0, capture_time=0.5055)
+    rows = config.log_rows
+    assert rows == 300 + 1  # 100 Hz and the capture step at 0.5055 s (between two rows)
+    log = SimResult.allocate("x", rows, 10, 9, 3)
+    allocated = sum(getattr(log, name).nbytes for name in LOGGED)
+    assert SimResult.memory_bytes(rows, 10, 9, 3) == allocated

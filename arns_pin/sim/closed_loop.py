@@ -101,6 +101,11 @@ class SimConfig:
         return int(round(self.duration / self.dt))
 
     @property
+    def log_rows(self) -> int:
+        """Rows of the stored log: every ``log_stride``-th step and the capture step."""
+        return int(log_steps(self).size)
+
+    @property
     def log_stride(self) -> int:
         """Steps between stored rows (1 with ``full_log``)."""
         return 1 if self.full_log else max(1, int(round(1.0 / (self.log_rate * self.dt))))

@@ -123,6 +123,12 @@ class SimResult:
             prior_error=nan(steps),
         )
 
+    @staticmethod
+    def memory_bytes(rows: int, nq: int, nv: int, n: int) -> int:
+        """Bytes :meth:`allocate` needs for ``rows`` rows (float64 in memory) [B]."""
+        per_row = (1 + nq + nv + 8 * n + 2 * 3 * (3 + n) + 2 * 3 + 2 * 6 + 3)
+        return 8 * rows * per_row
+
     def record(self, k, t, plant, joints, A_g, u, d, ref, step, inertia) -> None:
         """Store row ``k`` (called by the loop; ``A_g`` is the plant's centroidal map)."""
         self.t[k] = t

@@ -1,0 +1,251 @@
+"""The table of issue 13: plant step, closed-loop step and ``coupling_matrices``, before -> after,
+with the anchors measured in the same run (one ``pin.aba``, ``pin.ccrba``, MuJoCo's RK4 step).
+
+"Before" is the frozen loop and plant of git 43a72a1 (``tests/reference_loop.py``: every
+array allocated, every signal logged every step, ``np.linalg.solve`` in the projection) and,
+for ``arns_inertial``, the regressor evaluation of 3f21f97 (``ReferenceInertialPlanner``).
+"After" is :func:`arns_pin.sim.simulate` with the default 100 Hz log. Both run the same
+planners and controllers otherwise, with the same seeds, and give the same states bit for bit
+(``tests/test_fast_loop.py``). Before and after are timed alternately, ``--repeat`` times each,
+and the fastest is kept: on a shared machine the minimum is the least disturbed sample, and
+alternating keeps slow phases from favouring one side. BLAS runs on one thread.
+
+MuJoCo (optional, ``pip install -e ".[bench]"``): the same URDF, geometry stripped, a free joint
+at the root, zero gravity, ``mjINT_RK4`` at the same 1 ms step; ``mj_step`` is timed. Without
+``mujoco`` the row says so.
+
+The second table is the accuracy of the inertial estimator against its update period
+(issue 13 item 2): the identified target after ``--id-duration`` seconds and the plan's result.
+
+Run from the repository root::
+
+    python benchmarks/loop.py [--duration 2] [--repeat 3] [--id-duration 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import tempfile
+import timeit
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+from loop_cases import build_case, scenario_robot  # noqa: E402
+from reference_loop import (  # noqa: E402
+    ReferenceInertialPlanner,
+    ReferencePlant,
+    reference_simulate,
+)
+
+from arns_pin.exceptions import ModelError  # noqa: E402
+from arns_pin.model import Payload, attach_payload  # noqa: E402
+from arns_pin.momentum import CouplingEvaluator, coupling_matrices  # noqa: E402
+from arns_pin.results.metrics import compute_metrics  # noqa: E402
+from arns_pin.sim import Plant, simulate  # noqa: E402
+
+LOOP_CASES = (("paper_planar", "arns_vffrls"), ("paper_planar", "arns_inertial"),
+              ("panda_satellite", "arns_vffrls"), ("panda_satellite", "arns_inertial"))
+TARGETS_US = {("paper_planar", "arns_vffrls"): 60.0, ("paper_planar", "arns_inertial"): 60.0,
+              ("panda_satellite", "arns_vffrls"): 100.0,
+              ("panda_satellite", "arns_inertial"): 120.0}
+
+
+def per_call_us(fn, number: int, repeat: int = 5) -> float:
+    """Fastest mean time per call [us] of ``repeat`` batches of ``number`` calls."""
+    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+
+
+def _captured_state(scenario: str):
+    robot = attach_payload(scenario_robot(scenario), Payload.paper_target())
+    rng = np.random.default_rng(3)
+    q = robot.configuration(rng.uniform(-1.0, 1.0, robot.n_joints))
+    return robot, q, 0.3 * rng.standard_normal(robot.nv)
+
+
+def time_plant(scenario: str, number: int) -> dict:
+    """One RKMK4 step with projection [us]: reference and fast plant, and one ``aba``."""
+    robot, q, v = _captured_state(scenario)
+    tau = np.zeros(robot.n_joints)
+    out = {}
+    for key, cls in (("before", ReferencePlant), ("after", Plant)):
+        plant = cls(robot, q, v, project_momentum=True)
+        out[key] = per_call_us(lambda plant=plant: plant.step(tau, 1e-3), number)
+    data = robot.model.createData()
+    full_tau = np.zeros(robot.nv)
+    out["aba"] = per_call_us(lambda: pin.aba(robot.model, data, q, v, full_tau), 20 * number)
+    return out
+
+
+def _strip_geometry(urdf: Path) -> str:
+    text = urdf.read_text()
+    return re.sub(r"<(visual|collision)\b.*?</\1>", "", text, flags=re.S)
+
+
+def mujoco_rk4_us(scenario: str, number: int) -> float | str:
+    """``mj_step`` [us] of the scenario's URDF as a free-floating MuJoCo model, RK4 at 1 ms."""
+    try:
+        import mujoco
+    except ImportError:
+        return "mujoco not installed (pip install -e '.[bench]')"
+    robot = scenario_robot(scenario)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "robot.urdf"
+        path.write_text(_strip_geometry(Path(robot.urdf_path)))
+        spec = mujoco.MjSpec.from_file(str(path))
+    spec.option.gravity = [0.0, 0.0, 0.0]
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    spec.option.timestep = 1e-3
+    root = spec.worldbody.first_body()
+    root.add_freejoint()
+    if robot.base is not None:  # the satellite the arm is mounted on
+        J = robot.base.inertia
+        root.mass = robot.base.mass
+        root.fullinertia = [J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
+        root.explicitinertial = True
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    data.qvel[:] = 0.1
+    return per_call_us(lambda: mujoco.mj_step(model, data), number)
+
+
+def _loop_run(scenario: str, planner: str, duration: float, before: bool) -> float:
+    case = build_case(scenario, planner, duration)
+    if before and planner == "arns_inertial":
+        p = case.planner
+        case.planner = ReferenceInertialPlanner(case.robot, p.settings,
+                                                estimator_period=p.estimator_period)
+    loop = reference_simulate if before else simulate
+    result = loop(case.robot, case.payload, case.planner, case.controller, case.config,
+                  case.rng, q0=case.q0)
+    return result.meta["wall_s"] / result.meta["steps"] * 1e6
+
+
+def time_loops(duration: float, repeat: int) -> dict:
+    """Closed-loop step [us] (PD), before and after, alternately; the fastest of ``repeat``."""
+    best: dict = {}
+    for _ in range(repeat):
+        for case in LOOP_CASES:
+            for before in (True, False):
+                t = _loop_run(*case, duration, before)
+                key = (case, before)
+                best[key] = min(best.get(key, np.inf), t)
+    return best
+
+
+def _head_coupling(robot, q):
+    """``coupling_matrices`` of 43a72a1: full ``isfinite`` check and two copies."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (robot.nq,):
+        raise ModelError("shape")
+    if not np.all(np.isfinite(q)):
+        raise ModelError("non-finite")
+    A_g = pin.computeCentroidalMap(robot.model, robot.data, q)
+    return A_g[3:6, 3:6].copy(), A_g[3:6, 6:].copy()
+
+
+def time_coupling(scenario: str, number: int) -> dict:
+    robot = scenario_robot(scenario)
+    q = robot.configuration(np.linspace(-1.0, 1.0, robot.n_joints))
+    v = np.zeros(robot.nv)
+    evaluate = CouplingEvaluator(robot)
+    return {
+        "ccrba": per_call_us(lambda: pin.ccrba(robot.model, robot.data, q, v), number),
+        "before": per_call_us(lambda: _head_coupling(robot, q), number),
+        "checked": per_call_us(lambda: coupling_matrices(robot, q), number),
+        "unchecked": per_call_us(lambda: coupling_matrices(robot, q, check=False), number),
+        "evaluator": per_call_us(lambda: evaluate(q), number),
+    }
+
+
+def identification_rows(periods, duration: float) -> list[tuple]:
+    """paper_planar, ``arns_inertial`` + PD: identified target and plan result per period."""
+    truth = Payload(5.0, np.array([0.1, 0.0, 0.0]), 2.5 * np.eye(3)).parameters
+    rows = []
+    for period in periods:
+        case = build_case("paper_planar", "arns_inertial", duration)
+        p = case.planner
+        p.estimator_period = period
+        result = simulate(case.robot, case.payload, p, case.controller, case.config, case.rng,
+                          q0=case.q0)
+        est = p.payload_estimate
+        metrics = compute_metrics(result)
+        rows.append((
+            period, 100 * (est[0] / truth[0] - 1), 100 * (est[1] / truth[1] - 1),
+            100 * (est[9] / truth[9] - 1), metrics["base_attitude_peak_rad"],
+            metrics["H_error_rel_final"], result.meta["time_planner_s"] / result.meta["steps"]
+            * 1e6,
+        ))
+    return rows
+
+
+def print_tables(plant, mj, loops, coupling, ident) -> None:
+    print("\n| workload | before [us] | after [us] | before/after | anchor, same run | "
+          "after/anchor | target |")
+    print("|---|---|---|---|---|---|---|")
+    for scenario in ("paper_planar", "panda_satellite"):
+        p, m = plant[scenario], mj[scenario]
+        anchor = f"MuJoCo RK4 {m:.1f} us; aba {p['aba']:.2f} us" if isinstance(m, float) else (
+            f"aba {p['aba']:.2f} us; {m}")
+        ratio = f"{p['after'] / m:.1f} x MuJoCo" if isinstance(m, float) else "-"
+        print(f"| plant step (RKMK4 + projection), {scenario} | {p['before']:.1f} | "
+              f"{p['after']:.1f} | {p['before'] / p['after']:.2f} | {anchor} | {ratio} | "
+              f"<= 2 x MuJoCo RK4 |")
+    for case in LOOP_CASES:
+        before, after = loops[(case, True)], loops[(case, False)]
+        print(f"| closed-loop step, {case[0]}, {case[1]}+pd | {before:.1f} | {after:.1f} | "
+              f"{before / after:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
+    for scenario in ("paper_planar", "panda_satellite"):
+        c = coupling[scenario]
+        print(f"| coupling_matrices, {scenario} | {c['before']:.2f} | checked {c['checked']:.2f},"
+              f" check=False {c['unchecked']:.2f}, evaluator {c['evaluator']:.2f} | "
+              f"{c['before'] / c['checked']:.2f} | ccrba {c['ccrba']:.2f} us | "
+              f"{c['checked'] / c['ccrba']:.1f} x / {c['unchecked'] / c['ccrba']:.1f} x | "
+              f"<= 2 x ccrba |")
+    print("\narns_inertial + PD on paper_planar: identified target against the estimator period")
+    print("| estimator period [ms] | mass err [%] | m c_x err [%] | I_zz err [%] | "
+          "peak base angle [rad] | H error final | planner [us/step] |")
+    print("|---|---|---|---|---|---|---|")
+    for period, dm, dh, dI, peak, H_err, t_plan in ident:
+        H = "-" if H_err is None else f"{H_err:.3g}"
+        print(f"| {1e3 * period:g} | {dm:+.2f} | {dh:+.2f} | {dI:+.3f} | {peak:.4f} | {H} | "
+              f"{t_plan:.1f} |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=2.0,
+                        help="simulated time per closed-loop run [s] (default 2)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per row, fastest kept")
+    parser.add_argument("--number", type=int, default=2000, help="calls per timing batch")
+    parser.add_argument("--id-duration", type=float, default=10.0,
+                        help="simulated time of the identification runs [s] (default 10)")
+    parser.add_argument("--periods", type=float, nargs="*", default=[1e-3, 2e-3, 5e-3, 1e-2, 2e-2],
+                        help="estimator periods of the identification table [s]")
+    args = parser.parse_args(argv)
+    if not (args.duration > 0 and args.id_duration > 0 and args.repeat >= 1):
+        parser.error("--duration and --id-duration must be > 0 [s], --repeat >= 1")
+    with threadpool_limits(1):
+        scenarios = ("paper_planar", "panda_satellite")
+        plant = {s: time_plant(s, args.number) for s in scenarios}
+        mj = {s: mujoco_rk4_us(s, args.number) for s in scenarios}
+        coupling = {s: time_coupling(s, 10 * args.number) for s in scenarios}
+        _loop_run("paper_planar", "free", 0.05, False)  # warm-up: imports, first calls
+        loops = time_loops(args.duration, args.repeat)
+        ident = identification_rows(args.periods, args.id_duration) if args.periods else []
+    print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, PD, 1 BLAS "
+          "thread; shared machine: other processes were running (see load average)")
+    print_tables(plant, mj, loops, coupling, ident)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
