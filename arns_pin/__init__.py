@@ -16,6 +16,8 @@ Conventions, everywhere in the package (SI units):
 The data flows one way: model -> momentum -> estimation and planning -> control -> sim -> results.
 """
 
+from importlib import metadata as _metadata
+
 from .exceptions import (
     ArnsPinError,
     ControlError,
@@ -39,10 +41,35 @@ from .momentum import (
     reaction_null_space,
 )
 
-__version__ = "0.1.0"
+from .registry import CONTROLLERS, ESTIMATORS, PLANNERS
+from .scenario import Scenario
+
+try:
+    __version__ = _metadata.version("arns-pin")
+except _metadata.PackageNotFoundError:  # pragma: no cover - a source tree that is not installed
+    __version__ = "0+unknown"
+
+
+def run(scenario, variants=None, seeds=None, **kwargs):
+    """Run a scenario; see :func:`arns_pin.runner.run` (imported lazily: it pulls in the sim)."""
+    from .runner import run as _run
+
+    return _run(scenario, variants, seeds, **kwargs)
+
+
+def show(result):
+    """The meshcat replay of a run, inline in Jupyter; see :func:`arns_pin.results.viewer.show`."""
+    from .results.viewer import show as _show
+
+    return _show(result)
+
 
 __all__ = [
+    "CONTROLLERS",
+    "ESTIMATORS",
     "EXAMPLE_ROBOTS",
+    "PLANNERS",
+    "Scenario",
     "ArnsPinError",
     "Base",
     "ControlError",
@@ -65,4 +92,6 @@ __all__ = [
     "load_robot",
     "momentum",
     "reaction_null_space",
+    "run",
+    "show",
 ]

@@ -29,7 +29,10 @@ _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 
 def identification_run(scenario: Scenario, planner_name: str, seed: int) -> SimResult:
     """The scenario's planner with PD tracking for ``[training] duration`` [s], seed ``seed``."""
-    objects = build_run(scenario, duration=scenario.training.duration)
+    # Every step: the training samples the 1 kHz log itself (training.stride), not the
+    # decimated one a run stores.
+    objects = build_run(scenario.replace(**{"sim.full_log": True}),
+                        duration=scenario.training.duration)
     planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
     controller = build_controller(scenario, "pd", objects.robot)
     return simulate(objects.robot, objects.payload, planner, controller, objects.config,

@@ -93,9 +93,11 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     from .identification import train_for_scenario
 
     scenario = spec.scenario
+    if spec.duration is not None:
+        scenario = scenario.replace(**{"sim.duration": spec.duration})
     planner_name, controller_name = registry.parse_variant(spec.variant,
                                                            scenario.default_controller)
-    objects = build_run(scenario, spec.duration)
+    objects = build_run(scenario)
     planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
     trained, optimize_s, history = None, None, None
     if registry.controller_spec(controller_name).needs_training:
@@ -110,7 +112,9 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
         bar(objects.config.steps, objects.config.steps)
     result.meta.update(scenario=scenario.name, variant=spec.variant, seed=spec.seed,
                        planner=planner_name, controller=controller_name,
-                       robot=objects.robot.source, joint_names=list(objects.robot.joint_names))
+                       robot=objects.robot.source, joint_names=list(objects.robot.joint_names),
+                       scenario_path=scenario.path,
+                       scenario_tables=scenario.data.model_dump(exclude_none=True))
     if optimize_s is not None:
         result.meta["optimize_s"] = optimize_s
         result.meta["optimizer"] = history

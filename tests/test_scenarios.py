@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from arns_pin import ScenarioError, reaction_null_space
+from arns_pin import ScenarioError, reaction_null_space, registry
 from arns_pin.cli import main
 from arns_pin.results.metrics import compute_metrics
 from arns_pin.runner import RunSpec, run_scenario, run_variant
@@ -17,7 +16,8 @@ from arns_pin.scenario import load_scenario
 from arns_pin.sim import SimResult
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.toml"))
+SCENARIOS = sorted(p for p in (ROOT / "scenarios").glob("*.toml")
+                   if not p.stem.endswith("_campaign"))
 PLANAR_URDF = ROOT / "urdf" / "planar_3dof.urdf"
 DURATION = 0.3  # [s], enough for 300 control steps and 30 estimator updates
 #: ELM training shrunk to a smoke test: the scenario's own settings take ~40 s per controller.
@@ -32,14 +32,9 @@ PER_JOINT = ("tracking_rms_rad", "tracking_mean_rad")
 
 
 def _smoke(scenario):
-    """The scenario with a tiny ELM training, under its own name.
-
-    The name differs because the identification data are cached per (path, name, planner, seed)
-    in the process, whatever the [training] table says.
-    """
-    training = {**scenario.data.get("training", {}), **SMOKE_TRAINING}
-    return dataclasses.replace(scenario, name=f"{scenario.name}_smoke",
-                               data={**scenario.data, "training": training})
+    """The scenario with a tiny ELM training, under its own name."""
+    changes = {f"training.{key}": value for key, value in SMOKE_TRAINING.items()}
+    return scenario.replace(name=f"{scenario.name}_smoke", **changes)
 
 
 @pytest.fixture(scope="module", params=SCENARIOS, ids=[p.stem for p in SCENARIOS])
@@ -64,7 +59,8 @@ def test_every_scenario_runs_and_writes_metrics(scenario_run):
     for name, m in on_disk["runs"].items():
         for key in REQUIRED_SCALARS:
             assert isinstance(m[key], float) and np.isfinite(m[key]), (name, key)
-        estimating = name.startswith("arns")
+        estimating = registry.planner_spec(registry.parse_variant(name, "pd")[0]
+                                           ).estimates_coupling
         if estimating:
             assert np.isfinite(m["H_error_rel_final"]), name
         else:
@@ -89,23 +85,28 @@ def test_run_files_load_back_equal_to_the_run(scenario_run):
         for field in fresh.field_names():
             value = getattr(fresh, field)
             if isinstance(value, np.ndarray):
-                np.testing.assert_array_equal(getattr(loaded, field), value, err_msg=field)
+                # Some fields are stored as float32 (sim/result.py): equal to float32 rounding,
+                # a relative 2^-24 (6e-8).
+                np.testing.assert_allclose(getattr(loaded, field), value, rtol=6e-8, atol=0,
+                                           err_msg=field)
         timing = {k for k in fresh.meta if k.startswith("time_")} | {"wall_s", "optimize_s"}
+        timing |= {"dims"}  # written by SimResult.save for to_xarray
         json_meta = json.loads(json.dumps(fresh.meta))
         assert {k: v for k, v in loaded.meta.items() if k not in timing} == {
             k: v for k, v in json_meta.items() if k not in timing
         }
-        assert len(loaded.t) == round(DURATION / loaded.meta["dt"])
+        # The stored log is decimated to sim.log_rate (the metrics come from every step).
+        assert len(loaded.t) == round(DURATION * scenario.sim.log_rate)
         # metrics.json holds the metrics of the saved data.
-        assert json.loads(json.dumps(compute_metrics(loaded))) == json.loads(
-            json.dumps(metrics["runs"][name]))
+        stored = {k: v for k, v in metrics["runs"][name].items() if k != "joint_names"}
+        assert json.loads(json.dumps(compute_metrics(loaded))) == json.loads(json.dumps(stored))
 
 
 def test_panda_reaction_null_space_along_the_run():
     scenario = load_scenario(ROOT / "scenarios" / "panda_satellite.toml")
     result = run_variant(RunSpec(scenario, "rns_oracle", "rns_oracle", 1, 1.0))
     assert result.H_true.shape[1:] == (3, 3 + 7)
-    threshold = scenario.section("planner")["singular_threshold"]
+    threshold = scenario.planner.singular_threshold
     for H in result.H_true[result.after_capture][::20]:
         null = reaction_null_space(H[:, 3:])
         assert (null.rank, null.dim) == (3, 4)
@@ -135,19 +136,19 @@ def test_minimal_scenario_loads(tmp_path):
 
 def test_unknown_key_names_it_and_suggests_the_close_match(tmp_path):
     path = _write(tmp_path, _minimal("[sim]\nduraton = 1.0\n"))
-    with pytest.raises(ScenarioError, match=r"unknown key 'duraton' at \[sim\]; did you mean "
+    with pytest.raises(ScenarioError, match=r"sim.duraton: unknown key; did you mean "
                                             r"'duration'\?"):
         load_scenario(path)
-    path = _write(tmp_path, 'name = "t"\nvariant = ["free"]\n')
-    with pytest.raises(ScenarioError, match=r"unknown key 'variant' at top level; did you mean "
+    path = _write(tmp_path, _minimal().replace("variants", "variant"))
+    with pytest.raises(ScenarioError, match=r"variant: unknown key; did you mean "
                                             r"'variants'\?"):
         load_scenario(path)
 
 
 def test_missing_robot_source(tmp_path):
-    with pytest.raises(ScenarioError, match=r"\[robot\] source is required"):
+    with pytest.raises(ScenarioError, match=r"robot.source: required key is missing"):
         load_scenario(_write(tmp_path, 'name = "t"\n[robot]\nee_frame = "ee"\n'))
-    with pytest.raises(ScenarioError, match=r"source 'nowhere/robot.urdf' not found"):
+    with pytest.raises(ScenarioError, match=r"robot.source = 'nowhere/robot.urdf': no such file"):
         load_scenario(_write(tmp_path, _minimal(source="nowhere/robot.urdf")))
 
 
@@ -158,7 +159,7 @@ def test_bad_toml(tmp_path):
 
 def test_unknown_variant_suggests_a_planner(tmp_path):
     text = _minimal().replace('variants = ["free"]', 'variants = ["arns_vffrl"]')
-    with pytest.raises(ScenarioError, match=r"unknown planner 'arns_vffrl'.*Did you mean "
+    with pytest.raises(ScenarioError, match=r"unknown planner 'arns_vffrl'.*did you mean "
                                             r"'arns_vffrls'\?"):
         load_scenario(_write(tmp_path, text))
     text = _minimal().replace('variants = ["free"]', 'variants = ["free+pid"]')
@@ -167,7 +168,7 @@ def test_unknown_variant_suggests_a_planner(tmp_path):
 
 
 def test_missing_scenario_file(tmp_path):
-    with pytest.raises(ScenarioError, match="no such scenario file or name"):
+    with pytest.raises(ScenarioError, match="no such scenario file"):
         load_scenario(tmp_path / "absent.toml")
     with pytest.raises(ScenarioError, match="Did you mean 'paper_planar'"):
         load_scenario("paper_planr")
@@ -178,8 +179,8 @@ def test_missing_scenario_file(tmp_path):
 
 def test_cli_run_writes_metrics(tmp_path, capsys):
     out = tmp_path / "out"
-    code = main(["run", str(ROOT / "scenarios" / "paper_planar.toml"), "--out", str(out),
-                 "--duration", "0.2", "--no-figures", "--quiet",
+    code = main(["-q", "run", str(ROOT / "scenarios" / "paper_planar.toml"), "--out", str(out),
+                 "--duration", "0.2", "--no-figures",
                  # the PD variants only: the ELM ones train for minutes (covered above)
                  "--variants", "free", "rns_oracle", "arns_vffrls"])
     assert code == 0
@@ -191,8 +192,8 @@ def test_cli_run_writes_metrics(tmp_path, capsys):
 
 
 def test_cli_bad_scenario_path_returns_2(tmp_path, capsys):
-    code = main(["run", str(tmp_path / "absent.toml"), "--out", str(tmp_path / "o"),
-                 "--duration", "0.2", "--no-figures", "--quiet"])
+    code = main(["-q", "run", str(tmp_path / "absent.toml"), "--out", str(tmp_path / "o"),
+                 "--duration", "0.2", "--no-figures"])
     assert code == 2
     err = capsys.readouterr().err
     assert "arns-pin: error:" in err and "absent.toml" in err
@@ -200,8 +201,8 @@ def test_cli_bad_scenario_path_returns_2(tmp_path, capsys):
 
 
 def test_cli_rejects_nonpositive_duration(tmp_path, capsys):
-    code = main(["run", str(ROOT / "scenarios" / "paper_planar.toml"), "--out",
-                 str(tmp_path / "o"), "--duration", "-1", "--no-figures", "--quiet"])
+    code = main(["-q", "run", str(ROOT / "scenarios" / "paper_planar.toml"), "--out",
+                 str(tmp_path / "o"), "--duration", "-1", "--no-figures"])
     assert code == 2
     assert "--duration must be > 0" in capsys.readouterr().err
 

@@ -29,6 +29,7 @@ embeds ``main.min.js``, every object, transform and the animation.
 from __future__ import annotations
 
 import base64
+import html as html_module
 import contextlib
 import difflib
 import json
@@ -61,10 +62,12 @@ __all__ = [
     "MeshcatServer",
     "RunToView",
     "Scene",
+    "InlineReplay",
     "export_static_html",
     "frame_indices",
     "load_run",
     "load_scene",
+    "show",
     "offline_visualizer",
     "robot_for_run",
     "static_page_commands",
@@ -350,6 +353,63 @@ def export_static_html(vis, path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise ViewerError(f"{out}: cannot write the page ({exc.strerror})") from exc
     return out
+
+
+class InlineReplay:
+    """A meshcat replay as one self-contained page; Jupyter renders it inline.
+
+    Attributes:
+        html: The page (meshcat's own template with the scene and the animation embedded).
+    """
+
+    def __init__(self, html: str, label: str):
+        self.html, self.label = html, label
+
+    def _repr_html_(self) -> str:
+        # An iframe keeps meshcat's page (its own <html>, scripts and styles) out of the notebook.
+        doc = html_module.escape(self.html, quote=True)
+        return (f'<iframe srcdoc="{doc}" style="width: 100%; height: 480px; border: none" '
+                f'title="{html_module.escape(self.label)}"></iframe>')
+
+    def save(self, path: str | os.PathLike) -> Path:
+        out = Path(path)
+        out.write_text(self.html, encoding="utf-8")
+        return out
+
+    def __repr__(self) -> str:
+        return f"InlineReplay({self.label!r}, {len(self.html)} bytes)"
+
+
+def _robot_from_tables(meta: dict):
+    """The captured robot from the scenario tables a run carries (``meta["scenario_tables"]``),
+    so that a scenario changed in Python (``replace``) is drawn as it was run."""
+    tables = meta.get("scenario_tables")
+    if not tables:
+        return None
+    from ..builders import build_payload, build_robot
+    from ..model import attach_payload
+    from ..scenario import Scenario
+
+    scenario = Scenario.from_dict(tables, meta.get("scenario_path"))
+    return attach_payload(build_robot(scenario, check=False), build_payload(scenario)[0])
+
+
+def show(result: SimResult) -> InlineReplay:
+    """The meshcat replay of ``result`` for a notebook: ``ap.show(results["arns_inertial"])``.
+
+    The robot is rebuilt from the run's scenario (``meta["scenario_path"]``, else its name or
+    ``meta["robot"]``); no server is started.
+    """
+    meta = result.meta
+    metrics = {"scenario": meta.get("scenario"), "source": meta.get("scenario_path")}
+    run = RunToView(name=result.name, result=result, metrics=metrics, run_dir=Path.cwd())
+    robot = _robot_from_tables(meta) or robot_for_run(run)
+    vis = offline_visualizer()
+    load_scene(vis, robot, result)
+    page = vis.static_html()
+    if not any(c.get("type") == "set_animation" for c in static_page_commands(page)):
+        raise ViewerError(f"{result.name}: the replay holds no animation")
+    return InlineReplay(page, f"{result.name} ({meta.get('scenario', '?')})")
 
 
 # --------------------------------------------------------------------------- the command
