@@ -8,7 +8,9 @@ for ``arns_inertial``, the regressor evaluation of 3f21f97 (``ReferenceInertialP
 planners and controllers otherwise, with the same seeds, and give the same states bit for bit
 (``tests/test_fast_loop.py``). Before and after are timed alternately, ``--repeat`` times each,
 and the fastest is kept: on a shared machine the minimum is the least disturbed sample, and
-alternating keeps slow phases from favouring one side. BLAS runs on one thread.
+alternating keeps slow phases from favouring one side. Times are CPU time of this process
+(``time.process_time``), not wall time: with more busy processes than cores, wall time mostly
+measures the waiting (the loop's own ``meta["wall_s"]`` does). BLAS runs on one thread.
 
 MuJoCo (optional, ``pip install -e ".[bench]"``): the same URDF, geometry stripped, a free joint
 at the root, zero gravity, ``mjINT_RK4`` at the same 1 ms step; ``mj_step`` is timed. Without
@@ -28,6 +30,7 @@ import argparse
 import re
 import sys
 import tempfile
+import time
 import timeit
 from pathlib import Path
 
@@ -59,8 +62,9 @@ TARGETS_US = {("paper_planar", "arns_vffrls"): 60.0, ("paper_planar", "arns_iner
 
 
 def per_call_us(fn, number: int, repeat: int = 5) -> float:
-    """Fastest mean time per call [us] of ``repeat`` batches of ``number`` calls."""
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+    """Fastest mean CPU time per call [us] of ``repeat`` batches of ``number`` calls."""
+    timer = timeit.Timer(fn, timer=time.process_time)
+    return min(timer.repeat(number=number, repeat=repeat)) / number * 1e6
 
 
 def _captured_state(scenario: str):
@@ -123,9 +127,10 @@ def _loop_run(scenario: str, planner: str, duration: float, before: bool) -> flo
         case.planner = ReferenceInertialPlanner(case.robot, p.settings,
                                                 estimator_period=p.estimator_period)
     loop = reference_simulate if before else simulate
+    start = time.process_time()
     result = loop(case.robot, case.payload, case.planner, case.controller, case.config,
                   case.rng, q0=case.q0)
-    return result.meta["wall_s"] / result.meta["steps"] * 1e6
+    return (time.process_time() - start) / result.meta["steps"] * 1e6
 
 
 def time_loops(duration: float, repeat: int) -> dict:
@@ -173,15 +178,16 @@ def identification_rows(periods, duration: float) -> list[tuple]:
         case = build_case("paper_planar", "arns_inertial", duration)
         p = case.planner
         p.estimator_period = period
+        start = time.process_time()
         result = simulate(case.robot, case.payload, p, case.controller, case.config, case.rng,
                           q0=case.q0)
+        cpu_us = (time.process_time() - start) / result.meta["steps"] * 1e6
         est = p.payload_estimate
         metrics = compute_metrics(result)
         rows.append((
             period, 100 * (est[0] / truth[0] - 1), 100 * (est[1] / truth[1] - 1),
             100 * (est[9] / truth[9] - 1), metrics["base_attitude_peak_rad"],
-            metrics["H_error_rel_final"], result.meta["time_planner_s"] / result.meta["steps"]
-            * 1e6,
+            metrics["H_error_rel_final"], cpu_us,
         ))
     return rows
 
@@ -211,7 +217,7 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
               f"<= 2 x ccrba |")
     print("\narns_inertial + PD on paper_planar: identified target against the estimator period")
     print("| estimator period [ms] | mass err [%] | m c_x err [%] | I_zz err [%] | "
-          "peak base angle [rad] | H error final | planner [us/step] |")
+          "peak base angle [rad] | H error final | loop [us/step, CPU] |")
     print("|---|---|---|---|---|---|---|")
     for period, dm, dh, dI, peak, H_err, t_plan in ident:
         H = "-" if H_err is None else f"{H_err:.3g}"

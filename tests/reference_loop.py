@@ -19,9 +19,8 @@ import pinocchio as pin
 from arns_pin.control import JointReference
 from arns_pin.exceptions import SimulationError
 from arns_pin.model import SpaceRobot, attach_payload
-from arns_pin.momentum import coupling_from_map
-from arns_pin.planning import InertialARNSPlanner, Measurement, project_physical
-from arns_pin.planning.base import PlannerStep, rns_joint_rates
+from arns_pin.planning import InertialARNSPlanner, Measurement
+from arns_pin.planning.base import PlannerStep
 from arns_pin.sim.capture import capture_velocity
 from arns_pin.sim.disturbances import SensorNoise
 
@@ -478,19 +477,16 @@ def reference_metrics(result) -> dict:
 
 
 # ------------------------------------------------------------------------------------------
-# InertialARNSPlanner's regression, update and plan at git 3f21f97 (planning/inertial.py).
+# InertialARNSPlanner's regressor evaluation at git 3f21f97 (planning/inertial.py).
 
 
 class ReferenceInertialPlanner(InertialARNSPlanner):
-    """The inertial planner with its regressor evaluation of 3f21f97 (two forward kinematics
-    per update, the covariance trace every step)."""
+    """The inertial planner with the regressor evaluation of 3f21f97: its own forward
+    kinematics pass for the payload regressor, and the covariance trace taken every step.
 
-    def _nominal_momentum_origin(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        h_g = pin.computeCentroidalMomentum(self.robot.model, self.data, q, v)
-        c = self.data.com[0]
-        h = h_g.vector.copy()
-        h[3:6] += pin.skew(c) @ h[:3]  # c x p; np.cross costs ~16 us per call
-        return h
+    Only these two are replaced, so the planner's algorithm (the planning engineer's) is the
+    current one on both sides of the comparison.
+    """
 
     def _payload_regressor(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         model, data = self.robot.model, self.data
@@ -500,42 +496,6 @@ class ReferenceInertialPlanner(InertialARNSPlanner):
         Y = pin.bodyRegressor(pin.Motion.Zero(), V_g)
         return data.oMf[self.robot.ee_frame_id].toDualActionMatrix() @ Y
 
-    def _update_estimate(self, meas: Measurement) -> None:
-        y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
-        self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
-        Phi = self._Phi * (self._scales / self._momentum_scale)
-        error = self.estimator.update(Phi, y)
-        self._last_error = float(np.linalg.norm(error))
-        # P is the covariance up to the residual variance; estimate it from the a-priori errors.
-        mean_sq = float(error @ error) / error.size
-        self._residual_var = mean_sq if self.estimator.k == 1 else (
-            0.99 * self._residual_var + 0.01 * mean_sq
-        )
-        params = self.estimator.theta[6:] * self._scales[6:]
-        sigma_m = np.sqrt(self.estimator.P[6, 6] * self._residual_var) * self._scales[6]
-        if (
-            not self.confident
-            and self.estimator.k >= self.min_updates
-            and params[0] > 0.0
-            and sigma_m < self.confidence * params[0]
-        ):
-            self.confident = True
-        if self.confident:
-            self.payload_estimate = project_physical(params, self._floor)
-            self._set_payload(self.payload_estimate)
-
     def plan(self, meas: Measurement) -> PlannerStep:
-        if self._scales is None:
-            self.reset(meas)
-        if meas.t >= self._next_update - 1e-12:
-            self._update_estimate(meas)
-            self._next_update += self.estimator_period
-        coupling = coupling_from_map(self.model_est, self.data_est, meas.q)
-        h0 = self.estimator.theta[:6] * self._scales[:6]
-        L_g = h0[3:6] - pin.skew(self.data_est.com[0]) @ h0[:3]
-        xi_dot = self.settings.null_space(meas.t)
-        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
-                                 meas.q)
-        trace_P = float(np.trace(self.estimator.P))
-        return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor, trace_P,
-                           self._last_error)
+        step = super().plan(meas)
+        return step._replace(trace_P=float(np.trace(self.estimator.P)))

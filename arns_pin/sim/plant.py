@@ -139,26 +139,19 @@ class Plant:
             return pin.aba(self.model, self.data, q, v, self._tau, self._fext)
         return pin.aba(self.model, self.data, q, v, self._tau)
 
-    def _local_rate(self, out: np.ndarray) -> np.ndarray:
-        """``udot = J_r(u)^{-1} v`` of the current stage (``u``, ``v`` buffers) into ``out``.
-
-        Only the free-flyer block of ``J_r`` is not the identity.
-        """
-        base, joints = self._k_views[id(out)]
-        joints[:] = self._v_stage_joints
-        base[:] = pin.Jlog6(pin.exp6(self._u_base)) @ self._v_stage_base
-        return out
-
-    def _stage(self, q0, v0, a, k, h: float) -> np.ndarray:
-        """The acceleration of the next RK stage, at ``u = h k``, ``v = v0 + h a``.
-
-        ``u`` and ``v`` stay in the stage buffers for :meth:`_local_rate`.
-        """
+    def _stage(self, q0, v0, a, k, h: float, k_next: np.ndarray) -> np.ndarray:
+        """One RK stage at ``u = h k``, ``v = v0 + h a``: returns its acceleration and writes
+        its local rate ``J_r(u)^{-1} v`` into ``k_next`` (only the free-flyer block of ``J_r``
+        is not the identity)."""
         u, v_stage = self._u, self._v_stage
         np.multiply(k, h, out=u)
         np.multiply(a, h, out=v_stage)
         np.add(v0, v_stage, out=v_stage)
-        return self._acceleration(pin.integrate(self.model, q0, u), v_stage)
+        acceleration = self._acceleration(pin.integrate(self.model, q0, u), v_stage)
+        base, joints = self._k_views[id(k_next)]
+        joints[:] = self._v_stage_joints
+        base[:] = pin.Jlog6(pin.exp6(self._u_base)) @ self._v_stage_base
+        return acceleration
 
     def step(self, joint_torque: np.ndarray, dt: float) -> None:
         """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4)."""
@@ -170,12 +163,10 @@ class Plant:
         # k_i: local rates (k1 = v0), a_i: accelerations. The sums k1 + 2 k2 + 2 k3 + k4 are
         # accumulated in the order of the textbook expression: the results are bit-identical.
         a1 = self._acceleration(q0, v0)
-        a2 = self._stage(q0, v0, a1, v0, half)
-        k2 = self._local_rate(self._k2)
-        a3 = self._stage(q0, v0, a2, k2, half)
-        k3 = self._local_rate(self._k3)
-        a4 = self._stage(q0, v0, a3, k3, dt)
-        k4 = self._local_rate(self._k4)
+        k2, k3, k4 = self._k2, self._k3, self._k4
+        a2 = self._stage(q0, v0, a1, v0, half, k2)
+        a3 = self._stage(q0, v0, a2, k2, half, k3)
+        a4 = self._stage(q0, v0, a3, k3, dt, k4)
         q_rate, acc = self._k_sum, self._a_sum
         np.multiply(k2, 2.0, out=q_rate)
         np.add(v0, q_rate, out=q_rate)
