@@ -77,11 +77,11 @@ def _principal_moments(rng: np.random.Generator, reference: float) -> np.ndarray
 
 def draw_target(scenario: Scenario, rng: np.random.Generator, *, planar: bool) -> DrawnTarget:
     """A random target around the scenario's (see the module docstring for the laws)."""
-    t = scenario.section("target")
-    mass = float(t.get("mass", 5.0)) * rng.uniform(0.5, 1.5)
-    com_ref = max(float(np.linalg.norm(t.get("com", [0.1, 0.0, 0.0]))), 0.02)
+    t = scenario.target
+    mass = float(t.mass) * rng.uniform(0.5, 1.5)
+    com_ref = max(float(np.linalg.norm(t.com)), 0.02)
     com = _unit(rng, planar) * com_ref * rng.uniform(0.3, 1.5)
-    inertia_ref = np.asarray(t.get("inertia", [2.5, 2.5, 2.5]), dtype=float)
+    inertia_ref = np.asarray(t.inertia, dtype=float)
     reference = float(np.max(np.diag(inertia_ref) if inertia_ref.ndim == 2 else inertia_ref))
     moments = _principal_moments(rng, reference)
     if planar:
@@ -90,7 +90,7 @@ def draw_target(scenario: Scenario, rng: np.random.Generator, *, planar: bool) -
         wxyz = rng.standard_normal(4)  # a uniform rotation: a normalized Gaussian quaternion
         R = pin.Quaternion(*(wxyz / np.linalg.norm(wxyz))).toRotationMatrix()
     inertia = R @ np.diag(moments) @ R.T
-    rate = float(np.linalg.norm(t.get("angular_velocity", [0.0, 0.0, 0.5])))
+    rate = float(np.linalg.norm(t.angular_velocity))
     axis = np.array([0.0, 0.0, 1.0]) if planar else _unit(rng, False)
     omega = axis * rate * rng.uniform(0.5, 1.5) * (rng.choice([-1.0, 1.0]) if planar else 1.0)
     return DrawnTarget(mass, com.tolist(), inertia.tolist(), omega.tolist())
@@ -173,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be > 0 [s]")
     for name in args.scenarios:
-        duration = args.duration or float(load_scenario(name).section("sim").get("duration", 20))
+        duration = args.duration or float(load_scenario(name).sim.duration)
         data = campaign(name, args.targets, duration, args.jobs, args.planners)
         print_tables(name, data, PAIRS)
     return 0

@@ -2,7 +2,7 @@
 
 from .arns import ARNSPlanner, AttitudeARNSPlanner, RegressionScales
 from .base import Measurement, NullSpaceMotion, Planner, PlannerStep, RNSSettings, rns_joint_rates
-from .inertial import InertialARNSPlanner, project_physical
+from .inertial import InertialARNSPlanner, PayloadEstimate, project_physical
 from .limits import JointLimits, enforce_limits
 from .rns import HoldPlanner, RNSPlanner
 
@@ -14,6 +14,7 @@ __all__ = [
     "JointLimits",
     "Measurement",
     "NullSpaceMotion",
+    "PayloadEstimate",
     "Planner",
     "PlannerStep",
     "RNSPlanner",

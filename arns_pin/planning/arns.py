@@ -65,15 +65,21 @@ __all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
 
 
 class RegressionScales:
-    """Scales ``s_w`` [rad/s], ``s_q`` [rad/s], ``s_L`` [N m s] of the normalized regression."""
+    """Scales ``s_w`` [rad/s], ``s_q`` [rad/s], ``s_L`` [N m s] of the normalized regression.
 
-    def __init__(self, omega: float, qdot: float, momentum: float):
+    ``s_q`` is one number, or one per joint ((n,), [rad/s] or [m/s]) with
+    ``joint_scaling = "per_joint"``.
+    """
+
+    def __init__(self, omega: float, qdot: float | np.ndarray, momentum: float):
         for name, value in (("omega", omega), ("qdot", qdot), ("momentum", momentum)):
-            if not (np.isfinite(value) and value > 0.0):
+            if not np.all(np.isfinite(value) & (np.asarray(value) > 0.0)):
                 raise ScenarioError(f"regression scale {name} must be > 0, got {value}")
         self.omega = float(omega)
-        self.qdot = float(qdot)
+        self.qdot = qdot if np.ndim(qdot) else float(qdot)
         self.momentum = float(momentum)
+
+
 
 
 class ARNSPlanner(Planner):
@@ -86,11 +92,15 @@ class ARNSPlanner(Planner):
         settings: Null-space motion, damping threshold, rate bound, attitude feedback.
         estimator_period: Time between estimator updates [s], >= the control period.
         omega_scale: ``s_w`` [rad/s].
+        joint_scaling: ``"scalar"`` (one ``s_q`` for every joint) or, for the attitude form,
+            ``"per_joint"`` (its default, see :meth:`AttitudeARNSPlanner._per_joint_scales`).
     """
 
     name = "arns"
     #: Regressor entries before the joint rates: [1, omega_b (3)].
     leading_params = 4
+    #: The ``s_q`` choices this form supports, the default first.
+    joint_scalings: tuple[str, ...] = ("scalar",)
 
     def __init__(
         self,
@@ -100,8 +110,16 @@ class ARNSPlanner(Planner):
         *,
         estimator_period: float = 0.01,
         omega_scale: float = 0.05,
+        joint_scaling: str | None = None,
     ):
         super().__init__(settings)
+        joint_scaling = joint_scaling or self.joint_scalings[0]
+        if joint_scaling not in self.joint_scalings:
+            raise ScenarioError(
+                f"{type(self).__name__} joint_scaling must be one of {self.joint_scalings}, "
+                f"got {joint_scaling!r}"
+            )
+        self.joint_scaling = joint_scaling
         n = nominal.n_joints
         p = self.leading_params + n
         if (estimator.n_params, estimator.n_outputs) != (p, 3):
@@ -188,6 +206,7 @@ class AttitudeARNSPlanner(ARNSPlanner):
 
     name = "arns_attitude"
     leading_params = 1
+    joint_scalings = ("per_joint", "scalar")
 
     def reset(self, meas: Measurement) -> None:
         Planner.reset(self, meas)
@@ -195,11 +214,27 @@ class AttitudeARNSPlanner(ARNSPlanner):
         A_nom = self._A_nom
         qdot_scale = max(float(np.max(np.abs(self.settings.null_space.xi_dot))), 0.1)
         output_scale = max(float(np.linalg.norm(A_nom)) * qdot_scale, 1e-6)
+        if self.joint_scaling == "per_joint":
+            qdot_scale = self._per_joint_scales(A_nom, output_scale)
         self.scales = RegressionScales(output_scale, qdot_scale, 1.0)
         theta0 = np.zeros((self.estimator.n_params, 3))
         theta0[0] = (meas.v[3:6] - A_nom @ meas.v[6:]) / output_scale
         self.estimator.reset(theta0=theta0)
         self._next_update = meas.t
+
+    @staticmethod
+    def _per_joint_scales(A_nom: np.ndarray, output_scale: float) -> np.ndarray:
+        """``s_q,i = s_y / (sqrt(n) |A_nom[:, i]|)`` (n,) [rad/s] or [m/s].
+
+        The rate at which joint i alone turns the base by ``s_y / sqrt(n)``: every regressor
+        entry ``qdot_i / s_q,i`` is then the joint's share of the nominal base rate, whatever
+        its unit (a prismatic joint's column is in [rad/m]) or its lever arm, and the prior
+        ``P(0) = delta I`` allows each column of ``Delta_A`` the same relative change. The
+        column norm is floored at 1e-3 of ``|A_nom|_F`` (a joint that barely moves the base).
+        """
+        columns = np.linalg.norm(A_nom, axis=0)
+        floor = 1e-3 * max(float(np.linalg.norm(A_nom)), 1e-12)
+        return output_scale / (np.sqrt(columns.size) * np.maximum(columns, floor))
 
     def _nominal(self, q: np.ndarray) -> Coupling:
         """The nominal coupling, and its attitude map ``A_nom(q)`` once per step."""

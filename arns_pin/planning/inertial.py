@@ -28,6 +28,8 @@ identify the mass and first moment.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pinocchio as pin
 
@@ -37,7 +39,42 @@ from ..model import SpaceRobot
 from ..momentum import coupling_from_map
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
-__all__ = ["InertialARNSPlanner", "project_physical"]
+__all__ = ["InertialARNSPlanner", "PayloadEstimate", "project_physical"]
+
+#: Where the plan's ``L_g`` comes from: ``H_hat(q) [omega_b; qdot]`` of the measured rates, or
+#: the estimated momentum ``theta[:6]`` (see :class:`InertialARNSPlanner`).
+MOMENTUM_SOURCES = ("measured", "estimated")
+#: Names of the 10 inertial parameters, Pinocchio's ``Inertia.toDynamicParameters`` order.
+PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
+#: A parameter is excited when the data shrank its prior variance below this share (0.01: the
+#: measurements carry 99 % of what is known about it, the prior 1 %).
+EXCITED_VARIANCE_RATIO = 0.01
+
+
+class PayloadEstimate(NamedTuple):
+    """What the inertial planner believes about the target (grasp frame, SI units).
+
+    Attributes:
+        parameters: (10,) the estimate ``[m, m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` about
+            the grasp-frame origin, grasp axes [kg], [kg m], [kg m^2] (raw least squares,
+            before the physical projection).
+        used: (10,) the parameters the plan uses (projected onto physical consistency; zeros
+            before the planner trusts its estimate).
+        std: (10,) standard deviation ``sqrt(P_ii sigma^2)`` in the units of ``parameters``,
+            ``sigma^2`` the running residual variance: the data's uncertainty, meaningful only
+            for an excited parameter.
+        variance_ratio: (10,) ``P_ii / P_ii(0)``: 1 for a parameter the motion never excited
+            (it is then only the prior's), -> 0 as the data pin it down.
+        excited: (10,) ``variance_ratio < EXCITED_VARIANCE_RATIO``.
+        confident: Whether the plan uses the estimate yet.
+    """
+
+    parameters: np.ndarray
+    used: np.ndarray
+    std: np.ndarray
+    variance_ratio: np.ndarray
+    excited: np.ndarray
+    confident: bool
 
 
 def _pseudo_inertia(params: np.ndarray) -> np.ndarray:
@@ -92,8 +129,14 @@ class InertialARNSPlanner(Planner):
         forgetting_factor: float = 1.0,
         confidence: float = 0.2,
         delta: float = 10.0,
+        momentum_source: str = "measured",
     ):
         super().__init__(settings)
+        if momentum_source not in MOMENTUM_SOURCES:
+            raise ScenarioError(
+                f"momentum_source must be one of {MOMENTUM_SOURCES}, got {momentum_source!r}"
+            )
+        self.momentum_source = momentum_source
         if not estimator_period > 0.0:
             raise ScenarioError(f"estimator_period must be > 0 [s], got {estimator_period}")
         if not 0.0 < confidence < 1.0:
@@ -129,8 +172,10 @@ class InertialARNSPlanner(Planner):
         return h
 
     def _payload_regressor(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``X_g^* Y(V_g)`` (6, 10). Reads the kinematics at ``(q, v)`` that
+        :meth:`_nominal_momentum_origin` has just computed (call it first)."""
         model, data = self.robot.model, self.data
-        pin.forwardKinematics(model, data, q, v)
+        # computeCentroidalMomentum ran forwardKinematics(q, v) on this data: no second pass.
         pin.updateFramePlacement(model, data, self.robot.ee_frame_id)
         V_g = pin.getFrameVelocity(model, data, self.robot.ee_frame_id, pin.LOCAL)
         Y = pin.bodyRegressor(pin.Motion.Zero(), V_g)
@@ -153,10 +198,12 @@ class InertialARNSPlanner(Planner):
             np.full(6, momentum_scale),
             [arm_mass], np.full(3, arm_mass * reach), np.full(6, arm_mass * reach**2),
         ])
+        self._column_scales = self._scales / momentum_scale  # constant: once per reset
         self._floor = 1e-6 * arm_mass * reach**2
         theta0 = np.zeros(16)
         theta0[:6] = h0 / self._scales[:6]
         self.estimator.reset(theta0)
+        self._trace_P = float(np.trace(self.estimator.P))
         self.payload_estimate = np.zeros(10)
         self.confident = False
         self._set_payload(np.zeros(10))
@@ -165,8 +212,9 @@ class InertialARNSPlanner(Planner):
     def _update_estimate(self, meas: Measurement) -> None:
         y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
         self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
-        Phi = self._Phi * (self._scales / self._momentum_scale)
+        Phi = self._Phi * self._column_scales
         error = self.estimator.update(Phi, y)
+        self._trace_P = float(np.trace(self.estimator.P))  # P changes only here
         self._last_error = float(np.linalg.norm(error))
         # P is the covariance up to the residual variance; estimate it from the a-priori errors.
         mean_sq = float(error @ error) / error.size
@@ -186,6 +234,28 @@ class InertialARNSPlanner(Planner):
             self.payload_estimate = project_physical(params, self._floor)
             self._set_payload(self.payload_estimate)
 
+    def payload_report(self) -> PayloadEstimate:
+        """The target's 10 parameters, which of them the motion excited, and their deviation.
+
+        From the block RLS's normalized covariance ``P`` (``P(0) = delta I``): its diagonal
+        over ``delta`` says how much the data shrank each parameter's prior (the information
+        ``P^-1 - P(0)^-1`` of plain RLS is the sum of ``Phi^T Phi``), and ``P`` times the
+        residual variance is the covariance of the estimate.
+        """
+        if self._scales is None:
+            raise ScenarioError("payload_report needs a reset planner (call plan first)")
+        scales = self._scales[6:]
+        diagonal = np.diagonal(self.estimator.P)[6:]
+        ratio = diagonal / self.estimator.delta
+        return PayloadEstimate(
+            parameters=self.estimator.theta[6:] * scales,
+            used=self.payload_estimate.copy(),
+            std=np.sqrt(diagonal * self._residual_var) * scales,
+            variance_ratio=ratio,
+            excited=ratio < EXCITED_VARIANCE_RATIO,
+            confident=self.confident,
+        )
+
     def _set_payload(self, params: np.ndarray) -> None:
         payload = pin.Inertia.FromDynamicParameters(params) if params[0] > 0.0 else None
         inertia = self.nominal_joint_inertia.copy()
@@ -195,6 +265,11 @@ class InertialARNSPlanner(Planner):
 
     # --------------------------------------------------------------- plan
 
+    def momentum_estimate(self) -> np.ndarray:
+        """(6,) the estimated conserved momentum ``[p; L_O]`` about the world origin, world
+        axes [kg m/s], [N m s] (``theta[:6]``)."""
+        return self.estimator.theta[:6] * self._scales[:6]
+
     def plan(self, meas: Measurement) -> PlannerStep:
         if self._scales is None:
             self.reset(meas)
@@ -202,11 +277,13 @@ class InertialARNSPlanner(Planner):
             self._update_estimate(meas)
             self._next_update += self.estimator_period
         coupling = coupling_from_map(self.model_est, self.data_est, meas.q)
-        h0 = self.estimator.theta[:6] * self._scales[:6]
-        L_g = h0[3:6] - pin.skew(self.data_est.com[0]) @ h0[:3]
+        if self.momentum_source == "measured":
+            L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
+        else:
+            L_g = self.momentum_estimate()[3:6] - pin.skew(self.data_est.com[0]) @ \
+                self.momentum_estimate()[:3]
         xi_dot = self.settings.null_space(meas.t)
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
                                  meas.q)
-        trace_P = float(np.trace(self.estimator.P))
-        return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor, trace_P,
-                           self._last_error)
+        return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor,
+                           self._trace_P, self._last_error)
