@@ -10,6 +10,8 @@ chunks, the attitude from quaternions instead of ``log3``), so they are compared
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from loop_cases import PLANNERS, SCENARIOS, build_case
@@ -202,3 +204,21 @@ def test_memory_estimate_matches_the_allocation():
     log = SimResult.allocate("x", rows, 10, 9, 3)
     allocated = sum(getattr(log, name).nbytes for name in LOGGED)
     assert SimResult.memory_bytes(rows, 10, 9, 3) == allocated
+
+
+def test_old_full_rate_files_still_load_and_plot(tmp_path):
+    """A file in the format of 43a72a1 (float64, every step, no loop metrics, no dims) loads;
+    its metrics are reduced from its arrays, and the figures draw both kinds of log."""
+    from arns_pin.results.figures import write_figures
+
+    reference = _run("paper_planar", "arns_vffrls", 0.5, reference=True)
+    old = tmp_path / "old.npz"
+    arrays = {name: getattr(reference, name) for name in LOGGED}
+    np.savez(old, **arrays, name=np.array("old"), capture_index=np.array(0),
+             meta=np.array(json.dumps(reference.meta)))
+    loaded = SimResult.load(old)
+    _assert_metrics_close(compute_metrics(loaded), reference_metrics(reference), SIGNAL_METRICS,
+                          rtol=1e-9)
+    new = _run("paper_planar", "arns_vffrls", 0.5)
+    written = write_figures({"old": loaded, "new": new}, tmp_path / "figures")
+    assert {p.name for p in written} >= {"fig6_momentum.png", "fig7_attitude.png"}
