@@ -48,6 +48,7 @@ from reference_loop import (  # noqa: E402
     reference_simulate,
 )
 
+from arns_pin.estimation import StackedRLS  # noqa: E402
 from arns_pin.exceptions import ModelError  # noqa: E402
 from arns_pin.model import Payload, attach_payload  # noqa: E402
 from arns_pin.momentum import CouplingEvaluator, coupling_matrices  # noqa: E402
@@ -171,24 +172,30 @@ def time_coupling(scenario: str, number: int) -> dict:
 
 
 def identification_rows(periods, duration: float) -> list[tuple]:
-    """paper_planar, ``arns_inertial`` + PD: identified target and plan result per period."""
+    """paper_planar, ``arns_inertial`` + PD: identified target and plan result per period.
+
+    Each period runs twice: with the default prior ``delta = 10`` and with ``delta`` scaled by
+    the period (``10 * period / 1 ms``). With ``lambda = 1`` the estimate is a regularized least
+    squares whose prior weight is ``1 / delta`` against a data weight that grows with the number
+    of updates: the scaled prior keeps their ratio, so the same data per second give the same
+    estimate at any rate.
+    """
     truth = Payload(5.0, np.array([0.1, 0.0, 0.0]), 2.5 * np.eye(3)).parameters
     rows = []
     for period in periods:
-        case = build_case("paper_planar", "arns_inertial", duration)
-        p = case.planner
-        p.estimator_period = period
-        start = time.process_time()
-        result = simulate(case.robot, case.payload, p, case.controller, case.config, case.rng,
-                          q0=case.q0)
-        cpu_us = (time.process_time() - start) / result.meta["steps"] * 1e6
-        est = p.payload_estimate
-        metrics = compute_metrics(result)
-        rows.append((
-            period, 100 * (est[0] / truth[0] - 1), 100 * (est[1] / truth[1] - 1),
-            100 * (est[9] / truth[9] - 1), metrics["base_attitude_peak_rad"],
-            metrics["H_error_rel_final"], cpu_us,
-        ))
+        for delta in sorted({10.0, 10.0 * period / 1e-3}):
+            case = build_case("paper_planar", "arns_inertial", duration)
+            p = case.planner
+            p.estimator_period = period
+            p.estimator = StackedRLS(16, forgetting_factor=1.0, delta=delta)
+            start = time.process_time()
+            result = simulate(case.robot, case.payload, p, case.controller, case.config,
+                              case.rng, q0=case.q0)
+            cpu_us = (time.process_time() - start) / result.meta["steps"] * 1e6
+            err = 100.0 * (p.payload_estimate / truth - 1.0)
+            m = compute_metrics(result)
+            rows.append((period, delta, err[0], err[1], err[9], m["base_attitude_peak_rad"],
+                         m["base_attitude_final_rad"], m["H_error_rel_final"], cpu_us))
     return rows
 
 
@@ -215,14 +222,15 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
               f"{c['before'] / c['checked']:.2f} | ccrba {c['ccrba']:.2f} us | "
               f"{c['checked'] / c['ccrba']:.1f} x / {c['unchecked'] / c['ccrba']:.1f} x | "
               f"<= 2 x ccrba |")
-    print("\narns_inertial + PD on paper_planar: identified target against the estimator period")
-    print("| estimator period [ms] | mass err [%] | m c_x err [%] | I_zz err [%] | "
-          "peak base angle [rad] | H error final | loop [us/step, CPU] |")
-    print("|---|---|---|---|---|---|---|")
-    for period, dm, dh, dI, peak, H_err, t_plan in ident:
+    print("\narns_inertial + PD on paper_planar: identified target (end of run) against the "
+          "estimator period and the prior delta")
+    print("| period [ms] | delta | mass err [%] | m c_x err [%] | I_zz err [%] | "
+          "peak base angle [rad] | final [rad] | H error final | loop [us/step, CPU] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for period, delta, dm, dh, dI, peak, final, H_err, cpu in ident:
         H = "-" if H_err is None else f"{H_err:.3g}"
-        print(f"| {1e3 * period:g} | {dm:+.2f} | {dh:+.2f} | {dI:+.3f} | {peak:.4f} | {H} | "
-              f"{t_plan:.1f} |")
+        print(f"| {1e3 * period:g} | {delta:g} | {dm:+.2f} | {dh:+.2f} | {dI:+.3f} | "
+              f"{peak:.4f} | {final:.4f} | {H} | {cpu:.0f} |")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -234,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing batch")
     parser.add_argument("--id-duration", type=float, default=10.0,
                         help="simulated time of the identification runs [s] (default 10)")
-    parser.add_argument("--periods", type=float, nargs="*", default=[1e-3, 2e-3, 5e-3, 1e-2, 2e-2],
+    parser.add_argument("--periods", type=float, nargs="*", default=[1e-3, 5e-3, 1e-2, 2e-2],
                         help="estimator periods of the identification table [s]")
     args = parser.parse_args(argv)
     if not (args.duration > 0 and args.id_duration > 0 and args.repeat >= 1):
