@@ -344,7 +344,8 @@ def _check_base_mass(model: pin.Model, source: str, *, mounted: bool) -> None:
     """
     if mounted or model.njoints < 2 or model.inertias[1].mass > MIN_BASE_MASS:
         return
-    root = model.frames[next(i for i, f in enumerate(model.frames) if f.parentJoint == 1)].name
+    root = next(f.name for f in model.frames
+                if f.parentJoint == 1 and f.type == pin.FrameType.BODY)
     raise ModelError(
         f"root link {root!r} has no mass (no <inertial>), but it is the free-floating base: "
         "add a [robot.base] table to mount the arm on a satellite, or give the root link an "

@@ -187,6 +187,8 @@ class TargetTable(_Table):
     com_velocity: Vector3 = Field([0.0, 0.0, 0.0], description="[m/s] before capture, world")
     size: Vector3 = Field([0.2, 0.2, 0.2], description="[m] box drawn in the viewer")
 
+    _positive_size = field_validator("size")(BaseTable._positive_size.__func__)
+
 
 class SimTable(_Table):
     """``[sim]``: time and integration."""
