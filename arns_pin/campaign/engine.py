@@ -107,7 +107,7 @@ def run_task(campaign: Campaign, draw_index: int, variant: str, log_dir: str | N
     campaign, not a reason to stop it. Warnings are recorded in the row (count and first), so a
     task behaves the same under any warning filter.
     """
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     key = TaskKey(draw_index, variant)
     the_draw = draw(campaign.spec, draw_index)
     row: dict[str, Any] = {
@@ -129,6 +129,7 @@ def run_task(campaign: Campaign, draw_index: int, variant: str, log_dir: str | N
     row["warnings"] = len(caught)
     row["first_warning"] = str(caught[0].message)[:300] if caught else None
     row["task_s"] = time.perf_counter() - start
+    row["task_cpu_s"] = time.thread_time() - cpu_start
     return row
 
 
@@ -156,7 +157,8 @@ def _lost_row(campaign: Campaign, key: TaskKey, exc: BaseException) -> dict:
     return {"task": key.id, "draw": key.draw, "variant": key.variant, "status": "lost",
             "error_type": type(exc).__name__, "error": " ".join(str(exc).split())[:500],
             "fingerprint": campaign.fingerprint, "params": draw(campaign.spec, key.draw).record,
-            "metrics": None, "warnings": 0, "first_warning": None, "task_s": None}
+            "metrics": None, "warnings": 0, "first_warning": None, "task_s": None,
+            "task_cpu_s": None}
 
 
 class _Sink:
@@ -213,6 +215,7 @@ def _run_serial(campaign: Campaign, todo: Iterable[TaskKey], log_dir, sink: _Sin
 
 
 def _start_client(workers: int, scheduler: str | None, dashboard_address: str | None):
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -220,11 +223,17 @@ def _start_client(workers: int, scheduler: str | None, dashboard_address: str | 
             return Client(scheduler, timeout="20s"), None
         except (OSError, TimeoutError) as exc:
             raise CampaignError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
-    with _sigint_ignored():
+    # The workers' sampling profiler wakes every 10 ms to walk the task's stack; a campaign's
+    # tasks are long numerical runs that nobody profiles from the dashboard.
+    with _sigint_ignored(), dask.config.set({"distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=dashboard_address, host="127.0.0.1",
                                silence_logs=logging.ERROR)
-    return Client(cluster), cluster
+    try:
+        return Client(cluster), cluster
+    except BaseException:  # Ctrl-C while connecting: do not leave the workers behind
+        cluster.close()
+        raise
 
 
 @contextlib.contextmanager
@@ -243,12 +252,11 @@ def _sigint_ignored():
 
 
 def _dashboard(client) -> str:
-    try:
-        import bokeh  # noqa: F401 -- the dashboard needs it
-
+    """The dashboard's address, if the scheduler serves one (it needs bokeh >= 3.1)."""
+    services = client.scheduler_info().get("services", {})
+    if "dashboard" in services:
         return f"dashboard: {client.dashboard_link}"
-    except ImportError:
-        return "dashboard: not served (pip install 'bokeh>=3.1' to get it)"
+    return "dashboard: not served (the scheduler's Python lacks bokeh>=3.1)"
 
 
 def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo) -> None:
@@ -271,6 +279,28 @@ def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo)
     finally:
         if futures:
             client.cancel(list(futures), force=True)
+
+
+def _run_todo(campaign, todo, log_dir, sink, workers, scheduler, dashboard_address, echo):
+    """Run ``todo``; ``(interrupted, start-up time [s])``. The cluster is closed in any case."""
+    start = time.perf_counter()
+    client = cluster = None
+    try:
+        if workers == 0 and scheduler is None:
+            _run_serial(campaign, todo, log_dir, sink)
+        elif todo:
+            client, cluster = _start_client(workers, scheduler, dashboard_address)
+            startup_s = time.perf_counter() - start
+            _run_dask(campaign, todo, log_dir, sink, client, echo)
+            return False, startup_s
+    except KeyboardInterrupt:
+        return True, 0.0 if client is None else startup_s
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    return False, 0.0
 
 
 def execute(
@@ -307,24 +337,11 @@ def execute(
         os.makedirs(log_dir, exist_ok=True)
     echo(f"{len(tasks)} tasks: {len(tasks) - len(todo)} finished before, {len(todo)} to run")
     sink = _Sink(out / "tasks", len(todo), progress)
-    client = cluster = None
-    interrupted = False
-    startup_s = 0.0
     try:
-        if workers == 0 and scheduler is None:
-            _run_serial(campaign, todo, log_dir, sink)
-        elif todo:
-            client, cluster = _start_client(workers, scheduler, dashboard_address)
-            startup_s = time.perf_counter() - start
-            _run_dask(campaign, todo, log_dir, sink, client, echo)
-    except KeyboardInterrupt:
-        interrupted = True
+        interrupted, startup_s = _run_todo(campaign, todo, log_dir, sink, workers, scheduler,
+                                           dashboard_address, echo)
     finally:
         sink.close()
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
     ids = {key.id for key in tasks}
     kept = sum(row["status"] in KEPT_STATUSES and tid in ids
                for tid, row in read_rows(out / "tasks", campaign.fingerprint).items())

@@ -1,10 +1,11 @@
 """The results table: one row per task, from the task files of ``DIR/tasks``.
 
 Columns, in order: ``task, draw, variant, status, error_type, error, warnings, first_warning,
-task_s`` (the task's wall time on its worker [s]), the draw's parameters (``target.mass`` [kg],
-``target.com_x`` [m], ``target.I1`` [kg m^2], ``target.spin`` [rad/s], any ``[parameters]``
-key, ``seed``), then the metrics of :func:`arns_pin.results.metrics.compute_metrics` with the
-per-joint lists flattened as ``tracking_rms_rad_<joint>`` (the URDF joint names), and
+task_s, task_cpu_s`` (the task's wall and CPU time on its worker [s]), the draw's parameters
+(``target.mass`` [kg], ``target.com_x`` [m], ``target.I1`` [kg m^2], ``target.spin`` [rad/s],
+any ``[parameters]`` key, ``seed``), then the metrics of
+:func:`arns_pin.results.metrics.compute_metrics` with the per-joint lists flattened as
+``tracking_rms_rad_<joint>`` (the URDF joint names), and
 ``tracking_rms_max_rad``, the largest tracking RMS over the joints [rad]. Failed tasks have no
 metrics (empty cells).
 """
@@ -21,10 +22,10 @@ from .plan import Campaign
 __all__ = ["TIMING_COLUMNS", "campaign_table", "flatten_row", "write_tables"]
 
 #: Columns that measure the machine, not the physics: they differ between two identical runs.
-TIMING_COLUMNS = ("task_s", "wall_s", "real_time_factor", "optimize_s")
+TIMING_COLUMNS = ("task_s", "task_cpu_s", "wall_s", "real_time_factor", "optimize_s")
 
 _HEAD = ("task", "draw", "variant", "status", "error_type", "error", "warnings",
-         "first_warning", "task_s")
+         "first_warning", "task_s", "task_cpu_s")
 
 
 def _flatten_metrics(metrics: dict, joint_names: list[str] | None) -> dict:
