@@ -600,3 +600,48 @@ def json_schema() -> dict:
     schema = ScenarioData.model_json_schema()
     schema["title"] = "arns-pin scenario"
     return schema
+
+
+def _table_class(annotation: Any) -> type[BaseModel] | None:
+    for arg in getattr(annotation, "__args__", (annotation,)):
+        if isinstance(arg, type) and issubclass(arg, BaseModel):
+            return arg
+    return None
+
+
+def schema_defaults() -> dict[str, Any]:
+    """``table.key -> default`` of every key (``None``: not set, see its description)."""
+    out: dict[str, Any] = {}
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for key, field in model.model_fields.items():
+            dotted = f"{prefix}{key}"
+            table = _table_class(field.annotation)
+            if table is not None:
+                walk(table, f"{dotted}.")
+            elif not field.is_required():
+                out[dotted] = field.default
+
+    walk(ScenarioData, "")
+    return out
+
+
+def defaults_markdown() -> str:
+    """The README's table of scenario keys: ``table.key``, default, unit and meaning."""
+    rows = ["| key | default | unit, meaning |", "|---|---|---|"]
+    descriptions: dict[str, str] = {}
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for key, field in model.model_fields.items():
+            table = _table_class(field.annotation)
+            if table is not None:
+                walk(table, f"{prefix}{key}.")
+            else:
+                descriptions[f"{prefix}{key}"] = field.description or ""
+
+    walk(ScenarioData, "")
+    defaults = schema_defaults()
+    for dotted, text in descriptions.items():
+        default = "required" if dotted not in defaults else json.dumps(defaults[dotted])
+        rows.append(f"| `{dotted}` | `{default}` | {text.replace('|', '/')} |")
+    return "\n".join(rows)
