@@ -38,7 +38,7 @@ import pinocchio as pin
 from .exceptions import ModelError, UsageError
 from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
 from .momentum import coupling_matrices
-from .scenario import Scenario, ScenarioData
+from .scenario import Scenario, ScenarioData, _table_class
 from .store import atomic_write_bytes
 
 __all__ = ["ScenarioSizing", "size_scenario", "write_scenario_file"]
@@ -265,24 +265,13 @@ def _render(values: dict, notes: list[str]) -> str:
         value = values.get(key, top[key].default)
         lines.append(f"{key} = {_toml_value(value)}  # {top[key].description}")
     for table, field in top.items():
-        if key_is_table(field):
+        if _table_class(field.annotation) is not None:
             lines += _render_table(table, field, values)
     return "\n".join(lines) + "\n"
 
 
-def key_is_table(field) -> bool:
-    return hasattr(field.annotation, "model_fields") or table_class(field) is not None
-
-
-def table_class(field):
-    for arg in getattr(field.annotation, "__args__", (field.annotation,)):
-        if hasattr(arg, "model_fields"):
-            return arg
-    return None
-
-
 def _render_table(prefix: str, field, values: dict) -> list[str]:
-    cls = table_class(field)
+    cls = _table_class(field.annotation)
     if field.default is None and not any(k.startswith(prefix + ".") for k in values):
         return []  # an optional table (robot.base) that this robot does not need
     doc = cls.__doc__.splitlines()[0].split(":", 1)[-1].strip()
@@ -290,7 +279,7 @@ def _render_table(prefix: str, field, values: dict) -> list[str]:
     subtables = []
     for key, sub in cls.model_fields.items():
         dotted = f"{prefix}.{key}"
-        if key_is_table(sub):
+        if _table_class(sub.annotation) is not None:
             subtables.append((dotted, sub))
             continue
         value = values.get(dotted, sub.default)

@@ -77,6 +77,12 @@ def _is_estimating(name: str, result: SimResult) -> bool:
     return registry.estimates_coupling(_planner(name, result))
 
 
+def joint_name(result: SimResult, j: int) -> str:
+    """The URDF's name of arm joint ``j`` (``joint j+1`` for logs that do not carry names)."""
+    names = result.meta.get("joint_names") or []
+    return str(names[j]) if j < len(names) else f"joint {j + 1}"
+
+
 def _joints(result: SimResult) -> np.ndarray:
     """Arm joint positions (N, n) [rad]: multi-turn, continuous joints unwrapped."""
     return result.joint_positions
@@ -205,8 +211,8 @@ def fig7_attitude(results: dict[str, SimResult]) -> Figure:
         ax_v = fig.add_subplot(grid[2, span])
         q, qdot = _joints(r), r.v[:, 6:]
         for j in range(r.n_joints):
-            ax_q.plot(r.t[s], q[s, j], color=f"C{j}", label=f"joint {j + 1}")
-            ax_v.plot(r.t[s], qdot[s, j], color=f"C{j}", label=f"joint {j + 1}")
+            ax_q.plot(r.t[s], q[s, j], color=f"C{j}", label=joint_name(r, j))
+            ax_v.plot(r.t[s], qdot[s, j], color=f"C{j}", label=joint_name(r, j))
         ax_q.set_title(f"({letters[2 * col]}) joint angles: {name}", fontsize="medium")
         ax_v.set_title(f"({letters[2 * col + 1]}) joint rates: {name}", fontsize="medium")
         ax_q.set_ylabel(r"$q$ [rad]")
@@ -237,7 +243,8 @@ def fig8_tracking(results: dict[str, SimResult]) -> Figure:
         for j in range(r.n_joints):
             axes[j].plot(r.t[s], e[s, j], color=colours[name], label=name)
     for j, ax in enumerate(axes):
-        ax.set_title(f"({'abcdefghij'[j % 10]}) tracking error of joint {j + 1}",
+        ax.set_title(f"({'abcdefghij'[j % 10]}) tracking error of "
+                     f"{joint_name(next(iter(results.values())), j)}",
                      fontsize="medium")
         ax.set_ylabel(f"$e_{j + 1} = q_{j + 1} - q_{{d,{j + 1}}}$ [rad]")
         ax.grid(True, alpha=0.3)

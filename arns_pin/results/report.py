@@ -194,10 +194,13 @@ def tracking_table(metrics: dict, results: dict[str, SimResult]) -> Table:
     names = [name for name in metrics["runs"] if "+" in name] or list(metrics["runs"])
     n = max((len(metrics["runs"][name].get("tracking_mean_rad", [])) for name in names),
             default=0)
+    joints = next((metrics["runs"][name].get("joint_names") for name in names
+                   if metrics["runs"][name].get("joint_names")), None)
+    joints = joints if joints and len(joints) == n else [f"e{j + 1}" for j in range(n)]
     headers = (["run", "controller"]
-               + [f"mean e{j + 1} [rad]" for j in range(n)] + ["mean over joints [rad]"]
-               + [f"RMS e{j + 1} [rad]" for j in range(n)]
-               + [f"max |e{j + 1}| [rad]" for j in range(n)]
+               + [f"mean {j} [rad]" for j in joints] + ["mean over joints [rad]"]
+               + [f"RMS {j} [rad]" for j in joints]
+               + [f"max |{j}| [rad]" for j in joints]
                + ["optimization [s]", "paper Table 3 [rad]"])
     rows = []
     for name in names:
