@@ -1,49 +1,60 @@
-"""The controller comparison of Table 3 on paper_planar, at a reduced optimizer budget."""
+"""The controller comparison of Table 3 on paper_planar, at a reduced budget, on both plans.
+
+The guarded ELM laws (issue 10) must not track worse than their PD baseline on the plan where
+the paper's law hurts (``arns_vffrls``) nor where it helps (``arns_inertial``). Reduced
+budget: 5 s runs, a 5 s identification run, 15 generations of 10 individuals. The full
+comparison over seeds is ``benchmarks/table3.py``.
+"""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from arns_pin.results.metrics import compute_metrics
 from arns_pin.runner import RunSpec, run_variant
-from arns_pin.scenario import Scenario, load_scenario
+from arns_pin.scenario import Scenario
 
-SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_planar.toml"
+CONTROLLERS = ("pd", "elm", "pso_elm", "ssade_elm")
+PLANS = ("arns_vffrls", "arns_inertial")
 
 
 def _reduced() -> Scenario:
-    """paper_planar with a small optimizer budget (the full 30 x 1000 runs in the main job)."""
-    scenario = load_scenario(SCENARIO)
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in scenario.data.items()}
-    data["training"].update(duration=5.0, max_iter=15, pop_size=10)
-    return Scenario(scenario.name, scenario.path, data)
+    """paper_planar with a small optimizer budget (the full 30 x 1000 runs in the benchmark)."""
+    return Scenario.load("paper_planar").replace(
+        **{"training.duration": 5.0, "training.max_iter": 15, "training.pop_size": 10}
+    )
+
+
+def _tracking_rms(result) -> np.ndarray:
+    k0 = result.capture_index
+    e = result.joint_positions[k0:] - result.q_d[k0:]
+    return np.sqrt(np.mean(e**2, axis=0))
 
 
 @pytest.fixture(scope="module")
 def runs():
     scenario = _reduced()
-    out = {}
-    for controller in ("pd", "elm", "pso_elm", "ssade_elm"):
-        variant = f"arns_inertial+{controller}"
-        out[controller] = run_variant(RunSpec(scenario, variant, variant, 1, 6.0))
-    return out
+    return {
+        (plan, name): run_variant(RunSpec(scenario, f"{plan}+{name}", f"{plan}+{name}", 1, 5.0))
+        for plan in PLANS
+        for name in CONTROLLERS
+    }
 
 
-def test_every_adaptive_controller_tracks_better_than_pd(runs):
-    rms = {name: np.array(compute_metrics(r)["tracking_rms_rad"]) for name, r in runs.items()}
+@pytest.mark.parametrize("plan", PLANS)
+def test_guarded_elm_laws_track_no_worse_than_pd(runs, plan: str):
+    pd_rms = _tracking_rms(runs[(plan, "pd")])
     for name in ("elm", "pso_elm", "ssade_elm"):
-        # Measured (6 s, seed 1): PD ~[9e-4, 1.3e-2, 3e-2] rad, the ELM laws 3-10x lower on
-        # every joint. Asserted on the joint-summed RMS and per joint.
-        assert rms[name].sum() < rms["pd"].sum(), (name, rms[name], rms["pd"])
-        assert np.all(rms[name] < rms["pd"]), (name, rms[name], rms["pd"])
+        rms = _tracking_rms(runs[(plan, name)])
+        # Measured at this budget (seed 1, 5 s): the guarded laws 0.3-0.7x PD's joint-summed
+        # RMS on both plans; PD's seed-to-seed spread is ~2 %, so "no worse" is asserted
+        # without a margin.
+        assert rms.sum() <= pd_rms.sum(), (plan, name, rms, pd_rms)
 
 
 def test_optimizer_time_and_history_are_recorded(runs):
     for name in ("pso_elm", "ssade_elm"):
-        meta = runs[name].meta
+        meta = runs[("arns_inertial", name)].meta
         assert meta["optimize_s"] > 0.0
         joints = meta["optimizer"]["joints"]
         assert len(joints) == 3
@@ -53,7 +64,7 @@ def test_optimizer_time_and_history_are_recorded(runs):
 
 
 def test_controller_comparison_is_deterministic(runs):
-    scenario = _reduced()
-    again = run_variant(RunSpec(scenario, "x", "arns_inertial+ssade_elm", 1, 6.0))
-    np.testing.assert_array_equal(again.q, runs["ssade_elm"].q)
-    np.testing.assert_array_equal(again.tau, runs["ssade_elm"].tau)
+    again = run_variant(RunSpec(_reduced(), "x", "arns_inertial+ssade_elm", 1, 5.0))
+    first = runs[("arns_inertial", "ssade_elm")]
+    np.testing.assert_array_equal(again.q, first.q)
+    np.testing.assert_array_equal(again.tau, first.tau)

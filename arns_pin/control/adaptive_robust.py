@@ -19,6 +19,39 @@ system whose slow pole is ``~ mu |h|^2 / K`` [1/s]. With Table 2's ``mu = 1``, `
 [1/s] and ``|h|^2 ~ l / 4 = 15``, that is ~0.15 [1/s]: the online law only corrects slow
 drifts, and the offline-trained ``beta`` (Eq. 33) carries most of the compensation. The
 controller therefore starts from the trained ``beta`` and :meth:`reset` restores it.
+
+Why the paper's law hurts on the VFF-RLS plan (issue 10), measured on ``paper_planar``:
+
+1. The target ``d'`` is not an exogenous disturbance. On the true plant
+   ``qddot = Mbar_true^-1 (u + d - bbar_true)``, so with ``u = M_ii a`` (``a`` the commanded
+   acceleration) ``d' = qddot - a = (G - I) a + Mbar_true^-1 (d - bbar_true)`` with
+   ``G = Mbar_true^-1 diag(M_ii)``. For the captured 5 kg / 2.5 kg m^2 target, ``G`` is far from
+   the identity (mean over the run: eigenvalues 0.18, 1.0, 2.3; ``G_32 = -1.1``): ``d'`` holds
+   the cross-joint coupling of the *commanded* accelerations, and it changes as soon as the
+   compensation ``tau_a`` itself changes ``a`` (the compensation acts through ``G``, not 1).
+2. The VFF-RLS plan makes that coupling large. Its joint rates jump at every estimator update
+   (10 ms): ``qddot_d`` has an RMS of 1.5-4.7 rad/s^2 with peaks of 100-440 rad/s^2, against
+   0.16-0.24 and < 0.8 on the ``arns_inertial`` plan. The identification targets ``d'`` then
+   have a standard deviation of 3-8 rad/s^2 and spikes to +-145 (0.3-2.7 and +-8 on the
+   inertial plan). A per-joint ELM sees only its own joint's inputs; it learns the spikes
+   from its own ``qddot_d`` and replays them, and ``G`` spreads them over the other joints
+   (the SSADE-ELM run's ``d'`` RMS rose to 12-20 rad/s^2 from PD's 3-8).
+3. The 11 s identification run covers less of the reference than the 20 s run: 46-59 % of
+   the run's samples have ``q_d`` outside the training range, and 3-20 % have ``qdot_d``
+   outside. The SSADE-ELM run tracks like PD for the first 11 s and degrades after
+   (joint 3: RMS 0.019 before 11 s, 0.097 after, PD 0.035 / 0.018).
+4. Eq. 34 is slow (pole ~0.15 [1/s], above) but it is what keeps the paper's law from
+   diverging: with ``mu = 0`` SSADE-ELM's joint-summed RMS was 6.5x PD's, with ``mu = 1`` 1.7x.
+
+The guarded laws (``elm``, ``pso_elm``, ``ssade_elm``; the paper's law stays available as
+``*_paper``) therefore (a) clip the ELM inputs into the box of the training data, so the
+network never extrapolates (:class:`CompensationGuard`); (b) clip ``tau_a`` into the
+1 %-99 % quantiles of the training targets, so the replayed coupling spikes are bounded; and
+(c) adapt at the sliding surface's rate, ``mu_i = K_i Lambda_i / E|h_i|^2`` (the slow pole at
+``Lambda_i``), with ``beta_hat`` projected onto a ball of 3x the trained ``||beta||``
+(:func:`~arns_pin.control.training.guarded_adaptation`): the adaptation, which removes the
+disturbance's mean (an integral action through ``h``), then corrects what the offline fit
+got wrong. Measured effect: see ``benchmarks/table3.py`` and the closing note of issue 10.
 """
 
 from __future__ import annotations

@@ -65,6 +65,8 @@ class TrainedELM:
             ``X`` (units of Eq. 30): the box the network has seen.
         target_low, target_high: The range of the training targets [rad/s^2] (the
             :data:`TARGET_QUANTILE` and ``1 -`` it quantiles, robust to single spikes).
+        hidden_power: Mean of ``|h|^2`` over the training samples [-] (sets the speed of
+            the Eq. 34 adaptation, see :mod:`arns_pin.control.adaptive_robust`).
     """
 
     elm: ELM
@@ -80,6 +82,7 @@ class TrainedELM:
     input_high: np.ndarray | None = None
     target_low: float = -math.inf
     target_high: float = math.inf
+    hidden_power: float = math.nan
 
 
 def split_time_series(n_samples: int, validation_fraction: float) -> int:
@@ -278,6 +281,7 @@ def train_elm(
         input_high=X.max(axis=0),
         target_low=float(np.quantile(target, TARGET_QUANTILE)),
         target_high=float(np.quantile(target, 1.0 - TARGET_QUANTILE)),
+        hidden_power=float(np.mean(np.einsum("ij,ij->i", h_all, h_all))),
     )
 
 

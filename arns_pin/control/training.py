@@ -48,6 +48,7 @@ __all__ = [
     "CONTROLLER_SPECS",
     "ControllerSpec",
     "compensation_guard",
+    "guarded_adaptation",
     "computed_torque_targets",
     "disturbance_targets",
     "make_controller",
@@ -370,6 +371,28 @@ def compensation_guard(trained: Sequence[TrainedELM]) -> CompensationGuard:
     )
 
 
+GUARD_BETA_RADIUS = 3.0
+"""Projection radius of the guarded laws' Eq. 34, relative to the largest trained ``||beta||``."""
+
+
+def guarded_adaptation(
+    K: np.ndarray, Lam: np.ndarray, trained: Sequence[TrainedELM], mu: float,
+    beta_bound: float | None,
+) -> dict:
+    """Eq. 34's step and projection for the guarded laws (see :mod:`.adaptive_robust`).
+
+    ``mu_i = max(mu, K_i Lambda_i / E|h_i|^2)`` puts the adaptation's slow pole
+    ``mu |h|^2 / K`` at the sliding surface's ``Lambda_i`` instead of Table 2's ~0.15 [1/s];
+    ``beta_hat`` is projected onto ``||beta_hat|| <= GUARD_BETA_RADIUS max ||beta_trained||``.
+    """
+    power = np.array([tr.hidden_power for tr in trained])
+    if not np.isfinite(power).all() or (power <= 0).any():
+        raise ControlError("the trained ELMs carry no hidden_power; retrain with train_elm")
+    radius = GUARD_BETA_RADIUS * max(float(np.linalg.norm(tr.elm.beta)) for tr in trained)
+    return {"mu": np.maximum(mu, np.asarray(K) * np.asarray(Lam) / power),
+            "beta_bound": beta_bound if beta_bound is not None else max(radius, 1e-9)}
+
+
 def make_controller(
     name: str,
     K: np.ndarray,
@@ -423,9 +446,12 @@ def make_controller(
         raise ControlError(
             f"controller {name!r} expects ELMs trained with method {want!r}, got {methods}"
         )
-    kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
-              guard=None if spec.paper_law else compensation_guard(trained), name=name)
     elms = [tr.elm for tr in trained]
+    kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
+              guard=None, name=name)
+    if not spec.paper_law:
+        kw.update(guarded_adaptation(K, Lam, trained, mu, beta_bound))
+        kw["guard"] = compensation_guard(trained)
     if spec.model_based:
         return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
     return AdaptiveRobustController(K, Lam, elms, **kw)
