@@ -1,33 +1,55 @@
 """Joint tracking controllers: PD on the sliding variable, and the ELM-based adaptive robust laws.
 
 - :class:`PDController`: the baseline (Eq. 47 without the ELM and robust terms).
-- :class:`AdaptiveRobustController`: ELM compensation, Eq. 34 adaptation, robust term (Eq. 47).
+- :class:`AdaptiveRobustController`: ELM compensation, Eq. 34 adaptation, robust term (Eq. 47),
+  optionally guarded (:class:`CompensationGuard`).
+- :class:`ComputedTorqueController` (``ct``) and :class:`ComputedTorqueELMController`
+  (``ct_elm``): computed torque on the nominal free-floating dynamics (:mod:`.computed_torque`).
 - :mod:`.elm`: the ELM (Eq. 30-33) and its training (plain, SSADE, PSO, DE; §3.2).
-- :mod:`.training`: targets from an identification run (Eq. 29) and :func:`make_controller`.
+- :mod:`.training`: :data:`CONTROLLER_SPECS`, targets from an identification run (Eq. 29, and
+  the nominal-model residual of ``ct_elm``) and :func:`make_controller`.
 """
 
-from .adaptive_robust import AdaptiveRobustController
+from .adaptive_robust import AdaptiveRobustController, CompensationGuard
 from .base import JointController, JointReference, paper_gains, sliding_variable
+from .computed_torque import (
+    ComputedTorqueController,
+    ComputedTorqueELMController,
+    ReducedDynamics,
+    ReducedJointDynamics,
+)
 from .elm import ELM, InputNormalizer, elm_population_fitness, fit_output_weights
 from .elm_fit import TRAINING_METHODS, TrainedELM, train_elm
 from .pd import PDController
 from .training import (
     CONTROLLER_NAMES,
+    CONTROLLER_SPECS,
+    ControllerSpec,
+    computed_torque_targets,
     disturbance_targets,
     make_controller,
     train_joint_elms,
+    training_data_from_log,
 )
 
 __all__ = [
     "CONTROLLER_NAMES",
+    "CONTROLLER_SPECS",
     "ELM",
     "TRAINING_METHODS",
     "AdaptiveRobustController",
+    "CompensationGuard",
+    "ComputedTorqueController",
+    "ComputedTorqueELMController",
+    "ControllerSpec",
     "InputNormalizer",
     "JointController",
     "JointReference",
     "PDController",
+    "ReducedDynamics",
+    "ReducedJointDynamics",
     "TrainedELM",
+    "computed_torque_targets",
     "disturbance_targets",
     "elm_population_fitness",
     "fit_output_weights",
@@ -36,4 +58,5 @@ __all__ = [
     "sliding_variable",
     "train_elm",
     "train_joint_elms",
+    "training_data_from_log",
 ]
