@@ -192,7 +192,8 @@ def identification_rows(periods, duration: float) -> list[tuple]:
             result = simulate(case.robot, case.payload, p, case.controller, case.config,
                               case.rng, q0=case.q0)
             cpu_us = (time.process_time() - start) / result.meta["steps"] * 1e6
-            err = 100.0 * (p.payload_estimate / truth - 1.0)
+            picked = [0, 1, 9]  # m, m c_x, I_zz: the parameters the planar motion excites
+            err = dict(zip(picked, 100.0 * (p.payload_estimate[picked] / truth[picked] - 1.0)))
             m = compute_metrics(result)
             rows.append((period, delta, err[0], err[1], err[9], m["base_attitude_peak_rad"],
                          m["base_attitude_final_rad"], m["H_error_rel_final"], cpu_us))

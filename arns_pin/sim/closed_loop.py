@@ -203,8 +203,8 @@ def capture_step(config: SimConfig) -> int:
 
 def log_steps(config: SimConfig) -> np.ndarray:
     """The steps stored in the log: every ``log_stride``-th and the capture step (sorted)."""
-    steps = np.arange(0, config.steps, config.log_stride)
-    return np.union1d(steps, [capture_step(config)])
+    steps = np.union1d(np.arange(0, config.steps, config.log_stride), [capture_step(config)])
+    return steps[steps < config.steps]  # a capture within the last step's rounding never comes
 
 
 class _Loop:

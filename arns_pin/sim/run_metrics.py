@@ -137,10 +137,10 @@ class LoopMetrics:
         if self._quat_c is None:
             self._quat_c = q[0, 3:7].copy()
         if h is None:
-            # Row by row, as the log's ``A_g @ v``: the drift is a difference of near-equal
-            # numbers, so its last bits must not depend on the summation order.
+            # The stacked product is the log's row-by-row ``A_g @ v`` (the same GEMV per row):
+            # the drift is a difference of near-equal numbers, its last bits matter.
             A_g = self.A_g[:m]
-            h = np.stack([A_g[j] @ v[j] for j in range(m)])
+            h = np.matmul(A_g, v[:, :, None])[:, :, 0]
             H_true = A_g[:, 3:6, 3:]
         self._finite &= bool(np.isfinite(q).all() and np.isfinite(v).all())
         attitude = attitude_angle(self._quat_c, q[:, 3:7])
