@@ -171,8 +171,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.no_figures and n_ok:
         write_report(metrics, out, quiet=args.verbosity < 0)
     if n_failed:
-        runs = ", ".join(f"{name} ({f['error']})" for name, f in metrics["failed"].items())
-        raise RunFailed(f"{n_failed} of {n_ok + n_failed} runs failed: {runs}")
+        runs = "; ".join(f"run {name} (variant {f['variant']}, seed {f['seed']}): {f['error']}"
+                         for name, f in metrics["failed"].items())
+        raise RunFailed(f"{n_failed} of {n_ok + n_failed} runs failed, the others are in {out}: "
+                        f"{runs}")
     return 0
 
 
@@ -382,6 +384,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         for line in lines:
             print(f"arns-pin: error: {line}", file=sys.stderr)
         return _exit_code(exc)
+    except OSError as exc:  # a file the user named: say which and why, in one line
+        if args.verbosity > 0:
+            log.exception("arns-pin: error")
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"arns-pin: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -203,11 +203,11 @@ class SimTable(_Table):
     @model_validator(mode="after")
     def _times(self) -> SimTable:
         if self.capture_time >= self.duration:
-            raise ValueError(f"capture_time = {self.capture_time} must be < duration = "
+            raise ValueError(f"sim.capture_time = {self.capture_time} must be < sim.duration = "
                              f"{self.duration} [s]")
         if self.duration < self.dt:
-            raise ValueError(f"duration = {self.duration} must hold at least one step of dt = "
-                             f"{self.dt} [s]")
+            raise ValueError(f"sim.duration = {self.duration} must hold at least one step of "
+                             f"sim.dt = {self.dt} [s]")
         return self
 
 
@@ -271,7 +271,8 @@ class EstimatorTable(_Table):
     @model_validator(mode="after")
     def _lambda_positive(self) -> EstimatorTable:
         if self.lambda_max - self.sigma1 <= 0:
-            raise ValueError("lambda_max - sigma1 must be > 0 (lambda(0) of Eq. 26)")
+            raise ValueError(f"estimator.lambda_max - estimator.sigma1 = "
+                             f"{self.lambda_max - self.sigma1:g} must be > 0 (lambda(0), Eq. 26)")
         return self
 
 
@@ -374,7 +375,7 @@ def _format_errors(path: str, exc: ValidationError, data: dict | None) -> str:
             lines.append(f"{path}: {loc}: required key is missing")
             continue
         value = _value_at(data, err["loc"])
-        shown = "" if value is _MISSING else f" = {value!r}"
+        shown = "" if value is _MISSING or isinstance(value, dict) else f" = {value!r}"
         lines.append(f"{path}: {loc or 'top level'}{shown}: {msg}")
     return "\n".join(lines)
 

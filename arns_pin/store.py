@@ -65,9 +65,9 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 def check_output_folder(path: str | os.PathLike) -> Path:
     """Create the folder if needed and prove it writable; one clear :class:`UsageError` if not."""
     out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: is a file, not a folder")
     try:
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"--out {out}: is a file, not a folder")
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
         os.close(fd)
