@@ -170,7 +170,7 @@ def test_traceback_only_with_verbose(tmp_path):
     assert loud.returncode == 2 and "Traceback" in loud.stderr
 
 
-# -- runs that fail, and parallel runs ---------------------------------------------------------------
+# -- runs that fail, and parallel runs ---------------------------------------------------
 
 DIVERGING = f"""name = "diverge"
 variants = ["free", "rns_oracle"]
