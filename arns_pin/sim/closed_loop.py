@@ -18,10 +18,10 @@ keeps one row every ``1 / log_rate`` [s] and the capture step (every step with `
 Nothing else differs between a decimated and a full run: the state, the plan and the torques
 are bit for bit the same.
 
-Cost. The measurement hands the plant's own ``q`` and ``v`` to the planner and controller
-(read-only arrays, replaced by new ones each step, so no copies are needed), the plant reuses
-its buffers (:mod:`.plant`), and the true centroidal map the projection computed at the end of
-a step serves the next step's metrics and log.
+Cost. The plant reuses its buffers (:mod:`.plant`), the true centroidal map the projection
+computed at the end of a step serves the next step's metrics and log, and the log is written
+at its own rate. The measurement copies ``q`` and ``v`` (0.1 us each, cheaper than marking the
+plant's arrays read-only), so a planner or controller can never change the plant's state.
 """
 
 from __future__ import annotations
@@ -217,7 +217,6 @@ class _Loop:
         self.captured = attach_payload(robot, payload)
         self.plant = Plant(robot, q_init, np.zeros(robot.nv),
                            project_momentum=config.project_momentum)
-        _freeze(self.plant)
         self.nominal_data = robot.model.createData()
         frame = self.captured.model.getFrameId(payload.name)
         self.payload_joint = self.captured.model.frames[frame].parentJoint
@@ -238,7 +237,6 @@ class _Loop:
                                   self.config.target_motion, robot.ee_frame_id)
         h_before = plant.centroidal_momentum()
         plant.replace_robot(self.captured, v_plus)
-        _freeze(plant)
         self.log.capture_index = row
         self.log.meta["momentum_before_capture"] = h_before.tolist()
         self.q_d = self.odometer.update(plant.q).copy()
@@ -302,7 +300,6 @@ class _Loop:
         tic = clock()
         timers.other += tic - toc
         plant.step(u + d, dt)
-        _freeze(plant)
         if row >= 0:
             self.log.qddot[row] = plant.last_acceleration[6:]
         timers.plant += clock() - tic
@@ -338,18 +335,10 @@ class _Loop:
         return log
 
 
-def _freeze(plant: Plant) -> None:
-    """Make the plant's state read-only: the loop hands it out without copies."""
-    plant.q.flags.writeable = False
-    plant.v.flags.writeable = False
-
-
 def _measure(plant: Plant, t: float, noise: SensorNoise, rng: np.random.Generator) -> Measurement:
-    """The measurement: the plant's (read-only) state, or a noisy copy."""
-    if not noise.enabled:
-        return Measurement(t, plant.q, plant.v)
+    """The measurement: copies of the plant's state, with sensor noise if any."""
     v = plant.v.copy()
-    v[3:6] += noise.omega_std * rng.standard_normal(3)
-    v[6:] += noise.qdot_std * rng.standard_normal(v.size - 6)
-    v.flags.writeable = False
-    return Measurement(t, plant.q, v)
+    if noise.enabled:
+        v[3:6] += noise.omega_std * rng.standard_normal(3)
+        v[6:] += noise.qdot_std * rng.standard_normal(v.size - 6)
+    return Measurement(t, plant.q.copy(), v)
