@@ -1,74 +1,157 @@
 """ELM training data from an identification run, and the trained controllers of a scenario.
 
 The ELM learns the joint disturbance (Eq. 29) from data the spacecraft can record: an
-identification run of the same scenario (same planner, PD tracking, another random seed) logs
-``q, qdot, qddot, u, M_ii`` and the plan; :func:`~arns_pin.control.training.disturbance_targets`
-turns them into the inputs ``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30) and the targets
-``d' = qddot - u / M_ii`` (Eq. 29). The plant's accelerations are logged exactly, so no
-differentiation noise enters. Every ELM variant (plain, PSO, SSADE) trains on the same data.
+identification run of the same scenario (same planner, another random seed, flown by the law
+the controller's spec names: PD for the Eq. 47 laws, ``ct`` for ``ct_elm``) logs ``q, v, qddot,
+u, M_ii`` and the plan; :func:`~arns_pin.control.training.training_data_from_log` turns them into
+the inputs ``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30) and the targets (Eq. 29, or the
+residual of the nominal model for ``ct_elm``). The plant's accelerations are logged exactly, so
+no differentiation noise enters. Every ELM variant of one kind trains on the same data.
+
+The identification data and the trained ELMs are computed once per (scenario, plan, seed) and
+kept on disk (``cache_dir``, under the run folder), keyed by a fingerprint of every scenario key
+that can change them, so a second ``run``, a ``--resume`` or the other workers reuse them. A
+cache file carries the SHA-256 of its payload: a corrupt or truncated file is rebuilt, never
+trusted.
 
 This module sits above the simulator (it runs one); the controllers themselves do not.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import os
+import pickle
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from . import registry
 from .builders import build_controller, build_planner, build_run
-from .control.training import disturbance_targets, train_joint_elms
+from .control.training import train_joint_elms, training_data_from_log
 from .exceptions import ScenarioError
 from .scenario import Scenario
 from .sim import SimResult, simulate
+from .store import atomic_write_bytes
 
-__all__ = ["identification_run", "train_for_scenario"]
+__all__ = ["identification_run", "train_for_scenario", "training_key"]
 
 #: Which random stream each training method draws from (fixed, so results stay reproducible).
 _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 
+#: Scenario keys that cannot change an identification run or a training (everything else can).
+_NOT_TRAINING = {"": ("name", "description", "variants", "seeds"),
+                 "sim": ("duration", "log_rate", "full_log")}
+#: ``[training]`` keys of the ELM fit only: they change the network, not the identification data.
+_FIT_ONLY = ("hidden_nodes", "max_iter", "pop_size", "stage_factor", "pso_c1", "pso_c2", "pso_w",
+             "ridge", "validation_fraction")
 
-def identification_run(scenario: Scenario, planner_name: str, seed: int) -> SimResult:
-    """The scenario's planner with PD tracking for ``[training] duration`` [s], seed ``seed``."""
+
+def identification_run(scenario: Scenario, planner_name: str, seed: int,
+                       controller: str = "pd") -> SimResult:
+    """The scenario's planner tracked by ``controller`` for ``[training] duration`` [s]."""
     # Every step: the training samples the 1 kHz log itself (training.stride), not the
     # decimated one a run stores.
     objects = build_run(scenario.replace(**{"sim.full_log": True}),
                         duration=scenario.training.duration)
     planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
-    controller = build_controller(scenario, "pd", objects.robot)
-    return simulate(objects.robot, objects.payload, planner, controller, objects.config,
+    law = build_controller(scenario, controller, objects.robot)
+    return simulate(objects.robot, objects.payload, planner, law, objects.config,
                     np.random.default_rng(seed), q0=objects.q0, name="identification")
 
 
-_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+def training_key(scenario: Scenario, planner_name: str, controller_name: str, seed: int,
+                 *, fit: bool = False) -> str:
+    """Fingerprint of what the training data of ``controller_name`` depend on; with ``fit``,
+    of what its trained ELMs depend on (the data's inputs and the fit's options)."""
+    tables = scenario.data.model_dump()
+    not_training = dict(_NOT_TRAINING)
+    if not fit:
+        not_training["training"] = _FIT_ONLY
+    for table, keys in not_training.items():
+        node = tables.get(table, {}) if table else tables
+        for key in keys:
+            node.pop(key, None)
+    spec = registry.controller_spec(controller_name)
+    source = scenario.robot_source()
+    robot_bytes = Path(source).read_bytes() if os.path.isfile(source) else source.encode()
+    text = json.dumps([tables, planner_name, spec.identification_controller,
+                       spec.training_targets, seed], sort_keys=True)
+    return hashlib.sha256(text.encode() + hashlib.sha256(robot_bytes).digest()).hexdigest()[:32]
 
 
-def _training_data(scenario: Scenario, planner_name: str, seed: int):
-    """Identification data, computed once per (scenario, planner, seed) in this process."""
-    key = (scenario.fingerprint(), planner_name, seed)
-    if key not in _CACHE:
-        _CACHE.clear()  # keep one entry: the data are a few MB
-        _CACHE[key] = _compute_training_data(scenario, planner_name, seed)
-    return _CACHE[key]
+# -- the disk cache -----------------------------------------------------------------------------
+
+def _read_cached(path: Path | None) -> Any | None:
+    """The object in ``path``, or ``None`` if it is missing, truncated or corrupt."""
+    if path is None:
+        return None
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    digest, payload = blob[:32], blob[32:]
+    if len(blob) <= 32 or hashlib.sha256(payload).digest() != digest:
+        return None
+    try:
+        return pickle.loads(payload)  # our own file, its checksum verified
+    except Exception:  # noqa: BLE001 - an unreadable cache entry is rebuilt, whatever broke
+        return None
 
 
-def _compute_training_data(scenario: Scenario, planner_name: str, seed: int):
+def _write_cached(path: Path | None, obj: Any) -> None:
+    if path is None:
+        return
+    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    with contextlib.suppress(OSError):  # a cache that cannot be written only costs time
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, hashlib.sha256(payload).digest() + payload)
+
+
+def _cache_file(cache_dir: str | os.PathLike | None, name: str) -> Path | None:
+    return None if cache_dir is None else Path(cache_dir) / name
+
+
+# -- data and training ---------------------------------------------------------------------------
+
+_MEMORY: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _training_data(scenario: Scenario, planner_name: str, controller_name: str, seed: int,
+                   cache_dir) -> tuple[np.ndarray, np.ndarray]:
+    """``(X, targets)``, from memory, the disk cache, or a new identification run."""
+    key = training_key(scenario, planner_name, controller_name, seed)
+    if key in _MEMORY:
+        return _MEMORY[key]
+    path = _cache_file(cache_dir, f"identification-{key}.pkl")
+    data = _read_cached(path)
+    if data is None:
+        data = _compute_training_data(scenario, planner_name, controller_name, seed)
+        _write_cached(path, data)
+    _MEMORY.clear()  # keep one entry in memory: the data are a few MB
+    _MEMORY[key] = data
+    return data
+
+
+def _compute_training_data(scenario: Scenario, planner_name: str, controller_name: str,
+                           seed: int) -> tuple[np.ndarray, np.ndarray]:
     t = scenario.training
-    log = identification_run(scenario, planner_name, seed)
+    spec = registry.controller_spec(controller_name)
+    log = identification_run(scenario, planner_name, seed, spec.identification_controller)
     # The grasp itself is an impulse: the first ``skip`` seconds after it are a transient the
     # online law never meets again, and they would dominate the least-squares fit.
     skip = int(round(t.skip / scenario.sim.dt))
-    if log.capture_index + skip >= log.t.size - 10:
+    if log.capture_index + skip >= log.t.size - 10 * t.stride:
         raise ScenarioError(
             f"{scenario.path}: training.duration = {t.duration}: leaves no samples after the "
             f"skipped transient (training.skip = {t.skip} s after capture)"
         )
-    sl = slice(log.capture_index + skip, None)
-    stride = t.stride
-    return disturbance_targets(
-        log.t[sl][::stride], log.joint_positions[sl][::stride], log.v[sl, 6:][::stride],
-        log.qddot[sl][::stride], log.tau[sl][::stride], log.inertia_diag[sl][::stride],
-        log.q_d[sl][::stride], log.qdot_d[sl][::stride], log.qddot_d[sl][::stride],
-    )
+    robot = build_run(scenario).robot if spec.model_based else None
+    return training_data_from_log(controller_name, log, robot,
+                                  start=log.capture_index + skip, stride=t.stride)
 
 
 def _training_options(scenario: Scenario, method: str) -> dict:
@@ -92,18 +175,30 @@ def train_for_scenario(
     seed: int,
     *,
     progress: bool = False,
+    cache_dir: str | os.PathLike | None = None,
 ) -> tuple[list, float, dict]:
-    """Train one ELM per joint for ``controller_name``; returns (trained, seconds, history)."""
+    """Train one ELM per joint for ``controller_name``; returns (trained, seconds, history).
+
+    With ``cache_dir``, the identification data and the trained ELMs are read from there when
+    a valid entry for the same training inputs exists, and written there otherwise.
+    """
     method = registry.controller_spec(controller_name).training_method
     if method is None:
         raise ScenarioError(f"controller {controller_name!r} has no ELM to train")
     ident_seed = scenario.training.seed + seed
-    X, targets = _training_data(scenario, planner_name, ident_seed)
+    key = training_key(scenario, planner_name, controller_name, ident_seed, fit=True)
+    path = _cache_file(cache_dir, f"elm-{key}-{method}.pkl")
+    cached = _read_cached(path)
+    if cached is not None:
+        return cached
+    X, targets = _training_data(scenario, planner_name, controller_name, ident_seed, cache_dir)
     rng = np.random.default_rng([ident_seed, _SEED_STREAM[method]])
     trained = train_joint_elms(X, targets, method, rng, progress=progress,
                                **_training_options(scenario, method))
     seconds = float(sum(tr.optimize_s for tr in trained))
-    return trained, seconds, _history(method, trained)
+    out = (trained, seconds, _history(method, trained))
+    _write_cached(path, out)
+    return out
 
 
 def _history(method: str, trained: list) -> dict:

@@ -17,6 +17,7 @@ Python front end::
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import sys
@@ -57,6 +58,7 @@ class RunSpec:
     variant: str
     seed: int
     duration: float | None = None
+    cache_dir: str | None = None  # identification data and trained ELMs (identification.py)
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,8 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     trained, optimize_s, history = None, None, None
     if registry.controller_spec(controller_name).needs_training:
         trained, optimize_s, history = train_for_scenario(
-            scenario, controller_name, planner_name, spec.seed, progress=progress)
+            scenario, controller_name, planner_name, spec.seed, progress=progress,
+            cache_dir=spec.cache_dir)
     controller = build_controller(scenario, controller_name, objects.robot, trained)
     bar = _progress_bar(spec.name, objects.config.steps) if progress else None
     result = simulate(objects.robot, objects.payload, planner, controller, objects.config,
@@ -230,7 +233,10 @@ def _execute(specs: list[RunSpec], jobs: int, out_dir: str | None, progress: boo
         return
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(specs)), initializer=_ignore_sigint)
     try:
-        pending: set[Future] = {pool.submit(_run_one, s, out_dir, False) for s in specs}
+        # Longest first (the ELM variants train for most of their time): the workers then
+        # finish together instead of one idling while the other trains.
+        ordered = sorted(specs, key=_expected_cost, reverse=True)
+        pending: set[Future] = {pool.submit(_run_one, s, out_dir, False) for s in ordered}
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
@@ -239,6 +245,13 @@ def _execute(specs: list[RunSpec], jobs: int, out_dir: str | None, progress: boo
         _stop_pool(pool)
         raise
     pool.shutdown(wait=True)
+
+
+def _expected_cost(spec: RunSpec) -> int:
+    """A rank of a run's cost: ELM training outweighs any planner."""
+    _, controller = registry.parse_variant(spec.variant, spec.scenario.default_controller)
+    method = registry.controller_spec(controller).training_method
+    return {None: 0, "random": 1}.get(method, 2)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -277,6 +290,8 @@ def run_scenario(
     folder = RunFolder(out_dir, header)
     with folder.locked():
         todo = _resume_or_clear(folder, specs, header["fingerprint"], resume)
+        cache = str(folder.path / ".cache")
+        todo = [dataclasses.replace(s, cache_dir=cache) for s in todo]
         total = len(specs)
 
         def finished(outcome: RunOutcome) -> None:
