@@ -1,6 +1,9 @@
-"""Metrics of one run, from its log: plain floats and lists (JSON-able).
+"""Metrics of one run: plain floats and lists (JSON-able).
 
-All quantities are taken after capture.
+All quantities are taken after capture, over every control step: the loop accumulates them
+(:class:`arns_pin.sim.LoopMetrics`, ``meta["loop_metrics"]``), so they do not depend on the
+log's rate; a log written without them (before the loop computed them) is reduced here from its
+rows, which were then every step.
 
 - ``base_attitude_*_rad``: the base rotation angle ``|log3(R_c^T R(t))|`` since capture [rad].
 - ``base_rate_rms``: RMS of ``|omega_b|`` [rad/s].
@@ -12,7 +15,7 @@ All quantities are taken after capture.
 - ``H_error_rel_*``: ``|[H_w_hat H_wphi_hat] - [H_w H_wphi]|_F / |[H_w H_wphi]|_F``, for the
   planners that estimate the matrices (``None`` otherwise).
 - ``H_error_identifiable_rel_*`` (``_final``, ``_at_2s`` after capture): the ``H`` error on the
-  identifiable part only, :func:`identifiable_H_error`: ``|(H_hat - H) V|_F / |H V|_F`` with ``V``
+  identifiable part only, :func:`identifiable_H_error`: ``|(H_hat - H) V|_F / |H|_F`` with ``V``
   an orthonormal basis of the subspace of ``[omega_b; qdot]`` that the motion since capture
   excites (:func:`excited_subspace`). A direction no sample moves along leaves ``L_g = H v``
   unchanged whatever ``H`` does there, so no estimator can learn that part; ``H_error_rel_*``
@@ -97,14 +100,19 @@ def excited_subspace_from_information(
 
 
 def identifiable_H_error(H_hat: np.ndarray, H_true: np.ndarray, basis: np.ndarray) -> float:
-    """``|(H_hat - H) V|_F / |H V|_F``: the ``H`` error on the excited subspace ``V``.
+    """``|(H_hat - H) V|_F / |H|_F``: the ``H`` error on the excited subspace ``V``.
+
+    Normalized by the whole ``|H|_F``, not by ``|H V|_F``: the reaction-null-space motion
+    excites mostly directions with ``H v ~ const`` (the plan keeps ``H v = L_g``), where
+    ``|H V|`` is small, so ``|H V|`` would inflate the error of a good estimate. The result
+    is at most the whole-``H`` error and zero when ``H_hat`` is right on ``V``.
 
     Args:
         H_hat, H_true: (3, 3 + n) believed and true ``[H_w H_wphi]`` (``L_g`` about the CoM in
             world axes, per ``[omega_b (base axes); qdot]``).
         basis: (3 + n, r) orthonormal basis from :func:`excited_subspace`.
     """
-    scale = float(np.linalg.norm(H_true @ basis))
+    scale = float(np.linalg.norm(H_true))
     if basis.shape[1] == 0 or scale == 0.0:
         return float("nan")
     return float(np.linalg.norm((H_hat - H_true) @ basis)) / scale
