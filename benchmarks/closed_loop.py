@@ -8,8 +8,12 @@ seconds (the fastest of ``--repeat``) are timed by the loop's own timers
 - ``plant``: the RKMK4 step (4 ABA calls, the momentum projection);
 - ``planner``: the plan, including the estimator update;
 - ``controller``: the nominal joint inertia ``M_ii`` and the PD law;
-- ``other``: measurement, capture, disturbance sampling and logging (with the centroidal map
-  of the true plant, the ground truth of the log).
+- ``other``: measurement, capture, disturbance sampling, the per-step metrics
+  (:class:`arns_pin.sim.LoopMetrics`) and the log at ``[sim] log_rate`` (the true plant's
+  centroidal map comes from the previous step's projection).
+
+The times are wall time from the loop's own timers: with other processes on the machine they
+include waiting; ``benchmarks/loop.py`` measures CPU time, before and after, with anchors.
 
 ``total`` is the wall time of :func:`arns_pin.sim.simulate` per step, and ``RTF`` the real-time
 factor at the scenario's control period (1 kHz): simulated time over wall time, > 1 is faster
