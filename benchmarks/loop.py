@@ -121,13 +121,21 @@ def mujoco_rk4_us(scenario: str, number: int) -> float | str:
     return per_call_us(lambda: mujoco.mj_step(model, data), number)
 
 
-def _loop_run(scenario: str, planner: str, duration: float, before: bool) -> float:
+#: The inertial estimator at 10 ms with the prior scaled to keep the identification (table 2).
+SLOW_ESTIMATOR = {"estimator_period": 0.01, "delta": 100.0}
+
+
+def _loop_run(scenario: str, planner: str, duration: float, mode: str) -> float:
+    """CPU time per step [us]; ``mode``: ``before``, ``after`` or ``after_10ms`` (inertial)."""
     case = build_case(scenario, planner, duration)
-    if before and planner == "arns_inertial":
-        p = case.planner
+    p = case.planner
+    if mode == "before" and planner == "arns_inertial":
         case.planner = ReferenceInertialPlanner(case.robot, p.settings,
                                                 estimator_period=p.estimator_period)
-    loop = reference_simulate if before else simulate
+    if mode == "after_10ms":
+        p.estimator_period = SLOW_ESTIMATOR["estimator_period"]
+        p.estimator = StackedRLS(16, forgetting_factor=1.0, delta=SLOW_ESTIMATOR["delta"])
+    loop = reference_simulate if mode == "before" else simulate
     start = time.process_time()
     result = loop(case.robot, case.payload, case.planner, case.controller, case.config,
                   case.rng, q0=case.q0)
@@ -135,14 +143,14 @@ def _loop_run(scenario: str, planner: str, duration: float, before: bool) -> flo
 
 
 def time_loops(duration: float, repeat: int) -> dict:
-    """Closed-loop step [us] (PD), before and after, alternately; the fastest of ``repeat``."""
+    """Closed-loop step [us] (PD), the modes alternately; the fastest of ``repeat``."""
     best: dict = {}
     for _ in range(repeat):
         for case in LOOP_CASES:
-            for before in (True, False):
-                t = _loop_run(*case, duration, before)
-                key = (case, before)
-                best[key] = min(best.get(key, np.inf), t)
+            modes = ("before", "after") + (("after_10ms",) if case[1] == "arns_inertial" else ())
+            for mode in modes:
+                t = _loop_run(*case, duration, mode)
+                best[(case, mode)] = min(best.get((case, mode), np.inf), t)
     return best
 
 
@@ -213,9 +221,14 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
               f"{p['after']:.1f} | {p['before'] / p['after']:.2f} | {anchor} | {ratio} | "
               f"<= 2 x MuJoCo RK4 |")
     for case in LOOP_CASES:
-        before, after = loops[(case, True)], loops[(case, False)]
+        before, after = loops[(case, "before")], loops[(case, "after")]
         print(f"| closed-loop step, {case[0]}, {case[1]}+pd | {before:.1f} | {after:.1f} | "
               f"{before / after:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
+        if (case, "after_10ms") in loops:
+            slow = loops[(case, "after_10ms")]
+            print(f"| ... inertial estimator at 10 ms, delta 100 (see the identification table) | "
+                  f"{before:.1f} | {slow:.1f} | {before / slow:.2f} | - | - | "
+                  f"<= {TARGETS_US[case]:.0f} us |")
     for scenario in ("paper_planar", "panda_satellite"):
         c = coupling[scenario]
         print(f"| coupling_matrices, {scenario} | {c['before']:.2f} | checked {c['checked']:.2f},"
@@ -253,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
         plant = {s: time_plant(s, args.number) for s in scenarios}
         mj = {s: mujoco_rk4_us(s, args.number) for s in scenarios}
         coupling = {s: time_coupling(s, 10 * args.number) for s in scenarios}
-        _loop_run("paper_planar", "free", 0.05, False)  # warm-up: imports, first calls
+        _loop_run("paper_planar", "free", 0.05, "after")  # warm-up: imports, first calls
         loops = time_loops(args.duration, args.repeat)
         ident = identification_rows(args.periods, args.id_duration) if args.periods else []
     print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, PD, 1 BLAS "
