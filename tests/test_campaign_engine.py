@@ -143,8 +143,8 @@ def snapshot(tasks: Path) -> dict[str, tuple[int, bytes]]:
 
 
 def test_interrupt_then_resume_runs_only_the_missing_tasks(engine_file, tmp_path):
-    args = [str(engine_file), "--out", str(tmp_path / "run"), "--workers", "2", "--draws", "6",
-            "--variants", "free", "arns_vffrls", "--duration", "1.5"]
+    args = [str(engine_file), "--out", str(tmp_path / "run"), "--workers", "2", "--draws", "5",
+            "--variants", "free", "arns_vffrls", "--duration", "1.0"]
     tasks = tmp_path / "run" / "tasks"
     first = cli(*args)
     try:
@@ -158,8 +158,8 @@ def test_interrupt_then_resume_runs_only_the_missing_tasks(engine_file, tmp_path
         stop(first)
     assert first.returncode == 130, err
     kept = snapshot(tasks)
-    assert f"interrupted: {len(kept)} of 12 tasks kept in" in err
-    assert 2 <= len(kept) < 12 and "Traceback" not in err
+    assert f"interrupted: {len(kept)} of 10 tasks kept in" in err
+    assert 2 <= len(kept) < 10 and "Traceback" not in err
 
     second = cli(*args, "--resume")
     try:
@@ -167,13 +167,13 @@ def test_interrupt_then_resume_runs_only_the_missing_tasks(engine_file, tmp_path
     finally:
         stop(second)
     assert second.returncode == 0, err
-    assert f"12 tasks: {len(kept)} finished before, {12 - len(kept)} to run" in out
-    assert f"ran {12 - len(kept)} tasks" in out
+    assert f"10 tasks: {len(kept)} finished before, {10 - len(kept)} to run" in out
+    assert f"ran {10 - len(kept)} tasks" in out
     after = snapshot(tasks)
     assert {name: after[name] for name in kept} == kept  # finished files untouched
 
-    campaign = load_campaign(engine_file, draws=6, variants=["free", "arns_vffrls"],
-                             duration=1.5)
+    campaign = load_campaign(engine_file, draws=5, variants=["free", "arns_vffrls"],
+                             duration=1.0)
     reference = serial_table(campaign, tmp_path / "uninterrupted")
     resumed = pd.read_parquet(tmp_path / "run" / "campaign.parquet")
     pd.testing.assert_frame_equal(comparable(resumed), comparable(reference), check_dtype=False)

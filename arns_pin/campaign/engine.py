@@ -19,6 +19,7 @@ A task lost by the engine (a worker that died) is written with status ``lost`` a
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import logging
 import math
@@ -251,18 +252,21 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, previous)
 
 
-def _dashboard(client) -> str:
-    """The dashboard's address, if the scheduler serves one (it needs bokeh >= 3.1)."""
-    services = client.scheduler_info().get("services", {})
-    if "dashboard" in services:
-        return f"dashboard: {client.dashboard_link}"
-    return "dashboard: not served (the scheduler's Python lacks bokeh>=3.1)"
+def _dashboard(client, local: bool) -> str:
+    """The dashboard's address; for a local cluster, a hint if bokeh (which it needs) is absent."""
+    if "dashboard" not in client.scheduler_info().get("services", {}):
+        return "dashboard: none"
+    note = ""
+    if local and importlib.util.find_spec("bokeh") is None:
+        note = " (shows only an install hint: the dashboard needs pip install 'bokeh>=3.1')"
+    return f"dashboard: {client.dashboard_link}{note}"
 
 
-def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo) -> None:
+def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo,
+              local: bool) -> None:
     from dask.distributed import as_completed
 
-    echo(_dashboard(client))
+    echo(_dashboard(client, local))
     [shared] = client.scatter([campaign], broadcast=True, hash=False)
     token = uuid.uuid4().hex[:8]
     futures = {client.submit(run_task, shared, key.draw, key.variant, log_dir,
@@ -291,7 +295,7 @@ def _run_todo(campaign, todo, log_dir, sink, workers, scheduler, dashboard_addre
         elif todo:
             client, cluster = _start_client(workers, scheduler, dashboard_address)
             startup_s = time.perf_counter() - start
-            _run_dask(campaign, todo, log_dir, sink, client, echo)
+            _run_dask(campaign, todo, log_dir, sink, client, echo, local=cluster is not None)
             return False, startup_s
     except KeyboardInterrupt:
         return True, 0.0 if client is None else startup_s

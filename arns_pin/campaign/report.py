@@ -135,7 +135,8 @@ def write_figures(table: pd.DataFrame, variants: Sequence[str], out_dir: Path) -
 
 
 _CAPTIONS = {
-    "distributions.png": "Distribution over the draws of each metric per variant (log scale).",
+    "distributions.png": "Distribution over the draws of each metric per variant (log scale; "
+                         "zeros, e.g. the oracle's map error, cannot be drawn).",
     "vs_mass.png": "Peak base angle and worst-joint tracking RMS against the target mass.",
     "vs_spin.png": "Peak base angle and worst-joint tracking RMS against the target spin.",
 }
