@@ -230,7 +230,7 @@ class _Loop:
         self.q_d = self.odometer.theta.copy()
         self.zero = np.zeros(robot.n_joints)
 
-    def _capture(self, k: int, row: int) -> None:
+    def _capture(self, row: int) -> None:
         """The grasp: momentum-conserving velocity jump, model switch, reference restart."""
         robot, plant = self.robot, self.plant
         v_plus = capture_velocity(robot, self.captured, plant.q, plant.v, self.payload,
@@ -249,7 +249,7 @@ class _Loop:
         self.qdot_d_prev, self.step_out, self.is_captured = self.zero, None, False
         for k in range(steps):
             if k == self.capture_step:
-                self._capture(k, rows.index(k))
+                self._capture(rows.index(k))
                 self.is_captured = True
             logged = rows[row] == k
             self._step(k, row if logged else -1)
