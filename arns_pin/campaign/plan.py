@@ -85,6 +85,11 @@ def fingerprint(spec: CampaignSpec, base: Scenario) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _one_line(exc: BaseException) -> str:
+    """The message on one line (a scenario error may list several problems, one per line)."""
+    return "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+
+
 def _replace_errors(base: Scenario, table: str, values: dict[str, Any]) -> list[str]:
     """Try each ``table.key`` on the base scenario; one message per key it refuses."""
     errors = []
@@ -92,7 +97,7 @@ def _replace_errors(base: Scenario, table: str, values: dict[str, Any]) -> list[
         try:
             base.replace(**{key: value})
         except (ArnsPinError, ValueError, TypeError, KeyError) as exc:
-            errors.append(f"[{table}] {key} = {value!r}: {exc}")
+            errors.append(f"[{table}] {key} = {value!r}: {_one_line(exc)}")
     return errors
 
 
@@ -130,7 +135,7 @@ def _variant_errors(base: Scenario, variants: list[str]) -> list[str]:
             if parse_variant is not None:
                 parse_variant(variant, controller)
         except ScenarioError as exc:
-            errors.append(f"[campaign] variants = {variant!r}: {exc}")
+            errors.append(f"[campaign] variants = {variant!r}: {_one_line(exc)}")
     return errors
 
 
@@ -139,7 +144,7 @@ def _load_base(spec: CampaignSpec) -> Scenario:
         return Scenario.load(spec.base_reference())
     except ScenarioError as exc:
         raise CampaignError(
-            f"{spec.path}: [campaign] base = {spec.campaign.base!r}: {exc}"
+            f"{spec.path}: [campaign] base = {spec.campaign.base!r}: {_one_line(exc)}"
         ) from None
 
 
