@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from reference_loop import reference_simulate
+from threadpoolctl import threadpool_limits
 
 from arns_pin.control import PDController, paper_gains
 from arns_pin.estimation import RLS, VFFRLS
@@ -27,7 +29,7 @@ from arns_pin.planning import (
     RNSPlanner,
     RNSSettings,
 )
-from arns_pin.sim import JointDisturbance, SimConfig, TargetMotion
+from arns_pin.sim import JointDisturbance, SimConfig, TargetMotion, simulate
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -142,3 +144,34 @@ def build_case(scenario: str, planner: str, duration: float, seed: int = 1, **si
     q0 = robot.configuration(_vector(data["robot"].get("initial_joints", 0.0), robot.n_joints))
     return Case(robot, payload, _planner(data, planner, robot, payload), controller, config,
                 np.random.default_rng(seed), q0)
+
+
+#: Every array of a log.
+LOGGED = ("t", "q", "v", "joint_positions", "tau", "disturbance", "q_d", "qdot_d", "qddot_d",
+          "qddot", "inertia_diag", "H_true", "H_hat", "L_true", "L_hat", "momentum",
+          "momentum_ref", "forgetting_factor", "trace_P", "prior_error")
+
+#: Metrics present at HEAD 43a72a1 (``reference_metrics``) that come from the signals.
+SIGNAL_METRICS = ("base_attitude_peak_rad", "base_attitude_final_rad", "base_rate_rms",
+                  "coupling_error_rel_final", "coupling_error_rel_mean", "H_error_rel_final",
+                  "H_error_rel_mean", "tracking_mean_rad", "tracking_rms_rad",
+                  "tracking_max_rad", "joint_rate_max", "finite", "projection_max")
+
+
+def run_case(scenario: str, planner: str, duration: float, reference: bool = False, **sim):
+    """Run a case with the fast loop, or with the frozen reference loop."""
+    case = build_case(scenario, planner, duration, **sim)
+    loop = reference_simulate if reference else simulate
+    with threadpool_limits(1):
+        return loop(case.robot, case.payload, case.planner, case.controller, case.config,
+                    case.rng, q0=case.q0)
+
+
+def assert_metrics_close(actual: dict, expected: dict, keys, rtol: float) -> None:
+    """Each metric of ``keys`` equal to ``rtol`` (``None`` only where the other is ``None``)."""
+    for key in keys:
+        a, e = actual[key], expected[key]
+        if e is None or a is None:
+            assert a is None and e is None, key
+        else:
+            np.testing.assert_allclose(a, e, rtol=rtol, atol=0.0, err_msg=key)
