@@ -48,12 +48,14 @@ from reference_loop import (  # noqa: E402
     reference_simulate,
 )
 
+from arns_pin.control import JointReference  # noqa: E402
 from arns_pin.estimation import StackedRLS  # noqa: E402
 from arns_pin.exceptions import ModelError  # noqa: E402
 from arns_pin.model import Payload, attach_payload  # noqa: E402
 from arns_pin.momentum import CouplingEvaluator, coupling_matrices  # noqa: E402
+from arns_pin.planning import Measurement  # noqa: E402
 from arns_pin.results.metrics import compute_metrics  # noqa: E402
-from arns_pin.sim import Plant, simulate  # noqa: E402
+from arns_pin.sim import LoopMetrics, Plant, joint_inertia_diagonal, simulate  # noqa: E402
 
 LOOP_CASES = (("paper_planar", "arns_vffrls"), ("paper_planar", "arns_inertial"),
               ("panda_satellite", "arns_vffrls"), ("panda_satellite", "arns_inertial"))
@@ -208,6 +210,59 @@ def identification_rows(periods, duration: float) -> list[tuple]:
     return rows
 
 
+def breakdown(scenario: str, planner: str, number: int) -> dict:
+    """Each part of one fast closed-loop step timed alone [us, CPU], mid-run state after 0.5 s.
+
+    The parts run on copies of the loop's own objects, so their sum approximates the step
+    (the loop adds its bookkeeping: timers, the reference update, the log at 100 Hz).
+    """
+    case = build_case(scenario, planner, 0.5)
+    with threadpool_limits(1):
+        simulate(case.robot, case.payload, case.planner, case.controller, case.config,
+                 case.rng, q0=case.q0)
+    robot, p, controller, rng = case.robot, case.planner, case.controller, case.rng
+    captured = attach_payload(robot, case.payload)
+    q = robot.configuration(np.linspace(-0.5, 0.5, robot.n_joints))
+    v = 0.05 * np.ones(robot.nv)
+    plant = Plant(captured, q, v, project_momentum=True)
+    meas = Measurement(0.5, q.copy(), v.copy())
+    data = robot.model.createData()
+    inertia = joint_inertia_diagonal(robot, data, q)
+    n = robot.n_joints
+    ref = JointReference(np.zeros(n), np.zeros(n), np.zeros(n))
+    metrics = LoopMetrics(robot.nq, robot.nv, n, 1e-3)
+    A_g = plant.centroidal_map()
+    coupling = p.plan(meas).coupling
+    tau = np.zeros(n)
+    parts = {
+        "plant.step": lambda: plant.step(tau, 1e-3),
+        "planner.plan": lambda: p.plan(meas),
+        "M_ii (joint_inertia_diagonal)": lambda: joint_inertia_diagonal(robot, data, q),
+        "controller.torque (PD)": lambda: controller.torque(q[7:], v[6:], ref, inertia, 1e-3),
+        "disturbance.sample": lambda: case.config.disturbance.sample(v[6:], rng),
+        "metrics.record": lambda: metrics.record(q, v, A_g, plant.h_ref, coupling, q[7:],
+                                                 q[7:]),
+        "measurement copies": lambda: Measurement(0.5, q.copy(), v.copy()),
+    }
+    if planner == "arns_inertial":  # plan() alone skips it until the next period
+        parts["+ inertial estimator update (every period)"] = lambda: p._update_estimate(meas)
+    return {name: per_call_us(fn, number) for name, fn in parts.items()}
+
+
+def print_breakdown(rows: dict, loops: dict) -> None:
+    for (scenario, planner), parts in rows.items():
+        total = sum(parts.values())
+        measured = loops[((scenario, planner), "after")]
+        print(f"\nwhere a fast step goes, {scenario} {planner}+pd (each part alone, CPU; the "
+              f"whole loop measured {measured:.1f} us/step: the rest is its bookkeeping, the "
+              "100 Hz log and colder caches):")
+        print("| part | [us] | share |")
+        print("|---|---|---|")
+        for name, t in parts.items():
+            print(f"| {name} | {t:.1f} | {100 * t / total:.0f} % |")
+        print(f"| sum | {total:.1f} | |")
+
+
 def print_tables(plant, mj, loops, coupling, ident) -> None:
     print("\n| workload | before [us] | after [us] | before/after | anchor, same run | "
           "after/anchor | target |")
@@ -269,9 +324,11 @@ def main(argv: list[str] | None = None) -> int:
         _loop_run("paper_planar", "free", 0.05, "after")  # warm-up: imports, first calls
         loops = time_loops(args.duration, args.repeat)
         ident = identification_rows(args.periods, args.id_duration) if args.periods else []
+        parts = {case: breakdown(*case, args.number) for case in LOOP_CASES}
     print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, PD, 1 BLAS "
           "thread; shared machine: other processes were running (see load average)")
     print_tables(plant, mj, loops, coupling, ident)
+    print_breakdown(parts, loops)
     return 0
 
 
