@@ -14,21 +14,21 @@ import pinocchio as pin
 import pytest
 
 from arns_pin import Payload, attach_payload, coupling_matrices, load_robot
+from arns_pin.builders import build_controller, build_planner, build_run
 from arns_pin.linalg import damped_pinv
 from arns_pin.momentum import Coupling
-from arns_pin.planning import NullSpaceMotion, RNSSettings, project_physical, rns_joint_rates
-from arns_pin.results.metrics import base_attitude, compute_metrics, relative_errors
-from arns_pin.runner import (
-    RunSpec,
-    build_config,
-    build_controller,
-    build_payload,
-    build_planner,
-    build_robot,
-    run_variant,
+from arns_pin.planning import (
+    Measurement,
+    NullSpaceMotion,
+    RNSPlanner,
+    RNSSettings,
+    project_physical,
+    rns_joint_rates,
 )
+from arns_pin.results.metrics import base_attitude, compute_metrics, relative_errors
+from arns_pin.runner import RunSpec, run_variant
 from arns_pin.scenario import load_scenario
-from arns_pin.sim import Plant, SimConfig, TargetMotion, capture_velocity, simulate
+from arns_pin.sim import Plant, SimResult, TargetMotion, capture_velocity, simulate
 from arns_pin.sim.prescribed import simulate_prescribed
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -206,16 +206,21 @@ def test_oracle_rns_keeps_base_attitude_well_below_free(planar_runs):
     assert oracle < free / 3
 
 
+def _simulate(scenario, planner_name: str, duration: float, seed: int = 1, **changes):
+    """(planner, payload, full-rate log) of one run built from the scenario's data."""
+    scenario = scenario.replace(**{"sim.full_log": True, **changes})
+    objects = build_run(scenario, duration)
+    planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
+    controller = build_controller(scenario, "pd", objects.robot)
+    result = simulate(objects.robot, objects.payload, planner, controller, objects.config,
+                      np.random.default_rng(seed), q0=objects.q0, name=planner_name)
+    result.meta["planner"] = planner_name
+    return planner, objects.payload, result
+
+
 @pytest.fixture(scope="module")
 def inertial_run(paper):
-    robot = build_robot(paper)
-    payload, motion = build_payload(paper)
-    config = SimConfig(**{**build_config(paper, motion).__dict__, "duration": 5.0})
-    planner = build_planner(paper, "arns_inertial", robot, attach_payload(robot, payload))
-    controller = build_controller(paper, "pd", robot.n_joints)
-    result = simulate(robot, payload, planner, controller, config, np.random.default_rng(1),
-                      q0=robot.configuration([0.0, 0.0, 0.0]), name="arns_inertial")
-    return planner, payload, result
+    return _simulate(paper, "arns_inertial", 5.0)
 
 
 def test_inertial_planner_coupling_error_falls_after_capture(inertial_run):
@@ -243,11 +248,10 @@ def test_inertial_planner_identifies_the_target(inertial_run):
 
 
 def test_forgetting_factor_schedules(paper):
-    runs = {v: run_variant(RunSpec(paper, v, v, 1, 1.0))
-            for v in ("arns_vffrls", "arns_rls", "arns_inertial")}
-    e = paper.section("estimator")
-    lam_max, sigma1, sigma2 = e["lambda_max"], e["sigma1"], e["sigma2"]
-    period = paper.section("planner")["estimator_period"]
+    runs = {v: _simulate(paper, v, 1.0)[2] for v in ("arns_vffrls", "arns_rls", "arns_inertial")}
+    e = paper.estimator
+    lam_max, sigma1, sigma2 = e.lambda_max, e.sigma1, e.sigma2
+    period = paper.planner.estimator_period
     vff = runs["arns_vffrls"]
     steps_after = np.arange(len(vff.t) - vff.capture_index)
     update = steps_after // int(round(period / vff.meta["dt"])) + 1  # k = 1 at capture
@@ -329,10 +333,149 @@ def test_vff_rls_attitude_arns_keeps_the_base_stiller_than_rls_and_free():
     (20 s: 0.197, 0.49, 0.045). Neither estimator identifies the attitude map (error ~0.5).
     """
     scenario = load_scenario(ROOT / "scenarios" / "paper_planar.toml")
-    assert scenario.section("planner")["regression"] == "attitude"
+    assert scenario.planner.regression == "attitude"
     peaks = {}
     for variant in ("free", "arns_rls", "arns_vffrls"):
         result = run_variant(RunSpec(scenario, variant, variant, 1, 8.0))
         peaks[variant] = compute_metrics(result)["base_attitude_peak_rad"]
     assert peaks["arns_vffrls"] < 0.6 * peaks["free"], peaks  # measured ratio 0.45
     assert peaks["arns_vffrls"] < peaks["arns_rls"], peaks  # measured ratio 0.74
+
+
+# ----------------------------------------------------------------------------- issue 11 options
+
+
+def _rotation_log(angles: np.ndarray, capture_index: int, axis: np.ndarray) -> SimResult:
+    """A log of a 1-joint robot whose base turns by ``angles[k]`` about ``axis`` after capture,
+    on top of an arbitrary pre-capture attitude."""
+    steps = angles.size
+    log = SimResult.allocate("hand", steps, 8, 7, 1)
+    R_pre = pin.rpy.rpyToMatrix(0.4, -0.2, 1.1)
+    for k in range(steps):
+        R = R_pre if k < capture_index else R_pre @ pin.exp3(angles[k] * axis)
+        quat = pin.Quaternion(R)
+        log.q[k, 3:7] = [quat.x, quat.y, quat.z, quat.w]
+    log.t[:] = np.arange(steps) * 0.01
+    log.H_true[:] = np.hstack([np.eye(3), np.ones((3, 1))])
+    log.momentum_ref[:] = 1.0
+    log.momentum[:] = 1.0
+    log.capture_index = capture_index
+    log.meta.update(dt=0.01, planner="free")
+    return log
+
+
+def test_peak_and_final_base_angle_on_a_hand_built_log():
+    capture = 7
+    s = np.clip((np.arange(108) - capture) / 100.0, 0.0, 1.0)  # 0 up to capture, then to 1
+    angles = 0.3 * np.sin(np.pi * s) + 0.1 * s  # rises to ~0.31, falls back to 0.1 rad
+    axis = np.array([1.0, 2.0, -2.0]) / 3.0
+    metrics = compute_metrics(_rotation_log(angles, capture, axis))
+    assert metrics["base_attitude_peak_rad"] == pytest.approx(angles.max(), abs=1e-12)
+    assert metrics["base_attitude_final_rad"] == pytest.approx(0.1, abs=1e-12)
+    assert metrics["base_attitude_peak_rad"] > metrics["base_attitude_final_rad"] + 0.2
+
+
+def test_inertial_momentum_estimate_matches_pinocchio_for_a_moving_target(paper):
+    # The target's CoM moves before capture: the total linear momentum is not zero.
+    planner, _, result = _simulate(paper, "arns_inertial", 5.0,
+                                   **{"target.com_velocity": [0.05, -0.03, 0.0]})
+    p_true, L_true = result.momentum[-1, :3], result.momentum[-1, 3:]
+    assert np.linalg.norm(p_true) > 0.1  # [kg m/s]: 5 kg at 0.058 m/s
+    h_hat = planner.momentum_estimate()
+    # Measured after 5 s: 1.3 % on p, 1.2 % on L_g from theta[:6], 0.63 % on the planned L_g
+    # (H_hat of the measured rates). The momentum is confounded with the payload's m, m c while
+    # the grasp-frame twist barely changes, so it converges as the motion excites them; a sign
+    # error in the linear part would be off by ~100 %. Margin: about 2x.
+    np.testing.assert_allclose(h_hat[:3], p_true, rtol=0, atol=0.03 * np.linalg.norm(p_true))
+    c_hat = planner.data_est.com[0]  # L_g about the estimated CoM, world axes
+    L_hat = h_hat[3:] - np.cross(c_hat, h_hat[:3])
+    np.testing.assert_allclose(L_hat, L_true, rtol=0, atol=0.03 * np.linalg.norm(L_true))
+    np.testing.assert_allclose(result.L_hat[-1], L_true, rtol=0,
+                               atol=0.015 * np.linalg.norm(L_true))
+
+
+def test_inertial_report_flags_what_planar_motion_cannot_excite(inertial_run):
+    planner, payload, _ = inertial_run
+    report = planner.payload_report()
+    # Planar motion: omega along z, velocities in the plane, so the regressor columns of
+    # I_xx, I_xy, I_yy (they multiply omega_x, omega_y) are zero and their prior is untouched.
+    names = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
+    unexcited = [names.index(k) for k in ("I_xx", "I_xy", "I_yy")]
+    np.testing.assert_allclose(report.variance_ratio[unexcited], 1.0, atol=1e-9)
+    assert not report.excited[unexcited].any()
+    assert report.excited[[names.index(k) for k in ("m", "mc_x", "I_zz")]].all()
+    assert np.all(report.std >= 0.0)
+    excited = report.excited
+    np.testing.assert_allclose(report.parameters[excited][0], payload.parameters[0], rtol=0.05)
+
+
+def test_attitude_feedback_sign_by_hand():
+    robot = load_robot(PLANAR)
+    captured = attach_payload(robot, Payload.paper_target())
+    settings = RNSSettings(NullSpaceMotion(np.zeros(3)), np.full(3, 10.0),
+                           attitude_gain=2.0)
+    planner = RNSPlanner(captured, settings)
+    q0 = captured.configuration([0.3, -0.2, 0.5])
+    planner.reset(Measurement(0.0, q0, np.zeros(captured.nv)))
+    theta = 0.01 * np.array([0.0, 0.0, 1.0])  # the base has turned 0.01 rad about z
+    q = q0.copy()
+    quat = pin.Quaternion(pin.exp3(theta))
+    q[3:7] = [quat.x, quat.y, quat.z, quat.w]
+    meas = Measurement(0.1, q, np.zeros(captured.nv))
+    np.testing.assert_allclose(planner.omega_des(meas), -2.0 * theta, atol=1e-15)
+    step = planner.plan(meas)
+    # The base rate the true momentum balance gives for this plan (L_g = 0: at rest).
+    c = coupling_matrices(captured, q)
+    omega = np.linalg.solve(c.H_w, -c.H_wphi @ step.qdot_d)
+    np.testing.assert_allclose(omega, -2.0 * theta, atol=1e-9)
+    assert omega @ theta < 0.0  # turns the base back
+
+
+def test_attitude_feedback_lowers_the_peak_in_closed_loop(paper):
+    peaks = {}
+    for gain in (0.0, 1.0, 3.0):
+        _, _, result = _simulate(paper, "rns_oracle", 2.0, **{"planner.attitude_gain": gain})
+        peaks[gain] = _peak_attitude(result)
+    # Measured (2 s; the peak is the capture transient at ~0.25 s): 0.0117 (k = 0), 0.0102
+    # (k = 1/s), 0.0078 rad (k = 3/s). A sign error would raise the peak with k. Over 20 s the
+    # feedback also removes the drift: 0.033 rad at k = 0 against 0.0126 at k = 0.5/s.
+    assert peaks[3.0] < peaks[1.0] < peaks[0.0], peaks
+    assert peaks[3.0] < 0.8 * peaks[0.0], peaks
+
+
+def test_capture_at_a_later_time_is_the_same_run_shifted(paper):
+    calm = {"disturbance.bias": 0.0, "disturbance.scale": 0.0}
+    _, _, now = _simulate(paper, "arns_vffrls", 1.0, **calm)
+    _, _, later = _simulate(paper, "arns_vffrls", 1.3, **calm, **{"sim.capture_time": 0.3})
+    c = later.capture_index
+    assert c == 300 and now.capture_index == 0
+    # Before capture the arm holds still at rest; after it the run is the capture at t = 0.
+    np.testing.assert_array_equal(later.q[:c, 7:], np.broadcast_to(later.q[0, 7:], (c, 3)))
+    np.testing.assert_allclose(later.v[c:], now.v, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(later.q_d[c:], now.q_d, rtol=0, atol=1e-9)
+    assert np.all(np.isnan(later.H_hat[:c]))
+
+
+def test_sinusoidal_excitation_is_planned_in_the_null_space(paper):
+    amplitude, frequency = 0.5, 1.0
+    planner, _, result = _simulate(paper, "rns_oracle", 1.0, **{
+        "planner.excitation_amplitude": amplitude, "planner.excitation_frequency": frequency})
+    xi0 = np.asarray(paper.planner.xi_dot, dtype=float) * np.ones(3)
+    for k in (0, 137, 512, 999):
+        t = result.t[k]
+        phases = 2.0 * np.pi * np.arange(3) / 3.0
+        xi = xi0 + amplitude * np.sin(2.0 * np.pi * frequency * t + phases)  # by hand
+        np.testing.assert_allclose(planner.settings.null_space(t), xi, atol=1e-15)
+        H_wphi = result.H_true[k, :, 3:]
+        N = np.eye(3) - damped_pinv(H_wphi, paper.planner.singular_threshold) @ H_wphi
+        # The plan's null-space component is the projected sinusoid (rate bound inactive).
+        np.testing.assert_allclose(N @ result.qdot_d[k], N @ xi, atol=1e-9)
+
+
+def test_spatial_arm_at_a_reduced_budget():
+    """VFF-RLS not worse than RLS and arns_inertial within 1.5x the oracle (3 s, seed 1)."""
+    scenario = load_scenario("spatial_6dof")
+    peaks = {v: _peak_attitude(_simulate(scenario, v, 3.0)[2])
+             for v in ("rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial")}
+    assert peaks["arns_vffrls"] <= peaks["arns_rls"], peaks
+    assert peaks["arns_inertial"] <= 1.5 * peaks["rns_oracle"], peaks

@@ -14,16 +14,33 @@ and ``X_g^*`` is the dual action of ``oMg`` (grasp frame to world). Unknowns
 solved by block RLS (:class:`~arns_pin.estimation.StackedRLS`) with normalized parameters.
 
 The coupling is then Pinocchio's, on the nominal model with the estimated payload, so ``H_hat``
-stays physically consistent, and ``L_g_hat = L_O_hat - c_hat x p_hat`` about the estimated CoM.
+stays physically consistent (``PlannerStep.H_hat``, the frames of ``coupling_matrices``). The
+plan's ``L_g`` is ``H_hat(q) [omega_b; qdot]`` of the measured rates (``momentum_source =
+"measured"``, the oracle's law with the estimated model), not the estimated momentum
+``L_O_hat - c_hat x p_hat``: ``h_0`` and the payload's ``m, m c`` are confounded while the
+grasp-frame twist barely changes, so ``theta[:6]`` converges only as fast as the motion excites
+the payload (measured on ``spatial_6dof``: ``|L_hat - L_g|`` 3.4x ``|L_g|`` at capture, 0.55x at
+2 s, 0.03x at 5 s), while ``H_hat v`` is right as soon as ``H_hat`` is.
 
-Guard against non-physical early estimates (a negative mass makes the plan diverge): the
-nominal model is used until the mass is confident (relative standard deviation below
-``confidence``), and from then on the estimate is projected onto physically consistent inertias
-by clipping the eigenvalues of its 4 x 4 pseudo-inertia ``J = [[Sigma, m c], [m c^T, m]]``
-(``Sigma = tr(I_O)/2 1 - I_O``) at a small floor: ``J`` positive definite is exactly physical
-consistency (mass > 0, inertia about the CoM positive definite with the triangle inequality).
-The base linear velocity is assumed measured (relative navigation): the linear momentum rows
-identify the mass and first moment.
+Before the planner trusts its estimate. A negative early mass makes the plan diverge, so the
+plan uses the nominal model (the robot without the target, with the measured rates) until the
+mass is confident: at least ``min_updates`` updates and a relative standard deviation below
+``confidence``. From then on it uses the body ``w pi_hat``, ``w`` rising linearly from 0 to 1
+over ``trust_ramp`` seconds (default 1 s): switching at once made ``qdot_d`` jump, and the PD's
+lag after the jump is a second capture transient (on 8 drawn ``spatial_6dof`` targets, 5 s, the
+base-rate RMS was 1.11x the oracle's switching at once and 0.81x with the 1 s ramp). The
+estimate is projected onto physically consistent inertias by clipping the eigenvalues of its
+4 x 4 pseudo-inertia ``J = [[Sigma, m c], [m c^T, m]]`` (``Sigma = tr(I_O)/2 1 - I_O``) at a
+small floor: ``J`` positive definite is exactly physical consistency (mass > 0, inertia about
+the CoM positive definite with the triangle inequality). The base linear velocity is assumed
+measured (relative navigation): the linear momentum rows identify the mass and first moment.
+
+What the motion identifies (:meth:`InertialARNSPlanner.payload_report`): a parameter whose
+regressor column stays zero keeps its prior variance (planar motion never excites ``I_xx``,
+``I_xy``, ``I_yy``). The reported standard deviation ``sqrt(P_ii sigma^2)`` uses the running
+variance of the a-priori residuals; with exact momentum data that residual is the estimate's own
+bias, not noise, so the deviation is optimistic (spatial_6dof, 5 s: mass off by 3.4 %, reported
+deviation 0.02 %): trust ``excited``, not ``std``, for what is known.
 """
 
 from __future__ import annotations
@@ -116,6 +133,10 @@ class InertialARNSPlanner(Planner):
             the deviation is ``sqrt(P_mm sigma^2)``, with ``sigma^2`` a running mean of the
             squared a-priori residuals (RLS's ``P`` is the covariance only up to that factor).
         delta: ``P(0) = delta I`` of the normalized parameters.
+        momentum_source: ``"measured"`` (default: ``L_g = H_hat v``) or ``"estimated"`` (the
+            estimated momentum ``theta[:6]``).
+        trust_ramp: Time over which the plan moves from the nominal to the estimated payload
+            once the estimate is trusted [s], >= 0 (0: at once).
     """
 
     name = "arns_inertial"
@@ -130,6 +151,7 @@ class InertialARNSPlanner(Planner):
         confidence: float = 0.2,
         delta: float = 10.0,
         momentum_source: str = "measured",
+        trust_ramp: float = 1.0,
     ):
         super().__init__(settings)
         if momentum_source not in MOMENTUM_SOURCES:
@@ -137,6 +159,11 @@ class InertialARNSPlanner(Planner):
                 f"momentum_source must be one of {MOMENTUM_SOURCES}, got {momentum_source!r}"
             )
         self.momentum_source = momentum_source
+        if not (trust_ramp >= 0.0 and np.isfinite(trust_ramp)):
+            raise ScenarioError(f"trust_ramp must be >= 0 [s], got {trust_ramp}")
+        self.trust_ramp = float(trust_ramp)
+        self._trusted_since = 0.0
+        self._payload_used = np.zeros(10)
         if not estimator_period > 0.0:
             raise ScenarioError(f"estimator_period must be > 0 [s], got {estimator_period}")
         if not 0.0 < confidence < 1.0:
@@ -205,6 +232,7 @@ class InertialARNSPlanner(Planner):
         self.estimator.reset(theta0)
         self._trace_P = float(np.trace(self.estimator.P))
         self.payload_estimate = np.zeros(10)
+        self._payload_used = np.zeros(10)
         self.confident = False
         self._set_payload(np.zeros(10))
         self._next_update = meas.t
@@ -230,9 +258,25 @@ class InertialARNSPlanner(Planner):
             and sigma_m < self.confidence * params[0]
         ):
             self.confident = True
+            self._trusted_since = meas.t
         if self.confident:
             self.payload_estimate = project_physical(params, self._floor)
-            self._set_payload(self.payload_estimate)
+            self._payload_used = self.trust_weight(meas.t) * self.payload_estimate
+            self._set_payload(self._payload_used)
+
+    def trust_weight(self, t: float) -> float:
+        """Share ``w`` in [0, 1] of the estimated payload the plan uses at time ``t`` [s].
+
+        0 until the estimate is trusted, then rising linearly to 1 over ``trust_ramp``. The plan
+        uses the body ``w pi_hat``: a positive multiple of a physical body is physical, and the
+        coupling moves from the nominal to the estimated one without the jump in ``qdot_d``
+        that the PD would track with a lag (a second capture transient).
+        """
+        if not self.confident:
+            return 0.0
+        if self.trust_ramp <= 0.0:
+            return 1.0
+        return float(min(1.0, (t - self._trusted_since) / self.trust_ramp))
 
     def payload_report(self) -> PayloadEstimate:
         """The target's 10 parameters, which of them the motion excited, and their deviation.
@@ -249,7 +293,7 @@ class InertialARNSPlanner(Planner):
         ratio = diagonal / self.estimator.delta
         return PayloadEstimate(
             parameters=self.estimator.theta[6:] * scales,
-            used=self.payload_estimate.copy(),
+            used=self._payload_used.copy(),
             std=np.sqrt(diagonal * self._residual_var) * scales,
             variance_ratio=ratio,
             excited=ratio < EXCITED_VARIANCE_RATIO,
