@@ -20,6 +20,7 @@ from scipy.special import expit
 from arns_pin.control import (
     ELM,
     AdaptiveRobustController,
+    CompensationGuard,
     InputNormalizer,
     JointController,
     JointReference,
@@ -524,3 +525,44 @@ def test_bad_inputs_raise_control_error():
     plain = train_elm(rng.normal(size=(300, 5)), rng.normal(size=300), method="random", rng=rng)
     with pytest.raises(ControlError, match="expects ELMs trained with method 'ssade'"):
         make_controller("ssade_elm", np.ones(1), np.ones(1), [plain])
+
+
+# --- guarded laws (issue 10) -------------------------------------------------------------------
+
+
+def test_guard_clips_inputs_and_compensation():
+    """Outside the training box the ELM sees the clipped input; tau_a stays in the target range."""
+    rng = np.random.default_rng(21)
+    n = 2
+    elms = [random_elm(rng, 20, beta=rng.normal(scale=5.0, size=20)) for _ in range(n)]
+    K, Lam = np.full(n, 10.0), np.full(n, 1.0)
+    low, high = np.full((n, 5), -0.5), np.full((n, 5), 0.5)
+    guard = CompensationGuard(low, high, np.full(n, -0.2), np.full(n, 0.3))
+    guarded = AdaptiveRobustController(K, Lam, elms, mu=0.0, E_max=0.0, guard=guard)
+    far = JointReference(np.full(n, 3.0), np.full(n, -2.0), np.full(n, 4.0))
+    q, qdot = np.full(n, 3.1), np.full(n, -2.2)
+    guarded.torque(q, qdot, far, np.ones(n), DT)
+    x = np.stack([far.qddot, far.qdot, far.q, q - far.q, qdot - far.qdot], axis=1)
+    unclipped = np.array([m.predict(x[i]) for i, m in enumerate(elms)])
+    clipped = np.array([m.predict(np.clip(x[i], -0.5, 0.5)) for i, m in enumerate(elms)])
+    np.testing.assert_allclose(guarded.last_adaptive, np.clip(clipped, -0.2, 0.3), rtol=1e-12)
+    assert np.all(guarded.last_adaptive >= -0.2) and np.all(guarded.last_adaptive <= 0.3)
+    assert not np.allclose(unclipped, clipped)  # the input clip did act
+
+
+def test_guarded_laws_adapt_at_the_sliding_surface_rate(identification):
+    """make_controller's guarded law: mu_i = K_i Lambda_i / E|h|^2, projection radius 3 ||beta||."""
+    log, X, targets = identification
+    trained = train_joint_elms(X, targets, "random", np.random.default_rng(5), hidden_nodes=30)
+    K, Lam = paper_gains(X.shape[0])
+    guarded = make_controller("elm", K, Lam, trained, mu=1.0)
+    paper = make_controller("elm_paper", K, Lam, trained, mu=1.0)
+    power = np.array([tr.hidden_power for tr in trained])
+    h = [expit(tr.elm.normalizer(X[i]) @ tr.elm.input_weights.T + tr.elm.biases)
+         for i, tr in enumerate(trained)]
+    np.testing.assert_allclose(power, [np.mean(np.sum(hi**2, axis=1)) for hi in h], rtol=1e-12)
+    np.testing.assert_allclose(guarded.mu[:, 0], np.maximum(1.0, K * Lam / power), rtol=1e-12)
+    largest = max(np.linalg.norm(t.elm.beta) for t in trained)
+    assert guarded.beta_bound == pytest.approx(3.0 * largest)
+    assert paper.guard is None and guarded.guard is not None
+    assert np.all(paper.mu == 1.0) and paper.beta_bound is None

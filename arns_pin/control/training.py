@@ -21,6 +21,14 @@ enter the target. Two cautions:
   friction / contact disturbance depends mainly on the motion (``qdot = qdot_d + edot``),
   which the reference terms carry.
 
+Controllers and their training (:data:`CONTROLLER_SPECS`). Each name has a
+:class:`ControllerSpec`: the training method, whether the law is model-based, whether it is the
+paper's law as written, which targets it learns (``"diagonal"``: Eq. 29 above;
+``"reduced"``: the residual of the nominal free-floating dynamics for ``ct_elm``,
+:func:`computed_torque_targets`) and which controller flies its identification run (PD, or
+``ct`` for ``ct_elm``: the residual is learned under the law it will correct).
+:func:`training_data_from_log` turns an identification log into ``(X, targets)`` for any name.
+
 Paper gap: Eq. 33 says ``beta`` "can be solved by the RLS algorithm" and prints the batch
 pseudo-inverse; we fit it in batch on the identification run (Eq. 33) and let Eq. 34 adapt it
 online from there.
