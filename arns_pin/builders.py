@@ -27,6 +27,7 @@ from .planning import (
     RNSPlanner,
     RNSSettings,
 )
+from .planning.limits import JointLimits
 from .scenario import Scenario
 from .sim import Impulse, JointDisturbance, SensorNoise, SimConfig, TargetMotion
 
@@ -39,6 +40,7 @@ __all__ = [
     "build_robot",
     "build_run",
     "initial_configuration",
+    "joint_limits",
     "per_joint",
 ]
 
@@ -80,9 +82,11 @@ def build_payload(scenario: Scenario) -> tuple[Payload, TargetMotion]:
     return payload, motion
 
 
-def build_config(scenario: Scenario, motion: TargetMotion, n_joints: int) -> SimConfig:
-    """The closed-loop settings: time, disturbances, noise, the target's motion."""
-    s, d = scenario.sim, scenario.disturbance
+def build_config(scenario: Scenario, motion: TargetMotion, robot: SpaceRobot) -> SimConfig:
+    """The closed-loop settings: time, disturbances, noise, the target's motion, the limits
+    whose crossings the metrics count."""
+    s, d, n_joints = scenario.sim, scenario.disturbance, robot.n_joints
+    limits = joint_limits(scenario, robot)
     impulse = None
     if d.impulse_torque is not None:
         impulse = Impulse(torque=np.asarray(d.impulse_torque), start=d.impulse_start,
@@ -96,23 +100,25 @@ def build_config(scenario: Scenario, motion: TargetMotion, n_joints: int) -> Sim
         impulse=impulse,
         noise=SensorNoise(d.omega_noise_std, d.qdot_noise_std),
         target_motion=motion,
-        **_log_options(s),
+        log_rate=s.log_rate,
+        full_log=s.full_log,
+        joint_limits=None if limits is None else (limits.lower, limits.upper),
     )
 
 
-def _log_options(sim_table) -> dict:
-    """``log_rate`` / ``full_log`` for a :class:`SimConfig` that has them."""
-    fields = getattr(SimConfig, "__dataclass_fields__", {})
-    return {k: getattr(sim_table, k) for k in ("log_rate", "full_log") if k in fields}
+def joint_limits(scenario: Scenario, robot: SpaceRobot) -> JointLimits | None:
+    """The URDF's joint limits, or ``None`` with ``robot.ignore_joint_limits``."""
+    return None if scenario.robot.ignore_joint_limits else JointLimits.from_robot(robot)
 
 
-def _settings(scenario: Scenario, spec: registry.PlannerSpec, n: int) -> RNSSettings:
-    p = scenario.planner
+def _settings(scenario: Scenario, spec: registry.PlannerSpec, robot: SpaceRobot) -> RNSSettings:
+    p, n = scenario.planner, robot.n_joints
     motion = NullSpaceMotion(per_joint(p.xi_dot, n), amplitude=p.excitation_amplitude,
                              frequency=p.excitation_frequency)
     gain = p.feedback_gain if spec.attitude_feedback else p.attitude_gain
     return RNSSettings(null_space=motion, qdot_max=per_joint(p.qdot_max, n),
-                       singular_threshold=p.singular_threshold, attitude_gain=gain)
+                       singular_threshold=p.singular_threshold, attitude_gain=gain,
+                       joint_limits=joint_limits(scenario, robot))
 
 
 def _estimator(scenario: Scenario, spec: registry.PlannerSpec, n: int):
@@ -128,7 +134,7 @@ def build_planner(scenario: Scenario, name: str, robot: SpaceRobot,
     """The planner ``name`` (:data:`arns_pin.registry.PLANNERS`) on the nominal ``robot``;
     only the oracle is given the ``captured`` robot (Pinocchio's truth)."""
     spec = registry.planner_spec(name)
-    settings = _settings(scenario, spec, robot.n_joints)
+    settings = _settings(scenario, spec, robot)
     if spec.family == "hold":
         planner: Planner = HoldPlanner(robot, settings)
     elif spec.family == "oracle":
@@ -191,6 +197,6 @@ def build_run(scenario: Scenario, duration: float | None = None) -> RunObjects:
     payload, motion = build_payload(scenario)
     if duration is not None:
         scenario = scenario.replace(**{"sim.duration": duration})
-    config = build_config(scenario, motion, robot.n_joints)
+    config = build_config(scenario, motion, robot)
     return RunObjects(robot, attach_payload(robot, payload), payload, config,
                       initial_configuration(scenario, robot))

@@ -193,13 +193,8 @@ def plan_runs(scenario: Scenario, variants: Iterable[str] | None = None,
 def _log_bytes(objects, n_runs: int) -> int:
     """Memory of the logs held at once [bytes] (one per worker, float64 while running)."""
     config, robot = objects.config, objects.robot
-    rate = getattr(config, "log_rate", None)
-    rows = config.steps
-    if rate is not None and not getattr(config, "full_log", False):
-        rows = min(rows, int(np.ceil(config.duration * rate)) + 2)
-    n = robot.n_joints
-    per_row = 12 + robot.nq + robot.nv + 8 * n + 6 * (3 + n) + 12
-    return 8 * rows * per_row * n_runs
+    rows = config.steps // config.log_stride + 2  # arithmetic: a huge run must not allocate
+    return n_runs * SimResult.memory_bytes(rows, robot.nq, robot.nv, robot.n_joints)
 
 
 def preflight(specs: list[RunSpec], jobs: int) -> None:

@@ -38,6 +38,7 @@ import pinocchio as pin
 from .exceptions import ModelError, UsageError
 from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
 from .momentum import coupling_matrices
+from .planning.limits import JointLimits
 from .scenario import Scenario, ScenarioData, _table_class
 from .store import atomic_write_bytes
 
@@ -64,19 +65,8 @@ def _free_floating_inertia(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
 
 def _limits(robot: SpaceRobot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arm joints' lower, upper position limits and velocity limits (inf where none)."""
-    model = robot.model
-    lower, upper, vmax = [], [], []
-    for j in range(2, model.njoints):
-        joint = model.joints[j]
-        if joint.nv != 1:
-            continue
-        idx_q, idx_v = joint.idx_q, joint.idx_v
-        bounded = joint.nq == 1 and model.upperPositionLimit[idx_q] < 1e10
-        lower.append(model.lowerPositionLimit[idx_q] if bounded else -np.inf)
-        upper.append(model.upperPositionLimit[idx_q] if bounded else np.inf)
-        v = model.velocityLimit[idx_v]
-        vmax.append(v if 0 < v < 1e10 else np.inf)
-    return np.array(lower), np.array(upper), np.array(vmax)
+    limits = JointLimits.from_robot(robot)
+    return limits.lower, limits.upper, limits.velocity
 
 
 def _reach(robot: SpaceRobot, q: np.ndarray) -> float:

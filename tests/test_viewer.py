@@ -232,8 +232,9 @@ def test_static_page_of_a_lone_npz_and_a_missing_scenario(run_dir, tmp_path):
 def _loaded(run, robot):
     vis = offline_visualizer()
     scene = load_scene(vis, robot, run.result)
-    # 1 s at dt = 1 ms logs t = 0 ... 0.999 s: frames at 0, 1/30, ..., 29/30 s.
-    assert scene.frames == 30 and scene.duration == pytest.approx(29 / 30, abs=1e-3)
+    # 1 s logged at 100 Hz (the default log rate): t = 0 ... 0.99 s, frames at 0, 1/30, ...,
+    # 29/30 s, each shown at the first row at or after its time (within one 10 ms row).
+    assert scene.frames == 30 and scene.duration == pytest.approx(29 / 30, abs=1e-2)
     assert scene.ee_trail.shape == (30, 3)
     return vis
 
