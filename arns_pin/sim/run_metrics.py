@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..identifiability import excited_subspace_from_information, identifiable_H_error
+
 __all__ = ["LoopMetrics", "coupling_errors"]
 
 
@@ -193,7 +195,6 @@ class LoopMetrics:
     def finish(self) -> dict:
         """The metrics (keys of :func:`arns_pin.results.metrics.compute_metrics` that come from
         the signals); JSON-able; ``None`` for a non-finite value."""
-        from ..results.metrics import excited_subspace_from_information, identifiable_H_error
 
         self._reduce()
         N = max(self.count, 1)
