@@ -32,6 +32,7 @@ from pathlib import Path
 import pandas as pd
 
 from arns_pin.campaign import campaign_table, execute, load_campaign
+from arns_pin.campaign.engine import QUIET_CLUSTER
 
 CAMPAIGN = Path(__file__).resolve().parents[1] / "scenarios" / "paper_planar_campaign.toml"
 
@@ -71,7 +72,7 @@ def measure_serial(campaign) -> dict:
     return row
 
 
-def measure_dask(campaign, workers: int, profile: bool = False) -> dict:
+def measure_dask(campaign, workers: int, quiet: bool = True) -> dict:
     """On a LocalCluster started here, through the ``--scheduler`` path of the engine, so that
     the workers' CPU time can be read before and after: the engine's CPU cost is the client and
     scheduler (this process) plus the workers, minus the tasks' own CPU time."""
@@ -79,7 +80,7 @@ def measure_dask(campaign, workers: int, profile: bool = False) -> dict:
     from dask.distributed import Client, LocalCluster
 
     start = time.perf_counter()
-    settings = {"distributed.worker.profile.enabled": profile}
+    settings = QUIET_CLUSTER if quiet else {}  # the engine's settings, or Dask's defaults
     with dask.config.set(settings), LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
             silence_logs=logging.ERROR) as cluster, Client(cluster) as probe:
@@ -102,7 +103,7 @@ def throughput(draws: int, duration: float) -> pd.DataFrame:
     campaign = load_campaign(CAMPAIGN, draws=draws, variants=["free", "arns_vffrls"],
                              duration=duration)
     rows = [measure_serial(campaign), measure_dask(campaign, 1), measure_dask(campaign, 2),
-            {**measure_dask(campaign, 2, profile=True), "workers": "2+profiler"}]
+            {**measure_dask(campaign, 2, quiet=False), "workers": "2, Dask defaults"}]
     table = pd.DataFrame(rows).set_index("workers")
     table["overhead_wall_pct"] = 100.0 * table["overhead_wall_s"] / table["task_s"]
     table["overhead_cpu_pct"] = 100.0 * table["overhead_cpu_s"] / table["task_cpu_s"]

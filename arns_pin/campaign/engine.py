@@ -43,6 +43,18 @@ from .spec import CampaignError
 
 __all__ = ["CampaignOutcome", "decimate", "execute", "read_rows", "run_task"]
 
+#: Dask settings of the LocalCluster. Its periodic callbacks (event-loop tick every 20 ms,
+#: system monitor every 500 ms, memory monitor every 100 ms, stack-sampling profiler every 10 ms)
+#: cost an idle 2-worker cluster ~100 ms of CPU per second (10 % of a core, measured: 0.25 s per
+#: worker and 0.45 s in the client/scheduler over 10 s); a campaign's tasks are seconds-long
+#: numerical runs that need none of that resolution. With these: ~22 ms per second.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
 #: Statuses of a task file that ``--resume`` keeps (``lost`` tasks run again).
 KEPT_STATUSES = ("ok", "failed")
 
@@ -224,9 +236,7 @@ def _start_client(workers: int, scheduler: str | None, dashboard_address: str | 
             return Client(scheduler, timeout="20s"), None
         except (OSError, TimeoutError) as exc:
             raise CampaignError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
-    # The workers' sampling profiler wakes every 10 ms to walk the task's stack; a campaign's
-    # tasks are long numerical runs that nobody profiles from the dashboard.
-    with _sigint_ignored(), dask.config.set({"distributed.worker.profile.enabled": False}):
+    with _sigint_ignored(), dask.config.set(QUIET_CLUSTER):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=dashboard_address, host="127.0.0.1",
                                silence_logs=logging.ERROR)
