@@ -151,7 +151,7 @@ def summarize(scenario_name: str, rows: dict) -> list[str]:
     for plan, by_controller in rows.items():
         pd_rows = by_controller.get("pd")
         lines.append(f"{plan}: mean over seeds; paired vs pd per seed (RMS over joints)")
-        lines.append(f"{'controller':<11} {'RMS per joint [rad]':<40} {'signed mean per joint':<40}"
+        lines.append(f"{'controller':<16} {'RMS per joint [rad]':<40} {'signed mean per joint':<40}"
                      f" {'base peak':>9} {'win':>5} {'ratio (95% CI)':>22}")
         for name, by_seed in by_controller.items():
             seeds = sorted(by_seed)
@@ -168,7 +168,7 @@ def summarize(scenario_name: str, rows: dict) -> list[str]:
                 win = f"{np.mean(ratio <= 1.0):.0%}"
                 paired = f"{g:.3f} [{lo:.3f}, {hi:.3f}]"
             lines.append(
-                f"{name:<11} {' '.join(f'{x:.2e}' for x in rms.mean(axis=0)):<40} "
+                f"{name:<16} {' '.join(f'{x:.2e}' for x in rms.mean(axis=0)):<40} "
                 f"{' '.join(f'{x:+.1e}' for x in mean.mean(axis=0)):<40} {peak:>9.4f} "
                 f"{win:>5} {paired:>22}")
         lines.append("")
