@@ -240,3 +240,33 @@ def test_existing_results_need_resume_and_an_edited_file_is_refused(engine_file,
     edited = load_campaign(engine_file, draws=1, variants=["free"], duration=0.2)
     with pytest.raises(CampaignError, match="another campaign"):
         execute(edited, tmp_path, workers=0, resume=True, echo=lambda line: None)
+
+
+def test_a_lost_task_runs_again_on_resume(engine_file, tmp_path):
+    campaign = load_campaign(engine_file, draws=1, variants=["free", "arns_vffrls"])
+    execute(campaign, tmp_path, workers=0, echo=lambda line: None)
+    lost = tmp_path / "tasks" / "d00000_free.json"
+    row = json.loads(lost.read_text(encoding="utf-8"))
+    # What the engine writes when a worker dies under a task (engine._lost_row).
+    row.update(status="lost", error_type="KilledWorker", error="worker died", metrics=None)
+    lost.write_text(json.dumps(row), encoding="utf-8")
+    outcome = execute(campaign, tmp_path, workers=0, resume=True, echo=lambda line: None)
+    assert (outcome.skipped, outcome.ran, outcome.kept) == (1, 1, 2)
+    assert json.loads(lost.read_text(encoding="utf-8"))["status"] == "ok"
+
+
+def test_base_scenario_file_is_relative_to_the_campaign_file(tmp_path, monkeypatch):
+    from arns_pin.scenario import Scenario
+
+    registered = Scenario.load("paper_planar")
+    text = Path(registered.path).read_text(encoding="utf-8").replace(
+        'source = "../urdf/planar_3dof.urdf"', f'source = "{registered.robot_source()}"')
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "mine.toml").write_text(text, encoding="utf-8")
+    (tmp_path / "sub" / "c.toml").write_text(
+        textwrap.dedent(ENGINE).replace('base = "paper_planar"', 'base = "mine.toml"'),
+        encoding="utf-8")
+    monkeypatch.chdir(tmp_path)  # not the campaign file's folder
+    campaign = load_campaign(tmp_path / "sub" / "c.toml")
+    assert Path(campaign.base.path) == (tmp_path / "sub" / "mine.toml").resolve()
+    assert campaign.base.name == "paper_planar"
