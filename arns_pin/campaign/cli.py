@@ -120,5 +120,10 @@ def run_campaign_cli(args: argparse.Namespace) -> int:
         return EXIT_INTERRUPTED
     print(f"ran {outcome.ran} tasks ({outcome.failed} failed), skipped {outcome.skipped} "
           f"finished, in {outcome.wall_s:.1f} s", flush=True)
-    _finish(campaign, out, joint_names, figures=not args.no_figures)
+    try:
+        _finish(campaign, out, joint_names, figures=not args.no_figures)
+    except KeyboardInterrupt:
+        print(f"interrupted: {outcome.kept} of {outcome.total} tasks kept in {out} (the report "
+              "was not written; --resume writes it)", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
     return 0
