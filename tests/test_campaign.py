@@ -275,3 +275,17 @@ def test_bootstrap_interval_matches_the_exact_bootstrap_distribution():
     # Constant ratios: the interval collapses on the value.
     assert bootstrap_median_ratio_ci(np.full(7, 0.8), 500, 0.95,
                                      np.random.default_rng(1)) == (0.8, 0.8)
+
+
+@pytest.mark.parametrize("entry", [["arns_pin.campaign"], ["arns_pin.cli", "campaign"]])
+def test_bad_campaign_file_in_a_real_process(entry, tmp_path):
+    import subprocess
+    import sys
+
+    text, expected = BAD_CASES["several errors at once"]
+    path = write(tmp_path, text)
+    done = subprocess.run([sys.executable, "-m", *entry, str(path), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert all(fragment in done.stderr for fragment in expected)
