@@ -25,6 +25,17 @@ __all__ = ["format_claims", "format_summary", "write_figures", "write_report"]
 _STATS = ("median", "p90", "worst")
 
 
+def _box_labels_keyword() -> str:
+    """``tick_labels`` since matplotlib 3.9 (``labels`` is deprecated there), else ``labels``."""
+    import matplotlib
+
+    major, minor = (int(p) for p in matplotlib.__version__.split(".")[:2])
+    return "tick_labels" if (major, minor) >= (3, 9) else "labels"
+
+
+_BOX_LABELS = _box_labels_keyword()
+
+
 def _num(value: float, fmt: str = "{:.3g}") -> str:
     return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else (
         fmt.format(value))
@@ -89,7 +100,7 @@ def _box_figure(table: pd.DataFrame, variants: Sequence[str], path: Path) -> Non
                     data.append(values)
                     names.append(v)
         if data:
-            ax.boxplot(data, tick_labels=names, showfliers=True)
+            ax.boxplot(data, showfliers=True, **{_BOX_LABELS: names})
             ax.set_yscale("log")
         ax.set_ylabel(label, fontsize=8)
         ax.tick_params(axis="x", labelrotation=30, labelsize=7)
