@@ -232,3 +232,61 @@ def test_a_built_wheel_runs_in_an_empty_folder(tmp_path):
     assert (empty / "runs" / "paper_planar" / "free.npz").is_file()
     assert np.isfinite(json.loads((empty / "runs" / "paper_planar" / "metrics.json").read_text())[
         "runs"]["free"]["base_attitude_peak_rad"])
+
+
+def _signature_defaults(func) -> dict:
+    import inspect
+
+    return {k: p.default for k, p in inspect.signature(func).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+
+
+def _field_defaults(cls) -> dict:
+    import dataclasses
+
+    return {f.name: f.default for f in dataclasses.fields(cls)
+            if f.default is not dataclasses.MISSING}
+
+
+def test_library_defaults_agree_with_the_schema():
+    """The schema owns a scenario's defaults; a Python user calling a class directly gets the
+    same ones (``table.key`` -> where else that default is spelled)."""
+    from arns_pin.control import make_controller
+    from arns_pin.control.elm_fit import train_elm
+    from arns_pin.estimation import FFRLS, VFFRLS, SlidingWindowRLS
+    from arns_pin.model import Base
+    from arns_pin.optim import SSADE, ParticleSwarm
+    from arns_pin.planning import AttitudeARNSPlanner, InertialARNSPlanner, RNSSettings
+    from arns_pin.planning import NullSpaceMotion
+    from arns_pin.sim import JointDisturbance, SimConfig
+
+    where = {
+        "inertial": (_signature_defaults(InertialARNSPlanner.__init__),
+                     ("estimator_period", "forgetting_factor", "delta", "confidence")),
+        "planner": ({**_signature_defaults(AttitudeARNSPlanner.__init__),
+                     **_field_defaults(RNSSettings), **_field_defaults(NullSpaceMotion),
+                     "excitation_amplitude": _field_defaults(NullSpaceMotion)["amplitude"],
+                     "excitation_frequency": _field_defaults(NullSpaceMotion)["frequency"]},
+                    ("estimator_period", "omega_scale", "singular_threshold", "attitude_gain",
+                     "excitation_amplitude", "excitation_frequency")),
+        "estimator": ({**_signature_defaults(VFFRLS.__init__),
+                       **_signature_defaults(FFRLS.__init__),
+                       **_signature_defaults(SlidingWindowRLS.__init__)},
+                      ("delta", "lambda_max", "sigma1", "sigma2", "forgetting_factor", "window",
+                       "trace_max")),
+        "controller": (_signature_defaults(make_controller), ("E_max", "mu", "boundary_layer")),
+        "training": ({**_signature_defaults(train_elm), **_signature_defaults(SSADE.__init__),
+                      "pso_w": _signature_defaults(ParticleSwarm.__init__)["inertia"],
+                      "pso_c1": _signature_defaults(ParticleSwarm.__init__)["cognitive"],
+                      "pso_c2": _signature_defaults(ParticleSwarm.__init__)["social"]},
+                     ("hidden_nodes", "max_iter", "pop_size", "validation_fraction", "ridge",
+                      "stage_factor", "pso_w", "pso_c1", "pso_c2")),
+        "sim": (_field_defaults(SimConfig), ("duration", "dt", "capture_time",
+                                             "project_momentum", "log_rate", "full_log")),
+        "disturbance": (_field_defaults(JointDisturbance), ("bias", "scale")),
+        "robot.base": (_field_defaults(Base), ("mass",)),
+    }
+    defaults = schema_defaults()
+    for table, (library, keys) in where.items():
+        for key in keys:
+            assert defaults[f"{table}.{key}"] == library[key], f"{table}.{key}"
