@@ -256,8 +256,12 @@ def test_library_defaults_agree_with_the_schema():
     from arns_pin.estimation import FFRLS, VFFRLS, SlidingWindowRLS
     from arns_pin.model import Base
     from arns_pin.optim import SSADE, ParticleSwarm
-    from arns_pin.planning import AttitudeARNSPlanner, InertialARNSPlanner, RNSSettings
-    from arns_pin.planning import NullSpaceMotion
+    from arns_pin.planning import (
+        AttitudeARNSPlanner,
+        InertialARNSPlanner,
+        NullSpaceMotion,
+        RNSSettings,
+    )
     from arns_pin.sim import JointDisturbance, SimConfig
 
     where = {
