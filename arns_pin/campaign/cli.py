@@ -119,7 +119,8 @@ def run_campaign_cli(args: argparse.Namespace) -> int:
               file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     print(f"ran {outcome.ran} tasks ({outcome.failed} failed), skipped {outcome.skipped} "
-          f"finished, in {outcome.wall_s:.1f} s", flush=True)
+          f"finished, in {outcome.wall_s:.1f} s ({outcome.startup_s:.1f} s of it starting the "
+          "cluster)", flush=True)
     try:
         _finish(campaign, out, joint_names, figures=not args.no_figures)
     except KeyboardInterrupt:
