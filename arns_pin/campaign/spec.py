@@ -33,7 +33,7 @@ Schema (units SI; see ``scenarios/paper_planar_campaign.toml``)::
     name = "VFF-RLS vs RLS"               # paper's, see DEFAULT_CLAIMS)
     variant = "arns_vffrls"
     baseline = "arns_rls"
-    metric = "base_attitude_peak_rad"
+    metric = "base_attitude_peak_rad"     # one of METRICS (lower is better)
 
     [report]
     bootstrap = 2000                      # bootstrap resamples of the median ratio [-]
