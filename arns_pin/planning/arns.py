@@ -28,10 +28,51 @@ unknowns::
 
 Normalization and conditioning. Regressors and parameters are scaled to O(1), so that the
 paper's prior ``P(0) = delta I`` (``delta = 1.4``) means the same uncertainty for every parameter:
-``s_q`` [rad/s] is ``max |xi_dot|``; ``s_w`` [rad/s] a base rate scale (default 0.05 rad/s);
-``s_L = |H_wphi,nom(q_0)|_F s_q`` [N m s] and ``s_y = |A_nom(q_0)|_F s_q`` [rad/s] the output each
-form sees at that rate. The prior is the nominal model, with the momentum term from the first
-measurement after capture.
+``s_w`` [rad/s] a base rate scale (default 0.05 rad/s); ``s_L = |H_wphi,nom(q_0)|_F s_q`` [N m s]
+and ``s_y = |A_nom(q_0)|_F s_q`` [rad/s] the output each form sees at the rate
+``s_q = max |xi_dot|`` [rad/s]. In the momentum form ``s_q`` is that one number. In the attitude
+form it is one per joint by default (``joint_scaling = "per_joint"``):
+``s_q,i = s_y / (sqrt(n) |A_nom(q_0)[:, i]|)``, the rate at which joint i alone turns the base by
+``s_y / sqrt(n)``, so each regressor entry is the joint's share of the nominal base rate and the
+prior allows every column of ``Delta_A`` the same *relative* change. The prior is the nominal
+model, with the momentum term from the first measurement after capture.
+
+Spatial arms: why VFF-RLS lost to RLS, and the fix. The columns of ``A_nom`` span 7x on
+``paper_planar``, 29x on ``spatial_6dof`` (a prismatic joint, in [rad/m], and a wrist that
+barely turns the base) and 337x on ``panda_satellite`` (the wrist). With one ``s_q`` the prior
+lets a wrist column change by hundreds of times its own size, and its regressor entry is as
+large as the shoulder's: the residual that tracking lag and the joint disturbance leave is
+spread over every column. RLS averages it out (``P ~ 1/k``); VFF-RLS keeps ``P`` open
+(``lambda_max = 0.99``) and keeps refitting it into the wrist columns, so its estimate, and the
+plan, are noisier. Measured over the first 10 drawn targets of ``benchmarks/fig7_targets.py``
+(5 s, PD), median of the paired VFF-RLS / RLS peak-angle ratio [bootstrap 95 %], win rate:
+
+=========================  ==========================  ==========================
+scenario                   one ``s_q``                 per-joint ``s_q``
+=========================  ==========================  ==========================
+``spatial_6dof``           1.06 [0.94, 1.20], 0.40     0.58 [0.52, 0.76], 1.00
+``panda_satellite``        1.00 [0.84, 1.27], 0.50     0.60 [0.54, 1.03], 0.70
+``paper_planar`` (10 s)    0.30 [0.24, 0.94], 0.80     0.50 [0.30, 0.70], 0.90
+=========================  ==========================  ==========================
+
+Over all 20 targets with per-joint scales: ``spatial_6dof`` 0.60 [0.52, 0.67], win 1.00;
+``panda_satellite`` 0.79 [0.60, 1.01], win 0.70 (there VFF-RLS's base-rate RMS is 1.09x RLS's).
+Per-joint scales also lower both estimators' own peaks (``spatial_6dof`` VFF-RLS 2.0e-3 ->
+1.1e-3 rad, RLS 2.0e-3 -> 1.8e-3). The other two candidates do not explain the loss (one
+``s_q``, ``spatial_6dof``, 10 targets): the estimator at 1 ms with Eq. 26 counted in updates
+(memory 0.1 s) 1.08 [0.77, 1.26]; at 1 ms with the schedule scaled to keep it in time
+(``lambda_max = 0.999``, ``sigma2 = 0.004``) 1.07 [0.68, 1.34]; at 0.1 s with
+``lambda_max = 0.9``, ``sigma2 = 0.4`` 0.72 [0.59, 0.82]. Excitation: a sinusoidal
+``xi_dot(t)`` did not help on ``paper_planar`` (below) and was not the mechanism here.
+
+How ``H`` is recovered from the attitude form. The regression sees only ``A = -H_w^-1 H_wphi``
+and ``b = H_w^-1 L_g``: any invertible ``G`` gives the same data for ``(G H_w, G H_wphi,
+G L_g)``, so ``H`` itself is not identifiable from base rates. The planner reports
+``H_w_hat = H_w,nom``, ``H_wphi_hat = -H_w,nom A_hat`` (``PlannerStep.H_hat``); hold it against
+the truth through its attitude map (``coupling_error_rel``), or on the excited subspace
+(``H_error_identifiable_rel``, :func:`arns_pin.results.metrics.identifiable_H_error`), where
+the error left is the target's share of ``H_w`` times ``A``. Only the inertial planner gives an
+``H`` whose every identifiable part converges to Pinocchio's.
 
 What was measured (``paper_planar``, Table 2's ``xi_dot = [1, 1, 1]``, 20 s). Neither form
 identifies the coupling: with ``xi_dot`` constant and the base nearly still, ``phi`` barely

@@ -19,8 +19,9 @@ plan's ``L_g`` is ``H_hat(q) [omega_b; qdot]`` of the measured rates (``momentum
 "measured"``, the oracle's law with the estimated model), not the estimated momentum
 ``L_O_hat - c_hat x p_hat``: ``h_0`` and the payload's ``m, m c`` are confounded while the
 grasp-frame twist barely changes, so ``theta[:6]`` converges only as fast as the motion excites
-the payload (measured on ``spatial_6dof``: ``|L_hat - L_g|`` 3.4x ``|L_g|`` at capture, 0.55x at
-2 s, 0.03x at 5 s), while ``H_hat v`` is right as soon as ``H_hat`` is.
+the payload (measured on ``spatial_6dof`` with the estimated momentum in the plan:
+``|L_hat - L_g|`` 3.4x ``|L_g|`` at capture, 0.55x at 2 s, 0.03x at 5 s), while ``H_hat v`` is
+right as soon as ``H_hat`` is.
 
 Before the planner trusts its estimate. A negative early mass makes the plan diverge, so the
 plan uses the nominal model (the robot without the target, with the measured rates) until the
@@ -39,8 +40,14 @@ What the motion identifies (:meth:`InertialARNSPlanner.payload_report`): a param
 regressor column stays zero keeps its prior variance (planar motion never excites ``I_xx``,
 ``I_xy``, ``I_yy``). The reported standard deviation ``sqrt(P_ii sigma^2)`` uses the running
 variance of the a-priori residuals; with exact momentum data that residual is the estimate's own
-bias, not noise, so the deviation is optimistic (spatial_6dof, 5 s: mass off by 3.4 %, reported
-deviation 0.02 %): trust ``excited``, not ``std``, for what is known.
+bias, not noise, so the deviation is optimistic (``spatial_6dof``, 5 s, estimated momentum in
+the plan: mass off by 3.4 %, reported deviation 0.02 %): trust ``excited``, not ``std``, for
+what is known.
+
+Measured over 20 drawn targets (``benchmarks/fig7_targets.py``, 5 s, PD), median of the paired
+ratio to the oracle [bootstrap 95 %]: ``spatial_6dof`` peak 0.95 [0.82, 1.00], base-rate RMS
+0.86 [0.79, 1.04]; ``panda_satellite`` peak 0.78 [0.65, 0.96], RMS 0.81 [0.70, 0.90]. The
+identifiable ``H`` error 2 s after capture: median 0.39 % (p90 0.74 %) and 0.004 % (p90 0.01 %).
 """
 
 from __future__ import annotations
