@@ -566,3 +566,19 @@ def test_guarded_laws_adapt_at_the_sliding_surface_rate(identification):
     assert guarded.beta_bound == pytest.approx(3.0 * largest)
     assert paper.guard is None and guarded.guard is not None
     assert np.all(paper.mu == 1.0) and paper.beta_bound is None
+
+
+def test_gated_off_joint_gets_no_compensation_and_does_not_adapt():
+    rng = np.random.default_rng(22)
+    n = 2
+    elms = [random_elm(rng, 10, beta=rng.normal(size=10)) for _ in range(n)]
+    wide = np.full((n, 5), 1e3)
+    guard = CompensationGuard(-wide, wide, np.full(n, -1e3), np.full(n, 1e3),
+                              enabled=np.array([True, False]))
+    ctrl = AdaptiveRobustController(np.ones(n), np.ones(n), elms, mu=5.0, guard=guard)
+    beta0 = ctrl.beta
+    ref = JointReference(np.zeros(n), np.zeros(n), np.zeros(n))
+    ctrl.torque(np.full(n, 0.1), np.full(n, 0.2), ref, np.ones(n), DT)
+    assert ctrl.last_adaptive[1] == 0.0 and ctrl.last_adaptive[0] != 0.0
+    np.testing.assert_array_equal(ctrl.beta[1], beta0[1])
+    assert not np.array_equal(ctrl.beta[0], beta0[0])

@@ -51,7 +51,14 @@ network never extrapolates (:class:`CompensationGuard`); (b) clip ``tau_a`` into
 ``Lambda_i``), with ``beta_hat`` projected onto a ball of 3x the trained ``||beta||``
 (:func:`~arns_pin.control.training.guarded_adaptation`): the adaptation, which removes the
 disturbance's mean (an integral action through ``h``), then corrects what the offline fit
-got wrong. Measured effect: see ``benchmarks/table3.py`` and the closing note of issue 10.
+got wrong; and (d) gate each joint: its ELM term (and adaptation) is used only if the network
+predicts the held-out block better than no compensation at all (``tau_a = 0``, which is what
+PD implicitly predicts; :attr:`~arns_pin.control.elm_fit.TrainedELM.beats_no_compensation`).
+The gate matters on ``panda_satellite``: with the default 5 s identification run the
+held-out error of the shoulder joints' ELMs was 1.5-70x the targets' own RMS, and
+compensating with them made joints 1-4 50-100x worse than PD (0.06-0.3 rad against
+~1e-3 rad), with or without (a)-(c). Measured effect: ``benchmarks/table3.py`` and the
+closing note of issue 10.
 """
 
 from __future__ import annotations
@@ -79,12 +86,16 @@ class CompensationGuard:
             of Eq. 30 ``[rad/s^2, rad/s, rad, rad, rad/s]``; online inputs are clipped into it.
         target_low, target_high: (n,) range of the training targets ``d'`` [rad/s^2];
             ``tau_a`` is clipped into it.
+        enabled: (n,) bool, or ``None`` for all: the joints whose ELM predicts held-out data
+            better than no compensation; the others get ``tau_a = 0`` and no adaptation (PD
+            plus the robust term).
     """
 
     input_low: np.ndarray
     input_high: np.ndarray
     target_low: np.ndarray
     target_high: np.ndarray
+    enabled: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         arrays = [np.array(getattr(self, f), dtype=float) for f in
@@ -101,6 +112,11 @@ class CompensationGuard:
         for f, a in zip(("input_low", "input_high", "target_low", "target_high"), arrays):
             a.flags.writeable = False
             object.__setattr__(self, f, a)
+        enabled = np.ones(n, bool) if self.enabled is None else np.array(self.enabled, bool)
+        if enabled.shape != (n,):
+            raise ControlError(f"guard.enabled must have {n} entries, got {enabled.shape}")
+        enabled.flags.writeable = False
+        object.__setattr__(self, "enabled", enabled)
 
 
 class AdaptiveRobustController(JointController):
@@ -274,6 +290,7 @@ class AdaptiveRobustController(JointController):
         tau_a = hb.sum(axis=1)  # h_i beta_hat_i, Eq. 35
         if self.guard is not None:
             np.clip(tau_a, self.guard.target_low, self.guard.target_high, out=tau_a)
+            tau_a *= self.guard.enabled
         if self.boundary_layer is None:
             s = np.sign(r)  # Eq. 46
         else:
@@ -290,6 +307,8 @@ class AdaptiveRobustController(JointController):
         else:
             np.multiply(self._h, (dt * r)[:, None], out=hb)
             hb *= self.mu
+        if self.guard is not None:
+            hb *= self.guard.enabled[:, None]  # gated-off joints do not adapt either
         self._beta += hb
         if self.beta_bound is not None:
             norms = np.sqrt(np.einsum("ij,ij->i", self._beta, self._beta))

@@ -29,7 +29,7 @@ from .elm import (
     sigmoid,
 )
 
-__all__ = ["TRAINING_METHODS", "TrainedELM", "split_time_series", "train_elm"]
+__all__ = ["GATE_RATIO", "TRAINING_METHODS", "TrainedELM", "split_time_series", "train_elm"]
 
 
 TrainingMethod = Literal["random", "ssade", "pso", "de"]
@@ -41,6 +41,16 @@ DE/rand/1 ELM (the "traditional DE" SSADE is compared with)."""
 TARGET_QUANTILE = 0.01
 """Lower quantile [-] of the training targets that bounds the guarded compensation ``tau_a``
 (:class:`~arns_pin.control.adaptive_robust.CompensationGuard`); the upper one is ``1 -`` it."""
+
+GATE_RATIO = 0.8
+"""Largest held-out ``validation_rms / zero_validation_rms`` [-] for which a guarded law uses a
+joint's ELM (:attr:`TrainedELM.beats_no_compensation`).
+
+Why not 1: the ratio is estimated on the last 30 % of a short identification run, whose
+samples are strongly correlated; with the ~10-20 independent swings such a block holds, the
+relative standard error of an RMS is ~1 / sqrt(2 m) = 15-20 %, so only a ratio below ~0.8 is
+a resolved improvement. Chosen after a panda run (seed 1) in which a joint with a ratio of
+0.92 passed the gate at 1 and was made 50x worse than PD in closed loop."""
 
 ProgressCallback = Callable[[int, float, int], bool | None]
 """``progress(generation, best_fitness, stage)``; returning ``True`` stops the optimizer."""
@@ -67,6 +77,9 @@ class TrainedELM:
             :data:`TARGET_QUANTILE` and ``1 -`` it quantiles, robust to single spikes).
         hidden_power: Mean of ``|h|^2`` over the training samples [-] (sets the speed of
             the Eq. 34 adaptation, see :mod:`arns_pin.control.adaptive_robust`).
+        zero_validation_rms: RMS of the validation targets [rad/s^2]: the held-out error of
+            *no* compensation (``tau_a = 0``, what PD implicitly predicts). The guarded laws
+            use a joint's ELM only if ``validation_rms`` is below it.
     """
 
     elm: ELM
@@ -83,6 +96,12 @@ class TrainedELM:
     target_low: float = -math.inf
     target_high: float = math.inf
     hidden_power: float = math.nan
+    zero_validation_rms: float = math.inf
+
+    @property
+    def beats_no_compensation(self) -> bool:
+        """The guard's gate: held-out error below :data:`GATE_RATIO` x that of ``tau_a = 0``."""
+        return self.validation_rms < GATE_RATIO * self.zero_validation_rms
 
 
 def split_time_series(n_samples: int, validation_fraction: float) -> int:
@@ -282,6 +301,7 @@ def train_elm(
         target_low=float(np.quantile(target, TARGET_QUANTILE)),
         target_high=float(np.quantile(target, 1.0 - TARGET_QUANTILE)),
         hidden_power=float(np.mean(np.einsum("ij,ij->i", h_all, h_all))),
+        zero_validation_rms=_rms(t_va),
     )
 
 

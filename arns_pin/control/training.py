@@ -376,6 +376,7 @@ def compensation_guard(trained: Sequence[TrainedELM]) -> CompensationGuard:
         np.stack([tr.input_high for tr in trained]),
         np.array([tr.target_low for tr in trained]),
         np.array([tr.target_high for tr in trained]),
+        np.array([tr.beats_no_compensation for tr in trained]),
     )
 
 
