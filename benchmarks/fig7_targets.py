@@ -5,7 +5,8 @@ For each scenario (``paper_planar``, ``panda_satellite``, ``spatial_6dof``) the 
 (PD tracking, seed = target index). Per planner it prints the median and 90th percentile of the
 peak base angle [rad], the base-rate RMS [rad/s] and the identifiable ``H`` error 2 s after
 capture (``H_error_identifiable_rel_at_2s``). Per pair (VFF-RLS / RLS, inertial / oracle, each
-planner with feedback / without) it prints the median of the per-target ratio of peak angles,
+planner with feedback / without) it prints the median of the per-target ratio (peak angle and
+base-rate RMS),
 its bootstrap 95 % interval (percentile, 2000 resamples of the targets) and the win rate (share
 of targets where the first planner's peak is lower).
 
@@ -20,6 +21,7 @@ Run from the repository root (timings are not measured; wall time is a few minut
 scenario and 20 targets on 2 cores)::
 
     python -m benchmarks.fig7_targets [--targets 20] [--duration 5] [--scenarios ...] [--jobs 2]
+        [--planners ...] [--set inertial.delta=100]
 """
 
 from __future__ import annotations
@@ -42,8 +44,12 @@ from arns_pin.runner import RunSpec, run_variant  # noqa: E402
 from arns_pin.scenario import Scenario, load_scenario  # noqa: E402
 
 SCENARIOS = ("paper_planar", "panda_satellite", "spatial_6dof")
-PLANNERS = ("free", "rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial")
-PAIRS = (("arns_vffrls", "arns_rls"), ("arns_inertial", "rns_oracle"))
+PLANNERS = ("free", "rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial",
+            "rns_oracle_fb", "arns_vffrls_fb", "arns_inertial_fb")
+PAIRS = (("arns_vffrls", "arns_rls"), ("arns_inertial", "rns_oracle"),
+         ("rns_oracle_fb", "rns_oracle"), ("arns_vffrls_fb", "arns_vffrls"),
+         ("arns_inertial_fb", "arns_inertial"), ("rns_oracle_fb", "free"),
+         ("arns_inertial_fb", "rns_oracle_fb"))
 COLUMNS = (
     ("base_attitude_peak_rad", "peak [rad]"),
     ("base_rate_rms", "rate rms [rad/s]"),
@@ -111,9 +117,12 @@ def run_one(job: tuple[Scenario, str, int, float]) -> dict:
     return compute_metrics(result)
 
 
-def campaign(name: str, n_targets: int, duration: float, jobs: int, planners) -> dict:
+def campaign(name: str, n_targets: int, duration: float, jobs: int, planners,
+             changes: dict | None = None) -> dict:
     """``{planner: {metric: (n_targets,) array}}`` over drawn targets on one scenario."""
     base = load_scenario(name)
+    if changes:
+        base = base.replace(**changes)
     rng = np.random.default_rng(2026)
     targets = [draw_target(base, rng, planar=name == "paper_planar") for _ in range(n_targets)]
     work = [(with_target(base, t), p, i + 1, duration)
@@ -151,12 +160,14 @@ def print_tables(name: str, data: dict, pairs) -> None:
                         for k, _ in COLUMNS)
         print(f"{planner:<20}{cells}")
     rng = np.random.default_rng(0)
-    print(f"{'pair (peak ratio)':<34}{'median':>10}{'95% CI':>22}{'win rate':>10}")
+    print(f"{'pair':<36}{'metric':>8}{'median':>10}{'95% CI':>22}{'win rate':>10}")
     for a, b in pairs:
-        if a in data and b in data:
-            med, low, high, win = paired_ratio(
-                data[a]["base_attitude_peak_rad"], data[b]["base_attitude_peak_rad"], rng)
-            print(f"{a + ' / ' + b:<34}{med:>10.3f}{f'[{low:.3f}, {high:.3f}]':>22}{win:>10.2f}")
+        if a not in data or b not in data:
+            continue
+        for key, label in (("base_attitude_peak_rad", "peak"), ("base_rate_rms", "rms")):
+            med, low, high, win = paired_ratio(data[a][key], data[b][key], rng)
+            print(f"{a + ' / ' + b:<36}{label:>8}{med:>10.3f}"
+                  f"{f'[{low:.3f}, {high:.3f}]':>22}{win:>10.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,14 +178,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
     parser.add_argument("--planners", nargs="+", default=list(PLANNERS))
     parser.add_argument("--jobs", type=int, default=2, help="worker processes")
+    parser.add_argument("--set", nargs="*", default=[], metavar="TABLE.KEY=VALUE",
+                        help="scenario overrides, e.g. inertial.delta=100 (a number)")
     args = parser.parse_args(argv)
+    try:
+        changes = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    except ValueError:
+        parser.error("--set takes TABLE.KEY=NUMBER")
     if args.targets < 2:
         parser.error("--targets must be >= 2")
     if args.duration is not None and not args.duration > 0:
         parser.error("--duration must be > 0 [s]")
     for name in args.scenarios:
         duration = args.duration or float(load_scenario(name).sim.duration)
-        data = campaign(name, args.targets, duration, args.jobs, args.planners)
+        data = campaign(name, args.targets, duration, args.jobs, args.planners, changes)
         print_tables(name, data, PAIRS)
     return 0
 
