@@ -10,6 +10,9 @@ per generation) with three fitness implementations:
 - ``after f64``: the library's float64 fitness;
 - ``after f32``: the library's default for ridge >= 1e-4 (float32 hidden outputs).
 
+:func:`ssade_loop` is the per-individual reference implementation of SSADE that
+``tests/test_optim.py`` checks the vectorized optimizer against, bit for bit.
+
 The column "per generation" isolates the optimizer's own overhead (the same search on a sphere,
 where the fitness costs nothing). Other processes on the machine make the seconds noisy; the
 before / after ratio is measured in the same run.
@@ -20,6 +23,7 @@ Run: ``python benchmarks/optimizers.py [--generations 1000] [--samples 1000]``.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -29,7 +33,15 @@ from threadpoolctl import threadpool_limits
 
 import arns_pin.control.elm_fit as elm_fit
 from arns_pin.control import train_elm
-from arns_pin.optim import SSADE, DifferentialEvolution, ParticleSwarm
+from arns_pin.optim import (
+    SSADE,
+    DifferentialEvolution,
+    OptimizeResult,
+    ParticleSwarm,
+    validate_bounds,
+)
+from arns_pin.optim.base import Fitness, evaluate, initial_population
+from arns_pin.optim.ssade import draw_generation, evolution_stage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from elm_fitness import legacy_population_fitness  # noqa: E402
@@ -71,6 +83,126 @@ def optimizer_overhead(method: str, generations: int, dim: int) -> float:
     opt.minimize(lambda p: np.einsum("ij,ij->i", p, p), (-1.0, 1.0), dim=dim,
                  rng=np.random.default_rng(2))
     return (time.perf_counter() - t0) / generations
+
+
+def _select_one(ft: float, fx: float, st: float | None, sx: float | None, tol: float) -> bool:
+    """Scalar Eq. 44 selection, written independently of ``select_trials``."""
+    if st is None or sx is None:
+        return ft <= fx
+    tau = tol * abs(fx) if math.isfinite(fx) else 0.0
+    if ft < fx - tau:
+        return True
+    if abs(ft - fx) <= tau:
+        return st < sx or (st == sx and ft <= fx)
+    return False
+
+
+def ssade_loop(
+    fitness: Fitness,
+    bounds: object,
+    *,
+    rng: np.random.Generator,
+    dim: int | None = None,
+    pop_size: int = 30,
+    max_iter: int = 1000,
+    stage_factor: float = 0.85,
+    tie_tolerance: float = 1e-3,
+    pbest_fraction: float = 0.2,
+) -> OptimizeResult:
+    """SSADE (§3.2) with a Python loop over the individuals: the per-individual reference.
+
+    Same algorithm and same random stream as :class:`arns_pin.optim.SSADE` (it reuses
+    :func:`~arns_pin.optim.ssade.draw_generation`), but every operator is written per
+    individual and the fitness is called once per individual. Used to time the vectorized
+    code and, in the tests, as an independent second code path.
+
+    Args:
+        fitness: Vectorized fitness, called here with ``(1, D)`` populations.
+        bounds: Bounds as accepted by :func:`arns_pin.optim.validate_bounds`.
+        rng: Random generator.
+        dim: Dimension for scalar bounds.
+        pop_size: ``N_p``.
+        max_iter: ``t_max``.
+        stage_factor: ``c`` (Eq. 38).
+        tie_tolerance: Relative tie band of Eq. 44.
+        pbest_fraction: ``p`` of the DE/pbest/1 reading of Eq. 40.
+
+    Returns:
+        The :class:`~arns_pin.optim.OptimizeResult` of the run.
+    """
+    t0 = time.perf_counter()
+    lower, upper = validate_bounds(bounds, dim)
+    n, d = pop_size, lower.size
+    x = initial_population(n, lower, upper, rng)
+    fun = [0.0] * n
+    sec: list[float] | None = None
+    for i in range(n):
+        f_i, s_i = evaluate(fitness, x[i : i + 1])
+        fun[i] = float(f_i[0])
+        if s_i is not None:
+            sec = sec if sec is not None else [0.0] * n
+            sec[i] = float(s_i[0])
+    n_top = min(n, max(2, round(pbest_fraction * n)))
+
+    def best_index() -> int:
+        if sec is None:
+            return min(range(n), key=fun.__getitem__)
+        return min(range(n), key=lambda i: (fun[i], sec[i]))  # type: ignore[index]
+
+    ib = best_index()
+    best_x, best_f = x[ib].copy(), fun[ib]
+    best_s = None if sec is None else sec[ib]
+    history, stages = [best_f], []
+    d_max = 0.0
+    for _ in range(max_iter):
+        dr = draw_generation(rng, n, d)
+        best = min(range(n), key=fun.__getitem__)
+        d_ave = sum(float(np.sqrt(np.sum((x[i] - x[best]) ** 2))) for i in range(n)) / n
+        d_max = max(d_max, d_ave)
+        stage = evolution_stage(d_ave / d_max if d_max > 0.0 else 0.0, stage_factor)
+        top = sorted(range(n), key=fun.__getitem__)[:n_top]
+        trials = np.empty_like(x)
+        for i in range(n):
+            excluded = {i, best} if stage == 3 else {i}
+            others = sorted((j for j in range(n) if j not in excluded), key=dr.keys[i].__getitem__)
+            r1, r2, r3 = others[:3]
+            f_i = dr.scale_factor[i]
+            if stage == 1:
+                v = x[r1] + f_i * (x[r2] - x[r3])
+            elif stage == 2:
+                v = x[top[int(dr.pbest_u[i] * n_top)]] + f_i * (x[r1] - x[r2])
+            else:
+                v = x[i] + f_i * (x[best] - x[i]) + f_i * (x[r1] - x[r2])
+            out = (v < lower) | (v > upper)
+            v = np.where(out, lower + dr.redraw_u[i] * (upper - lower), v)
+            take = dr.crossover_u[i] <= dr.crossover_rate[i]
+            take[dr.j_rand[i]] = True
+            trials[i] = np.where(take, v, x[i])
+        for i in range(n):
+            ft, st = evaluate(fitness, trials[i : i + 1])
+            s_new = None if st is None else float(st[0])
+            s_old = None if sec is None else sec[i]
+            if _select_one(float(ft[0]), fun[i], s_new, s_old, tie_tolerance):
+                x[i] = trials[i]
+                fun[i] = float(ft[0])
+                if sec is not None and s_new is not None:
+                    sec[i] = s_new
+        ib = best_index()
+        if fun[ib] < best_f or (fun[ib] == best_f and sec is not None and sec[ib] < best_s):
+            best_x, best_f = x[ib].copy(), fun[ib]
+            best_s = None if sec is None else sec[ib]
+        history.append(best_f)
+        stages.append(stage)
+    return OptimizeResult(
+        x=best_x,
+        fun=float(best_f),
+        nit=max_iter,
+        nfev=n * (max_iter + 1),
+        best_history=np.array(history),
+        stage_history=np.array(stages, dtype=int),
+        wall_s=time.perf_counter() - t0,
+        secondary=best_s,
+    )
 
 
 def positive_int(text: str) -> int:
