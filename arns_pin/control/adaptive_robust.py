@@ -301,7 +301,13 @@ class AdaptiveRobustController(JointController):
             raise ControlError(
                 f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
             )
-        # Eq. 34, explicit Euler: beta_hat += dt mu h r
+        self._adapt(r, dt)
+        self.last_adaptive = tau_a
+        return u
+
+    def _adapt(self, r: np.ndarray, dt: float) -> None:
+        """One explicit Euler step of Eq. 34, ``beta_hat += dt mu h r``, then the projection."""
+        hb = self._hb
         if self._mu_joint is not None:  # mu constant over the hidden nodes of each joint
             np.multiply(self._h, (dt * self._mu_joint * r)[:, None], out=hb)
         else:
@@ -315,9 +321,6 @@ class AdaptiveRobustController(JointController):
             over = norms > self.beta_bound
             if over.any():
                 self._beta[over] *= (self.beta_bound / norms[over])[:, None]
-        self.last_adaptive = tau_a
-        return u
-
 
     def _actuate(self, acc: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
         """Torque [N m] from the commanded acceleration [rad/s^2]: ``M_ii acc`` (Eq. 47)."""

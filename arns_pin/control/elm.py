@@ -407,25 +407,32 @@ def elm_population_fitness(
     beta_norm = np.empty(n_pop)
     for start in range(0, n_pop, chunk):
         sl = slice(start, min(start + chunk, n_pop))
-        n_chunk = sl.stop - sl.start
-        w = np.empty((n_chunk * l_nodes, n_in + 1), dtype=dtype)  # rows [A_j, b_j] * scale
-        np.multiply(a[sl].reshape(-1, n_in), weight_scale, out=w[:, :n_in])
-        np.multiply(b[sl].reshape(-1), weight_scale, out=w[:, n_in])
-        h = scaled_sigmoid(w @ zt_tr).reshape(n_chunk, l_nodes, -1)  # (C, l, n_tr)
-        gram = _gram_upper(h)  # (C, l, l) float64, upper triangle of H^T H
-        rhs = np.matmul(h, t_tr).astype(float)  # (C, l) = H^T t
-        _add_ridge(gram, ridge)
-        beta = _batched_cholesky_solve(gram, rhs)  # (C, l), NaN where the factorization failed
-        hv = scaled_sigmoid(w @ zt_va).reshape(n_chunk, l_nodes, -1)  # (C, l, n_va)
-        resid = np.matmul(beta.astype(dtype)[:, None, :], hv)[:, 0, :] - t_va  # (C, n_va)
-        rms = np.sqrt(np.mean(np.square(resid, dtype=float), axis=1))
-        bad = ~np.isfinite(rms)
-        rms[bad] = np.inf
-        f[sl] = rms
-        norm = np.linalg.norm(beta, axis=1)
-        norm[bad] = np.inf
-        beta_norm[sl] = norm
+        w = np.empty(((sl.stop - sl.start) * l_nodes, n_in + 1), dtype=dtype)
+        np.multiply(a[sl].reshape(-1, n_in), weight_scale, out=w[:, :n_in])  # rows [A_j, b_j]
+        np.multiply(b[sl].reshape(-1), weight_scale, out=w[:, n_in])  # times the scale
+        f[sl], beta_norm[sl] = _chunk_fitness(w, l_nodes, (zt_tr, t_tr), (zt_va, t_va), ridge,
+                                              scaled_sigmoid)
     return f, beta_norm
+
+
+def _chunk_fitness(w, l_nodes, train, val, ridge, scaled_sigmoid):
+    """``(f, ||beta||)`` of one chunk: ``w`` (C l, n_in + 1) scaled weights, ``train`` and
+    ``val`` the (augmented, transposed inputs; targets) pairs. See
+    :func:`elm_population_fitness`."""
+    n_chunk = w.shape[0] // l_nodes
+    h = scaled_sigmoid(w @ train[0]).reshape(n_chunk, l_nodes, -1)  # (C, l, n_tr)
+    gram = _gram_upper(h)  # (C, l, l) float64, upper triangle of H^T H
+    rhs = np.matmul(h, train[1]).astype(float)  # (C, l) = H^T t
+    _add_ridge(gram, ridge)
+    beta = _batched_cholesky_solve(gram, rhs)  # (C, l), NaN where the factorization failed
+    hv = scaled_sigmoid(w @ val[0]).reshape(n_chunk, l_nodes, -1)  # (C, l, n_va)
+    resid = np.matmul(beta.astype(w.dtype)[:, None, :], hv)[:, 0, :] - val[1]  # (C, n_va)
+    rms = np.sqrt(np.mean(np.square(resid, dtype=float), axis=1))
+    bad = ~np.isfinite(rms)
+    rms[bad] = np.inf
+    norm = np.linalg.norm(beta, axis=1)
+    norm[bad] = np.inf
+    return rms, norm
 
 
 _PRECISIONS = {"float64": np.float64, "float32": np.float32}
