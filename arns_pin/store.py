@@ -29,7 +29,8 @@ from typing import Any
 
 from .exceptions import OutputLocked, UsageError
 
-__all__ = ["RunFolder", "atomic_write_bytes", "atomic_write_json", "check_output_folder"]
+__all__ = ["RunFolder", "atomic_path", "atomic_write_bytes", "atomic_write_json",
+           "check_output_folder"]
 
 LOCK_NAME = ".arns-pin.lock"
 
@@ -44,18 +45,26 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+@contextlib.contextmanager
+def atomic_path(final: Path, suffix: str = ".tmp") -> Iterator[str]:
+    """A temporary path in ``final``'s folder, renamed to ``final`` if the block succeeds (the
+    rename is the commit: a reader, a crash or a Ctrl-C never sees half a file)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=suffix, dir=final.parent)
+    os.close(fd)
     os.chmod(tmp, _FILE_MODE)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
+        yield tmp
+        os.replace(tmp, final)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
@@ -160,17 +169,8 @@ class RunFolder:
     @staticmethod
     def save_run_file(folder: Path, name: str, result) -> None:
         """Write ``folder/name.npz`` atomically (the rename is the commit); safe in a worker."""
-        final = folder / f"{name}.npz"
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".npz", dir=folder)
-        os.close(fd)
-        os.chmod(tmp, _FILE_MODE)
-        try:
+        with atomic_path(folder / f"{name}.npz", suffix=".npz") as tmp:
             result.save(tmp)
-            os.replace(tmp, final)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
 
     def record(self, name: str, metrics: dict | None, failure: dict | None = None) -> None:
         """Add a finished (or failed) run and rewrite ``metrics.json``."""
