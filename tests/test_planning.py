@@ -228,7 +228,7 @@ def test_inertial_planner_coupling_error_falls_after_capture(inertial_run):
     map_error, H_error = relative_errors(result)
     # Just after capture the planner believes the nominal model: measured 0.185 (map), 0.474 (H).
     assert map_error[0] > 0.1
-    # After 5 s: measured 1.9e-4 (map, 1000x lower) and 0.020 (H: planar motion cannot
+    # After 5 s: measured 1.5e-4 (map, 1000x lower) and 0.020 (H: planar motion cannot
     # identify the target's Ixx, Iyy, which enter H_w's x, y block only).
     assert map_error[-1] < 1e-2 * map_error[0]
     assert H_error[-1] < 0.1 * H_error[0]
@@ -240,8 +240,8 @@ def test_inertial_planner_identifies_the_target(inertial_run):
     assert planner.confident
     est, true = planner.payload_estimate, payload.parameters
     np.testing.assert_allclose(true[:4], [5.0, 0.5, 0.0, 0.0], atol=1e-12)  # Table 1, a_t = 0.1
-    # Measured after 5 s: mass -0.34 %, first moment +2.1 % of |m c| = 0.5 kg m, Izz about the
-    # grasp point (J_t + m a_t^2 = 2.55 kg m^2) -0.06 %.
+    # Measured after 5 s: mass -0.31 %, first moment 1.9 % of |m c| = 0.5 kg m, Izz about the
+    # grasp point (J_t + m a_t^2 = 2.55 kg m^2) -0.07 %.
     assert est[0] == pytest.approx(true[0], rel=0.02)
     assert np.linalg.norm(est[1:4] - true[1:4]) < 0.05 * np.linalg.norm(true[1:4])
     assert est[9] == pytest.approx(true[9], rel=0.02)

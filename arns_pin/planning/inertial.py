@@ -139,7 +139,12 @@ class InertialARNSPlanner(Planner):
         confidence: Relative standard deviation of the mass below which the estimate is used;
             the deviation is ``sqrt(P_mm sigma^2)``, with ``sigma^2`` a running mean of the
             squared a-priori residuals (RLS's ``P`` is the covariance only up to that factor).
-        delta: ``P(0) = delta I`` of the normalized parameters.
+        delta: ``P(0) = delta I`` of the normalized parameters, > 0. The data are exact
+            (conserved momentum), so the prior only pulls the estimate towards the nominal
+            model, a bias that decays as ``1 / (delta x information)``. 100 (was 10): the
+            identifiable ``H`` error 2 s after capture fell from 1.3 % to 0.14 %
+            (``paper_planar``), 1.1 % to 0.09 % (``spatial_6dof``), 5e-5 to 5e-6
+            (``panda_satellite``), peak base angle within 7 % of the value at 10.
         momentum_source: ``"measured"`` (default: ``L_g = H_hat v``) or ``"estimated"`` (the
             estimated momentum ``theta[:6]``).
         trust_ramp: Time over which the plan moves from the nominal to the estimated payload
@@ -156,7 +161,7 @@ class InertialARNSPlanner(Planner):
         estimator_period: float = 0.001,
         forgetting_factor: float = 1.0,
         confidence: float = 0.2,
-        delta: float = 10.0,
+        delta: float = 100.0,
         momentum_source: str = "measured",
         trust_ramp: float = 1.0,
     ):
