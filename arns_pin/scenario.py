@@ -281,7 +281,7 @@ class InertialTable(_Table):
 
     estimator_period: float = Field(0.001, gt=0, description="[s]")
     forgetting_factor: float = Field(1.0, gt=0, le=1, description="RLS lambda")
-    delta: float = Field(10.0, gt=0, description="P(0) = delta I")
+    delta: float = Field(100.0, gt=0, description="P(0) = delta I")
     confidence: float = Field(0.2, gt=0, lt=1, description="relative covariance below which "
                               "the estimate is trusted")
 
