@@ -56,11 +56,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..exceptions import ScenarioError
+from ..scenario import read_toml, scenario_dirs
 
 if sys.version_info >= (3, 11):
-    import tomllib
+    pass
 else:  # pragma: no cover
-    import tomli as tomllib
+    pass
 
 __all__ = [
     "DEFAULT_CLAIMS",
@@ -283,6 +284,20 @@ def format_validation_error(path: str, exc: ValidationError) -> str:
     return f"{path}: " + "; ".join(messages)
 
 
+def _find_campaign(path: str | os.PathLike) -> Path:
+    """A file as given, or a shipped campaign's name (``paper_planar_campaign``)."""
+    given = Path(path)
+    if given.exists() or given.suffix == ".toml" or os.sep in str(path):
+        if not given.exists():
+            raise CampaignError(f"{given}: cannot read the campaign file (No such file)")
+        return given
+    for folder in scenario_dirs():
+        candidate = folder / f"{given.name}.toml"
+        if candidate.is_file():
+            return candidate
+    raise CampaignError(f"{path}: no such campaign file or shipped campaign name")
+
+
 def load_campaign_spec(path: str | os.PathLike) -> CampaignSpec:
     """Read and validate a campaign file (schema only; see :func:`load_campaign` for the rest).
 
@@ -290,14 +305,11 @@ def load_campaign_spec(path: str | os.PathLike) -> CampaignSpec:
         CampaignError: The file is missing, not TOML, or breaks the schema; the message lists
             every error on one line, each naming ``[table] key``, the value and the rule.
     """
-    path = str(path)
+    path = str(_find_campaign(path))
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise CampaignError(f"{path}: cannot read the campaign file ({exc.strerror})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(Path(path))
+    except ScenarioError as exc:  # missing, a directory, not UTF-8, not TOML: one line
+        raise CampaignError(str(exc)) from None
     if "path" in data:
         raise CampaignError(f"{path}: top level path: unknown key")
     try:
