@@ -55,8 +55,10 @@ scenario                   one ``s_q``                 per-joint ``s_q``
 ``paper_planar`` (10 s)    0.30 [0.24, 0.94], 0.80     0.50 [0.30, 0.70], 0.90
 =========================  ==========================  ==========================
 
-Over all 20 targets with per-joint scales: ``spatial_6dof`` 0.60 [0.52, 0.67], win 1.00;
-``panda_satellite`` 0.79 [0.60, 1.01], win 0.70 (there VFF-RLS's base-rate RMS is 1.09x RLS's).
+Over all 20 targets with per-joint scales: ``spatial_6dof`` 0.60 [0.52, 0.67], win 1.00
+(0.52 [0.49, 0.62] with the URDF joint limits enforced); ``panda_satellite`` 0.79 [0.60, 1.01],
+win 0.70: the median meets 0.8 but the interval does not exclude 1, and there VFF-RLS's
+base-rate RMS is 1.09x RLS's [1.03, 1.29].
 Per-joint scales also lower both estimators' own peaks (``spatial_6dof`` VFF-RLS 2.0e-3 ->
 1.1e-3 rad, RLS 2.0e-3 -> 1.8e-3). The other two candidates do not explain the loss (one
 ``s_q``, ``spatial_6dof``, 10 targets): the estimator at 1 ms with Eq. 26 counted in updates
@@ -79,9 +81,11 @@ identifies the coupling: with ``xi_dot`` constant and the base nearly still, ``p
 changes, so only ``Theta^T phi`` along the current motion is identified, and ``Delta(q)``
 changes as fast as the arm moves. The attitude form still keeps the base still: its intercept
 ``b_hat`` follows the measured base rate, and the plan nulls the *predicted* rate, which acts
-as a feedback on ``omega_b``. There VFF-RLS holds the peak base angle to 0.045 rad (oracle 0.033,
-passive arm 0.197) while plain RLS, whose gain decays as ``1/k`` ("saturation"), drifts to
-0.49 rad: the paper's Fig. 7 claim. The momentum form has three more, poorly excited parameters
+as a feedback on ``omega_b``. There VFF-RLS holds the peak base angle to 0.026 rad (per-joint
+scales; 0.045 with one ``s_q``; oracle 0.033, passive arm 0.197) while plain RLS, whose gain
+decays as ``1/k`` ("saturation"), drifts to 0.57 rad (0.49): the paper's Fig. 7 claim. Over 20
+drawn targets (10 s) the paired VFF-RLS / RLS ratio is 0.59 [0.45, 0.68], win rate 0.95.
+The momentum form has three more, poorly excited parameters
 (``Delta_H_w``) and no such feedback: both RLS and VFF-RLS turn the base further than the passive
 arm (1.7 and 2.0 rad). A sinusoidal ``xi_dot(t)``
 (:class:`~arns_pin.planning.base.NullSpaceMotion`) adds excitation; in closed loop it did not
