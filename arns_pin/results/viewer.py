@@ -29,9 +29,9 @@ embeds ``main.min.js``, every object, transform and the animation.
 from __future__ import annotations
 
 import base64
-import html as html_module
 import contextlib
 import difflib
+import html as html_module
 import json
 import os
 import re
