@@ -83,8 +83,8 @@ def build_payload(scenario: Scenario) -> tuple[Payload, TargetMotion]:
 
 
 def build_config(scenario: Scenario, motion: TargetMotion, robot: SpaceRobot) -> SimConfig:
-    """The closed-loop settings: time, disturbances, noise, the target's motion, the limits
-    whose crossings the metrics count."""
+    """The closed-loop settings: time, disturbances, noise, the target's motion, the URDF
+    limits whose crossings the metrics count (even when the planners ignore them)."""
     s, d, n_joints = scenario.sim, scenario.disturbance, robot.n_joints
     limits = joint_limits(scenario, robot)
     impulse = None
@@ -102,13 +102,15 @@ def build_config(scenario: Scenario, motion: TargetMotion, robot: SpaceRobot) ->
         target_motion=motion,
         log_rate=s.log_rate,
         full_log=s.full_log,
-        joint_limits=None if limits is None else (limits.lower, limits.upper),
+        joint_limits=(limits.lower, limits.upper),
     )
 
 
-def joint_limits(scenario: Scenario, robot: SpaceRobot) -> JointLimits | None:
-    """The URDF's joint limits, or ``None`` with ``robot.ignore_joint_limits``."""
-    return None if scenario.robot.ignore_joint_limits else JointLimits.from_robot(robot)
+def joint_limits(scenario: Scenario, robot: SpaceRobot) -> JointLimits:
+    """The URDF's joint limits with the scenario's null-space damper."""
+    p = scenario.planner
+    return JointLimits.from_robot(robot, margin=p.joint_limit_margin,
+                                  safety=p.joint_limit_safety, gain=p.joint_limit_gain)
 
 
 def _settings(scenario: Scenario, spec: registry.PlannerSpec, robot: SpaceRobot) -> RNSSettings:
@@ -118,7 +120,8 @@ def _settings(scenario: Scenario, spec: registry.PlannerSpec, robot: SpaceRobot)
     gain = p.feedback_gain if spec.attitude_feedback else p.attitude_gain
     return RNSSettings(null_space=motion, qdot_max=per_joint(p.qdot_max, n),
                        singular_threshold=p.singular_threshold, attitude_gain=gain,
-                       joint_limits=joint_limits(scenario, robot))
+                       joint_limits=None if scenario.robot.ignore_joint_limits
+                       else joint_limits(scenario, robot))
 
 
 def _estimator(scenario: Scenario, spec: registry.PlannerSpec, n: int):
@@ -144,12 +147,14 @@ def build_planner(scenario: Scenario, name: str, robot: SpaceRobot,
         planner = InertialARNSPlanner(
             robot, settings, estimator_period=i.estimator_period,
             forgetting_factor=i.forgetting_factor, delta=i.delta, confidence=i.confidence,
+            trust_ramp=i.trust_ramp, momentum_source=i.momentum_source,
         )
     else:
         p = scenario.planner
         planner_class = ARNSPlanner if p.regression == "momentum" else AttitudeARNSPlanner
         planner = planner_class(robot, _estimator(scenario, spec, robot.n_joints), settings,
-                                estimator_period=p.estimator_period, omega_scale=p.omega_scale)
+                                estimator_period=p.estimator_period, omega_scale=p.omega_scale,
+                                joint_scaling=p.joint_scaling)
     planner.name = name
     return planner
 

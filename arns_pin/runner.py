@@ -118,6 +118,12 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
                        robot=objects.robot.source, joint_names=list(objects.robot.joint_names),
                        scenario_path=scenario.path,
                        scenario_tables=scenario.data.model_dump(exclude_none=True))
+    if hasattr(planner, "payload_report"):  # the identified target, beside the truth
+        report = planner.payload_report()
+        result.meta["payload_estimate"] = {k: np.asarray(v).tolist()
+                                           for k, v in report._asdict().items()}
+        result.meta["payload_true"] = objects.payload.spatial_inertia().toDynamicParameters(
+            ).tolist()
     if optimize_s is not None:
         result.meta["optimize_s"] = optimize_s
         result.meta["optimizer"] = history

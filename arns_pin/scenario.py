@@ -247,6 +247,14 @@ class PlannerTable(_Table):
     omega_scale: float = Field(0.05, gt=0, description="[rad/s] regression scale s_w")
     regression: Literal["attitude", "momentum"] = Field(
         "attitude", description="ARNS regression (planning/arns.py)")
+    joint_scaling: Literal["per_joint", "scalar"] | None = Field(
+        None, description="regression scale of qdot: one per joint, or one scalar; default the "
+        "form's own (attitude: per_joint, momentum: scalar)")
+    joint_limit_margin: float = Field(0.2, gt=0, description="[rad] or [m] distance from a "
+                                      "URDF limit where the null-space damper acts")
+    joint_limit_safety: float = Field(0.02, ge=0, description="[rad] or [m] distance the "
+                                      "damper converges to, < joint_limit_margin")
+    joint_limit_gain: float = Field(2.0, gt=0, description="[1/s] rate of the damper")
 
     @field_validator("qdot_max")
     @classmethod
@@ -254,6 +262,16 @@ class PlannerTable(_Table):
         if min(np.atleast_1d(v)) <= 0:
             raise ValueError("must be > 0")
         return v
+
+    @model_validator(mode="after")
+    def _damper(self) -> PlannerTable:
+        if self.regression == "momentum" and self.joint_scaling == "per_joint":
+            raise ValueError("planner.joint_scaling = 'per_joint' is for the attitude regression; "
+                             "the momentum regression takes 'scalar'")
+        if self.joint_limit_safety >= self.joint_limit_margin:
+            raise ValueError(f"planner.joint_limit_safety = {self.joint_limit_safety} must be < "
+                             f"planner.joint_limit_margin = {self.joint_limit_margin} [rad]")
+        return self
 
 
 class EstimatorTable(_Table):
@@ -284,6 +302,11 @@ class InertialTable(_Table):
     delta: float = Field(100.0, gt=0, description="P(0) = delta I")
     confidence: float = Field(0.2, gt=0, lt=1, description="relative covariance below which "
                               "the estimate is trusted")
+    trust_ramp: float = Field(1.0, ge=0, description="[s] the trusted target enters the plan "
+                              "over this ramp (no second capture transient)")
+    momentum_source: Literal["measured", "estimated"] = Field(
+        "measured", description="L_g of the plan: H_hat of the measured rates, or the "
+        "estimator's momentum")
 
 
 class ControllerTable(_Table):

@@ -266,7 +266,8 @@ def test_library_defaults_agree_with_the_schema():
 
     where = {
         "inertial": (_signature_defaults(InertialARNSPlanner.__init__),
-                     ("estimator_period", "forgetting_factor", "delta", "confidence")),
+                     ("estimator_period", "forgetting_factor", "delta", "confidence",
+                      "trust_ramp", "momentum_source")),
         "planner": ({**_signature_defaults(AttitudeARNSPlanner.__init__),
                      **_field_defaults(RNSSettings), **_field_defaults(NullSpaceMotion),
                      "excitation_amplitude": _field_defaults(NullSpaceMotion)["amplitude"],
@@ -289,8 +290,10 @@ def test_library_defaults_agree_with_the_schema():
                                              "project_momentum", "log_rate", "full_log")),
         "disturbance": (_field_defaults(JointDisturbance), ("bias", "scale")),
         "robot.base": (_field_defaults(Base), ("mass",)),
+        "planner.joint_limit": (_field_defaults(JointLimits), ("margin", "safety", "gain")),
     }
     defaults = schema_defaults()
     for table, (library, keys) in where.items():
         for key in keys:
-            assert defaults[f"{table}.{key}"] == library[key], f"{table}.{key}"
+            dotted = f"{table}_{key}" if table == "planner.joint_limit" else f"{table}.{key}"
+            assert defaults[dotted] == library[key], dotted

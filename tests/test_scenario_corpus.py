@@ -38,8 +38,10 @@ def _expected_key(path: Path) -> str:
     if key.startswith("robot.source"):
         return "robot.source"
     if stem in ("sim.capture_after_end", "sim.shorter_than_a_step",
-                "estimator.lambda_below_sigma"):
+                "estimator.lambda_below_sigma", "planner.safety_above_margin"):
         return parts[0]
+    if stem == "planner.joint_scaling.momentum_form":
+        return "planner.joint_scaling"
     return key
 
 

@@ -25,7 +25,9 @@ NUMBER_RULES = {
     "planner.excitation_amplitude": "ge0", "planner.excitation_frequency": "gt0",
     "planner.singular_threshold": "gt0", "planner.attitude_gain": "ge0",
     "planner.feedback_gain": "gt0", "planner.estimator_period": "gt0",
-    "planner.omega_scale": "gt0",
+    "planner.omega_scale": "gt0", "planner.joint_limit_margin": "gt0",
+    "planner.joint_limit_safety": "ge0", "planner.joint_limit_gain": "gt0",
+    "inertial.trust_ramp": "ge0",
     "estimator.delta": "gt0", "estimator.lambda_max": "unit", "estimator.sigma1": "ge0",
     "estimator.sigma2": "gt0", "estimator.forgetting_factor": "unit",
     "estimator.trace_max": "gt0",
@@ -47,7 +49,8 @@ VECTOR3 = ["robot.base.mount_xyz", "robot.base.mount_rpy", "robot.base.size", "t
 POSITIVE_VECTOR3 = ["robot.base.size", "target.size"]
 INERTIA = ["robot.base.inertia", "target.inertia"]
 BOOLEAN = ["robot.ignore_joint_limits", "sim.project_momentum", "sim.full_log"]
-STRING = ["robot.ee_frame", "controller.type", "planner.regression", "description"]
+STRING = ["robot.ee_frame", "controller.type", "planner.regression", "description",
+          "planner.joint_scaling", "inertial.momentum_source"]
 TABLES = ["robot", "robot.base", "target", "sim", "disturbance", "planner", "estimator",
           "inertial", "controller", "training"]
 
@@ -122,6 +125,12 @@ def cases() -> dict[str, str]:
         out[f"{key}.type"] = scenario_text(key, 7)
     out["controller.type.unknown"] = scenario_text("controller.type", "pid")
     out["planner.regression.unknown"] = scenario_text("planner.regression", "energy")
+    out["planner.joint_scaling.unknown"] = scenario_text("planner.joint_scaling", "per_link")
+    out["inertial.momentum_source.unknown"] = scenario_text("inertial.momentum_source", "guess")
+    out["planner.safety_above_margin"] = scenario_text(
+        raw="[planner]\njoint_limit_margin = 0.1\njoint_limit_safety = 0.2\n")
+    out["planner.joint_scaling.momentum_form"] = scenario_text(
+        raw='[planner]\nregression = "momentum"\njoint_scaling = "per_joint"\n')
     for table in TABLES:
         out[f"{table}.unknown_key"] = scenario_text(f"{table}.colour", 1.0)
     out["top.unknown_table"] = scenario_text(raw="[solver]\nmethod = 1\n")
