@@ -262,6 +262,7 @@ def test_library_defaults_agree_with_the_schema():
         NullSpaceMotion,
         RNSSettings,
     )
+    from arns_pin.planning.limits import JointLimits
     from arns_pin.sim import JointDisturbance, SimConfig
 
     where = {
