@@ -591,30 +591,32 @@ def scenario_dirs() -> list[Path]:
     return [Path.cwd() / "scenarios", here / "data" / "scenarios"]
 
 
-def list_scenarios() -> dict[str, Path]:
-    """The registry of scenario files: name -> file (``./scenarios`` first, then shipped)."""
+def list_scenarios(*, campaigns: bool = False) -> dict[str, Path]:
+    """The registry of scenario files (or of campaign files, ``*_campaign.toml``): name -> file,
+    from ``./scenarios`` first, then the shipped ones."""
     found: dict[str, Path] = {}
     for folder in scenario_dirs():
         for file in sorted(folder.glob("*.toml")) if folder.is_dir() else []:
-            if not file.stem.endswith("_campaign"):
+            if file.stem.endswith("_campaign") == campaigns:
                 found.setdefault(file.stem, file)
     return found
 
 
-def find_scenario(name_or_path: str | os.PathLike) -> Path:
-    """A path as given, or a registered scenario name (``paper_planar``)."""
+def find_scenario(name_or_path: str | os.PathLike, *, campaigns: bool = False) -> Path:
+    """A path as given, or a registered scenario (campaign) name (``paper_planar``)."""
+    kind = "campaign" if campaigns else "scenario"
     path = Path(name_or_path)
     if path.exists() or path.suffix == ".toml" or os.sep in str(name_or_path):
         if not path.exists():
-            raise ScenarioError(f"{path}: no such scenario file")
+            raise ScenarioError(f"{path}: no such {kind} file")
         return path
-    registered = list_scenarios()
+    registered = list_scenarios(campaigns=campaigns)
     if str(name_or_path) in registered:
         return registered[str(name_or_path)]
     close = difflib.get_close_matches(str(name_or_path), list(registered), n=1)
     hint = f" Did you mean {close[0]!r}?" if close else ""
     raise ScenarioError(
-        f"{name_or_path}: no such scenario file or name.{hint} Registered: "
+        f"{name_or_path}: no such {kind} file or name.{hint} Registered: "
         f"{', '.join(registered) or 'none'}"
     )
 

@@ -198,7 +198,7 @@ def test_bad_campaign_file_one_line_naming_table_key_exit_2(case, tmp_path, caps
 
 def test_missing_campaign_file(tmp_path, capsys):
     assert main([str(tmp_path / "nope.toml"), "--workers", "0"]) == 2
-    assert "cannot read the campaign file" in capsys.readouterr().err
+    assert "no such campaign file" in capsys.readouterr().err
 
 
 def test_bad_overrides_are_rejected_before_anything_runs(tmp_path, capsys):

@@ -56,7 +56,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..exceptions import ScenarioError
-from ..scenario import read_toml, scenario_dirs
+from ..scenario import find_scenario, read_toml
 
 if sys.version_info >= (3, 11):
     pass
@@ -286,16 +286,10 @@ def format_validation_error(path: str, exc: ValidationError) -> str:
 
 def _find_campaign(path: str | os.PathLike) -> Path:
     """A file as given, or a shipped campaign's name (``paper_planar_campaign``)."""
-    given = Path(path)
-    if given.exists() or given.suffix == ".toml" or os.sep in str(path):
-        if not given.exists():
-            raise CampaignError(f"{given}: cannot read the campaign file (No such file)")
-        return given
-    for folder in scenario_dirs():
-        candidate = folder / f"{given.name}.toml"
-        if candidate.is_file():
-            return candidate
-    raise CampaignError(f"{path}: no such campaign file or shipped campaign name")
+    try:
+        return find_scenario(path, campaigns=True)
+    except ScenarioError as exc:
+        raise CampaignError(str(exc)) from None
 
 
 def load_campaign_spec(path: str | os.PathLike) -> CampaignSpec:
