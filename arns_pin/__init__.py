@@ -40,7 +40,6 @@ from .momentum import (
     momentum,
     reaction_null_space,
 )
-
 from .registry import CONTROLLERS, ESTIMATORS, PLANNERS
 from .scenario import Scenario
 
