@@ -10,7 +10,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -210,6 +210,53 @@ def train_elm(
     Raises:
         ControlError: On bad shapes, non-finite data, an unknown method, too few samples.
     """
+    X, target, ridge = _checked_training_inputs(X, target, method, hidden_nodes, rng,
+                                                blas_threads, ridge)
+    n_train = split_time_series(X.shape[0], validation_fraction)
+    if n_train < hidden_nodes:
+        raise ControlError(
+            f"{n_train} training samples for {hidden_nodes} hidden nodes: the least squares "
+            f"(Eq. 33) is underdetermined; log a longer run or lower hidden_nodes"
+        )
+    norm = InputNormalizer.from_data(X)
+    z = norm(X)
+    split = _Split(z[:n_train], target[:n_train], z[n_train:], target[n_train:])
+    n_in = X.shape[1]
+    result: OptimizeResult | None = None
+    optimize_s = 0.0
+    if method == "random":
+        a = rng.random((hidden_nodes, n_in))  # Table 2: A_i ~ rand(0, 1)
+        b = rng.random(hidden_nodes)  # Table 2: b_i ~ rand(0, 1)
+    else:
+        search = _SearchSettings(method, hidden_nodes, pop_size, max_iter, ridge,
+                                 optimizer_options, fitness_precision, blas_threads)
+        result, optimize_s = _search_hidden_layer(split, search, rng, progress)
+        a, b = decode_hidden_layer(result.x, n_in)
+    return _fitted(X, target, norm, split, a, b, ridge, method, result, optimize_s)
+
+
+class _Split(NamedTuple):
+    """Normalized inputs and targets of the training block and the held-out block."""
+
+    z_tr: np.ndarray
+    t_tr: np.ndarray
+    z_va: np.ndarray
+    t_va: np.ndarray
+
+
+class _SearchSettings(NamedTuple):
+    method: str
+    hidden_nodes: int
+    pop_size: int
+    max_iter: int
+    ridge: float
+    optimizer_options: Mapping[str, object] | None
+    fitness_precision: str | None
+    blas_threads: int | None
+
+
+def _checked_training_inputs(X, target, method, hidden_nodes, rng, blas_threads, ridge):
+    """``(X, target, ridge)`` validated, or a :class:`ControlError` naming the argument."""
     X = _check_inputs(X, batch_only=True)
     target = np.asarray(target, dtype=float)
     if target.shape != (X.shape[0],):
@@ -232,76 +279,65 @@ def train_elm(
         or blas_threads < 1
     ):
         raise ControlError(f"blas_threads must be None or an integer >= 1, got {blas_threads!r}")
-    ridge = _check_ridge(ridge)
-    n_train = split_time_series(X.shape[0], validation_fraction)
-    if n_train < hidden_nodes:
-        raise ControlError(
-            f"{n_train} training samples for {hidden_nodes} hidden nodes: the least squares "
-            f"(Eq. 33) is underdetermined; log a longer run or lower hidden_nodes"
+    return X, target, _check_ridge(ridge)
+
+
+def _search_hidden_layer(split: _Split, search: _SearchSettings, rng: np.random.Generator,
+                         progress) -> tuple[OptimizeResult, float]:
+    """Steps 1-5 of §3.2: the optimizer's search of ``A, b`` in ``[-1, 1]^D``; its seconds."""
+    opts = dict(search.optimizer_options or {})
+    cls = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}[search.method]
+    optimizer = cls(pop_size=search.pop_size, max_iter=search.max_iter, **opts)
+    precision = search.fitness_precision or ("float32" if search.ridge >= 1e-4 else "float64")
+
+    def fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return elm_population_fitness(
+            pop, split.z_tr, split.t_tr, split.z_va, split.t_va, ridge=search.ridge,
+            precision=precision,
         )
-    norm = InputNormalizer.from_data(X)
-    z = norm(X)
-    z_tr, z_va = z[:n_train], z[n_train:]
-    t_tr, t_va = target[:n_train], target[n_train:]
-    n_in = X.shape[1]
 
-    result: OptimizeResult | None = None
-    optimize_s = 0.0
-    if method == "random":
-        a = rng.random((hidden_nodes, n_in))  # Table 2: A_i ~ rand(0, 1)
-        b = rng.random(hidden_nodes)  # Table 2: b_i ~ rand(0, 1)
-    else:
-        opts = dict(optimizer_options or {})
-        cls = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}[method]
-        optimizer = cls(pop_size=pop_size, max_iter=max_iter, **opts)
-
-        precision = fitness_precision or ("float32" if ridge >= 1e-4 else "float64")
-
-        def fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            return elm_population_fitness(
-                pop, z_tr, t_tr, z_va, t_va, ridge=ridge, precision=precision
+    callback, bar = _progress_callback(progress, search.max_iter, search.method)
+    n_in = split.z_tr.shape[1]
+    t0 = time.perf_counter()
+    try:
+        with threadpool_limits(search.blas_threads):
+            result = optimizer.minimize(
+                fitness,
+                (-1.0, 1.0),  # Step 1: every dimension in [-1, 1]
+                rng=rng,
+                dim=search.hidden_nodes * (n_in + 1),
+                callback=callback,
             )
+    finally:
+        if bar is not None:
+            bar.close()
+    return result, time.perf_counter() - t0
 
-        callback, bar = _progress_callback(progress, max_iter, method)
-        t0 = time.perf_counter()
-        try:
-            with threadpool_limits(blas_threads):
-                result = optimizer.minimize(
-                    fitness,
-                    (-1.0, 1.0),  # Step 1: every dimension in [-1, 1]
-                    rng=rng,
-                    dim=hidden_nodes * (n_in + 1),
-                    callback=callback,
-                )
-        finally:
-            if bar is not None:
-                bar.close()
-        optimize_s = time.perf_counter() - t0
-        a, b = decode_hidden_layer(result.x, n_in)
 
-    h_tr = sigmoid(z_tr @ a.T + b)
-    h_va = sigmoid(z_va @ a.T + b)
-    beta = fit_output_weights(h_tr, t_tr, ridge)
-    train_rms = _rms(h_tr @ beta - t_tr)
-    validation_rms = _rms(h_va @ beta - t_va)
+def _fitted(X, target, norm, split: _Split, a, b, ridge, method, result, optimize_s
+            ) -> TrainedELM:
+    """Eq. 33 on the training block (for the reported errors), then on every sample."""
+    h_tr = sigmoid(split.z_tr @ a.T + b)
+    h_va = sigmoid(split.z_va @ a.T + b)
+    beta = fit_output_weights(h_tr, split.t_tr, ridge)
     h_all = np.concatenate([h_tr, h_va])
     beta_all = fit_output_weights(h_all, target, ridge)
     return TrainedELM(
         elm=ELM(a, b, beta_all, norm),
         method=method,
-        train_rms=train_rms,
-        validation_rms=validation_rms,
+        train_rms=_rms(h_tr @ beta - split.t_tr),
+        validation_rms=_rms(h_va @ beta - split.t_va),
         fit_rms=_rms(h_all @ beta_all - target),
         optimize_s=optimize_s,
         result=result,
-        n_train=n_train,
-        n_validation=X.shape[0] - n_train,
+        n_train=split.z_tr.shape[0],
+        n_validation=X.shape[0] - split.z_tr.shape[0],
         input_low=X.min(axis=0),
         input_high=X.max(axis=0),
         target_low=float(np.quantile(target, TARGET_QUANTILE)),
         target_high=float(np.quantile(target, 1.0 - TARGET_QUANTILE)),
         hidden_power=float(np.mean(np.einsum("ij,ij->i", h_all, h_all))),
-        zero_validation_rms=_rms(t_va),
+        zero_validation_rms=_rms(split.t_va),
     )
 
 
