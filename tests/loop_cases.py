@@ -29,7 +29,6 @@ from arns_pin.scenario import load_scenario
 from arns_pin.sim import SimConfig, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIO_DIR = ROOT / "arns_pin" / "data" / "scenarios"
 SCENARIOS = ("paper_planar", "panda_satellite")
 PLANNERS = ("free", "rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial")
 

@@ -166,32 +166,14 @@ class AdaptiveRobustController(JointController):
         super().__init__(K, Lam)
         n = self.n_joints
         elms = list(elms)
-        if len(elms) != n or not all(isinstance(m, ELM) for m in elms):
-            raise ControlError(f"need one ELM per joint: {n} joints, got {len(elms)} ELMs")
-        sizes = {m.hidden_nodes for m in elms}
-        if len(sizes) != 1 or any(m.n_inputs != N_INPUTS for m in elms):
-            raise ControlError(
-                f"all ELMs need {N_INPUTS} inputs and the same hidden size; got hidden sizes "
-                f"{[m.hidden_nodes for m in elms]}, inputs {[m.n_inputs for m in elms]}"
-            )
-        l_nodes = sizes.pop()
+        l_nodes = _hidden_size(elms, n)
         self.elms = tuple(elms)
         self.hidden_nodes = l_nodes
         self.name = name
         self.E_max = _broadcast_nonneg("E_max", E_max, (n,))
         self.mu = _broadcast_nonneg("mu", mu, (n, l_nodes))
-        if boundary_layer is not None:
-            boundary_layer = float(boundary_layer)
-            if not (math.isfinite(boundary_layer) and boundary_layer > 0):
-                raise ControlError(
-                    f"boundary_layer (phi) must be None or > 0 [rad/s], got {boundary_layer}"
-                )
-        self.boundary_layer = boundary_layer
-        if beta_bound is not None:
-            beta_bound = float(beta_bound)
-            if not (math.isfinite(beta_bound) and beta_bound > 0):
-                raise ControlError(f"beta_bound must be None or > 0 [rad/s^2], got {beta_bound}")
-        self.beta_bound = beta_bound
+        self.boundary_layer = _positive_or_none("boundary_layer (phi)", boundary_layer, "rad/s")
+        self.beta_bound = _positive_or_none("beta_bound", beta_bound, "rad/s^2")
         if guard is not None and guard.input_low.shape != (n, N_INPUTS):
             raise ControlError(
                 f"guard bounds must be ({n}, {N_INPUTS}) inputs and ({n},) targets, got "
@@ -201,13 +183,7 @@ class AdaptiveRobustController(JointController):
 
         # Block-diagonal effective input layer: z = A_blk x_flat + b_flat, x_flat = (n*5,)
         # joint-major, so one matvec evaluates every joint's pre-activation.
-        self._a_blk = np.zeros((n * l_nodes, n * N_INPUTS))
-        self._b = np.empty(n * l_nodes)
-        for i, m in enumerate(elms):
-            a_eff, b_eff = m.effective_layer()
-            rows = slice(i * l_nodes, (i + 1) * l_nodes)
-            self._a_blk[rows, i * N_INPUTS : (i + 1) * N_INPUTS] = a_eff
-            self._b[rows] = b_eff
+        self._a_blk, self._b = _block_input_layer(elms, l_nodes)
         self._beta0 = np.stack([m.beta for m in elms])  # (n, l) trained weights
         self._beta = self._beta0.copy()
         # Preallocated work buffers.
@@ -343,3 +319,38 @@ def _broadcast_nonneg(name: str, value: float | np.ndarray, shape: tuple[int, ..
     if not (np.isfinite(out).all() and (out >= 0).all()):
         raise ControlError(f"{name} must be finite and >= 0, got {value}")
     return out
+
+
+def _hidden_size(elms: list, n: int) -> int:
+    """The common hidden size of one ELM per joint, or a :class:`ControlError`."""
+    if len(elms) != n or not all(isinstance(m, ELM) for m in elms):
+        raise ControlError(f"need one ELM per joint: {n} joints, got {len(elms)} ELMs")
+    sizes = {m.hidden_nodes for m in elms}
+    if len(sizes) != 1 or any(m.n_inputs != N_INPUTS for m in elms):
+        raise ControlError(
+            f"all ELMs need {N_INPUTS} inputs and the same hidden size; got hidden sizes "
+            f"{[m.hidden_nodes for m in elms]}, inputs {[m.n_inputs for m in elms]}"
+        )
+    return sizes.pop()
+
+
+def _positive_or_none(name: str, value: float | None, unit: str) -> float | None:
+    if value is None:
+        return None
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ControlError(f"{name} must be None or > 0 [{unit}], got {value}")
+    return value
+
+
+def _block_input_layer(elms: list, l_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_blk, b)`` with every joint's effective input layer on the block diagonal."""
+    n = len(elms)
+    a_blk = np.zeros((n * l_nodes, n * N_INPUTS))
+    b = np.empty(n * l_nodes)
+    for i, m in enumerate(elms):
+        a_eff, b_eff = m.effective_layer()
+        rows = slice(i * l_nodes, (i + 1) * l_nodes)
+        a_blk[rows, i * N_INPUTS : (i + 1) * N_INPUTS] = a_eff
+        b[rows] = b_eff
+    return a_blk, b
