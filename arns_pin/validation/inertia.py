@@ -61,6 +61,18 @@ def validate_inertia(
     def fail(rule: str) -> ModelError:
         return ModelError(rule, source=source, element=element)
 
+    m = _checked_mass(mass, moving, fail)
+    c = np.asarray(com, dtype=float)
+    if c.shape != (3,):
+        raise fail(f"centre of mass must have shape (3,), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise fail(f"non-finite centre of mass {c.tolist()}")
+    inertia_matrix = _checked_symmetric_inertia(inertia, m, fail)
+    _check_principal_moments(inertia_matrix, rtol, atol, fail)
+
+
+def _checked_mass(mass: float, moving: bool, fail) -> float:
+    """The mass [kg] as a float: finite, >= 0, and > 0 for a body that moves on its own."""
     try:
         m = float(mass)
     except (TypeError, ValueError) as exc:
@@ -71,13 +83,11 @@ def validate_inertia(
         raise fail(f"negative mass {m:g} [kg]; a mass must be >= 0")
     if moving and m == 0.0:
         raise fail("a moving body needs a mass > 0 [kg], got 0")
+    return m
 
-    c = np.asarray(com, dtype=float)
-    if c.shape != (3,):
-        raise fail(f"centre of mass must have shape (3,), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise fail(f"non-finite centre of mass {c.tolist()}")
 
+def _checked_symmetric_inertia(inertia: ArrayLike, mass: float, fail) -> np.ndarray:
+    """The (3, 3) inertia [kg m^2]: finite, symmetric, and zero for a massless body."""
     inertia_matrix = np.asarray(inertia, dtype=float)
     if inertia_matrix.shape != (3, 3):
         raise fail(f"inertia must have shape (3, 3), got {inertia_matrix.shape}")
@@ -87,11 +97,17 @@ def validate_inertia(
     asymmetry = float(np.max(np.abs(inertia_matrix - inertia_matrix.T)))
     if asymmetry > SYMMETRY_RTOL * scale:
         raise fail(f"inertia not symmetric (max |I - I^T| = {asymmetry:.3g} [kg m^2])")
-    if m == 0.0 and scale > 0.0:
+    if mass == 0.0 and scale > 0.0:
         raise fail("zero mass with non-zero inertia; give the body its mass or remove its inertia")
+    return inertia_matrix
 
+
+def _check_principal_moments(inertia_matrix: np.ndarray, rtol: float, atol: float,
+                             fail) -> None:
+    """Principal moments >= 0 and obeying the triangle inequality, within the tolerance."""
     off_diagonal = inertia_matrix - np.diag(np.diag(inertia_matrix))
     if np.all(off_diagonal == 0.0):
+        # A diagonal tensor: name the URDF's own entries in the message.
         moments = np.diag(inertia_matrix).copy()
         names = ("Ixx", "Iyy", "Izz")
     else:
