@@ -243,7 +243,6 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
         play: Start playing when the page opens.
     """
     _import_meshcat()
-    import meshcat.geometry as mg
     import pinocchio as pin
     from meshcat.animation import Animation
     from pinocchio.visualize import MeshcatVisualizer
@@ -252,15 +251,38 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
     viz = MeshcatVisualizer(model, None, visual)
     viz.initViewer(viewer=vis)
     viz.loadViewerModel(rootNodeName=f"{ROOT_NODE}/robot")
-    data, gdata = viz.data, viz.visual_data
     names = [viz.getViewerNodeName(obj, pin.GeometryType.VISUAL) for obj in visual.geometryObjects]
     indices = frame_indices(result.t, fps)
     anim = Animation(default_framerate=fps)
-    trail = np.zeros((indices.size, 3))
     radii = np.array([_radius(obj) for obj in visual.geometryObjects])
+    trail, center, extent = _animate(vis, anim, robot, viz, result.q[indices], names, radii)
+    viz.display(result.q[indices[0]])
+    pin.updateFramePlacements(model, viz.data)
+    _draw_base_axes_and_trail(vis, robot, viz.data, radii, trail, extent)
+    _set_camera(vis, center, extent)
+    vis.set_animation(anim, play=play, repetitions=1)
+    return Scene(
+        frames=int(indices.size), fps=fps, duration=float(result.t[indices[-1]] - result.t[0]),
+        objects=tuple(obj.name for obj in visual.geometryObjects), ee_trail=trail,
+        center=center, extent=extent,
+    )
+
+
+def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
+             radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Key every geometry and the base axes at each frame configuration (rows of ``frames``).
+
+    Returns:
+        ``(trail, center, extent)``: the end-effector path (frames, 3) [m, world], and the centre
+        [m] and size [m] of a box that holds the whole motion, for the camera.
+    """
+    import pinocchio as pin
+
+    model, visual = robot.model, robot.visual_model
+    data, gdata = viz.data, viz.visual_data
+    trail = np.zeros((frames.shape[0], 3))
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for i, k in enumerate(indices):
-        q = result.q[k]
+    for i, q in enumerate(frames):
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         pin.updateGeometryPlacements(model, data, visual, gdata)
@@ -273,27 +295,25 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
                 frame[node].set_transform(M.homogeneous)
             frame[f"{ROOT_NODE}/base_axes"].set_transform(data.oMf[robot.base_frame_id].homogeneous)
     lo, hi = np.minimum(lo, trail.min(axis=0)), np.maximum(hi, trail.max(axis=0))
-    center, extent = (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
+    return trail, (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
 
-    viz.display(result.q[indices[0]])
-    pin.updateFramePlacements(model, data)
+
+def _draw_base_axes_and_trail(vis, robot, data, radii: np.ndarray, trail: np.ndarray,
+                              extent: float) -> None:
+    """The base frame's triad at the first frame and the end-effector's path as a line."""
+    import meshcat.geometry as mg
+
     # Long enough to stick out of the base body's geometry (joint 1 is the free flyer).
-    on_base = [r for obj, r in zip(visual.geometryObjects, radii) if obj.parentJoint == 1]
+    on_base = [r for obj, r in zip(robot.visual_model.geometryObjects, radii)
+               if obj.parentJoint == 1]
     axes_length = max(0.5, 0.2 * extent, 1.2 * max(on_base, default=0.0))  # [m]
     vis[f"{ROOT_NODE}/base_axes"].set_object(mg.triad(scale=axes_length))
     vis[f"{ROOT_NODE}/base_axes"].set_transform(data.oMf[robot.base_frame_id].homogeneous)
-    if indices.size > 1:
+    if trail.shape[0] > 1:
         vis[f"{ROOT_NODE}/ee_trail"].set_object(
             mg.Line(mg.PointsGeometry(trail.T.astype(np.float32)),
                     mg.LineBasicMaterial(color=0x1a9850, linewidth=2))
         )
-    _set_camera(vis, center, extent)
-    vis.set_animation(anim, play=play, repetitions=1)
-    return Scene(
-        frames=int(indices.size), fps=fps, duration=float(result.t[indices[-1]] - result.t[0]),
-        objects=tuple(obj.name for obj in visual.geometryObjects), ee_trail=trail,
-        center=center, extent=extent,
-    )
 
 
 def _radius(obj) -> float:
