@@ -238,6 +238,24 @@ class AdaptiveRobustController(JointController):
             ControlError: On a wrong shape, ``dt <= 0`` or a non-finite torque (NaN in the
                 inputs); ``beta_hat`` is then left unchanged.
         """
+        self._check_inputs(q, qdot, inertia_diag, dt)
+        r, edot, tau_a = self._elm_term(q, qdot, ref)
+        if self.boundary_layer is None:
+            s = np.sign(r)  # Eq. 46
+        else:
+            s = np.clip(r / self.boundary_layer, -1.0, 1.0)
+        acc = ref.qddot - self.Lam * edot - self.K * r - tau_a - self.E_max * s
+        u = self._actuate(acc, inertia_diag)
+        if not math.isfinite(u.sum()):
+            raise ControlError(
+                f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
+            )
+        self._adapt(r, dt)
+        self.last_adaptive = tau_a
+        return u
+
+    def _check_inputs(self, q: np.ndarray, qdot: np.ndarray, inertia_diag: np.ndarray,
+                      dt: float) -> None:
         shape = self._shape
         if q.shape != shape or qdot.shape != shape or inertia_diag.shape != shape:
             raise ControlError(
@@ -246,6 +264,12 @@ class AdaptiveRobustController(JointController):
             )
         if not dt > 0.0:
             raise ControlError(f"control period dt must be > 0 [s], got {dt}")
+
+    def _elm_term(self, q: np.ndarray, qdot: np.ndarray,
+                  ref: JointReference) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(r, edot, tau_a)``: the sliding variable (Eq. 6), the rate error [rad/s] and the
+        ELM compensation ``h_i beta_hat_i`` [rad/s^2] (Eq. 30-31, 35), guarded if configured.
+        Leaves the hidden outputs in ``self._h`` for the adaptation."""
         x = self._x
         x[:, 0] = ref.qddot
         x[:, 1] = ref.qdot
@@ -267,19 +291,7 @@ class AdaptiveRobustController(JointController):
         if self.guard is not None:
             np.clip(tau_a, self.guard.target_low, self.guard.target_high, out=tau_a)
             tau_a *= self.guard.enabled
-        if self.boundary_layer is None:
-            s = np.sign(r)  # Eq. 46
-        else:
-            s = np.clip(r / self.boundary_layer, -1.0, 1.0)
-        acc = ref.qddot - self.Lam * edot - self.K * r - tau_a - self.E_max * s
-        u = self._actuate(acc, inertia_diag)
-        if not math.isfinite(u.sum()):
-            raise ControlError(
-                f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
-            )
-        self._adapt(r, dt)
-        self.last_adaptive = tau_a
-        return u
+        return r, edot, tau_a
 
     def _adapt(self, r: np.ndarray, dt: float) -> None:
         """One explicit Euler step of Eq. 34, ``beta_hat += dt mu h r``, then the projection."""
