@@ -194,6 +194,19 @@ def disturbance_targets(
         ControlError: On inconsistent shapes, non-finite data, non-increasing ``t`` or
             ``M_ii <= 0``.
     """
+    t, q, qdot, qddot, u, q_d, qdot_d, qddot_d = _checked_log(
+        t, q, qdot, qddot, u, q_d, qdot_d, qddot_d)
+    m = _checked_inertia_diag(inertia_diag, *q.shape)
+    target = qddot - u / m  # Eq. 29: d' = qddot - u / M_ii, (N, n)
+    e = q - q_d
+    edot = qdot - qdot_d
+    X = np.stack([qddot_d, qdot_d, q_d, e, edot], axis=-1)  # (N, n, 5), Eq. 30
+    return np.ascontiguousarray(X.transpose(1, 0, 2)), np.ascontiguousarray(target.T)
+
+
+def _checked_log(t, q, qdot, qddot, u, q_d, qdot_d, qddot_d) -> tuple[np.ndarray, ...]:
+    """The logged series of :func:`disturbance_targets` as checked float arrays (N, n), with
+    ``qddot`` from central differences when it is ``None``."""
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 3:
         raise ControlError(f"t must be a 1-D array of at least 3 sample times, got {t.shape}")
@@ -202,15 +215,18 @@ def disturbance_targets(
     n_samples = t.size
     q = _as_series("q", q, n_samples, None)
     n = q.shape[1]
-    qdot = _as_series("qdot", qdot, n_samples, n)
-    u = _as_series("u", u, n_samples, n)
-    q_d = _as_series("q_d", q_d, n_samples, n)
-    qdot_d = _as_series("qdot_d", qdot_d, n_samples, n)
-    qddot_d = _as_series("qddot_d", qddot_d, n_samples, n)
+    series = [_as_series(name, a, n_samples, n) for name, a in
+              (("qdot", qdot), ("u", u), ("q_d", q_d), ("qdot_d", qdot_d), ("qddot_d", qddot_d))]
+    qdot = series[0]
     if qddot is None:
         qddot = np.gradient(qdot, t, axis=0, edge_order=2)
     else:
         qddot = _as_series("qddot", qddot, n_samples, n)
+    return (t, q, qdot, qddot, *series[1:])
+
+
+def _checked_inertia_diag(inertia_diag, n_samples: int, n: int) -> np.ndarray:
+    """``M_ii`` [kg m^2] of shape (n,) or (N, n), finite and > 0."""
     m = np.asarray(inertia_diag, dtype=float)
     if m.shape not in ((n,), (n_samples, n)):
         raise ControlError(
@@ -218,11 +234,7 @@ def disturbance_targets(
         )
     if not (np.isfinite(m).all() and (m > 0).all()):
         raise ControlError("inertia_diag (M_ii) must be finite and > 0 [kg m^2]")
-    target = qddot - u / m  # Eq. 29: d' = qddot - u / M_ii, (N, n)
-    e = q - q_d
-    edot = qdot - qdot_d
-    X = np.stack([qddot_d, qdot_d, q_d, e, edot], axis=-1)  # (N, n, 5), Eq. 30
-    return np.ascontiguousarray(X.transpose(1, 0, 2)), np.ascontiguousarray(target.T)
+    return m
 
 
 def train_joint_elms(
