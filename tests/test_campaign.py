@@ -24,7 +24,9 @@ from arns_pin.campaign import (
     summarize,
 )
 from arns_pin.campaign.__main__ import main
-from arns_pin.campaign.stats import paired_values, win_rate
+from arns_pin.campaign.report import table3_rows, write_report
+from arns_pin.campaign.stats import joint_names_of, paired_values, table3, win_rate
+from arns_pin.campaign.table import flatten_row
 from arns_pin.validation.inertia import validate_inertia
 
 SMALL = """
@@ -275,6 +277,95 @@ def test_bootstrap_interval_matches_the_exact_bootstrap_distribution():
     # Constant ratios: the interval collapses on the value.
     assert bootstrap_median_ratio_ci(np.full(7, 0.8), 500, 0.95,
                                      np.random.default_rng(1)) == (0.8, 0.8)
+
+
+# --- Table 3: per joint, paired against PD ---------------------------------------------------
+
+#: Per draw (0..3) and joint (a, b): the RMS and the signed mean of e = q - q_d [rad].
+PD_RMS = {"a": [1.0, 2.0, 3.0, 4.0], "b": [1.0, 1.0, 1.0, 1.0]}
+PD_MEAN = {"a": [0.5, -0.5, 1.0, 1.0], "b": [0.0, 0.0, 0.0, 0.0]}
+X_RMS = {"a": [0.5, 2.0, 1.5, 8.0], "b": [0.5, 3.0, 0.5, 2.0]}
+X_MEAN = {"a": [0.1, 0.2, 0.3, 0.4], "b": [-1.0, -2.0, -3.0, 10.0]}
+
+
+def task_row(i: int, variant: str, rms: dict | None, mean: dict | None) -> dict:
+    """A task file's row as the engine writes it (``None``: a failed task)."""
+    metrics = None if rms is None else {
+        "tracking_rms_rad": [rms["a"][i], rms["b"][i]],
+        "tracking_mean_rad": [mean["a"][i], mean["b"][i]]}
+    return {"task": f"d{i}_{variant}", "draw": i, "variant": variant,
+            "status": "failed" if rms is None else "ok", "metrics": metrics,
+            "joint_names": ["a", "b"], "params": {"seed": i}}
+
+
+def table3_table(pd_name: str = "P+pd") -> pd.DataFrame:
+    """Draws 0..3 of ``pd_name`` and ``P+x``; draw 4: PD ran, ``P+x`` failed."""
+    rows = []
+    for i in range(4):
+        rows += [task_row(i, pd_name, PD_RMS, PD_MEAN), task_row(i, "P+x", X_RMS, X_MEAN)]
+    rows += [task_row(4, pd_name, {"a": [0] * 4 + [9.0], "b": [0] * 4 + [9.0]}, PD_MEAN | {
+        "a": [0] * 4 + [7.0], "b": [0] * 4 + [7.0]}), task_row(4, "P+x", None, None)]
+    return pd.DataFrame([flatten_row(r) for r in rows])
+
+
+def test_rms_over_joints_column_by_hand():
+    flat = flatten_row(task_row(1, "P+x", X_RMS, X_MEAN))
+    assert flat["tracking_rms_rad_a"] == 2.0 and flat["tracking_mean_rad_b"] == -2.0
+    assert flat["tracking_rms_max_rad"] == 3.0
+    assert flat["tracking_rms_joints_rad"] == pytest.approx(np.sqrt((4.0 + 9.0) / 2), rel=1e-15)
+    assert joint_names_of(pd.DataFrame([flat])) == ["a", "b"]
+    assert joint_names_of(pd.DataFrame([flat]), "mean") == ["a", "b"]
+
+
+def test_table3_per_joint_medians_and_paired_ratios_by_hand():
+    rows = {r.variant: r for r in table3(table3_table(), ["P+pd", "P+x"], 4000, 0.95, seed=7)}
+    pd_row, x = rows["P+pd"], rows["P+x"]
+    assert pd_row.baseline is None and pd_row.overall is None and pd_row.draws == 5
+    assert x.baseline == "P+pd" and x.draws == 4  # draw 4 failed
+    # Medians over draws 0..3: a [0.5, 2, 1.5, 8] -> 1.75; b [0.5, 3, 0.5, 2] -> 1.25.
+    assert x.rms_rad == {"a": 1.75, "b": 1.25}
+    assert x.mean_rad == {"a": pytest.approx(0.25, abs=1e-15), "b": -1.5}
+    assert pd_row.rms_rad == {"a": 3.0, "b": 1.0}  # PD over 5 draws: a [1, 2, 3, 4, 9]
+    # RMS over joints: x is PD / 2 on draws 0 and 2, 2 PD on draw 3; draw 1:
+    # sqrt((4 + 9) / 2) / sqrt((4 + 1) / 2) = sqrt(13 / 5).
+    ratios = np.array([0.5, np.sqrt(13 / 5), 0.5, 2.0])
+    assert x.overall.pairs == 4
+    assert x.overall.median_ratio == pytest.approx(np.median(ratios), rel=1e-12)
+    assert x.overall.win_rate == 0.5 and x.overall.share_le == 0.5
+    # Worst joint: x [0.5, 3, 1.5, 8] against PD [1, 2, 3, 4]: [0.5, 1.5, 0.5, 2] -> median 1.
+    assert x.worst.median_ratio == pytest.approx(1.0, rel=1e-12)
+    assert x.worst.win_rate == 0.5 and x.worst.share_le == 0.5
+    for paired, values in ((x.overall, ratios), (x.worst, np.array([0.5, 1.5, 0.5, 2.0]))):
+        # A median of resampled values lies within their range, around the sample median.
+        assert values.min() <= paired.ci_low <= paired.median_ratio <= paired.ci_high
+        assert paired.ci_high <= values.max()
+
+
+def test_table3_ties_count_as_no_worse_and_the_plain_plan_is_pd():
+    table = table3_table("P")  # the plan alone runs the scenario's default controller, PD
+    table.loc[table["variant"] == "P+x", "tracking_rms_joints_rad"] = table.loc[
+        table["variant"] == "P", "tracking_rms_joints_rad"].to_numpy()
+    x = {r.variant: r for r in table3(table, ["P", "P+x"], 500, 0.9, seed=1)}["P+x"]
+    assert x.baseline == "P"
+    assert x.overall.win_rate == 0.5 and x.overall.share_le == 1.0  # 4 ties
+    assert x.overall.median_ratio == 1.0 and (x.overall.ci_low, x.overall.ci_high) == (1.0, 1.0)
+
+
+def test_table3_in_the_report(tmp_path):
+    table = table3_table()
+    summary = summarize(table, ["P+pd", "P+x"])
+    md, page = write_report(tmp_path, "t", "d", [], summary, table, figures=False, seed=7)
+    text = md.read_text(encoding="utf-8")
+    assert "## Table 3" in text and "### P" in text
+    rows = table3_rows(table3(table, ["P+pd", "P+x"], 2000, 0.95, 7), "P")
+    assert rows[0][:4] == ["controller", "draws", "a RMS [rad]", "b RMS [rad]"]
+    # RMS over joints per draw: 0.5, sqrt(6.5), sqrt(1.25), sqrt(34): median of the middle two.
+    over_joints = 0.5 * (np.sqrt(6.5) + np.sqrt(1.25))
+    assert rows[2][:5] == ["x", "4", "1.75", "1.25", f"{over_joints:.3g}"]
+    assert rows[2][5].startswith(f"{np.median([0.5, np.sqrt(13 / 5), 0.5, 2.0]):.3g} [")
+    assert rows[1][5:8] == ["–", "–", "–"]  # PD against itself
+    assert "| x | 4 | 0.25 | -1.5 |" in text  # the signed-mean table
+    assert "Table 3" in page.read_text(encoding="utf-8")
 
 
 @pytest.mark.parametrize("entry", [["arns_pin.campaign"], ["arns_pin.cli", "campaign"]])

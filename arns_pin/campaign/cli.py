@@ -88,7 +88,8 @@ def _finish(campaign, out: Path, joint_names, figures: bool) -> None:
     claims = evaluate_claims(table, campaign.spec.claim_list, report.bootstrap,
                              report.confidence, campaign.spec.campaign.seed)
     md, page = write_report(out, campaign.name, campaign.spec.campaign.description, claims,
-                            summary, table, figures=figures)
+                            summary, table, figures=figures, bootstrap=report.bootstrap,
+                            confidence=report.confidence, seed=campaign.spec.campaign.seed)
     print("\nclaims (paired on the same draws, ratio = variant / baseline):")
     print(format_claims(claims))
     print("\nsummary per variant:")

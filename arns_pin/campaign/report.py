@@ -1,9 +1,12 @@
 """The campaign report: ``DIR/report.md``, ``DIR/report.html`` and ``DIR/figures/``.
 
-Order: the claims table first (paired statistics, :mod:`.stats`), then the summary per variant,
-then the figures: the distribution of each metric per variant (box plots over the draws), and
-the peak base angle and tracking RMS against the target's mass and spin. ``report.html`` is
-self-contained (figures embedded as base64 PNG).
+Order: the claims table first (paired statistics, :mod:`.stats`), then Table 3 (per plan and
+controller: per-joint signed mean and RMS of the tracking error, medians over the draws, and the
+paired comparison with PD on the same draws, :func:`.stats.table3`; only when the variants include
+a PD baseline with other controllers), then the summary per variant, then the figures: the
+distribution of each metric per variant (box plots over the draws), and the peak base angle
+and tracking RMS against the target's mass and spin. ``report.html`` is self-contained (figures
+embedded as base64 PNG).
 """
 
 from __future__ import annotations
@@ -18,9 +21,10 @@ import numpy as np
 import pandas as pd
 
 from .spec import METRICS
-from .stats import ClaimResult
+from .stats import ClaimResult, PairedRatio, Table3Row, table3
 
-__all__ = ["format_claims", "format_summary", "write_figures", "write_report"]
+__all__ = ["format_claims", "format_summary", "format_table3", "table3_rows", "write_figures",
+           "write_report"]
 
 _STATS = ("median", "p90", "worst")
 
@@ -61,6 +65,58 @@ def summary_rows(summary: pd.DataFrame) -> list[list[str]]:
         cells += [_num(rec[f"{m}_{s}"]) for m in METRICS for s in _STATS]
         rows.append(cells)
     return rows
+
+
+def _ratio_cells(paired: PairedRatio | None) -> list[str]:
+    """``median ratio [CI]``, win rate, share <= PD; dashes for PD itself."""
+    if paired is None:
+        return ["–", "–", "–"]
+    return [f"{_num(paired.median_ratio)} [{_num(paired.ci_low)}, {_num(paired.ci_high)}]",
+            _num(paired.win_rate, "{:.2f}"), _num(paired.share_le, "{:.2f}")]
+
+
+def table3_rows(rows: Sequence[Table3Row], plan: str, stat: str = "rms") -> list[list[str]]:
+    """One plan's Table 3: per controller, the per-joint medians of ``stat`` (``rms`` or
+    ``mean``, the signed mean) [rad] and, for ``rms``, the paired ratios to PD."""
+    mine = [r for r in rows if r.variant.partition("+")[0] == plan]
+    if not mine:
+        return []
+    joints = list(mine[0].rms_rad)
+    label = "RMS" if stat == "rms" else "signed mean"
+    head = ["controller", "draws"] + [f"{j} {label} [rad]" for j in joints]
+    if stat == "rms":
+        head += ["RMS over joints [rad]", "ratio to PD [95 % CI]", "win rate", "<= PD",
+                 "worst joint: ratio to PD [95 % CI]", "win rate", "<= PD"]
+    table = [head]
+    for r in mine:
+        values = r.rms_rad if stat == "rms" else r.mean_rad
+        cells = [r.variant.partition("+")[2] or "(default)", str(r.draws)]
+        cells += [_num(values[j]) for j in joints]
+        if stat == "rms":
+            cells += [_num(r.rms_joints_rad)] + _ratio_cells(r.overall) + _ratio_cells(r.worst)
+        table.append(cells)
+    return table
+
+
+_TABLE3_TITLE = "Table 3: tracking per joint, paired against PD"
+
+
+def _plans(rows: Sequence[Table3Row]) -> list[str]:
+    """The plans that have a PD baseline and at least one other controller, in order."""
+    plans = [r.variant.partition("+")[0] for r in rows if r.baseline is not None]
+    return list(dict.fromkeys(plans))
+
+
+def format_table3(rows: Sequence[Table3Row]) -> str:
+    """Table 3 as Markdown: per plan, the RMS table then the signed-mean table."""
+    parts = []
+    for plan in _plans(rows):
+        parts += [f"### {plan}", "", "Per-joint RMS (medians over the draws) and paired "
+                  "ratios to PD on the same draws (median of the per-draw ratio):", "",
+                  _markdown(table3_rows(rows, plan, "rms")), "",
+                  "Per-joint signed mean of e = q - q_d (medians over the draws):", "",
+                  _markdown(table3_rows(rows, plan, "mean")), ""]
+    return "\n".join(parts)
 
 
 def _markdown(rows: list[list[str]]) -> str:
@@ -156,20 +212,34 @@ _CAPTIONS = {
 def write_report(
     out_dir: str | Path, title: str, description: str, claims: Sequence[ClaimResult],
     summary: pd.DataFrame, table: pd.DataFrame, *, figures: bool = True,
+    bootstrap: int = 2000, confidence: float = 0.95, seed: int = 0,
 ) -> tuple[Path, Path]:
-    """Write ``report.md`` and ``report.html`` (claims first, then summary and figures)."""
+    """Write ``report.md`` and ``report.html`` (claims, Table 3, summary, figures).
+
+    ``bootstrap``, ``confidence`` and ``seed`` are Table 3's (:func:`.stats.table3`).
+    """
     out = Path(out_dir)
+    t3 = table3(table, list(summary.index), bootstrap, confidence, seed)
+    plans = _plans(t3)
     images = write_figures(table, list(summary.index), out) if figures else []
     failed = table[table["status"] != "ok"] if "status" in table else table.iloc[0:0]
     intro = (f"{description}\n\n{len(table)} tasks, {len(failed)} failed. Claims: paired on the "
              "same draws; ratio = variant / baseline (< 1: the variant is lower, better).")
-    md = [f"# Campaign {title}", "", intro, "", "## Claims", "", format_claims(claims), "",
-          "## Summary per variant", "", format_summary(summary), ""]
+    md = [f"# Campaign {title}", "", intro, "", "## Claims", "", format_claims(claims), ""]
+    if plans:
+        md += [f"## {_TABLE3_TITLE}", "", format_table3(t3)]
+    md += ["## Summary per variant", "", format_summary(summary), ""]
     md += [f"![{_CAPTIONS[p.name]}](figures/{p.name})\n\n{_CAPTIONS[p.name]}\n" for p in images]
     (out / "report.md").write_text("\n".join(md), encoding="utf-8")
     parts = [f"<h1>Campaign {html.escape(title)}</h1>", f"<p>{html.escape(intro)}</p>",
-             "<h2>Claims</h2>", _html_table(claims_rows(claims)), "<h2>Summary per variant</h2>",
-             _html_table(summary_rows(summary)), "<h2>Figures</h2>"]
+             "<h2>Claims</h2>", _html_table(claims_rows(claims))]
+    if plans:
+        parts.append(f"<h2>{_TABLE3_TITLE}</h2>")
+        for plan in plans:
+            parts += [f"<h3>{html.escape(plan)}</h3>", _html_table(table3_rows(t3, plan, "rms")),
+                      _html_table(table3_rows(t3, plan, "mean"))]
+    parts += ["<h2>Summary per variant</h2>", _html_table(summary_rows(summary)),
+              "<h2>Figures</h2>"]
     for p in images:
         data = base64.b64encode(p.read_bytes()).decode()
         parts.append(f'<figure><img src="data:image/png;base64,{data}">'

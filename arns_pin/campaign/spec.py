@@ -84,6 +84,7 @@ METRICS: dict[str, str] = {
     "coupling_error_rel_final": "map error [-]",
     "H_error_rel_final": "H error [-]",
     "tracking_rms_max_rad": "tracking RMS, max over joints [rad]",
+    "tracking_rms_joints_rad": "tracking RMS over joints [rad]",
 }
 
 

@@ -12,6 +12,12 @@ the draws where both tasks succeeded with a finite value and ``B > 0``:
 
 The verdict reads the interval: ``lower`` if it lies below 1 (A beats B), ``higher`` if above 1,
 ``not resolved`` if it contains 1.
+
+Table 3 (:func:`table3`): every ``PLAN+CONTROLLER`` variant against ``PLAN+pd`` (or ``PLAN``,
+whose controller is the scenario's default PD) on the same draws, per joint and paired. Besides
+the win rate and the median ratio, :class:`PairedRatio` gives ``share_le``, the fraction of draws
+with ``A <= B`` (a tie counts fully: "no worse than PD"), which the issue's goal "<= PD in >= 90 %
+of draws" reads.
 """
 
 from __future__ import annotations
@@ -26,11 +32,16 @@ from .spec import METRICS, ClaimSpec
 
 __all__ = [
     "ClaimResult",
+    "PairedRatio",
+    "Table3Row",
     "bootstrap_median_ratio_ci",
     "evaluate_claim",
     "evaluate_claims",
+    "joint_names_of",
+    "paired_ratio",
     "paired_values",
     "summarize",
+    "table3",
     "win_rate",
 ]
 
@@ -146,3 +157,109 @@ def evaluate_claims(
     """Every claim; claim ``k`` bootstraps with ``default_rng([seed, k])`` (order-independent)."""
     return [evaluate_claim(table, claim, n_boot, confidence, np.random.default_rng([seed, k]))
             for k, claim in enumerate(claims)]
+
+
+class PairedRatio(NamedTuple):
+    """A paired comparison ``A / B`` on the same draws (see the module docstring).
+
+    Attributes:
+        pairs: Draws compared [-]. win_rate: Fraction with ``A < B``, ties one half [-].
+        share_le: Fraction with ``A <= B`` [-]. median_ratio: ``median(A / B)`` [-].
+        ci_low, ci_high: Its percentile-bootstrap interval [-].
+    """
+
+    pairs: int
+    win_rate: float
+    share_le: float
+    median_ratio: float
+    ci_low: float
+    ci_high: float
+
+
+def paired_ratio(
+    a: np.ndarray, b: np.ndarray, n_boot: int, confidence: float, rng: np.random.Generator
+) -> PairedRatio:
+    """The paired statistics of ``a`` against ``b`` (same draws, ``b > 0``)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ratios = a / b
+    if ratios.size == 0:
+        nan = float("nan")
+        return PairedRatio(0, nan, nan, nan, nan, nan)
+    low, high = bootstrap_median_ratio_ci(ratios, n_boot, confidence, rng)
+    return PairedRatio(int(ratios.size), win_rate(a, b), float(np.mean(a <= b)),
+                       float(np.median(ratios)), low, high)
+
+
+def joint_names_of(table: pd.DataFrame, stat: str = "rms") -> list[str]:
+    """The joints of the table's ``tracking_<stat>_rad_<joint>`` columns, in column order."""
+    prefix = f"tracking_{stat}_rad_"
+    return [c[len(prefix):] for c in table.columns if c.startswith(prefix)]
+
+
+def _pd_baseline(variant: str, variants: Sequence[str]) -> str | None:
+    """``PLAN+pd`` if it was run, else ``PLAN`` (the scenario's default controller, PD)."""
+    plan, _, controller = variant.partition("+")
+    if controller in ("", "pd"):
+        return None
+    for candidate in (f"{plan}+pd", plan):
+        if candidate in variants:
+            return candidate
+    return None
+
+
+def _joint_medians(rows: pd.DataFrame, stat: str, joints: Sequence[str]) -> dict[str, float]:
+    """Per joint, the median over the draws of ``tracking_<stat>_rad_<joint>`` [rad]."""
+    out = {}
+    for joint in joints:
+        values = pd.to_numeric(rows[f"tracking_{stat}_rad_{joint}"], errors="coerce").dropna()
+        out[joint] = float(np.median(values)) if len(values) else float("nan")
+    return out
+
+
+class Table3Row(NamedTuple):
+    """One (plan, controller) of Table 3 over the draws.
+
+    Attributes:
+        variant: ``PLAN+CONTROLLER``. baseline: Its PD variant, or ``None`` (it is PD).
+        draws: Successful tasks [-]. mean_rad, rms_rad: Per joint name, the median over the
+            draws of the signed mean and of the RMS of ``e = q - q_d`` after capture [rad].
+        rms_joints_rad: Median over the draws of the RMS over joints [rad].
+        overall: Paired ratio of the RMS over joints to PD's (``None`` for PD itself).
+        worst: Paired ratio of the worst joint's RMS to PD's worst joint's RMS.
+    """
+
+    variant: str
+    baseline: str | None
+    draws: int
+    mean_rad: dict[str, float]
+    rms_rad: dict[str, float]
+    rms_joints_rad: float
+    overall: PairedRatio | None
+    worst: PairedRatio | None
+
+
+def table3(
+    table: pd.DataFrame, variants: Sequence[str], n_boot: int, confidence: float, seed: int
+) -> list[Table3Row]:
+    """Table 3 for every variant that has the per-joint columns; row ``k`` bootstraps with
+    ``default_rng([seed, 1000 + k, m])`` (``m`` = 0 over joints, 1 worst joint)."""
+    if "variant" not in table or "tracking_rms_joints_rad" not in table:
+        return []
+    joints = joint_names_of(table)
+    ok = table[table["status"] == "ok"]
+    rows = []
+    for k, variant in enumerate(variants):
+        mine = ok[ok["variant"] == variant]
+        baseline = _pd_baseline(variant, variants)
+        paired = [None, None]
+        if baseline is not None:
+            for m, metric in enumerate(("tracking_rms_joints_rad", "tracking_rms_max_rad")):
+                _, a, b = paired_values(table, variant, baseline, metric)
+                paired[m] = paired_ratio(a, b, n_boot, confidence,
+                                         np.random.default_rng([seed, 1000 + k, m]))
+        overall = pd.to_numeric(mine["tracking_rms_joints_rad"], errors="coerce").dropna()
+        rows.append(Table3Row(
+            variant, baseline, len(mine), _joint_medians(mine, "mean", joints),
+            _joint_medians(mine, "rms", joints),
+            float(np.median(overall)) if len(overall) else float("nan"), *paired))
+    return rows

@@ -5,13 +5,16 @@ task_s, task_cpu_s`` (the task's wall and CPU time on its worker [s]), the draw'
 (``target.mass`` [kg], ``target.com_x`` [m], ``target.I1`` [kg m^2], ``target.spin`` [rad/s],
 any ``[parameters]`` key, ``seed``), then the metrics of
 :func:`arns_pin.results.metrics.compute_metrics` with the per-joint lists flattened as
-``tracking_rms_rad_<joint>`` (the URDF joint names), and
-``tracking_rms_max_rad``, the largest tracking RMS over the joints [rad]. Failed tasks have no
-metrics (empty cells).
+``tracking_rms_rad_<joint>`` (the URDF joint names; likewise ``tracking_mean_rad_<joint>``, the
+signed mean of ``e = q - q_d``, and ``tracking_max_rad_<joint>``), ``tracking_rms_max_rad``, the
+largest tracking RMS over the joints [rad], and ``tracking_rms_joints_rad``, the RMS over joints
+``sqrt(mean_j rms_j^2)`` [rad] (the RMS of all joints' errors pooled; the "RMS over joints" of
+issue 10's Table 3). Failed tasks have no metrics (empty cells).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -39,6 +42,7 @@ def _flatten_metrics(metrics: dict, joint_names: list[str] | None) -> dict:
             flat[key] = value
     rms = metrics.get("tracking_rms_rad")
     flat["tracking_rms_max_rad"] = max(rms) if rms else None
+    flat["tracking_rms_joints_rad"] = math.sqrt(sum(r * r for r in rms) / len(rms)) if rms else None
     return flat
 
 
