@@ -350,10 +350,7 @@ def fig_ssade_convergence(results: dict[str, SimResult]) -> Figure | None:
     if not runs:
         return None
     n = max(len(opt["joints"]) for opt in runs.values())
-    def has_stages(joint: dict) -> bool:  # PSO and DE record stage 0 (no stages)
-        return any(int(x) in STAGE_NAMES for x in joint.get("stage_history", []))
-
-    staged = [name for name, opt in runs.items() if any(has_stages(j) for j in opt["joints"])]
+    staged = [name for name, opt in runs.items() if any(_has_stages(j) for j in opt["joints"])]
     strip = 0.35 * max(len(staged), 1)
     fig = _new_figure(9.0, (2.4 + strip) * n + 0.8)
     ratios = [h for _ in range(n) for h in (2.4, strip)] if staged else [1.0] * n
@@ -362,28 +359,7 @@ def fig_ssade_convergence(results: dict[str, SimResult]) -> Figure | None:
     for j in range(n):
         ax = fig.add_subplot(grid[2 * j if staged else j])
         ax_stage = fig.add_subplot(grid[2 * j + 1], sharex=ax) if staged else None
-        log = True
-        for name, opt in runs.items():
-            joints = opt["joints"]
-            if j >= len(joints):
-                continue
-            best = np.asarray(joints[j].get("best_history", []), dtype=float)
-            stages = np.asarray(joints[j].get("stage_history", []), dtype=float)
-            if best.size == 0:
-                continue
-            log &= bool(np.all(best > 0.0))
-            ax.plot(np.arange(best.size), best, color=colours[name], lw=1.6,
-                    label=f"{name} ({opt.get('method', '?')})")
-            if name in staged and ax_stage is not None and stages.size:
-                # best_history starts with the initial population (generation 0), stage_history
-                # with the first generation: stage_history[i] is the stage of generation i + 1.
-                gens = np.arange(stages.size) + (1 if stages.size == best.size - 1 else 0)
-                row = staged.index(name)
-                for stage, left, width in _stage_segments(gens, stages):
-                    ax_stage.broken_barh([(left, width)], (row - 0.4, 0.8),
-                                         color=STAGE_COLOURS.get(stage, "#bbbbbb"))
-        if log:
-            ax.set_yscale("log")
+        _plot_joint_convergence(ax, ax_stage, runs, staged, colours, j)
         ax.set_title(f"joint {j + 1} ELM: best fitness per generation", fontsize="medium")
         ax.set_ylabel("best fitness\n(validation RMS) [rad/s$^2$]", fontsize="small")
         ax.grid(True, alpha=0.3)
@@ -391,17 +367,53 @@ def fig_ssade_convergence(results: dict[str, SimResult]) -> Figure | None:
         if ax_stage is None:
             ax.set_xlabel("generation [-]")
             continue
-        ax.tick_params(labelbottom=False)
-        ax_stage.set_yticks(range(len(staged)), [f"{name} stage [-]" for name in staged],
-                            fontsize="x-small")
-        ax_stage.set_ylim(len(staged) - 0.5, -0.5)
-        ax_stage.set_xlabel("generation [-]")
-        if j == 0:
-            for stage, label in STAGE_NAMES.items():
-                ax_stage.bar(0, 0, color=STAGE_COLOURS[stage], label=label)
-            ax_stage.legend(fontsize="x-small", ncol=3, loc="lower right",
-                            bbox_to_anchor=(1.0, 1.0), frameon=False)
+        _label_stage_strip(ax, ax_stage, staged, with_legend=j == 0)
     return fig
+
+
+def _has_stages(joint: dict) -> bool:
+    """Whether a joint's optimizer history records SSADE stages (PSO and DE record stage 0)."""
+    return any(int(x) in STAGE_NAMES for x in joint.get("stage_history", []))
+
+
+def _plot_joint_convergence(ax, ax_stage, runs: dict, staged: list[str], colours: dict,
+                            j: int) -> None:
+    """Joint ``j``'s best-fitness curve of every run on ``ax``, its SSADE stages on ``ax_stage``."""
+    log = True
+    for name, opt in runs.items():
+        joints = opt["joints"]
+        if j >= len(joints):
+            continue
+        best = np.asarray(joints[j].get("best_history", []), dtype=float)
+        stages = np.asarray(joints[j].get("stage_history", []), dtype=float)
+        if best.size == 0:
+            continue
+        log &= bool(np.all(best > 0.0))
+        ax.plot(np.arange(best.size), best, color=colours[name], lw=1.6,
+                label=f"{name} ({opt.get('method', '?')})")
+        if name in staged and ax_stage is not None and stages.size:
+            # best_history starts with the initial population (generation 0), stage_history
+            # with the first generation: stage_history[i] is the stage of generation i + 1.
+            gens = np.arange(stages.size) + (1 if stages.size == best.size - 1 else 0)
+            row = staged.index(name)
+            for stage, left, width in _stage_segments(gens, stages):
+                ax_stage.broken_barh([(left, width)], (row - 0.4, 0.8),
+                                     color=STAGE_COLOURS.get(stage, "#bbbbbb"))
+    if log:
+        ax.set_yscale("log")
+
+
+def _label_stage_strip(ax, ax_stage, staged: list[str], *, with_legend: bool) -> None:
+    ax.tick_params(labelbottom=False)
+    ax_stage.set_yticks(range(len(staged)), [f"{name} stage [-]" for name in staged],
+                        fontsize="x-small")
+    ax_stage.set_ylim(len(staged) - 0.5, -0.5)
+    ax_stage.set_xlabel("generation [-]")
+    if with_legend:
+        for stage, label in STAGE_NAMES.items():
+            ax_stage.bar(0, 0, color=STAGE_COLOURS[stage], label=label)
+        ax_stage.legend(fontsize="x-small", ncol=3, loc="lower right",
+                        bbox_to_anchor=(1.0, 1.0), frameon=False)
 
 
 #: File name -> figure function, in the order written.
