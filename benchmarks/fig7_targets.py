@@ -54,6 +54,7 @@ COLUMNS = (
     ("base_attitude_peak_rad", "peak [rad]"),
     ("base_rate_rms", "rate rms [rad/s]"),
     ("H_error_identifiable_rel_at_2s", "H id err @2s"),
+    ("coupling_error_identifiable_rel_at_2s", "A id err @2s"),
 )
 
 

@@ -15,6 +15,11 @@ import pytest
 
 from arns_pin import Payload, attach_payload, coupling_matrices, load_robot
 from arns_pin.estimation import RLS
+from arns_pin.identifiability import (
+    excited_joint_subspace,
+    excited_joint_subspace_from_moments,
+    identifiable_map_error,
+)
 from arns_pin.momentum import coupling_from_map
 from arns_pin.planning import (
     ARNSPlanner,
@@ -24,6 +29,7 @@ from arns_pin.planning import (
     RNSSettings,
 )
 from arns_pin.results.metrics import excited_subspace, identifiable_H_error
+from arns_pin.sim import LoopMetrics
 
 ROOT = Path(__file__).resolve().parent.parent
 SPATIAL = ROOT / "urdf" / "spatial_6dof.urdf"
@@ -71,6 +77,92 @@ def test_a_direction_below_the_tolerance_is_not_excited():
     V = excited_subspace(rates, rel_tol=1e-4)
     assert V.shape[1] == 2
     np.testing.assert_allclose(np.abs(V[2]), 0.0, atol=1e-2)
+
+
+# ------------------------------------------------------------------ the attitude map's part
+
+
+def _joint_rate_case(seed: int = 7, n: int = 6, rank: int = 2):
+    """A (3, n), joint rates = a constant c plus a variation inside a known rank-``rank``
+    subspace B (c outside B), and an error matrix M."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((3, n))
+    B, _ = np.linalg.qr(rng.standard_normal((n, rank)))
+    c = (np.eye(n) - B @ B.T) @ rng.standard_normal(n)  # the mean: constant, never varies
+    qdot = c + 0.1 * rng.standard_normal((500, rank)) @ B.T
+    return A, B, c, qdot, rng.standard_normal((3, n))
+
+
+def test_excited_joint_subspace_is_the_span_of_the_variation_not_of_the_mean():
+    _, B, c, qdot, _ = _joint_rate_case()
+    U = excited_joint_subspace(qdot)
+    assert U.shape == (6, 2)
+    np.testing.assert_allclose(U @ U.T, B @ B.T, atol=1e-10)
+    # The uncentred span (the H metric's reading) also holds the constant rate c.
+    V = excited_subspace(qdot)
+    assert V.shape[1] == 3
+    assert np.linalg.norm(V @ V.T @ c) == pytest.approx(np.linalg.norm(c), rel=1e-10)
+
+
+def test_an_error_along_a_constant_rate_is_the_intercepts_and_not_identifiable():
+    A, B, c, qdot, M = _joint_rate_case()
+    # Any A_hat = A + E with E B = 0 fits the samples exactly with b_hat = b - E c: the data
+    # cannot tell them apart, so the metric must be zero while the whole-map error is not.
+    E = M @ (np.eye(6) - B @ B.T)
+    b = np.array([0.1, -0.2, 0.05])
+    omega = qdot @ A.T + b
+    np.testing.assert_allclose(qdot @ (A + E).T + (b - E @ c), omega, atol=1e-12)
+    U = excited_joint_subspace(qdot)
+    assert identifiable_map_error(A + E, A, U) < 1e-12
+    assert np.linalg.norm(E) / np.linalg.norm(A) > 0.5
+
+
+def test_identifiable_map_error_is_the_whole_error_when_it_lies_in_the_variation():
+    A, B, _, qdot, M = _joint_rate_case()
+    E = 0.01 * M @ B @ B.T
+    U = excited_joint_subspace(qdot)
+    whole = np.linalg.norm(E) / np.linalg.norm(A)
+    assert identifiable_map_error(A + E, A, U) == pytest.approx(whole, rel=1e-10)
+
+
+def test_joint_subspace_from_moments_is_the_least_squares_schur_complement():
+    """The moments' covariance is the information on A with the intercept b eliminated."""
+    _, _, _, qdot, _ = _joint_rate_case(rank=4)
+    phi = np.hstack([np.ones((qdot.shape[0], 1)), qdot])
+    info = phi.T @ phi
+    schur = info[1:, 1:] - np.outer(info[1:, 0], info[0, 1:]) / info[0, 0]
+    U = excited_joint_subspace_from_moments(qdot.T @ qdot, qdot.sum(axis=0), qdot.shape[0])
+    U_ref = _span_above_tolerance(schur)
+    np.testing.assert_allclose(U @ U.T, U_ref @ U_ref.T, atol=1e-10)
+
+
+def _span_above_tolerance(info: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(info)
+    return V[:, w > 1e-4 * w[-1]]
+
+
+def test_loop_metrics_report_the_map_error_on_the_varied_joint_rates():
+    """The loop's number against the hand-built one: H_hat = H with H_wphi off along a
+    joint-rate direction that only ever takes one constant value."""
+    A, B, c, qdot, M = _joint_rate_case(n=3, rank=2)
+    N = qdot.shape[0]
+    rng = np.random.default_rng(9)
+    H_w = np.eye(3) * 2.0 + 0.1 * rng.standard_normal((3, 3))
+    H_true = np.hstack([H_w, -H_w @ A])
+    E = M @ (np.eye(3) - B @ B.T) + 0.02 * M @ B @ B.T  # a hidden part and a seen part
+    H_hat = np.hstack([H_w, -H_w @ (A + E)])
+    omega = qdot @ A.T
+    v = np.hstack([np.zeros((N, 6)), qdot])
+    v[:, 3:6] = omega
+    q = np.zeros((N, 10))
+    q[:, 6] = 1.0
+    metrics = LoopMetrics.from_arrays(
+        q, v, np.repeat(H_true[None], N, 0), np.zeros((N, 6)), np.zeros((N, 6)),
+        np.repeat(H_hat[None], N, 0), np.zeros((N, 3)), np.zeros((N, 3)), 0.001).finish()
+    expected = np.linalg.norm(0.02 * M @ B @ B.T) / np.linalg.norm(A)
+    assert metrics["coupling_error_identifiable_rel_final"] == pytest.approx(expected, rel=1e-9)
+    assert metrics["coupling_error_identifiable_rel_at_2s"] is None  # 0.5 s of samples
+    assert metrics["coupling_error_rel_final"] > 5 * expected
 
 
 # ------------------------------------------------------------------ regression parameter layouts

@@ -20,6 +20,13 @@ rows, which were then every step.
   excites (:func:`excited_subspace`). A direction no sample moves along leaves ``L_g = H v``
   unchanged whatever ``H`` does there, so no estimator can learn that part; ``H_error_rel_*``
   mixes both.
+- ``coupling_error_identifiable_rel_*`` (``_final``, ``_at_2s``): the attitude-map error on the
+  identifiable part only, :func:`~arns_pin.identifiability.identifiable_map_error`:
+  ``|(A_hat - A) U|_F / |A|_F`` with ``U`` a basis of the joint rates whose *variation* since
+  capture is excited (eigenvectors of ``cov(qdot)``): what the attitude regression
+  ``omega_b = A qdot + b`` can determine with its intercept ``b`` free
+  (:mod:`arns_pin.identifiability` derives it). The attitude-form planners' own identifiable
+  part: their ``H`` is recovered with the nominal ``H_w``, which base rates cannot see.
 - ``joint_limit_violations``: number of crossings of a position limit (a joint entering the
   outside of ``[lower, upper]``, counted once per excursion), and ``joint_limit_excess_max``
   per joint the largest excess beyond it [rad] or [m] (0 inside), when ``meta["joint_limits"]``

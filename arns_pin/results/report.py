@@ -168,6 +168,8 @@ _ARNS_COLUMNS = (
     ("coupling_error_rel_mean", "map error mean [-]", "{:.3g}"),
     ("H_error_rel_final", "H error final [-]", "{:.3g}"),
     ("H_error_rel_mean", "H error mean [-]", "{:.3g}"),
+    ("coupling_error_identifiable_rel_at_2s", "identifiable map error 2 s [-]", "{:.3g}"),
+    ("H_error_identifiable_rel_at_2s", "identifiable H error 2 s [-]", "{:.3g}"),
     ("wall_s", "wall [s]", "{:.2f}"),
     ("real_time_factor", "real-time factor [-]", "{:.2f}"),
 )

@@ -11,7 +11,8 @@ loop computed them. Signals (all per step, after capture):
   ``2 atan2(|vec(q_c^* q)|, |w(q_c^* q)|)``;
 - ``|omega_b|^2`` [rad^2/s^2]; ``|A_g v - h_ref|`` and ``|h_ref|`` (centroidal momentum);
 - relative Frobenius errors of the believed attitude map and ``[H_w H_wphi]``;
-- the information matrix ``sum v v^T`` of ``[omega_b; qdot]`` (the identifiable ``H`` error);
+- the information matrix ``sum v v^T`` of ``[omega_b; qdot]`` and ``sum v`` (the identifiable
+  ``H`` and attitude-map errors, :mod:`arns_pin.identifiability`);
 - ``e = joint_positions - q_d`` (mean, RMS, max per joint), ``max |qdot|``, joint-limit
   crossings when limits are given.
 """
@@ -20,7 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..identifiability import excited_subspace_from_information, identifiable_H_error
+from ..identifiability import (
+    excited_joint_subspace_from_moments,
+    excited_subspace_from_information,
+    identifiable_H_error,
+    identifiable_map_error,
+)
 
 __all__ = ["LoopMetrics", "coupling_errors"]
 
@@ -85,6 +91,7 @@ class LoopMetrics:
         self._last: dict = {}
         self._e_sum, self._e_sq, self._e_max = np.zeros(n), np.zeros(n), np.zeros(n)
         self._info = np.zeros((nv - 3, nv - 3))
+        self._rate_sum = np.zeros(nv - 3)
         self._snapshot: tuple | None = None
         self._finite = True
         self._outside_prev: np.ndarray | None = None
@@ -186,9 +193,11 @@ class LoopMetrics:
         j = self.snapshot_index - self.count
         if 0 <= j < rates.shape[0]:
             info = self._info + rates[: j + 1].T @ rates[: j + 1]
-            self._snapshot = (info, self.snapshot_index + 1, self.H_hat[j].copy(),
+            rate_sum = self._rate_sum + rates[: j + 1].sum(axis=0)
+            self._snapshot = (info, rate_sum, self.snapshot_index + 1, self.H_hat[j].copy(),
                               H_true[j].copy())
         self._info += rates.T @ rates
+        self._rate_sum += rates.sum(axis=0)
 
     # ------------------------------------------------------------------ result
 
@@ -199,14 +208,10 @@ class LoopMetrics:
         self._reduce()
         N = max(self.count, 1)
 
-        def identifiable(info, count, H_hat, H_true):
-            basis = excited_subspace_from_information(info / count)
-            return _finite(identifiable_H_error(H_hat, H_true, basis))
-
         last = self._last
-        final = (identifiable(self._info, N, last["H_hat"], last["H_true"])
-                 if self.count else None)
-        at_2s = identifiable(*self._snapshot) if self._snapshot is not None else None
+        final = (_identifiable(self._info, self._rate_sum, N, last["H_hat"], last["H_true"])
+                 if self.count else (None, None))
+        at_2s = _identifiable(*self._snapshot) if self._snapshot is not None else (None, None)
         limits = (self._crossings, self._excess.tolist()) if self.limits is not None else (
             None, None)
         return {
@@ -218,8 +223,10 @@ class LoopMetrics:
             "coupling_error_rel_mean": _finite(self._sum["map"] / N),
             "H_error_rel_final": _finite(last.get("H", np.nan)),
             "H_error_rel_mean": _finite(self._sum["H"] / N),
-            "H_error_identifiable_rel_final": final,
-            "H_error_identifiable_rel_at_2s": at_2s,
+            "H_error_identifiable_rel_final": final[0],
+            "H_error_identifiable_rel_at_2s": at_2s[0],
+            "coupling_error_identifiable_rel_final": final[1],
+            "coupling_error_identifiable_rel_at_2s": at_2s[1],
             "tracking_mean_rad": (self._e_sum / N).tolist(),
             "tracking_rms_rad": np.sqrt(self._e_sq / N).tolist(),
             "tracking_max_rad": self._e_max.tolist(),
@@ -233,3 +240,17 @@ class LoopMetrics:
 
 def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
+
+
+def _identifiable(info, rate_sum, count, H_hat, H_true) -> tuple[float | None, float | None]:
+    """(identifiable ``H`` error, identifiable attitude-map error) from the moments of
+    ``[omega_b; qdot]`` since capture (``sum v v^T``, ``sum v``, ``N``)."""
+    H_error = identifiable_H_error(H_hat, H_true, excited_subspace_from_information(info / count))
+    joint_basis = excited_joint_subspace_from_moments(info[3:, 3:], rate_sum[3:], count)
+    with np.errstate(all="ignore"):
+        try:
+            A_hat = -np.linalg.solve(H_hat[:, :3], H_hat[:, 3:])
+        except np.linalg.LinAlgError:
+            A_hat = np.full_like(H_hat[:, 3:], np.nan)
+    A_true = -np.linalg.solve(H_true[:, :3], H_true[:, 3:])
+    return _finite(H_error), _finite(identifiable_map_error(A_hat, A_true, joint_basis))
