@@ -177,7 +177,22 @@ def build_controller(scenario: Scenario, name: str, robot: SpaceRobot,
     kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer}
     if registry.CONTROLLERS[name].model_based:
         kwargs["robot"] = robot
+    if name == "ct_id":
+        kwargs["identifier"] = _payload_identifier(scenario, robot)
+        kwargs["start_time"] = scenario.sim.capture_time
     return make_controller(name, K, Lam, trained, **kwargs)
+
+
+def _payload_identifier(scenario: Scenario, robot: SpaceRobot) -> InertialARNSPlanner:
+    """``ct_id``'s identifier: the inertial planner's estimator with the ``[inertial]`` rule,
+    updated every ``controller.identification_period``."""
+    i = scenario.inertial
+    return InertialARNSPlanner(
+        robot, _settings(scenario, registry.planner_spec("arns_inertial"), robot),
+        estimator_period=scenario.controller.identification_period,
+        forgetting_factor=i.forgetting_factor, delta=i.delta, confidence=i.confidence,
+        trust_ramp=i.trust_ramp,
+    )
 
 
 def initial_configuration(scenario: Scenario, robot: SpaceRobot) -> np.ndarray:

@@ -321,6 +321,8 @@ class ControllerTable(_Table):
     mu: float = Field(1.0, ge=0, description="[1/s^2] ELM adaptation step (Eq. 34)")
     boundary_layer: float | None = Field(None, gt=0, description="[rad/s] smooth sign(r); "
                                          "default sign")
+    identification_period: float = Field(0.01, gt=0, description="[s] ct_id: time between "
+                                         "updates of its payload estimate ([inertial] rule)")
 
     @field_validator("type")
     @classmethod

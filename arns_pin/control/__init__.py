@@ -4,7 +4,9 @@
 - :class:`AdaptiveRobustController`: ELM compensation, Eq. 34 adaptation, robust term (Eq. 47),
   optionally guarded (:class:`CompensationGuard`).
 - :class:`ComputedTorqueController` (``ct``) and :class:`ComputedTorqueELMController`
-  (``ct_elm``): computed torque on the nominal free-floating dynamics (:mod:`.computed_torque`).
+  (``ct_elm``): computed torque on the nominal free-floating dynamics (:mod:`.computed_torque`);
+  :class:`ComputedTorqueIDController` (``ct_id``): the same on the nominal model plus the target
+  identified online (:mod:`.identified_torque`).
 - :mod:`.elm`: the ELM (Eq. 30-33) and its training (plain, SSADE, PSO, DE; §3.2).
 - :mod:`.training`: :data:`CONTROLLER_SPECS`, targets from an identification run (Eq. 29, and
   the nominal-model residual of ``ct_elm``) and :func:`make_controller`.
@@ -20,6 +22,7 @@ from .computed_torque import (
 )
 from .elm import ELM, InputNormalizer, elm_population_fitness, fit_output_weights
 from .elm_fit import TRAINING_METHODS, TrainedELM, train_elm
+from .identified_torque import ComputedTorqueIDController
 from .pd import PDController
 from .training import (
     CONTROLLER_NAMES,
@@ -41,6 +44,7 @@ __all__ = [
     "CompensationGuard",
     "ComputedTorqueController",
     "ComputedTorqueELMController",
+    "ComputedTorqueIDController",
     "ControllerSpec",
     "InputNormalizer",
     "JointController",

@@ -139,6 +139,8 @@ class _ObservedState:
                 f"observe(q, v) needs q ({self.q.size},) and v ({self.v.size},) in Pinocchio's "
                 f"free-flyer layout; got {q.shape} and {v.shape}"
             )
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise ControlError("observe(q, v) got NaN or inf in the measured state")
         np.copyto(self.q, q)
         np.copyto(self.v, v)
         self.seen = True
@@ -189,14 +191,19 @@ class ComputedTorqueController(JointController):
     ) -> np.ndarray:
         """Law (3); ``inertia_diag`` is unused (the full ``Mbar`` replaces it) [N m]."""
         self.state.require(self.name)
+        _check_joint_state(q, qdot, self.n_joints, self.name)
         _, edot, r = sliding_variable(q, qdot, ref, self.Lam)
         acc = self._acc
         np.subtract(ref.qddot, self.Lam * edot, out=acc)
         acc -= self.K * r
-        reduced = self.dynamics.update(self.state.q, self.state.v)
+        reduced = self._reduced_dynamics(dt)
         np.matmul(reduced.inertia, acc, out=self._u)
         self._u += reduced.bias
         return self._u.copy()
+
+    def _reduced_dynamics(self, dt: float) -> ReducedDynamics:
+        """``(Mbar, bbar)`` of the law's model at the observed state (the nominal one here)."""
+        return self.dynamics.update(self.state.q, self.state.v)
 
 
 class ComputedTorqueELMController(AdaptiveRobustController):
@@ -239,6 +246,17 @@ class ComputedTorqueELMController(AdaptiveRobustController):
         self.state.require(self.name)
         reduced = self.dynamics.update(self.state.q, self.state.v)
         return reduced.inertia @ acc + reduced.bias
+
+
+def _check_joint_state(q: np.ndarray, qdot: np.ndarray, n_joints: int, name: str) -> None:
+    """One line for joint positions or rates of the wrong shape or not finite."""
+    if np.shape(q) != (n_joints,) or np.shape(qdot) != (n_joints,):
+        raise ControlError(
+            f"controller {name!r} needs q and qdot of shape ({n_joints},); got "
+            f"{np.shape(q)} and {np.shape(qdot)}"
+        )
+    if not (np.isfinite(q).all() and np.isfinite(qdot).all()):
+        raise ControlError(f"controller {name!r} got NaN or inf in the joint state")
 
 
 def _dynamics_for(robot: SpaceRobot, n_joints: int) -> ReducedJointDynamics:

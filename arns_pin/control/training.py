@@ -48,6 +48,7 @@ from .adaptive_robust import AdaptiveRobustController, CompensationGuard
 from .base import JointController
 from .computed_torque import ComputedTorqueController, ComputedTorqueELMController
 from .elm_fit import TrainedELM, TrainingMethod, train_elm
+from .identified_torque import ComputedTorqueIDController
 from .pd import PDController
 
 __all__ = [
@@ -118,6 +119,11 @@ CONTROLLER_SPECS: dict[str, ControllerSpec] = {
         "ct", None, model_based=True,
         description="computed torque on the nominal free-floating dynamics, u = Mbar (qddot_r - "
         "K r) + bbar",
+    ),
+    "ct_id": ControllerSpec(
+        "ct_id", None, model_based=True,
+        description="computed torque on the nominal model plus the target identified online "
+        "from the conserved momentum (nominal law until the estimate is trusted)",
     ),
     **_elm_specs("elm", "random", "random-hidden-layer (Table 2)"),
     **_elm_specs("pso_elm", "pso", "PSO-tuned (§3.2)"),
@@ -425,6 +431,8 @@ def make_controller(
     mu: float = 1.0,
     boundary_layer: float | None = None,
     beta_bound: float | None = None,
+    identifier=None,
+    start_time: float = 0.0,
 ) -> JointController:
     """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
@@ -441,6 +449,9 @@ def make_controller(
         mu: Adaptation step [1/s^2] (Eq. 34: 1).
         boundary_layer: ``None`` for ``sign(r)`` or the boundary-layer width [rad/s].
         beta_bound: Projection radius of Eq. 34 [rad/s^2], or ``None``.
+        identifier: ``ct_id``'s payload identifier (an ``InertialARNSPlanner`` on ``robot``),
+            or ``None`` for its default.
+        start_time: ``ct_id``: the grasp time [s], where its estimator starts.
 
     Returns:
         The controller, with ``name`` set.
@@ -456,6 +467,9 @@ def make_controller(
         return PDController(K, Lam)
     if name == "ct":
         return ComputedTorqueController(K, Lam, robot)
+    if name == "ct_id":
+        return ComputedTorqueIDController(K, Lam, robot, identifier=identifier,
+                                          start_time=start_time)
     want = spec.training_method
     if not trained:
         raise ControlError(
