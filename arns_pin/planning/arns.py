@@ -197,6 +197,9 @@ class ARNSPlanner(Planner):
         theta0[0] = (nominal.H_w @ meas.v[3:6] + nominal.H_wphi @ meas.v[6:]) / momentum_scale
         self.estimator.reset(theta0=theta0)
         self._next_update = meas.t
+        theta, scales = self.estimator.theta, self.scales
+        self._views = (theta[1:4].T, theta[4:].T, theta[0], scales.momentum / scales.omega,
+                       scales.momentum / scales.qdot)
 
     def _regression(self, meas: Measurement, nominal: Coupling) -> np.ndarray:
         scales = self.scales
@@ -207,11 +210,10 @@ class ARNSPlanner(Planner):
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         """The coupling and ``L_g`` the current ``Theta`` implies, at the nominal ``H(q)``."""
-        scales = self.scales
-        theta = self.estimator.theta
-        H_w = nominal.H_w - (scales.momentum / scales.omega) * theta[1:4].T
-        H_wphi = nominal.H_wphi - (scales.momentum / scales.qdot) * theta[4:].T
-        return Coupling(H_w, H_wphi), scales.momentum * theta[0]
+        theta_w, theta_q, theta_L, ratio_w, ratio_q = self._views
+        H_w = nominal.H_w - ratio_w * theta_w
+        H_wphi = nominal.H_wphi - ratio_q * theta_q
+        return Coupling(H_w, H_wphi), self.scales.momentum * theta_L
 
     def plan(self, meas: Measurement) -> PlannerStep:
         if self.scales is None:
@@ -266,6 +268,8 @@ class AttitudeARNSPlanner(ARNSPlanner):
         theta0[0] = (meas.v[3:6] - A_nom @ meas.v[6:]) / output_scale
         self.estimator.reset(theta0=theta0)
         self._next_update = meas.t
+        theta = self.estimator.theta
+        self._views = (theta[1:].T, theta[0], self.scales.omega / self.scales.qdot)
 
     @staticmethod
     def _per_joint_scales(A_nom: np.ndarray, output_scale: float) -> np.ndarray:
@@ -293,8 +297,9 @@ class AttitudeARNSPlanner(ARNSPlanner):
         return (meas.v[3:6] - self._A_nom @ meas.v[6:]) / scales.omega
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
-        scales = self.scales
-        theta = self.estimator.theta
-        A = self._A_nom + (scales.omega / scales.qdot) * theta[1:].T
-        b = scales.omega * theta[0]
+        # The ratio and the views of theta are made once per reset (the estimator's theta is
+        # a view that stays valid); the arithmetic is the expression's, bit for bit.
+        theta_A, theta_b, ratio = self._views
+        A = self._A_nom + ratio * theta_A
+        b = self.scales.omega * theta_b
         return Coupling(nominal.H_w, -nominal.H_w @ A), nominal.H_w @ b

@@ -25,7 +25,13 @@ from ..linalg import bound_rates, damped_pinv
 from ..momentum import Coupling
 from .limits import JointLimits, enforce_limits
 
+#: The desired base rate without attitude feedback (3,) [rad/s]: one shared, read-only array,
+#: which :func:`rns_joint_rates` recognizes to skip a product with zero.
+ZERO_RATE = np.zeros(3)
+ZERO_RATE.flags.writeable = False
+
 __all__ = [
+    "ZERO_RATE",
     "Measurement",
     "NullSpaceMotion",
     "Planner",
@@ -152,10 +158,14 @@ def rns_joint_rates(
     """Eq. 19 with the damped pseudo-inverse, the joint limits and the rate bound.
 
     Args:
+        omega_des: (3,) desired base rate [rad/s], base axes; :data:`ZERO_RATE` (what
+            :meth:`Planner.omega_des` returns without feedback) skips ``H_w omega_des``.
         q: (nq,) the configuration, needed when ``settings.joint_limits`` is set.
     """
     pinv = damped_pinv(coupling.H_wphi, settings.singular_threshold)
-    particular = pinv @ (L_g - coupling.H_w @ omega_des)
+    # L_g - H_w 0 is L_g (up to the sign of a zero entry, which the product below drops).
+    target = L_g if omega_des is ZERO_RATE else L_g - coupling.H_w @ omega_des
+    particular = pinv @ target
     limits = settings.joint_limits
     if limits is None or q is None:
         homogeneous = xi_dot - pinv @ (coupling.H_wphi @ xi_dot)
@@ -191,7 +201,7 @@ class Planner(ABC):
     def omega_des(self, meas: Measurement) -> np.ndarray:
         """Desired base rate: zero, or the attitude feedback ``-k theta_err`` [rad/s]."""
         if self.settings.attitude_gain == 0.0:
-            return np.zeros(3)
+            return ZERO_RATE
         return -self.settings.attitude_gain * attitude_error(self._R0, meas.q)
 
     @abstractmethod
