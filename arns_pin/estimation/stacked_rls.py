@@ -12,6 +12,8 @@ row of regressors, and one parameter vector. The block update with forgetting fa
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..exceptions import EstimatorError
@@ -61,19 +63,29 @@ class StackedRLS:
         self.k = 0
 
     def update(self, Phi: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Fold one block sample in; returns the a-priori residual ``y - Phi theta``."""
-        if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(y))):
+        """Fold one block sample in; returns the a-priori residual ``y - Phi theta``.
+
+        The operations are the textbook ones above, in the same order, so the bits are those of
+        the plain numpy form. What is cheaper: the finiteness check is one sum (a NaN or inf
+        makes it non-finite; normalized regressors cannot overflow it), the diagonal of ``S``
+        is a strided view, and the division by ``lambda = 1`` is skipped (it is exact).
+        ``np.linalg.solve`` stays: scipy's ``dgesv`` would save ~3 us, but its multi-column
+        triangular solves come from another OpenBLAS build and differ in the last bit.
+        """
+        if not math.isfinite(float(Phi.sum()) + float(y.sum())):
             raise EstimatorError("StackedRLS.update got non-finite Phi or y")
         lam = self.forgetting_factor
         PPhiT = self.P @ Phi.T
         S = Phi @ PPhiT
-        S[np.diag_indices_from(S)] += lam
+        S.ravel()[:: S.shape[0] + 1] += lam  # the diagonal, in place (S is contiguous)
         K = np.linalg.solve(S, PPhiT.T).T
         error = y - Phi @ self.theta
         self.theta += K @ error
-        P = (self.P - K @ PPhiT.T) / lam
+        P = self.P - K @ PPhiT.T
+        if lam != 1.0:
+            P /= lam
         P = 0.5 * (P + P.T)
-        trace = np.trace(P)
+        trace = P.trace()
         if trace > self.trace_max:
             P *= self.trace_max / trace
         self.P = P
