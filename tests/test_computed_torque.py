@@ -17,6 +17,7 @@ import pytest
 import arns_pin as ap
 from arns_pin.control import JointReference, PDController
 from arns_pin.control.computed_torque import ComputedTorqueController, ReducedJointDynamics
+from arns_pin.control.identified_torque import ComputedTorqueIDController
 from arns_pin.control.training import CONTROLLER_SPECS, computed_torque_targets, make_controller
 from arns_pin.exceptions import ControlError
 from arns_pin.sim.closed_loop import joint_inertia_diagonal
@@ -218,3 +219,137 @@ def test_model_based_controller_needs_observe():
         ct.observe(np.zeros(3), np.zeros(robot.nv))
     with pytest.raises(ControlError, match="joints"):
         ComputedTorqueController(np.ones(n + 1), np.ones(n + 1), robot)
+
+
+# ----------------------------------------------------------------- ct_id (identified target)
+
+
+def _random_payload(rng: np.random.Generator) -> ap.Payload:
+    """A physical body: a rotated solid box of random mass and edges, CoM off the grasp."""
+    mass = rng.uniform(0.5, 5.0)
+    a, b, c = rng.uniform(0.05, 0.4, 3) ** 2  # squared edges [m^2]
+    R = pin.exp3(rng.normal(size=3))
+    inertia = R @ np.diag(mass / 12.0 * np.array([b + c, a + c, a + b])) @ R.T
+    return ap.Payload(mass=mass, com=rng.uniform(-0.1, 0.1, 3), inertia=inertia)
+
+
+def _schur_reference(robot, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Mbar, bbar)`` from ``pin.crba`` / ``pin.nonLinearEffects`` with a 6 x 6 solve."""
+    data = robot.model.createData()
+    M = pin.crba(robot.model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    b = pin.nonLinearEffects(robot.model, data, q, v)
+    X = np.linalg.solve(M[:6, :6], np.column_stack([M[:6, 6:], b[:6]]))
+    return M[6:, 6:] - M[6:, :6] @ X[:, :-1], b[6:] - M[6:, :6] @ X[:, -1]
+
+
+def test_ct_id_model_with_the_true_payload_is_attach_payloads(robot):
+    """Injected true parameters: ``Mbar``, ``bbar`` equal the captured robot's (Schur, crba)."""
+    rng = np.random.default_rng(20)
+    n = robot.n_joints
+    nominal_inertias = [robot.model.inertias[i].copy() for i in range(robot.model.njoints)]
+    for _ in range(3):
+        payload = _random_payload(rng)
+        controller = ComputedTorqueIDController(np.ones(n), np.ones(n), robot)
+        controller.set_payload(payload.parameters)
+        captured = ap.attach_payload(robot, payload)
+        for _ in range(3):
+            q, v = _random_state(robot, rng)
+            reduced = controller.dynamics.update(q, v)
+            Mbar, bbar = _schur_reference(captured, q, v)
+            # Two float64 paths (closed-form Ycrb inverse vs a 6 x 6 LU solve): round-off of
+            # the largest entry.
+            np.testing.assert_allclose(reduced.inertia, Mbar, rtol=0,
+                                       atol=1e-10 * np.abs(Mbar).max())
+            np.testing.assert_allclose(reduced.bias, bbar, rtol=0,
+                                       atol=1e-10 * max(1.0, np.abs(bbar).max()))
+    # The controller works on a copy: the nominal robot the simulator uses is untouched.
+    for i, inertia in enumerate(nominal_inertias):
+        assert robot.model.inertias[i].isApprox(inertia, 0.0)
+    controller.set_payload(np.zeros(10))  # back to the nominal model
+    q, v = _random_state(robot, rng)
+    np.testing.assert_allclose(controller.dynamics.update(q, v).inertia,
+                               _schur_reference(robot, q, v)[0], rtol=0, atol=1e-9)
+
+
+def _errors_after_capture(controller_name: str, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, e)`` of paper_planar's oracle plan without disturbance, the given law."""
+    from arns_pin.builders import build_controller, build_planner, build_run, controller_gains
+    from arns_pin.sim.closed_loop import simulate
+
+    scenario = ap.Scenario.load("paper_planar").replace(
+        **{"sim.duration": duration, "disturbance.bias": 0.0, "disturbance.scale": 0.0})
+    objects = build_run(scenario)
+    if controller_name == "ct_captured":
+        K, Lam = controller_gains(scenario, objects.robot.n_joints)
+        controller = ComputedTorqueController(K, Lam, objects.captured)
+    else:
+        controller = build_controller(scenario, controller_name, objects.robot)
+    planner = build_planner(scenario, "rns_oracle", objects.robot, objects.captured)
+    result = simulate(objects.robot, objects.payload, planner, controller, objects.config,
+                      np.random.default_rng(1), q0=objects.q0)
+    return np.asarray(result.t), np.asarray(result.joint_positions) - np.asarray(result.q_d)
+
+
+def test_ct_id_converges_to_computed_torque_on_the_captured_model():
+    """No disturbance: ``ct_id``'s error approaches that of ``ct`` on the true model.
+
+    Bound: once the estimate is trusted (50 updates, 0.5 s) and ramped in (1 s), the model
+    error is small and the difference of the two errors decays with the slowest sliding
+    surface, ``exp(-Lambda_min t)``, ``Lambda_min = 1 [1/s]``: from ``[0, 1) s`` to
+    ``[3, 4) s`` at least ``exp(-1.5) = 0.22`` (measured 0.11). The nominal ``ct`` does not
+    converge (measured: its difference grows from 0.07 to 0.11 rad).
+    """
+    t, e_cap = _errors_after_capture("ct_captured", 4.0)
+    gap = {name: np.abs(_errors_after_capture(name, 4.0)[1] - e_cap).max(axis=1)
+           for name in ("ct_id", "ct")}
+    first, last = t < 1.0, t >= 3.0
+    assert gap["ct_id"][last].max() < 0.25 * gap["ct_id"][first].max(), gap["ct_id"][last].max()
+    assert gap["ct_id"][last].max() < 0.1 * gap["ct"][last].max()
+
+
+def test_ct_id_rejects_bad_input():
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    n = robot.n_joints
+    controller = ComputedTorqueIDController(np.ones(n), np.ones(n), robot)
+    ref = JointReference(np.zeros(n), np.zeros(n), np.zeros(n))
+    q = robot.configuration(np.zeros(n))
+    with pytest.raises(ControlError, match="observe"):
+        controller.torque(np.zeros(n), np.zeros(n), ref, np.ones(n), 1e-3)
+    with pytest.raises(ControlError, match="NaN or inf in the measured state"):
+        controller.observe(np.full(robot.nq, np.nan), np.zeros(robot.nv))
+    controller.observe(q, np.zeros(robot.nv))
+    with pytest.raises(ControlError, match=rf"shape \({n},\)"):
+        controller.torque(np.zeros(n + 1), np.zeros(n), ref, np.ones(n), 1e-3)
+    with pytest.raises(ControlError, match="NaN or inf in the joint state"):
+        controller.torque(np.zeros(n), np.full(n, np.inf), ref, np.ones(n), 1e-3)
+    with pytest.raises(ControlError, match="inertia_diag"):
+        controller.torque(np.zeros(n), np.zeros(n), ref, -np.ones(n), 1e-3)
+    with pytest.raises(ControlError, match="10 finite numbers"):
+        controller.set_payload(np.ones(9))
+    with pytest.raises(ControlError, match="mass must be >= 0"):
+        controller.set_payload(np.r_[-1.0, np.zeros(9)])
+    with pytest.raises(ControlError, match="fallback"):
+        ComputedTorqueIDController(np.ones(n), np.ones(n), robot, fallback="elm")
+    with pytest.raises(ControlError, match="start_time"):
+        ComputedTorqueIDController(np.ones(n), np.ones(n), robot, start_time=-1.0)
+    with pytest.raises(ControlError, match="SpaceRobot"):
+        ComputedTorqueIDController(np.ones(n), np.ones(n), robot.model)
+
+
+def test_ct_id_is_the_decoupled_law_until_trusted():
+    """Before its estimate is trusted, ``ct_id`` applies ``u = M_ii (qddot_r - K r)``."""
+    robot = ap.load_robot(URDF / "spatial_6dof.urdf")
+    n = robot.n_joints
+    rng = np.random.default_rng(21)
+    K, Lam = np.full(n, 20.0), np.full(n, 2.0)
+    controller = ComputedTorqueIDController(K, Lam, robot, start_time=1.0)
+    q, v = _random_state(robot, rng)
+    ref = _reference(np.zeros(n), 0.3)
+    inertia = joint_inertia_diagonal(robot, robot.model.createData(), q)
+    joints = rng.uniform(-1, 1, n)
+    controller.observe(q, v)
+    got = controller.torque(joints, v[6:], ref, inertia, 1e-3)
+    want = PDController(K, Lam).torque(joints, v[6:], ref, inertia, 1e-3)
+    np.testing.assert_array_equal(got, want)
+    assert not controller.trusted
