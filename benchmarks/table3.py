@@ -1,5 +1,10 @@
 """Table 3 over seeds: tracking of PD, ct, the ELM laws and ct_elm on two plans, paired vs PD.
 
+Superseded for the README's Table 3 by the campaigns over draws of seed AND target
+(``arns-pin campaign table3_planar_campaign`` and ``table3_panda_campaign``; their report's
+"Table 3" section, :func:`arns_pin.campaign.stats.table3`). This script varies the seed only and
+stays as a second code path for one scenario's fixed target.
+
 For each scenario, plan and seed ``s`` (the run's disturbance seed; the identification run
 uses ``[training] seed + s``, as the runner does):
 
