@@ -41,7 +41,7 @@ def damped_pinv(A: np.ndarray, singular_threshold: float) -> np.ndarray:
     if info != 0:
         raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {info})")
     inv = s / np.maximum(s, singular_threshold) ** 2
-    return (Vt.T * inv) @ U.T
+    return (Vt.T * inv).dot(U.T)  # ndarray.dot: matmul's GEMM without the gufunc set-up
 
 
 def bound_rates(qdot: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, float]:

@@ -205,7 +205,7 @@ class ARNSPlanner(Planner):
         scales = self.scales
         self._phi[1:4] = meas.v[3:6] / scales.omega
         self._phi[4:] = meas.v[6:] / scales.qdot
-        y = nominal.H_w @ meas.v[3:6] + nominal.H_wphi @ meas.v[6:]
+        y = nominal.H_w.dot(meas.v[3:6]) + nominal.H_wphi.dot(meas.v[6:])
         return y / scales.momentum
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
@@ -294,7 +294,7 @@ class AttitudeARNSPlanner(ARNSPlanner):
     def _regression(self, meas: Measurement, nominal: Coupling) -> np.ndarray:
         scales = self.scales
         self._phi[1:] = meas.v[6:] / scales.qdot
-        return (meas.v[3:6] - self._A_nom @ meas.v[6:]) / scales.omega
+        return (meas.v[3:6] - self._A_nom.dot(meas.v[6:])) / scales.omega
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         # The ratio and the views of theta are made once per reset (the estimator's theta is
@@ -302,4 +302,4 @@ class AttitudeARNSPlanner(ARNSPlanner):
         theta_A, theta_b, ratio = self._views
         A = self._A_nom + ratio * theta_A
         b = self.scales.omega * theta_b
-        return Coupling(nominal.H_w, -nominal.H_w @ A), nominal.H_w @ b
+        return Coupling(nominal.H_w, (-nominal.H_w).dot(A)), nominal.H_w.dot(b)

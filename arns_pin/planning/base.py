@@ -164,11 +164,12 @@ def rns_joint_rates(
     """
     pinv = damped_pinv(coupling.H_wphi, settings.singular_threshold)
     # L_g - H_w 0 is L_g (up to the sign of a zero entry, which the product below drops).
-    target = L_g if omega_des is ZERO_RATE else L_g - coupling.H_w @ omega_des
-    particular = pinv @ target
+    target = L_g if omega_des is ZERO_RATE else L_g - coupling.H_w.dot(omega_des)
+    # ndarray.dot is matmul's BLAS call (the same bits) without its ~0.3 us gufunc set-up.
+    particular = pinv.dot(target)
     limits = settings.joint_limits
     if limits is None or q is None:
-        homogeneous = xi_dot - pinv @ (coupling.H_wphi @ xi_dot)
+        homogeneous = xi_dot - pinv.dot(coupling.H_wphi.dot(xi_dot))
         qdot, _ = bound_rates(particular + homogeneous, settings.qdot_max)
         return qdot
     projector = np.eye(xi_dot.size) - pinv @ coupling.H_wphi

@@ -30,7 +30,7 @@ class RNSPlanner(Planner):
 
     def plan(self, meas: Measurement) -> PlannerStep:
         coupling = coupling_from_map(self.robot.model, self.data, meas.q)
-        L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
+        L_g = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
         xi_dot = self.settings.null_space(meas.t)
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
                                  meas.q)
@@ -53,5 +53,5 @@ class HoldPlanner(Planner):
 
     def plan(self, meas: Measurement) -> PlannerStep:
         coupling = coupling_from_map(self.robot.model, self.data, meas.q)
-        L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
+        L_g = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
         return PlannerStep(self._zero, coupling, L_g)

@@ -121,7 +121,7 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
     M_bm = M[:6, 6:]
     # M_bb is the composite inertia of the whole system in the base frame, data.Ycrb[1]:
     # Pinocchio inverts a spatial inertia in closed form (no 6 x 6 solve, no symmetrization).
-    X = data.Ycrb[1].inverse() @ M_bm
+    X = data.Ycrb[1].inverse().dot(M_bm)
     # (M_bm * X).sum(axis=0) adds the six rows in order, as einsum("ij,ij->j") does (the
     # same bits), for 1.5 us less.
     return M.diagonal()[6:] - (M_bm * X).sum(axis=0)

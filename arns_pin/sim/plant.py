@@ -18,9 +18,11 @@ correction.
 
 Cost (one step, 1 kHz loop): the step is four ``aba``, four ``integrate``, three ``Jlog6(exp6)``
 and, with the projection, one ``computeCentroidalMap`` (reused by the next step's log and
-metrics) and one 6 x 6 LAPACK ``dgesv``. The stage arithmetic runs in preallocated buffers, in
-the same floating-point order as the textbook form, so the state is bit for bit that of the
-straightforward implementation (``tests/reference_loop.py``). ``dgesv`` is called directly
+metrics) and one 6 x 6 LAPACK ``dgesv``: about 13 us of Pinocchio and LAPACK on
+``paper_planar``; the rest (~15 us) is the Python of some 40 small-array operations. The stage
+arithmetic is written as plain expressions (a temporary costs less than a ufunc's ``out=``
+keyword) in the floating-point order of the textbook form, so the state is bit for bit that of
+the straightforward implementation (``tests/reference_loop.py``). ``dgesv`` is called directly
 (``scipy.linalg.lapack``): the same LU as ``np.linalg.solve``, bit for bit, without its 3 us of
 gufunc set-up; closed forms through ``pin.Inertia`` cost more Python calls than they save.
 Divergence is caught from a number the step computes anyway: the projection's correction (or
@@ -80,17 +82,6 @@ class Plant:
         self._fext_active = False
         self._couple: tuple[int, np.ndarray] | None = None
         self._A_g: np.ndarray | None = None
-        # Stage buffers: the step allocates only what Pinocchio returns.
-        self._u = np.empty(nv)
-        self._v_stage = np.empty(nv)
-        self._k2 = np.empty(nv)
-        self._k3 = np.empty(nv)
-        self._k4 = np.empty(nv)
-        self._k_sum = np.empty(nv)
-        self._a_sum = np.empty(nv)
-        self._u_base = self._u[:6]  # views made once: slicing costs 0.1 us per call
-        self._v_stage_base, self._v_stage_joints = self._v_stage[:6], self._v_stage[6:]
-        self._k_views = {id(k): (k[:6], k[6:]) for k in (self._k2, self._k3, self._k4)}
         self.last_acceleration = np.zeros(nv)
         self.h_ref = self.centroidal_momentum()
 
@@ -139,19 +130,18 @@ class Plant:
             return pin.aba(self.model, self.data, q, v, self._tau, self._fext)
         return pin.aba(self.model, self.data, q, v, self._tau)
 
-    def _stage(self, q0, v0, a, k, h: float, k_next: np.ndarray) -> np.ndarray:
-        """One RK stage at ``u = h k``, ``v = v0 + h a``: returns its acceleration and writes
-        its local rate ``J_r(u)^{-1} v`` into ``k_next`` (only the free-flyer block of ``J_r``
-        is not the identity)."""
-        u, v_stage = self._u, self._v_stage
-        np.multiply(k, h, out=u)
-        np.multiply(a, h, out=v_stage)
-        np.add(v0, v_stage, out=v_stage)
-        acceleration = self._acceleration(pin.integrate(self.model, q0, u), v_stage)
-        base, joints = self._k_views[id(k_next)]
-        joints[:] = self._v_stage_joints
-        base[:] = pin.Jlog6(pin.exp6(self._u_base)) @ self._v_stage_base
-        return acceleration
+    def _stage(self, q0, v0, a, k, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """One RK stage at ``u = h k``, ``v = v0 + h a``: its acceleration and its local rate
+        ``J_r(u)^{-1} v`` (only the free-flyer block of ``J_r`` is not the identity).
+
+        The stage velocity is a new array that only this stage uses: once ABA has read it, its
+        base block is overwritten with the corrected rate, and it is returned as the rate.
+        """
+        u = k * h
+        rate = v0 + a * h
+        acceleration = self._acceleration(pin.integrate(self.model, q0, u), rate)
+        rate[:6] = pin.Jlog6(pin.exp6(u[:6])).dot(rate[:6])
+        return acceleration, rate
 
     def step(self, joint_torque: np.ndarray, dt: float) -> None:
         """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4)."""
@@ -160,28 +150,15 @@ class Plant:
             self.h_ref[3:6] += self._couple[1] * dt  # a pure couple changes L_g only
         q0, v0 = self.q, self.v
         half = 0.5 * dt
-        # k_i: local rates (k1 = v0), a_i: accelerations. The sums k1 + 2 k2 + 2 k3 + k4 are
-        # accumulated in the order of the textbook expression: the results are bit-identical.
+        # k_i: local rates (k1 = v0), a_i: accelerations. Plain expressions (a temporary costs
+        # less than a ufunc's out= keyword), summed in the order of the textbook expression.
         a1 = self._acceleration(q0, v0)
-        k2, k3, k4 = self._k2, self._k3, self._k4
-        a2 = self._stage(q0, v0, a1, v0, half, k2)
-        a3 = self._stage(q0, v0, a2, k2, half, k3)
-        a4 = self._stage(q0, v0, a3, k3, dt, k4)
-        q_rate, acc = self._k_sum, self._a_sum
-        np.multiply(k2, 2.0, out=q_rate)
-        np.add(v0, q_rate, out=q_rate)
-        k3 *= 2.0
-        q_rate += k3
-        q_rate += k4
-        q_rate *= dt / 6.0
-        self.q = pin.integrate(self.model, q0, q_rate)
-        np.multiply(a2, 2.0, out=acc)
-        np.add(a1, acc, out=acc)
-        a3 *= 2.0
-        acc += a3
-        acc += a4
-        acc *= dt / 6.0
-        self.v = v0 + acc  # a new array: references to the previous state stay valid
+        a2, k2 = self._stage(q0, v0, a1, v0, half)
+        a3, k3 = self._stage(q0, v0, a2, k2, half)
+        a4, k4 = self._stage(q0, v0, a3, k3, dt)
+        self.q = pin.integrate(self.model, q0, (v0 + 2.0 * k2 + 2.0 * k3 + k4) * (dt / 6.0))
+        # a new array: references to the previous state stay valid
+        self.v = v0 + (a1 + 2.0 * a2 + 2.0 * a3 + a4) * (dt / 6.0)
         self.last_acceleration = a1
         self._A_g = None
         check = self._project() if self.project_momentum else float(self.v @ self.v)
@@ -192,8 +169,8 @@ class Plant:
 
     def _project(self) -> float:
         """Project the base twist onto ``h_ref``; returns the correction's largest entry."""
-        A_g = self.centroidal_map()
-        residual = self.h_ref - A_g @ self.v
+        A_g = self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q).copy()
+        residual = self.h_ref - A_g.dot(self.v)  # ndarray.dot: matmul's GEMV, 0.3 us less
         # dgesv is numpy.linalg.solve's LU without the gufunc set-up (A_b is not symmetric).
         _, _, correction, info = lapack.dgesv(A_g[:, :6], residual)
         size = max(map(abs, correction.tolist()))  # 0.7 us; np.abs(x).max() costs 1.2

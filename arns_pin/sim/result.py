@@ -142,7 +142,7 @@ class SimResult:
         self.qddot_d[k] = ref.qddot
         self.inertia_diag[k] = inertia
         self.H_true[k] = A_g[3:6, 3:]
-        h = A_g @ plant.v
+        h = A_g.dot(plant.v)
         self.momentum[k] = h
         self.momentum_ref[k] = plant.h_ref
         self.L_true[k] = h[3:6]
