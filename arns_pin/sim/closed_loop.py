@@ -122,9 +122,9 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
     # M_bb is the composite inertia of the whole system in the base frame, data.Ycrb[1]:
     # Pinocchio inverts a spatial inertia in closed form (no 6 x 6 solve, no symmetrization).
     X = data.Ycrb[1].inverse().dot(M_bm)
-    # (M_bm * X).sum(axis=0) adds the six rows in order, as einsum("ij,ij->j") does (the
-    # same bits), for 1.5 us less.
-    return M.diagonal()[6:] - (M_bm * X).sum(axis=0)
+    # np.add.reduce(M_bm * X, axis=0) adds the six rows in order, as einsum("ij,ij->j") and
+    # .sum(axis=0) do (the same bits); the bare ufunc reduction skips sum's Python wrapper.
+    return M.diagonal()[6:] - np.add.reduce(M_bm * X, axis=0)
 
 
 class JointOdometer:
@@ -146,6 +146,7 @@ class JointOdometer:
         )
 
     def update(self, q: np.ndarray) -> np.ndarray:
+        """The joint coordinates (n,) at ``q``: a new array every call [rad] / [m]."""
         if self.plain:
             self.theta = q[7:].copy()
         else:

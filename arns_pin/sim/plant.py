@@ -94,11 +94,13 @@ class Plant:
     def centroidal_map(self) -> np.ndarray:
         """``A_g(q)`` (6, nv) at the current ``q``; rows 3:6 are ``[H_w H_wphi]`` (ground truth).
 
-        The projection computes it at the new configuration already; that copy is reused. The
-        array is owned by the plant until the next step: read it, do not keep it.
+        The projection computes it at the new configuration already; that array is reused. It
+        is a new array every step, never changed afterwards: a caller may keep it (do not
+        change it).
         """
         if self._A_g is None:
-            self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q).copy()
+            # computeCentroidalMap returns a new array (a copy of data.Ag): no second copy.
+            self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q)
         return self._A_g
 
     # ----------------------------------------------------------------- dynamics
@@ -169,7 +171,7 @@ class Plant:
 
     def _project(self) -> float:
         """Project the base twist onto ``h_ref``; returns the correction's largest entry."""
-        A_g = self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q).copy()
+        A_g = self._A_g = pin.computeCentroidalMap(self.model, self.data, self.q)
         residual = self.h_ref - A_g.dot(self.v)  # ndarray.dot: matmul's GEMV, 0.3 us less
         # dgesv is numpy.linalg.solve's LU without the gufunc set-up (A_b is not symmetric).
         _, _, correction, info = lapack.dgesv(A_g[:, :6], residual)

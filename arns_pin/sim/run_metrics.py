@@ -82,6 +82,9 @@ class LoopMetrics:
         self.q_d = np.empty((chunk, n))
         self.rows = 0
         self.count = 0
+        # record() keeps references to the loop's arrays, which no one changes afterwards
+        # (0.05 us per append against 0.35 us per row copy); _reduce stacks them.
+        self._kept: tuple[list, ...] = ([], [], [], [], [])
         self.snapshot_index = int(round(self.SNAPSHOT_S / dt))
         self.limits = None if joint_limits is None else tuple(
             np.asarray(x, dtype=float) for x in joint_limits)
@@ -101,6 +104,10 @@ class LoopMetrics:
     def record(self, q, v, A_g, h_ref, coupling, joints, q_d) -> None:
         """Buffer one step after capture: the state at the step's start, as the log has it.
 
+        ``q``, ``v``, ``A_g``, ``joints`` and ``q_d`` are kept by reference until the chunk is
+        reduced: the caller must not change them afterwards (the loop's are new arrays every
+        step). ``h_ref`` and the coupling are copied.
+
         Args:
             q, v: (nq,), (nv,) the plant's state; A_g: (6, nv) its centroidal map.
             h_ref: (6,) the conserved momentum [kg m/s], [N m s].
@@ -108,18 +115,27 @@ class LoopMetrics:
             joints, q_d: (n,) measured multi-turn and desired joint positions [rad] / [m].
         """
         i = self.rows
-        self.q[i] = q
-        self.v[i] = v
-        self.A_g[i] = A_g
+        kept_q, kept_v, kept_A_g, kept_joints, kept_q_d = self._kept
+        kept_q.append(q)
+        kept_v.append(v)
+        kept_A_g.append(A_g)
+        kept_joints.append(joints)
+        kept_q_d.append(q_d)
         self.h_ref[i] = h_ref
         if coupling is not None:
             self.H_hat[i, :, :3] = coupling.H_w
             self.H_hat[i, :, 3:] = coupling.H_wphi
-        self.joints[i] = joints
-        self.q_d[i] = q_d
         self.rows = i + 1
-        if self.rows == self.q.shape[0]:
+        if self.rows == self.h_ref.shape[0]:
             self._reduce()
+
+    def _stack_kept(self) -> None:
+        """Copy the kept references into the chunk's buffers (in row order)."""
+        if not self._kept[0]:
+            return
+        for buffer, kept in zip((self.q, self.v, self.A_g, self.joints, self.q_d), self._kept):
+            np.stack(kept, out=buffer[: len(kept)])
+            kept.clear()
 
     @classmethod
     def from_arrays(cls, q, v, A_g_rows, h, h_ref, H_hat, joints, q_d, dt: float, *,
@@ -142,6 +158,7 @@ class LoopMetrics:
         m = self.rows
         if m == 0:
             return
+        self._stack_kept()
         q, v, h_ref = self.q[:m], self.v[:m], self.h_ref[:m]
         if self._quat_c is None:
             self._quat_c = q[0, 3:7].copy()
