@@ -1,4 +1,6 @@
-"""The ELM population fitness: float32 against float64, and the LAPACK path against SciPy."""
+"""The ELM population fitness: float32 against float64, the fold of the tanh Gram matrix
+against the direct ``H^T H``, the reusable evaluator against one-off calls, and the LAPACK
+path against SciPy."""
 
 from __future__ import annotations
 
@@ -9,7 +11,9 @@ from scipy.special import expit
 
 from arns_pin.control.elm import (
     FLOAT32_FITNESS_RTOL,
+    PopulationFitness,
     _batched_cholesky_solve,
+    _fold_tanh_gram,
     decode_hidden_layer,
     elm_population_fitness,
 )
@@ -39,12 +43,50 @@ def _reference_fitness(pop, z_tr, t_tr, z_va, t_va, ridge):
     return np.array(f)
 
 
-@pytest.mark.parametrize("ridge", [1e-3, 1e-6])
-def test_float64_fitness_matches_scipy_reference(ridge: float):
+@pytest.mark.parametrize(("ridge", "rtol"), [(1e-3, 1e-12), (1e-6, 1e-7)])
+def test_float64_fitness_matches_scipy_reference(ridge: float, rtol: float):
     pop, *data = _problem(0)
     f = elm_population_fitness(pop, *data, ridge=ridge)[0]
-    # Both float64; cond(G) <= l / ridge = 6e7 at 1e-6 amplifies rounding to ~1e-8.
-    np.testing.assert_allclose(f, _reference_fitness(pop, *data, ridge), rtol=1e-7, atol=0)
+    # Both float64. At ridge 1e-3 (the scenario's) they agree to rounding (measured 4e-14);
+    # cond(G) <= l / ridge = 6e7 at 1e-6 can amplify rounding to ~1e-8 (measured 8e-13).
+    np.testing.assert_allclose(f, _reference_fitness(pop, *data, ridge), rtol=rtol, atol=0)
+
+
+def test_fold_of_tanh_gram_equals_direct_gram():
+    """``4 H^T H`` and ``4 H^T t`` from the Gram matrix of ``[T; 1; t]``, ``H = (1 + T) / 2``,
+    against the products of ``H`` itself, in float64 (saturated nodes included)."""
+    rng = np.random.default_rng(5)
+    n, l_nodes = 400, 7
+    t_rows = np.tanh(3.0 * rng.normal(size=(2, l_nodes, n)))  # many |T| near 1
+    target = rng.normal(size=n)
+    aug = np.concatenate([t_rows, np.ones((2, 1, n)), np.broadcast_to(target, (2, 1, n))], 1)
+    gram_aug = np.triu(aug @ aug.transpose(0, 2, 1))  # upper triangle only, as syrk gives
+    gram, rhs = np.empty((2, l_nodes, l_nodes)), np.empty((2, l_nodes))
+    _fold_tanh_gram(gram_aug, gram, rhs)
+    h = 0.5 * (1.0 + t_rows)
+    direct = 4.0 * h @ h.transpose(0, 2, 1)
+    upper = np.triu_indices(l_nodes)
+    np.testing.assert_allclose(gram[:, upper[0], upper[1]], direct[:, upper[0], upper[1]],
+                               rtol=1e-12, atol=1e-12 * n)
+    np.testing.assert_allclose(rhs, 4.0 * h @ target, rtol=1e-12, atol=1e-12 * n)
+
+
+def test_evaluator_reused_across_populations_equals_one_off_calls():
+    """The work arrays kept between calls carry nothing over: populations of other sizes
+    (other chunks) and a repeat of the first give what a fresh evaluation gives."""
+    pop, *data = _problem(1, n_samples=500, l_nodes=20, n_pop=12)
+    rng = np.random.default_rng(6)
+    for precision in ("float64", "float32"):
+        ev = PopulationFitness(*data, ridge=1e-3, precision=precision, max_bytes=3e5)
+        for p in (pop, rng.uniform(-1, 1, (7, pop.shape[1])), pop[:1], pop):
+            got = ev(p)
+            want = elm_population_fitness(p, *data, ridge=1e-3, precision=precision,
+                                          max_bytes=1.0)  # one individual per chunk
+            # the same arithmetic per individual, only chunked differently; a BLAS may block
+            # a GEMM of other row counts differently, hence rounding-level, not bitwise
+            rtol = 1e-12 if precision == "float64" else 1e-5
+            np.testing.assert_allclose(got[0], want[0], rtol=rtol, atol=0)
+            np.testing.assert_allclose(got[1], want[1], rtol=rtol, atol=0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -55,9 +97,10 @@ def test_float32_fitness_ranks_like_float64(seed: int, ridge: float):
     The bound's derivation is in the docstring of ``FLOAT32_FITNESS_RTOL``: rounding of
     ``H`` (2^-24) and of the Gram sums (~sqrt(n) 2^-24), amplified by at most
     ``cond(G) <= l / ridge`` in ``beta`` but much less in the validation residual; measured
-    worst 5e-5 (ridge 1e-3) and 3e-4 (1e-4) over these seeds.
+    worst 1.1e-5 (ridge 1e-3) and 3.5e-5 (1e-4) over these seeds with the tanh fold.
     """
     pop, *data = _problem(seed)
+    assert data[0].shape[0] % 16 and data[2].shape[0] % 16  # the padded-sample path is used
     f64, n64 = elm_population_fitness(pop, *data, ridge=ridge, precision="float64")
     f32, n32 = elm_population_fitness(pop, *data, ridge=ridge, precision="float32")
     np.testing.assert_array_equal(np.argsort(f32), np.argsort(f64))

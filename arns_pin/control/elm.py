@@ -39,7 +39,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.blas import dsyrk as _dsyrk
 from scipy.linalg.blas import ssyrk as _ssyrk
+from scipy.linalg.lapack import dposv as _dposv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dpotrs as _dpotrs
 
@@ -52,6 +54,7 @@ __all__ = [
     "FLOAT32_FITNESS_RTOL",
     "N_INPUTS",
     "InputNormalizer",
+    "PopulationFitness",
     "decode_hidden_layer",
     "elm_population_fitness",
     "encode_hidden_layer",
@@ -71,17 +74,19 @@ accurate to ~1e-8 relative; and the ridge adds only 1e-6 of the mean diagonal, w
 about 1 % of training RMS on the 200-node smooth-function test (``tests/test_control.py``).
 """
 
-FITNESS_CHUNK_BYTES = 2e6
+FITNESS_CHUNK_BYTES = 1e6
 """Default memory budget [B] of one population chunk in :func:`elm_population_fitness`.
 
-The batched fitness is memory-bound: each hidden-output array is swept ~5 times (GEMM, exp,
-add, reciprocal, Gram). Chunks that fit in the L2 cache (4 MB per core on the 2-core
-development machine) keep those sweeps in cache. Measured on one thread, N_p = 30, l = 60:
-2000 samples, 18 ms with 2 MB chunks vs 25 ms as one batch (24 ms for a per-individual
-loop); 8000 samples, 68 ms vs 115 ms (104 ms). ``benchmarks/elm_fitness.py`` reproduces it.
+The batched fitness is memory-bound: each chunk's hidden-output block is written by a GEMM,
+swept by the activation and read by the Gram product. Chunks that stay in the L2 cache (2 MB
+per core on the 2-core development machine) keep those sweeps in cache. Measured on one
+thread, float32, N_p = 30, l = 60, 700 + 300 samples (CPU time, best of 40, machine shared):
+4.28-4.37 ms with 0.5-1 MB chunks (5-6 individuals), 4.37-4.42 ms with 2 MB, 4.81 ms with
+4 MB. ``benchmarks/elm_fitness.py`` reproduces the whole-fitness numbers.
 """
 
 _FITNESS_MAX_BYTES = 200e6  # [B] hard cap of a chunk, whatever the caller asks
+_SIMD_FLOATS = 16  # float32 lanes of one AVX-512 register: the padding unit of the blocks
 
 
 def sigmoid(z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -348,20 +353,9 @@ def elm_population_fitness(
     :func:`fit_output_weights`), and ``f_r = sqrt(mean((H_val beta_r - t_val)^2))`` on the
     validation block; the secondary value is ``||beta_r||`` (tie-break of Eq. 44).
 
-    Vectorized over the population: per chunk of ``C`` individuals, one GEMM gives all the
-    pre-activations ``(C, l, n_samples)`` (bias included), one sigmoid sweep
-    (``g(z) = (1 + tanh(z / 2)) / 2``, the 1/2 folded into the weights), the Gram matrices
-    ``H^T H`` and right-hand sides by batched matmul, then per individual a LAPACK Cholesky
-    factorization and triangular solve (``potrf``/``potrs``) in float64. The loops are over
-    chunks (``C`` individuals whose hidden outputs fit in ``max_bytes``, see
-    :data:`FITNESS_CHUNK_BYTES`) and over the ``C`` small factorizations.
-
-    Precision. ``"float64"`` is the reference. ``"float32"`` computes the pre-activations,
-    hidden outputs, Gram matrices and validation residuals in single precision (half the
-    memory traffic: ~2x faster sigmoid and Gram) and factorizes the Gram matrix in float64.
-    Its error is bounded by the rounding of ``H`` and of the Gram sums (see
-    :data:`FLOAT32_FITNESS_RTOL` and ``tests/test_elm_fitness.py``): it is meant for ranking
-    candidates in the hidden-layer search, and the selected network is refit in float64.
+    A one-off call: it builds a :class:`PopulationFitness` (which holds the prepared data and
+    the work arrays, and documents the computation) and evaluates ``pop`` with it. A search
+    that evaluates many populations on the same data should keep one ``PopulationFitness``.
 
     Args:
         pop: (N, D) encoded hidden layers, ``D = l (5 + 1)``.
@@ -369,89 +363,293 @@ def elm_population_fitness(
         train_target: (n_train,) training targets [rad/s^2].
         val_z: (n_val, 5) normalized validation inputs.
         val_target: (n_val,) validation targets [rad/s^2].
-        ridge: Relative Tikhonov weight [-], > 0.
+        ridge: Relative Tikhonov weight [-], in (0, 1).
         max_bytes: Memory budget of one chunk of hidden outputs [B], capped at 200 MB; at
             least one individual per chunk.
-        precision: ``"float64"`` or ``"float32"`` (see above).
+        precision: ``"float64"`` or ``"float32"`` (see :class:`PopulationFitness`).
 
     Returns:
         ``(f, beta_norm)``: (N,) validation RMS [rad/s^2] and (N,) ``||beta||`` [rad/s^2].
+
+    Raises:
+        ControlError: On mismatched shapes, an unknown precision or a bad ridge.
     """
-    pop = np.asarray(pop, dtype=float)
-    if pop.ndim != 2:
-        raise ControlError(f"pop must have shape (N, D), got {pop.shape}")
-    _check_fitness_data(train_z, train_target, val_z, val_target)
-    if precision not in _PRECISIONS:
-        raise ControlError(f"precision must be one of {tuple(_PRECISIONS)}, got {precision!r}")
-    dtype = _PRECISIONS[precision]
-    n_in = train_z.shape[1]
-    a, b = decode_hidden_layer(pop, n_in)
-    n_pop, l_nodes = b.shape
-    ridge = _check_ridge(ridge)
-    itemsize = np.dtype(dtype).itemsize
-    per_individual = itemsize * l_nodes * max(train_z.shape[0], val_z.shape[0])  # [B] of one H
-    chunk = max(1, int(min(max_bytes, _FITNESS_MAX_BYTES) // per_individual))
-    # Inputs augmented with a row of ones, transposed: (n_in + 1, n_samples). One 2-D GEMM
-    # then gives every individual's pre-activation, bias included, in the (C, l, n) layout
-    # whose (l, n) blocks are contiguous for the Gram products.
-    zt_tr = np.vstack([train_z.T, np.ones(train_z.shape[0])]).astype(dtype)
-    zt_va = np.vstack([val_z.T, np.ones(val_z.shape[0])]).astype(dtype)
-    t_tr = np.asarray(train_target, dtype=dtype)
-    t_va = np.asarray(val_target, dtype=dtype)
-    # tanh is the faster transcendental in float32, exp in float64 (benchmarks/elm_fitness.py);
-    # the factor each needs on z (1/2 or -1) is folded into the weights.
-    weight_scale, scaled_sigmoid = (
-        (0.5, _sigmoid_from_half) if dtype is np.float32 else (-1.0, _sigmoid_from_negative)
-    )
-    f = np.empty(n_pop)
-    beta_norm = np.empty(n_pop)
-    for start in range(0, n_pop, chunk):
-        sl = slice(start, min(start + chunk, n_pop))
-        w = np.empty(((sl.stop - sl.start) * l_nodes, n_in + 1), dtype=dtype)
-        np.multiply(a[sl].reshape(-1, n_in), weight_scale, out=w[:, :n_in])  # rows [A_j, b_j]
-        np.multiply(b[sl].reshape(-1), weight_scale, out=w[:, n_in])  # times the scale
-        f[sl], beta_norm[sl] = _chunk_fitness(w, l_nodes, (zt_tr, t_tr), (zt_va, t_va), ridge,
-                                              scaled_sigmoid)
-    return f, beta_norm
+    evaluator = PopulationFitness(train_z, train_target, val_z, val_target, ridge=ridge,
+                                  max_bytes=max_bytes, precision=precision)
+    return evaluator(pop)
 
 
-def _chunk_fitness(w, l_nodes, train, val, ridge, scaled_sigmoid):
-    """``(f, ||beta||)`` of one chunk: ``w`` (C l, n_in + 1) scaled weights, ``train`` and
-    ``val`` the (augmented, transposed inputs; targets) pairs. See
-    :func:`elm_population_fitness`."""
-    n_chunk = w.shape[0] // l_nodes
-    h = scaled_sigmoid(w @ train[0]).reshape(n_chunk, l_nodes, -1)  # (C, l, n_tr)
-    gram = _gram_upper(h)  # (C, l, l) float64, upper triangle of H^T H
-    rhs = np.matmul(h, train[1]).astype(float)  # (C, l) = H^T t
+class PopulationFitness:
+    r"""The population fitness of :func:`elm_population_fitness`, reusable across generations.
+
+    The data are converted once (inputs transposed and augmented, in the chosen precision)
+    and the work arrays are kept between calls, so that a generation allocates nothing large:
+    fresh multi-megabyte arrays cost page faults on every call (measured: ``tanh`` into a new
+    5 MB array 3.0 ms, in place 0.6 ms).
+
+    Computation, per chunk of ``C`` individuals (``l`` nodes, ``n`` samples, ``n_in = 5``):
+
+    1. One GEMM of the stacked weights ``(C (l + 2), n_in + 2)`` with the augmented inputs
+       ``[Z^T; 1; t^T]`` ``(n_in + 2, n)``. Each individual's ``l + 2`` rows are ``[A_j, b_j, 0]``
+       for its nodes, then ``e_1 = [0, .., 1, 0]`` and ``e_t = [0, .., 0, 1]``, so its block of
+       the product is ``[A Z^T + b; 1; t^T]`` (the last two rows exact: products with 0 and 1).
+    2. The activation in place on the node rows only.
+    3. One ``syrk`` per individual on its ``(l + 2, n)`` block: the Gram matrix of
+       ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at once (half the
+       flops of a GEMM, no separate right-hand-side product).
+    4. Ridge (:func:`fit_output_weights`) and Cholesky solve per individual in float64.
+    5. The validation block by the same GEMM on ``[Z_val^T; 1; t_val^T]``; the residual
+       ``H_val beta - t_val`` is one batched product of ``[beta, 0, -1]`` with the block.
+
+    Precision ``"float32"`` (half the memory traffic, the search's default for ridge >=
+    1e-4) folds the sigmoid's affine map: ``g(z) = (1 + tanh(z / 2)) / 2``. The weights carry
+    the 1/2, step 2 is a single ``tanh`` pass giving ``T = 2 H - 1``, and the Gram matrix of
+    ``H`` follows from that of ``[T; 1; t]`` (:func:`_fold_tanh_gram`):
+    ``H^T H = (T^T T + s 1^T + 1 s^T + n 1 1^T) / 4`` with ``s = T^T 1``, and
+    ``H^T t = (T^T t + 1^T t 1) / 2``; likewise ``H_val beta = (T_val beta + 1^T beta) / 2``.
+    That removes the two elementwise passes (scale, shift) over both blocks. Its error is
+    bounded by :data:`FLOAT32_FITNESS_RTOL`; the selected network is refit in float64. The
+    fold is also more accurate than rounding ``H`` itself to float32 (measured below).
+
+    Precision ``"float64"`` is the reference: the sigmoid itself (``1 / (1 + exp(-z))``, the
+    -1 folded into the weights), no fold, so that it equals the per-individual formula to
+    rounding (``tests/test_elm_fitness.py``).
+
+    Args:
+        train_z: (n_train, n_in) normalized training inputs.
+        train_target: (n_train,) training targets [rad/s^2].
+        val_z: (n_val, n_in) normalized validation inputs.
+        val_target: (n_val,) validation targets [rad/s^2].
+        ridge: Relative Tikhonov weight [-], in (0, 1).
+        max_bytes: Memory budget of one chunk's training block [B] (:data:`FITNESS_CHUNK_BYTES`),
+            capped at 200 MB; at least one individual per chunk.
+        precision: ``"float64"`` or ``"float32"``.
+
+    Raises:
+        ControlError: On mismatched shapes, an unknown precision or a bad ridge.
+    """
+
+    def __init__(
+        self,
+        train_z: np.ndarray,
+        train_target: np.ndarray,
+        val_z: np.ndarray,
+        val_target: np.ndarray,
+        *,
+        ridge: float = DEFAULT_RIDGE,
+        max_bytes: float = FITNESS_CHUNK_BYTES,
+        precision: str = "float64",
+    ) -> None:
+        train_z, train_target, val_z, val_target = (
+            np.asarray(v, dtype=float) for v in (train_z, train_target, val_z, val_target)
+        )
+        _check_fitness_data(train_z, train_target, val_z, val_target)
+        if precision not in _PRECISIONS:
+            raise ControlError(f"precision must be one of {tuple(_PRECISIONS)}, got {precision!r}")
+        self.ridge = _check_ridge(ridge)
+        self.precision = precision
+        self.max_bytes = min(float(max_bytes), _FITNESS_MAX_BYTES)
+        self.n_inputs = train_z.shape[1]
+        self._dtype = _PRECISIONS[precision]
+        self._fold = self._dtype is np.float32
+        # Zero sample columns pad to a multiple of 16 floats only where they drop out exactly:
+        # folded, a zero column gives T = 0 and a zero ones-row entry, so it adds nothing to
+        # [T; 1; t]'s Gram matrix nor to a residual (a sigmoid would give H = 1/2 there).
+        pad = _SIMD_FLOATS if self._fold else 1
+        self._train = _augmented_inputs(train_z, train_target, self._dtype, pad)
+        self._val = _augmented_inputs(val_z, val_target, self._dtype, pad)
+        self._n_val = val_z.shape[0]
+        self._work: _FitnessWork | None = None
+
+    def __call__(self, pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(f, beta_norm)`` of the (N, D) population ``pop`` (see
+        :func:`elm_population_fitness`); ``inf`` for an individual whose factorization fails."""
+        pop = np.asarray(pop, dtype=float)
+        if pop.ndim != 2:
+            raise ControlError(f"pop must have shape (N, D), got {pop.shape}")
+        a, b = decode_hidden_layer(pop, self.n_inputs)
+        n_pop, l_nodes = b.shape
+        work = self._workspace(n_pop, l_nodes)
+        f = np.empty(n_pop)
+        beta_norm = np.empty(n_pop)
+        for start in range(0, n_pop, work.chunk):
+            sl = slice(start, min(start + work.chunk, n_pop))
+            work.load(a[sl], b[sl], weight_scale=0.5 if self._fold else -1.0)
+            f[sl], beta_norm[sl] = _chunk_fitness(work, sl.stop - sl.start, self._train,
+                                                  self._val, self._n_val, self.ridge, self._fold)
+        return f, beta_norm
+
+    def _workspace(self, n_pop: int, l_nodes: int) -> _FitnessWork:
+        """The work arrays for chunks of this population, reused while the sizes repeat."""
+        n_samples = max(self._train.shape[1], self._val.shape[1])
+        per_individual = np.dtype(self._dtype).itemsize * _padded(l_nodes + 2) * n_samples  # [B]
+        chunk = max(1, min(n_pop, int(self.max_bytes // per_individual)))
+        n_chunks = -(-n_pop // chunk)
+        chunk = -(-n_pop // n_chunks)  # equal chunks: 30 -> 10 + 10 + 10, not 11 + 11 + 8
+        work = self._work
+        if work is None or work.chunk != chunk or work.l_nodes != l_nodes:
+            work = _FitnessWork.allocate(chunk, l_nodes, self.n_inputs, self._train.shape[1],
+                                         self._val.shape[1], self._dtype)
+            self._work = work
+        return work
+
+
+def _augmented_inputs(z: np.ndarray, target: np.ndarray, dtype: type, pad: int) -> np.ndarray:
+    """``[Z^T; 1; t^T]``, (n_in + 2, n') in ``dtype``, C-ordered (samples contiguous), with
+    zero columns up to ``n'``, the next multiple of ``pad``."""
+    n = z.shape[0]
+    out = np.zeros((z.shape[1] + 2, _padded(n, pad)), dtype=dtype)
+    out[:-2, :n] = z.T
+    out[-2, :n] = 1.0
+    out[-1, :n] = target
+    return out
+
+
+def _padded(n: int, multiple: int = _SIMD_FLOATS) -> int:
+    """``n`` rounded up to a multiple: BLAS kernels run faster on rows of whole SIMD widths
+    (measured: ``ssyrk`` of 10 blocks 64 x 704 in 584 us, of 62 x 700 in 617 us)."""
+    return -(-n // multiple) * multiple
+
+
+@dataclass
+class _FitnessWork:
+    """Work arrays of :class:`PopulationFitness` for chunks of ``chunk`` individuals.
+
+    Attributes:
+        chunk: Individuals per chunk ``C``.
+        l_nodes: Hidden nodes ``l``.
+        weights: (C, l + 2, n_in + 2) stacked GEMM rows (see :class:`PopulationFitness`).
+        hidden_train: (C, l + 2, n_train) ``[H; 1; t]`` (``T`` for ``H`` when folded).
+        hidden_val: (C, l + 2, n_val) the same for the validation block.
+        gram_aug: (C, l + 2, l + 2) float64 Gram matrices of ``hidden_train`` (upper part).
+        gram: (C, l, l) float64 ``H^T H`` (upper part), then with the ridge.
+        rhs: (C, l) float64 ``H^T t``.
+        coef: (C, 1, l + 2) validation coefficients ``[beta, 0, -1]`` (folded: see there).
+        resid: (C, 1, n_val) validation residuals [rad/s^2].
+    """
+
+    chunk: int
+    l_nodes: int
+    weights: np.ndarray
+    hidden_train: np.ndarray
+    hidden_val: np.ndarray
+    gram_aug: np.ndarray
+    gram: np.ndarray
+    rhs: np.ndarray
+    coef: np.ndarray
+    resid: np.ndarray
+
+    @classmethod
+    def allocate(cls, chunk: int, l_nodes: int, n_in: int, n_train: int, n_val: int,
+                 dtype: type) -> _FitnessWork:
+        rows = _padded(l_nodes + 2)  # nodes, ones, targets, zero rows
+        weights = np.zeros((chunk, rows, n_in + 2), dtype=dtype)
+        weights[:, l_nodes, n_in] = 1.0  # row e_1: picks the ones row of the inputs
+        weights[:, l_nodes + 1, n_in + 1] = 1.0  # row e_t: picks the targets
+        coef = np.zeros((chunk, 1, rows), dtype=dtype)
+        coef[:, 0, l_nodes + 1] = -1.0  # minus the target
+        return cls(chunk, l_nodes, weights,
+                   np.empty((chunk, rows, n_train), dtype=dtype),
+                   np.empty((chunk, rows, n_val), dtype=dtype),
+                   np.zeros((chunk, rows, rows)), np.empty((chunk, l_nodes, l_nodes)),
+                   np.empty((chunk, l_nodes)), coef, np.empty((chunk, 1, n_val), dtype=dtype))
+
+    def load(self, a: np.ndarray, b: np.ndarray, weight_scale: float) -> None:
+        """Node rows ``weight_scale [A_j, b_j]`` of the (c, l, n_in) and (c, l) layers."""
+        c, n_in = a.shape[0], a.shape[2]
+        np.multiply(a, weight_scale, out=self.weights[:c, : self.l_nodes, :n_in])
+        np.multiply(b, weight_scale, out=self.weights[:c, : self.l_nodes, n_in])
+
+
+def _chunk_fitness(work: _FitnessWork, c: int, train: np.ndarray, val: np.ndarray, n_val: int,
+                   ridge: float, fold: bool) -> tuple[np.ndarray, np.ndarray]:
+    """``(f, ||beta||)`` of the first ``c`` individuals loaded in ``work`` (steps 1-5 of
+    :class:`PopulationFitness`); ``train`` and ``val`` the augmented inputs, ``n_val`` the
+    validation samples (without the zero padding, whose residuals are 0)."""
+    l_nodes = work.l_nodes
+    weights = work.weights[:c].reshape(c * work.weights.shape[1], -1)
+    h = _hidden_rows(weights, train, work.hidden_train[:c], l_nodes, fold)
+    gram_aug = work.gram_aug[:c]
+    for k in range(c):  # one syrk per individual: its (l + 2, n) block, as (n, l + 2) F-order
+        gram_aug[k] = _SYRK[h.dtype.type](1.0, h[k].T, trans=1)
+    gram, rhs = work.gram[:c], work.rhs[:c]
+    if fold:
+        _fold_tanh_gram(gram_aug, gram, rhs)
+    else:
+        gram[:] = gram_aug[:, :l_nodes, :l_nodes]
+        rhs[:] = gram_aug[:, :l_nodes, l_nodes + 1]
     _add_ridge(gram, ridge)
-    beta = _batched_cholesky_solve(gram, rhs)  # (C, l), NaN where the factorization failed
-    hv = scaled_sigmoid(w @ val[0]).reshape(n_chunk, l_nodes, -1)  # (C, l, n_va)
-    resid = np.matmul(beta.astype(w.dtype)[:, None, :], hv)[:, 0, :] - val[1]  # (C, n_va)
-    rms = np.sqrt(np.mean(np.square(resid, dtype=float), axis=1))
+    beta = _batched_cholesky_solve(gram, rhs)  # (c, l), NaN where the factorization failed
+    hv = _hidden_rows(weights, val, work.hidden_val[:c], l_nodes, fold)
+    coef = work.coef[:c]
+    if fold:  # H_val beta = (T_val beta + 1^T beta) / 2
+        np.multiply(beta, 0.5, out=coef[:, 0, :l_nodes])
+        coef[:, 0, l_nodes] = 0.5 * beta.sum(axis=1)
+    else:
+        coef[:, 0, :l_nodes] = beta
+    resid = np.matmul(coef, hv, out=work.resid[:c])[:, 0, :]  # (c, n_val) H_val beta - t_val
+    rms = np.sqrt(np.einsum("ij,ij->i", resid, resid, dtype=float) / n_val)
+    norm = np.linalg.norm(beta, axis=1)
     bad = ~np.isfinite(rms)
     rms[bad] = np.inf
-    norm = np.linalg.norm(beta, axis=1)
     norm[bad] = np.inf
     return rms, norm
 
 
+def _hidden_rows(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray, l_nodes: int,
+                 fold: bool) -> np.ndarray:
+    """Step 1-2: ``out`` (c, l + 2, n) = GEMM of the stacked rows with the augmented inputs,
+    then the activation on the node rows (``tanh`` of ``z / 2`` folded, else the sigmoid
+    from ``-z``)."""
+    np.matmul(weights, inputs, out=out.reshape(weights.shape[0], -1))
+    nodes = out[:, :l_nodes]
+    if fold:
+        np.tanh(nodes, out=nodes)
+    else:
+        _sigmoid_from_negative(nodes)
+    return out
+
+
+def _fold_tanh_gram(gram_aug: np.ndarray, gram: np.ndarray, rhs: np.ndarray) -> None:
+    """``4 H^T H`` and ``4 H^T t`` of ``H = (1 + T) / 2`` from the Gram matrix of ``[T; 1; t]``.
+
+    In place into ``gram`` (C, l, l) and ``rhs`` (C, l); only upper triangles are read and
+    the upper triangle of ``gram`` is written:
+    ``4 H^T H = T^T T + s 1^T + 1 s^T + n 1 1^T`` and ``4 H^T t = 2 (T^T t + (1^T t) 1)``,
+    with ``s = T^T 1`` (column ``l`` of ``gram_aug``) and ``n = 1^T 1`` (entry ``(l, l)``).
+    The common factor 4 is left in: the ridge is relative to the trace (:func:`_add_ridge`),
+    so ``beta`` is the same, and skipping the scaling saves a pass (a power of 2: no rounding).
+    """
+    l_nodes = gram.shape[-1]
+    s = gram_aug[:, :l_nodes, l_nodes]
+    s_plus_n = s + gram_aug[:, l_nodes, l_nodes, None]
+    np.add(gram_aug[:, :l_nodes, :l_nodes], s[:, :, None], out=gram)
+    gram += s_plus_n[:, None, :]
+    np.add(gram_aug[:, :l_nodes, l_nodes + 1], gram_aug[:, l_nodes, l_nodes + 1, None], out=rhs)
+    rhs *= 2.0
+
+
 _PRECISIONS = {"float64": np.float64, "float32": np.float32}
+_SYRK = {np.float32: _ssyrk, np.float64: _dsyrk}
 
 FLOAT32_FITNESS_RTOL = 1e-3
 """Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
 
-Why. The float32 path rounds each hidden output, ``H~ = H (1 + delta)`` with
-``|delta| <= 2^-24 = 6e-8``, and accumulates the Gram sums with a relative error of about
-``sqrt(n) 2^-24`` (pairwise/blocked BLAS sums; 1.6e-6 for n = 700). A relative perturbation
-``eps`` of the regularized Gram matrix moves ``beta`` by at most ``cond(G) eps`` relative,
-with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`): 6e5 for l = 60, ridge = 1e-4, i.e. a
-worst case of ~1 relative. The fitness, however, is the validation residual, and the
-directions in which ``beta`` is poorly determined are those of small singular values of
-``H``, along which the prediction barely moves. Measured on five seeded populations of
-30 x 60 nodes, 700 + 300 samples: the worst relative difference is 5e-5 at the scenario's
-ridge 1e-3, 3e-4 at 1e-4, but 8e-4 at 1e-5 and 1.3e-3 at 1e-6, where the order of close
-candidates then changes (``tests/test_elm_fitness.py``). 1e-3 holds from ridge 1e-4 on.
-At the default ridge 1e-6 the bound does not hold: use float64 there.
+Why. The float32 path rounds each ``T = tanh(z / 2) = 2 H - 1``, with a relative error of
+a few ``2^-24 = 6e-8``, and accumulates the Gram sums with a relative error of about
+``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700); the fold to ``H^T H`` is done in
+float64. A relative perturbation ``eps`` of the regularized Gram matrix moves ``beta`` by at
+most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`): 6e5 for
+l = 60, ridge = 1e-4, i.e. a worst case of ~1 relative. The fitness, however, is the
+validation residual, and the directions in which ``beta`` is poorly determined are those of
+small singular values of ``H``, along which the prediction barely moves. Measured on five
+seeded populations of 30 x 60 nodes, 700 + 300 samples, the worst relative difference is
+1.1e-5 at the scenario's ridge 1e-3, 3.5e-5 at 1e-4, 9.7e-5 at 1e-5 and 1.6e-4 at 1e-6, with
+the float64 order kept every time (``tests/test_elm_fitness.py``). Rounding ``H`` itself to
+float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4 and 1.3e-3 and changed the
+order of close candidates from 1e-5 on: the fold is the more accurate of the two, because
+``T`` keeps its relative precision where ``H`` is near 1/2. The bound is stated (and
+:func:`~arns_pin.control.elm_fit.train_elm` picks float32) from ridge 1e-4 on.
 """
 
 
@@ -471,13 +669,6 @@ def _check_fitness_data(train_z, train_target, val_z, val_target) -> None:
         )
 
 
-def _sigmoid_from_half(half_z: np.ndarray) -> np.ndarray:
-    """In place: ``g(z) = (1 + tanh(z / 2)) / 2`` from ``z / 2`` (one transcendental pass)."""
-    np.tanh(half_z, out=half_z)
-    np.multiply(half_z, 0.5, out=half_z)
-    return np.add(half_z, 0.5, out=half_z)
-
-
 def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:
     """In place: ``g(z) = 1 / (1 + exp(-z))`` from ``-z`` (saves the negation pass)."""
     with np.errstate(over="ignore"):  # exp overflow -> inf -> g = 0, exact
@@ -486,37 +677,22 @@ def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:
     return np.reciprocal(neg_z, out=neg_z)
 
 
-def _gram_upper(h: np.ndarray) -> np.ndarray:
-    """``H^T H`` (C, l, l) float64 of hidden outputs ``h`` (C, l, n); upper triangle valid.
-
-    float32: one BLAS ``ssyrk`` per individual on the Fortran-ordered view ``h[k].T`` (half the
-    flops of a GEMM, no copy; measured 1.6 vs 2.2 ms for 30 x 60 x 700). float64: the batched
-    GEMM, which measured as fast as a ``dsyrk`` loop (2.6 vs 2.7 ms).
-    """
-    if h.dtype == np.float32:
-        gram = np.empty((h.shape[0], h.shape[1], h.shape[1]))
-        for k in range(h.shape[0]):
-            gram[k] = _ssyrk(1.0, h[k].T, trans=1)
-        return gram
-    return np.matmul(h, h.transpose(0, 2, 1))
-
-
 def _batched_cholesky_solve(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve ``gram[k] x[k] = rhs[k]`` for a stack of SPD float64 matrices via Cholesky.
 
-    Only the upper triangle of each ``gram[k]`` is read.
+    Only the upper triangle of each ``gram[k]`` is read; ``gram`` is left unchanged.
 
-    LAPACK ``dpotrf`` then the two triangular solves of ``dpotrs`` per matrix (a general LU
-    solve on the factors would cost ~3x more). A failed factorization (not positive definite)
-    gives a row of NaN instead of raising.
+    LAPACK ``dposv`` per matrix: the Cholesky factorization and its two triangular solves in
+    one call (a general LU solve on the factors would cost ~3x more). It is handed the
+    transpose, a Fortran-ordered view whose lower triangle is ``gram[k]``'s upper one, so the
+    wrapper makes no copy (10 x 60 x 60: 129 us against 160 us for ``potrf`` + ``potrs``).
+    A failed factorization (not positive definite) gives a row of NaN instead of raising.
     """
     out = np.empty(rhs.shape)
     for k in range(gram.shape[0]):
-        factor, info = _dpotrf(gram[k], lower=0, clean=0)
+        _, out[k], info = _dposv(gram[k].T, rhs[k], lower=1)
         if info != 0:
             out[k] = np.nan
-            continue
-        out[k], _ = _dpotrs(factor, rhs[k], lower=0)
     return out
 
 

@@ -21,10 +21,10 @@ from .elm import (
     DEFAULT_RIDGE,
     ELM,
     InputNormalizer,
+    PopulationFitness,
     _check_inputs,
     _check_ridge,
     decode_hidden_layer,
-    elm_population_fitness,
     fit_output_weights,
     sigmoid,
 )
@@ -289,13 +289,10 @@ def _search_hidden_layer(split: _Split, search: _SearchSettings, rng: np.random.
     cls = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}[search.method]
     optimizer = cls(pop_size=search.pop_size, max_iter=search.max_iter, **opts)
     precision = search.fitness_precision or ("float32" if search.ridge >= 1e-4 else "float64")
-
-    def fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return elm_population_fitness(
-            pop, split.z_tr, split.t_tr, split.z_va, split.t_va, ridge=search.ridge,
-            precision=precision,
-        )
-
+    # One evaluator for the whole run: the data converted once, the work arrays reused by
+    # every generation (fresh multi-megabyte arrays cost page faults on every call).
+    fitness = PopulationFitness(split.z_tr, split.t_tr, split.z_va, split.t_va,
+                                ridge=search.ridge, precision=precision)
     callback, bar = _progress_callback(progress, search.max_iter, search.method)
     n_in = split.z_tr.shape[1]
     t0 = time.perf_counter()
