@@ -92,10 +92,11 @@ def _run(limits: bool, planner_name: str = "rns_oracle"):
     # null space: without the limit term it crosses within the 1.5 s run.
     scenario = load_scenario("spatial_6dof").replace(**{
         "robot.initial_joints": [0.3, -0.5, 0.8, 0.2, 0.27, -0.4], "sim.duration": 1.5,
+        "sim.full_log": True,
     })
     objects = build_run(scenario)
     planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
-    joint_limits = JointLimits.from_robot(objects.robot)
+    joint_limits = JointLimits.from_robot(objects.robot, dt=scenario.sim.dt)
     planner.settings = dataclasses.replace(planner.settings,
                                            joint_limits=joint_limits if limits else None)
     controller = build_controller(scenario, "pd", objects.robot)
@@ -104,16 +105,51 @@ def _run(limits: bool, planner_name: str = "rns_oracle"):
     count, excess = joint_limit_crossings(result.joint_positions, joint_limits.lower,
                                           joint_limits.upper)
     peak = float(np.max(np.linalg.norm(base_attitude(result), axis=1)))
-    return count, excess, peak
+    planned = joint_limit_crossings(result.q_d[result.after_capture], joint_limits.lower,
+                                    joint_limits.upper)
+    return count, excess, peak, planned
 
 
 @pytest.mark.parametrize("planner_name", ["rns_oracle", "arns_vffrls", "arns_inertial"])
 def test_limit_term_keeps_a_crossing_run_inside_without_turning_the_base(planner_name):
-    count_free, excess_free, peak_free = _run(False, planner_name)
-    count, excess, peak = _run(True, planner_name)
+    count_free, excess_free, peak_free, planned_free = _run(False, planner_name)
+    count, excess, peak, planned = _run(True, planner_name)
     assert count_free >= 1 and excess_free[4] > 0.01  # it would cross by more than 1 cm
+    assert planned_free[0] >= 1  # and so would the plan q_d
     assert count == 0
     assert np.all(excess == 0.0)
+    assert planned[0] == 0 and np.all(planned[1] == 0.0)  # the planned q_d never crosses
     # The term moves in the null space only; the bound: no more than 20 % above the peak base
     # angle without it, plus 2e-4 rad for the tracking lag of the extra deceleration.
     assert peak <= 1.2 * peak_free + 2e-4
+
+
+def test_last_resort_clip_keeps_the_planned_position_inside_when_the_null_space_is_empty():
+    """Three joints, H_wphi of full rank: N = 0, the damper's correction cannot act, the plan's
+    particular part drives joint 0 into its limit at 1 rad/s. Integrated as the loop does
+    (q_d += dt qdot_d), the planned position approaches the limit and never crosses it."""
+    dt = 0.001
+    limits = JointLimits(np.array([-1.0, -1.0, -1.0]), np.array([0.5, 1.0, 1.0]),
+                         np.full(3, np.inf), np.arange(7, 10), margin=0.2, safety=0.02,
+                         gain=2.0, dt=dt)
+    particular, projector = np.array([1.0, 0.1, -0.1]), np.zeros((3, 3))
+    loop_q_d = np.array([0.3, 0.0, 0.0])
+    for _ in range(3000):  # 3 s: without the clip joint 0 would reach 3.3 rad
+        qdot = enforce_limits(particular, np.zeros(3), projector, limits, loop_q_d,
+                              np.full(3, 10.0))
+        loop_q_d = loop_q_d + dt * qdot
+        assert loop_q_d[0] < 0.5
+    np.testing.assert_allclose(limits.planned.positions, loop_q_d, rtol=0, atol=1e-15)
+    assert loop_q_d[0] == pytest.approx(0.5 - 0.02, abs=1e-3)  # settles at the safety distance
+    assert limits.planned.clipped_steps > 2000
+    np.testing.assert_allclose(loop_q_d[1:], [0.3, -0.3], atol=1e-12)  # free joints untouched
+
+
+def test_damper_on_the_planned_position_binds_when_the_measured_joint_lags():
+    """The measured joint is far from the limit, the plan is close to it: the plan's bound wins."""
+    limits = JointLimits(np.array([-1.0]), np.array([1.0]), np.array([np.inf]), np.array([7]),
+                         margin=0.2, safety=0.02, gain=2.0, dt=0.001)
+    limits.planned.positions = np.array([0.95])  # planned 0.05 from the upper limit
+    qdot = enforce_limits(np.array([1.0]), np.zeros(1), np.zeros((1, 1)), limits,
+                          np.array([0.5]), np.array([10.0]))
+    assert qdot[0] == pytest.approx(2.0 * (0.05 - 0.02))

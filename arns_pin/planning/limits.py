@@ -16,6 +16,38 @@ limits asks:
    of the URDF's ``velocity`` and the planner's ``qdot_max``. The homogeneous part is scaled by
    the largest ``s`` in [0, 1] that satisfies the bound; only if the particular part alone
    breaks it is the whole command scaled (the base then moves: the bound wins).
+3. **Last resort: the commanded rate clipped to the damper's bounds.** When the null space
+   cannot give an active joint its bound (``S N`` rank-deficient, or the velocity scaling undid
+   the correction), each rate is clipped to ``[low_i, high_i]`` of step 1 intersected with
+   ``+-v_max,i``. This correction leaves the null space (the base turns by
+   ``A (qdot_clipped - qdot)`` for that step); :class:`PlannedPositions` counts the steps and
+   the largest rate change, so that the cost can be held against the attitude feedback's
+   budget.
+
+**Which position.** The damper bounds the rate by the tighter of two distances: that of the
+*planned* position ``q_d`` the loop integrates, ``q_d(k+1) = q_d(k) + dt qdot_d(k)``
+(:class:`PlannedPositions`, when ``dt`` is given), and that of the measured joint. On ``q_d``
+the bound is exact per step for ``gain dt < 1`` (``d(k+1) - safety >= (1 - gain dt)
+(d(k) - safety)``), and with the clip ``q_d`` never crosses a limit. The actual joint lags
+``q_d`` by the tracking error; the measured distance slows the plan when the joint runs ahead
+of it (and turns it back once the joint is inside ``safety``), but a joint can still pass a
+limit by up to its tracking error minus ``safety``: the metrics count such crossings against
+the URDF. Without ``dt`` only the measured positions are used.
+3. **Last resort: the commanded rate clipped to the damper's bounds.** When the null space
+   cannot give an active joint its bound (``S N`` rank-deficient, or the velocity scaling undid
+   the correction), each rate is clipped to ``[low_i, high_i]`` of step 1 intersected with
+   ``+-v_max,i``. This correction leaves the null space (the base turns by
+   ``A (qdot_clipped - qdot)`` for that step), and :class:`PlannedPositions` counts the steps
+   and the largest rate change, so that the cost can be held against the attitude feedback's
+   budget.
+
+**Which position.** The damper acts on the *planned* positions ``q_d`` the loop integrates,
+``q_d(k+1) = q_d(k) + dt qdot_d(k)`` (:class:`PlannedPositions`, when ``dt`` is given): the
+damper bound, exact per step for ``gain dt < 1`` (``d(k+1) - safety >= (1 - gain dt)
+(d(k) - safety)``), and the clip make ``q_d`` never cross a limit. The actual joint lags
+``q_d`` by the tracking error, so it can pass a limit by at most that error minus ``safety``
+(the metrics count such crossings against the URDF). Without ``dt`` the measured positions are
+used (the same bound, on a signal the plan does not integrate).
 
 Pinocchio gives an unlimited joint limits of about ``+-1.8e308`` (or ``+-inf``), and a
 continuous joint is a (cos, sin) pair whose limits are meaningless: both count as unlimited.
@@ -23,19 +55,58 @@ continuous joint is a (cos, sin) pair whose limits are meaningless: both count a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..exceptions import ScenarioError
 from ..model import SpaceRobot
 
-__all__ = ["JointLimits", "enforce_limits"]
+__all__ = ["JointLimits", "PlannedPositions", "enforce_limits"]
 
 #: A URDF limit beyond this size [rad] or [m] means "unlimited".
 UNLIMITED = 1e10
+#: A last-resort clip below this [rad/s] is the round-off of a correction that met its bound.
+CLIP_TOL = 1e-12
 #: Passes of the active-set correction (each fixes the joints the previous one pushed over).
 ACTIVE_SET_PASSES = 3
+
+
+class PlannedPositions:
+    """The planned joint positions ``q_d`` (n,) [rad] / [m], integrated as the loop does.
+
+    ``q_d`` starts at the measured positions of the first plan after :meth:`reset` (the loop's
+    reference restarts there at capture) and advances by ``dt qdot_d`` with every command.
+
+    Attributes:
+        clipped_steps: Plans where the last-resort clip changed the command.
+        clip_max: Largest ``|qdot_clipped - qdot|_inf`` of those [rad/s] / [m/s].
+        clip_integral: ``sum dt |qdot_clipped - qdot|_2`` [rad]: the joint motion the clip took
+            out of the plan; the base turns by at most ``max |A|_2`` times it.
+    """
+
+    def __init__(self) -> None:
+        self.positions: np.ndarray | None = None
+        self.clipped_steps = 0
+        self.clip_max = 0.0
+        self.clip_integral = 0.0
+
+    def reset(self) -> None:
+        """Restart from the next measurement (a new capture)."""
+        self.positions = None
+        self.clipped_steps = 0
+        self.clip_max = 0.0
+        self.clip_integral = 0.0
+
+    def current(self, measured: np.ndarray) -> np.ndarray:
+        """``q_d`` now (the measured positions on the first call after a reset)."""
+        if self.positions is None:
+            self.positions = np.array(measured, dtype=float)
+        return self.positions
+
+    def commit(self, qdot: np.ndarray, dt: float) -> None:
+        """Advance ``q_d`` by the command the planner returns."""
+        self.positions = self.positions + dt * qdot
 
 
 @dataclass(frozen=True)
@@ -49,6 +120,9 @@ class JointLimits:
         margin: Distance from a limit below which the damper acts [rad] or [m], > 0.
         safety: Distance the damper converges to, in [0, margin) [rad] or [m].
         gain: Rate of the damper ``gain (d - safety)`` [1/s], > 0.
+        dt: Control period [s] (``gain dt < 1``): the damper then acts on the planned positions
+            ``q_d`` (:class:`PlannedPositions`); ``None``: on the measured ones.
+        planned: The planned positions (state of one run; reset by the planner at capture).
     """
 
     lower: np.ndarray
@@ -58,8 +132,16 @@ class JointLimits:
     margin: float = 0.2
     safety: float = 0.02
     gain: float = 2.0
+    dt: float | None = None
+    planned: PlannedPositions = field(default_factory=PlannedPositions, compare=False,
+                                      repr=False)
 
     def __post_init__(self) -> None:
+        if self.dt is not None and not 0.0 < self.gain * self.dt < 1.0:
+            raise ScenarioError(
+                f"joint limits need 0 < gain dt < 1 (the damper is exact per step), got "
+                f"gain={self.gain} [1/s], dt={self.dt} [s]"
+            )
         if not (self.margin > 0.0 and 0.0 <= self.safety < self.margin and self.gain > 0.0):
             raise ScenarioError(
                 f"joint limits need margin > 0, 0 <= safety < margin and gain > 0 [1/s], got "
@@ -140,10 +222,23 @@ def enforce_limits(
         qdot_max: (n,) the planner's rate bound [rad/s].
     """
     low, high = limits.rate_bounds(positions)
+    if limits.dt is not None:  # the tighter of the planned and the measured position's bound
+        low_d, high_d = limits.rate_bounds(limits.planned.current(positions))
+        low, high = np.maximum(low, low_d), np.minimum(high, high_d)
     homogeneous = _active_set_correction(particular + homogeneous, projector, low, high) \
         - particular
     bound = np.minimum(limits.velocity, qdot_max)
-    return particular + _null_space_scale(particular, homogeneous, bound) * homogeneous
+    qdot = particular + _null_space_scale(particular, homogeneous, bound) * homogeneous
+    # Last resort (module docstring, 3): a rate that cannot cross, outside the null space.
+    clipped = np.minimum(np.maximum(np.clip(qdot, -bound, bound), low), high)
+    change = float(np.max(np.abs(clipped - qdot), initial=0.0))
+    if change > CLIP_TOL:  # not the active-set correction's round-off
+        limits.planned.clipped_steps += 1
+        limits.planned.clip_max = max(limits.planned.clip_max, change)
+        limits.planned.clip_integral += (limits.dt or 0.0) * float(np.linalg.norm(clipped - qdot))
+    if limits.dt is not None:
+        limits.planned.commit(clipped, limits.dt)
+    return clipped
 
 
 def _null_space_scale(p: np.ndarray, h: np.ndarray, bound: np.ndarray) -> float:
