@@ -110,7 +110,8 @@ def joint_limits(scenario: Scenario, robot: SpaceRobot) -> JointLimits:
     """The URDF's joint limits with the scenario's null-space damper."""
     p = scenario.planner
     return JointLimits.from_robot(robot, margin=p.joint_limit_margin,
-                                  safety=p.joint_limit_safety, gain=p.joint_limit_gain)
+                                  safety=p.joint_limit_safety, gain=p.joint_limit_gain,
+                                  dt=scenario.sim.dt)
 
 
 def _settings(scenario: Scenario, spec: registry.PlannerSpec, robot: SpaceRobot) -> RNSSettings:

@@ -198,6 +198,8 @@ class Planner(ABC):
         """Start planning from this measurement (just after capture)."""
         q = meas.q
         self._R0 = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+        if self.settings.joint_limits is not None:  # q_d restarts at capture
+            self.settings.joint_limits.planned.reset()
 
     def omega_des(self, meas: Measurement) -> np.ndarray:
         """Desired base rate: zero, or the attitude feedback ``-k theta_err`` [rad/s]."""
