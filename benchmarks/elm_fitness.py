@@ -1,18 +1,22 @@
 """Cost of the ELM population fitness by part, before and after, and of one controller call.
 
-Three implementations of the same fitness (:func:`arns_pin.control.elm_population_fitness`) on
-one BLAS thread, at Table 2's sizes by default (30 individuals x 60 nodes, 1000 samples split
+Implementations of the same fitness (:func:`arns_pin.control.elm_population_fitness`) on one
+BLAS thread, at Table 2's sizes by default (30 individuals x 60 nodes, 1000 samples split
 70 / 30):
 
-- ``before``: :func:`legacy_population_fitness`, the implementation of commit 0fac10a
-  (float64, ``exp`` sigmoid, batched GEMM Gram matrices, batched ``np.linalg.cholesky`` and two
-  general ``np.linalg.solve`` calls on the factors);
-- ``after float64``: the library's float64 path (LAPACK ``potrf``/``potrs`` per individual);
-- ``after float32``: float32 hidden outputs, ``tanh`` sigmoid, ``ssyrk`` Gram, float64 solves.
+- ``0fac10a``: :func:`legacy_population_fitness` (float64, ``exp`` sigmoid, batched GEMM Gram
+  matrices, batched ``np.linalg.cholesky`` and two general ``np.linalg.solve`` on the factors);
+- ``before``: :func:`previous_float32_fitness`, the float32 path of commit 1b83ef8 (fresh
+  arrays per call, ``tanh`` then scale and shift to ``H``, ``ssyrk`` Gram, batched ``H^T t``,
+  ``potrf`` + ``potrs``, 2 MB chunks);
+- ``after``: the library's :class:`~arns_pin.control.elm.PopulationFitness`, kept across calls
+  as the search keeps it (work arrays reused, ``tanh`` fold, one ``syrk`` on ``[T; 1; t]``,
+  ``dposv``, 1 MB chunks), in float64 and float32.
 
-The per-part table times each stage on the whole population, in the order the fitness runs
-them. Timings are best-of-5; other processes on the machine make them noisy, and the ratios
-are measured in the same run.
+Times are CPU seconds of this process (``time.process_time``), best of N, so that other
+processes on the shared 2-core machine inflate them less than wall-clock times; the ratios
+are measured in the same run. The per-part table times each stage on one chunk, scaled to
+the whole population, in the order the fitness runs them.
 
 Run: ``python benchmarks/elm_fitness.py [--pop 30] [--nodes 60] [--samples 1000]``.
 """
@@ -20,6 +24,8 @@ Run: ``python benchmarks/elm_fitness.py [--pop 30] [--nodes 60] [--samples 1000]
 from __future__ import annotations
 
 import argparse
+import os
+import time
 import timeit
 
 import numpy as np
@@ -33,10 +39,15 @@ from arns_pin.control import (
     InputNormalizer,
     JointReference,
     PDController,
-    elm_population_fitness,
     paper_gains,
 )
-from arns_pin.control.elm import decode_hidden_layer
+from arns_pin.control.elm import (
+    PopulationFitness,
+    _add_ridge,
+    _batched_cholesky_solve,
+    _fold_tanh_gram,
+    decode_hidden_layer,
+)
 
 
 def legacy_population_fitness(pop, z_tr, t_tr, z_va, t_va, *, ridge=1e-3, chunk_bytes=2e6):
@@ -71,6 +82,39 @@ def _neg_sigmoid(neg_z: np.ndarray) -> np.ndarray:
     return np.reciprocal(neg_z, out=neg_z)
 
 
+def previous_float32_fitness(pop, z_tr, t_tr, z_va, t_va, *, ridge=1e-3, chunk_bytes=2e6):
+    """The float32 fitness as it was at commit 1b83ef8 (the "before" of this benchmark)."""
+    a, b = decode_hidden_layer(pop, z_tr.shape[1])
+    n_pop, l_nodes = b.shape
+    chunk = max(1, int(chunk_bytes // (4 * l_nodes * max(z_tr.shape[0], z_va.shape[0]))))
+    zt_tr = np.vstack([z_tr.T, np.ones(z_tr.shape[0])]).astype(np.float32)
+    zt_va = np.vstack([z_va.T, np.ones(z_va.shape[0])]).astype(np.float32)
+    t32_tr, t32_va = t_tr.astype(np.float32), t_va.astype(np.float32)
+    f, norms = np.empty(n_pop), np.empty(n_pop)
+    for start in range(0, n_pop, chunk):
+        sl = slice(start, min(start + chunk, n_pop))
+        c = sl.stop - sl.start
+        w = np.empty((c * l_nodes, 6), dtype=np.float32)
+        np.multiply(a[sl].reshape(-1, 5), 0.5, out=w[:, :5])
+        np.multiply(b[sl].reshape(-1), 0.5, out=w[:, 5])
+        h = _tanh_sigmoid(w @ zt_tr).reshape(c, l_nodes, -1)
+        gram = np.empty((c, l_nodes, l_nodes))
+        for k in range(c):
+            gram[k] = ssyrk(1.0, h[k].T, trans=1)
+        rhs = np.matmul(h, t32_tr).astype(float)
+        diag = np.einsum("...ii->...i", gram)
+        diag += ridge * diag.sum(axis=-1, keepdims=True) / l_nodes
+        beta = np.empty((c, l_nodes))
+        for k in range(c):
+            factor, _ = dpotrf(gram[k], lower=0, clean=0)
+            beta[k], _ = dpotrs(factor, rhs[k], lower=0)
+        hv = _tanh_sigmoid(w @ zt_va).reshape(c, l_nodes, -1)
+        resid = np.matmul(beta.astype(np.float32)[:, None, :], hv)[:, 0, :] - t32_va
+        f[sl] = np.sqrt(np.mean(np.square(resid, dtype=float), axis=1))
+        norms[sl] = np.linalg.norm(beta, axis=1)
+    return f, norms
+
+
 def _tanh_sigmoid(half_z: np.ndarray) -> np.ndarray:
     np.tanh(half_z, out=half_z)
     half_z *= 0.5
@@ -78,51 +122,84 @@ def _tanh_sigmoid(half_z: np.ndarray) -> np.ndarray:
     return half_z
 
 
-def best_ms(fn, number: int = 10) -> float:
-    """Best-of-5 mean time per call [ms]."""
-    return 1e3 * min(timeit.repeat(fn, number=number, repeat=5)) / number
+def best_ms(fn, number: int = 10, repeat: int = 15) -> float:
+    """Best-of-``repeat`` CPU time per call [ms] (``time.process_time``, ``number`` calls each)."""
+    times = timeit.repeat(fn, number=number, repeat=repeat, timer=time.process_time)
+    return 1e3 * min(times) / number
 
 
-def part_times(pop, z_tr, t_tr, z_va, ridge: float) -> dict[str, dict[str, float]]:
-    """Per-part times [ms] of one population, before (float64, LU solves) and after (float32)."""
-    n_pop, l_nodes = pop.shape[0], pop.shape[1] // 6
-    a, b = decode_hidden_layer(pop)
-    w64 = -np.concatenate([a.reshape(-1, 5), b.reshape(-1, 1)], axis=1)
-    w32 = (-0.5 * w64).astype(np.float32)
-    zt = {k: np.vstack([z.T, np.ones(z.shape[0])]) for k, z in (("tr", z_tr), ("va", z_va))}
-    zt32 = {k: v.astype(np.float32) for k, v in zt.items()}
-    h64 = _neg_sigmoid(w64 @ zt["tr"]).reshape(n_pop, l_nodes, -1)
-    h32 = h64.astype(np.float32)
-    gram = np.matmul(h64, h64.transpose(0, 2, 1)) + ridge * np.eye(l_nodes) * h64.shape[2] / 4
-    rhs = np.matmul(h64, t_tr)
-    chol = np.linalg.cholesky(gram)
+def _before_parts(pop, z_tr, t_tr, z_va, ridge: float) -> dict[str, float]:
+    """Per-part times [ms] of :func:`previous_float32_fitness`, one 2 MB chunk x the chunks."""
+    l_nodes = pop.shape[1] // 6
+    chunk = max(1, int(2e6 // (4 * l_nodes * z_tr.shape[0])))
+    n_chunks = -(-pop.shape[0] // chunk)
+    a, b = decode_hidden_layer(pop[:chunk])
+    w = (0.5 * np.concatenate([a.reshape(-1, 5), b.reshape(-1, 1)], axis=1)).astype(np.float32)
+    zt = {k: np.vstack([z.T, np.ones(z.shape[0])]).astype(np.float32)
+          for k, z in (("tr", z_tr), ("va", z_va))}
+    h = _tanh_sigmoid(w @ zt["tr"]).reshape(chunk, l_nodes, -1)
+    t32 = t_tr.astype(np.float32)
+    gram = np.stack([ssyrk(1.0, h[k].T, trans=1) for k in range(chunk)]).astype(float)
+    gram += ridge * h.shape[2] / 4 * np.eye(l_nodes)
+    rhs = np.matmul(h, t32).astype(float)
 
-    def lapack_solves() -> None:
-        for k in range(n_pop):
+    def solves() -> None:
+        for k in range(chunk):
             factor, _ = dpotrf(gram[k], lower=0, clean=0)
             dpotrs(factor, rhs[k], lower=0)
 
-    before = {
-        "pre-activation (GEMM)": best_ms(lambda: w64 @ zt["tr"]),
-        "sigmoid, training block": best_ms(lambda: _neg_sigmoid(w64 @ zt["tr"])),
-        "Gram matrices H^T H": best_ms(lambda: np.matmul(h64, h64.transpose(0, 2, 1))),
-        "Cholesky + solves": best_ms(lambda: np.linalg.solve(
-            np.linalg.cholesky(gram).transpose(0, 2, 1),
-            np.linalg.solve(chol, rhs[..., None]))),
-        "validation block (GEMM + sigmoid)": best_ms(lambda: _neg_sigmoid(w64 @ zt["va"])),
+    parts = {
+        "pre-activation GEMM": best_ms(lambda: w @ zt["tr"]),
+        "activation, training block": best_ms(lambda: _tanh_sigmoid(w @ zt["tr"])),
+        "Gram H^T H + H^T t": best_ms(lambda: ([ssyrk(1.0, h[k].T, trans=1) for k in range(chunk)],
+                                               np.matmul(h, t32))),
+        "fold to H^T H": 0.0,
+        "Cholesky + solves": best_ms(solves),
+        "validation block": best_ms(lambda: _tanh_sigmoid(w @ zt["va"])),
     }
-    after = {
-        "pre-activation (GEMM)": best_ms(lambda: w32 @ zt32["tr"]),
-        "sigmoid, training block": best_ms(lambda: _tanh_sigmoid(w32 @ zt32["tr"])),
-        "Gram matrices H^T H": best_ms(lambda: [ssyrk(1.0, h32[k].T, trans=1)
-                                                for k in range(n_pop)]),
-        "Cholesky + solves": best_ms(lapack_solves),
-        "validation block (GEMM + sigmoid)": best_ms(lambda: _tanh_sigmoid(w32 @ zt32["va"])),
+    parts["activation, training block"] -= parts["pre-activation GEMM"]  # GEMM timed alone
+    return {k: v * n_chunks for k, v in parts.items()}
+
+
+def _after_parts(pop, z_tr, t_tr, z_va, t_va, ridge: float) -> dict[str, float]:
+    """Per-part times [ms] of the library's float32 evaluator, one chunk x the chunks."""
+    evaluator = PopulationFitness(z_tr, t_tr, z_va, t_va, ridge=ridge, precision="float32")
+    evaluator(pop)  # allocates the work arrays, as the first generation does
+    work = evaluator._work
+    c, l_nodes = work.chunk, work.l_nodes
+    n_chunks = -(-pop.shape[0] // c)
+    a, b = decode_hidden_layer(pop[:c])
+    work.load(a, b, weight_scale=0.5)
+    weights = work.weights.reshape(c * work.weights.shape[1], -1)
+    train, val = evaluator._train, evaluator._val
+    h, hv = work.hidden_train, work.hidden_val
+    nodes = h[:, :l_nodes]
+    np.matmul(weights, train, out=h.reshape(weights.shape[0], -1))
+    np.tanh(nodes, out=nodes)
+    gram = work.gram.copy()
+
+    def syrks() -> None:
+        for k in range(c):
+            work.gram_aug[k] = ssyrk(1.0, h[k].T, trans=1)
+
+    def validation() -> None:
+        np.matmul(weights, val, out=hv.reshape(weights.shape[0], -1))
+        np.tanh(hv[:, :l_nodes], out=hv[:, :l_nodes])
+        np.matmul(work.coef, hv, out=work.resid)
+
+    syrks()
+    _fold_tanh_gram(work.gram_aug, gram, work.rhs)
+    _add_ridge(gram, ridge)
+    parts = {
+        "pre-activation GEMM": best_ms(lambda: np.matmul(weights, train,
+                                                         out=h.reshape(weights.shape[0], -1))),
+        "activation, training block": best_ms(lambda: np.tanh(nodes, out=nodes)),
+        "Gram H^T H + H^T t": best_ms(syrks),
+        "fold to H^T H": best_ms(lambda: _fold_tanh_gram(work.gram_aug, work.gram, work.rhs)),
+        "Cholesky + solves": best_ms(lambda: _batched_cholesky_solve(gram, work.rhs)),
+        "validation block": best_ms(validation),
     }
-    # The sigmoid rows include their GEMM; report the sigmoid alone.
-    for row in (before, after):
-        row["sigmoid, training block"] -= row["pre-activation (GEMM)"]
-    return {"before": before, "after": after}
+    return {k: v * n_chunks for k, v in parts.items()}
 
 
 def positive_int(text: str) -> int:
@@ -140,6 +217,27 @@ def _controllers(rng: np.random.Generator, n: int, l_nodes: int):
     ]
     K, Lam = paper_gains(n)
     return AdaptiveRobustController(K, Lam, elms), PDController(K, Lam)
+
+
+def _totals(pop, data, ridge: float) -> tuple[dict[str, float], bool, str]:
+    """Whole-fitness times [ms], whether float32 ranks like float64, and the relative errors."""
+    after64 = PopulationFitness(*data, ridge=ridge, precision="float64")
+    after32 = PopulationFitness(*data, ridge=ridge, precision="float32")
+    f64 = after64(pop)[0]
+    f32 = after32(pop)[0]
+    f_before = previous_float32_fitness(pop, *data, ridge=ridge)[0]
+    f_legacy = legacy_population_fitness(pop, *data, ridge=ridge)[0]
+    errors = ", ".join(f"{k} {np.abs(v / f64 - 1).max():.1e}" for k, v in (
+        ("0fac10a", f_legacy), ("before f32", f_before), ("after f32", f32)))
+    totals = {
+        "0fac10a: float64, LU solves on factors":
+            best_ms(lambda: legacy_population_fitness(pop, *data, ridge=ridge)),
+        "before: float32 of 1b83ef8":
+            best_ms(lambda: previous_float32_fitness(pop, *data, ridge=ridge)),
+        "after: float64, evaluator kept": best_ms(lambda: after64(pop)),
+        "after: float32, evaluator kept (default)": best_ms(lambda: after32(pop)),
+    }
+    return totals, bool((np.argsort(f32) == np.argsort(f64)).all()), errors
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,33 +264,26 @@ def main(argv: list[str] | None = None) -> int:
     ref = JointReference(rng.normal(size=n), rng.normal(size=n), rng.normal(size=n))
 
     with threadpool_limits(1):
-        f_old, _ = legacy_population_fitness(pop, *data, ridge=args.ridge)
-        totals = {
-            "before (float64, LU solves on factors)":
-                best_ms(lambda: legacy_population_fitness(pop, *data, ridge=args.ridge)),
-            "after, float64": best_ms(lambda: elm_population_fitness(pop, *data, ridge=args.ridge)),
-            "after, float32 (the search's default)": best_ms(lambda: elm_population_fitness(
-                pop, *data, ridge=args.ridge, precision="float32")),
-        }
-        f32, _ = elm_population_fitness(pop, *data, ridge=args.ridge, precision="float32")
-        f64, _ = elm_population_fitness(pop, *data, ridge=args.ridge)
-        parts = part_times(pop, data[0], data[1], data[2], args.ridge)
+        totals, same_order, errors = _totals(pop, data, args.ridge)
+        parts = {"before": _before_parts(pop, data[0], data[1], data[2], args.ridge),
+                 "after": _after_parts(pop, *data, args.ridge)}
         t_ar = best_ms(lambda: adaptive.torque(q, qdot, ref, inertia, 1e-3), args.calls)
         t_pd = best_ms(lambda: pd.torque(q, qdot, ref, inertia, 1e-3), args.calls)
 
     print(f"population fitness: N_p={args.pop}, l={args.nodes}, {args.samples} samples, "
-          f"ridge {args.ridge:g}, one BLAS thread")
-    print(f"  max |f64 / f_before - 1| = {np.abs(f64 / f_old - 1).max():.1e}, "
-          f"max |f32 / f64 - 1| = {np.abs(f32 / f64 - 1).max():.1e}, same order: "
-          f"{bool((np.argsort(f32) == np.argsort(f64)).all())}")
-    base = totals["before (float64, LU solves on factors)"]
-    print(f"{'whole fitness':<44}{'time':>12}{'ratio':>10}")
+          f"ridge {args.ridge:g}, one BLAS thread; CPU time, best of 15; machine shared, "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"  max |f / f64 - 1|: {errors}; float32 ranks like float64: {same_order}")
+    base = totals["before: float32 of 1b83ef8"]
+    print(f"{'whole fitness':<44}{'CPU time':>12}{'vs before':>11}")
     for label, ms in totals.items():
-        print(f"{label:<44}{ms:>9.2f} ms{ms / base:>10.2f}")
+        print(f"{label:<44}{ms:>9.2f} ms{ms / base:>11.2f}")
     print()
-    print(f"{'part (one population)':<40}{'before [ms]':>13}{'after f32 [ms]':>16}")
+    print(f"{'part (one population)':<32}{'before f32 [ms]':>16}{'after f32 [ms]':>16}")
     for part in parts["before"]:
-        print(f"{part:<40}{parts['before'][part]:>13.2f}{parts['after'][part]:>16.2f}")
+        print(f"{part:<32}{parts['before'][part]:>16.2f}{parts['after'][part]:>16.2f}")
+    print(f"{'sum of the parts':<32}{sum(parts['before'].values()):>16.2f}"
+          f"{sum(parts['after'].values()):>16.2f}")
     print()
     print(f"{f'AdaptiveRobustController.torque (n={n})':<44}{t_ar * 1e3:>9.2f} us")
     print(f"{f'PDController.torque (n={n})':<44}{t_pd * 1e3:>9.2f} us")

@@ -5,25 +5,28 @@ generations, 60 hidden nodes, ~1000 samples (70 / 30 split in time), ridge 1e-3 
 ``paper_planar``, on one BLAS thread. Each optimizer runs at equal evaluations (one population
 per generation) with three fitness implementations:
 
-- ``before``: the fitness of commit 0fac10a (``benchmarks/elm_fitness.py``,
-  :func:`legacy_population_fitness`), patched into the training for this row only;
-- ``after f64``: the library's float64 fitness;
-- ``after f32``: the library's default for ridge >= 1e-4 (float32 hidden outputs).
+- ``before``: the float32 fitness of commit 1b83ef8 (``benchmarks/elm_fitness.py``,
+  :func:`previous_float32_fitness`), patched into the training for this row only;
+- ``after f64``: the library's float64 evaluator;
+- ``after f32``: the library's default for ridge >= 1e-4 (float32, tanh fold).
 
 :func:`ssade_loop` is the per-individual reference implementation of SSADE that
 ``tests/test_optim.py`` checks the vectorized optimizer against, bit for bit.
 
-The column "per generation" isolates the optimizer's own overhead (the same search on a sphere,
-where the fitness costs nothing). Other processes on the machine make the seconds noisy; the
-before / after ratio is measured in the same run.
+Seconds are CPU seconds of this process (``time.process_time``), the best of ``--repeat``
+runs, so that the other processes of the shared 2-core machine inflate them less than
+wall-clock time; the load average is printed. The column "optimizer ms/gen" isolates the
+optimizer's own overhead (the same search on a sphere, where the fitness costs nothing).
+The before / after ratio is measured in the same run.
 
-Run: ``python benchmarks/optimizers.py [--generations 1000] [--samples 1000]``.
+Run: ``python benchmarks/optimizers.py [--generations 1000] [--samples 1000] [--repeat 2]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -44,7 +47,7 @@ from arns_pin.optim.base import Fitness, evaluate, initial_population
 from arns_pin.optim.ssade import draw_generation, evolution_stage
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from elm_fitness import legacy_population_fitness  # noqa: E402
+from elm_fitness import previous_float32_fitness  # noqa: E402
 
 OPTIMIZERS = {"ssade": SSADE, "pso": ParticleSwarm, "de": DifferentialEvolution}
 
@@ -57,32 +60,42 @@ def joint_data(rng: np.random.Generator, n_samples: int) -> tuple[np.ndarray, np
     return x, target
 
 
-def time_training(method: str, x, target, generations: int, fitness: str) -> tuple[float, float]:
-    """``(seconds, validation RMS)`` of one joint's training with fitness ``fitness``."""
-    original = elm_fit.elm_population_fitness
-    precision = {"after f64": "float64", "after f32": "float32", "before": None}[fitness]
+class _PreviousFitness:
+    """Stands in for :class:`~arns_pin.control.elm.PopulationFitness` in the "before" row."""
+
+    def __init__(self, z_tr, t_tr, z_va, t_va, *, ridge: float, precision: str) -> None:
+        self.data, self.ridge = (z_tr, t_tr, z_va, t_va), ridge
+
+    def __call__(self, pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return previous_float32_fitness(pop, *self.data, ridge=self.ridge)
+
+
+def time_training(method: str, x, target, generations: int, fitness: str
+                  ) -> tuple[float, float]:
+    """``(CPU seconds, validation RMS)`` of one joint's training with fitness ``fitness``."""
+    original = elm_fit.PopulationFitness
+    precision = {"after f64": "float64", "after f32": "float32", "before": "float32"}[fitness]
     if fitness == "before":
-        def legacy(pop, z_tr, t_tr, z_va, t_va, *, ridge, precision):  # noqa: ARG001
-            return legacy_population_fitness(pop, z_tr, t_tr, z_va, t_va, ridge=ridge)
-
-        elm_fit.elm_population_fitness = legacy
+        elm_fit.PopulationFitness = _PreviousFitness
     try:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         trained = train_elm(x, target, method=method, rng=np.random.default_rng(1),
-                            max_iter=generations, ridge=1e-3,
-                            fitness_precision=precision or "float64")
-        return time.perf_counter() - t0, trained.validation_rms
+                            max_iter=generations, ridge=1e-3, fitness_precision=precision)
+        return time.process_time() - t0, trained.validation_rms
     finally:
-        elm_fit.elm_population_fitness = original
+        elm_fit.PopulationFitness = original
 
 
-def optimizer_overhead(method: str, generations: int, dim: int) -> float:
-    """Seconds per generation of the optimizer alone (sphere fitness)."""
-    opt = OPTIMIZERS[method](pop_size=30, max_iter=generations)
-    t0 = time.perf_counter()
-    opt.minimize(lambda p: np.einsum("ij,ij->i", p, p), (-1.0, 1.0), dim=dim,
-                 rng=np.random.default_rng(2))
-    return (time.perf_counter() - t0) / generations
+def optimizer_overhead(method: str, generations: int, dim: int, repeat: int = 3) -> float:
+    """CPU seconds per generation of the optimizer alone (sphere fitness), best of ``repeat``."""
+    best = math.inf
+    for _ in range(repeat):
+        opt = OPTIMIZERS[method](pop_size=30, max_iter=generations)
+        t0 = time.process_time()
+        opt.minimize(lambda p: np.einsum("ij,ij->i", p, p), (-1.0, 1.0), dim=dim,
+                     rng=np.random.default_rng(2))
+        best = min(best, (time.process_time() - t0) / generations)
+    return best
 
 
 def _select_one(ft: float, fx: float, st: float | None, sx: float | None, tol: float) -> bool:
@@ -217,12 +230,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generations", type=positive_int, default=1000,
                         help="generations t_max (Table 2: 1000)")
     parser.add_argument("--samples", type=positive_int, default=1000, help="samples per joint")
+    parser.add_argument("--repeat", type=positive_int, default=2,
+                        help="runs per row; the best CPU time is printed")
     parser.add_argument("--methods", nargs="+", default=list(OPTIMIZERS), choices=OPTIMIZERS)
     args = parser.parse_args(argv)
     x, target = joint_data(np.random.default_rng(0), args.samples)
     print(f"one joint: 30 x {args.generations} generations, 60 nodes, {args.samples} samples, "
-          f"ridge 1e-3, one BLAS thread (noisy while other processes run)")
-    header = (f"{'method':<7}{'fitness':<11}{'s / joint':>11}{'vs before':>11}"
+          f"ridge 1e-3, one BLAS thread; CPU s, best of {args.repeat}; machine shared, load "
+          f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    header = (f"{'method':<7}{'fitness':<11}{'CPU s / joint':>15}{'vs before':>11}"
               f"{'val. RMS':>11}{'optimizer ms/gen':>18}")
     print(header)
     print("-" * len(header))
@@ -231,9 +247,11 @@ def main(argv: list[str] | None = None) -> int:
             overhead = 1e3 * optimizer_overhead(method, min(args.generations, 200), 360)
             before = None
             for fitness in ("before", "after f64", "after f32"):
-                seconds, rms = time_training(method, x, target, args.generations, fitness)
+                runs = [time_training(method, x, target, args.generations, fitness)
+                        for _ in range(args.repeat)]
+                seconds, rms = min(runs)
                 before = before or seconds
-                print(f"{method:<7}{fitness:<11}{seconds:>11.2f}{seconds / before:>11.2f}"
+                print(f"{method:<7}{fitness:<11}{seconds:>15.2f}{seconds / before:>11.2f}"
                       f"{rms:>11.4f}{overhead:>18.3f}")
     return 0
 
