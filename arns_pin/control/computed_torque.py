@@ -39,6 +39,43 @@ act as disturbances of the small joints. On the true plant (target attached, dis
 (:class:`ComputedTorqueELMController`) learns it in acceleration units (Eq. 29 with ``Mbar``
 for ``M_ii``), ``d' = qddot - Mbar^-1 (u - bbar)``.
 
+Why ``ct`` on the nominal model is worse than PD (issue 10). On the true plant
+``M_t qddot + b_t = u + d`` (``M_t``, ``b_t``: the reduced dynamics (2) *with* the target), a law
+``u = G_u acc + b_u``, ``acc = qddot_r - K r``, gives::
+
+    rdot = -(M_t^-1 G_u) K r + (M_t^-1 G_u - 1) qddot_r + M_t^-1 (b_u - b_t + d)       (4)
+
+The feedback matrix is ``M_t^-1 Mbar`` for ``ct`` and ``M_t^-1 diag(Mbar)`` for PD (nominal
+``Mbar`` both). ``paper_planar``'s target (5 kg, 2.5 kg m^2 on link 3) dominates the distal
+joints and flips the sign of the coupling ``Mbar_23`` in 29 % of uniformly drawn
+configurations; there ``(M_t^-1 Mbar)_33 < 0`` (28 % of them): the nominal off-diagonal terms
+push joint 3 *away* from its own reference, held only through the coupling. With the diagonal
+law that entry is never negative (0 of 2000 draws). Measured, seed 1, 20 s, RMS per joint
+[rad] on the ``arns_vffrls`` | ``arns_inertial`` plan (a probe law on the same loop):
+
+=================================  ===========================  ===========================
+law                                joints 1, 2, 3 (vffrls)      joints 1, 2, 3 (inertial)
+=================================  ===========================  ===========================
+PD: ``diag(Mbar) acc``             8.9e-4, 1.33e-2, 3.13e-2     8.6e-4, 1.27e-2, 3.26e-2
+``ct``: ``Mbar acc + bbar``        2.7e-3, 3.15e-2, 5.64e-2     3.1e-3, 3.01e-2, 5.65e-2
+``Mbar acc`` (no ``bbar``)         3.0e-3, 3.41e-2, 5.82e-2     3.4e-3, 3.32e-2, 5.82e-2
+``diag(Mbar) acc + bbar``          1.0e-3, 1.16e-2, 3.16e-2     1.0e-3, 1.07e-2, 3.19e-2
+captured ``M_t acc + b_t``         8e-4, 4.3e-3, 6.7e-3         1.0e-3, 4.3e-3, 8.7e-3
+captured ``M_t acc``               1.7e-3, 1.26e-2, 1.11e-2     1.7e-3, 1.20e-2, 1.07e-2
+captured ``diag(M_t) acc + b_t``   8e-4, 3.7e-3, 3.8e-3         7e-4, 3.5e-3, 3.7e-3
+=================================  ===========================  ===========================
+
+So the cause is the nominal off-diagonal inertia: removing it (row 4) gives PD back, removing
+the nominal ``bbar`` changes little (row 3); the missing target inertia is the rest (rows 5-7).
+On the true model ``bbar`` matters (row 6 vs 5: the target's centrifugal terms). And even the
+exact ``ct`` is only 0.23x (vffrls) to 0.28x (inertial) PD over joints: with the exact model (4)
+is ``rdot = -K r + M_t^-1 d``, the disturbance rejected by ``K`` alone, while the decoupled law
+on the exact model has the feedback ``M_t^-1 diag(M_t) K`` whose diagonal
+``(M_t^-1)_ii (M_t)_ii >= 1`` (median 2.1, 2.7, 2.6 here): a stiffer loop for the same ``K``
+(row 7, 0.15-0.16x). The issue's goal ``ct <= 0.2 x PD`` is therefore out of reach of any computed
+torque at Table 2's ``K`` on this disturbance, nominal or identified; ``ct_id``
+(:mod:`.identified_torque`) reaches 0.35x over seeds 1-3.
+
 Cost per control step: one ``crba`` and one ``nonLinearEffects`` on the nominal model, a 6 x n
 product with the closed-form ``M_bb^-1`` and two small GEMVs; all buffers are preallocated.
 """

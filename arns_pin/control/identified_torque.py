@@ -16,49 +16,55 @@ its *identifier*, fed with the measured ``(q, v)`` of :meth:`observe`, and uses 
 step only (not its plan). The truth (the captured model) never enters the loop.
 
 When the model changes. The identifier is updated every ``identifier.estimator_period`` (10 ms
-from ``[controller] identification_period``: one update costs a centroidal-momentum pass and a
-16-parameter block RLS step, every 1 ms step would triple the controller's cost for nothing,
-the payload is constant). Until the estimate is trusted the law runs on the nominal model
-(exactly ``ct``). Trusted means the identifier's own rule (``[inertial]``): at least 50
-updates, a positive mass, and a relative standard deviation of the mass below
-``confidence`` (0.2). From then on the link carries ``w pi_hat`` with ``w`` rising from 0 to 1
-over ``trust_ramp`` (1 s): a positive multiple of a physical body is physical, and the torque
-moves from the nominal law to the identified one without a step. ``pi_hat`` is the identifier's
-physically projected estimate (pseudo-inertia eigenvalues clipped, ``project_physical``), so
-``Mbar_hat`` stays positive definite.
+from ``[controller] identification_period``: the payload is constant, and one update, a
+centroidal-momentum pass and a 16-parameter block RLS step, costs 40-45 us against the law's
+19-22 us, CPU time, best of 5 on a shared machine, ``paper_planar`` / ``panda_satellite``: every
+1 ms step would triple the controller's cost). Trusted means the identifier's own rule
+(``[inertial]``): at least 50 updates, a positive mass, and a relative standard deviation of
+the mass below ``confidence`` (0.2). On ``paper_planar`` (``arns_vffrls``, seed 1) that is 0.49 s
+after the grasp; the mass is within 1.9 % at 2 s, 0.3 % at 4 s, 0.13 % at 10 s.
+From then on the grasp link carries ``pi_hat``, the identifier's physically projected estimate
+(pseudo-inertia eigenvalues clipped, ``project_physical``), so ``Mbar_hat`` stays positive
+definite.
+
+The law before and while trusting::
+
+    u = (1 - w) M_ii acc + w (Mbar_hat acc + bbar_hat),   acc = qddot_r - K r
+
+``w`` is the identifier's trust weight, 0 until trusted, then rising to 1 over ``trust_ramp``
+(1 s), so the torque moves from one law to the other without a step. The fallback is the
+decoupled law (``pd``), not the nominal ``ct``: the nominal model's off-diagonal terms are what
+makes ``ct`` worse than PD (:mod:`.computed_torque`). Measured on ``paper_planar``,
+``arns_vffrls``, seed 1, 20 s, RMS over joints: 6.9e-3 rad with the PD fallback, 1.1e-2 with
+the nominal-``ct`` fallback (``fallback="ct"``), 2.0e-2 for PD alone.
 
 The grasp. The estimator starts at ``start_time`` (the scenario's ``sim.capture_time``): the
 momentum it regresses on jumps at the grasp, so samples from before it would bias ``h_0``. The
 controller counts time by its calls (``t = k dt``, the simulator calls it once per step from
 ``t = 0``).
 
-Why no ELM on top (``ct_elm`` stays on the nominal model). ``ct_elm`` learns
-``d' = qddot - Mbar^-1 (u - bbar)`` of the nominal model from an identification run; on top
-of ``ct_id`` the model changes during the run, so those targets would have to be recomputed
-with the model of each sample (the log does not hold it), and once the target is identified
-what remains is the joint disturbance ``Mbar^-1 d`` itself, a random term with a
-``sign(qdot)`` bias that the ELM's inputs do not predict better than zero (the guarded
-laws' gate). Measured numbers are in the README (``ct_id``).
+No ELM on top (yet). What ``ct_id`` leaves is mostly the joint disturbance, whose mean
+(``bias + scale / 2`` times ``sign(qdot)``) shows as a steady error of the distal joints; an
+ELM fed ``qdot_d`` could learn it. But ``ct_elm``'s targets ``d' = qddot - Mbar^-1 (u - bbar)``
+(:func:`~arns_pin.control.training.computed_torque_targets`) are computed with the nominal model
+from a logged run; on top of ``ct_id`` they would need the identified model of each sample,
+which the log does not hold. ``ct_elm`` stays on the nominal model.
 """
 
 from __future__ import annotations
-
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from ..exceptions import ControlError
 from ..model import SpaceRobot
+from ..planning import InertialARNSPlanner, Measurement, NullSpaceMotion, RNSSettings
 from .base import JointReference, sliding_variable
 from .computed_torque import (
     ComputedTorqueController,
     ReducedJointDynamics,
     _check_joint_state,
 )
-
-if TYPE_CHECKING:
-    from ..planning import InertialARNSPlanner
 
 __all__ = ["ComputedTorqueIDController", "default_identifier"]
 
@@ -68,14 +74,14 @@ IDENTIFICATION_PERIOD = 0.01
 FALLBACKS = ("pd", "ct")
 
 
-def default_identifier(robot: SpaceRobot, period: float = IDENTIFICATION_PERIOD):
+def default_identifier(
+    robot: SpaceRobot, period: float = IDENTIFICATION_PERIOD
+) -> InertialARNSPlanner:
     """An :class:`~arns_pin.planning.InertialARNSPlanner` used as payload identifier only.
 
     Its plan settings are never used; ``xi_dot = 1 rad/s`` only sets the momentum scale of its
     normalized regression (the builder passes the scenario's own settings instead).
     """
-    from ..planning import InertialARNSPlanner, NullSpaceMotion, RNSSettings
-
     n = robot.n_joints
     settings = RNSSettings(NullSpaceMotion(np.ones(n)), qdot_max=np.full(n, 3.0))
     return InertialARNSPlanner(robot, settings, estimator_period=period)
@@ -220,16 +226,14 @@ class ComputedTorqueIDController(ComputedTorqueController):
 
     def _identify(self, t: float) -> None:
         """One estimator update when due; the trusted estimate into the model."""
-        from ..planning import Measurement
-
+        if self._started and t < self._next_update - 1e-12:
+            return
         identifier = self.identifier
         meas = Measurement(t, self.state.q, self.state.v)
         if not self._started:
             identifier.reset(meas)
             self._started = True
             self._next_update = t
-        if t < self._next_update - 1e-12:
-            return
         # The planner's estimator step, without its plan (no public entry point for it yet).
         identifier._update_estimate(meas)
         self._next_update += identifier.estimator_period
