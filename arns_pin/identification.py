@@ -24,6 +24,7 @@ import hashlib
 import json
 import os
 import pickle
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,8 @@ from .scenario import Scenario
 from .sim import SimResult, simulate
 from .store import atomic_write_bytes
 
-__all__ = ["identification_run", "train_for_scenario", "training_key"]
+__all__ = ["TrainingEntries", "cached", "identification_run", "prepare_training_data",
+           "train_for_scenario", "training_entries", "training_key"]
 
 #: Which random stream each training method draws from (fixed, so results stay reproducible).
 _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
@@ -115,6 +117,42 @@ def _cache_file(cache_dir: str | os.PathLike | None, name: str) -> Path | None:
     return None if cache_dir is None else Path(cache_dir) / name
 
 
+def cached(cache_dir: str | os.PathLike | None, name: str) -> bool:
+    """Whether ``cache_dir/name`` holds a valid entry (present, checksum verified)."""
+    return _read_cached(_cache_file(cache_dir, name)) is not None
+
+
+@dataclass(frozen=True)
+class TrainingEntries:
+    """The two cache entries a trained controller of one (scenario, plan, seed) needs.
+
+    Attributes:
+        data_file: The identification data ``(X, targets)``; every ELM law of one plan with
+            the same identification controller and targets shares it.
+        elm_file: The trained ELMs of one training method.
+        method: The training method (``random``, ``pso``, ``ssade``, ``de``).
+        ident_seed: The identification run's seed, ``training.seed + seed``.
+    """
+
+    data_file: str
+    elm_file: str
+    method: str
+    ident_seed: int
+
+
+def training_entries(scenario: Scenario, controller_name: str, planner_name: str,
+                     seed: int) -> TrainingEntries:
+    """The cache entries :func:`train_for_scenario` reads and writes for these arguments."""
+    method = registry.controller_spec(controller_name).training_method
+    if method is None:
+        raise ScenarioError(f"controller {controller_name!r} has no ELM to train")
+    ident_seed = scenario.training.seed + seed
+    data = training_key(scenario, planner_name, controller_name, ident_seed)
+    fit = training_key(scenario, planner_name, controller_name, ident_seed, fit=True)
+    return TrainingEntries(f"identification-{data}.pkl", f"elm-{fit}-{method}.pkl", method,
+                           ident_seed)
+
+
 # -- data and training ---------------------------------------------------------------------------
 
 _MEMORY: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -134,6 +172,14 @@ def _training_data(scenario: Scenario, planner_name: str, controller_name: str, 
     _MEMORY.clear()  # keep one entry in memory: the data are a few MB
     _MEMORY[key] = data
     return data
+
+
+def prepare_training_data(scenario: Scenario, planner_name: str, controller_name: str,
+                          seed: int, cache_dir: str | os.PathLike) -> None:
+    """Make sure ``cache_dir`` holds the identification data of ``controller_name`` on
+    ``planner_name`` for run seed ``seed`` (the runner's identification task)."""
+    entries = training_entries(scenario, controller_name, planner_name, seed)
+    _training_data(scenario, planner_name, controller_name, entries.ident_seed, cache_dir)
 
 
 def _compute_training_data(scenario: Scenario, planner_name: str, controller_name: str,
@@ -182,15 +228,12 @@ def train_for_scenario(
     With ``cache_dir``, the identification data and the trained ELMs are read from there when
     a valid entry for the same training inputs exists, and written there otherwise.
     """
-    method = registry.controller_spec(controller_name).training_method
-    if method is None:
-        raise ScenarioError(f"controller {controller_name!r} has no ELM to train")
-    ident_seed = scenario.training.seed + seed
-    key = training_key(scenario, planner_name, controller_name, ident_seed, fit=True)
-    path = _cache_file(cache_dir, f"elm-{key}-{method}.pkl")
-    cached = _read_cached(path)
-    if cached is not None:
-        return cached
+    entries = training_entries(scenario, controller_name, planner_name, seed)
+    method, ident_seed = entries.method, entries.ident_seed
+    path = _cache_file(cache_dir, entries.elm_file)
+    found = _read_cached(path)
+    if found is not None:
+        return found
     X, targets = _training_data(scenario, planner_name, controller_name, ident_seed, cache_dir)
     rng = np.random.default_rng([ident_seed, _SEED_STREAM[method]])
     trained = train_joint_elms(X, targets, method, rng, progress=progress,

@@ -17,23 +17,25 @@ Python front end::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import os
-import signal
 import sys
+import tempfile
 import traceback
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import registry
+from . import identification, registry
 from .builders import build_controller, build_planner, build_run
 from .exceptions import ArnsPinError, ScenarioError, UsageError
 from .results.metrics import compute_metrics
 from .scenario import Scenario, load_scenario
+from .schedule import Done, Task, execute
 from .sim import SimResult, simulate
 from .store import RunFolder
 
@@ -43,6 +45,7 @@ __all__ = [
     "RunOutcome",
     "RunSpec",
     "plan_runs",
+    "plan_tasks",
     "run",
     "run_scenario",
     "run_variant",
@@ -146,26 +149,29 @@ def _progress_bar(name: str, total: int):
     return update
 
 
-def _run_one(spec: RunSpec, out_dir: str | None, progress: bool) -> RunOutcome:
-    """One run in a worker: never raises, so a failure cannot take the pool down."""
+def _run_one(spec: RunSpec, out_dir: str | None, progress: bool,
+             same: tuple[RunSpec, ...] = ()) -> list[RunOutcome]:
+    """One run in a worker, and the runs ``same`` that are the same simulation under other
+    names (``arns_vffrls`` and ``arns_vffrls+pd`` when PD is the default): never raises, so a
+    failure cannot take the pool down."""
     try:
         result = run_variant(spec, progress=progress)
-        metrics = compute_metrics(result)
+        metrics = compute_metrics(result)  # of the signals only: the same for every name
         metrics["joint_names"] = result.meta["joint_names"]
-        if out_dir is not None:
-            RunFolder.save_run_file(Path(out_dir), spec.name, result)
-            result = None
-        return RunOutcome(spec.name, spec.variant, spec.seed, metrics, result=result)
+        outcomes = []
+        for each in (spec, *same):
+            named = dataclasses.replace(result, name=each.name,
+                                        meta={**result.meta, "variant": each.variant})
+            if out_dir is not None:
+                RunFolder.save_run_file(Path(out_dir), each.name, named)
+                named = None
+            outcomes.append(RunOutcome(each.name, each.variant, each.seed, dict(metrics),
+                                       result=named))
+        return outcomes
     except Exception as exc:  # recorded and reported by the parent, never lost
         error = f"{type(exc).__name__}: {exc}".splitlines()[0]
-        return RunOutcome(spec.name, spec.variant, spec.seed, None, error=error,
-                          detail=traceback.format_exc())
-
-
-def _ignore_sigint() -> None:
-    # The parent owns Ctrl-C: it stops the workers and keeps what finished. A worker that
-    # also caught SIGINT would print its own KeyboardInterrupt traceback.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return [RunOutcome(each.name, each.variant, each.seed, None, error=error,
+                           detail=traceback.format_exc()) for each in (spec, *same)]
 
 
 # -- planning and checking the runs -------------------------------------------------------------
@@ -225,44 +231,140 @@ def preflight(specs: list[RunSpec], jobs: int) -> None:
 
 # -- executing ----------------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class Step:
+    """The payload of one task: an identification run, an ELM training or a run.
+
+    Attributes:
+        kind: ``"identify"``, ``"train"`` or ``"run"``.
+        spec: The run it serves (scenario, seed, cache folder); for ``"run"``, the run itself.
+        planner, controller: The plan and the ELM law trained for (``"identify"``, ``"train"``).
+        same: Other runs that are the same simulation as ``spec`` (``"run"``): the variant
+            names the default controller, or a run name repeats a variant.
+    """
+
+    kind: str
+    spec: RunSpec
+    planner: str = ""
+    controller: str = ""
+    same: tuple[RunSpec, ...] = ()
+
+
+#: Expected CPU time of one simulated step per planner family [s] (a rank: the scheduler only
+#: compares priorities). Measured with benchmarks/paper_run.py; the controllers cost little.
+_STEP_COST = {"hold": 0.2e-3, "oracle": 0.3e-3, "arns": 0.35e-3, "inertial": 0.6e-3}
+#: Expected CPU time of one fitness sample-node product of an ELM optimizer [s] (same use).
+_FIT_COST = 2.5e-10
+
+
+def _run_cost(scenario: Scenario, planner: str, duration: float) -> float:
+    family = registry.planner_spec(planner).family
+    return duration / scenario.sim.dt * _STEP_COST.get(family, 0.5e-3)
+
+
+def _training_cost(scenario: Scenario, method: str, n_joints: int) -> float:
+    t = scenario.training
+    if method == "random":
+        return 0.1
+    samples = max(t.duration - t.skip, 0.0) / scenario.sim.dt / t.stride
+    return _FIT_COST * t.max_iter * t.pop_size * n_joints * samples * t.hidden_nodes
+
+
+def plan_tasks(specs: list[RunSpec], n_joints: int) -> list[Task]:
+    """The tasks of ``specs``: each identification run and ELM training once (those not in the
+    cache yet), then every run after the training it needs."""
+    tasks: dict[str, Task] = {}
+    for group in _same_simulations(specs):
+        spec = group[0]
+        scenario = spec.scenario
+        planner, controller = registry.parse_variant(spec.variant, scenario.default_controller)
+        cost = _run_cost(scenario, planner, spec.duration or scenario.sim.duration)
+        needs: tuple[str, ...] = ()
+        if registry.controller_spec(controller).needs_training:
+            needs = _training_tasks(tasks, spec, planner, controller, n_joints)
+        tasks[f"run:{spec.name}"] = Task(f"run:{spec.name}", cost, needs,
+                                         Step("run", spec, same=tuple(group[1:])))
+    return list(tasks.values())
+
+
+def _same_simulations(specs: list[RunSpec]) -> list[list[RunSpec]]:
+    """``specs`` grouped by what their simulation depends on: scenario, planner, controller,
+    seed, duration (the run name and the variant's spelling do not enter it)."""
+    groups: dict[tuple, list[RunSpec]] = {}
+    for spec in specs:
+        scenario = spec.scenario
+        key = (scenario.fingerprint(), *registry.parse_variant(
+            spec.variant, scenario.default_controller), spec.seed,
+            spec.duration or scenario.sim.duration)
+        groups.setdefault(key, []).append(spec)
+    return list(groups.values())
+
+
+def _training_tasks(tasks: dict[str, Task], spec: RunSpec, planner: str, controller: str,
+                    n_joints: int) -> tuple[str, ...]:
+    """Add the identification and training tasks of one ELM run; the keys the run needs."""
+    scenario, cache = spec.scenario, spec.cache_dir
+    entries = identification.training_entries(scenario, controller, planner, spec.seed)
+    train_key = f"train:{entries.elm_file}"
+    if identification.cached(cache, entries.elm_file):
+        return ()
+    if train_key not in tasks:
+        ident_key = f"identify:{entries.data_file}"
+        needs: tuple[str, ...] = ()
+        if not identification.cached(cache, entries.data_file):
+            needs = (ident_key,)
+            if ident_key not in tasks:
+                cost = _run_cost(scenario, planner, scenario.training.duration)
+                tasks[ident_key] = Task(ident_key, cost, (),
+                                        Step("identify", spec, planner, controller))
+        cost = _training_cost(scenario, entries.method, n_joints)
+        tasks[train_key] = Task(train_key, cost, needs, Step("train", spec, planner, controller))
+    return (train_key,)
+
+
+def _work(step: Step, out_dir: str | None, progress: bool) -> RunOutcome | None:
+    """One task, in a worker or here; only a run returns something (its outcome)."""
+    spec = step.spec
+    if step.kind == "identify":
+        identification.prepare_training_data(spec.scenario, step.planner, step.controller,
+                                             spec.seed, spec.cache_dir)
+        return None
+    if step.kind == "train":
+        identification.train_for_scenario(spec.scenario, step.controller, step.planner,
+                                          spec.seed, progress=progress,
+                                          cache_dir=spec.cache_dir)
+        return None  # the ELMs are in the cache: the run reads them, nothing to send back
+    return _run_one(spec, out_dir, progress, step.same)
+
+
 def _execute(specs: list[RunSpec], jobs: int, out_dir: str | None, progress: bool,
-             on_outcome: Callable[[RunOutcome], None]) -> None:
-    """Run ``specs`` serially or on ``jobs`` processes; ``on_outcome`` as each one ends."""
-    if jobs <= 1 or len(specs) <= 1:
-        for spec in specs:
-            on_outcome(_run_one(spec, out_dir, progress))
-        return
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(specs)), initializer=_ignore_sigint)
-    try:
-        # Longest first (the ELM variants train for most of their time): the workers then
-        # finish together instead of one idling while the other trains.
-        ordered = sorted(specs, key=_expected_cost, reverse=True)
-        pending: set[Future] = {pool.submit(_run_one, s, out_dir, False) for s in ordered}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                on_outcome(future.result())
-    except BaseException:
-        _stop_pool(pool)
-        raise
-    pool.shutdown(wait=True)
+             on_outcome: Callable[[RunOutcome], None],
+             on_task: Callable[[Done], None] | None = None) -> None:
+    """Run ``specs`` serially or on ``jobs`` processes; ``on_outcome`` as each run ends,
+    ``on_task`` as each task (identification, training, run) ends."""
+    with contextlib.ExitStack() as stack:
+        if any(s.cache_dir is None for s in specs):  # the trainings pass through a cache
+            cache = stack.enter_context(tempfile.TemporaryDirectory(prefix="arns-pin-cache-"))
+            specs = [s if s.cache_dir else dataclasses.replace(s, cache_dir=cache)
+                     for s in specs]
+        n_joints = build_run(specs[0].scenario).robot.n_joints if specs else 0
+        tasks = plan_tasks(specs, n_joints)
 
+        def done(item: Done) -> None:
+            if on_task is not None:
+                on_task(item)
+            step = item.task.payload
+            if step.kind != "run":
+                return
+            outcomes = item.value if item.error is None else [
+                RunOutcome(s.name, s.variant, s.seed, None, error=item.error, detail=item.detail)
+                for s in (step.spec, *step.same)]
+            for outcome in outcomes:
+                on_outcome(outcome)
 
-def _expected_cost(spec: RunSpec) -> int:
-    """A rank of a run's cost: ELM training outweighs any planner."""
-    _, controller = registry.parse_variant(spec.variant, spec.scenario.default_controller)
-    method = registry.controller_spec(controller).training_method
-    return {None: 0, "random": 1}.get(method, 2)
-
-
-def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    """Cancel what has not started and terminate the workers (no orphan keeps computing)."""
-    processes = list(getattr(pool, "_processes", {}).values())  # no public handle before 3.14
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
-    for process in processes:
-        process.join(timeout=5)
+        serial = jobs <= 1 or len(tasks) <= 1  # progress bars only in this process
+        work = functools.partial(_work, out_dir=out_dir, progress=progress and serial)
+        execute(tasks, work, jobs, done)
 
 
 def run_scenario(
@@ -302,12 +404,25 @@ def run_scenario(
             if on_done is not None:
                 on_done(outcome, len(folder.runs) + len(folder.failed), total)
 
+        records: list[dict] = []
         try:
-            _execute(todo, jobs, str(folder.path), progress, finished)
+            _execute(todo, jobs, str(folder.path), progress, finished,
+                     lambda done: records.append(task_record(done)))
         except KeyboardInterrupt:
             folder.write_metrics(complete=False, order=[s.name for s in specs])
             raise Interrupted(len(folder.runs), total, str(folder.path)) from None
+        finally:
+            folder.write_tasks(records)
         return folder.write_metrics(complete=not folder.failed, order=[s.name for s in specs])
+
+
+def task_record(done: Done) -> dict:
+    """The ``tasks.json`` record of one finished task."""
+    step = done.task.payload
+    return {"key": done.task.key, "kind": step.kind, "run": step.spec.name,
+            "expected_s": done.task.cost, "error": done.error, "skipped": done.skipped,
+            "pid": done.pid, "start": done.start, "end": done.end, "cpu_s": done.cpu_s,
+            "peak_rss_mb": done.peak_rss_mb}
 
 
 def _resume_or_clear(folder: RunFolder, specs: list[RunSpec], fingerprint: str,

@@ -5,6 +5,9 @@ Layout of a run folder ``DIR``::
     DIR/metrics.json    {"scenario", "source", "fingerprint", "runs": {RUN: metrics},
                          "failed": {RUN: {"variant", "seed", "error"}}, "complete": bool}
     DIR/RUN.npz         one run's log (:class:`~arns_pin.sim.SimResult`)
+    DIR/tasks.json      the tasks of the last ``run`` (identification, training, runs): their
+                        process, start and end [s since the epoch], CPU [s], peak memory [MiB]
+    DIR/.cache/         identification data and trained ELMs (:mod:`arns_pin.identification`)
     DIR/.arns-pin.lock  held (``flock``) by the process writing the folder
 
 Every file is written to a temporary name in ``DIR`` and renamed, so a reader (or a crash, or a
@@ -162,8 +165,9 @@ class RunFolder:
         for name in list(previous.get("runs", {})) + list(previous.get("failed", {})):
             with contextlib.suppress(OSError):
                 (self.path / f"{name}.npz").unlink()
-        with contextlib.suppress(OSError):
-            (self.path / "metrics.json").unlink()
+        for name in ("metrics.json", "tasks.json"):
+            with contextlib.suppress(OSError):
+                (self.path / name).unlink()
 
     # -- writing --------------------------------------------------------------------------------
     @staticmethod
@@ -180,6 +184,10 @@ class RunFolder:
         else:
             self.failed[name] = failure
         self.write_metrics(complete=False)
+
+    def write_tasks(self, records: list[dict[str, Any]]) -> None:
+        """Write ``tasks.json``: one record per task of the last run (what took the time)."""
+        atomic_write_json(self.path / "tasks.json", {**self.header, "tasks": records})
 
     def write_metrics(self, *, complete: bool, order: list[str] | None = None) -> dict:
         runs = self.runs

@@ -6,6 +6,8 @@ changing a key that affects training makes a new entry; a corrupt entry is rebui
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -110,3 +112,103 @@ def test_a_corrupt_entry_is_rebuilt_not_trusted(scenario, counted, tmp_path, dam
     identification._MEMORY.clear()
     identification.train_for_scenario(scenario, "elm", "arns_vffrls", 1, cache_dir=tmp_path)
     assert len(counted) == 2
+
+
+# -- the runner: each identification and training once, before the runs that need them ---------
+
+ELM_RUNS = ["arns_vffrls+elm", "arns_vffrls+ssade_elm", "arns_inertial+pso_elm",
+            "arns_inertial+ssade_elm"]
+
+
+@pytest.fixture
+def calls_file(monkeypatch, tmp_path):
+    """Counts identification runs and trainings in this process and in forked workers."""
+    log = tmp_path / "calls.txt"
+    real_run, real_train = identification.identification_run, identification.train_joint_elms
+
+    def note(what: str) -> None:
+        with open(log, "a", encoding="ascii") as f:  # O_APPEND: whole lines from any process
+            f.write(f"{what}\n")
+
+    def identification_run(scenario, planner, seed, controller="pd"):
+        note(f"identify {planner}")
+        return real_run(scenario, planner, seed, controller)
+
+    def train_joint_elms(X, targets, method, rng, **kw):
+        note(f"train {method}")
+        return real_train(X, targets, method, rng, **kw)
+
+    monkeypatch.setattr(identification, "identification_run", identification_run)
+    monkeypatch.setattr(identification, "train_joint_elms", train_joint_elms)
+    identification._MEMORY.clear()
+    return lambda: sorted(log.read_text().splitlines()) if log.exists() else []
+
+
+def test_two_workers_identify_and_train_each_plan_once(scenario, calls_file, tmp_path):
+    from arns_pin.runner import run
+
+    out = tmp_path / "out"
+    short = scenario.replace(**{"sim.duration": 0.3})
+    results = run(short, variants=["free", *ELM_RUNS], jobs=2, out=out)
+    assert results.metrics["error"].isna().all()
+    # Four ELM runs on two plans: one identification per plan, one training per (plan, method).
+    assert calls_file() == ["identify arns_inertial", "identify arns_vffrls", "train pso",
+                            "train random", "train ssade", "train ssade"]
+    tasks = json.loads((out / "tasks.json").read_text())["tasks"]
+    assert sorted(t["kind"] for t in tasks) == ["identify"] * 2 + ["run"] * 5 + ["train"] * 4
+    ends = {t["key"]: t for t in tasks}
+    for t in tasks:  # every run started after the training it needs had ended
+        if t["kind"] == "run" and t["run"] in ELM_RUNS:
+            trainings = [u for u in tasks if u["kind"] == "train" and u["run"] == t["run"]]
+            assert all(u["end"] <= ends[t["key"]]["start"] for u in trainings)
+    run(short, variants=["free", *ELM_RUNS], jobs=2, out=out)  # a second run: all cached
+    assert len(calls_file()) == 6
+    assert [t["kind"] for t in json.loads((out / "tasks.json").read_text())["tasks"]] == [
+        "run"] * 5
+
+
+def test_a_run_of_the_task_graph_equals_the_run_on_its_own(scenario):
+    from arns_pin.runner import RunSpec, run, run_variant
+
+    short = scenario.replace(**{"sim.duration": 0.3})
+    pooled = run(short, variants=["arns_vffrls+ssade_elm", "arns_inertial+elm"], jobs=2)
+    for name in pooled.names:
+        identification._MEMORY.clear()
+        alone = run_variant(RunSpec(short, name, name, 1))  # trains in this process, no cache
+        # Bit for bit: the same code on the same seeds, BLAS not involved in the loop.
+        for field in ("q", "v", "tau", "H_hat"):
+            np.testing.assert_array_equal(getattr(pooled[name], field), getattr(alone, field))
+
+
+def test_a_failed_identification_fails_its_runs_without_rerunning(scenario, calls_file,
+                                                                  tmp_path):
+    from arns_pin.runner import run
+
+    broken = scenario.replace(**{"training.skip": 5.0, "sim.duration": 0.3})  # > duration
+    results = run(broken, variants=["arns_vffrls", "arns_vffrls+elm", "arns_vffrls+ssade_elm"],
+                  jobs=1, out=tmp_path / "out")
+    errors = {o.name: o.error for o in results.outcomes}
+    assert errors["arns_vffrls"] is None
+    for name in ("arns_vffrls+elm", "arns_vffrls+ssade_elm"):
+        assert errors[name].startswith("ScenarioError") and "training.skip" in errors[name]
+    assert calls_file() == ["identify arns_vffrls"]  # once, not once per ELM run
+
+
+def test_runs_that_are_the_same_simulation_are_simulated_once(scenario, tmp_path):
+    from arns_pin.runner import RunSpec, run, run_variant
+    from arns_pin.sim import SimResult
+
+    short = scenario.replace(**{"sim.duration": 0.3})  # PD is the scenario's controller
+    out = tmp_path / "out"
+    results = run(short, variants=["arns_vffrls", "arns_vffrls+pd"], jobs=2, out=out)
+    tasks = json.loads((out / "tasks.json").read_text())["tasks"]
+    assert [t["key"] for t in tasks] == ["run:arns_vffrls"]
+    alone = run_variant(RunSpec(short, "arns_vffrls+pd", "arns_vffrls+pd", 1))
+    stored = SimResult.load(out / "arns_vffrls+pd.npz")
+    assert stored.name == "arns_vffrls+pd" and stored.meta["variant"] == "arns_vffrls+pd"
+    # The file holds float32 for tau: compare it as stored.
+    np.testing.assert_array_equal(stored.tau, alone.tau.astype(np.float32))
+    np.testing.assert_array_equal(stored.q, alone.q)
+    metrics = results.metrics
+    assert metrics.loc["arns_vffrls", "base_attitude_peak_rad"] == metrics.loc[
+        "arns_vffrls+pd", "base_attitude_peak_rad"]

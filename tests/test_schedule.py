@@ -1,0 +1,80 @@
+"""The task graph: priorities are longest chains, needs come first, a failure skips what it
+blocks, and a pool of workers computes each task exactly once."""
+
+from __future__ import annotations
+
+import functools
+import os
+from pathlib import Path
+
+import pytest
+
+from arns_pin.exceptions import UsageError
+from arns_pin.schedule import Task, execute, priorities
+
+
+def _graph() -> list[Task]:
+    #   a(1) -> b(2) -> d(4)        c(5) alone        e(1) -> d
+    return [Task("a", 1.0), Task("b", 2.0, ("a",)), Task("c", 5.0),
+            Task("d", 4.0, ("b", "e")), Task("e", 1.0)]
+
+
+def test_priorities_are_the_longest_chain_to_the_end():
+    # By hand: d = 4; b = 2 + 4; e = 1 + 4; a = 1 + 6; c = 5.
+    assert priorities(_graph()) == {"a": 7.0, "b": 6.0, "c": 5.0, "d": 4.0, "e": 5.0}
+
+
+@pytest.mark.parametrize("tasks, text", [
+    ([Task("a", 1.0), Task("a", 2.0)], "given twice"),
+    ([Task("a", 1.0, ("z",))], "'z', which is not a task"),
+    ([Task("a", 1.0, ("b",)), Task("b", 1.0, ("a",))], "cycle"),
+])
+def test_a_bad_graph_is_refused_in_one_line(tasks, text):
+    with pytest.raises(UsageError, match=text):
+        execute(tasks, str, 1, lambda done: None)
+
+
+def test_serial_order_is_by_priority_and_needs_first():
+    order = []
+    execute(_graph(), lambda payload: None, 1, lambda done: order.append(done.task.key))
+    # Ready at first: a (7), c (5), e (5); after a: b (6); d only after b and e.
+    assert order == ["a", "b", "c", "e", "d"]
+
+
+def _fail_on(bad: str, payload: str) -> str:
+    if payload == bad:
+        raise ValueError(f"{payload} broke\nsecond line")
+    return payload.upper()
+
+
+def test_a_failure_skips_what_it_blocks_with_its_error():
+    tasks = [Task(k.key, k.cost, k.needs, k.key) for k in _graph()]
+    done = {}
+    execute(tasks, functools.partial(_fail_on, "b"), 1,
+            lambda item: done.__setitem__(item.task.key, item))
+    assert done["b"].error == "ValueError: b broke" and not done["b"].skipped
+    assert done["d"].skipped and done["d"].error == done["b"].error  # d needs b
+    assert "needs b" in done["d"].detail and "Traceback" in done["d"].detail
+    assert {k: done[k].value for k in "ace"} == {"a": "A", "c": "C", "e": "E"}
+
+
+def _append_pid(log: str, payload: str) -> str:
+    with open(log, "a", encoding="ascii") as f:  # O_APPEND: one line per call, any process
+        f.write(f"{payload} {os.getpid()}\n")
+    return payload
+
+
+def test_two_workers_run_each_task_once_after_its_needs(tmp_path):
+    log = tmp_path / "calls.txt"
+    tasks = [Task(f"t{i}", float(i % 4), (f"t{i - 3}",) if i >= 3 else (), f"t{i}")
+             for i in range(12)]
+    ends = {}
+    execute(tasks, functools.partial(_append_pid, str(log)), 2,
+            lambda item: ends.__setitem__(item.task.key, item))
+    lines = Path(log).read_text().split()
+    assert sorted(lines[0::2]) == sorted(t.key for t in tasks)  # each exactly once
+    assert {int(pid) for pid in lines[1::2]} - {os.getpid()}  # in workers, not here
+    for task in tasks:
+        assert ends[task.key].error is None and ends[task.key].value == task.key
+        for need in task.needs:
+            assert ends[need].end <= ends[task.key].start  # a need ends before its user starts
