@@ -11,7 +11,8 @@ BLAS thread, at Table 2's sizes by default (30 individuals x 60 nodes, 1000 samp
   ``potrf`` + ``potrs``, 2 MB chunks);
 - ``after``: the library's :class:`~arns_pin.control.elm.PopulationFitness`, kept across calls
   as the search keeps it (work arrays reused, ``tanh`` fold, one ``syrk`` on ``[T; 1; t]``,
-  ``dposv``, 1 MB chunks), in float64 and float32.
+  one individual per chunk, the small algebra once per population, ``dposv``), in float64
+  and float32.
 
 Times are CPU seconds of this process (``time.process_time``), best of N, so that other
 processes on the shared 2-core machine inflate them less than wall-clock times; the ratios
@@ -162,15 +163,14 @@ def _before_parts(pop, z_tr, t_tr, z_va, ridge: float) -> dict[str, float]:
 
 
 def _after_parts(pop, z_tr, t_tr, z_va, t_va, ridge: float) -> dict[str, float]:
-    """Per-part times [ms] of the library's float32 evaluator, one chunk x the chunks."""
+    """Per-part times [ms] of the library's float32 evaluator: a chunk's large calls x the
+    chunks, and the (l, l) algebra, which runs once per population."""
     evaluator = PopulationFitness(z_tr, t_tr, z_va, t_va, ridge=ridge, precision="float32")
     evaluator(pop)  # allocates the work arrays, as the first generation does
     work = evaluator._work
     c, l_nodes = work.chunk, work.l_nodes
     n_chunks = -(-pop.shape[0] // c)
-    a, b = decode_hidden_layer(pop[:c])
-    work.load(a, b, weight_scale=0.5)
-    weights = work.weights.reshape(c * work.weights.shape[1], -1)
+    weights = work.weights[:c].reshape(c * work.weights.shape[1], -1)
     train, val = evaluator._train, evaluator._val
     h, hv = work.hidden_train, work.hidden_val
     nodes = h[:, :l_nodes]
@@ -185,21 +185,23 @@ def _after_parts(pop, z_tr, t_tr, z_va, t_va, ridge: float) -> dict[str, float]:
     def validation() -> None:
         np.matmul(weights, val, out=hv.reshape(weights.shape[0], -1))
         np.tanh(hv[:, :l_nodes], out=hv[:, :l_nodes])
-        np.matmul(work.coef, hv, out=work.resid)
+        np.matmul(work.coef[:c], hv, out=work.resid[:c])
 
     syrks()
     _fold_tanh_gram(work.gram_aug, gram, work.rhs)
-    _add_ridge(gram, ridge)
+    ridged = gram.copy()
+    _add_ridge(ridged, ridge)
     parts = {
-        "pre-activation GEMM": best_ms(lambda: np.matmul(weights, train,
-                                                         out=h.reshape(weights.shape[0], -1))),
-        "activation, training block": best_ms(lambda: np.tanh(nodes, out=nodes)),
-        "Gram H^T H + H^T t": best_ms(syrks),
-        "fold to H^T H": best_ms(lambda: _fold_tanh_gram(work.gram_aug, work.gram, work.rhs)),
-        "Cholesky + solves": best_ms(lambda: _batched_cholesky_solve(gram, work.rhs)),
-        "validation block": best_ms(validation),
+        "pre-activation GEMM": n_chunks * best_ms(lambda: np.matmul(
+            weights, train, out=h.reshape(weights.shape[0], -1))),
+        "activation, training block": n_chunks * best_ms(lambda: np.tanh(nodes, out=nodes)),
+        "Gram H^T H + H^T t": n_chunks * best_ms(syrks),
+        # the (l, l) algebra runs once for the whole population
+        "fold to H^T H": best_ms(lambda: _fold_tanh_gram(work.gram_aug, gram, work.rhs)),
+        "Cholesky + solves": best_ms(lambda: _batched_cholesky_solve(ridged, work.rhs)),
+        "validation block": n_chunks * best_ms(validation),
     }
-    return {k: v * n_chunks for k, v in parts.items()}
+    return parts
 
 
 def positive_int(text: str) -> int:

@@ -74,15 +74,18 @@ accurate to ~1e-8 relative; and the ridge adds only 1e-6 of the mean diagonal, w
 about 1 % of training RMS on the 200-node smooth-function test (``tests/test_control.py``).
 """
 
-FITNESS_CHUNK_BYTES = 1e6
+FITNESS_CHUNK_BYTES = 2.5e5
 """Default memory budget [B] of one population chunk in :func:`elm_population_fitness`.
 
 The batched fitness is memory-bound: each chunk's hidden-output block is written by a GEMM,
-swept by the activation and read by the Gram product. Chunks that stay in the L2 cache (2 MB
-per core on the 2-core development machine) keep those sweeps in cache. Measured on one
-thread, float32, N_p = 30, l = 60, 700 + 300 samples (CPU time, best of 40, machine shared):
-4.28-4.37 ms with 0.5-1 MB chunks (5-6 individuals), 4.37-4.42 ms with 2 MB, 4.81 ms with
-4 MB. ``benchmarks/elm_fitness.py`` reproduces the whole-fitness numbers.
+swept by the activation and read by the Gram product, and a block that stays in the L2 cache
+(2 MB per core on the 2-core development machine, shared with the other processes' time
+slices) keeps those sweeps in cache. Since the small per-individual algebra runs once per
+population, not per chunk, a chunk costs only its three large calls, and one individual
+per chunk (float32, l = 60, 700 samples: 180 kB) measured fastest. CPU time, best of 40,
+N_p = 30, one thread, on the shared machine (load average 13): 4.04-4.26 ms with 1
+individual per chunk, 4.13-4.33 ms with 2, 4.21-4.29 ms with 3, 4.26-4.55 ms with 5,
+4.87 ms with 11 (2 MB). ``benchmarks/elm_fitness.py`` reproduces the whole-fitness numbers.
 """
 
 _FITNESS_MAX_BYTES = 200e6  # [B] hard cap of a chunk, whatever the caller asks
@@ -468,28 +471,34 @@ class PopulationFitness:
         if pop.ndim != 2:
             raise ControlError(f"pop must have shape (N, D), got {pop.shape}")
         a, b = decode_hidden_layer(pop, self.n_inputs)
-        n_pop, l_nodes = b.shape
-        work = self._workspace(n_pop, l_nodes)
-        f = np.empty(n_pop)
-        beta_norm = np.empty(n_pop)
-        for start in range(0, n_pop, work.chunk):
-            sl = slice(start, min(start + work.chunk, n_pop))
-            work.load(a[sl], b[sl], weight_scale=0.5 if self._fold else -1.0)
-            f[sl], beta_norm[sl] = _chunk_fitness(work, sl.stop - sl.start, self._train,
-                                                  self._val, self._n_val, self.ridge, self._fold)
-        return f, beta_norm
+        work = self._workspace(*b.shape)
+        work.load(a, b, weight_scale=0.5 if self._fold else -1.0)
+        # The large blocks chunk by chunk (they stay in cache); the small (l, l) algebra once
+        # for the whole population (fewer calls).
+        for sl in work.chunks():
+            _training_gram(work, sl, self._train, self._fold)  # steps 1-3
+        beta = _output_weights(work, self.ridge, self._fold)  # step 4
+        for sl in work.chunks():
+            _validation_residuals(work, sl, self._val, self._fold)  # step 5
+        resid = work.resid[:, 0, :]
+        rms = np.sqrt(np.einsum("ij,ij->i", resid, resid, dtype=float) / self._n_val)
+        beta_norm = np.linalg.norm(beta, axis=1)
+        bad = ~np.isfinite(rms)
+        rms[bad] = np.inf
+        beta_norm[bad] = np.inf
+        return rms, beta_norm
 
     def _workspace(self, n_pop: int, l_nodes: int) -> _FitnessWork:
-        """The work arrays for chunks of this population, reused while the sizes repeat."""
+        """The work arrays for this population size, reused while the sizes repeat."""
         n_samples = max(self._train.shape[1], self._val.shape[1])
         per_individual = np.dtype(self._dtype).itemsize * _padded(l_nodes + 2) * n_samples  # [B]
         chunk = max(1, min(n_pop, int(self.max_bytes // per_individual)))
         n_chunks = -(-n_pop // chunk)
         chunk = -(-n_pop // n_chunks)  # equal chunks: 30 -> 10 + 10 + 10, not 11 + 11 + 8
         work = self._work
-        if work is None or work.chunk != chunk or work.l_nodes != l_nodes:
-            work = _FitnessWork.allocate(chunk, l_nodes, self.n_inputs, self._train.shape[1],
-                                         self._val.shape[1], self._dtype)
+        if work is None or (work.n_pop, work.chunk, work.l_nodes) != (n_pop, chunk, l_nodes):
+            work = _FitnessWork.allocate(n_pop, chunk, l_nodes, self.n_inputs,
+                                         self._train.shape[1], self._val.shape[1], self._dtype)
             self._work = work
         return work
 
@@ -513,21 +522,23 @@ def _padded(n: int, multiple: int = _SIMD_FLOATS) -> int:
 
 @dataclass
 class _FitnessWork:
-    """Work arrays of :class:`PopulationFitness` for chunks of ``chunk`` individuals.
+    """Work arrays of :class:`PopulationFitness` for ``N`` individuals in chunks of ``C``.
 
     Attributes:
-        chunk: Individuals per chunk ``C``.
-        l_nodes: Hidden nodes ``l``.
-        weights: (C, l + 2, n_in + 2) stacked GEMM rows (see :class:`PopulationFitness`).
-        hidden_train: (C, l + 2, n_train) ``[H; 1; t]`` (``T`` for ``H`` when folded).
-        hidden_val: (C, l + 2, n_val) the same for the validation block.
-        gram_aug: (C, l + 2, l + 2) float64 Gram matrices of ``hidden_train`` (upper part).
-        gram: (C, l, l) float64 ``H^T H`` (upper part), then with the ridge.
-        rhs: (C, l) float64 ``H^T t``.
-        coef: (C, 1, l + 2) validation coefficients ``[beta, 0, -1]`` (folded: see there).
-        resid: (C, 1, n_val) validation residuals [rad/s^2].
+        n_pop: Individuals ``N``.
+        chunk: Individuals per chunk ``C`` (the hidden blocks are held for one chunk).
+        l_nodes: Hidden nodes ``l``; ``r`` below is ``l + 2`` padded to 16 rows.
+        weights: (N, r, n_in + 2) stacked GEMM rows (see :class:`PopulationFitness`).
+        hidden_train: (C, r, n_train) ``[H; 1; t; 0]`` (``T`` for ``H`` when folded).
+        hidden_val: (C, r, n_val) the same for the validation block.
+        gram_aug: (N, r, r) float64 Gram matrices of the training blocks (upper part).
+        gram: (N, l, l) float64 ``H^T H`` (upper part; x 4 when folded), then with the ridge.
+        rhs: (N, l) float64 ``H^T t`` (x 4 when folded).
+        coef: (N, 1, r) validation coefficients ``[beta, 0, -1, 0]`` (folded: see there).
+        resid: (N, 1, n_val) validation residuals [rad/s^2].
     """
 
+    n_pop: int
     chunk: int
     l_nodes: int
     weights: np.ndarray
@@ -540,60 +551,69 @@ class _FitnessWork:
     resid: np.ndarray
 
     @classmethod
-    def allocate(cls, chunk: int, l_nodes: int, n_in: int, n_train: int, n_val: int,
-                 dtype: type) -> _FitnessWork:
+    def allocate(cls, n_pop: int, chunk: int, l_nodes: int, n_in: int, n_train: int,
+                 n_val: int, dtype: type) -> _FitnessWork:
         rows = _padded(l_nodes + 2)  # nodes, ones, targets, zero rows
-        weights = np.zeros((chunk, rows, n_in + 2), dtype=dtype)
+        weights = np.zeros((n_pop, rows, n_in + 2), dtype=dtype)
         weights[:, l_nodes, n_in] = 1.0  # row e_1: picks the ones row of the inputs
         weights[:, l_nodes + 1, n_in + 1] = 1.0  # row e_t: picks the targets
-        coef = np.zeros((chunk, 1, rows), dtype=dtype)
+        coef = np.zeros((n_pop, 1, rows), dtype=dtype)
         coef[:, 0, l_nodes + 1] = -1.0  # minus the target
-        return cls(chunk, l_nodes, weights,
+        return cls(n_pop, chunk, l_nodes, weights,
                    np.empty((chunk, rows, n_train), dtype=dtype),
                    np.empty((chunk, rows, n_val), dtype=dtype),
-                   np.zeros((chunk, rows, rows)), np.empty((chunk, l_nodes, l_nodes)),
-                   np.empty((chunk, l_nodes)), coef, np.empty((chunk, 1, n_val), dtype=dtype))
+                   np.zeros((n_pop, rows, rows)), np.empty((n_pop, l_nodes, l_nodes)),
+                   np.empty((n_pop, l_nodes)), coef, np.empty((n_pop, 1, n_val), dtype=dtype))
 
     def load(self, a: np.ndarray, b: np.ndarray, weight_scale: float) -> None:
-        """Node rows ``weight_scale [A_j, b_j]`` of the (c, l, n_in) and (c, l) layers."""
-        c, n_in = a.shape[0], a.shape[2]
-        np.multiply(a, weight_scale, out=self.weights[:c, : self.l_nodes, :n_in])
-        np.multiply(b, weight_scale, out=self.weights[:c, : self.l_nodes, n_in])
+        """Node rows ``weight_scale [A_j, b_j]`` of the (N, l, n_in) and (N, l) layers."""
+        n_in = a.shape[2]
+        np.multiply(a, weight_scale, out=self.weights[:, : self.l_nodes, :n_in])
+        np.multiply(b, weight_scale, out=self.weights[:, : self.l_nodes, n_in])
+
+    def chunks(self) -> list[slice]:
+        """The population's chunks, in order."""
+        return [slice(s, min(s + self.chunk, self.n_pop)) for s in range(0, self.n_pop, self.chunk)]
 
 
-def _chunk_fitness(work: _FitnessWork, c: int, train: np.ndarray, val: np.ndarray, n_val: int,
-                   ridge: float, fold: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``(f, ||beta||)`` of the first ``c`` individuals loaded in ``work`` (steps 1-5 of
-    :class:`PopulationFitness`); ``train`` and ``val`` the augmented inputs, ``n_val`` the
-    validation samples (without the zero padding, whose residuals are 0)."""
+def _training_gram(work: _FitnessWork, sl: slice, train: np.ndarray, fold: bool) -> None:
+    """Steps 1-3 for the individuals ``sl``: their training blocks, then one ``syrk`` each
+    into ``work.gram_aug[sl]`` (its (r, n) block seen as the F-ordered (n, r) matrix)."""
+    c = sl.stop - sl.start
+    weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
+    h = _hidden_rows(weights, train, work.hidden_train[:c], work.l_nodes, fold)
+    syrk = _SYRK[h.dtype.type]
+    for k in range(c):
+        work.gram_aug[sl.start + k] = syrk(1.0, h[k].T, trans=1)
+
+
+def _output_weights(work: _FitnessWork, ridge: float, fold: bool) -> np.ndarray:
+    """Step 4: ``beta`` (N, l) of every individual (NaN rows where the factorization failed),
+    also written into the validation coefficients ``work.coef``."""
     l_nodes = work.l_nodes
-    weights = work.weights[:c].reshape(c * work.weights.shape[1], -1)
-    h = _hidden_rows(weights, train, work.hidden_train[:c], l_nodes, fold)
-    gram_aug = work.gram_aug[:c]
-    for k in range(c):  # one syrk per individual: its (l + 2, n) block, as (n, l + 2) F-order
-        gram_aug[k] = _SYRK[h.dtype.type](1.0, h[k].T, trans=1)
-    gram, rhs = work.gram[:c], work.rhs[:c]
+    gram, rhs, coef = work.gram, work.rhs, work.coef
     if fold:
-        _fold_tanh_gram(gram_aug, gram, rhs)
+        _fold_tanh_gram(work.gram_aug, gram, rhs)
     else:
-        gram[:] = gram_aug[:, :l_nodes, :l_nodes]
-        rhs[:] = gram_aug[:, :l_nodes, l_nodes + 1]
+        gram[:] = work.gram_aug[:, :l_nodes, :l_nodes]
+        rhs[:] = work.gram_aug[:, :l_nodes, l_nodes + 1]
     _add_ridge(gram, ridge)
-    beta = _batched_cholesky_solve(gram, rhs)  # (c, l), NaN where the factorization failed
-    hv = _hidden_rows(weights, val, work.hidden_val[:c], l_nodes, fold)
-    coef = work.coef[:c]
+    beta = _batched_cholesky_solve(gram, rhs)
     if fold:  # H_val beta = (T_val beta + 1^T beta) / 2
         np.multiply(beta, 0.5, out=coef[:, 0, :l_nodes])
         coef[:, 0, l_nodes] = 0.5 * beta.sum(axis=1)
     else:
         coef[:, 0, :l_nodes] = beta
-    resid = np.matmul(coef, hv, out=work.resid[:c])[:, 0, :]  # (c, n_val) H_val beta - t_val
-    rms = np.sqrt(np.einsum("ij,ij->i", resid, resid, dtype=float) / n_val)
-    norm = np.linalg.norm(beta, axis=1)
-    bad = ~np.isfinite(rms)
-    rms[bad] = np.inf
-    norm[bad] = np.inf
-    return rms, norm
+    return beta
+
+
+def _validation_residuals(work: _FitnessWork, sl: slice, val: np.ndarray, fold: bool) -> None:
+    """Step 5 for the individuals ``sl``: ``work.resid[sl] = H_val beta - t_val`` (the zero
+    padding columns give 0)."""
+    c = sl.stop - sl.start
+    weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
+    hv = _hidden_rows(weights, val, work.hidden_val[:c], work.l_nodes, fold)
+    np.matmul(work.coef[sl], hv, out=work.resid[sl])
 
 
 def _hidden_rows(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray, l_nodes: int,
