@@ -169,7 +169,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"scenario {scenario.name}: {n_ok} runs in {time.perf_counter() - start:.1f} s -> {out}")
     print(format_table(metrics))
     if not args.no_figures and n_ok:
-        write_report(metrics, out, quiet=args.verbosity < 0)
+        write_report(metrics, out, quiet=args.verbosity < 0, jobs=jobs)
     if n_failed:
         runs = "; ".join(f"run {name} (variant {f['variant']}, seed {f['seed']}): {f['error']}"
                          for name, f in metrics["failed"].items())

@@ -27,6 +27,7 @@ import traceback
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from multiprocessing.context import BaseContext
 from typing import Any
 
 from .exceptions import UsageError
@@ -177,18 +178,20 @@ def _ignore_sigint() -> None:
 
 
 def execute(tasks: list[Task], work: Callable[[Any], Any], jobs: int,
-            on_done: Callable[[Done], None]) -> None:
+            on_done: Callable[[Done], None], *, context: BaseContext | None = None) -> None:
     """Run every task (``work(task.payload)``) on ``jobs`` processes, or here if ``jobs <= 1``.
 
     ``work`` must be picklable (a module-level function, or a ``functools.partial`` of one)
     when ``jobs > 1``. ``on_done`` is called in this process as each task ends or is skipped.
+    ``context``: the multiprocessing start method of the workers (default: the platform's).
     """
     graph = _Graph(tasks)
     if jobs <= 1 or len(tasks) <= 1:
         while (task := graph.pop_ready()) is not None:
             _report(graph, _timed(work, task), on_done)
         return
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context,
+                               initializer=_ignore_sigint)
     running: dict[Future, Task] = {}
     try:
         while True:

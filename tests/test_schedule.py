@@ -78,3 +78,19 @@ def test_two_workers_run_each_task_once_after_its_needs(tmp_path):
         assert ends[task.key].error is None and ends[task.key].value == task.key
         for need in task.needs:
             assert ends[need].end <= ends[task.key].start  # a need ends before its user starts
+
+
+def test_figures_drawn_by_two_processes_are_those_drawn_here(tmp_path):
+    from arns_pin.results.figures import write_figures
+    from arns_pin.results.report import load_runs
+    from arns_pin.runner import run_scenario
+    from arns_pin.scenario import load_scenario
+
+    metrics = run_scenario(load_scenario("paper_planar"), tmp_path / "run",
+                           variants=["free", "arns_vffrls"], duration=0.3)
+    results, _ = load_runs(metrics, tmp_path / "run")
+    here = write_figures(results, tmp_path / "here")
+    forked = write_figures(results, tmp_path / "forked", jobs=2)
+    assert [p.name for p in forked] == [p.name for p in here] and len(here) >= 4
+    for a, b in zip(here, forked):
+        assert a.read_bytes() == b.read_bytes(), a.name  # Agg draws the same pixels

@@ -23,6 +23,7 @@ most :data:`MAX_POINTS` samples per curve.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -427,27 +428,64 @@ FIGURES: dict[str, Callable[[dict[str, SimResult]], Figure | None]] = {
 }
 
 
-def write_figures(results: dict[str, SimResult], out_dir: str | os.PathLike) -> list[Path]:
+#: Relative drawing cost of each figure (measured: Fig. 7's ten panels take the longest), so a
+#: pool draws the longest first.
+_DRAW_COST = {"fig7_attitude.png": 3.0, "ssade_convergence.png": 1.5}
+
+
+def _draw(filename: str, results: dict[str, SimResult], out: Path) -> Path | None:
+    fig = FIGURES[filename](results)
+    if fig is None:
+        return None
+    path = out / filename
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+#: The logs a forked drawing process reads (set before the fork: never pickled, never copied).
+_SHARED: dict[str, object] = {}
+
+
+def _draw_shared(filename: str) -> Path | None:
+    return _draw(filename, _SHARED["results"], _SHARED["out"])  # type: ignore[arg-type]
+
+
+def write_figures(results: dict[str, SimResult], out_dir: str | os.PathLike,
+                  jobs: int = 1) -> list[Path]:
     """Draw every figure of :data:`FIGURES` that has data and save it as PNG in ``out_dir``.
 
     Args:
         results: Run name -> its log, in the order the legends list them.
         out_dir: Folder, created if missing.
+        jobs: Processes drawing at once (forked from this one, which holds the logs: they
+            are shared, not sent; 1, or a platform without ``fork``: here, one by one).
 
     Returns:
-        The files written (a figure without data, e.g. ``ssade_convergence.png`` for PD runs,
-        is not written).
+        The files written, in :data:`FIGURES` order (a figure without data, e.g.
+        ``ssade_convergence.png`` for PD runs, is not written).
     """
     if not results:
         return []
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for filename, make in FIGURES.items():
-        fig = make(results)
-        if fig is None:
-            continue
-        path = out / filename
-        fig.savefig(path, dpi=DPI)
-        written.append(path)
-    return written
+    if jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
+        drawn = _draw_forked(results, out, jobs)
+    else:
+        drawn = {name: _draw(name, results, out) for name in FIGURES}
+    return [drawn[name] for name in FIGURES if drawn[name] is not None]
+
+
+def _draw_forked(results: dict[str, SimResult], out: Path, jobs: int) -> dict[str, Path | None]:
+    from ..schedule import Task, execute
+
+    tasks = [Task(name, _DRAW_COST.get(name, 1.0), payload=name) for name in FIGURES]
+    done: dict = {}
+    _SHARED.update(results=results, out=out)
+    try:
+        execute(tasks, _draw_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
+                context=multiprocessing.get_context("fork"))
+    finally:
+        _SHARED.clear()
+    # A figure that failed in a worker is drawn again here, so its error is raised as it is.
+    return {name: d.value if d.error is None else _draw(name, results, out)
+            for name, d in done.items()}

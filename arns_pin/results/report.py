@@ -296,14 +296,15 @@ def _html(metrics, scenario, results, tables, figures, problems) -> str:
     return "".join(parts)
 
 
-def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = False
-                 ) -> tuple[Path, Path]:
+def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = False,
+                 jobs: int = 1) -> tuple[Path, Path]:
     """Write ``out_dir/report.md``, ``out_dir/report.html`` and ``out_dir/figures/*.png``.
 
     Args:
         metrics: The ``metrics.json`` content written by :func:`arns_pin.runner.run_scenario`.
         out_dir: The run folder that holds ``RUN.npz`` of every run.
         quiet: Do not print the paths written.
+        jobs: Processes drawing the figures at once (:func:`~.figures.write_figures`).
 
     Returns:
         ``(report.md, report.html)``.
@@ -312,7 +313,7 @@ def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = Fal
     results, problems = load_runs(metrics, out)
     meta = next(iter(results.values())).meta if results else None
     scenario = find_run_scenario(metrics, out, meta)
-    figures = write_figures(results, out / "figures")
+    figures = write_figures(results, out / "figures", jobs=jobs)
     tables = [arns_table(metrics, results), tracking_table(metrics, results)]
     md_path, html_path = out / "report.md", out / "report.html"
     md_path.write_text(_markdown(metrics, scenario, results, tables, figures, problems),
