@@ -4,7 +4,8 @@ For each scenario (``paper_planar``, ``panda_satellite``, ``spatial_6dof``) the 
 ``--targets`` captured bodies (seeded, :func:`draw_target`) and runs every planner on each
 (PD tracking, seed = target index). Per planner it prints the median and 90th percentile of the
 peak base angle [rad], the base-rate RMS [rad/s] and the identifiable ``H`` error 2 s after
-capture (``H_error_identifiable_rel_at_2s``). Per pair (VFF-RLS / RLS, inertial / oracle, each
+capture (``H_error_identifiable_rel_at_2s``) and the identifiable attitude-map error
+(``coupling_error_identifiable_rel_at_2s``). Per pair (VFF-RLS / RLS, inertial / oracle, each
 planner with feedback / without) it prints the median of the per-target ratio (peak angle and
 base-rate RMS),
 its bootstrap 95 % interval (percentile, 2000 resamples of the targets) and the win rate (share

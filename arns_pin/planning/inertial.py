@@ -36,6 +36,25 @@ small floor: ``J`` positive definite is exactly physical consistency (mass > 0, 
 the CoM positive definite with the triangle inequality). The base linear velocity is assumed
 measured (relative navigation): the linear momentum rows identify the mass and first moment.
 
+What the transient costs against the oracle (single runs, seed 1, PD, 1 ms updates with delta
+100 unless said; the oracle's base-rate RMS 9.40e-3, 1.23e-3, 3.51e-4 rad/s on ``paper_planar``
+20 s, ``spatial_6dof`` 10 s, ``panda_satellite`` 10 s; with 10 ms updates and delta 1000 the
+inertial / oracle RMS ratios are 1.003, 0.50, 1.89). Before it trusts the estimate the plan is
+the oracle's law on the nominal model with the measured rates, ``H_nom [omega_des; qdot_d] =
+H_nom v``: it nulls the *measured* base rate (a feedback that makes up for part of the unknown
+target) but ``H_nom v`` is not the conserved momentum. On panda the capture spins the wrist to
+-1.77 rad/s (the target's spin) and the oracle's plan answers with the shoulder (``qdot_d,1``
+0.26 rad/s), the nominal one hardly (0.03): in the first 50 ms the inertial planner's sum of
+``|omega_b|^2`` is 4.7x the oracle's, and its RMS over 10 s 1.90x. The estimate itself is good
+early (10 ms updates: mass 1.6 % off after 5 updates, 0.3 % after 10), but trusting it sooner is
+worse (1 ms updates, no ramp: RMS 1.29e-3 trusting after 2 updates, 7.4e-4 after 20, against
+6.7e-4 after 50 with the 1 s ramp), and neither the ramp (0, 0.1, 0.3, 1 s: 6.80, 6.74, 6.70,
+6.67e-4) nor a momentum frozen at its capture value (1.87e-3) nor the estimated momentum
+(1.61e-3) helps. On ``paper_planar`` the excess is the ramp (0.2-1 s after capture, where the
+plan still uses part of the nominal body): 1.013x the oracle with the 1 s ramp, 0.98x with 0 or
+0.1 s, but a short ramp raises it on ``spatial_6dof`` (0.65x at 1 s, 0.94x at 0.1 s, 0.99x at
+0), so the default is not changed on that evidence alone.
+
 What the motion identifies (:meth:`InertialARNSPlanner.payload_report`): a parameter whose
 regressor column stays zero keeps its prior variance (planar motion never excites ``I_xx``,
 ``I_xy``, ``I_yy``). The reported standard deviation ``sqrt(P_ii sigma^2)`` uses the running
@@ -133,7 +152,10 @@ class InertialARNSPlanner(Planner):
     Args:
         nominal: The robot *without* the target; the target is grasped at its end effector.
         settings: Null-space motion, damping threshold, rate bound, attitude feedback.
-        estimator_period: Time between estimator updates [s].
+        estimator_period: Time between estimator updates [s]. 10 ms with ``delta = 1000``
+            gives the identification of 1 ms with ``delta = 100`` (the prior's weight against
+            the data per second is the same; ``benchmarks/loop.py``, second table) at a tenth
+            of the updates.
         forgetting_factor: ``lambda`` of the block RLS, in (0, 1]; < 1 lets the momentum
             estimate follow an external impulse.
         confidence: Relative standard deviation of the mass below which the estimate is used;
@@ -144,7 +166,8 @@ class InertialARNSPlanner(Planner):
             model, a bias that decays as ``1 / (delta x information)``. 100 (was 10): the
             identifiable ``H`` error 2 s after capture fell from 1.3 % to 0.14 %
             (``paper_planar``), 1.1 % to 0.09 % (``spatial_6dof``), 5e-5 to 5e-6
-            (``panda_satellite``), peak base angle within 7 % of the value at 10.
+            (``panda_satellite``), peak base angle within 7 % of the value at 10 (at 1 ms;
+            1000 at the 10 ms default).
         momentum_source: ``"measured"`` (default: ``L_g = H_hat v``) or ``"estimated"`` (the
             estimated momentum ``theta[:6]``).
         trust_ramp: Time over which the plan moves from the nominal to the estimated payload
@@ -158,10 +181,10 @@ class InertialARNSPlanner(Planner):
         nominal: SpaceRobot,
         settings: RNSSettings,
         *,
-        estimator_period: float = 0.001,
+        estimator_period: float = 0.01,
         forgetting_factor: float = 1.0,
         confidence: float = 0.2,
-        delta: float = 100.0,
+        delta: float = 1000.0,
         momentum_source: str = "measured",
         trust_ramp: float = 1.0,
     ):
