@@ -297,9 +297,13 @@ class EstimatorTable(_Table):
 class InertialTable(_Table):
     """``[inertial]``: the inertial ARNS planner (the target's 10 parameters)."""
 
-    estimator_period: float = Field(0.001, gt=0, description="[s]")
+    # 10 ms with the prior scaled by the period (delta 100 at 1 ms -> 1000): the same data per
+    # second, the same identification at a tenth of the updates (benchmarks/loop.py, table 2).
+    estimator_period: float = Field(0.01, gt=0, description="[s] (1 ms: 10x the updates, the "
+                                    "same identification with delta 100)")
     forgetting_factor: float = Field(1.0, gt=0, le=1, description="RLS lambda")
-    delta: float = Field(100.0, gt=0, description="P(0) = delta I")
+    delta: float = Field(1000.0, gt=0, description="P(0) = delta I (scaled with the period: "
+                         "the prior's weight against the data per second)")
     confidence: float = Field(0.2, gt=0, lt=1, description="relative covariance below which "
                               "the estimate is trusted")
     trust_ramp: float = Field(1.0, ge=0, description="[s] the trusted target enters the plan "

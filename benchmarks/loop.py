@@ -3,7 +3,9 @@ with the anchors measured in the same run (one ``pin.aba``, ``pin.ccrba``, MuJoC
 
 "Before" is the frozen loop and plant of git 43a72a1 (``tests/reference_loop.py``: every
 array allocated, every signal logged every step, ``np.linalg.solve`` in the projection) and,
-for ``arns_inertial``, the regressor evaluation of 3f21f97 (``ReferenceInertialPlanner``).
+for ``arns_inertial``, the regressor evaluation of 3f21f97 (``ReferenceInertialPlanner``) at
+the estimator period the issue measured (1 ms, ``delta = 100``). "After" for ``arns_inertial``
+runs the scenario default (10 ms, ``delta = 1000``); the row below it, the fast loop at 1 ms.
 "After" is :func:`arns_pin.sim.simulate` with the default 100 Hz log. Both run the same
 planners and controllers otherwise, with the same seeds, and give the same states bit for bit
 (``tests/test_fast_loop.py``). Before and after are timed alternately, ``--repeat`` times each,
@@ -17,7 +19,8 @@ at the root, zero gravity, ``mjINT_RK4`` at the same 1 ms step; ``mj_step`` is t
 ``mujoco`` the row says so.
 
 The second table is the accuracy of the inertial estimator against its update period
-(issue 13 item 2): the identified target after ``--id-duration`` seconds and the plan's result.
+(issue 13 item 2): the identified target after ``--id-duration`` seconds and the plan's result,
+with the 1 ms prior ``delta = 100`` and with it scaled by the period.
 
 Run from the repository root::
 
@@ -55,7 +58,13 @@ from arns_pin.model import Payload, attach_payload  # noqa: E402
 from arns_pin.momentum import CouplingEvaluator, coupling_matrices  # noqa: E402
 from arns_pin.planning import Measurement  # noqa: E402
 from arns_pin.results.metrics import compute_metrics  # noqa: E402
-from arns_pin.sim import LoopMetrics, Plant, joint_inertia_diagonal, simulate  # noqa: E402
+from arns_pin.sim import (  # noqa: E402
+    LoopMetrics,
+    Plant,
+    closed_loop,
+    joint_inertia_diagonal,
+    simulate,  # noqa: E402
+)
 
 LOOP_CASES = (("paper_planar", "arns_vffrls"), ("paper_planar", "arns_inertial"),
               ("panda_satellite", "arns_vffrls"), ("panda_satellite", "arns_inertial"))
@@ -123,20 +132,20 @@ def mujoco_rk4_us(scenario: str, number: int) -> float | str:
     return per_call_us(lambda: mujoco.mj_step(model, data), number)
 
 
-#: The inertial estimator at 10 ms with the prior scaled to keep the identification (table 2).
-SLOW_ESTIMATOR = {"estimator_period": 0.01, "delta": 100.0}
+#: The inertial estimator's former default, 1 ms and ``delta = 100`` (the scenario default is
+#: now 10 ms with the prior scaled to 1000: the identification table shows the same result).
+FAST_ESTIMATOR = {"estimator_period": 1e-3, "delta": 100.0}
 
 
 def _loop_run(scenario: str, planner: str, duration: float, mode: str) -> float:
-    """CPU time per step [us]; ``mode``: ``before``, ``after`` or ``after_10ms`` (inertial)."""
+    """CPU time per step [us]; ``mode``: ``before``, ``after`` or ``after_1ms`` (inertial)."""
     case = build_case(scenario, planner, duration)
     p = case.planner
     if mode == "before" and planner == "arns_inertial":
-        case.planner = ReferenceInertialPlanner(case.robot, p.settings,
-                                                estimator_period=p.estimator_period)
-    if mode == "after_10ms":
-        p.estimator_period = SLOW_ESTIMATOR["estimator_period"]
-        p.estimator = StackedRLS(16, forgetting_factor=1.0, delta=SLOW_ESTIMATOR["delta"])
+        case.planner = ReferenceInertialPlanner(case.robot, p.settings, **FAST_ESTIMATOR)
+    if mode == "after_1ms":
+        p.estimator_period = FAST_ESTIMATOR["estimator_period"]
+        p.estimator = StackedRLS(16, forgetting_factor=1.0, delta=FAST_ESTIMATOR["delta"])
     loop = reference_simulate if mode == "before" else simulate
     start = time.process_time()
     result = loop(case.robot, case.payload, case.planner, case.controller, case.config,
@@ -149,7 +158,7 @@ def time_loops(duration: float, repeat: int) -> dict:
     best: dict = {}
     for _ in range(repeat):
         for case in LOOP_CASES:
-            modes = ("before", "after") + (("after_10ms",) if case[1] == "arns_inertial" else ())
+            modes = ("before", "after") + (("after_1ms",) if case[1] == "arns_inertial" else ())
             for mode in modes:
                 t = _loop_run(*case, duration, mode)
                 best[(case, mode)] = min(best.get((case, mode), np.inf), t)
@@ -184,8 +193,9 @@ def time_coupling(scenario: str, number: int) -> dict:
 def identification_rows(periods, duration: float) -> list[tuple]:
     """paper_planar, ``arns_inertial`` + PD: identified target and plan result per period.
 
-    Each period runs twice: with the default prior ``delta = 10`` and with ``delta`` scaled by
-    the period (``10 * period / 1 ms``). With ``lambda = 1`` the estimate is a regularized least
+    Each period runs twice: with the 1 ms prior ``delta = 100`` and with ``delta`` scaled by
+    the period (``100 * period / 1 ms``; the default is 10 ms and 1000). With ``lambda = 1`` the
+    estimate is a regularized least
     squares whose prior weight is ``1 / delta`` against a data weight that grows with the number
     of updates: the scaled prior keeps their ratio, so the same data per second give the same
     estimate at any rate.
@@ -193,7 +203,7 @@ def identification_rows(periods, duration: float) -> list[tuple]:
     truth = Payload(5.0, np.array([0.1, 0.0, 0.0]), 2.5 * np.eye(3)).parameters
     rows = []
     for period in periods:
-        for delta in sorted({10.0, 10.0 * period / 1e-3}):
+        for delta in sorted({100.0, 100.0 * period / 1e-3}):
             case = build_case("paper_planar", "arns_inertial", duration)
             p = case.planner
             p.estimator_period = period
@@ -249,6 +259,102 @@ def breakdown(scenario: str, planner: str, number: int) -> dict:
     return {name: per_call_us(fn, number) for name, fn in parts.items()}
 
 
+class _SectionClock:
+    """Per-step durations [ns] of the sections of :meth:`_Loop._step`, inside a real run."""
+
+    def __init__(self) -> None:
+        self.samples: dict[str, list[int]] = {}
+        self.last = 0
+
+    def start(self) -> None:
+        self.last = time.perf_counter_ns()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter_ns()
+        self.samples.setdefault(name, []).append(now - self.last)
+        self.last = now
+
+
+def _instrumented_step(loop, k: int, row: int, clock: _SectionClock) -> None:
+    """A copy of ``arns_pin.sim.closed_loop._Loop._step`` with a lap after each section
+    (:func:`in_loop_sections` checks that it gives the real loop's states, bit for bit)."""
+    config, plant, rng = loop.config, loop.plant, loop.rng
+    dt, zero, is_captured = config.dt, loop.zero, loop.is_captured
+    t, just_captured = k * dt, k == loop.capture_step
+    clock.start()
+    meas = closed_loop._measure(plant, t, config.noise, rng)
+    joints = loop.odometer.update(plant.q)
+    if just_captured:
+        loop.planner.reset(meas)
+    clock.lap("measurement, odometer")
+    if is_captured:
+        loop.step_out = loop.planner.plan(meas)
+    qdot_d = loop.step_out.qdot_d if is_captured else zero
+    clock.lap("planner.plan (estimator updates included)")
+    if just_captured:
+        loop.qdot_d_prev = qdot_d
+    ref = JointReference(loop.q_d, qdot_d, (qdot_d - loop.qdot_d_prev) / dt)
+    inertia = joint_inertia_diagonal(loop.robot, loop.nominal_data, meas.q)
+    clock.lap("reference, M_ii")
+    loop.controller.observe(meas.q, meas.v)
+    u = loop.controller.torque(joints, meas.v[6:], ref, inertia, dt)
+    d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
+    clock.lap("controller, disturbance")
+    if config.impulse is not None and is_captured:
+        plant.set_external_couple(loop.payload_joint, config.impulse.torque
+                                  if config.impulse.active(t, dt) else None)
+    A_g = plant.centroidal_map()
+    if is_captured:
+        loop.metrics.record(plant.q, plant.v, A_g, plant.h_ref, loop.step_out.coupling,
+                            joints, loop.q_d)
+    if row >= 0:
+        loop.log.record(row, t, plant, joints, A_g, u, d, ref, loop.step_out, inertia)
+    clock.lap("metrics, log (chunk reductions included)")
+    plant.step(u + d, dt)
+    if row >= 0:
+        loop.log.qddot[row] = plant.last_acceleration[6:]
+    clock.lap("plant.step")
+    loop.q_d = loop.q_d + dt * qdot_d
+    loop.qdot_d_prev = qdot_d
+    clock.lap("q_d update")
+
+
+def in_loop_sections(scenario: str, planner: str, duration: float) -> dict:
+    """Each section of the fast step timed *inside* a run [us]: the median and the mean over
+    the steps after capture, wall clock (a preempted step inflates the mean, not the median).
+    """
+    clock = _SectionClock()
+    original = closed_loop._Loop._step
+    closed_loop._Loop._step = lambda self, k, row: _instrumented_step(self, k, row, clock)
+    try:
+        case = build_case(scenario, planner, duration)
+        timed = simulate(case.robot, case.payload, case.planner, case.controller, case.config,
+                         case.rng, q0=case.q0)
+    finally:
+        closed_loop._Loop._step = original
+    case = build_case(scenario, planner, duration)
+    plain = simulate(case.robot, case.payload, case.planner, case.controller, case.config,
+                     case.rng, q0=case.q0)
+    if not (np.array_equal(timed.q, plain.q) and np.array_equal(timed.tau, plain.tau)):
+        raise RuntimeError("the instrumented step is no longer a copy of _Loop._step")
+    start = timed.meta["capture_step"] + 1
+    return {name: (float(np.median(ns[start:])) / 1e3, float(np.mean(ns[start:])) / 1e3)
+            for name, ns in clock.samples.items()}
+
+
+def print_sections(rows: dict, loops: dict) -> None:
+    for (scenario, planner), sections in rows.items():
+        measured = loops[((scenario, planner), "after")]
+        print(f"\ninside the loop, {scenario} {planner}+pd (wall clock per step after capture; "
+              f"the loop's CPU time was {measured:.1f} us/step):")
+        print("| section | median [us] | mean [us] |")
+        print("|---|---|---|")
+        for name, (median, mean) in sections.items():
+            print(f"| {name} | {median:.1f} | {mean:.1f} |")
+        print(f"| sum | {sum(m for m, _ in sections.values()):.1f} | "
+              f"{sum(m for _, m in sections.values()):.1f} |")
+
+
 def print_breakdown(rows: dict, loops: dict) -> None:
     for (scenario, planner), parts in rows.items():
         total = sum(parts.values())
@@ -277,12 +383,13 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
               f"<= 2 x MuJoCo RK4 |")
     for case in LOOP_CASES:
         before, after = loops[(case, "before")], loops[(case, "after")]
-        print(f"| closed-loop step, {case[0]}, {case[1]}+pd | {before:.1f} | {after:.1f} | "
+        note = " (estimator 10 ms, delta 1000)" if (case, "after_1ms") in loops else ""
+        print(f"| closed-loop step, {case[0]}, {case[1]}+pd{note} | {before:.1f} | {after:.1f} | "
               f"{before / after:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
-        if (case, "after_10ms") in loops:
-            slow = loops[(case, "after_10ms")]
-            print(f"| ... inertial estimator at 10 ms, delta 100 (see the identification table) | "
-                  f"{before:.1f} | {slow:.1f} | {before / slow:.2f} | - | - | "
+        if (case, "after_1ms") in loops:
+            fast = loops[(case, "after_1ms")]
+            print(f"| ... inertial estimator at the former 1 ms, delta 100 | "
+                  f"{before:.1f} | {fast:.1f} | {before / fast:.2f} | - | - | "
                   f"<= {TARGETS_US[case]:.0f} us |")
     for scenario in ("paper_planar", "panda_satellite"):
         c = coupling[scenario]
@@ -325,10 +432,12 @@ def main(argv: list[str] | None = None) -> int:
         loops = time_loops(args.duration, args.repeat)
         ident = identification_rows(args.periods, args.id_duration) if args.periods else []
         parts = {case: breakdown(*case, args.number) for case in LOOP_CASES}
+        sections = {case: in_loop_sections(*case, args.duration) for case in LOOP_CASES}
     print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, PD, 1 BLAS "
           "thread; shared machine: other processes were running (see load average)")
     print_tables(plant, mj, loops, coupling, ident)
     print_breakdown(parts, loops)
+    print_sections(sections, loops)
     return 0
 
 
