@@ -179,15 +179,13 @@ class JointLimits:
 
     def rate_bounds(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n,) lowest and highest rate the damper allows at these positions [rad/s]."""
-        low = np.full(positions.size, -np.inf)
-        high = np.full(positions.size, np.inf)
         with np.errstate(invalid="ignore"):
             d_low = positions - self.lower
             d_up = self.upper - positions
-            near_low = d_low < self.margin
-            near_up = d_up < self.margin
-        low[near_low] = -self.gain * (d_low[near_low] - self.safety)
-        high[near_up] = self.gain * (d_up[near_up] - self.safety)
+            # The damper's value on every joint, kept where it acts: the same IEEE operations
+            # per entry as boolean-indexed assignment, in 2 calls instead of 6 (runs each step).
+            low = np.where(d_low < self.margin, -self.gain * (d_low - self.safety), -np.inf)
+            high = np.where(d_up < self.margin, self.gain * (d_up - self.safety), np.inf)
         return low, high
 
 
