@@ -172,8 +172,8 @@ def rns_joint_rates(
         homogeneous = xi_dot - pinv.dot(coupling.H_wphi.dot(xi_dot))
         qdot, _ = bound_rates(particular + homogeneous, settings.qdot_max)
         return qdot
-    projector = np.eye(xi_dot.size) - pinv @ coupling.H_wphi
-    qdot = enforce_limits(particular, projector @ xi_dot, projector, limits,
+    projector = np.eye(xi_dot.size) - pinv.dot(coupling.H_wphi)
+    qdot = enforce_limits(particular, projector.dot(xi_dot), projector, limits,
                           limits.positions(q), settings.qdot_max)
     qdot, _ = bound_rates(qdot, np.minimum(limits.velocity, settings.qdot_max))
     return qdot
