@@ -139,7 +139,7 @@ def _take_scenario(args: argparse.Namespace) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .results.report import write_report
+    # Not the report (matplotlib) yet: the workers fork from this process and would carry it.
     from .runner import format_table, run_scenario
     from .scenario import load_scenario
 
@@ -169,6 +169,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"scenario {scenario.name}: {n_ok} runs in {time.perf_counter() - start:.1f} s -> {out}")
     print(format_table(metrics))
     if not args.no_figures and n_ok:
+        from .results.report import write_report
+
         write_report(metrics, out, quiet=args.verbosity < 0, jobs=jobs)
     if n_failed:
         runs = "; ".join(f"run {name} (variant {f['variant']}, seed {f['seed']}): {f['error']}"

@@ -252,9 +252,10 @@ class Step:
 
 #: Expected CPU time of one simulated step per planner family [s] (a rank: the scheduler only
 #: compares priorities). Measured with benchmarks/paper_run.py; the controllers cost little.
-_STEP_COST = {"hold": 0.2e-3, "oracle": 0.3e-3, "arns": 0.35e-3, "inertial": 0.6e-3}
-#: Expected CPU time of one fitness sample-node product of an ELM optimizer [s] (same use).
-_FIT_COST = 2.5e-10
+_STEP_COST = {"hold": 0.1e-3, "oracle": 0.13e-3, "arns": 0.15e-3, "inertial": 0.2e-3}
+#: Expected CPU time of an ELM optimizer per iteration, individual, joint, sample and hidden
+#: node [s] (same use; the SSADE and PSO trainings of paper_planar: ~15 s each).
+_FIT_COST = 3e-9
 
 
 def _run_cost(scenario: Scenario, planner: str, duration: float) -> float:
