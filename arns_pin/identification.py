@@ -10,9 +10,10 @@ no differentiation noise enters. Every ELM variant of one kind trains on the sam
 
 The identification data and the trained ELMs are computed once per (scenario, plan, seed) and
 kept on disk (``cache_dir``, under the run folder), keyed by a fingerprint of every scenario key
-that can change them, so a second ``run``, a ``--resume`` or the other workers reuse them. A
-cache file carries the SHA-256 of its payload: a corrupt or truncated file is rebuilt, never
-trusted.
+that can change them, so a second ``run``, a ``--resume`` or a campaign reuses them (the
+runner computes each entry in one task, before the runs that read it: no two workers compute
+the same one). A cache file carries the SHA-256 of its payload: a corrupt or truncated file is
+rebuilt, never trusted.
 
 This module sits above the simulator (it runs one); the controllers themselves do not.
 """

@@ -1,10 +1,15 @@
 """Run a scenario: plan the runs, check them before any work, farm them out, keep every result.
 
 The runner only orchestrates: :mod:`arns_pin.builders` turns the scenario into objects,
-:mod:`arns_pin.store` writes the folder, :mod:`arns_pin.results.metrics` scores a run. Runs are
-independent and built from plain data, so they go to worker processes (``jobs``). A run that
-fails at run time (a diverged simulation, a solver error) is recorded with its error and the
-others go on; an interrupt stops the workers and keeps every finished run.
+:mod:`arns_pin.store` writes the folder, :mod:`arns_pin.results.metrics` scores a run. The work
+is a graph of tasks built from plain data (:func:`plan_tasks`), run by
+:mod:`arns_pin.schedule` on worker processes (``jobs``), longest chain first: each
+identification run and each ELM training once per (scenario, plan, seed), into the cache
+folder (:mod:`arns_pin.identification`), then the runs that need them; runs that are the same
+simulation under two names are simulated once. A run that fails at run time (a diverged
+simulation, a solver error) is recorded with its error and the others go on; a failed training
+fails the runs that need it, with its error; an interrupt stops the workers and keeps every
+finished run.
 
 Python front end::
 
