@@ -1,4 +1,5 @@
-"""Tests of arns_pin.estimation: RLS, FF-RLS, VFF-RLS (Eq. 24-26) and sliding-window RLS.
+"""Tests of arns_pin.estimation: RLS, FF-RLS, VFF-RLS (Eq. 24-26), sliding-window RLS and the
+block RLS of the inertial planner (StackedRLS).
 
 References are independent of the recursions: batch least squares (``np.linalg.lstsq``) on the
 same data, weighted and augmented with the prior rows where the recursion has a prior.
@@ -20,6 +21,7 @@ from arns_pin.estimation import (
     Estimator,
     EstimatorUpdate,
     SlidingWindowRLS,
+    StackedRLS,
 )
 from arns_pin.exceptions import EstimatorError
 
@@ -454,3 +456,63 @@ def test_property_covariance_spd_for_well_conditioned_data(
         assert res.trace_P <= est.trace_max * (1 + 1e-12)
     assert np.array_equal(est.P, est.P.T)
     np.linalg.cholesky(est.P)  # raises LinAlgError if P is not positive definite
+
+
+# ------------------------------------------------------------------ StackedRLS (block regressor)
+
+
+def _stacked_batch(Phis, ys, delta, lam, theta0):
+    """Exponentially weighted regularized least squares, solved in one go (no recursion):
+    ``argmin sum_i lam^(k-i) |y_i - Phi_i theta|^2 + lam^k |theta - theta0|^2 / delta``."""
+    k, p = len(Phis), theta0.size
+    info = lam**k * np.eye(p) / delta
+    rhs = lam**k * theta0 / delta
+    for i, (Phi, y) in enumerate(zip(Phis, ys)):
+        w = lam ** (k - 1 - i)
+        info += w * Phi.T @ Phi
+        rhs += w * Phi.T @ y
+    return np.linalg.solve(info, rhs), np.linalg.inv(info)
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.97])
+def test_stacked_rls_equals_the_weighted_batch_solution(lam):
+    rng = np.random.default_rng(11)
+    p, m, delta = 16, 6, 100.0
+    est = StackedRLS(p, forgetting_factor=lam, delta=delta, trace_max=1e12)
+    theta0 = rng.standard_normal(p)
+    est.reset(theta0)
+    truth = rng.standard_normal(p)
+    Phis = [rng.standard_normal((m, p)) for _ in range(40)]
+    ys = [Phi @ truth + 1e-2 * rng.standard_normal(m) for Phi in Phis]
+    errors = [est.update(Phi, y) for Phi, y in zip(Phis, ys)]
+    theta, P = _stacked_batch(Phis, ys, delta, lam, theta0)
+    np.testing.assert_allclose(est.theta, theta, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(est.P, P, rtol=1e-8, atol=1e-12)
+    assert est.k == 40
+    assert np.array_equal(est.P, est.P.T)
+    # The first a-priori residual is y_1 - Phi_1 theta0 (the recursion's, by hand).
+    np.testing.assert_allclose(errors[0], ys[0] - Phis[0] @ theta0, rtol=1e-14, atol=1e-14)
+
+
+def test_stacked_rls_rejects_non_finite_samples_and_keeps_its_state():
+    est = StackedRLS(3, forgetting_factor=1.0, delta=2.0)
+    est.update(np.eye(3), np.ones(3))
+    theta, P = est.theta.copy(), est.P.copy()
+    for Phi, y in ((np.full((3, 3), np.nan), np.ones(3)), (np.eye(3), [0.0, np.inf, 0.0])):
+        with pytest.raises(EstimatorError, match="non-finite"):
+            est.update(Phi, np.asarray(y, float))
+    np.testing.assert_array_equal(est.theta, theta)
+    np.testing.assert_array_equal(est.P, P)
+    assert est.k == 1
+
+
+def test_stacked_rls_trace_bound_holds_without_excitation():
+    # lambda < 1 with a regressor that excites one direction only: P grows as 1/lambda^k in
+    # the others until the bound scales it back (anti wind-up).
+    est = StackedRLS(4, forgetting_factor=0.9, delta=1.0, trace_max=8.0)
+    Phi = np.zeros((2, 4))
+    Phi[0, 0] = 1.0
+    for _ in range(100):
+        est.update(Phi, np.zeros(2))
+    assert est.P.trace() == pytest.approx(8.0, rel=1e-12)
+    assert est.P[1, 1] == pytest.approx(est.P[2, 2], rel=1e-12)  # unexcited, scaled alike
