@@ -157,7 +157,8 @@ def mean_distance_to_best(x: np.ndarray, best: int) -> float:
     Returns:
         ``d_ave`` [unit of x].
     """
-    return float(np.sqrt(np.square(x - x[best]).sum(axis=1)).mean())
+    diff = x - x[best]
+    return float(np.sqrt(np.einsum("ij,ij->i", diff, diff)).mean())
 
 
 def evolution_stage(d_bar: float, stage_factor: float) -> int:
@@ -289,21 +290,43 @@ class SSADE(Optimizer):
         if stage == STAGE_EXPLOIT:
             keys[:, best] = np.inf  # r1, r2 != best (Eq. 41)
         r = np.argsort(keys, axis=1)[:, :3]
-        f = draws.scale_factor[:, None]
-        if stage == STAGE_EXPLORE:  # DE/rand/1, Eq. 39
-            v = x[r[:, 0]] + f * (x[r[:, 1]] - x[r[:, 2]])
-        elif stage == STAGE_BALANCE:  # DE/pbest/1, Eq. 40
-            top = np.argsort(fun, kind="stable")[: self.n_pbest]
-            pbest = top[(draws.pbest_u * self.n_pbest).astype(np.intp)]
-            v = x[pbest] + f * (x[r[:, 0]] - x[r[:, 1]])
-        else:  # DE/current-to-best/1, Eq. 41
-            lam = f if self.difference_weight is None else self.difference_weight
-            v = x + f * (x[best] - x) + lam * (x[r[:, 0]] - x[r[:, 1]])
+        v = self._mutants(stage, x, fun, best, r, draws)
         redraw_out_of_bounds(v, state.lower, state.upper, draws.redraw_u)  # Eq. 42
         trial = binomial_crossover(x, v, draws.crossover_rate, draws.crossover_u, draws.j_rand)
 
         state.offer(fitness, trial, self.tie_tolerance)
         return stage
+
+
+    def _mutants(self, stage: int, x: np.ndarray, fun: np.ndarray, best: int, r: np.ndarray,
+                 draws: GenerationDraws) -> np.ndarray:
+        """The (N, D) mutants of the stage's strategy (Eq. 39-41).
+
+        Written with in-place operations, one new array per difference instead of one per
+        operation; IEEE addition and multiplication commute, so the result has the same bits
+        as the textbook expression (e.g. ``T_r1 + F (T_r2 - T_r3)``), which the
+        per-individual reference ``benchmarks/optimizers.py:ssade_loop`` evaluates.
+        """
+        f = draws.scale_factor[:, None]
+        if stage == STAGE_EXPLORE:  # DE/rand/1, Eq. 39
+            v = np.subtract(x[r[:, 1]], x[r[:, 2]])
+            v *= f
+            v += x[r[:, 0]]
+        elif stage == STAGE_BALANCE:  # DE/pbest/1, Eq. 40
+            top = np.argsort(fun, kind="stable")[: self.n_pbest]
+            pbest = top[(draws.pbest_u * self.n_pbest).astype(np.intp)]
+            v = np.subtract(x[r[:, 0]], x[r[:, 1]])
+            v *= f
+            v += x[pbest]
+        else:  # DE/current-to-best/1, Eq. 41
+            lam = f if self.difference_weight is None else self.difference_weight
+            v = np.subtract(x[best], x)
+            v *= f
+            v += x  # x + F (T_best - x)
+            diff = np.subtract(x[r[:, 0]], x[r[:, 1]])
+            diff *= lam
+            v += diff
+        return v
 
 
 def ssade(
