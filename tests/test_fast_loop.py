@@ -4,8 +4,14 @@ References: ``tests/reference_loop.py`` is the loop, plant and ``compute_metrics
 43a72a1, before the fast loop, copied unchanged. The fast loop keeps the floating-point
 operations of the old one in the same order (in-place buffers, the same LAPACK LU in the
 projection, the same Pinocchio calls), so every logged signal must be equal **bit for bit**,
-not merely close. The metrics are computed by a different code path (accumulated per step in
-chunks, the attitude from quaternions instead of ``log3``), so they are compared to 1e-9.
+not merely close. That covers the cheaper calls the fast step makes in place of numpy's
+wrappers: LAPACK's ``dgesv`` and ``dgesdd`` through scipy for ``np.linalg.solve`` (one
+right-hand side) and ``np.linalg.svd`` (the damped pseudo-inverse), ``ndarray.dot`` for ``@``,
+``np.add.reduce`` for ``.sum``, ``np.where`` for boolean-indexed assignment: the same LAPACK
+and BLAS routines and the same IEEE operations, on this machine's OpenBLAS builds. A change
+of numpy or scipy wheel that broke this would show here first. The metrics are computed by a
+different code path (accumulated per step in chunks, the attitude from quaternions instead of
+``log3``), so they are compared to 1e-9.
 """
 
 from __future__ import annotations
