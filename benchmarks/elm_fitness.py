@@ -168,9 +168,11 @@ def _after_parts(pop, z_tr, t_tr, z_va, t_va, ridge: float) -> dict[str, float]:
     evaluator = PopulationFitness(z_tr, t_tr, z_va, t_va, ridge=ridge, precision="float32")
     evaluator(pop)  # allocates the work arrays, as the first generation does
     work = evaluator._work
-    c, l_nodes = work.chunk, work.l_nodes
-    n_chunks = -(-pop.shape[0] // c)
-    weights = work.weights[:c].reshape(c * work.weights.shape[1], -1)
+    c, c_val, l_nodes = work.hidden_train.shape[0], work.hidden_val.shape[0], work.l_nodes
+    n_chunks, n_val_chunks = -(-pop.shape[0] // c), -(-pop.shape[0] // c_val)
+    rows = work.weights.shape[1]
+    weights = work.weights[:c].reshape(c * rows, -1)
+    weights_val = work.weights[:c_val].reshape(c_val * rows, -1)
     train, val = evaluator._train, evaluator._val
     h, hv = work.hidden_train, work.hidden_val
     nodes = h[:, :l_nodes]
@@ -183,9 +185,9 @@ def _after_parts(pop, z_tr, t_tr, z_va, t_va, ridge: float) -> dict[str, float]:
             work.gram_aug[k] = ssyrk(1.0, h[k].T, trans=1)
 
     def validation() -> None:
-        np.matmul(weights, val, out=hv.reshape(weights.shape[0], -1))
+        np.matmul(weights_val, val, out=hv.reshape(weights_val.shape[0], -1))
         np.tanh(hv[:, :l_nodes], out=hv[:, :l_nodes])
-        np.matmul(work.coef[:c], hv, out=work.resid[:c])
+        np.matmul(work.coef[:c_val], hv, out=work.resid[:c_val])
 
     syrks()
     _fold_tanh_gram(work.gram_aug, gram, work.rhs)
@@ -199,7 +201,7 @@ def _after_parts(pop, z_tr, t_tr, z_va, t_va, ridge: float) -> dict[str, float]:
         # the (l, l) algebra runs once for the whole population
         "fold to H^T H": best_ms(lambda: _fold_tanh_gram(work.gram_aug, gram, work.rhs)),
         "Cholesky + solves": best_ms(lambda: _batched_cholesky_solve(ridged, work.rhs)),
-        "validation block": n_chunks * best_ms(validation),
+        "validation block": n_val_chunks * best_ms(validation),
     }
     return parts
 

@@ -475,10 +475,10 @@ class PopulationFitness:
         work.load(a, b, weight_scale=0.5 if self._fold else -1.0)
         # The large blocks chunk by chunk (they stay in cache); the small (l, l) algebra once
         # for the whole population (fewer calls).
-        for sl in work.chunks():
+        for sl in _chunks(work.n_pop, work.hidden_train.shape[0]):
             _training_gram(work, sl, self._train, self._fold)  # steps 1-3
         beta = _output_weights(work, self.ridge, self._fold)  # step 4
-        for sl in work.chunks():
+        for sl in _chunks(work.n_pop, work.hidden_val.shape[0]):
             _validation_residuals(work, sl, self._val, self._fold)  # step 5
         resid = work.resid[:, 0, :]
         rms = np.sqrt(np.einsum("ij,ij->i", resid, resid, dtype=float) / self._n_val)
@@ -490,17 +490,28 @@ class PopulationFitness:
 
     def _workspace(self, n_pop: int, l_nodes: int) -> _FitnessWork:
         """The work arrays for this population size, reused while the sizes repeat."""
-        n_samples = max(self._train.shape[1], self._val.shape[1])
-        per_individual = np.dtype(self._dtype).itemsize * _padded(l_nodes + 2) * n_samples  # [B]
-        chunk = max(1, min(n_pop, int(self.max_bytes // per_individual)))
-        n_chunks = -(-n_pop // chunk)
-        chunk = -(-n_pop // n_chunks)  # equal chunks: 30 -> 10 + 10 + 10, not 11 + 11 + 8
+        row_bytes = np.dtype(self._dtype).itemsize * _padded(l_nodes + 2)  # [B] per sample
+        chunks = tuple(_chunk_size(n_pop, self.max_bytes / (row_bytes * block.shape[1]))
+                       for block in (self._train, self._val))
         work = self._work
-        if work is None or (work.n_pop, work.chunk, work.l_nodes) != (n_pop, chunk, l_nodes):
-            work = _FitnessWork.allocate(n_pop, chunk, l_nodes, self.n_inputs,
+        if work is None or work.sizes != (n_pop, *chunks, l_nodes):
+            work = _FitnessWork.allocate(n_pop, chunks, l_nodes, self.n_inputs,
                                          self._train.shape[1], self._val.shape[1], self._dtype)
             self._work = work
         return work
+
+
+def _chunk_size(n_pop: int, fits: float) -> int:
+    """Individuals per chunk: as many as ``fits`` (at least 1), then equal chunks (30 -> 10 +
+    10 + 10, not 11 + 11 + 8)."""
+    chunk = max(1, min(n_pop, int(fits)))
+    n_chunks = -(-n_pop // chunk)
+    return -(-n_pop // n_chunks)
+
+
+def _chunks(n_pop: int, chunk: int) -> list[slice]:
+    """The population's chunks of ``chunk`` individuals, in order."""
+    return [slice(s, min(s + chunk, n_pop)) for s in range(0, n_pop, chunk)]
 
 
 def _augmented_inputs(z: np.ndarray, target: np.ndarray, dtype: type, pad: int) -> np.ndarray:
@@ -522,15 +533,15 @@ def _padded(n: int, multiple: int = _SIMD_FLOATS) -> int:
 
 @dataclass
 class _FitnessWork:
-    """Work arrays of :class:`PopulationFitness` for ``N`` individuals in chunks of ``C``.
+    """Work arrays of :class:`PopulationFitness` for ``N`` individuals, the hidden blocks
+    held for one chunk of ``C`` (training) or ``C_v`` (validation) individuals.
 
     Attributes:
         n_pop: Individuals ``N``.
-        chunk: Individuals per chunk ``C`` (the hidden blocks are held for one chunk).
         l_nodes: Hidden nodes ``l``; ``r`` below is ``l + 2`` padded to 16 rows.
         weights: (N, r, n_in + 2) stacked GEMM rows (see :class:`PopulationFitness`).
         hidden_train: (C, r, n_train) ``[H; 1; t; 0]`` (``T`` for ``H`` when folded).
-        hidden_val: (C, r, n_val) the same for the validation block.
+        hidden_val: (C_v, r, n_val) the same for the validation block.
         gram_aug: (N, r, r) float64 Gram matrices of the training blocks (upper part).
         gram: (N, l, l) float64 ``H^T H`` (upper part; x 4 when folded), then with the ridge.
         rhs: (N, l) float64 ``H^T t`` (x 4 when folded).
@@ -539,7 +550,6 @@ class _FitnessWork:
     """
 
     n_pop: int
-    chunk: int
     l_nodes: int
     weights: np.ndarray
     hidden_train: np.ndarray
@@ -551,17 +561,18 @@ class _FitnessWork:
     resid: np.ndarray
 
     @classmethod
-    def allocate(cls, n_pop: int, chunk: int, l_nodes: int, n_in: int, n_train: int,
-                 n_val: int, dtype: type) -> _FitnessWork:
+    def allocate(cls, n_pop: int, chunks: tuple[int, int], l_nodes: int, n_in: int,
+                 n_train: int, n_val: int, dtype: type) -> _FitnessWork:
+        """Arrays for ``N`` individuals in chunks of ``chunks = (C, C_v)``."""
         rows = _padded(l_nodes + 2)  # nodes, ones, targets, zero rows
         weights = np.zeros((n_pop, rows, n_in + 2), dtype=dtype)
         weights[:, l_nodes, n_in] = 1.0  # row e_1: picks the ones row of the inputs
         weights[:, l_nodes + 1, n_in + 1] = 1.0  # row e_t: picks the targets
         coef = np.zeros((n_pop, 1, rows), dtype=dtype)
         coef[:, 0, l_nodes + 1] = -1.0  # minus the target
-        return cls(n_pop, chunk, l_nodes, weights,
-                   np.empty((chunk, rows, n_train), dtype=dtype),
-                   np.empty((chunk, rows, n_val), dtype=dtype),
+        return cls(n_pop, l_nodes, weights,
+                   np.empty((chunks[0], rows, n_train), dtype=dtype),
+                   np.empty((chunks[1], rows, n_val), dtype=dtype),
                    np.zeros((n_pop, rows, rows)), np.empty((n_pop, l_nodes, l_nodes)),
                    np.empty((n_pop, l_nodes)), coef, np.empty((n_pop, 1, n_val), dtype=dtype))
 
@@ -571,9 +582,10 @@ class _FitnessWork:
         np.multiply(a, weight_scale, out=self.weights[:, : self.l_nodes, :n_in])
         np.multiply(b, weight_scale, out=self.weights[:, : self.l_nodes, n_in])
 
-    def chunks(self) -> list[slice]:
-        """The population's chunks, in order."""
-        return [slice(s, min(s + self.chunk, self.n_pop)) for s in range(0, self.n_pop, self.chunk)]
+    @property
+    def sizes(self) -> tuple[int, int, int, int]:
+        """``(N, C, C_v, l)``: what the arrays were allocated for."""
+        return self.n_pop, self.hidden_train.shape[0], self.hidden_val.shape[0], self.l_nodes
 
 
 def _training_gram(work: _FitnessWork, sl: slice, train: np.ndarray, fold: bool) -> None:
