@@ -125,3 +125,10 @@ def test_unknown_precision_is_refused():
     pop, *data = _problem(0, n_samples=200, l_nodes=5, n_pop=4)
     with pytest.raises(ControlError, match="precision"):
         elm_population_fitness(pop, *data, precision="float16")
+
+
+@pytest.mark.parametrize("max_bytes", [0.0, -1.0, float("nan")])
+def test_bad_chunk_budget_is_refused(max_bytes: float):
+    pop, *data = _problem(0, n_samples=200, l_nodes=5, n_pop=4)
+    with pytest.raises(ControlError, match="max_bytes"):
+        PopulationFitness(*data, max_bytes=max_bytes)

@@ -390,19 +390,23 @@ class PopulationFitness:
     fresh multi-megabyte arrays cost page faults on every call (measured: ``tanh`` into a new
     5 MB array 3.0 ms, in place 0.6 ms).
 
-    Computation, per chunk of ``C`` individuals (``l`` nodes, ``n`` samples, ``n_in = 5``):
+    Computation (``l`` nodes, ``n`` samples, ``n_in = 5``; each individual has ``r`` rows,
+    ``l + 2`` padded with zero rows to a multiple of 16, :func:`_padded`). Steps 1-3 and 5 run
+    per chunk of individuals whose block fits in ``max_bytes`` (it then stays in cache),
+    step 4 once for the whole population (fewer calls):
 
-    1. One GEMM of the stacked weights ``(C (l + 2), n_in + 2)`` with the augmented inputs
-       ``[Z^T; 1; t^T]`` ``(n_in + 2, n)``. Each individual's ``l + 2`` rows are ``[A_j, b_j, 0]``
-       for its nodes, then ``e_1 = [0, .., 1, 0]`` and ``e_t = [0, .., 0, 1]``, so its block of
-       the product is ``[A Z^T + b; 1; t^T]`` (the last two rows exact: products with 0 and 1).
+    1. One GEMM of the chunk's stacked weights ``(C r, n_in + 2)`` with the augmented inputs
+       ``[Z^T; 1; t^T]`` ``(n_in + 2, n)``. Each individual's rows are ``[A_j, b_j, 0]`` for
+       its nodes, then ``e_1 = [0, .., 1, 0]``, ``e_t = [0, .., 0, 1]`` and zeros, so its block
+       of the product is ``[A Z^T + b; 1; t^T; 0]`` (exact rows: products with 0 and 1).
     2. The activation in place on the node rows only.
-    3. One ``syrk`` per individual on its ``(l + 2, n)`` block: the Gram matrix of
+    3. One ``syrk`` per individual on its ``(r, n)`` block: the Gram matrix of
        ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at once (half the
        flops of a GEMM, no separate right-hand-side product).
-    4. Ridge (:func:`fit_output_weights`) and Cholesky solve per individual in float64.
+    4. Ridge (:func:`fit_output_weights`) and Cholesky solve per individual in float64
+       (:func:`_batched_cholesky_solve`).
     5. The validation block by the same GEMM on ``[Z_val^T; 1; t_val^T]``; the residual
-       ``H_val beta - t_val`` is one batched product of ``[beta, 0, -1]`` with the block.
+       ``H_val beta - t_val`` is one batched product of ``[beta, 0, -1, 0]`` with the block.
 
     Precision ``"float32"`` (half the memory traffic, the search's default for ridge >=
     1e-4) folds the sigmoid's affine map: ``g(z) = (1 + tanh(z / 2)) / 2``. The weights carry
@@ -410,9 +414,10 @@ class PopulationFitness:
     ``H`` follows from that of ``[T; 1; t]`` (:func:`_fold_tanh_gram`):
     ``H^T H = (T^T T + s 1^T + 1 s^T + n 1 1^T) / 4`` with ``s = T^T 1``, and
     ``H^T t = (T^T t + 1^T t 1) / 2``; likewise ``H_val beta = (T_val beta + 1^T beta) / 2``.
-    That removes the two elementwise passes (scale, shift) over both blocks. Its error is
-    bounded by :data:`FLOAT32_FITNESS_RTOL`; the selected network is refit in float64. The
-    fold is also more accurate than rounding ``H`` itself to float32 (measured below).
+    That removes the two elementwise passes (scale, shift) over both blocks; zero sample
+    columns pad ``n`` to a multiple of 16 (they drop out exactly, see ``__init__``). Its error
+    is bounded by :data:`FLOAT32_FITNESS_RTOL`, where the fold measured 5-8x more accurate than
+    rounding ``H`` itself to float32; the selected network is refit in float64.
 
     Precision ``"float64"`` is the reference: the sigmoid itself (``1 / (1 + exp(-z))``, the
     -1 folded into the weights), no fold, so that it equals the per-individual formula to
@@ -424,12 +429,12 @@ class PopulationFitness:
         val_z: (n_val, n_in) normalized validation inputs.
         val_target: (n_val,) validation targets [rad/s^2].
         ridge: Relative Tikhonov weight [-], in (0, 1).
-        max_bytes: Memory budget of one chunk's training block [B] (:data:`FITNESS_CHUNK_BYTES`),
-            capped at 200 MB; at least one individual per chunk.
+        max_bytes: Memory budget [B] of one chunk's hidden block (:data:`FITNESS_CHUNK_BYTES`),
+            > 0, capped at 200 MB; at least one individual per chunk.
         precision: ``"float64"`` or ``"float32"``.
 
     Raises:
-        ControlError: On mismatched shapes, an unknown precision or a bad ridge.
+        ControlError: On mismatched shapes, an unknown precision, a bad ridge or budget.
     """
 
     def __init__(
@@ -451,6 +456,8 @@ class PopulationFitness:
             raise ControlError(f"precision must be one of {tuple(_PRECISIONS)}, got {precision!r}")
         self.ridge = _check_ridge(ridge)
         self.precision = precision
+        if not float(max_bytes) > 0.0:  # also refuses NaN
+            raise ControlError(f"max_bytes must be > 0 [B], got {max_bytes!r}")
         self.max_bytes = min(float(max_bytes), _FITNESS_MAX_BYTES)
         self.n_inputs = train_z.shape[1]
         self._dtype = _PRECISIONS[precision]
