@@ -228,8 +228,10 @@ def enforce_limits(
     bound = np.minimum(limits.velocity, qdot_max)
     qdot = particular + _null_space_scale(particular, homogeneous, bound) * homogeneous
     # Last resort (module docstring, 3): a rate that cannot cross, outside the null space.
-    clipped = np.minimum(np.maximum(np.clip(qdot, -bound, bound), low), high)
-    change = float(np.max(np.abs(clipped - qdot), initial=0.0))
+    # np.clip(qdot, -bound, bound) is minimum(maximum(qdot, -bound), bound): the same values
+    # without clip's Python wrapper; the array methods skip np.max's (runs each step).
+    clipped = np.minimum(np.maximum(np.minimum(np.maximum(qdot, -bound), bound), low), high)
+    change = float(np.abs(clipped - qdot).max(initial=0.0))
     if change > CLIP_TOL:  # not the active-set correction's round-off
         limits.planned.clipped_steps += 1
         limits.planned.clip_max = max(limits.planned.clip_max, change)
@@ -241,7 +243,7 @@ def enforce_limits(
 
 def _null_space_scale(p: np.ndarray, h: np.ndarray, bound: np.ndarray) -> float:
     """Largest ``s`` in [0, 1] with ``|p + s h| <= bound`` (0 if ``p`` alone breaks it)."""
-    if np.all(np.abs(p + h) <= bound):
+    if (np.abs(p + h) <= bound).all():
         return 1.0
     with np.errstate(divide="ignore", invalid="ignore"):
         up = np.where(h > 0, (bound - p) / h, np.inf)
