@@ -149,6 +149,26 @@ def test_vectorized_ssade_equals_loop_reference(fitness, tie_tolerance: float) -
     assert a.secondary == b.secondary
 
 
+def test_in_place_mutants_equal_the_textbook_expressions() -> None:
+    """Eq. 39-41 written with in-place operations give the same bits as the expressions."""
+    rng = np.random.default_rng(11)
+    n, d = 10, 6
+    x, fun = rng.uniform(-1, 1, (n, d)), rng.random(n)
+    draws = draw_generation(rng, n, d)
+    r = np.argsort(rng.random((n, n)), axis=1)[:, :3]
+    f, best = draws.scale_factor[:, None], int(np.argmin(fun))
+    opt = SSADE(pop_size=n)
+    top = np.argsort(fun, kind="stable")[: opt.n_pbest]
+    pbest = top[(draws.pbest_u * opt.n_pbest).astype(np.intp)]
+    expected = {
+        1: x[r[:, 0]] + f * (x[r[:, 1]] - x[r[:, 2]]),
+        2: x[pbest] + f * (x[r[:, 0]] - x[r[:, 1]]),
+        3: x + f * (x[best] - x) + f * (x[r[:, 0]] - x[r[:, 1]]),
+    }
+    for stage, want in expected.items():
+        np.testing.assert_array_equal(opt._mutants(stage, x, fun, best, r, draws), want)
+
+
 # ---------------------------------------------------------------------------------------------
 # Operators
 # ---------------------------------------------------------------------------------------------
