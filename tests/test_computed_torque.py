@@ -353,3 +353,17 @@ def test_ct_id_is_the_decoupled_law_until_trusted():
     want = PDController(K, Lam).torque(joints, v[6:], ref, inertia, 1e-3)
     np.testing.assert_array_equal(got, want)
     assert not controller.trusted
+
+
+def test_builder_gives_ct_id_the_scenarios_identification_rule():
+    from arns_pin.builders import build_controller, build_robot
+
+    scenario = ap.Scenario.load("paper_planar").replace(
+        **{"controller.identification_period": 0.02, "sim.capture_time": 0.5,
+           "inertial.confidence": 0.1, "inertial.trust_ramp": 0.25})
+    controller = build_controller(scenario, "ct_id", build_robot(scenario))
+    assert isinstance(controller, ComputedTorqueIDController)
+    assert controller.identifier.estimator_period == 0.02
+    assert controller.identifier.confidence == 0.1
+    assert controller.identifier.trust_ramp == 0.25
+    assert controller.start_time == 0.5
