@@ -328,8 +328,8 @@ def _training_tasks(tasks: dict[str, Task], spec: RunSpec, planner: str, control
     return (train_key,)
 
 
-def _work(step: Step, out_dir: str | None, progress: bool) -> RunOutcome | None:
-    """One task, in a worker or here; only a run returns something (its outcome)."""
+def _work(step: Step, out_dir: str | None, progress: bool) -> list[RunOutcome] | None:
+    """One task, in a worker or here; only a run returns something (its outcomes)."""
     spec = step.spec
     if step.kind == "identify":
         identification.prepare_training_data(spec.scenario, step.planner, step.controller,

@@ -12,8 +12,9 @@ Each case runs the real command line in a subprocess and measures:
 ``cold`` starts from an empty output folder: the identification runs and the ELM trainings are
 computed (what a new user runs). ``warm`` reruns into the same folder: they come from the cache
 (``DIR/.cache``). ``speed-up`` is the 1-worker wall time over the 2-worker one of the same case,
-and ``CPU ratio`` the same for the summed task CPU: on a shared machine the wall time includes
-waiting for the other processes, the CPU time does not.
+and ``ideal speed-up`` the 1-worker task CPU over the 2-worker ``bound`` (below): on a shared
+machine the wall time includes waiting for the other processes, the CPU time does not.
+``figure MiB`` is the peak of the processes that draw the figures (forked from the main one).
 
 Then the breakdown of the cold 2-worker run, from ``tasks.json`` (the CPU of each task, in its
 worker), the main process (total CPU minus the tasks': imports, checking the runs, receiving
@@ -108,8 +109,11 @@ def run_cli(out: Path, jobs: int, extra: list[str]) -> dict:
     tasks = json.loads((out / "tasks.json").read_text())["tasks"]
     worker_rss = max([sampler.workers.get(t["pid"], 0.0) for t in tasks]
                      + [t["peak_rss_mb"] for t in tasks if t["pid"] != proc.pid], default=0.0)
+    task_pids = {t["pid"] for t in tasks}
+    drawing = max((v for pid, v in sampler.workers.items() if pid not in task_pids), default=0.0)
     return {"wall": wall, "cpu": usage.ru_utime + usage.ru_stime, "tasks": tasks,
-            "main_mib": sampler.main, "worker_mib": worker_rss, "pid": proc.pid}
+            "main_mib": sampler.main, "worker_mib": worker_rss, "drawing_mib": drawing,
+            "pid": proc.pid}
 
 
 def _bound(tasks: list[dict], jobs: int) -> float:
@@ -210,8 +214,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _print_table(results: dict, jobs_list: list[int]) -> None:
     print("\n| case | workers | wall [s] | CPU [s] | task CPU [s] | bound [s] | speed-up "
-          "| CPU ratio | main MiB | worker MiB |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| ideal speed-up | main MiB | worker MiB | figure MiB |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for (case, jobs), r in sorted(results.items()):
         task_cpu = sum(t["cpu_s"] for t in r["tasks"])
         one = results.get((case, min(jobs_list)))
@@ -221,7 +225,11 @@ def _print_table(results: dict, jobs_list: list[int]) -> None:
             ratio = f"{sum(t['cpu_s'] for t in one['tasks']) / _bound(r['tasks'], jobs):.2f}"
         print(f"| {case} | {jobs} | {r['wall']:.1f} | {r['cpu']:.1f} | {task_cpu:.1f} | "
               f"{_bound(r['tasks'], jobs):.1f} | {speed} | {ratio} | {r['main_mib']:.0f} | "
-              f"{r['worker_mib']:.0f} |")
+              f"{_mib(r['worker_mib'])} | {_mib(r['drawing_mib'])} |")
+
+
+def _mib(value: float) -> str:
+    return f"{value:.0f}" if value else "-"
 
 
 if __name__ == "__main__":
