@@ -1,5 +1,6 @@
-"""The coupling a user can hold against the truth: the identifiable-subspace metric, and the
-parameter layouts of the two ARNS regressions and of the inertial planner.
+"""The coupling a user can hold against the truth: the identifiable-subspace metrics (of ``H``,
+and of the attitude map on the joint rates whose variation is excited), and the parameter
+layouts of the two ARNS regressions and of the inertial planner.
 
 References: constructed matrices whose unexcited part is known exactly; Pinocchio's centroidal
 coupling of the captured robot (``coupling_matrices``); the regressor columns of planar motion,
