@@ -19,7 +19,12 @@ wall-clock time; the load average is printed. The column "optimizer ms/gen" isol
 optimizer's own overhead (the same search on a sphere, where the fitness costs nothing).
 The before / after ratio is measured in the same run.
 
-Run: ``python benchmarks/optimizers.py [--generations 1000] [--samples 1000] [--repeat 2]``.
+``--seeds N`` adds the validation RMS over search seeds 1..N for each fitness: a float32
+rounding difference flips a selection sooner or later and the run follows another path, so
+only a distribution over seeds can show whether the search finds worse networks.
+
+Run: ``python benchmarks/optimizers.py [--generations 1000] [--samples 1000] [--repeat 2]
+[--seeds 6]``.
 """
 
 from __future__ import annotations
@@ -70,16 +75,17 @@ class _PreviousFitness:
         return previous_float32_fitness(pop, *self.data, ridge=self.ridge)
 
 
-def time_training(method: str, x, target, generations: int, fitness: str
+def time_training(method: str, x, target, generations: int, fitness: str, seed: int = 1
                   ) -> tuple[float, float]:
-    """``(CPU seconds, validation RMS)`` of one joint's training with fitness ``fitness``."""
+    """``(CPU seconds, validation RMS)`` of one joint's training with fitness ``fitness``,
+    the search seeded with ``seed``."""
     original = elm_fit.PopulationFitness
     precision = {"after f64": "float64", "after f32": "float32", "before": "float32"}[fitness]
     if fitness == "before":
         elm_fit.PopulationFitness = _PreviousFitness
     try:
         t0 = time.process_time()
-        trained = train_elm(x, target, method=method, rng=np.random.default_rng(1),
+        trained = train_elm(x, target, method=method, rng=np.random.default_rng(seed),
                             max_iter=generations, ridge=1e-3, fitness_precision=precision)
         return time.process_time() - t0, trained.validation_rms
     finally:
@@ -233,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=positive_int, default=2,
                         help="runs per row; the best CPU time is printed")
     parser.add_argument("--methods", nargs="+", default=list(OPTIMIZERS), choices=OPTIMIZERS)
+    parser.add_argument("--seeds", type=positive_int, default=0,
+                        help="also the validation RMS over this many search seeds (1..N)")
     args = parser.parse_args(argv)
     x, target = joint_data(np.random.default_rng(0), args.samples)
     print(f"one joint: 30 x {args.generations} generations, 60 nodes, {args.samples} samples, "
@@ -253,7 +261,23 @@ def main(argv: list[str] | None = None) -> int:
                 before = before or seconds
                 print(f"{method:<7}{fitness:<11}{seconds:>15.2f}{seconds / before:>11.2f}"
                       f"{rms:>11.4f}{overhead:>18.3f}")
+        if args.seeds:
+            _seed_table(args.methods, x, target, args.generations, args.seeds)
     return 0
+
+
+def _seed_table(methods, x, target, generations: int, n_seeds: int) -> None:
+    """Validation RMS of the selected network over search seeds 1..n: the search follows a
+    different path as soon as one selection flips on a rounding difference, so a single
+    seed cannot tell whether a fitness implementation finds worse networks."""
+    print()
+    print(f"validation RMS over search seeds 1..{n_seeds}")
+    for method in methods:
+        for fitness in ("before", "after f64", "after f32"):
+            rms = [time_training(method, x, target, generations, fitness, seed)[1]
+                   for seed in range(1, n_seeds + 1)]
+            print(f"{method:<7}{fitness:<11} mean {np.mean(rms):.4f}  "
+                  + " ".join(f"{v:.4f}" for v in rms))
 
 
 if __name__ == "__main__":
