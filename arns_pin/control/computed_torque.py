@@ -74,7 +74,8 @@ on the exact model has the feedback ``M_t^-1 diag(M_t) K`` whose diagonal
 ``(M_t^-1)_ii (M_t)_ii >= 1`` (median 2.1, 2.7, 2.6 here): a stiffer loop for the same ``K``
 (row 7, 0.15-0.16x). The issue's goal ``ct <= 0.2 x PD`` is therefore out of reach of any computed
 torque at Table 2's ``K`` on this disturbance, nominal or identified; ``ct_id``
-(:mod:`.identified_torque`) reaches 0.35x over seeds 1-3.
+(:mod:`.identified_torque`) reaches 0.35x (VFF-RLS plan) and 0.39x (inertial plan) over seeds
+1-3 (``benchmarks/computed_torque_seeds.py``).
 
 Cost per control step: one ``crba`` and one ``nonLinearEffects`` on the nominal model, a 6 x n
 product with the closed-form ``M_bb^-1`` and two small GEMVs; all buffers are preallocated.
