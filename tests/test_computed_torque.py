@@ -297,7 +297,7 @@ def test_ct_id_converges_to_computed_torque_on_the_captured_model():
     Bound: once the estimate is trusted (50 updates, 0.5 s) and ramped in (1 s), the model
     error is small and the difference of the two errors decays with the slowest sliding
     surface, ``exp(-Lambda_min t)``, ``Lambda_min = 1 [1/s]``: from ``[0, 1) s`` to
-    ``[3, 4) s`` at least ``exp(-1.5) = 0.22`` (measured 0.11). The nominal ``ct`` does not
+    ``[3, 4) s`` at least ``exp(-1.5) = 0.22`` (measured 0.10). The nominal ``ct`` does not
     converge (measured: its difference grows from 0.07 to 0.11 rad).
     """
     t, e_cap = _errors_after_capture("ct_captured", 4.0)

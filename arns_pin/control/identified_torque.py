@@ -21,8 +21,9 @@ centroidal-momentum pass and a 16-parameter block RLS step, costs 40-45 us again
 19-22 us, CPU time, best of 5 on a shared machine, ``paper_planar`` / ``panda_satellite``: every
 1 ms step would triple the controller's cost). Trusted means the identifier's own rule
 (``[inertial]``): at least 50 updates, a positive mass, and a relative standard deviation of
-the mass below ``confidence`` (0.2). On ``paper_planar`` (``arns_vffrls``, seed 1) that is 0.49 s
-after the grasp; the mass is within 1.9 % at 2 s, 0.3 % at 4 s, 0.13 % at 10 s.
+the mass below ``confidence`` (0.2). On ``paper_planar`` (``arns_vffrls``, seed 1,
+``inertial.delta = 1000``) that is 0.49 s after the grasp; the mass is within 0.25 % at 2 s,
+0.035 % at 4 s, 0.013 % at 10 s.
 From then on the grasp link carries ``pi_hat``, the identifier's physically projected estimate
 (pseudo-inertia eigenvalues clipped, ``project_physical``), so ``Mbar_hat`` stays positive
 definite.
