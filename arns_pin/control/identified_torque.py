@@ -36,7 +36,7 @@ The law before and while trusting::
 (1 s), so the torque moves from one law to the other without a step. The fallback is the
 decoupled law (``pd``), not the nominal ``ct``: the nominal model's off-diagonal terms are what
 makes ``ct`` worse than PD (:mod:`.computed_torque`). Measured on ``paper_planar``,
-``arns_vffrls``, seed 1, 20 s, RMS over joints: 6.9e-3 rad with the PD fallback, 1.1e-2 with
+``arns_vffrls``, seed 1, 20 s, RMS over joints: 6.9e-3 rad with the PD fallback, 1.2e-2 with
 the nominal-``ct`` fallback (``fallback="ct"``), 2.0e-2 for PD alone.
 
 The grasp. The estimator starts at ``start_time`` (the scenario's ``sim.capture_time``): the
