@@ -43,6 +43,18 @@ holds one correction ``Delta_A`` (a constant for RLS, a weighted recent average 
 forgetting), and the subspace is that of all data since capture, not of the estimator's
 memory: an estimate can carry an error on ``U`` because the truth moved, because the
 forgetting dropped old data, or because of noise, and the metric counts all three.
+
+What was measured (seed 1, PD, 2 s after capture, ``paper_planar`` / ``spatial_6dof`` /
+``panda_satellite``): RLS 0.20 / 0.44 / 0.11, VFF-RLS 0.30 / 0.44 / 0.074, the nominal model
+0.16 / 0.32 / 0.060, ``arns_inertial`` 3e-4 / 2e-3 / 3e-5. The 1 % goal fails for the
+attitude-form planners because of the regression's structure, not its estimator: the data are
+exact (``|omega - A qdot - b| <= 1e-16``), but the target's share of ``A(q)`` moves on ``U`` by
+6 % / 11 % / 4 % of ``|A|`` within the 2 s and ``b`` by 39 % on the planar arm, while the joint
+rates barely vary about their mean (mean square 71x / 27x / 0.9x the variance); a batch
+least-squares fit of a constant ``(b, Delta_A)`` to the same samples, without prior or
+forgetting, is off by 0.47 / 0.34 / 0.066 (last 1 s only: 0.30 / 0.26 / 0.069). A 1 ms estimator
+period (0.22 / 0.32 / 0.13) and a sinusoidal ``xi_dot`` (0.27-0.39 on the first two) do not
+change that.
 """
 
 from __future__ import annotations
