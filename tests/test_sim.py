@@ -30,6 +30,7 @@ from arns_pin.sim import (
     simulate,
     target_momentum_world,
 )
+from arns_pin.sim.run_metrics import attitude_maps
 
 URDF = Path(__file__).resolve().parent.parent / "arns_pin" / "data" / "urdf"
 PLANAR = URDF / "planar_3dof.urdf"
@@ -428,3 +429,22 @@ def test_closed_loop_with_continuous_joints_tracks_unwrapped_angles():
         idx_q += joint.nq
     # The unwrapped angle moves continuously (no 2 pi jumps) even across +-pi.
     assert np.abs(np.diff(result.joint_positions, axis=0)).max() < 0.05
+
+
+def test_attitude_maps_of_a_chunk_by_the_adjugate():
+    """The metrics' batched ``-H_w^-1 H_wphi`` against LAPACK's LU, row by row, and by hand."""
+    rng = np.random.default_rng(5)
+    H = rng.standard_normal((50, 3, 7))
+    H[:, :, :3] += 4.0 * np.eye(3)  # well conditioned
+    expected = np.stack([-np.linalg.solve(row[:, :3], row[:, 3:]) for row in H])
+    np.testing.assert_allclose(attitude_maps(H), expected, rtol=1e-12, atol=1e-14)
+    # By hand: H_w = diag(2, 4, 5), H_wphi = ones -> -[1/2, 1/4, 1/5] per column.
+    by_hand = np.hstack([np.diag([2.0, 4.0, 5.0]), np.ones((3, 2))])[None]
+    np.testing.assert_array_equal(attitude_maps(by_hand)[0],
+                                  -np.array([[0.5] * 2, [0.25] * 2, [0.2] * 2]))
+    # A singular or NaN row gives a NaN map for that row only.
+    H[3, :, :3] = 0.0
+    H[4, 1, 1] = np.nan
+    maps = attitude_maps(H)
+    assert np.isnan(maps[3]).all() and np.isnan(maps[4]).all()
+    np.testing.assert_allclose(maps[5:], expected[5:], rtol=1e-12, atol=1e-14)

@@ -31,17 +31,35 @@ from ..identifiability import (
 __all__ = ["LoopMetrics", "coupling_errors"]
 
 
+def attitude_maps(H: np.ndarray) -> np.ndarray:
+    """``-H_w^-1 H_wphi`` (N, 3, n) of stacked ``[H_w H_wphi]`` (N, 3, 3 + n) [1].
+
+    The 3 x 3 inverse by its adjugate, entry by entry over the N rows at once: a batched
+    ``np.linalg.solve`` makes one LAPACK call per row (~0.6 us each, ~1.7 us per loop step for
+    the two solves of a chunk), ``np.cross`` has ~20 us of set-up per call; this is 40 vector
+    operations per chunk. It agrees with the LU solve to ~cond(H_w) eps (the metrics are
+    compared to 1e-9). NaN rows where ``H_w`` is singular or not finite.
+    """
+    (a, b, c), (d, e, f), (g, h, i) = (
+        [H[:, row, col] for col in range(3)] for row in range(3))
+    adjugate = np.stack([e * i - f * h, c * h - b * i, b * f - c * e,
+                         f * g - d * i, a * i - c * g, c * d - a * f,
+                         d * h - e * g, b * g - a * h, a * e - b * d], axis=1)
+    det = a * adjugate[:, 0] + b * adjugate[:, 3] + c * adjugate[:, 6]
+    with np.errstate(all="ignore"):
+        inverse = adjugate.reshape(-1, 3, 3) / det[:, None, None]
+    inverse[~(np.abs(det) > 0.0)] = np.nan  # singular (or NaN): no map
+    return -(inverse @ H[:, :, 3:])
+
+
 def coupling_errors(H_true: np.ndarray, H_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(attitude-map error, H error) (N,) of stacked ``[H_w H_wphi]`` (N, 3, 3 + n) [1].
 
     NaN rows where ``H_hat`` is NaN or singular (``H_w_hat`` not invertible).
     """
-    A_true = -np.linalg.solve(H_true[:, :, :3], H_true[:, :, 3:])
+    A_true = attitude_maps(H_true)
     with np.errstate(all="ignore"):
-        try:
-            A_hat = -np.linalg.solve(H_hat[:, :, :3], H_hat[:, :, 3:])
-        except np.linalg.LinAlgError:
-            A_hat = np.full_like(A_true, np.nan)
+        A_hat = attitude_maps(H_hat)
     map_error = np.linalg.norm(A_hat - A_true, axis=(1, 2)) / np.linalg.norm(A_true, axis=(1, 2))
     H_error = np.linalg.norm(H_hat - H_true, axis=(1, 2)) / np.linalg.norm(H_true, axis=(1, 2))
     return map_error, H_error
