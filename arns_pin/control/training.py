@@ -463,6 +463,23 @@ def make_controller(
     spec = _spec(name)
     if spec.model_based and robot is None:
         raise ControlError(f"controller {name!r} is model-based: pass robot=<nominal SpaceRobot>")
+    if not spec.needs_training:
+        return _untrained_controller(name, K, Lam, robot, identifier, start_time)
+    _check_trained(name, spec.training_method, trained)
+    elms = [tr.elm for tr in trained]
+    kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
+              guard=None, name=name)
+    if not spec.paper_law:
+        kw.update(guarded_adaptation(K, Lam, trained, mu, beta_bound))
+        kw["guard"] = compensation_guard(trained)
+    if spec.model_based:
+        return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
+    return AdaptiveRobustController(K, Lam, elms, **kw)
+
+
+def _untrained_controller(name: str, K: np.ndarray, Lam: np.ndarray, robot: SpaceRobot | None,
+                          identifier, start_time: float) -> JointController:
+    """The laws without ELMs: ``pd``, ``ct`` and ``ct_id``."""
     if name == "pd":
         return PDController(K, Lam)
     if name == "ct":
@@ -470,7 +487,11 @@ def make_controller(
     if name == "ct_id":
         return ComputedTorqueIDController(K, Lam, robot, identifier=identifier,
                                           start_time=start_time)
-    want = spec.training_method
+    raise ControlError(f"controller {name!r} has no training method and no untrained law")
+
+
+def _check_trained(name: str, want: str | None, trained: Sequence[TrainedELM] | None) -> None:
+    """One trained ELM per joint, all from the spec's training method ``want``."""
     if not trained:
         raise ControlError(
             f"controller {name!r} needs one ELM per joint trained with method {want!r} "
@@ -481,12 +502,3 @@ def make_controller(
         raise ControlError(
             f"controller {name!r} expects ELMs trained with method {want!r}, got {methods}"
         )
-    elms = [tr.elm for tr in trained]
-    kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
-              guard=None, name=name)
-    if not spec.paper_law:
-        kw.update(guarded_adaptation(K, Lam, trained, mu, beta_bound))
-        kw["guard"] = compensation_guard(trained)
-    if spec.model_based:
-        return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
-    return AdaptiveRobustController(K, Lam, elms, **kw)
