@@ -25,8 +25,12 @@ right as soon as ``H_hat`` is.
 
 Before the planner trusts its estimate. A negative early mass makes the plan diverge, so the
 plan uses the nominal model (the robot without the target, with the measured rates) until the
-mass is confident: at least ``min_updates`` updates and a relative standard deviation below
-``confidence``. From then on it uses the body ``w pi_hat``, ``w`` rising linearly from 0 to 1
+mass is confident: at least ``TRUST_DATA_TIME`` (50 ms) of updates and a relative standard
+deviation below ``confidence``. The floor is a time, not a count, so that a longer estimator
+period does not delay the trust: with 10 ms updates a floor of 50 updates waited 0.5 s, and on 2
+of 10 drawn ``spatial_6dof`` targets the nominal plan fed the measured rates back through the
+wrong coupling long enough to chatter at the rate bound (base-rate RMS 5.6e-2 and 6.8e-2 rad/s).
+From then on it uses the body ``w pi_hat``, ``w`` rising linearly from 0 to 1
 over ``trust_ramp`` seconds (default 1 s): switching at once made ``qdot_d`` jump, and the PD's
 lag after the jump is a second capture transient (on 8 drawn ``spatial_6dof`` targets, 5 s, the
 base-rate RMS was 1.11x the oracle's switching at once and 0.81x with the 1 s ramp). The
@@ -71,6 +75,7 @@ identifiable ``H`` error 2 s after capture: median 0.39 % (p90 0.74 %) and 0.004
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -87,6 +92,8 @@ __all__ = ["InertialARNSPlanner", "PayloadEstimate", "project_physical"]
 #: Where the plan's ``L_g`` comes from: ``H_hat(q) [omega_b; qdot]`` of the measured rates, or
 #: the estimated momentum ``theta[:6]`` (see :class:`InertialARNSPlanner`).
 MOMENTUM_SOURCES = ("measured", "estimated")
+#: Seconds of estimator updates before the mass may be trusted (50 updates at 1 ms).
+TRUST_DATA_TIME = 0.05
 #: Names of the 10 inertial parameters, Pinocchio's ``Inertia.toDynamicParameters`` order.
 PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
 #: A parameter is excited when the data shrank its prior variance below this share (0.01: the
@@ -220,7 +227,8 @@ class InertialARNSPlanner(Planner):
         self._Phi[:, :6] = np.eye(6)
         self.payload_estimate = np.zeros(10)
         self.confident = False
-        self.min_updates = 50
+        # Updates of data before the mass may be trusted: TRUST_DATA_TIME at this period.
+        self.min_updates = max(2, math.ceil(TRUST_DATA_TIME / self.estimator_period - 1e-9))
         self._residual_var = 0.0
         self._last_error = float("nan")
 
