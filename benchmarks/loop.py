@@ -22,6 +22,12 @@ The second table is the accuracy of the inertial estimator against its update pe
 (issue 13 item 2): the identified target after ``--id-duration`` seconds and the plan's result,
 with the 1 ms prior ``delta = 100`` and with it scaled by the period.
 
+The last tables say where a step goes: each part timed alone (warm caches), then each section
+timed inside a real run (median and mean per step after capture, wall clock; an instrumented
+copy of ``_Loop._step`` that is checked to give the real loop's states). The gap between the
+parts' sum and the loop's CPU time is mostly the sections running slower inside the loop than
+alone (colder caches, other processes), not unaccounted work.
+
 Run from the repository root::
 
     python benchmarks/loop.py [--duration 2] [--repeat 3] [--id-duration 10]
