@@ -178,7 +178,8 @@ class JointLimits:
         return out
 
     def rate_bounds(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(n,) lowest and highest rate the damper allows at these positions [rad/s]."""
+        """(n,) lowest and highest rate the damper allows at these positions [rad/s]
+        (``positions`` (n,), or (k, n) stacked: a (k, n) pair, entry by entry)."""
         with np.errstate(invalid="ignore"):
             d_low = positions - self.lower
             d_up = self.upper - positions
@@ -219,10 +220,12 @@ def enforce_limits(
         positions: (n,) current joint coordinates [rad] or [m].
         qdot_max: (n,) the planner's rate bound [rad/s].
     """
-    low, high = limits.rate_bounds(positions)
     if limits.dt is not None:  # the tighter of the planned and the measured position's bound
-        low_d, high_d = limits.rate_bounds(limits.planned.current(positions))
-        low, high = np.maximum(low, low_d), np.minimum(high, high_d)
+        # Both rows in one call (the same entries as two calls, one numpy set-up).
+        lows, highs = limits.rate_bounds(np.array((positions, limits.planned.current(positions))))
+        low, high = np.maximum(lows[0], lows[1]), np.minimum(highs[0], highs[1])
+    else:
+        low, high = limits.rate_bounds(positions)
     homogeneous = _active_set_correction(particular + homogeneous, projector, low, high) \
         - particular
     bound = np.minimum(limits.velocity, qdot_max)
