@@ -149,6 +149,8 @@ class JointLimits:
             )
         if np.any(self.lower > self.upper):
             raise ScenarioError(f"joint limits: lower {self.lower} above upper {self.upper}")
+        # No continuous joint (the usual arm): positions() is one gather (read every step).
+        object.__setattr__(self, "_all_plain", bool(np.all(np.asarray(self.q_index) >= 0)))
 
     @classmethod
     def from_robot(cls, robot: SpaceRobot, **damper: float) -> JointLimits:
@@ -172,6 +174,8 @@ class JointLimits:
 
     def positions(self, q: np.ndarray) -> np.ndarray:
         """(n,) joint coordinates of the limited joints from ``q`` (NaN for continuous ones)."""
+        if self._all_plain:
+            return q[self.q_index]
         out = np.full(self.q_index.size, np.nan)
         plain = self.q_index >= 0
         out[plain] = q[self.q_index[plain]]
