@@ -311,17 +311,24 @@ def _add_tools(sub) -> None:
     lister.set_defaults(func=cmd_list)
 
 
-def _add_campaign(sub) -> None:
-    try:
-        from .campaign import add_campaign_arguments
-    except ImportError:  # the campaign engine is optional until its package is present
-        return
+def _add_campaign(sub, full: bool = True) -> None:
+    """The ``campaign`` command; its options only if ``full`` (they import the campaign
+    package, pandas and pyarrow: 60 MiB the run workers would inherit through ``fork``)."""
+    add_campaign_arguments = None
+    if full:
+        try:
+            from .campaign import add_campaign_arguments
+        except ImportError:  # the campaign engine is optional until its package is present
+            return
     campaign = sub.add_parser("campaign", help="many captures of drawn targets, on Dask")
-    add_campaign_arguments(campaign)
+    if add_campaign_arguments is not None:
+        add_campaign_arguments(campaign)
     campaign.set_defaults(func=cmd_campaign)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; given the command line ``argv``, the campaign's options only if it names
+    ``campaign`` (every other command parses the same without them)."""
     from . import __version__
 
     parser = argparse.ArgumentParser(prog="arns-pin", description=__doc__,
@@ -336,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_view(sub)
     _add_tools(sub)
-    _add_campaign(sub)
+    _add_campaign(sub, full=argv is None or "campaign" in argv)
     return parser
 
 
@@ -361,7 +368,8 @@ def _setup_output(verbosity: int) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     _setup_output(args.verbosity)
     if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:

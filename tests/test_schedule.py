@@ -94,3 +94,20 @@ def test_figures_drawn_by_two_processes_are_those_drawn_here(tmp_path):
     assert [p.name for p in forked] == [p.name for p in here] and len(here) >= 4
     for a, b in zip(here, forked):
         assert a.read_bytes() == b.read_bytes(), a.name  # Agg draws the same pixels
+
+
+def test_the_run_command_forks_its_workers_without_the_table_and_plot_libraries():
+    import subprocess
+    import sys
+
+    code = ("import sys; from arns_pin import cli; cli.build_parser(['run', 'paper_planar']); "
+            "import arns_pin.runner; print(sorted(m for m in ('pandas', 'pyarrow', 'dask', "
+            "'matplotlib', 'xarray', 'meshcat') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == "[]", done.stdout  # each would be inherited by every worker
+    code = ("import sys; from arns_pin import cli; cli.build_parser(['campaign', '--help']); "
+            "print('pandas' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == "True"  # the campaign command still gets its options
