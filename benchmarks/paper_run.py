@@ -137,6 +137,8 @@ def print_tasks(run: dict) -> None:
         print(f"| {t['key'][:44]} | {workers[t['pid']]} | {t['start'] - t0:.1f} | "
               f"{t['end'] - t0:.1f} | {t['cpu_s']:.2f} | {t['expected_s']:.2f} | "
               f"{t['peak_rss_mb']:.0f} |")
+    busy = {i: sum(t["cpu_s"] for t in tasks if workers[t["pid"]] == i) for i in workers.values()}
+    print("\nCPU per worker [s]: " + ", ".join(f"{i}: {cpu:.1f}" for i, cpu in busy.items()))
 
 
 def _time_alone(code: str) -> float:
