@@ -153,3 +153,35 @@ def test_damper_on_the_planned_position_binds_when_the_measured_joint_lags():
     qdot = enforce_limits(np.array([1.0]), np.zeros(1), np.zeros((1, 1)), limits,
                           np.array([0.5]), np.array([10.0]))
     assert qdot[0] == pytest.approx(2.0 * (0.05 - 0.02))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_far_from_every_limit_the_fast_path_gives_the_full_enforcement(seed):
+    """Second code path: with every joint farther than ``margin`` from its limits (measured and
+    planned), the projector-free path equals the active-set path to round-off, and both advance
+    ``q_d`` alike; 0.1 rad inside the margin the fast path is refused."""
+    from arns_pin.planning.limits import enforce_far_from_limits
+
+    H_wphi, projector, particular, rng = _random_case(seed)
+    xi = rng.uniform(-1.0, 1.0, 6)
+    bound = np.full(6, 2.0)
+
+    def fresh():
+        return JointLimits(np.full(6, -2.0), np.full(6, 2.0), np.full(6, 3.0),
+                           np.arange(7, 13), margin=0.2, safety=0.02, gain=2.0, dt=1e-3)
+
+    positions = rng.uniform(-1.5, 1.5, 6)
+    full, fast = fresh(), fresh()
+    assert full.damper_inactive(positions) and fast.damper_inactive(positions)
+    qdot_full = enforce_limits(particular, projector @ xi, projector, full, positions, bound)
+    homogeneous = xi - damped_pinv(H_wphi, 1e-3) @ (H_wphi @ xi)
+    qdot_fast = enforce_far_from_limits(particular, homogeneous, fast, bound)
+    np.testing.assert_allclose(qdot_fast, qdot_full, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.planned.positions, full.planned.positions, rtol=0, atol=1e-15)
+
+    near = positions.copy()
+    near[seed] = 2.0 - 0.1  # inside the 0.2 margin of the upper limit
+    assert not fresh().damper_inactive(near)
+    lagging = fresh()
+    lagging.planned.positions = near.copy()  # the planned q_d near a limit, the joint not
+    assert not lagging.damper_inactive(positions)

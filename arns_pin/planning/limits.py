@@ -33,21 +33,11 @@ the bound is exact per step for ``gain dt < 1`` (``d(k+1) - safety >= (1 - gain 
 of it (and turns it back once the joint is inside ``safety``), but a joint can still pass a
 limit by up to its tracking error minus ``safety``: the metrics count such crossings against
 the URDF. Without ``dt`` only the measured positions are used.
-3. **Last resort: the commanded rate clipped to the damper's bounds.** When the null space
-   cannot give an active joint its bound (``S N`` rank-deficient, or the velocity scaling undid
-   the correction), each rate is clipped to ``[low_i, high_i]`` of step 1 intersected with
-   ``+-v_max,i``. This correction leaves the null space (the base turns by
-   ``A (qdot_clipped - qdot)`` for that step), and :class:`PlannedPositions` counts the steps
-   and the largest rate change, so that the cost can be held against the attitude feedback's
-   budget.
 
-**Which position.** The damper acts on the *planned* positions ``q_d`` the loop integrates,
-``q_d(k+1) = q_d(k) + dt qdot_d(k)`` (:class:`PlannedPositions`, when ``dt`` is given): the
-damper bound, exact per step for ``gain dt < 1`` (``d(k+1) - safety >= (1 - gain dt)
-(d(k) - safety)``), and the clip make ``q_d`` never cross a limit. The actual joint lags
-``q_d`` by the tracking error, so it can pass a limit by at most that error minus ``safety``
-(the metrics count such crossings against the URDF). Without ``dt`` the measured positions are
-used (the same bound, on a signal the plan does not integrate).
+**Far from every limit** (both distances above ``margin`` on every joint, the usual step) the
+damper is inactive, steps 1 and 3 reduce to the velocity bound, and
+:meth:`JointLimits.damper_inactive` lets the planner skip the projector and the active set
+(:func:`enforce_far_from_limits`): the same command up to the round-off of ``N xi_dot``.
 
 Pinocchio gives an unlimited joint limits of about ``+-1.8e308`` (or ``+-inf``), and a
 continuous joint is a (cos, sin) pair whose limits are meaningless: both count as unlimited.
@@ -62,7 +52,7 @@ import numpy as np
 from ..exceptions import ScenarioError
 from ..model import SpaceRobot
 
-__all__ = ["JointLimits", "PlannedPositions", "enforce_limits"]
+__all__ = ["JointLimits", "PlannedPositions", "enforce_far_from_limits", "enforce_limits"]
 
 #: A URDF limit beyond this size [rad] or [m] means "unlimited".
 UNLIMITED = 1e10
@@ -151,6 +141,9 @@ class JointLimits:
             raise ScenarioError(f"joint limits: lower {self.lower} above upper {self.upper}")
         # No continuous joint (the usual arm): positions() is one gather (read every step).
         object.__setattr__(self, "_all_plain", bool(np.all(np.asarray(self.q_index) >= 0)))
+        # The limits repeated for the stacked (measured, planned) positions of damper_inactive.
+        object.__setattr__(self, "_lower2", np.concatenate((self.lower, self.lower)))
+        object.__setattr__(self, "_upper2", np.concatenate((self.upper, self.upper)))
 
     @classmethod
     def from_robot(cls, robot: SpaceRobot, **damper: float) -> JointLimits:
@@ -180,6 +173,20 @@ class JointLimits:
         plain = self.q_index >= 0
         out[plain] = q[self.q_index[plain]]
         return out
+
+    def damper_inactive(self, positions: np.ndarray) -> bool:
+        """Whether every joint is farther than ``margin`` from both limits, at the measured
+        ``positions`` (n,) and (with ``dt``) at the planned ones: the damper then bounds
+        nothing. NaN (a continuous joint) and infinite distances are ignored."""
+        if self.dt is not None:
+            positions = np.concatenate((positions, self.planned.current(positions)))
+            lower, upper = self._lower2, self._upper2
+        else:
+            lower, upper = self.lower, self.upper
+        with np.errstate(invalid="ignore"):
+            # fmin ignores NaN: a continuous joint has no position limit.
+            nearest = min(np.fmin.reduce(positions - lower), np.fmin.reduce(upper - positions))
+        return not nearest < self.margin  # NaN (no limited joint) counts as far
 
     def rate_bounds(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n,) lowest and highest rate the damper allows at these positions [rad/s]
@@ -232,12 +239,35 @@ def enforce_limits(
         low, high = limits.rate_bounds(positions)
     homogeneous = _active_set_correction(particular + homogeneous, projector, low, high) \
         - particular
+    return _bound_clip_commit(particular, homogeneous, limits, qdot_max, low, high)
+
+
+def enforce_far_from_limits(particular: np.ndarray, homogeneous: np.ndarray,
+                            limits: JointLimits, qdot_max: np.ndarray) -> np.ndarray:
+    """:func:`enforce_limits` where :meth:`JointLimits.damper_inactive` holds: the damper bounds
+    are infinite, so only the velocity bound (steps 2, 3) and the ``q_d`` update remain.
+
+    Args:
+        particular, homogeneous: (n,) ``p`` and ``N xi_dot`` [rad/s].
+        limits: The joint limits.
+        qdot_max: (n,) the planner's rate bound [rad/s].
+    """
+    return _bound_clip_commit(particular, homogeneous, limits, qdot_max, None, None)
+
+
+def _bound_clip_commit(particular: np.ndarray, homogeneous: np.ndarray, limits: JointLimits,
+                       qdot_max: np.ndarray, low: np.ndarray | None,
+                       high: np.ndarray | None) -> np.ndarray:
+    """Steps 2 and 3 of the module docstring and the ``q_d`` update (``low``/``high`` ``None``:
+    the damper bounds nothing)."""
     bound = np.minimum(limits.velocity, qdot_max)
     qdot = particular + _null_space_scale(particular, homogeneous, bound) * homogeneous
     # Last resort (module docstring, 3): a rate that cannot cross, outside the null space.
     # np.clip(qdot, -bound, bound) is minimum(maximum(qdot, -bound), bound): the same values
     # without clip's Python wrapper; the array methods skip np.max's (runs each step).
-    clipped = np.minimum(np.maximum(np.minimum(np.maximum(qdot, -bound), bound), low), high)
+    clipped = np.minimum(np.maximum(qdot, -bound), bound)
+    if low is not None:
+        clipped = np.minimum(np.maximum(clipped, low), high)
     change = float(np.abs(clipped - qdot).max(initial=0.0))
     if change > CLIP_TOL:  # not the active-set correction's round-off
         limits.planned.clipped_steps += 1
