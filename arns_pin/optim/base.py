@@ -199,47 +199,9 @@ def validate_bounds(bounds: object, dim: int | None = None) -> tuple[np.ndarray,
     if dim is not None:
         dim = check_int("dim", dim, 1)
     if isinstance(bounds, tuple) and len(bounds) == 2:
-        try:
-            lo = np.asarray(bounds[0], dtype=float)
-            hi = np.asarray(bounds[1], dtype=float)
-        except (TypeError, ValueError):
-            raise OptimizerError("bounds (lower, upper) must be real numbers or arrays") from None
-        if lo.ndim > 1 or hi.ndim > 1:
-            raise OptimizerError(
-                f"bounds (lower, upper) must be scalars or 1-D arrays, got shapes "
-                f"{lo.shape} and {hi.shape}"
-            )
-        sizes = {a.size for a in (lo, hi) if a.ndim == 1}
-        if dim is not None:
-            sizes.add(dim)
-        if len(sizes) > 1:
-            raise OptimizerError(
-                f"bounds (lower, upper) have inconsistent sizes {sorted(sizes)} "
-                f"(lower {lo.shape}, upper {hi.shape}, dim={dim})"
-            )
-        if not sizes:
-            raise OptimizerError(
-                "scalar bounds (lower, upper) need the dimension: pass dim=D, "
-                "e.g. bounds=(-1.0, 1.0), dim=360"
-            )
-        d = sizes.pop()
-        lower = np.array(np.broadcast_to(lo, (d,)), dtype=float)
-        upper = np.array(np.broadcast_to(hi, (d,)), dtype=float)
+        lower, upper = _pair_bounds(bounds, dim)
     else:
-        try:
-            b = np.asarray(bounds, dtype=float)
-        except (TypeError, ValueError):
-            raise OptimizerError(
-                "bounds must be a (D, 2) array or a tuple (lower, upper) of real numbers"
-            ) from None
-        if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] == 0:
-            raise OptimizerError(
-                f"bounds must have shape (D, 2) or be a tuple (lower, upper); got shape {b.shape}"
-            )
-        if dim is not None and b.shape[0] != dim:
-            raise OptimizerError(f"bounds have {b.shape[0]} rows but dim={dim}")
-        lower = b[:, 0].copy()
-        upper = b[:, 1].copy()
+        lower, upper = _row_bounds(bounds, dim)
     bad = ~(np.isfinite(lower) & np.isfinite(upper))
     if bad.any():
         raise OptimizerError(
@@ -254,6 +216,53 @@ def validate_bounds(bounds: object, dim: int | None = None) -> tuple[np.ndarray,
             f"({int(bad.sum())} such components)"
         )
     return lower, upper
+
+
+def _pair_bounds(bounds: tuple, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(lower, upper)`` form of :func:`validate_bounds`, broadcast to ``(D,)``."""
+    try:
+        lo = np.asarray(bounds[0], dtype=float)
+        hi = np.asarray(bounds[1], dtype=float)
+    except (TypeError, ValueError):
+        raise OptimizerError("bounds (lower, upper) must be real numbers or arrays") from None
+    if lo.ndim > 1 or hi.ndim > 1:
+        raise OptimizerError(
+            f"bounds (lower, upper) must be scalars or 1-D arrays, got shapes "
+            f"{lo.shape} and {hi.shape}"
+        )
+    sizes = {a.size for a in (lo, hi) if a.ndim == 1}
+    if dim is not None:
+        sizes.add(dim)
+    if len(sizes) > 1:
+        raise OptimizerError(
+            f"bounds (lower, upper) have inconsistent sizes {sorted(sizes)} "
+            f"(lower {lo.shape}, upper {hi.shape}, dim={dim})"
+        )
+    if not sizes:
+        raise OptimizerError(
+            "scalar bounds (lower, upper) need the dimension: pass dim=D, "
+            "e.g. bounds=(-1.0, 1.0), dim=360"
+        )
+    d = sizes.pop()
+    return (np.array(np.broadcast_to(lo, (d,)), dtype=float),
+            np.array(np.broadcast_to(hi, (d,)), dtype=float))
+
+
+def _row_bounds(bounds: object, dim: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(D, 2)`` form of :func:`validate_bounds`, one ``(lower, upper)`` row each."""
+    try:
+        b = np.asarray(bounds, dtype=float)
+    except (TypeError, ValueError):
+        raise OptimizerError(
+            "bounds must be a (D, 2) array or a tuple (lower, upper) of real numbers"
+        ) from None
+    if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] == 0:
+        raise OptimizerError(
+            f"bounds must have shape (D, 2) or be a tuple (lower, upper); got shape {b.shape}"
+        )
+    if dim is not None and b.shape[0] != dim:
+        raise OptimizerError(f"bounds have {b.shape[0]} rows but dim={dim}")
+    return b[:, 0].copy(), b[:, 1].copy()
 
 
 def initial_population(
@@ -556,24 +565,11 @@ class Optimizer(ABC):
         state = self._start(PopulationState(pop, f, sec, lower, upper), fitness, rng)
         nfev = self.pop_size
 
-        best_x, best_f, best_s = _best_of(state)
         best_history = np.empty(self.max_iter + 1)
         stage_history = np.zeros(self.max_iter, dtype=int)
-        best_history[0] = best_f
-        nit = 0
-        if not self._reached(best_f):
-            for g in range(self.max_iter):
-                stage = self._generation(state, fitness, rng)
-                nfev += self.pop_size
-                nit = g + 1
-                cx, cf, cs = _best_of(state)
-                if cf < best_f or (cf == best_f and cs is not None and cs < best_s):
-                    best_x, best_f, best_s = cx, cf, cs
-                best_history[nit] = best_f
-                stage_history[g] = stage
-                stop = callback is not None and bool(callback(nit, best_f, stage))
-                if stop or self._reached(best_f):
-                    break
+        best_x, best_f, best_s, nit = self._generations(state, fitness, rng, callback,
+                                                        best_history, stage_history)
+        nfev += self.pop_size * nit
         return OptimizeResult(
             x=best_x,
             fun=float(best_f),
@@ -584,6 +580,29 @@ class Optimizer(ABC):
             wall_s=time.perf_counter() - t0,
             secondary=None if best_s is None else float(best_s),
         )
+
+    def _generations(self, state: PopulationState, fitness: Fitness, rng: np.random.Generator,
+                     callback: Callback | None, best_history: np.ndarray,
+                     stage_history: np.ndarray) -> tuple[np.ndarray, float, float | None, int]:
+        """Run generations until ``max_iter``, the target or the callback stops; fills the
+        histories and returns the best ``(x, fun, secondary)`` and the generations run."""
+        best_x, best_f, best_s = _best_of(state)
+        best_history[0] = best_f
+        nit = 0
+        if self._reached(best_f):
+            return best_x, best_f, best_s, nit
+        for g in range(self.max_iter):
+            stage = self._generation(state, fitness, rng)
+            nit = g + 1
+            cx, cf, cs = _best_of(state)
+            if cf < best_f or (cf == best_f and cs is not None and cs < best_s):
+                best_x, best_f, best_s = cx, cf, cs
+            best_history[nit] = best_f
+            stage_history[g] = stage
+            stop = callback is not None and bool(callback(nit, best_f, stage))
+            if stop or self._reached(best_f):
+                break
+        return best_x, best_f, best_s, nit
 
 
 def _best_of(state: PopulationState) -> tuple[np.ndarray, float, float | None]:
