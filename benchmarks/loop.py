@@ -261,7 +261,7 @@ def breakdown(scenario: str, planner: str, number: int) -> dict:
         "measurement copies": lambda: Measurement(0.5, q.copy(), v.copy()),
     }
     if planner == "arns_inertial":  # plan() alone skips it until the next period
-        parts["+ inertial estimator update (every period)"] = lambda: p._update_estimate(meas)
+        parts["+ inertial estimator update (every period)"] = lambda: p.update_estimate(meas)
     return {name: per_call_us(fn, number) for name, fn in parts.items()}
 
 

@@ -1,7 +1,25 @@
 """Training one joint's ELM: hidden layer random (plain ELM) or optimized (SSADE, PSO, DE).
 
 Steps 1–5 of §3.2 on logged samples; the network and its vectorized fitness live in
-:mod:`arns_pin.control.elm`.
+:mod:`arns_pin.control.elm`. What :func:`train_elm` does:
+
+1. Normalize the inputs (:meth:`InputNormalizer.from_data`, statistics of all of ``X``;
+   inputs only, no target information).
+2. Split in time: the first ``1 - validation_fraction`` of the samples train ``beta``,
+   the last block validates (:func:`split_time_series`).
+3. Hidden layer:
+
+   - ``random`` (plain ELM, Table 2): ``A, b ~ U(0, 1)``;
+   - ``ssade`` / ``pso`` / ``de``: search ``A, b`` in ``[-1, 1]^D`` (Step 1) with
+     :class:`~arns_pin.optim.SSADE`, :class:`~arns_pin.optim.ParticleSwarm` or
+     :class:`~arns_pin.optim.DifferentialEvolution`, minimizing
+     :func:`elm_population_fitness`. Step 4's "f = e" (the tracking error) is not
+     measurable per candidate without a closed-loop simulation each; we use what the ELM
+     is for, the held-out RMS error of the disturbance prediction, with ``||beta||`` as
+     the Eq. 44 tie-break.
+
+4. ``beta`` by least squares on the training block (for the reported ``train_rms`` and
+   ``validation_rms``), then refit on all samples for the returned network.
 """
 
 from __future__ import annotations
@@ -160,25 +178,7 @@ def train_elm(
     blas_threads: int | None = 1,
     fitness_precision: str | None = None,
 ) -> TrainedELM:
-    """Train one joint's ELM on logged samples (Eq. 30–33; Steps 1–5 of §3.2).
-
-    1. Normalize the inputs (:meth:`InputNormalizer.from_data`, statistics of all of ``X``;
-       inputs only, no target information).
-    2. Split in time: the first ``1 - validation_fraction`` of the samples train ``beta``,
-       the last block validates (:func:`split_time_series`).
-    3. Hidden layer:
-
-       - ``random`` (plain ELM, Table 2): ``A, b ~ U(0, 1)``;
-       - ``ssade`` / ``pso`` / ``de``: search ``A, b`` in ``[-1, 1]^D`` (Step 1) with
-         :class:`~arns_pin.optim.SSADE`, :class:`~arns_pin.optim.ParticleSwarm` or
-         :class:`~arns_pin.optim.DifferentialEvolution`, minimizing
-         :func:`elm_population_fitness`. Step 4's "f = e" (the tracking error) is not
-         measurable per candidate without a closed-loop simulation each; we use what the ELM
-         is for, the held-out RMS error of the disturbance prediction, with ``||beta||`` as
-         the Eq. 44 tie-break.
-
-    4. ``beta`` by least squares on the training block (for the reported ``train_rms`` and
-       ``validation_rms``), then refit on all samples for the returned network.
+    """Train one joint's ELM on logged samples (Eq. 30–33; §3.2, as the module docstring lists).
 
     Args:
         X: (N, 5) inputs ``[qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30), in time order.
@@ -190,19 +190,15 @@ def train_elm(
         pop_size: Population size ``N_p`` [-], >= 4 (Table 2: 30); unused for random.
         validation_fraction: Held-out share of the samples, in (0, 1) [-].
         ridge: Relative Tikhonov weight of the least squares [-], in (0, 1).
-        progress: ``True`` for a tqdm bar over the generations, or a callback
-            ``progress(generation, best_fitness, stage)`` (returning ``True`` stops).
+        progress: ``True`` for a tqdm bar, or ``progress(generation, best_fitness, stage)``
+            (returning ``True`` stops).
         optimizer_options: Extra keyword arguments of the optimizer class (e.g.
-            ``{"stage_factor": 0.85}`` for SSADE, ``{"inertia": 0.7}`` for PSO).
+            ``{"stage_factor": 0.85}`` for SSADE).
         blas_threads: BLAS threads during the optimization (``threadpoolctl``), ``None`` to
-            leave the process setting. Default 1: the fitness runs many small GEMMs, and on
-            the 2-core development machine the multithreaded default made a 20-generation
-            SSADE run 4-6x slower (2.0 s vs 0.3-0.55 s).
-        fitness_precision: ``"float32"`` or ``"float64"`` for the candidates' fitness
-            (:func:`~arns_pin.control.elm.elm_population_fitness`); ``None`` (default) picks
-            float32 when ``ridge >= 1e-4``, where its relative error is below
-            :data:`~arns_pin.control.elm.FLOAT32_FITNESS_RTOL`, else float64. The returned
-            network is always fit in float64.
+            leave the process setting. Default 1: many small GEMMs (4-6x faster on 2 cores).
+        fitness_precision: ``"float32"``, ``"float64"`` or ``None``: float32 when ``ridge >=
+            1e-4`` (error below :data:`~arns_pin.control.elm.FLOAT32_FITNESS_RTOL`), else
+            float64. The returned network is always fit in float64.
 
     Returns:
         The :class:`TrainedELM`.
@@ -221,18 +217,23 @@ def train_elm(
     norm = InputNormalizer.from_data(X)
     z = norm(X)
     split = _Split(z[:n_train], target[:n_train], z[n_train:], target[n_train:])
-    n_in = X.shape[1]
-    result: OptimizeResult | None = None
-    optimize_s = 0.0
-    if method == "random":
-        a = rng.random((hidden_nodes, n_in))  # Table 2: A_i ~ rand(0, 1)
-        b = rng.random(hidden_nodes)  # Table 2: b_i ~ rand(0, 1)
-    else:
-        search = _SearchSettings(method, hidden_nodes, pop_size, max_iter, ridge,
-                                 optimizer_options, fitness_precision, blas_threads)
-        result, optimize_s = _search_hidden_layer(split, search, rng, progress)
-        a, b = decode_hidden_layer(result.x, n_in)
+    search = _SearchSettings(method, hidden_nodes, pop_size, max_iter, ridge,
+                             optimizer_options, fitness_precision, blas_threads)
+    a, b, result, optimize_s = _hidden_layer(split, search, X.shape[1], rng, progress)
     return _fitted(X, target, norm, split, a, b, ridge, method, result, optimize_s)
+
+
+def _hidden_layer(split, search, n_in: int, rng: np.random.Generator, progress
+                  ) -> tuple[np.ndarray, np.ndarray, OptimizeResult | None, float]:
+    """``(A, b, optimizer result or None, optimizer seconds)``: drawn for ``random``, else
+    searched (Step 3 of the module docstring)."""
+    if search.method == "random":
+        a = rng.random((search.hidden_nodes, n_in))  # Table 2: A_i ~ rand(0, 1)
+        b = rng.random(search.hidden_nodes)  # Table 2: b_i ~ rand(0, 1)
+        return a, b, None, 0.0
+    result, optimize_s = _search_hidden_layer(split, search, rng, progress)
+    a, b = decode_hidden_layer(result.x, n_in)
+    return a, b, result, optimize_s
 
 
 class _Split(NamedTuple):

@@ -236,7 +236,7 @@ class ComputedTorqueIDController(ComputedTorqueController):
             self._started = True
             self._next_update = t
         # The planner's estimator step, without its plan (no public entry point for it yet).
-        identifier._update_estimate(meas)
+        identifier.update_estimate(meas)
         self._next_update += identifier.estimator_period
         if identifier.confident:
             self.set_payload(identifier.payload_estimate)

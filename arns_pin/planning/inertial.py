@@ -280,7 +280,7 @@ class InertialARNSPlanner(Planner):
         self._set_payload(np.zeros(10))
         self._next_update = meas.t
 
-    def _update_estimate(self, meas: Measurement) -> None:
+    def update_estimate(self, meas: Measurement) -> None:
         y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
         self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
         Phi = self._Phi * self._column_scales
@@ -361,7 +361,7 @@ class InertialARNSPlanner(Planner):
         if self._scales is None:
             self.reset(meas)
         if meas.t >= self._next_update - 1e-12:
-            self._update_estimate(meas)
+            self.update_estimate(meas)
             self._next_update += self.estimator_period
         coupling = coupling_from_map(self.model_est, self.data_est, meas.q)
         if self.momentum_source == "measured":
