@@ -33,6 +33,7 @@ from .validation import capture_c_stderr, validate_inertia, validate_model_inert
 
 __all__ = [
     "Base",
+    "GraspLink",
     "Payload",
     "SpaceRobot",
     "attach_payload",
@@ -328,6 +329,38 @@ def attach_payload(robot: SpaceRobot, payload: Payload, frame: str | None = None
     out.payloads = (*robot.payloads, (payload, frame_id))
     out.__dict__.pop("_geometry", None)
     return out
+
+
+
+@dataclass(frozen=True)
+class GraspLink:
+    """The link that holds a captured payload, as the online estimators put it into a model.
+
+    Attributes:
+        joint: Index of the grasp frame's parent joint (whose body carries the payload).
+        placement: The grasp frame in that joint's frame (``pin.SE3``).
+        nominal_inertia: That joint's body inertia without a payload (``pin.Inertia``).
+    """
+
+    joint: int
+    placement: pin.SE3
+    nominal_inertia: pin.Inertia
+
+    @classmethod
+    def of(cls, robot: SpaceRobot) -> GraspLink:
+        """The grasp link of ``robot`` at its end-effector frame (:func:`attach_payload`'s)."""
+        frame = robot.model.frames[robot.ee_frame_id]
+        return cls(frame.parentJoint, frame.placement,
+                   robot.model.inertias[frame.parentJoint].copy())
+
+    def load(self, model: pin.Model, parameters: np.ndarray) -> None:
+        """Set ``model``'s grasp body to the nominal one plus the payload ``parameters`` (10,)
+        about the grasp-frame origin, grasp axes (``pin.Inertia.toDynamicParameters`` order)
+        [kg, kg m, kg m^2]; a zero mass leaves the nominal body."""
+        inertia = self.nominal_inertia.copy()
+        if parameters[0] > 0.0:
+            inertia += self.placement.act(pin.Inertia.FromDynamicParameters(parameters))
+        model.inertias[self.joint] = inertia
 
 
 # --------------------------------------------------------------------------- internals

@@ -20,7 +20,7 @@ from ``[controller] identification_period``: the payload is constant, and one up
 centroidal-momentum pass and a 16-parameter block RLS step, costs 40-45 us against the law's
 19-22 us, CPU time, best of 5 on a shared machine, ``paper_planar`` / ``panda_satellite``: every
 1 ms step would triple the controller's cost). Trusted means the identifier's own rule
-(``[inertial]``): at least 50 updates, a positive mass, and a relative standard deviation of
+(``[inertial]``): at least 50 ms of updates, a positive mass, and a relative standard deviation of
 the mass below ``confidence`` (0.2). On ``paper_planar`` (``arns_vffrls``, seed 1,
 ``inertial.delta = 1000``) that is 0.49 s after the grasp; the mass is within 0.25 % at 2 s,
 0.035 % at 4 s, 0.013 % at 10 s.
@@ -55,10 +55,9 @@ which the log does not hold. ``ct_elm`` stays on the nominal model.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from ..exceptions import ControlError
-from ..model import SpaceRobot
+from ..model import GraspLink, SpaceRobot
 from ..planning import InertialARNSPlanner, Measurement, NullSpaceMotion, RNSSettings
 from .base import JointReference, sliding_variable
 from .computed_torque import (
@@ -138,10 +137,7 @@ class ComputedTorqueIDController(ComputedTorqueController):
             raise ControlError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
         self.fallback = fallback
         self._nominal = ReducedJointDynamics(robot)  # reads the nominal model, own data
-        frame = robot.model.frames[robot.ee_frame_id]  # the grasp frame (attach_payload's)
-        self.grasp_joint = frame.parentJoint
-        self.grasp_placement = frame.placement
-        self.nominal_link_inertia = robot.model.inertias[self.grasp_joint].copy()
+        self.grasp = GraspLink.of(robot)  # attach_payload's grasp frame
         self.payload_used = np.zeros(10)
         self.reset()
 
@@ -175,10 +171,7 @@ class ComputedTorqueIDController(ComputedTorqueController):
             )
         if params[0] < 0.0:
             raise ControlError(f"payload mass must be >= 0 [kg], got {params[0]}")
-        inertia = self.nominal_link_inertia.copy()
-        if params[0] > 0.0:
-            inertia += self.grasp_placement.act(pin.Inertia.FromDynamicParameters(params))
-        self.dynamics.model.inertias[self.grasp_joint] = inertia
+        self.grasp.load(self.dynamics.model, params)
         self.payload_used = params.copy()
 
     def torque(
@@ -235,7 +228,7 @@ class ComputedTorqueIDController(ComputedTorqueController):
             identifier.reset(meas)
             self._started = True
             self._next_update = t
-        # The planner's estimator step, without its plan (no public entry point for it yet).
+        # The planner's estimator step, without its plan.
         identifier.update_estimate(meas)
         self._next_update += identifier.estimator_period
         if identifier.confident:

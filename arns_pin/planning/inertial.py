@@ -83,7 +83,7 @@ import pinocchio as pin
 
 from ..estimation import StackedRLS
 from ..exceptions import ScenarioError
-from ..model import SpaceRobot
+from ..model import GraspLink, SpaceRobot
 from ..momentum import coupling_from_map
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
@@ -214,10 +214,7 @@ class InertialARNSPlanner(Planner):
         self.data = nominal.model.createData()
         self.model_est = nominal.model.copy()
         self.data_est = self.model_est.createData()
-        frame = nominal.model.frames[nominal.ee_frame_id]
-        self.grasp_joint = frame.parentJoint
-        self.grasp_placement = frame.placement
-        self.nominal_joint_inertia = nominal.model.inertias[self.grasp_joint].copy()
+        self.grasp = GraspLink.of(nominal)
         self.estimator = StackedRLS(16, forgetting_factor=forgetting_factor, delta=delta)
         self.estimator_period = float(estimator_period)
         self.confidence = float(confidence)
@@ -344,11 +341,7 @@ class InertialARNSPlanner(Planner):
         )
 
     def _set_payload(self, params: np.ndarray) -> None:
-        payload = pin.Inertia.FromDynamicParameters(params) if params[0] > 0.0 else None
-        inertia = self.nominal_joint_inertia.copy()
-        if payload is not None:
-            inertia += self.grasp_placement.act(payload)
-        self.model_est.inertias[self.grasp_joint] = inertia
+        self.grasp.load(self.model_est, params)
 
     # --------------------------------------------------------------- plan
 
