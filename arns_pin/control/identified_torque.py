@@ -145,7 +145,6 @@ class ComputedTorqueIDController(ComputedTorqueController):
         """Back to the nominal model; the estimator restarts at the next grasp time."""
         self._steps = 0
         self._started = False
-        self._next_update = 0.0
         self.set_payload(np.zeros(10))
 
     @property
@@ -219,17 +218,13 @@ class ComputedTorqueIDController(ComputedTorqueController):
         return self.identifier.trust_weight(t) if self.identifier.confident else 0.0
 
     def _identify(self, t: float) -> None:
-        """One estimator update when due; the trusted estimate into the model."""
-        if self._started and t < self._next_update - 1e-12:
-            return
+        """One estimator update when due (the identifier's schedule); the trusted estimate
+        into the model."""
         identifier = self.identifier
         meas = Measurement(t, self.state.q, self.state.v)
         if not self._started:
-            identifier.reset(meas)
+            identifier.reset(meas)  # its schedule starts here, at the grasp
             self._started = True
-            self._next_update = t
         # The planner's estimator step, without its plan.
-        identifier.update_estimate(meas)
-        self._next_update += identifier.estimator_period
-        if identifier.confident:
+        if identifier.update_if_due(meas) and identifier.confident:
             self.set_payload(identifier.payload_estimate)

@@ -277,6 +277,14 @@ class InertialARNSPlanner(Planner):
         self._set_payload(np.zeros(10))
         self._next_update = meas.t
 
+    def update_if_due(self, meas: Measurement) -> bool:
+        """:meth:`update_estimate` once every ``estimator_period`` since the reset; True if run."""
+        if meas.t < self._next_update - 1e-12:
+            return False
+        self.update_estimate(meas)
+        self._next_update += self.estimator_period
+        return True
+
     def update_estimate(self, meas: Measurement) -> None:
         y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
         self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
@@ -353,9 +361,7 @@ class InertialARNSPlanner(Planner):
     def plan(self, meas: Measurement) -> PlannerStep:
         if self._scales is None:
             self.reset(meas)
-        if meas.t >= self._next_update - 1e-12:
-            self.update_estimate(meas)
-            self._next_update += self.estimator_period
+        self.update_if_due(meas)
         coupling = coupling_from_map(self.model_est, self.data_est, meas.q)
         if self.momentum_source == "measured":
             L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
