@@ -214,9 +214,10 @@ def _log_bytes(objects, n_runs: int) -> int:
     return n_runs * SimResult.memory_bytes(rows, robot.nq, robot.nv, robot.n_joints)
 
 
-def preflight(specs: list[RunSpec], jobs: int) -> None:
+def preflight(specs: list[RunSpec], jobs: int) -> int:
     """Build every run's robot, planner and controller before any work, and check the logs fit
-    in memory: bad input fails here, once, with its one-line error."""
+    in memory: bad input fails here, once, with its one-line error. Returns the arm's number of
+    joints (the scheduler's training costs need it, and the robot is loaded here anyway)."""
     scenario = specs[0].scenario
     objects = build_run(scenario)
     for spec in specs:
@@ -232,6 +233,7 @@ def preflight(specs: list[RunSpec], jobs: int) -> None:
             f"{min(jobs, len(specs))} concurrent run(s) need {need / 2**30:.1f} GiB, more than "
             f"the {free / 2**30:.1f} GiB free: shorten the run, lower sim.log_rate or --jobs"
         )
+    return objects.robot.n_joints
 
 
 # -- executing ----------------------------------------------------------------------------------
@@ -343,17 +345,17 @@ def _work(step: Step, out_dir: str | None, progress: bool) -> list[RunOutcome] |
     return _run_one(spec, out_dir, progress, step.same)
 
 
-def _execute(specs: list[RunSpec], jobs: int, out_dir: str | None, progress: bool,
-             on_outcome: Callable[[RunOutcome], None],
+def _execute(specs: list[RunSpec], jobs: int, n_joints: int, out_dir: str | None,
+             progress: bool, on_outcome: Callable[[RunOutcome], None],
              on_task: Callable[[Done], None] | None = None) -> None:
     """Run ``specs`` serially or on ``jobs`` processes; ``on_outcome`` as each run ends,
-    ``on_task`` as each task (identification, training, run) ends."""
+    ``on_task`` as each task (identification, training, run) ends. ``n_joints``: the arm's
+    joints (from :func:`preflight`), for the scheduler's cost of a training."""
     with contextlib.ExitStack() as stack:
         if any(s.cache_dir is None for s in specs):  # the trainings pass through a cache
             cache = stack.enter_context(tempfile.TemporaryDirectory(prefix="arns-pin-cache-"))
             specs = [s if s.cache_dir else dataclasses.replace(s, cache_dir=cache)
                      for s in specs]
-        n_joints = build_run(specs[0].scenario).robot.n_joints if specs else 0
         tasks = plan_tasks(specs, n_joints)
 
         def done(item: Done) -> None:
@@ -393,7 +395,7 @@ def run_scenario(
     """
     specs = plan_runs(scenario, variants, seeds, duration)
     scenario = specs[0].scenario
-    preflight(specs, jobs)
+    n_joints = preflight(specs, jobs)
     header = {"scenario": scenario.name, "source": scenario.path,
               "fingerprint": scenario.fingerprint()}
     folder = RunFolder(out_dir, header)
@@ -412,7 +414,7 @@ def run_scenario(
 
         records: list[dict] = []
         try:
-            _execute(todo, jobs, str(folder.path), progress, finished,
+            _execute(todo, jobs, n_joints, str(folder.path), progress, finished,
                      lambda done: records.append(task_record(done)))
         except KeyboardInterrupt:
             folder.write_metrics(complete=False, order=[s.name for s in specs])
@@ -535,9 +537,9 @@ def run(
         data = RunFolder(out, {}).previous() or {}
         outcomes = [_outcome_from_folder(s, data) for s in specs]
         return ResultSet(specs[0].scenario, outcomes, Path(out))
-    preflight(specs, jobs)
+    n_joints = preflight(specs, jobs)
     collected: dict[str, RunOutcome] = {}
-    _execute(specs, jobs, None, False, lambda o: collected.__setitem__(o.name, o))
+    _execute(specs, jobs, n_joints, None, False, lambda o: collected.__setitem__(o.name, o))
     return ResultSet(specs[0].scenario, [collected[s.name] for s in specs], None)
 
 
