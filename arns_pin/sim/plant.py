@@ -27,6 +27,13 @@ the straightforward implementation (``tests/reference_loop.py``). ``dgesv`` is c
 gufunc set-up; closed forms through ``pin.Inertia`` cost more Python calls than they save.
 Divergence is caught from a number the step computes anyway: the projection's correction (or
 ``v . v`` without projection) is non-finite as soon as ``v`` or ``q`` is.
+
+The compiled step (:mod:`.native`, issue 13) runs this same algorithm in C++ in one call: the
+same Pinocchio instantiations, numpy's BLAS ``dgemv`` for each ``.dot`` and ``@`` above,
+scipy's ``dgesv``, the element-wise sums in the same order. It gives the same state bit for
+bit (``tests/test_native_plant.py``), so ``backend="auto"`` takes it whenever it builds and
+loads, and the Python step otherwise (``Plant.backend`` says which). ~10 us against ~27 us on
+``paper_planar`` (``benchmarks/loop.py``).
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ from scipy.linalg import lapack
 
 from ..exceptions import SimulationError
 from ..model import SpaceRobot
+from . import native
 
 __all__ = ["Plant"]
 
@@ -51,6 +59,10 @@ class Plant:
         q: (nq,) initial configuration ``[p, quat xyzw, joints]``.
         v: (nv,) initial velocity ``[v_b, omega_b, qdot]``, base twist in the base frame.
         project_momentum: Project ``v`` onto the reference momentum after every step.
+        backend: ``"auto"`` (the compiled step if :mod:`.native` can build and load it here,
+            else the Python step), ``"native"`` (raise
+            :class:`~arns_pin.sim.native.NativeUnavailable` if it cannot) or ``"python"``.
+            Both give the same state bit for bit (``tests/test_native_plant.py``).
 
     Attributes:
         q, v: The state. Each step makes new arrays (never changed in place afterwards), so a
@@ -59,11 +71,16 @@ class Plant:
         projection_norm: Largest base-velocity correction applied by the projection so far
             [m/s] / [rad/s].
         last_acceleration: (nv,) ``vdot`` at the start of the last step (its first ABA stage).
+        backend: ``"native"`` or ``"python"``: the step that runs.
     """
 
     def __init__(
-        self, robot: SpaceRobot, q: np.ndarray, v: np.ndarray, *, project_momentum: bool = False
+        self, robot: SpaceRobot, q: np.ndarray, v: np.ndarray, *, project_momentum: bool = False,
+        backend: str = "auto",
     ):
+        if backend not in ("auto", "native", "python"):
+            raise SimulationError(f"backend must be auto, native or python, got {backend!r}")
+        self._requested = backend
         self.project_momentum = project_momentum
         self.projection_norm = 0.0
         self.q = np.array(q, dtype=float)
@@ -84,6 +101,20 @@ class Plant:
         self._A_g: np.ndarray | None = None
         self.last_acceleration = np.zeros(nv)
         self.h_ref = self.centroidal_momentum()
+        self._native = self._native_plant()
+        self.backend = "python" if self._native is None else "native"
+
+    def _native_plant(self) -> native.NativePlant | None:
+        """The compiled step of this model, or ``None`` for the Python step."""
+        if self._requested == "python":
+            return None
+        library = native.load()
+        if library is None:
+            if self._requested == "native":
+                reason = native.status().removeprefix("python: ")
+                raise native.NativeUnavailable(f"the native plant step is unavailable: {reason}")
+            return None
+        return native.NativePlant(library, self.model)
 
     # ----------------------------------------------------------------- queries
 
@@ -150,6 +181,9 @@ class Plant:
         self._tau[6:] = joint_torque
         if self._fext_active:
             self.h_ref[3:6] += self._couple[1] * dt  # a pure couple changes L_g only
+        if self._native is not None:
+            self._native_step(joint_torque, dt)
+            return
         q0, v0 = self.q, self.v
         half = 0.5 * dt
         # k_i: local rates (k1 = v0), a_i: accelerations. Plain expressions (a temporary costs
@@ -164,6 +198,23 @@ class Plant:
         self.last_acceleration = a1
         self._A_g = None
         check = self._project() if self.project_momentum else float(self.v @ self.v)
+        if not math.isfinite(check):
+            raise SimulationError(
+                f"the simulation diverged (non-finite state); torques were {joint_torque}"
+            )
+
+    def _native_step(self, joint_torque: np.ndarray, dt: float) -> None:
+        """The same step compiled (:mod:`.native`): the same state, bit for bit."""
+        h_ref = self.h_ref if self.project_momentum else None
+        couple = self._couple if self._fext_active else None
+        q, v, a1, A_g, info, check = self._native.step(self.q, self.v, self._tau, dt, couple,
+                                                       h_ref)
+        self.q, self.v, self.last_acceleration, self._A_g = q, v, a1, A_g
+        if h_ref is not None:
+            if info != 0 and math.isfinite(check):
+                raise SimulationError(
+                    f"singular base block of the centroidal map (dgesv info {info})")
+            self.projection_norm = max(self.projection_norm, check)
         if not math.isfinite(check):
             raise SimulationError(
                 f"the simulation diverged (non-finite state); torques were {joint_torque}"

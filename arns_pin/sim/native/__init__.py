@@ -1,0 +1,352 @@
+"""The compiled plant step (issue 13): ``plant_step.cpp`` built on first use, loaded by ctypes.
+
+Why compiled on first use and not at install: the step links to the *installed* Pinocchio
+(``libpinocchio_default``, the instantiations the Python bindings call) and must be rebuilt
+whenever ``pin`` changes; a wheel of our own would pin one ``pin`` build and one platform. So
+the first :class:`~arns_pin.sim.Plant` of a process compiles the two C++ files against the
+headers of the ``pin`` wheel (``cmeel.prefix``) and Eigen's (``cmeel-eigen``), about 25 s
+and 1.3 GB once, into a per-user cache keyed by the source's hash, ``pin``'s version, the
+compiler and the flags (``$ARNS_PIN_CACHE`` or ``$XDG_CACHE_HOME/arns-pin``, default
+``~/.cache/arns-pin``). Concurrent processes wait on one lock file; the library is written
+under a temporary name and renamed, so no process loads a half-written file. The C ABI (no
+Boost.Python, no Python headers) keeps the library independent of the interpreter.
+
+The compiled step is bit for bit the Python step (``tests/test_native_plant.py``): it runs the
+same Pinocchio instantiations, numpy's own BLAS ``dgemv`` for every product numpy computes
+with BLAS in the Python step and scipy's LAPACK ``dgesv`` (both passed in as function
+pointers), and the element-wise arithmetic in the same order with no FMA contraction. If
+numpy's ILP64 ``cblas_dgemv`` cannot be found, the compiled step is not used: it could not
+promise the same bits.
+
+Fallback: without a compiler, headers or that BLAS entry point, the Python step runs and
+one line says why (logger ``arns_pin``, once per process). ``ARNS_PIN_NATIVE=0`` turns the
+compiled step off; ``ARNS_PIN_CXX`` names the compiler (default ``$CXX``, then ``c++``).
+:func:`status` says which step runs and why; ``python -m arns_pin.sim.native`` builds the
+library and prints it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...exceptions import SimulationError
+
+__all__ = ["NativePlant", "NativeUnavailable", "build", "disabled", "load", "status"]
+
+log = logging.getLogger("arns_pin")
+
+SOURCES = ("plant_step.cpp", "model_io.cpp")  # the step first: the linker keeps its inlines
+#: -ffp-contract=off: no FMA contraction; no -march: the SSE2 baseline of the pin wheel, the
+#: same Eigen code paths (and the same alignment ABI as libpinocchio_default).
+CXXFLAGS = ("-std=c++17", "-DNDEBUG", "-fPIC", "-ffp-contract=off", "-fvisibility=hidden", "-w")
+OPT = {"plant_step.cpp": "-O2", "model_io.cpp": "-O0"}  # model_io runs once per plant
+PINOCCHIO_DEFINES = ("-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
+                     "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+                     "-DBOOST_FUSION_INVOKE_MAX_ARITY=12")
+#: numpy's cblas_dgemv with 64-bit integers, by the names its wheels (and distributions) use.
+GEMV_NAMES = ("scipy_cblas_dgemv64_", "cblas_dgemv64_", "cblas_dgemv_64")
+
+
+class NativeUnavailable(SimulationError):
+    """The compiled step cannot be built or loaded here (the message says why)."""
+
+
+@dataclass(frozen=True)
+class Toolchain:
+    """What a build needs: the compiler and the installed ``pin``'s prefix."""
+
+    compiler: str
+    prefix: Path
+    pin_version: str
+
+    def key(self) -> str:
+        """The cache key: sources, ``pin``'s version, the compiler's version, the flags."""
+        digest = hashlib.sha256()
+        for name in SOURCES:
+            digest.update((Path(__file__).parent / name).read_bytes())
+        version = subprocess.run([self.compiler, "--version"], capture_output=True, text=True,
+                                 check=False).stdout
+        for part in (self.pin_version, version, str(self.prefix), *CXXFLAGS, *PINOCCHIO_DEFINES,
+                     str(OPT), sys.platform):
+            digest.update(part.encode())
+        return digest.hexdigest()[:16]
+
+
+def _toolchain() -> Toolchain:
+    """The compiler and the ``pin`` prefix, or :class:`NativeUnavailable` saying what lacks."""
+    import pinocchio as pin
+
+    name = os.environ.get("ARNS_PIN_CXX") or os.environ.get("CXX") or "c++"
+    compiler = shutil.which(name)
+    if compiler is None:
+        raise NativeUnavailable(f"no C++ compiler {name!r} (set ARNS_PIN_CXX or CXX)")
+    # pinocchio lives in <prefix>/lib/pythonX.Y/site-packages/pinocchio.
+    prefix = Path(pin.__file__).resolve().parents[4]
+    for needed in ("include/pinocchio/algorithm/aba.hpp", "include/eigen3/Eigen/Core",
+                   "lib/libpinocchio_default.so"):
+        if not (prefix / needed).exists():
+            hint = " (pip install cmeel-eigen)" if "eigen3" in needed else ""
+            raise NativeUnavailable(f"{prefix / needed} is missing{hint}")
+    return Toolchain(compiler, prefix, pin.__version__)
+
+
+def cache_dir() -> Path:
+    """The per-user cache of built libraries."""
+    root = os.environ.get("ARNS_PIN_CACHE") or os.environ.get("XDG_CACHE_HOME")
+    base = Path(root) if root else Path.home() / ".cache"
+    return (base if os.environ.get("ARNS_PIN_CACHE") else base / "arns-pin") / "native"
+
+
+def _compile(tools: Toolchain, out: Path) -> None:
+    """Compile the two translation units side by side, then link ``out``."""
+    src = Path(__file__).parent
+    include = [f"-I{tools.prefix / 'include'}", f"-I{tools.prefix / 'include' / 'eigen3'}"]
+    objects, jobs = [], []
+    for name in SOURCES:
+        obj = out.with_name(f"{name}.o")
+        cmd = [tools.compiler, *CXXFLAGS, OPT[name], *PINOCCHIO_DEFINES, *include, "-c",
+               str(src / name), "-o", str(obj)]
+        jobs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True))
+        objects.append(str(obj))
+    lib = tools.prefix / "lib"
+    link = [tools.compiler, "-shared", *objects, "-o", str(out), f"-L{lib}",
+            "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
+    outputs = [job.communicate()[0] for job in jobs]  # wait for both, even if one fails
+    for job, output in zip(jobs, outputs):
+        _check(job.args, output, job.returncode)
+    done = subprocess.run(link, capture_output=True, text=True, check=False)
+    _check(link, done.stdout + done.stderr, done.returncode)
+
+
+def _check(cmd, output: str, code: int) -> None:
+    if code != 0:
+        errors = [line for line in output.splitlines() if "error" in line][:3]
+        raise NativeUnavailable(f"{Path(cmd[0]).name} failed ({code}): " + " | ".join(errors))
+
+
+def build() -> Path:
+    """The path of the compiled library, building it first if the cache has none (blocking).
+
+    Raises:
+        NativeUnavailable: no compiler or headers, or the build failed (first error lines).
+    """
+    try:
+        import fcntl  # POSIX: the lock that lets concurrent processes share one build
+    except ImportError as error:
+        raise NativeUnavailable("no fcntl on this platform") from error
+    tools = _toolchain()
+    folder = cache_dir() / tools.key()
+    target = folder / "libarns_plant.so"
+    if target.exists():
+        return target
+    failed = folder / "failed"
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it: wait for it
+        if failed.exists():  # a failed build is not retried by every process
+            raise NativeUnavailable(f"{failed.read_text()} (delete {folder} to retry)")
+        if not target.exists():
+            log.warning("arns-pin: compiling the native plant step once (~30 s) into %s",
+                        folder)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                partial = Path(tmp) / target.name
+                try:
+                    _compile(tools, partial)
+                except NativeUnavailable as error:
+                    failed.write_text(str(error))
+                    raise
+                os.replace(partial, target)
+    return target
+
+
+def _gemv_pointer() -> int:
+    """Address of numpy's own ``cblas_dgemv`` (ILP64): the BLAS of ``ndarray.dot``."""
+    try:
+        from numpy._core import _multiarray_umath
+    except ImportError:  # numpy < 2
+        from numpy.core import _multiarray_umath
+
+    umath = ctypes.CDLL(_multiarray_umath.__file__)  # dlsym searches its BLAS too
+    for name in GEMV_NAMES:
+        try:
+            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value
+        except AttributeError:
+            continue
+    raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMV_NAMES)}")
+
+
+def _gesv_pointer() -> int:
+    """Address of scipy's LAPACK ``dgesv`` (that of ``scipy.linalg.lapack.dgesv``)."""
+    from scipy.linalg import cython_lapack
+
+    capsule = ctypes.py_object(cython_lapack.__pyx_capi__["dgesv"])
+    api = ctypes.pythonapi
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
+    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+
+
+@dataclass
+class _Library:
+    dll: ctypes.CDLL
+    path: Path
+    gemv: int
+    gesv: int
+
+
+_STATE: dict[str, object] = {}
+
+
+def _open(path: Path) -> _Library:
+    dll = ctypes.CDLL(str(path))
+    pointer, integer, real = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+    dll.arns_plant_new.restype = pointer
+    dll.arns_plant_new.argtypes = [ctypes.c_char_p, ctypes.c_int64, pointer, pointer]
+    dll.arns_plant_error.restype = ctypes.c_char_p
+    dll.arns_plant_free.argtypes = [pointer]
+    dll.arns_plant_free.restype = None
+    dll.arns_plant_nq.argtypes = dll.arns_plant_nv.argtypes = [pointer]
+    dll.arns_plant_step.restype = integer
+    # handle, q0, v0, tau, dt, couple, couple_joint, h_ref, out
+    dll.arns_plant_step.argtypes = [pointer, pointer, pointer, pointer, real, pointer, integer,
+                                    pointer, pointer]
+    return _Library(dll, path, _gemv_pointer(), _gesv_pointer())
+
+
+def load() -> _Library | None:
+    """The loaded library, building it if needed; ``None`` (and one logged line) if it cannot
+    be used here. The outcome is kept for the process."""
+    if "library" not in _STATE:
+        if os.environ.get("ARNS_PIN_NATIVE", "1") == "0":
+            _STATE.update(library=None, reason="turned off by ARNS_PIN_NATIVE=0")
+        else:
+            try:
+                _STATE.update(library=_open(build()), reason="")
+            except (NativeUnavailable, OSError, ImportError, KeyError, AttributeError) as error:
+                _STATE.update(library=None, reason=str(error))
+                log.warning("arns-pin: the Python plant step is used (%s)", error)
+    return _STATE["library"]
+
+
+def status() -> str:
+    """Which plant step runs in this process, and why (builds the library if needed)."""
+    library = load()
+    if library is None:
+        return f"python: {_STATE['reason']}"
+    return f"native: {library.path}"
+
+
+def reset() -> None:
+    """Forget this process's outcome (tests change the environment and load again)."""
+    _STATE.clear()
+
+
+@contextlib.contextmanager
+def disabled():
+    """Plants made inside use the Python step (benchmarks time both; the outcome is kept)."""
+    saved = dict(_STATE)
+    _STATE.update(library=None, reason="disabled by arns_pin.sim.native.disabled()")
+    try:
+        yield
+    finally:
+        _STATE.clear()
+        _STATE.update(saved)
+
+
+def _address(array: np.ndarray) -> int:
+    """The data address of a C-contiguous float64 array (the step reads it as ``double*``)."""
+    if array.dtype != np.float64 or not array.flags.c_contiguous:
+        raise NativeUnavailable("the native step needs C-contiguous float64 arrays")
+    return array.ctypes.data
+
+
+class NativePlant:
+    """The compiled RKMK4 step of one model (see :meth:`arns_pin.sim.Plant.step`).
+
+    Each step's outputs are views of a fresh block of an arena: ``.ctypes.data`` costs ~1 us
+    an array, so the arena's address is read once per ``ARENA_STEPS`` steps and the blocks'
+    addresses are offsets. A block is written once and never reused (a caller may keep the
+    arrays of any step); an arena lives as long as one of its views.
+
+    Args:
+        library: From :func:`load`.
+        model: The ``pin.Model``; it is copied into the library (``saveToString``).
+    """
+
+    ARENA_STEPS = 256
+
+    def __init__(self, library: _Library, model) -> None:
+        text = model.saveToString().encode()
+        self._dll = library.dll
+        self._handle = library.dll.arns_plant_new(text, len(text), library.gemv, library.gesv)
+        if not self._handle:
+            raise NativeUnavailable(library.dll.arns_plant_error().decode())
+        if (self._dll.arns_plant_nq(self._handle), self._dll.arns_plant_nv(self._handle)) != (
+                model.nq, model.nv):
+            raise NativeUnavailable("the serialized model lost joints")
+        self._step = library.dll.arns_plant_step
+        self.nq, self.nv = nq, nv = model.nq, model.nv
+        self.block = nq + 8 * nv + 1  # q, v, vdot, A_g (6 nv), check
+        self._cuts = (nq, nq + nv, nq + 2 * nv, nq + 8 * nv)
+        self._arena, self._next, self._base = np.empty(0), 0, 0
+        self._seen: dict[str, tuple[np.ndarray, int]] = {}
+
+    def __del__(self) -> None:
+        handle = getattr(self, "_handle", None)
+        if handle:
+            self._dll.arns_plant_free(handle)
+            self._handle = None
+
+    def _addr(self, name: str, array: np.ndarray) -> int:
+        """The address of ``array``, read again only when another array takes its role."""
+        seen = self._seen.get(name)
+        if seen is None or seen[0] is not array:
+            seen = self._seen[name] = (array, _address(array))
+        return seen[1]
+
+    def _block(self) -> tuple[np.ndarray, int]:
+        if self._next == self.ARENA_STEPS or self._arena.size == 0:
+            self._arena = np.empty(self.ARENA_STEPS * self.block)
+            self._base, self._next = self._arena.ctypes.data, 0
+        start = self._next * self.block
+        self._next += 1
+        return self._arena[start:start + self.block], self._base + 8 * start
+
+    def step(self, q0: np.ndarray, v0: np.ndarray, tau: np.ndarray, dt: float,
+             couple: tuple[int, np.ndarray] | None, h_ref: np.ndarray | None):
+        """One step from ``q0`` (nq,), ``v0`` (nv,) with the generalized torque ``tau`` (nv,)
+        [N m], a world-axes couple ``(joint, torque)`` [N m] or ``None``, and the projection's
+        ``h_ref`` (6,) or ``None``.
+
+        Returns:
+            ``q`` (nq,), ``v`` (nv,), ``vdot`` at the start (nv,), ``A_g`` (6, nv) at the new
+            ``q`` (``None`` without projection), dgesv's info, and the check (the correction's
+            largest entry, or ``v . v``). The arrays are new (views of a fresh block).
+        """
+        out, address = self._block()
+        joint, torque = (0, None) if couple is None else (couple[0],
+                                                          self._addr("couple", couple[1]))
+        info = self._step(self._handle, self._addr("q", q0), self._addr("v", v0),
+                          self._addr("tau", tau), dt, torque, joint,
+                          None if h_ref is None else self._addr("h_ref", h_ref), address)
+        nq_end, v_end, a_end, A_end = self._cuts
+        q, v, a1 = out[:nq_end], out[nq_end:v_end], out[v_end:a_end]
+        A_g = None if h_ref is None else out[a_end:A_end].reshape(6, self.nv)
+        # The next step starts from these: their addresses are known without asking numpy.
+        self._seen["q"], self._seen["v"] = (q, address), (v, address + 8 * nq_end)
+        return q, v, a1, A_g, info, float(out[A_end])
