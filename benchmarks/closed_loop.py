@@ -5,7 +5,8 @@ For each scenario (``paper_planar``, ``panda_satellite``) and planner (``free``,
 seconds (the fastest of ``--repeat``) are timed by the loop's own timers
 (``SimResult.meta["time_*_s"]``):
 
-- ``plant``: the RKMK4 step (4 ABA calls, the momentum projection);
+- ``plant``: the RKMK4 step (4 ABA calls, the momentum projection), compiled
+  (:mod:`arns_pin.sim.native`) when it builds here; the header line says which;
 - ``planner``: the plan, including the estimator update;
 - ``controller``: the nominal joint inertia ``M_ii`` and the PD law;
 - ``other``: measurement, capture, disturbance sampling, the per-step metrics
@@ -44,6 +45,7 @@ if str(ROOT) not in sys.path:  # run as a script from anywhere
 
 from arns_pin.runner import RunSpec, run_variant  # noqa: E402
 from arns_pin.scenario import Scenario, load_scenario  # noqa: E402
+from arns_pin.sim import native  # noqa: E402
 
 SCENARIOS = ("paper_planar", "panda_satellite")
 PLANNERS = ("free", "rns_oracle", "arns_vffrls", "arns_inertial")
@@ -154,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                 row = time_run(scenario, planner, args.duration, args.repeat)
                 rows.append((scenario.name, planner, row))
         print(f"closed loop, {args.duration:g} s simulated per run, PD tracking, 1 BLAS thread, "
-              f"fastest of {args.repeat}")
+              f"fastest of {args.repeat}; plant step: {native.status()}")
         print_table(rows)
         if args.controllers:
             print("\nper controller (paper_planar, RNS oracle plan; the ELM training is not "

@@ -6,7 +6,9 @@ array allocated, every signal logged every step, ``np.linalg.solve`` in the proj
 for ``arns_inertial``, the regressor evaluation of 3f21f97 (``ReferenceInertialPlanner``) at
 the estimator period the issue measured (1 ms, ``delta = 100``). "After" for ``arns_inertial``
 runs the scenario default (10 ms, ``delta = 1000``); the row below it, the fast loop at 1 ms.
-"After" is :func:`arns_pin.sim.simulate` with the default 100 Hz log. Both run the same
+"After" is :func:`arns_pin.sim.simulate` with the default 100 Hz log and the compiled plant
+step (:mod:`arns_pin.sim.native`; the "Python plant step" rows run the same loop with the
+Python step, the same states bit for bit: ``tests/test_native_plant.py``). Both run the same
 planners and controllers otherwise, with the same seeds, and give the same states bit for bit
 (``tests/test_fast_loop.py``). Before and after are timed alternately, ``--repeat`` times each,
 and the fastest is kept: on a shared machine the minimum is the least disturbed sample, and
@@ -36,6 +38,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import re
 import sys
 import tempfile
@@ -69,6 +72,7 @@ from arns_pin.sim import (  # noqa: E402
     Plant,
     closed_loop,
     joint_inertia_diagonal,
+    native,
     simulate,  # noqa: E402
 )
 
@@ -93,13 +97,17 @@ def _captured_state(scenario: str):
 
 
 def time_plant(scenario: str, number: int) -> dict:
-    """One RKMK4 step with projection [us]: reference and fast plant, and one ``aba``."""
+    """One RKMK4 step with projection [us]: reference, Python and compiled plant (``after``
+    is the compiled one when it loads, else the Python one), and one ``aba``."""
     robot, q, v = _captured_state(scenario)
     tau = np.zeros(robot.n_joints)
-    out = {}
-    for key, cls in (("before", ReferencePlant), ("after", Plant)):
-        plant = cls(robot, q, v, project_momentum=True)
-        out[key] = per_call_us(lambda plant=plant: plant.step(tau, 1e-3), number)
+    plants = {"before": ReferencePlant(robot, q, v, project_momentum=True),
+              "python": Plant(robot, q, v, project_momentum=True, backend="python")}
+    if native.load() is not None:
+        plants["native"] = Plant(robot, q, v, project_momentum=True, backend="native")
+    out = {key: per_call_us(lambda plant=plant: plant.step(tau, 1e-3), number)
+           for key, plant in plants.items()}
+    out["after"] = out.get("native", out["python"])
     data = robot.model.createData()
     full_tau = np.zeros(robot.nv)
     out["aba"] = per_call_us(lambda: pin.aba(robot.model, data, q, v, full_tau), 20 * number)
@@ -144,7 +152,8 @@ FAST_ESTIMATOR = {"estimator_period": 1e-3, "delta": 100.0}
 
 
 def _loop_run(scenario: str, planner: str, duration: float, mode: str) -> float:
-    """CPU time per step [us]; ``mode``: ``before``, ``after`` or ``after_1ms`` (inertial)."""
+    """CPU time per step [us]; ``mode``: ``before``, ``after``, ``after_python`` (the Python
+    plant step) or ``after_1ms`` (inertial)."""
     case = build_case(scenario, planner, duration)
     p = case.planner
     if mode == "before" and planner == "arns_inertial":
@@ -153,10 +162,12 @@ def _loop_run(scenario: str, planner: str, duration: float, mode: str) -> float:
         p.estimator_period = FAST_ESTIMATOR["estimator_period"]
         p.estimator = StackedRLS(16, forgetting_factor=1.0, delta=FAST_ESTIMATOR["delta"])
     loop = reference_simulate if mode == "before" else simulate
-    start = time.process_time()
-    result = loop(case.robot, case.payload, case.planner, case.controller, case.config,
-                  case.rng, q0=case.q0)
-    return (time.process_time() - start) / result.meta["steps"] * 1e6
+    step = native.disabled() if mode == "after_python" else contextlib.nullcontext()
+    with step:
+        start = time.process_time()
+        result = loop(case.robot, case.payload, case.planner, case.controller, case.config,
+                      case.rng, q0=case.q0)
+        return (time.process_time() - start) / result.meta["steps"] * 1e6
 
 
 def time_loops(duration: float, repeat: int) -> dict:
@@ -164,7 +175,8 @@ def time_loops(duration: float, repeat: int) -> dict:
     best: dict = {}
     for _ in range(repeat):
         for case in LOOP_CASES:
-            modes = ("before", "after") + (("after_1ms",) if case[1] == "arns_inertial" else ())
+            modes = ("before", "after", "after_python") + (
+                ("after_1ms",) if case[1] == "arns_inertial" else ())
             for mode in modes:
                 t = _loop_run(*case, duration, mode)
                 best[(case, mode)] = min(best.get((case, mode), np.inf), t)
@@ -383,15 +395,22 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
         p, m = plant[scenario], mj[scenario]
         anchor = f"MuJoCo RK4 {m:.1f} us; aba {p['aba']:.2f} us" if isinstance(m, float) else (
             f"aba {p['aba']:.2f} us; {m}")
-        ratio = f"{p['after'] / m:.1f} x MuJoCo" if isinstance(m, float) else "-"
-        print(f"| plant step (RKMK4 + projection), {scenario} | {p['before']:.1f} | "
-              f"{p['after']:.1f} | {p['before'] / p['after']:.2f} | {anchor} | {ratio} | "
-              f"<= 2 x MuJoCo RK4 |")
+        for key in ("native", "python"):
+            if key not in p:
+                continue
+            ratio = f"{p[key] / m:.2f} x MuJoCo" if isinstance(m, float) else "-"
+            print(f"| plant step (RKMK4 + projection), {scenario}, {key} step | "
+                  f"{p['before']:.1f} | {p[key]:.1f} | {p['before'] / p[key]:.2f} | {anchor} | "
+                  f"{ratio} | <= 2 x MuJoCo RK4 |")
     for case in LOOP_CASES:
         before, after = loops[(case, "before")], loops[(case, "after")]
         note = " (estimator 10 ms, delta 1000)" if (case, "after_1ms") in loops else ""
         print(f"| closed-loop step, {case[0]}, {case[1]}+pd{note} | {before:.1f} | {after:.1f} | "
               f"{before / after:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
+        if (case, "after_python") in loops:
+            slow = loops[(case, "after_python")]
+            print(f"| ... with the Python plant step | {before:.1f} | {slow:.1f} | "
+                  f"{before / slow:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
         if (case, "after_1ms") in loops:
             fast = loops[(case, "after_1ms")]
             print(f"| ... inertial estimator at the former 1 ms, delta 100 | "
@@ -441,6 +460,7 @@ def main(argv: list[str] | None = None) -> int:
         sections = {case: in_loop_sections(*case, args.duration) for case in LOOP_CASES}
     print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, PD, 1 BLAS "
           "thread; shared machine: other processes were running (see load average)")
+    print(f"plant step: {native.status()}")
     print_tables(plant, mj, loops, coupling, ident)
     print_breakdown(parts, loops)
     print_sections(sections, loops)

@@ -165,3 +165,21 @@ def test_unknown_backend_is_refused():
     robot = attach_payload(scenario_robot("paper_planar"), Payload.paper_target())
     with pytest.raises(SimulationError, match="backend must be auto, native or python"):
         Plant(robot, robot.neutral(), np.zeros(robot.nv), backend="fortran")
+
+
+def test_a_copied_plant_has_its_own_native_state(library):
+    """``copy.deepcopy`` (and pickling) builds a second C++ plant: both step on, the same."""
+    import copy
+
+    robot = attach_payload(scenario_robot("paper_planar"), Payload.paper_target())
+    plant = Plant(robot, robot.neutral(), 0.1 * np.ones(robot.nv), project_momentum=True)
+    twin = copy.deepcopy(plant)
+    assert twin._native._handle != plant._native._handle
+    del plant._native  # freeing the first must not touch the second
+    for _ in range(5):
+        twin.step(np.ones(robot.n_joints), 1e-3)
+    reference = Plant(robot, robot.neutral(), 0.1 * np.ones(robot.nv), project_momentum=True,
+                      backend="python")
+    for _ in range(5):
+        reference.step(np.ones(robot.n_joints), 1e-3)
+    np.testing.assert_array_equal(twin.v, reference.v)

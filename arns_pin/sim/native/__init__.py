@@ -4,8 +4,8 @@ Why compiled on first use and not at install: the step links to the *installed* 
 (``libpinocchio_default``, the instantiations the Python bindings call) and must be rebuilt
 whenever ``pin`` changes; a wheel of our own would pin one ``pin`` build and one platform. So
 the first :class:`~arns_pin.sim.Plant` of a process compiles the two C++ files against the
-headers of the ``pin`` wheel (``cmeel.prefix``) and Eigen's (``cmeel-eigen``), about 25 s
-and 1.3 GB once, into a per-user cache keyed by the source's hash, ``pin``'s version, the
+headers of the ``pin`` wheel (``cmeel.prefix``) and Eigen's (``cmeel-eigen``), 30-60 s
+and 2 GB of RAM once, into a per-user cache keyed by the source's hash, ``pin``'s version, the
 compiler and the flags (``$ARNS_PIN_CACHE`` or ``$XDG_CACHE_HOME/arns-pin``, default
 ``~/.cache/arns-pin``). Concurrent processes wait on one lock file; the library is written
 under a temporary name and renamed, so no process loads a half-written file. The C ABI (no
@@ -36,6 +36,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -103,10 +104,12 @@ def _toolchain() -> Toolchain:
 
 
 def cache_dir() -> Path:
-    """The per-user cache of built libraries."""
-    root = os.environ.get("ARNS_PIN_CACHE") or os.environ.get("XDG_CACHE_HOME")
-    base = Path(root) if root else Path.home() / ".cache"
-    return (base if os.environ.get("ARNS_PIN_CACHE") else base / "arns-pin") / "native"
+    """The per-user cache of built libraries: ``$ARNS_PIN_CACHE/native``, else
+    ``$XDG_CACHE_HOME/arns-pin/native`` (``~/.cache`` without it)."""
+    if os.environ.get("ARNS_PIN_CACHE"):
+        return Path(os.environ["ARNS_PIN_CACHE"]) / "native"
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "arns-pin" / "native"
 
 
 def _compile(tools: Toolchain, out: Path) -> None:
@@ -268,6 +271,15 @@ def disabled():
         _STATE.update(saved)
 
 
+def _rebuild(text: bytes) -> NativePlant:
+    library = load()
+    if library is None:
+        raise NativeUnavailable(f"cannot rebuild a native plant here: {_STATE['reason']}")
+    plant = NativePlant.__new__(NativePlant)
+    plant._setup(library, text)
+    return plant
+
+
 def _address(array: np.ndarray) -> int:
     """The data address of a C-contiguous float64 array (the step reads it as ``double*``)."""
     if array.dtype != np.float64 or not array.flags.c_contiguous:
@@ -291,26 +303,28 @@ class NativePlant:
     ARENA_STEPS = 256
 
     def __init__(self, library: _Library, model) -> None:
-        text = model.saveToString().encode()
-        self._dll = library.dll
-        self._handle = library.dll.arns_plant_new(text, len(text), library.gemv, library.gesv)
-        if not self._handle:
-            raise NativeUnavailable(library.dll.arns_plant_error().decode())
-        if (self._dll.arns_plant_nq(self._handle), self._dll.arns_plant_nv(self._handle)) != (
-                model.nq, model.nv):
+        self._setup(library, model.saveToString().encode())
+        if (self.nq, self.nv) != (model.nq, model.nv):
             raise NativeUnavailable("the serialized model lost joints")
-        self._step = library.dll.arns_plant_step
-        self.nq, self.nv = nq, nv = model.nq, model.nv
+
+    def _setup(self, library: _Library, text: bytes) -> None:
+        dll = library.dll
+        handle = dll.arns_plant_new(text, len(text), library.gemv, library.gesv)
+        if not handle:
+            raise NativeUnavailable(dll.arns_plant_error().decode())
+        # finalize, not __del__: it also runs at exit while ctypes is still alive.
+        weakref.finalize(self, dll.arns_plant_free, handle)
+        self._text, self._handle, self._step = text, handle, dll.arns_plant_step
+        self.nq, self.nv = nq, nv = dll.arns_plant_nq(handle), dll.arns_plant_nv(handle)
         self.block = nq + 8 * nv + 1  # q, v, vdot, A_g (6 nv), check
         self._cuts = (nq, nq + nv, nq + 2 * nv, nq + 8 * nv)
         self._arena, self._next, self._base = np.empty(0), 0, 0
         self._seen: dict[str, tuple[np.ndarray, int]] = {}
 
-    def __del__(self) -> None:
-        handle = getattr(self, "_handle", None)
-        if handle:
-            self._dll.arns_plant_free(handle)
-            self._handle = None
+    def __reduce__(self):
+        """A copy or an unpickled plant gets its own C++ plant of the same model (a copied
+        handle would be freed twice)."""
+        return _rebuild, (self._text,)
 
     def _addr(self, name: str, array: np.ndarray) -> int:
         """The address of ``array``, read again only when another array takes its role."""
