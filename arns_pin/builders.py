@@ -175,7 +175,8 @@ def build_controller(scenario: Scenario, name: str, robot: SpaceRobot,
     registry.controller_spec(name)
     c = scenario.controller
     K, Lam = controller_gains(scenario, robot.n_joints)
-    kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer}
+    kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer,
+              "gate_time_constant": c.online_gate}
     if registry.CONTROLLERS[name].model_based:
         kwargs["robot"] = robot
     if name == "ct_id":

@@ -47,7 +47,8 @@ _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 
 #: Scenario keys that cannot change an identification run or a training (everything else can).
 _NOT_TRAINING = {"": ("name", "description", "variants", "seeds"),
-                 "sim": ("duration", "log_rate", "full_log")}
+                 "sim": ("duration", "log_rate", "full_log"),
+                 "controller": ("online_gate",)}  # the run's law only: not PD's, not ct's
 #: ``[training]`` keys of the ELM fit only: they change the network, not the identification data.
 _FIT_ONLY = ("hidden_nodes", "max_iter", "pop_size", "stage_factor", "pso_c1", "pso_c2", "pso_w",
              "ridge", "validation_fraction")

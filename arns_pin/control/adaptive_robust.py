@@ -57,8 +57,39 @@ PD implicitly predicts; :attr:`~arns_pin.control.elm_fit.TrainedELM.beats_no_com
 The gate matters on ``panda_satellite``: with the default 5 s identification run the
 held-out error of the shoulder joints' ELMs was 1.5-70x the targets' own RMS, and
 compensating with them made joints 1-4 50-100x worse than PD (0.06-0.3 rad against
-~1e-3 rad), with or without (a)-(c). Measured effect: ``benchmarks/table3.py`` and the
-closing note of issue 10.
+~1e-3 rad), with or without (a)-(c).
+
+(a)-(d) are offline: they cannot see what the compensation does in closed loop, where ``d'``
+is no longer the identification run's (item 1: it holds ``(G - I) a``, and ``a`` now holds the
+compensation). Measured over 20 drawn targets on the ``arns_vffrls`` plan (reduced training
+budget), the guarded laws still lost to PD on up to 70 % of the draws (panda: one draw 131x).
+Hence (e), :class:`OnlineGate`: each joint's ELM term ``p_0 = h beta_hat`` and robust term
+``p_1 = E_max s(r)`` are scaled by gains ``g_0, g_1`` in [0, 1] measured online::
+
+    u_i = M_ii (qddot_r,i - K_i r_i - g_0,i h_i beta_hat_i - g_1,i E_max s(r_i))
+    beta_hat_i <- beta_hat_i + dt mu_i g_0,i h_i r_i     (the gradient of the applied term)
+
+Derivation. With ``a`` the commanded acceleration (everything in the bracket), the plant
+gives ``qddot = a + d'`` joint by joint, so ``d' = qddot - a`` is measurable one step late
+(finite difference of the measured ``qdot``). Writing ``a = a_0 - sum_j g_j p_j`` (``a_0``
+the PD part), the sliding variable obeys ``rdot = -K r + w``, ``w = d' - sum_j g_j p_j``: the
+residual the gated terms leave, and ``e = w / ((s + K)(s + Lambda))``. The gains that minimize
+the tracking error's mean square are the least squares of the filtered ``d'~`` onto the
+filtered ``p~_j`` (filter ``1 / ((1 + s/K)(1 + s/Lambda))``), bounded to [0, 1] (never more
+than the term itself, never its opposite). ``d'`` holds the coupling ``(G - I) a`` the terms
+themselves cause; at the fixed point ``E[w~ p~_j] = 0`` that is accounted for joint by joint
+(the measured ``d'`` is the one under the applied gains). The filter is what makes it work:
+without it (raw ``d'``, memory 0.1 s) panda's draw 15 kept ``g_0 ~ 0.2`` on joint 1, whose
+compensation matched the 10 ms spikes of ``d'`` but pushed the slow error (0.03 rad, 56x
+PD); with it, ``g_0 -> 0`` there and the run is at PD's level.
+The gains start at 0 (the law is PD, bit for bit) and a term earns its way in over the
+memory ``T`` (:data:`DEFAULT_GATE_TIME_CONSTANT`). Starting at the offline verdict (d)
+instead (``g = 1`` before any data) was measured worse: panda draw 15 at 60x PD, planar
+draw 8 (PSO-ELM) at 1.4x: a harmful term acting for ~``T`` already derails the plan.
+Gating the robust term matters as much as the ELM's: on panda it is the harm once the ELM
+is out (draw 15: ELM gated, ``E_max`` kept, 1.7-3.4x PD; both gated: 0.87x), on the planar
+arm it is most of the gain (draw 0: 0.55x PD with it, 0.95x without). Measured effect over
+20 draws: the closing note of issue 10.
 """
 
 from __future__ import annotations
@@ -74,7 +105,14 @@ from ..exceptions import ControlError
 from .base import JointController, JointReference
 from .elm import ELM, N_INPUTS
 
-__all__ = ["AdaptiveRobustController", "CompensationGuard"]
+__all__ = ["AdaptiveRobustController", "CompensationGuard", "OnlineGate"]
+
+DEFAULT_GATE_TIME_CONSTANT = 0.5
+"""[s] Memory ``T`` of the online gate's averages. The gate weighs its signals through the
+error dynamics, whose slow pole ``Lambda`` (Table 2: 1-2 [1/s]) sets their correlation time
+``1 / Lambda`` = 0.5-1 s; ``T = 2 / Lambda_min`` averages 2-4 such times (a usable estimate of
+the correlation) while staying as short as the error's own response, so a harmful term fades
+out within the time the error needs to build up (200 of the 10 ms estimator updates)."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +157,96 @@ class CompensationGuard:
         object.__setattr__(self, "enabled", enabled)
 
 
+class OnlineGate:
+    """Per-joint gains of ``m`` compensation terms, from measured data (guard (e)).
+
+    Each step it pairs the previous step's commanded acceleration ``a`` [rad/s^2] and the
+    ``m`` gated terms' full (ungated) values ``p_j`` [rad/s^2] with the disturbance the step
+    realized, the residual the terms are there to cancel, ``y = (qdot_k - qdot_{k-1}) / dt - a``
+    (the finite difference of the measured rates is the mean acceleration over the step,
+    during which ``a`` was held).
+    ``y`` and every ``p_j`` pass through the error dynamics of the loop,
+    ``1 / ((1 + s / K) (1 + s / Lambda))`` (unit DC gain), so they weigh each frequency as the
+    tracking error ``e`` does. Of the filtered ``y~``, ``p~_j`` it keeps exponentially weighted
+    averages over the last ~``T``: ``b_j = E[y~ p~_j]`` and the Gram ``G_jk = E[p~_j p~_k]``.
+    The gains solve the least squares ``min_g E[(y~ - sum_j g_j p~_j)^2]`` subject to
+    ``0 <= g_j <= 1`` by one coordinate (Gauss-Seidel) sweep per step from the last gains,
+    ``g_k = clip((b_k - sum_{j != k} G_jk g_j) / G_kk, 0, 1)``, then scaled by the evidence
+    ``1 - exp(-t / T)`` (the weight the averages have gathered since :meth:`reset`): the
+    gains start at 0 (PD) and a term earns its way in over ~``T``.
+
+    Args:
+        K, Lam: (n,) the loop's gains [1/s] (the filter's poles).
+        time_constant: Memory ``T`` of the averages [s], > 0
+            (:data:`DEFAULT_GATE_TIME_CONSTANT`).
+        terms: Number ``m`` of gated terms, >= 1.
+    """
+
+    def __init__(self, K: np.ndarray, Lam: np.ndarray,
+                 time_constant: float = DEFAULT_GATE_TIME_CONSTANT, terms: int = 2) -> None:
+        self.time_constant = _positive_or_none("gate time_constant", time_constant, "s")
+        poles = np.stack([np.asarray(K, dtype=float).reshape(-1),
+                          np.asarray(Lam, dtype=float).reshape(-1)])
+        if not (np.isfinite(poles).all() and (poles > 0).all()):
+            raise ControlError(f"gate needs gains K, Lambda > 0 [1/s], got {poles}")
+        if int(terms) != terms or terms < 1:
+            raise ControlError(f"gate needs >= 1 gated terms, got {terms}")
+        m, n = int(terms), poles.shape[1]
+        self.poles = poles
+        self.gain = np.zeros((m, n))
+        """(m, n) the current gains ``g_j`` [-] in [0, 1], per term and joint."""
+        self._raw = np.zeros((m, n))  # the gains before the evidence factor
+        self._filtered = np.zeros((2, m + 1, n))  # [after 1/K, after 1/Lambda] of [y, p_j]
+        self._b = np.zeros((m, n))
+        self._gram = np.zeros((m, m, n))
+        self._evidence = 0.0
+        self._prev = np.zeros((m + 2, n))  # qdot, a, p_j of the previous step
+        self._prev_dt = 0.0
+
+    def reset(self) -> None:
+        """Forget the measured evidence (all gains 0)."""
+        for a in (self.gain, self._raw, self._filtered, self._b, self._gram):
+            a[...] = 0.0
+        self._evidence = 0.0
+        self._prev_dt = 0.0
+
+    def update(self, qdot: np.ndarray) -> np.ndarray:
+        """Fold in the step that ended at this measurement ``qdot`` [rad/s]; returns the
+        (m, n) gains."""
+        dt = self._prev_dt
+        if dt > 0.0:
+            prev = self._prev
+            f = self._filtered
+            u = np.concatenate([((qdot - prev[0]) / dt - prev[1])[None], prev[2:]])
+            a_k, a_l = -np.expm1(-dt * self.poles)
+            f[0] += a_k * (u - f[0])
+            f[1] += a_l * (f[0] - f[1])
+            y, p = f[1, 0], f[1, 1:]
+            w = -math.expm1(-dt / self.time_constant)
+            self._b += w * (y * p - self._b)
+            self._gram += w * (p[:, None] * p[None] - self._gram)
+            self._evidence += w * (1.0 - self._evidence)
+            self._sweep()
+            np.multiply(self._raw, self._evidence, out=self.gain)
+        return self.gain
+
+    def _sweep(self) -> None:
+        """One Gauss-Seidel sweep of the bounded least squares over the terms."""
+        g, gram = self._raw, self._gram
+        for k in range(g.shape[0]):
+            rest = self._b[k] - np.einsum("jn,jn->n", gram[:, k], g) + gram[k, k] * g[k]
+            power = np.maximum(gram[k, k], 1e-300)  # p_k = 0 (a disabled joint): g_k = 0
+            np.clip(rest / power, 0.0, 1.0, out=g[k])
+
+    def record(self, qdot: np.ndarray, acc: np.ndarray, terms: np.ndarray, dt: float) -> None:
+        """Remember this step's rates [rad/s], commanded acceleration and the (m, n) gated
+        terms' full values [rad/s^2], held for ``dt`` [s], for the next :meth:`update`."""
+        self._prev[0] = qdot
+        self._prev[1] = acc
+        self._prev[2:] = terms
+        self._prev_dt = dt
+
+
 class AdaptiveRobustController(JointController):
     """ELM-compensated sliding-mode control (Eq. 47) with the online adaptation of Eq. 34.
 
@@ -144,6 +272,9 @@ class AdaptiveRobustController(JointController):
         guard: ``None`` (the paper's law) or a :class:`CompensationGuard`: the ELM inputs are
             clipped into the box of the training data before the hidden layer (no
             extrapolation), and ``tau_a`` into the range of the training targets.
+        gate: ``None`` (the paper's law) or an :class:`OnlineGate` with one entry per joint:
+            ``tau_a`` is the ELM term times the gate's gain, and Eq. 34 adapts with the same
+            factor (the gradient of ``g h beta_hat``).
         name: Label of the controller in results ("elm", "pso_elm", "ssade_elm", ...).
 
     Raises:
@@ -161,6 +292,7 @@ class AdaptiveRobustController(JointController):
         boundary_layer: float | None = None,
         beta_bound: float | None = None,
         guard: CompensationGuard | None = None,
+        gate: OnlineGate | None = None,
         name: str = "elm",
     ) -> None:
         super().__init__(K, Lam)
@@ -180,6 +312,10 @@ class AdaptiveRobustController(JointController):
                 f"{guard.input_low.shape}"
             )
         self.guard = guard
+        if gate is not None and gate.gain.shape != (2, n):
+            raise ControlError(
+                f"gate must have 2 terms (ELM, robust) and {n} joints, got {gate.gain.shape}")
+        self.gate = gate
 
         # Block-diagonal effective input layer: z = A_blk x_flat + b_flat, x_flat = (n*5,)
         # joint-major, so one matvec evaluates every joint's pre-activation.
@@ -209,6 +345,8 @@ class AdaptiveRobustController(JointController):
         """Restore the trained output weights ``beta_hat = beta`` (Eq. 33)."""
         self._beta[...] = self._beta0
         self.last_adaptive = np.zeros(self.n_joints)
+        if self.gate is not None:
+            self.gate.reset()
 
     def hidden(self, q: np.ndarray, qdot: np.ndarray, ref: JointReference) -> np.ndarray:
         """(n, l) hidden outputs ``h_i`` at this state (Eq. 30–31), a copy."""
@@ -239,18 +377,26 @@ class AdaptiveRobustController(JointController):
                 inputs); ``beta_hat`` is then left unchanged.
         """
         self._check_inputs(q, qdot, inertia_diag, dt)
+        gain = None if self.gate is None else self.gate.update(qdot)
         r, edot, tau_a = self._elm_term(q, qdot, ref)
         if self.boundary_layer is None:
             s = np.sign(r)  # Eq. 46
         else:
             s = np.clip(r / self.boundary_layer, -1.0, 1.0)
-        acc = ref.qddot - self.Lam * edot - self.K * r - tau_a - self.E_max * s
+        robust = self.E_max * s
+        if gain is not None:  # the gated law: g_0 h beta_hat and g_1 E_max s(r)
+            terms = np.stack([tau_a, robust])
+            tau_a = gain[0] * tau_a
+            robust = gain[1] * robust
+        acc = ref.qddot - self.Lam * edot - self.K * r - tau_a - robust
         u = self._actuate(acc, inertia_diag)
         if not math.isfinite(u.sum()):
             raise ControlError(
                 f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
             )
-        self._adapt(r, dt)
+        self._adapt(r, dt, None if gain is None else gain[0])
+        if gain is not None:
+            self.gate.record(qdot, acc, terms, dt)
         self.last_adaptive = tau_a
         return u
 
@@ -293,8 +439,10 @@ class AdaptiveRobustController(JointController):
             tau_a *= self.guard.enabled
         return r, edot, tau_a
 
-    def _adapt(self, r: np.ndarray, dt: float) -> None:
-        """One explicit Euler step of Eq. 34, ``beta_hat += dt mu h r``, then the projection."""
+    def _adapt(self, r: np.ndarray, dt: float, gain: np.ndarray | None = None) -> None:
+        """One explicit Euler step of Eq. 34, ``beta_hat += dt mu g_0 h r`` (``g_0 = 1``
+        without a gate: the gradient of the applied term ``g_0 h beta_hat``), then the
+        projection."""
         hb = self._hb
         if self._mu_joint is not None:  # mu constant over the hidden nodes of each joint
             np.multiply(self._h, (dt * self._mu_joint * r)[:, None], out=hb)
@@ -303,6 +451,8 @@ class AdaptiveRobustController(JointController):
             hb *= self.mu
         if self.guard is not None:
             hb *= self.guard.enabled[:, None]  # gated-off joints do not adapt either
+        if gain is not None:
+            hb *= gain[:, None]
         self._beta += hb
         if self.beta_bound is not None:
             norms = np.sqrt(np.einsum("ij,ij->i", self._beta, self._beta))

@@ -44,7 +44,12 @@ import numpy as np
 
 from ..exceptions import ControlError
 from ..model import SpaceRobot
-from .adaptive_robust import AdaptiveRobustController, CompensationGuard
+from .adaptive_robust import (
+    DEFAULT_GATE_TIME_CONSTANT,
+    AdaptiveRobustController,
+    CompensationGuard,
+    OnlineGate,
+)
 from .base import JointController
 from .computed_torque import ComputedTorqueController, ComputedTorqueELMController
 from .elm_fit import TrainedELM, TrainingMethod, train_elm
@@ -433,6 +438,7 @@ def make_controller(
     beta_bound: float | None = None,
     identifier=None,
     start_time: float = 0.0,
+    gate_time_constant: float = DEFAULT_GATE_TIME_CONSTANT,
 ) -> JointController:
     """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
@@ -452,6 +458,8 @@ def make_controller(
         identifier: ``ct_id``'s payload identifier (an ``InertialARNSPlanner`` on ``robot``),
             or ``None`` for its default.
         start_time: ``ct_id``: the grasp time [s], where its estimator starts.
+        gate_time_constant: Guarded ELM laws: memory of the :class:`OnlineGate` [s], or 0
+            for no online gate (the guards a-d only).
 
     Returns:
         The controller, with ``name`` set.
@@ -472,6 +480,8 @@ def make_controller(
     if not spec.paper_law:
         kw.update(guarded_adaptation(K, Lam, trained, mu, beta_bound))
         kw["guard"] = compensation_guard(trained)
+        if gate_time_constant > 0:
+            kw["gate"] = OnlineGate(K, Lam, gate_time_constant)
     if spec.model_based:
         return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
     return AdaptiveRobustController(K, Lam, elms, **kw)
