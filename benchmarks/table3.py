@@ -25,6 +25,15 @@ targets from a PD run, which is wrong for ``ct_elm``.
 
 Run: ``python benchmarks/table3.py [--seeds 20] [--duration S] [--max-iter N]``; a quick look:
 ``python benchmarks/table3.py --seeds 3 --duration 5 --max-iter 100``.
+
+Online gate, before and after (issue 10, guard (e) of :mod:`arns_pin.control.adaptive_robust`):
+``--campaign FILE --gates 0 0.5`` flies each ELM law of a campaign's draws (target AND seed,
+its ``[set]`` budget) once per ``controller.online_gate`` value, on the same trained ELMs
+(one identification run and training per draw, plan and law, in ``--cache``), and prints per
+plan, law and gate the share of draws with RMS over joints <= PD's on the same draw and the
+median ratio to PD with its 95 % bootstrap interval (:mod:`arns_pin.campaign.stats`). Rows go
+to ``--rows`` (JSON lines; a rerun skips the rows already there). CPU time per row is
+``time.process_time`` with BLAS on one thread.
 """
 
 from __future__ import annotations
@@ -180,6 +189,65 @@ def summarize(scenario_name: str, rows: dict) -> list[str]:
     return lines
 
 
+def gate_rows(campaign_file: str, plans: Sequence[str], controllers: Sequence[str],
+              gates: Sequence[float], draws: Sequence[int], rows_path: str,
+              cache: str) -> list[dict]:
+    """Fly every (draw, plan, law, gate) of a campaign's draws not yet in ``rows_path``."""
+    import os
+
+    from threadpoolctl import threadpool_limits
+
+    from arns_pin.campaign.draws import draw
+    from arns_pin.campaign.plan import load_campaign
+    from arns_pin.results.metrics import compute_metrics
+    from arns_pin.runner import RunSpec, run_variant
+
+    campaign = load_campaign(campaign_file)
+    rows = [json.loads(line) for line in open(rows_path)] if os.path.exists(rows_path) else []
+    done = {(r["draw"], r["plan"], r["controller"], r["gate"]) for r in rows}
+    with threadpool_limits(limits=1), open(rows_path, "a", encoding="utf-8") as out:
+        for i in draws:
+            the_draw = draw(campaign.spec, i)
+            scenario = campaign.scenario_for(the_draw.overrides)
+            for plan, name in ((p, c) for p in plans for c in controllers):
+                for gate in (gates if CONTROLLER_SPECS[name].needs_training else [0.0]):
+                    if (i, plan, name, gate) in done:
+                        continue
+                    t0 = time.process_time()
+                    spec = RunSpec(scenario.replace(**{"controller.online_gate": gate}),
+                                   f"{plan}+{name}", f"{plan}+{name}", the_draw.seed, None,
+                                   cache)
+                    rms = compute_metrics(run_variant(spec))["tracking_rms_rad"]
+                    row = {"draw": i, "plan": plan, "controller": name, "gate": gate,
+                           "rms_j": list(rms), "rms": float(np.sqrt(np.mean(np.square(rms)))),
+                           "cpu_s": time.process_time() - t0}
+                    out.write(json.dumps(row) + "\n")
+                    out.flush()
+                    rows.append(row)
+    return rows
+
+
+def summarize_gates(rows: Sequence[dict], n_boot: int = 2000) -> list[str]:
+    """Per plan, law and gate: share of draws <= PD and the median ratio [95 % CI]."""
+    from arns_pin.campaign.stats import bootstrap_median_ratio_ci
+
+    pd_rms = {(r["plan"], r["draw"]): r["rms"] for r in rows if r["controller"] == "pd"}
+    groups: dict = {}
+    for r in rows:
+        if r["controller"] != "pd" and (r["plan"], r["draw"]) in pd_rms:
+            key = (r["plan"], r["controller"], r["gate"])
+            groups.setdefault(key, []).append(r["rms"] / pd_rms[(r["plan"], r["draw"])])
+    lines = [f"{'plan':<14} {'law':<10} {'gate [s]':>8} {'draws':>5} {'<= PD':>6} "
+             f"{'median ratio [95% CI]':>26} {'worst':>8}"]
+    for (plan, name, gate), ratios in sorted(groups.items()):
+        ratios = np.array(ratios)
+        lo, hi = bootstrap_median_ratio_ci(ratios, n_boot, 0.95, np.random.default_rng(0))
+        lines.append(f"{plan:<14} {name:<10} {gate:>8.2f} {ratios.size:>5} "
+                     f"{np.mean(ratios <= 1.0):>6.0%} "
+                     f"{np.median(ratios):>9.3f} [{lo:.3f}, {hi:.3f}] {ratios.max():>8.2f}")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenarios", nargs="+", default=["paper_planar", "panda_satellite"])
@@ -191,7 +259,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-iter", type=int, default=None,
                         help="optimizer generations (default: the scenario's, Table 2: 1000)")
     parser.add_argument("--json", default=None, help="write the per-seed rows to this file")
+    parser.add_argument("--campaign", default=None,
+                        help="campaign TOML: its draws, each ELM law once per --gates value")
+    parser.add_argument("--gates", type=float, nargs="+", default=[0.0, 0.5],
+                        help="controller.online_gate values [s] (0: no online gate)")
+    parser.add_argument("--rows", default="table3_gates.jsonl", help="--campaign rows file")
+    parser.add_argument("--cache", default=".table3_cache", help="--campaign training cache")
     args = parser.parse_args(argv)
+    if args.campaign:
+        controllers = [c for c in args.controllers if c != "ct"]  # untouched by the gate
+        rows = gate_rows(args.campaign, args.plans, controllers, args.gates,
+                         range(args.seeds), args.rows, args.cache)
+        print("\n".join(summarize_gates(rows)))
+        return 0
     if args.seeds < 1 or (args.duration is not None and args.duration <= 0):
         parser.error("--seeds must be >= 1 and --duration > 0 [s]")
     if "pd" not in args.controllers:

@@ -79,16 +79,18 @@ filtered ``p~_j`` (filter ``1 / ((1 + s/K)(1 + s/Lambda))``), bounded to [0, 1] 
 than the term itself, never its opposite). ``d'`` holds the coupling ``(G - I) a`` the terms
 themselves cause; at the fixed point ``E[w~ p~_j] = 0`` that is accounted for joint by joint
 (the measured ``d'`` is the one under the applied gains). The filter is what makes it work:
-without it (raw ``d'``, memory 0.1 s) panda's draw 15 kept ``g_0 ~ 0.2`` on joint 1, whose
-compensation matched the 10 ms spikes of ``d'`` but pushed the slow error (0.03 rad, 56x
-PD); with it, ``g_0 -> 0`` there and the run is at PD's level.
+a first version without it (raw ``d'``, memory 0.1 s, robust term not gated) kept
+``g_0 ~ 0.1-0.25`` on panda's joint 1 in draw 15 of the campaign (the compensation matched
+the fast part of ``d'``, the 10 ms plan jumps, and pushed the slow error: joint 1 0.028 rad
+RMS against PD's 5e-4, the run 22x PD); filtered, ``g_0`` stays below 0.01 there.
 The gains start at 0 (the law is PD, bit for bit) and a term earns its way in over the
 memory ``T`` (:data:`DEFAULT_GATE_TIME_CONSTANT`). Starting at the offline verdict (d)
 instead (``g = 1`` before any data) was measured worse: panda draw 15 at 60x PD, planar
 draw 8 (PSO-ELM) at 1.4x: a harmful term acting for ~``T`` already derails the plan.
-Gating the robust term matters as much as the ELM's: on panda it is the harm once the ELM
-is out (draw 15: ELM gated, ``E_max`` kept, 1.7-3.4x PD; both gated: 0.87x), on the planar
-arm it is most of the gain (draw 0: 0.55x PD with it, 0.95x without). Measured effect over
+Gating the robust term on its own gain matters as much as the ELM's: on panda it is the
+harm once the ELM is out (draw 15, ELM term gated to ~0: 2.0x PD with ``E_max s(r)`` kept,
+0.91x with ``E_max = 0``), while on the planar arm it is most of the gain (draw 0 on
+``arns_vffrls``: 0.51x PD with it, 0.95x with it tied to the ELM's gain). Measured effect over
 20 draws: the closing note of issue 10.
 """
 
