@@ -84,7 +84,7 @@ import pinocchio as pin
 from ..estimation import StackedRLS
 from ..exceptions import ScenarioError
 from ..model import GraspLink, SpaceRobot
-from ..momentum import coupling_from_map
+from ..momentum import Coupling, coupling_from_map
 from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
 
 __all__ = ["InertialARNSPlanner", "PayloadEstimate", "project_physical"]
@@ -205,7 +205,11 @@ class InertialARNSPlanner(Planner):
             raise ScenarioError(f"trust_ramp must be >= 0 [s], got {trust_ramp}")
         self.trust_ramp = float(trust_ramp)
         self._trusted_since = 0.0
+        #: Time the estimate was first trusted [s] (NaN before).
+        self.trusted_at = float("nan")
         self._payload_used = np.zeros(10)
+        self._qdot_hold = np.zeros(nominal.n_joints)
+        self._ramp_done = False
         if not estimator_period > 0.0:
             raise ScenarioError(f"estimator_period must be > 0 [s], got {estimator_period}")
         if not 0.0 < confidence < 1.0:
@@ -276,6 +280,18 @@ class InertialARNSPlanner(Planner):
         self.confident = False
         self._set_payload(np.zeros(10))
         self._next_update = meas.t
+        self._qdot_hold = self._held_rates(meas.v[6:])
+        self._ramp_done = False
+        self.trusted_at = float("nan")
+
+    def _held_rates(self, qdot: np.ndarray) -> np.ndarray:
+        """The joint rates held before the estimate is trusted: the capture's measured rates
+        [rad/s], each clipped to the plan's bound (``qdot_max`` and the URDF's velocity), so the
+        plan returns them unchanged whatever coupling it is solved with."""
+        bound = self.settings.qdot_max
+        if self.settings.joint_limits is not None:
+            bound = np.minimum(bound, self.settings.joint_limits.velocity)
+        return np.clip(qdot, -bound, bound)
 
     def update_if_due(self, meas: Measurement) -> bool:
         """:meth:`update_estimate` once every ``estimator_period`` since the reset; True if run."""
@@ -306,19 +322,20 @@ class InertialARNSPlanner(Planner):
             and sigma_m < self.confidence * params[0]
         ):
             self.confident = True
-            self._trusted_since = meas.t
+            self._trusted_since = self.trusted_at = meas.t
         if self.confident:
             self.payload_estimate = project_physical(params, self._floor)
-            self._payload_used = self.trust_weight(meas.t) * self.payload_estimate
+            self._payload_used = self.payload_estimate
             self._set_payload(self._payload_used)
 
     def trust_weight(self, t: float) -> float:
-        """Share ``w`` in [0, 1] of the estimated payload the plan uses at time ``t`` [s].
+        """Share ``w`` in [0, 1] of the estimated plan against the hold at time ``t`` [s].
 
         0 until the estimate is trusted, then rising linearly to 1 over ``trust_ramp``. The plan
-        uses the body ``w pi_hat``: a positive multiple of a physical body is physical, and the
-        coupling moves from the nominal to the estimated one without the jump in ``qdot_d``
-        that the PD would track with a lag (a second capture transient).
+        solves Eq. 19 on the estimated coupling for ``L = (1 - w) H_wphi qdot_c + w L_g`` and
+        ``xi = (1 - w) qdot_c + w xi_dot`` (:meth:`_plan_targets`): at ``w = 0`` it returns the
+        held capture rates ``qdot_c`` whatever the coupling, so ``qdot_d`` does not jump at the
+        trust (a jump the PD tracks with a lag is a second capture transient).
         """
         if not self.confident:
             return 0.0
@@ -368,8 +385,24 @@ class InertialARNSPlanner(Planner):
         else:
             L_g = self.momentum_estimate()[3:6] - pin.skew(self.data_est.com[0]) @ \
                 self.momentum_estimate()[:3]
-        xi_dot = self.settings.null_space(meas.t)
-        qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
+        L_plan, xi_plan = self._plan_targets(coupling, L_g, self.settings.null_space(meas.t),
+                                             meas.t)
+        qdot_d = rns_joint_rates(coupling, L_plan, xi_plan, self.omega_des(meas), self.settings,
                                  meas.q)
         return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor,
                            self._trace_P, self._last_error)
+
+    def _plan_targets(self, coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
+                      t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. 19's momentum [N m s] (world axes) and null-space rates [rad/s]: the hold
+        ``(H_wphi qdot_c, qdot_c)`` before the trust, blended into ``(L_g, xi_dot)`` over the
+        ramp (:meth:`trust_weight`), ``(L_g, xi_dot)`` alone after it (no extra work)."""
+        if self._ramp_done:
+            return L_g, xi_dot
+        w = self.trust_weight(t)
+        if w >= 1.0:
+            self._ramp_done = True
+            return L_g, xi_dot
+        hold = self._qdot_hold
+        return ((1.0 - w) * (coupling.H_wphi @ hold) + w * L_g,
+                (1.0 - w) * hold + w * xi_dot)
