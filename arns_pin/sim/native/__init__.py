@@ -290,10 +290,10 @@ def _address(array: np.ndarray) -> int:
 class NativePlant:
     """The compiled RKMK4 step of one model (see :meth:`arns_pin.sim.Plant.step`).
 
-    Each step's outputs are views of a fresh block of an arena: ``.ctypes.data`` costs ~1 us
-    an array, so the arena's address is read once per ``ARENA_STEPS`` steps and the blocks'
-    addresses are offsets. A block is written once and never reused (a caller may keep the
-    arrays of any step); an arena lives as long as one of its views.
+    Each step's outputs are views of a fresh row of an arena: ``.ctypes.data`` costs ~1 us
+    an array, so the arena's address is read once per ``ARENA_STEPS`` steps and a row's
+    address is an offset. A row is written once and never reused (a caller may keep the arrays
+    of any step); an arena lives as long as one of its views.
 
     Args:
         library: From :func:`load`.
@@ -315,31 +315,32 @@ class NativePlant:
         # finalize, not __del__: it also runs at exit while ctypes is still alive.
         weakref.finalize(self, dll.arns_plant_free, handle)
         self._text, self._handle, self._step = text, handle, dll.arns_plant_step
-        self.nq, self.nv = nq, nv = dll.arns_plant_nq(handle), dll.arns_plant_nv(handle)
-        self.block = nq + 8 * nv + 1  # q, v, vdot, A_g (6 nv), check
-        self._cuts = (nq, nq + nv, nq + 2 * nv, nq + 8 * nv)
-        self._arena, self._next, self._base = np.empty(0), 0, 0
-        self._seen: dict[str, tuple[np.ndarray, int]] = {}
+        self.nq, self.nv = dll.arns_plant_nq(handle), dll.arns_plant_nv(handle)
+        self.row = self.nq + 8 * self.nv + 1  # q, v, vdot, A_g (6 nv), check
+        self._next = self.ARENA_STEPS  # the first step makes the first arena
+        self._inputs: dict[str, tuple[np.ndarray, int]] = {}
 
     def __reduce__(self):
         """A copy or an unpickled plant gets its own C++ plant of the same model (a copied
         handle would be freed twice)."""
         return _rebuild, (self._text,)
 
-    def _addr(self, name: str, array: np.ndarray) -> int:
+    def _input(self, name: str, array: np.ndarray) -> int:
         """The address of ``array``, read again only when another array takes its role."""
-        seen = self._seen.get(name)
+        seen = self._inputs.get(name)
         if seen is None or seen[0] is not array:
-            seen = self._seen[name] = (array, _address(array))
+            seen = self._inputs[name] = (array, _address(array))
         return seen[1]
 
-    def _block(self) -> tuple[np.ndarray, int]:
-        if self._next == self.ARENA_STEPS or self._arena.size == 0:
-            self._arena = np.empty(self.ARENA_STEPS * self.block)
-            self._base, self._next = self._arena.ctypes.data, 0
-        start = self._next * self.block
-        self._next += 1
-        return self._arena[start:start + self.block], self._base + 8 * start
+    def _new_arena(self) -> None:
+        nq, nv, steps = self.nq, self.nv, self.ARENA_STEPS
+        arena = np.empty((steps, self.row))
+        self._base, self._next = arena.ctypes.data, 0
+        # Views per output, split once: a step only indexes them.
+        self._q, self._v = arena[:, :nq], arena[:, nq:nq + nv]
+        self._a = arena[:, nq + nv:nq + 2 * nv]
+        self._A = arena[:, nq + 2 * nv:nq + 8 * nv].reshape(steps, 6, nv)
+        self._check = arena[:, -1]
 
     def step(self, q0: np.ndarray, v0: np.ndarray, tau: np.ndarray, dt: float,
              couple: tuple[int, np.ndarray] | None, h_ref: np.ndarray | None):
@@ -350,17 +351,20 @@ class NativePlant:
         Returns:
             ``q`` (nq,), ``v`` (nv,), ``vdot`` at the start (nv,), ``A_g`` (6, nv) at the new
             ``q`` (``None`` without projection), dgesv's info, and the check (the correction's
-            largest entry, or ``v . v``). The arrays are new (views of a fresh block).
+            largest entry, or ``v . v``). The arrays are new (views of a fresh row).
         """
-        out, address = self._block()
+        if self._next == self.ARENA_STEPS:
+            self._new_arena()
+        k = self._next
+        self._next = k + 1
+        address = self._base + 8 * self.row * k
         joint, torque = (0, None) if couple is None else (couple[0],
-                                                          self._addr("couple", couple[1]))
-        info = self._step(self._handle, self._addr("q", q0), self._addr("v", v0),
-                          self._addr("tau", tau), dt, torque, joint,
-                          None if h_ref is None else self._addr("h_ref", h_ref), address)
-        nq_end, v_end, a_end, A_end = self._cuts
-        q, v, a1 = out[:nq_end], out[nq_end:v_end], out[v_end:a_end]
-        A_g = None if h_ref is None else out[a_end:A_end].reshape(6, self.nv)
+                                                          self._input("couple", couple[1]))
+        info = self._step(self._handle, self._input("q", q0), self._input("v", v0),
+                          self._input("tau", tau), dt, torque, joint,
+                          None if h_ref is None else self._input("h_ref", h_ref), address)
+        q, v = self._q[k], self._v[k]
         # The next step starts from these: their addresses are known without asking numpy.
-        self._seen["q"], self._seen["v"] = (q, address), (v, address + 8 * nq_end)
-        return q, v, a1, A_g, info, float(out[A_end])
+        self._inputs["q"], self._inputs["v"] = (q, address), (v, address + 8 * self.nq)
+        A_g = None if h_ref is None else self._A[k]
+        return q, v, self._a[k], A_g, info, float(self._check[k])
