@@ -204,6 +204,8 @@ class OnlineGate:
         self._evidence = 0.0
         self._prev = np.zeros((m + 2, n))  # qdot, a, p_j of the previous step
         self._prev_dt = 0.0
+        self._weights_dt = -1.0
+        self._weights_cache: tuple = ()
 
     def reset(self) -> None:
         """Forget the measured evidence (all gains 0)."""
@@ -217,20 +219,28 @@ class OnlineGate:
         (m, n) gains."""
         dt = self._prev_dt
         if dt > 0.0:
-            prev = self._prev
+            prev = self._prev  # rows: qdot, then the filter's input [y, p_j]
+            u = prev[1:]
+            u[0] = (qdot - prev[0]) / dt - u[0]  # y: d' = qddot - a, over the last step
+            a_k, a_l, w = self._weights(dt)
             f = self._filtered
-            u = np.concatenate([((qdot - prev[0]) / dt - prev[1])[None], prev[2:]])
-            a_k, a_l = -np.expm1(-dt * self.poles)
             f[0] += a_k * (u - f[0])
             f[1] += a_l * (f[0] - f[1])
             y, p = f[1, 0], f[1, 1:]
-            w = -math.expm1(-dt / self.time_constant)
             self._b += w * (y * p - self._b)
             self._gram += w * (p[:, None] * p[None] - self._gram)
             self._evidence += w * (1.0 - self._evidence)
             self._sweep()
             np.multiply(self._raw, self._evidence, out=self.gain)
         return self.gain
+
+    def _weights(self, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """The filter's and the averages' step weights for the period ``dt`` [s], cached."""
+        if dt != self._weights_dt:
+            a_k, a_l = -np.expm1(-dt * self.poles)
+            self._weights_cache = (a_k, a_l, -math.expm1(-dt / self.time_constant))
+            self._weights_dt = dt
+        return self._weights_cache
 
     def _sweep(self) -> None:
         """One Gauss-Seidel sweep of the bounded least squares over the terms."""
