@@ -106,6 +106,7 @@ void stage(Plant& p, const Vector& q0, const Vector& v0, const Vector& a, const 
 // by Python's max() (the first of equal values, NaN only if it comes first).
 int project(Plant& p, const double* h_ref, double* v, double* Ag_out, double* size) {
   const auto nv = p.model.nv;
+  // p.q_stage holds the new q: the step's last integrate wrote it there.
   const auto& Ag = pinocchio::computeCentroidalMap(p.model, p.data,
                                                    Eigen::Map<const Vector>(p.q_stage.data(),
                                                                             p.model.nq));
