@@ -324,6 +324,7 @@ class _Loop:
             time_controller_s=timers.controller,
             time_other_s=timers.other,
             projection_max=plant.projection_norm,
+            plant_step=plant.backend,  # "native" or "python": the same state, bit for bit
             dt=config.dt,
             steps=config.steps,
             duration_s=config.steps * config.dt,
