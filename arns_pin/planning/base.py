@@ -23,7 +23,7 @@ import pinocchio as pin
 from ..exceptions import ScenarioError
 from ..linalg import bound_rates, damped_pinv
 from ..momentum import Coupling
-from .limits import JointLimits, enforce_far_from_limits, enforce_limits
+from .limits import JointLimits, enforce_limits, far_from_limits_rates
 
 #: The desired base rate without attitude feedback (3,) [rad/s]: one shared, read-only array,
 #: which :func:`rns_joint_rates` recognizes to skip a product with zero.
@@ -175,12 +175,14 @@ def rns_joint_rates(
     positions = limits.positions(q)
     if limits.damper_inactive(positions):  # the usual step: no projector, no active set
         homogeneous = xi_dot - pinv.dot(coupling.H_wphi.dot(xi_dot))
-        qdot = enforce_far_from_limits(particular, homogeneous, limits, settings.qdot_max)
+        qdot, within = far_from_limits_rates(particular, homogeneous, limits, settings.qdot_max)
+        if within:  # |qdot| <= the bound below already: its scaling would be the identity
+            return qdot
     else:
         projector = np.eye(xi_dot.size) - pinv.dot(coupling.H_wphi)
         qdot = enforce_limits(particular, projector.dot(xi_dot), projector, limits, positions,
                               settings.qdot_max)
-    qdot, _ = bound_rates(qdot, np.minimum(limits.velocity, settings.qdot_max))
+    qdot, _ = bound_rates(qdot, limits.rate_bound(settings.qdot_max))
     return qdot
 
 

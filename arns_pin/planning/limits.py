@@ -52,7 +52,8 @@ import numpy as np
 from ..exceptions import ScenarioError
 from ..model import SpaceRobot
 
-__all__ = ["JointLimits", "PlannedPositions", "enforce_far_from_limits", "enforce_limits"]
+__all__ = ["JointLimits", "PlannedPositions", "enforce_far_from_limits", "enforce_limits",
+           "far_from_limits_rates"]
 
 #: A URDF limit beyond this size [rad] or [m] means "unlimited".
 UNLIMITED = 1e10
@@ -141,9 +142,16 @@ class JointLimits:
             raise ScenarioError(f"joint limits: lower {self.lower} above upper {self.upper}")
         # No continuous joint (the usual arm): positions() is one gather (read every step).
         object.__setattr__(self, "_all_plain", bool(np.all(np.asarray(self.q_index) >= 0)))
-        # The limits repeated for the stacked (measured, planned) positions of damper_inactive.
-        object.__setattr__(self, "_lower2", np.concatenate((self.lower, self.lower)))
-        object.__setattr__(self, "_upper2", np.concatenate((self.upper, self.upper)))
+        # The limits repeated for the stacked (measured, planned) positions of damper_inactive,
+        # infinities replaced by the largest finite float: the distance to an unlimited side is
+        # then ~1.8e308 instead of inf (as far from ``margin``), and no difference is inf - inf,
+        # so the test needs no np.errstate (1.3 us a step) even for a non-finite position.
+        big = np.finfo(float).max
+        object.__setattr__(self, "_lower2",
+                           np.maximum(np.concatenate((self.lower, self.lower)), -big))
+        object.__setattr__(self, "_upper2",
+                           np.minimum(np.concatenate((self.upper, self.upper)), big))
+        object.__setattr__(self, "_bound_cache", [None, None])
 
     @classmethod
     def from_robot(cls, robot: SpaceRobot, **damper: float) -> JointLimits:
@@ -178,15 +186,30 @@ class JointLimits:
         """Whether every joint is farther than ``margin`` from both limits, at the measured
         ``positions`` (n,) and (with ``dt``) at the planned ones: the damper then bounds
         nothing. NaN (a continuous joint) and infinite distances are ignored."""
+        n = positions.size
         if self.dt is not None:
             positions = np.concatenate((positions, self.planned.current(positions)))
             lower, upper = self._lower2, self._upper2
         else:
-            lower, upper = self.lower, self.upper
-        with np.errstate(invalid="ignore"):
-            # fmin ignores NaN: a continuous joint has no position limit.
-            nearest = min(np.fmin.reduce(positions - lower), np.fmin.reduce(upper - positions))
+            lower, upper = self._lower2[:n], self._upper2[:n]
+        # fmin ignores NaN: a continuous joint has no position limit. Finite limits (see
+        # __post_init__): NaN - x and x - NaN are quiet, nothing warns.
+        nearest = min(np.fmin.reduce(positions - lower), np.fmin.reduce(upper - positions))
         return not nearest < self.margin  # NaN (no limited joint) counts as far
+
+    def rate_bound(self, qdot_max: np.ndarray) -> np.ndarray:
+        """``min(velocity, qdot_max)`` (n,) [rad/s] / [m/s], the bound of steps 2-3.
+
+        Computed once per ``qdot_max`` array (the planner's settings hold one for the run) and
+        read-only: ``qdot_max`` is recognized by identity, so an array changed in place after
+        its first use here would keep its old bound (the settings are frozen; nothing does).
+        """
+        key, bound = self._bound_cache
+        if key is not qdot_max:
+            bound = np.minimum(self.velocity, qdot_max)
+            bound.flags.writeable = False
+            self._bound_cache[:] = (qdot_max, bound)
+        return bound
 
     def rate_bounds(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(n,) lowest and highest rate the damper allows at these positions [rad/s]
@@ -252,7 +275,28 @@ def enforce_far_from_limits(particular: np.ndarray, homogeneous: np.ndarray,
         limits: The joint limits.
         qdot_max: (n,) the planner's rate bound [rad/s].
     """
-    return _bound_clip_commit(particular, homogeneous, limits, qdot_max, None, None)
+    return far_from_limits_rates(particular, homogeneous, limits, qdot_max)[0]
+
+
+def far_from_limits_rates(particular: np.ndarray, homogeneous: np.ndarray, limits: JointLimits,
+                          qdot_max: np.ndarray) -> tuple[np.ndarray, bool]:
+    """:func:`enforce_far_from_limits` and whether the plan met every bound untouched.
+
+    The usual step: ``|p + h| <= bound`` on every joint. Then the null-space scale is 1
+    (``p + 1.0 h`` is ``p + h``, bit for bit), the clip to ``+-bound`` returns its input
+    unchanged, and a later uniform scaling by the same bound (:func:`rns_joint_rates`) is the
+    identity: the command is ``p + h`` itself, with one comparison instead of the whole chain.
+
+    Returns:
+        The command (n,) [rad/s] and ``True`` when it is ``p + h`` within the bound.
+    """
+    bound = limits.rate_bound(qdot_max)
+    qdot = particular + homogeneous
+    if (np.abs(qdot) <= bound).all():  # NaN fails the test and takes the full path
+        if limits.dt is not None:
+            limits.planned.commit(qdot, limits.dt)
+        return qdot, True
+    return _bound_clip_commit(particular, homogeneous, limits, qdot_max, None, None), False
 
 
 def _bound_clip_commit(particular: np.ndarray, homogeneous: np.ndarray, limits: JointLimits,
@@ -260,7 +304,7 @@ def _bound_clip_commit(particular: np.ndarray, homogeneous: np.ndarray, limits: 
                        high: np.ndarray | None) -> np.ndarray:
     """Steps 2 and 3 of the module docstring and the ``q_d`` update (``low``/``high`` ``None``:
     the damper bounds nothing)."""
-    bound = np.minimum(limits.velocity, qdot_max)
+    bound = limits.rate_bound(qdot_max)
     qdot = particular + _null_space_scale(particular, homogeneous, bound) * homogeneous
     # Last resort (module docstring, 3): a rate that cannot cross, outside the null space.
     # np.clip(qdot, -bound, bound) is minimum(maximum(qdot, -bound), bound): the same values
