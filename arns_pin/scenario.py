@@ -327,8 +327,9 @@ class ControllerTable(_Table):
                                          "default sign")
     identification_period: float = Field(0.01, gt=0, description="[s] ct_id: time between "
                                          "updates of its payload estimate ([inertial] rule)")
-    online_gate: float = Field(0.5, ge=0, description="[s] guarded ELM laws: memory of the "
-                               "online per-joint gate of the ELM and robust terms; 0: off")
+    online_gate: float = Field(0.5, ge=0, description="[s] elm, pso_elm, ssade_elm, de_elm: "
+                               "memory of the online per-joint gate of the ELM and robust "
+                               "terms; 0: off")
 
     @field_validator("type")
     @classmethod

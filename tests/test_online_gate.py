@@ -167,3 +167,20 @@ def test_bad_gate_arguments_raise_one_control_error():
     elms = [tr.elm for tr in _trained(1.0)]
     with pytest.raises(ControlError, match="2 terms"):
         AdaptiveRobustController(K, LAM, elms, gate=OnlineGate(K, LAM, terms=1))
+
+
+def test_the_diagonal_laws_get_the_gate_and_ct_elm_does_not():
+    import dataclasses
+
+    from arns_pin import builders
+    from arns_pin.scenario import Scenario
+
+    robot = builders.build_robot(Scenario.load("paper_planar"))
+    K3, L3 = np.full(3, 50.0), np.ones(3)
+    base = _trained(1.0)
+    trained = [dataclasses.replace(base[i % 2], method="ssade") for i in range(3)]
+    gated = make_controller("ssade_elm", K3, L3, trained)
+    assert gated.gate is not None and gated.gate.time_constant == DEFAULT_GATE_TIME_CONSTANT
+    assert make_controller("ssade_elm", K3, L3, trained, gate_time_constant=0.0).gate is None
+    assert make_controller("ssade_elm_paper", K3, L3, trained).gate is None  # as written
+    assert make_controller("ct_elm", K3, L3, trained, robot=robot).gate is None

@@ -91,7 +91,18 @@ Gating the robust term on its own gain matters as much as the ELM's: on panda it
 harm once the ELM is out (draw 15, ELM term gated to ~0: 2.0x PD with ``E_max s(r)`` kept,
 0.91x with ``E_max = 0``), while on the planar arm it is most of the gain (draw 0 on
 ``arns_vffrls``: 0.51x PD with it, 0.95x with it tied to the ELM's gain). Measured effect over
-20 draws: the closing note of issue 10.
+20 draws on ``arns_vffrls`` (reduced budget, share of draws with RMS over joints <= PD's,
+without -> with the gate): planar ELM 95 -> 100 %, PSO-ELM 55 -> 95 %, SSADE-ELM 60 -> 100 %;
+panda 80 -> 100 %, 40 -> 90 %, 30 -> 85 %, the worst draw from 130x PD to 1.09x; details in
+the closing note of issue 10.
+
+Not for ``ct_elm``. The argument needs each joint's own authority ``G_ii`` > 0 (here ``a``
+acts on ``qddot`` through ``G = Mbar_true^-1 diag(M_ii)``, whose diagonal is positive for
+any true inertia). Under the nominal computed torque ``G = M_t^-1 Mbar`` and ``G_33 < 0`` in
+28 % of the planar arm's configurations (:mod:`.computed_torque`), and a faded-out ``ct_elm``
+is ``ct``, itself worse than PD. Measured with the gate over the same 20 draws: planar 65 %
+<= PD (80 % without), panda 60 % (75 %); so :func:`~arns_pin.control.training.make_controller`
+leaves ``ct_elm`` with the guards a-d only.
 """
 
 from __future__ import annotations

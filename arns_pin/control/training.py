@@ -458,8 +458,9 @@ def make_controller(
         identifier: ``ct_id``'s payload identifier (an ``InertialARNSPlanner`` on ``robot``),
             or ``None`` for its default.
         start_time: ``ct_id``: the grasp time [s], where its estimator starts.
-        gate_time_constant: Guarded ELM laws: memory of the :class:`OnlineGate` [s], or 0
-            for no online gate (the guards a-d only).
+        gate_time_constant: Guarded diagonal ELM laws (``elm``, ``pso_elm``, ``ssade_elm``,
+            ``de_elm``; not ``ct_elm``): memory of the :class:`OnlineGate` [s], or 0 for no
+            online gate (the guards a-d only).
 
     Returns:
         The controller, with ``name`` set.
@@ -480,7 +481,7 @@ def make_controller(
     if not spec.paper_law:
         kw.update(guarded_adaptation(K, Lam, trained, mu, beta_bound))
         kw["guard"] = compensation_guard(trained)
-        if gate_time_constant > 0:
+        if gate_time_constant > 0 and not spec.model_based:  # ct_elm: see OnlineGate
             kw["gate"] = OnlineGate(K, Lam, gate_time_constant)
     if spec.model_based:
         return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
