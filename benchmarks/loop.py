@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import re
 import sys
 import tempfile
@@ -60,13 +61,16 @@ from reference_loop import (  # noqa: E402
     reference_simulate,
 )
 
+from arns_pin.builders import build_controller  # noqa: E402
 from arns_pin.control import JointReference  # noqa: E402
 from arns_pin.estimation import StackedRLS  # noqa: E402
 from arns_pin.exceptions import ModelError  # noqa: E402
+from arns_pin.identification import train_for_scenario  # noqa: E402
 from arns_pin.model import Payload, attach_payload  # noqa: E402
 from arns_pin.momentum import CouplingEvaluator, coupling_matrices  # noqa: E402
 from arns_pin.planning import Measurement  # noqa: E402
 from arns_pin.results.metrics import compute_metrics  # noqa: E402
+from arns_pin.scenario import load_scenario  # noqa: E402
 from arns_pin.sim import (  # noqa: E402
     LoopMetrics,
     Plant,
@@ -76,11 +80,46 @@ from arns_pin.sim import (  # noqa: E402
     simulate,  # noqa: E402
 )
 
-LOOP_CASES = (("paper_planar", "arns_vffrls"), ("paper_planar", "arns_inertial"),
-              ("panda_satellite", "arns_vffrls"), ("panda_satellite", "arns_inertial"))
-TARGETS_US = {("paper_planar", "arns_vffrls"): 60.0, ("paper_planar", "arns_inertial"): 60.0,
-              ("panda_satellite", "arns_vffrls"): 100.0,
-              ("panda_satellite", "arns_inertial"): 120.0}
+#: (scenario, planner, controller): the issue's four closed-loop rows, then the PD rows.
+LOOP_CASES = (("paper_planar", "arns_vffrls", "ssade_elm"),
+              ("paper_planar", "arns_inertial", "pd"),
+              ("panda_satellite", "arns_vffrls", "ssade_elm"),
+              ("panda_satellite", "arns_inertial", "ssade_elm"),
+              ("paper_planar", "arns_vffrls", "pd"),
+              ("panda_satellite", "arns_vffrls", "pd"),
+              ("panda_satellite", "arns_inertial", "pd"))
+#: The issue's targets [us per step]; the PD rows it does not name have none.
+TARGETS_US = {("paper_planar", "arns_vffrls", "ssade_elm"): 60.0,
+              ("paper_planar", "arns_inertial", "pd"): 60.0,
+              ("panda_satellite", "arns_vffrls", "ssade_elm"): 100.0,
+              ("panda_satellite", "arns_inertial", "ssade_elm"): 120.0}
+
+#: The ELMs of the ``ssade_elm`` rows: trained once at a small budget (a 3 s identification
+#: run, 20 SSADE generations of 10) with Table 2's 60 hidden nodes, so the controller's per-step
+#: cost is the paper's; the ELM's quality does not enter a timing. Cached on disk between runs
+#: (:func:`arns_pin.identification.train_for_scenario`, checksummed entries).
+ELM_BUDGET = {"training.duration": 3.0, "training.max_iter": 20, "training.pop_size": 10}
+ELM_CACHE = Path(tempfile.gettempdir()) / "arns-pin-loop-bench"
+_TRAINED: dict = {}
+
+
+def trained_elms(scenario: str, planner: str) -> list:
+    """The ``ssade_elm`` ELMs of (scenario, planner) at :data:`ELM_BUDGET` (seed 1)."""
+    if (scenario, planner) not in _TRAINED:
+        data = load_scenario(scenario).replace(**ELM_BUDGET)
+        trained, _, _ = train_for_scenario(data, "ssade_elm", planner, 1, cache_dir=ELM_CACHE)
+        _TRAINED[scenario, planner] = trained
+    return _TRAINED[scenario, planner]
+
+
+def loop_case(scenario: str, planner: str, controller: str, duration: float):
+    """:func:`loop_cases.build_case` with ``controller`` (fresh objects, seeded)."""
+    case = build_case(scenario, planner, duration)
+    if controller != "pd":
+        data = load_scenario(scenario).replace(**{"sim.duration": duration})
+        case.controller = build_controller(data, controller, case.robot,
+                                           trained_elms(scenario, planner))
+    return case
 
 
 def per_call_us(fn, number: int, repeat: int = 5) -> float:
@@ -151,10 +190,11 @@ def mujoco_rk4_us(scenario: str, number: int) -> float | str:
 FAST_ESTIMATOR = {"estimator_period": 1e-3, "delta": 100.0}
 
 
-def _loop_run(scenario: str, planner: str, duration: float, mode: str) -> float:
+def _loop_run(scenario: str, planner: str, controller: str, duration: float,
+              mode: str) -> float:
     """CPU time per step [us]; ``mode``: ``before``, ``after``, ``after_python`` (the Python
     plant step) or ``after_1ms`` (inertial)."""
-    case = build_case(scenario, planner, duration)
+    case = loop_case(scenario, planner, controller, duration)
     p = case.planner
     if mode == "before" and planner == "arns_inertial":
         case.planner = ReferenceInertialPlanner(case.robot, p.settings, **FAST_ESTIMATOR)
@@ -171,12 +211,14 @@ def _loop_run(scenario: str, planner: str, duration: float, mode: str) -> float:
 
 
 def time_loops(duration: float, repeat: int) -> dict:
-    """Closed-loop step [us] (PD), the modes alternately; the fastest of ``repeat``."""
+    """Closed-loop step [us], the modes alternately; the fastest of ``repeat``. The Python
+    plant step and the 1 ms estimator run on the PD rows only."""
     best: dict = {}
     for _ in range(repeat):
         for case in LOOP_CASES:
-            modes = ("before", "after", "after_python") + (
-                ("after_1ms",) if case[1] == "arns_inertial" else ())
+            pd = case[2] == "pd"
+            modes = ("before", "after") + (("after_python",) if pd else ()) + (
+                ("after_1ms",) if pd and case[1] == "arns_inertial" else ())
             for mode in modes:
                 t = _loop_run(*case, duration, mode)
                 best[(case, mode)] = min(best.get((case, mode), np.inf), t)
@@ -238,13 +280,13 @@ def identification_rows(periods, duration: float) -> list[tuple]:
     return rows
 
 
-def breakdown(scenario: str, planner: str, number: int) -> dict:
+def breakdown(scenario: str, planner: str, controller_name: str, number: int) -> dict:
     """Each part of one fast closed-loop step timed alone [us, CPU], mid-run state after 0.5 s.
 
     The parts run on copies of the loop's own objects, so their sum approximates the step
     (the loop adds its bookkeeping: timers, the reference update, the log at 100 Hz).
     """
-    case = build_case(scenario, planner, 0.5)
+    case = loop_case(scenario, planner, controller_name, 0.5)
     with threadpool_limits(1):
         simulate(case.robot, case.payload, case.planner, case.controller, case.config,
                  case.rng, q0=case.q0)
@@ -262,11 +304,21 @@ def breakdown(scenario: str, planner: str, number: int) -> dict:
     A_g = plant.centroidal_map()
     coupling = p.plan(meas).coupling
     tau = np.zeros(n)
+    limits = p.settings.joint_limits
+
+    def plan():
+        # Every call from the same q_d: repeated plans would otherwise walk q_d into a limit
+        # and time the active set, which a real run rarely reaches.
+        if limits is not None:
+            limits.planned.positions = None
+        return p.plan(meas)
+
     parts = {
         "plant.step": lambda: plant.step(tau, 1e-3),
-        "planner.plan": lambda: p.plan(meas),
+        "planner.plan": plan,
         "M_ii (joint_inertia_diagonal)": lambda: joint_inertia_diagonal(robot, data, q),
-        "controller.torque (PD)": lambda: controller.torque(q[7:], v[6:], ref, inertia, 1e-3),
+        f"controller.torque ({controller_name})":
+            lambda: controller.torque(q[7:], v[6:], ref, inertia, 1e-3),
         "disturbance.sample": lambda: case.config.disturbance.sample(v[6:], rng),
         "metrics.record": lambda: metrics.record(q, v, A_g, plant.h_ref, coupling, q[7:],
                                                  q[7:]),
@@ -312,12 +364,14 @@ def _instrumented_step(loop, k: int, row: int, clock: _SectionClock) -> None:
     if just_captured:
         loop.qdot_d_prev = qdot_d
     ref = JointReference(loop.q_d, qdot_d, (qdot_d - loop.qdot_d_prev) / dt)
+    clock.lap("reference")
     inertia = joint_inertia_diagonal(loop.robot, loop.nominal_data, meas.q)
-    clock.lap("reference, M_ii")
+    clock.lap("M_ii (joint_inertia_diagonal)")
     loop.controller.observe(meas.q, meas.v)
     u = loop.controller.torque(joints, meas.v[6:], ref, inertia, dt)
+    clock.lap("controller.observe, torque")
     d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
-    clock.lap("controller, disturbance")
+    clock.lap("disturbance")
     if config.impulse is not None and is_captured:
         plant.set_external_couple(loop.payload_joint, config.impulse.torque
                                   if config.impulse.active(t, dt) else None)
@@ -337,7 +391,7 @@ def _instrumented_step(loop, k: int, row: int, clock: _SectionClock) -> None:
     clock.lap("q_d update")
 
 
-def in_loop_sections(scenario: str, planner: str, duration: float) -> dict:
+def in_loop_sections(scenario: str, planner: str, controller: str, duration: float) -> dict:
     """Each section of the fast step timed *inside* a run [us]: the median and the mean over
     the steps after capture, wall clock (a preempted step inflates the mean, not the median).
     """
@@ -345,12 +399,12 @@ def in_loop_sections(scenario: str, planner: str, duration: float) -> dict:
     original = closed_loop._Loop._step
     closed_loop._Loop._step = lambda self, k, row: _instrumented_step(self, k, row, clock)
     try:
-        case = build_case(scenario, planner, duration)
+        case = loop_case(scenario, planner, controller, duration)
         timed = simulate(case.robot, case.payload, case.planner, case.controller, case.config,
                          case.rng, q0=case.q0)
     finally:
         closed_loop._Loop._step = original
-    case = build_case(scenario, planner, duration)
+    case = loop_case(scenario, planner, controller, duration)
     plain = simulate(case.robot, case.payload, case.planner, case.controller, case.config,
                      case.rng, q0=case.q0)
     if not (np.array_equal(timed.q, plain.q) and np.array_equal(timed.tau, plain.tau)):
@@ -360,10 +414,35 @@ def in_loop_sections(scenario: str, planner: str, duration: float) -> dict:
             for name, ns in clock.samples.items()}
 
 
+#: Which part of the step each in-loop section belongs to (the issue's breakdown).
+SECTION_PART = {"measurement, odometer": "bookkeeping",
+                "planner.plan (estimator updates included)": "planner",
+                "reference": "bookkeeping", "M_ii (joint_inertia_diagonal)": "controller",
+                "controller.observe, torque": "controller", "disturbance": "bookkeeping",
+                "metrics, log (chunk reductions included)": "bookkeeping",
+                "plant.step": "plant", "q_d update": "bookkeeping"}
+
+
+def _label(case: tuple) -> str:
+    return f"{case[0]} {case[1]}+{case[2]}"
+
+
 def print_sections(rows: dict, loops: dict) -> None:
-    for (scenario, planner), sections in rows.items():
-        measured = loops[((scenario, planner), "after")]
-        print(f"\ninside the loop, {scenario} {planner}+pd (wall clock per step after capture; "
+    print("\nper part, inside the loop (sum of the section medians, wall clock per step after "
+          "capture; bookkeeping = measurement, odometer, reference, disturbance, metrics, log, "
+          "q_d update):")
+    print("| row | plant [us] | planner [us] | controller (M_ii + law) [us] | bookkeeping [us] | "
+          "sum [us] | loop, CPU [us] |")
+    print("|---|---|---|---|---|---|---|")
+    for case, sections in rows.items():
+        parts = dict.fromkeys(("plant", "planner", "controller", "bookkeeping"), 0.0)
+        for name, (median, _) in sections.items():
+            parts[SECTION_PART[name]] += median
+        print(f"| {_label(case)} | " + " | ".join(f"{t:.1f}" for t in parts.values())
+              + f" | {sum(parts.values()):.1f} | {loops[(case, 'after')]:.1f} |")
+    for case, sections in rows.items():
+        measured = loops[(case, "after")]
+        print(f"\ninside the loop, {_label(case)} (wall clock per step after capture; "
               f"the loop's CPU time was {measured:.1f} us/step):")
         print("| section | median [us] | mean [us] |")
         print("|---|---|---|")
@@ -374,10 +453,10 @@ def print_sections(rows: dict, loops: dict) -> None:
 
 
 def print_breakdown(rows: dict, loops: dict) -> None:
-    for (scenario, planner), parts in rows.items():
+    for case, parts in rows.items():
         total = sum(parts.values())
-        measured = loops[((scenario, planner), "after")]
-        print(f"\nwhere a fast step goes, {scenario} {planner}+pd (each part alone, CPU; the "
+        measured = loops[(case, "after")]
+        print(f"\nwhere a fast step goes, {_label(case)} (each part alone, CPU; the "
               f"whole loop measured {measured:.1f} us/step: the rest is its bookkeeping, the "
               "100 Hz log and colder caches):")
         print("| part | [us] | share |")
@@ -404,18 +483,18 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
                   f"{ratio} | <= 2 x MuJoCo RK4 |")
     for case in LOOP_CASES:
         before, after = loops[(case, "before")], loops[(case, "after")]
-        note = " (estimator 10 ms, delta 1000)" if (case, "after_1ms") in loops else ""
-        print(f"| closed-loop step, {case[0]}, {case[1]}+pd{note} | {before:.1f} | {after:.1f} | "
-              f"{before / after:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
+        note = " (estimator 10 ms, delta 1000)" if case[1] == "arns_inertial" else ""
+        target = f"<= {TARGETS_US[case]:.0f} us" if case in TARGETS_US else "-"
+        print(f"| closed-loop step, {case[0]}, `{case[1]}+{case[2]}`{note} | {before:.1f} | "
+              f"{after:.1f} | {before / after:.2f} | - | - | {target} |")
         if (case, "after_python") in loops:
             slow = loops[(case, "after_python")]
             print(f"| ... with the Python plant step | {before:.1f} | {slow:.1f} | "
-                  f"{before / slow:.2f} | - | - | <= {TARGETS_US[case]:.0f} us |")
+                  f"{before / slow:.2f} | - | - | {target} |")
         if (case, "after_1ms") in loops:
             fast = loops[(case, "after_1ms")]
             print(f"| ... inertial estimator at the former 1 ms, delta 100 | "
-                  f"{before:.1f} | {fast:.1f} | {before / fast:.2f} | - | - | "
-                  f"<= {TARGETS_US[case]:.0f} us |")
+                  f"{before:.1f} | {fast:.1f} | {before / fast:.2f} | - | - | {target} |")
     for scenario in ("paper_planar", "panda_satellite"):
         c = coupling[scenario]
         print(f"| coupling_matrices, {scenario} | {c['before']:.2f} | checked {c['checked']:.2f},"
@@ -453,13 +532,19 @@ def main(argv: list[str] | None = None) -> int:
         plant = {s: time_plant(s, args.number) for s in scenarios}
         mj = {s: mujoco_rk4_us(s, args.number) for s in scenarios}
         coupling = {s: time_coupling(s, 10 * args.number) for s in scenarios}
-        _loop_run("paper_planar", "free", 0.05, "after")  # warm-up: imports, first calls
+        _loop_run("paper_planar", "free", "pd", 0.05, "after")  # warm-up: imports, first calls
+        for scenario, planner, controller in LOOP_CASES:  # train before any timing
+            if controller != "pd":
+                trained_elms(scenario, planner)
         loops = time_loops(args.duration, args.repeat)
         ident = identification_rows(args.periods, args.id_duration) if args.periods else []
         parts = {case: breakdown(*case, args.number) for case in LOOP_CASES}
         sections = {case: in_loop_sections(*case, args.duration) for case in LOOP_CASES}
-    print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, PD, 1 BLAS "
-          "thread; shared machine: other processes were running (see load average)")
+    print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, 1 BLAS thread; "
+          f"CPU time (process_time); shared machine: other processes were running "
+          f"(load average {os.getloadavg()[0]:.2f})")
+    print(f"ssade_elm rows: ELMs trained at {ELM_BUDGET} (60 hidden nodes, seed 1), cached "
+          f"in {ELM_CACHE}; the scenario's online gate is on")
     print(f"plant step: {native.status()}")
     print_tables(plant, mj, loops, coupling, ident)
     print_breakdown(parts, loops)
