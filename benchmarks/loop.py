@@ -112,11 +112,12 @@ def trained_elms(scenario: str, planner: str) -> list:
     return _TRAINED[scenario, planner]
 
 
-def loop_case(scenario: str, planner: str, controller: str, duration: float):
-    """:func:`loop_cases.build_case` with ``controller`` (fresh objects, seeded)."""
+def loop_case(scenario: str, planner: str, controller: str, duration: float, **keys):
+    """:func:`loop_cases.build_case` with ``controller`` (fresh objects, seeded); ``keys``
+    override scenario keys of the controller (``{"controller.online_gate": 0.0}``)."""
     case = build_case(scenario, planner, duration)
     if controller != "pd":
-        data = load_scenario(scenario).replace(**{"sim.duration": duration})
+        data = load_scenario(scenario).replace(**{"sim.duration": duration, **keys})
         case.controller = build_controller(data, controller, case.robot,
                                            trained_elms(scenario, planner))
     return case
@@ -281,19 +282,20 @@ def identification_rows(periods, duration: float) -> list[tuple]:
 
 
 def breakdown(scenario: str, planner: str, controller_name: str, number: int) -> dict:
-    """Each part of one fast closed-loop step timed alone [us, CPU], mid-run state after 0.5 s.
+    """Each part of one fast closed-loop step timed alone [us, CPU], at the state after 0.5 s.
 
     The parts run on copies of the loop's own objects, so their sum approximates the step
     (the loop adds its bookkeeping: timers, the reference update, the log at 100 Hz).
     """
     case = loop_case(scenario, planner, controller_name, 0.5)
     with threadpool_limits(1):
-        simulate(case.robot, case.payload, case.planner, case.controller, case.config,
-                 case.rng, q0=case.q0)
+        run = simulate(case.robot, case.payload, case.planner, case.controller, case.config,
+                       case.rng, q0=case.q0)
     robot, p, controller, rng = case.robot, case.planner, case.controller, case.rng
     captured = attach_payload(robot, case.payload)
-    q = robot.configuration(np.linspace(-0.5, 0.5, robot.n_joints))
-    v = 0.05 * np.ones(robot.nv)
+    # The run's last logged state: a configuration the plan really reaches (a made-up one can
+    # sit inside a joint's limit margin, panda's joint 4 at 0, and time the active set).
+    q, v = run.q[-1].copy(), run.v[-1].copy()
     plant = Plant(captured, q, v, project_momentum=True)
     meas = Measurement(0.5, q.copy(), v.copy())
     data = robot.model.createData()
@@ -324,6 +326,11 @@ def breakdown(scenario: str, planner: str, controller_name: str, number: int) ->
                                                  q[7:]),
         "measurement copies": lambda: Measurement(0.5, q.copy(), v.copy()),
     }
+    if controller_name != "pd":  # the law without its online gate (another helper's work)
+        bare = loop_case(scenario, planner, controller_name, 0.5,
+                         **{"controller.online_gate": 0.0}).controller
+        parts[f"  of which without the online gate ({controller_name}, gate off)"] = \
+            lambda: bare.torque(q[7:], v[6:], ref, inertia, 1e-3)
     if planner == "arns_inertial":  # plan() alone skips it until the next period
         parts["+ inertial estimator update (every period)"] = lambda: p.update_estimate(meas)
     return {name: per_call_us(fn, number) for name, fn in parts.items()}
@@ -454,7 +461,7 @@ def print_sections(rows: dict, loops: dict) -> None:
 
 def print_breakdown(rows: dict, loops: dict) -> None:
     for case, parts in rows.items():
-        total = sum(parts.values())
+        total = sum(t for name, t in parts.items() if not name.startswith("  of which"))
         measured = loops[(case, "after")]
         print(f"\nwhere a fast step goes, {_label(case)} (each part alone, CPU; the "
               f"whole loop measured {measured:.1f} us/step: the rest is its bookkeeping, the "
