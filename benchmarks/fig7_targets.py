@@ -8,8 +8,8 @@ capture (``H_error_identifiable_rel_at_2s``) and the identifiable attitude-map e
 (``coupling_error_identifiable_rel_at_2s``). Per pair (VFF-RLS / RLS, inertial / oracle, each
 planner with feedback / without) it prints the median of the per-target ratio (peak angle and
 base-rate RMS),
-its bootstrap 95 % interval (percentile, 2000 resamples of the targets) and the win rate (share
-of targets where the first planner's peak is lower).
+its bootstrap 95 % interval (percentile, 2000 resamples of the targets), the win rate (share
+of targets where the first planner's peak is lower) and the largest per-target ratio (worst).
 
 A drawn target (:func:`draw_target`): mass ``U(0.5, 1.5)`` times the scenario's, CoM offset of
 length ``U(0.3, 1.5)`` times the scenario's in a uniform random direction, principal moments
@@ -162,14 +162,15 @@ def print_tables(name: str, data: dict, pairs) -> None:
                         for k, _ in COLUMNS)
         print(f"{planner:<20}{cells}")
     rng = np.random.default_rng(0)
-    print(f"{'pair':<36}{'metric':>8}{'median':>10}{'95% CI':>22}{'win rate':>10}")
+    print(f"{'pair':<36}{'metric':>8}{'median':>10}{'95% CI':>22}{'win rate':>10}{'worst':>8}")
     for a, b in pairs:
         if a not in data or b not in data:
             continue
         for key, label in (("base_attitude_peak_rad", "peak"), ("base_rate_rms", "rms")):
             med, low, high, win = paired_ratio(data[a][key], data[b][key], rng)
+            worst = float(np.nanmax(data[a][key] / data[b][key]))  # the target furthest off
             print(f"{a + ' / ' + b:<36}{label:>8}{med:>10.3f}"
-                  f"{f'[{low:.3f}, {high:.3f}]':>22}{win:>10.2f}")
+                  f"{f'[{low:.3f}, {high:.3f}]':>22}{win:>10.2f}{worst:>8.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,41 +23,66 @@ the payload (measured on ``spatial_6dof`` with the estimated momentum in the pla
 ``|L_hat - L_g|`` 3.4x ``|L_g|`` at capture, 0.55x at 2 s, 0.03x at 5 s), while ``H_hat v`` is
 right as soon as ``H_hat`` is.
 
-Before the planner trusts its estimate. A negative early mass makes the plan diverge, so the
-plan uses the nominal model (the robot without the target, with the measured rates) until the
-mass is confident: at least ``TRUST_DATA_TIME`` (50 ms) of updates and a relative standard
-deviation below ``confidence``. The floor is a time, not a count, so that a longer estimator
-period does not delay the trust: with 10 ms updates a floor of 50 updates waited 0.5 s, and on 2
-of 10 drawn ``spatial_6dof`` targets the nominal plan fed the measured rates back through the
-wrong coupling long enough to chatter at the rate bound (base-rate RMS 5.6e-2 and 6.8e-2 rad/s).
-From then on it uses the body ``w pi_hat``, ``w`` rising linearly from 0 to 1
-over ``trust_ramp`` seconds (default 1 s): switching at once made ``qdot_d`` jump, and the PD's
-lag after the jump is a second capture transient (on 8 drawn ``spatial_6dof`` targets, 5 s, the
-base-rate RMS was 1.11x the oracle's switching at once and 0.81x with the 1 s ramp). The
-estimate is projected onto physically consistent inertias by clipping the eigenvalues of its
+Before the planner trusts its estimate: the hold. A negative early mass makes the plan diverge,
+so the estimate is used only once the mass is confident: at least ``TRUST_DATA_TIME`` (50 ms) of
+updates and a relative standard deviation below ``confidence``. Until then the plan solves Eq. 19
+on the nominal coupling (the robot without the target) for the momentum frozen at capture and
+the capture's joint rates::
+
+    L_c = H_nom(q_c) [omega_b,c; qdot_c],  xi = qdot_c  =>  qdot_d = qdot_c + H_wphi^+ H_w omega_b,c
+
+at ``q = q_c`` (``qdot_c`` the measured joint rates at capture, each clipped to the rate bound,
+so that the plan returns them whatever coupling it is solved with). It keeps the joint rates the
+capture left, nulls the capture's base rate as well as the nominal model can, and feeds no later
+measurement back through the nominal coupling. Why each part (single runs, seed 1, PD, ratios
+of the base-rate RMS to the oracle's over the scenario's run):
+
+- The earlier plan, the oracle's law on the nominal model with the measured rates (``L = H_nom
+  v``, ``xi = xi_dot``), swapped the capture's null-space motion for ``xi_dot`` at once. On
+  ``panda_satellite`` the capture spins the wrist to -1.77 rad/s with the target; the oracle's
+  plan stops the wrist too but answers with the shoulder (``qdot_d,1`` 0.26 rad/s), the nominal
+  one hardly (0.03), so stopping the wrist threw the target's momentum into the base: in the
+  first 30 ms the base took 2.5x the oracle's whole-run sum of ``|omega_b|^2``, RMS 1.90x.
+  Holding ``qdot_c`` in the null space instead (``xi = qdot_c``, still ``L = H_nom v``): 0.37x.
+- ``L = H_nom v`` is a feedback through the wrong coupling: with the true model ``H v`` is the
+  conserved momentum and the plan does not depend on the state, with the nominal one its
+  reference moves with the measured rates and the PD tracks a loop whose gain is the model error.
+  On one drawn ``spatial_6dof`` target (3.8 kg, CoM 0.13 m off the grasp point) it diverged
+  within 30 ms (joint rates to 7 rad/s, the PD's torques doubling every 4 ms, base-rate RMS 26x
+  the oracle's), with ``xi_dot`` and with ``qdot_c`` alike; with ``L_c``: 0.81x.
+- Feeding back only the measured base rate (``qdot_d = qdot_c + H_wphi^+ H_w omega_b``) has a
+  loop gain even with the true model (``-P qdot``, the plan's reference again moves with the
+  state) and diverged on every scenario. Holding the rates without ``omega_b,c`` (``L_c =
+  H_wphi qdot_c``, blended into the estimated plan over 1 s) leaves the capture's base rate
+  unanswered: over 20 drawn panda targets the median peak base angle was 3.96x the oracle's.
+- Trusting on the covariance alone with a physical-consistency test instead of the time floor
+  does not come sooner where it matters: on the diverging target the raw estimate's pseudo-inertia
+  has a negative eigenvalue until 49 ms (at 9 ms the mass is 0.34 kg for 3.8 kg with a reported
+  relative deviation of 0.18: the deviation is optimistic, see below), and on panda it trusted
+  early enough for a late excursion (RMS 1.24x, against 0.37x with the floor).
+
+After the trust the plan moves to the estimate in three ramps: the momentum from ``L_c`` to
+``L_g = H_hat v`` over ``MOMENTUM_RAMP`` (0.1 s), the null-space rates from ``qdot_c`` to
+``xi_dot`` and the body on the grasp link from the nominal one to ``pi_hat`` (``w pi_hat``) over
+``trust_ramp`` (default 1 s). ``qdot_d`` does not jump at the trust (a jump the PD tracks with a
+lag is a second capture transient). The momentum's ramp is short because ``L_c`` is the nominal
+model's, not the conserved, momentum: moving to ``L_g`` over 1 s instead gave 1.49x on panda.
+Once the ramps are over the plan is the oracle's law on the estimated model, at the same cost.
+
+The estimator runs every ``FAST_PERIOD`` (1 ms) for the first ``fast_time`` (0.2 s) after
+capture, then every ``estimator_period`` (10 ms): the first tenths of a second are where the
+data matter, and the 50 ms floor is then 50 updates. Over 20 drawn targets (below) the fast start
+lowered the median panda peak ratio from 0.63 to 0.49 (its worst target from 2.78 to 1.32)
+and left the others within their intervals (peak, RMS: spatial 1.02, 0.80 -> 1.00, 0.81; planar
+0.97, 0.63 -> 0.98, 0.63); 0.1 s gave peaks 0.49, 1.01, 0.97. It costs 180 more updates once
+per capture (one update: 37 us CPU on ``paper_planar``, 41 us on panda; ~7 ms in all), nothing
+after 0.2 s. ``ct_id``'s identifier runs the same schedule.
+
+The estimate is projected onto physically consistent inertias by clipping the eigenvalues of its
 4 x 4 pseudo-inertia ``J = [[Sigma, m c], [m c^T, m]]`` (``Sigma = tr(I_O)/2 1 - I_O``) at a
 small floor: ``J`` positive definite is exactly physical consistency (mass > 0, inertia about
 the CoM positive definite with the triangle inequality). The base linear velocity is assumed
 measured (relative navigation): the linear momentum rows identify the mass and first moment.
-
-What the transient costs against the oracle (single runs, seed 1, PD, 1 ms updates with delta
-100 unless said; the oracle's base-rate RMS 9.40e-3, 1.23e-3, 3.51e-4 rad/s on ``paper_planar``
-20 s, ``spatial_6dof`` 10 s, ``panda_satellite`` 10 s; with 10 ms updates and delta 1000 the
-inertial / oracle RMS ratios are 1.003, 0.50, 1.89). Before it trusts the estimate the plan is
-the oracle's law on the nominal model with the measured rates, ``H_nom [omega_des; qdot_d] =
-H_nom v``: it nulls the *measured* base rate (a feedback that makes up for part of the unknown
-target) but ``H_nom v`` is not the conserved momentum. On panda the capture spins the wrist to
--1.77 rad/s (the target's spin) and the oracle's plan answers with the shoulder (``qdot_d,1``
-0.26 rad/s), the nominal one hardly (0.03): in the first 50 ms the inertial planner's sum of
-``|omega_b|^2`` is 4.7x the oracle's, and its RMS over 10 s 1.90x. The estimate itself is good
-early (10 ms updates: mass 1.6 % off after 5 updates, 0.3 % after 10), but trusting it sooner is
-worse (1 ms updates, no ramp: RMS 1.29e-3 trusting after 2 updates, 7.4e-4 after 20, against
-6.7e-4 after 50 with the 1 s ramp), and neither the ramp (0, 0.1, 0.3, 1 s: 6.80, 6.74, 6.70,
-6.67e-4) nor a momentum frozen at its capture value (1.87e-3) nor the estimated momentum
-(1.61e-3) helps. On ``paper_planar`` the excess is the ramp (0.2-1 s after capture, where the
-plan still uses part of the nominal body): 1.013x the oracle with the 1 s ramp, 0.98x with 0 or
-0.1 s, but a short ramp raises it on ``spatial_6dof`` (0.65x at 1 s, 0.94x at 0.1 s, 0.99x at
-0), so the default is not changed on that evidence alone.
 
 What the motion identifies (:meth:`InertialARNSPlanner.payload_report`): a parameter whose
 regressor column stays zero keeps its prior variance (planar motion never excites ``I_xx``,
@@ -67,15 +92,35 @@ bias, not noise, so the deviation is optimistic (``spatial_6dof``, 5 s, estimate
 the plan: mass off by 3.4 %, reported deviation 0.02 %): trust ``excited``, not ``std``, for
 what is known.
 
-Measured over 20 drawn targets (``benchmarks/fig7_targets.py``, 5 s, PD), median of the paired
-ratio to the oracle [bootstrap 95 %]: ``spatial_6dof`` peak 0.95 [0.82, 1.00], base-rate RMS
-0.86 [0.79, 1.04]; ``panda_satellite`` peak 0.78 [0.65, 0.96], RMS 0.81 [0.70, 0.90]. The
-identifiable ``H`` error 2 s after capture: median 0.39 % (p90 0.74 %) and 0.004 % (p90 0.01 %).
+Measured (``benchmarks/fig7_targets.py``'s targets and statistics, the scenario's duration:
+``paper_planar`` 20 s, the others 10 s; PD, seed = target index; a machine shared with other
+jobs, which does not change the simulated numbers). Inertial / oracle, median of the per-target
+ratio over 20 drawn targets [bootstrap 95 %] and the worst target; the scenario's own target in
+the last column (seed 1; in brackets the code before the hold):
+
+======================  =====  ===========================  =====  ==============
+scenario                ratio  median [95 %]                worst  own target
+======================  =====  ===========================  =====  ==============
+``paper_planar``        peak   0.975 [0.778, 0.991]         1.06   1.10 (0.85)
+                        RMS    0.627 [0.536, 0.761]         0.86   0.74 (1.01)
+``spatial_6dof``        peak   0.995 [0.940, 1.078]         1.33   0.83 (0.71)
+                        RMS    0.810 [0.745, 0.881]         1.12   0.74 (0.65)
+``panda_satellite``     peak   0.492 [0.416, 0.680]         1.32   0.61 (1.10)
+                        RMS    0.276 [0.247, 0.376]         0.87   0.38 (1.90)
+======================  =====  ===========================  =====  ==============
+
+With the nominal plan before the trust (the code before the hold, 10 ms updates): planar peak
+0.869, RMS 0.985; spatial peak 0.873, RMS 0.781 (worst 25.7, the diverging target); panda peak
+0.945, RMS 1.142 [1.006, 1.223] (14 of 20 targets above the oracle). With 1 ms updates
+throughout (``delta = 100``) and the hold: planar 0.973 / 0.630, spatial 1.040 / 0.813, panda
+0.510 / 0.309. Targets above the goal (peak > 1.2x or RMS > 1x the oracle's): spatial 1 and 2 of
+20, panda 1 and 0, planar none. The identifiable ``H`` error 2 s after capture, median (p90):
+0.047 % (0.075 %), 0.006 % (0.021 %), 0.0002 % (0.0008 %) on planar, spatial, panda (0.10 %,
+0.019 %, 0.0017 % before).
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -94,6 +139,11 @@ __all__ = ["InertialARNSPlanner", "PayloadEstimate", "project_physical"]
 MOMENTUM_SOURCES = ("measured", "estimated")
 #: Seconds of estimator updates before the mass may be trusted (50 updates at 1 ms).
 TRUST_DATA_TIME = 0.05
+#: Estimator period [s] of the first ``fast_time`` after capture (then ``estimator_period``).
+FAST_PERIOD = 0.001
+#: Seconds over which the plan's momentum moves from the one frozen at capture to ``L_g`` once
+#: the estimate is trusted (the null-space rates move over ``trust_ramp``).
+MOMENTUM_RAMP = 0.1
 #: Names of the 10 inertial parameters, Pinocchio's ``Inertia.toDynamicParameters`` order.
 PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I_xx", "I_xy", "I_yy", "I_xz", "I_yz", "I_zz")
 #: A parameter is excited when the data shrank its prior variance below this share (0.01: the
@@ -159,10 +209,10 @@ class InertialARNSPlanner(Planner):
     Args:
         nominal: The robot *without* the target; the target is grasped at its end effector.
         settings: Null-space motion, damping threshold, rate bound, attitude feedback.
-        estimator_period: Time between estimator updates [s]. 10 ms with ``delta = 1000``
-            gives the identification of 1 ms with ``delta = 100`` (the prior's weight against
-            the data per second is the same; ``benchmarks/loop.py``, second table) at a tenth
-            of the updates.
+        estimator_period: Time between estimator updates after the first ``fast_time`` [s].
+            10 ms with ``delta = 1000`` gives the identification of 1 ms with ``delta = 100``
+            (the prior's weight against the data per second is the same;
+            ``benchmarks/loop.py``, second table) at a tenth of the updates.
         forgetting_factor: ``lambda`` of the block RLS, in (0, 1]; < 1 lets the momentum
             estimate follow an external impulse.
         confidence: Relative standard deviation of the mass below which the estimate is used;
@@ -177,8 +227,12 @@ class InertialARNSPlanner(Planner):
             1000 at the 10 ms default).
         momentum_source: ``"measured"`` (default: ``L_g = H_hat v``) or ``"estimated"`` (the
             estimated momentum ``theta[:6]``).
-        trust_ramp: Time over which the plan moves from the nominal to the estimated payload
-            once the estimate is trusted [s], >= 0 (0: at once).
+        trust_ramp: Time over which the plan's null-space rates move from the held capture
+            rates to ``xi_dot``, and its model from the nominal to the estimated payload, once
+            the estimate is trusted [s], >= 0 (0: at once; the momentum always moves over
+            :data:`MOMENTUM_RAMP`).
+        fast_time: Time after capture with an update every :data:`FAST_PERIOD` [s], >= 0
+            (0: ``estimator_period`` from the start).
     """
 
     name = "arns_inertial"
@@ -194,6 +248,7 @@ class InertialARNSPlanner(Planner):
         delta: float = 1000.0,
         momentum_source: str = "measured",
         trust_ramp: float = 1.0,
+        fast_time: float = 0.2,
     ):
         super().__init__(settings)
         if momentum_source not in MOMENTUM_SOURCES:
@@ -212,6 +267,9 @@ class InertialARNSPlanner(Planner):
         self._ramp_done = False
         if not estimator_period > 0.0:
             raise ScenarioError(f"estimator_period must be > 0 [s], got {estimator_period}")
+        if not (fast_time >= 0.0 and np.isfinite(fast_time)):
+            raise ScenarioError(f"fast_time must be >= 0 [s], got {fast_time}")
+        self.fast_time = float(fast_time)
         if not 0.0 < confidence < 1.0:
             raise ScenarioError(f"confidence must be in (0, 1), got {confidence}")
         self.robot = nominal
@@ -223,13 +281,14 @@ class InertialARNSPlanner(Planner):
         self.estimator_period = float(estimator_period)
         self.confidence = float(confidence)
         self._next_update = -np.inf
+        self._reset_time = 0.0
         self._scales: np.ndarray | None = None
         self._Phi = np.zeros((6, 16))
         self._Phi[:, :6] = np.eye(6)
         self.payload_estimate = np.zeros(10)
         self.confident = False
-        # Updates of data before the mass may be trusted: TRUST_DATA_TIME at this period.
-        self.min_updates = max(2, math.ceil(TRUST_DATA_TIME / self.estimator_period - 1e-9))
+        # Updates of data before the mass may be trusted: those of the first TRUST_DATA_TIME.
+        self.min_updates = max(2, sum(1 for _ in self._schedule(TRUST_DATA_TIME)))
         self._residual_var = 0.0
         self._last_error = float("nan")
 
@@ -279,8 +338,10 @@ class InertialARNSPlanner(Planner):
         self._payload_used = np.zeros(10)
         self.confident = False
         self._set_payload(np.zeros(10))
-        self._next_update = meas.t
+        self._next_update = self._reset_time = meas.t
         self._qdot_hold = self._held_rates(meas.v[6:])
+        coupling = coupling_from_map(self.model_est, self.data_est, meas.q)  # nominal here
+        self._L_hold = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ self._qdot_hold
         self._ramp_done = False
         self.trusted_at = float("nan")
 
@@ -293,12 +354,26 @@ class InertialARNSPlanner(Planner):
             bound = np.minimum(bound, self.settings.joint_limits.velocity)
         return np.clip(qdot, -bound, bound)
 
+    def _period_at(self, elapsed: float) -> float:
+        """The estimator period [s] ``elapsed`` seconds after the reset."""
+        if elapsed < self.fast_time - 1e-12:
+            return min(FAST_PERIOD, self.estimator_period)
+        return self.estimator_period
+
+    def _schedule(self, horizon: float):
+        """Times [s] after the reset of the updates before ``horizon``."""
+        elapsed = 0.0
+        while elapsed < horizon - 1e-12:
+            yield elapsed
+            elapsed += self._period_at(elapsed)
+
     def update_if_due(self, meas: Measurement) -> bool:
-        """:meth:`update_estimate` once every ``estimator_period`` since the reset; True if run."""
+        """:meth:`update_estimate` when due since the reset (every ``FAST_PERIOD`` for the first
+        ``fast_time``, then every ``estimator_period``); True if run."""
         if meas.t < self._next_update - 1e-12:
             return False
         self.update_estimate(meas)
-        self._next_update += self.estimator_period
+        self._next_update += self._period_at(self._next_update - self._reset_time)
         return True
 
     def update_estimate(self, meas: Measurement) -> None:
@@ -325,17 +400,17 @@ class InertialARNSPlanner(Planner):
             self._trusted_since = self.trusted_at = meas.t
         if self.confident:
             self.payload_estimate = project_physical(params, self._floor)
-            self._payload_used = self.payload_estimate
+            self._payload_used = self.trust_weight(meas.t) * self.payload_estimate
             self._set_payload(self._payload_used)
 
     def trust_weight(self, t: float) -> float:
-        """Share ``w`` in [0, 1] of the estimated plan against the hold at time ``t`` [s].
+        """Share ``w`` in [0, 1] of the estimate in the plan at time ``t`` [s].
 
         0 until the estimate is trusted, then rising linearly to 1 over ``trust_ramp``. The plan
-        solves Eq. 19 on the estimated coupling for ``L = (1 - w) H_wphi qdot_c + w L_g`` and
-        ``xi = (1 - w) qdot_c + w xi_dot`` (:meth:`_plan_targets`): at ``w = 0`` it returns the
-        held capture rates ``qdot_c`` whatever the coupling, so ``qdot_d`` does not jump at the
-        trust (a jump the PD tracks with a lag is a second capture transient).
+        uses the body ``w pi_hat`` (a positive multiple of a physical body is physical) and the
+        null-space rates ``(1 - w) qdot_c + w xi_dot`` (:meth:`_plan_targets`), so ``qdot_d``
+        does not jump at the trust (a jump the PD tracks with a lag is a second capture
+        transient).
         """
         if not self.confident:
             return 0.0
@@ -386,23 +461,27 @@ class InertialARNSPlanner(Planner):
             L_g = self.momentum_estimate()[3:6] - pin.skew(self.data_est.com[0]) @ \
                 self.momentum_estimate()[:3]
         L_plan, xi_plan = self._plan_targets(coupling, L_g, self.settings.null_space(meas.t),
-                                             meas.t)
+                                             meas)
         qdot_d = rns_joint_rates(coupling, L_plan, xi_plan, self.omega_des(meas), self.settings,
                                  meas.q)
         return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor,
                            self._trace_P, self._last_error)
 
     def _plan_targets(self, coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
-                      t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. 19's momentum [N m s] (world axes) and null-space rates [rad/s]: the hold
-        ``(H_wphi qdot_c, qdot_c)`` before the trust, blended into ``(L_g, xi_dot)`` over the
-        ramp (:meth:`trust_weight`), ``(L_g, xi_dot)`` alone after it (no extra work)."""
+                      meas: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. 19's momentum [N m s] (world axes) and null-space rates [rad/s].
+
+        Before the trust the hold ``(L_c, qdot_c)``; after it ``L_c`` gives way to ``L_g`` over
+        :data:`MOMENTUM_RAMP` and ``qdot_c`` to ``xi_dot`` over ``trust_ramp``; then
+        ``(L_g, xi_dot)`` alone (no extra work).
+        """
         if self._ramp_done:
             return L_g, xi_dot
-        w = self.trust_weight(t)
-        if w >= 1.0:
+        w = self.trust_weight(meas.t)
+        if w >= 1.0 and meas.t - self._trusted_since >= MOMENTUM_RAMP:
             self._ramp_done = True
             return L_g, xi_dot
-        hold = self._qdot_hold
-        return ((1.0 - w) * (coupling.H_wphi @ hold) + w * L_g,
-                (1.0 - w) * hold + w * xi_dot)
+        w_L = 0.0 if not self.confident else min(1.0, (meas.t - self._trusted_since)
+                                                 / MOMENTUM_RAMP)
+        return ((1.0 - w_L) * self._L_hold + w_L * L_g,
+                (1.0 - w) * self._qdot_hold + w * xi_dot)
