@@ -75,8 +75,12 @@ data matter, and the 50 ms floor is then 50 updates. Over 20 drawn targets (belo
 lowered the median panda peak ratio from 0.63 to 0.49 (its worst target from 2.78 to 1.32)
 and left the others within their intervals (peak, RMS: spatial 1.02, 0.80 -> 1.00, 0.81; planar
 0.97, 0.63 -> 0.98, 0.63); 0.1 s gave peaks 0.49, 1.01, 0.97. It costs 180 more updates once
-per capture (one update: 37 us CPU on ``paper_planar``, 41 us on panda; ~7 ms in all), nothing
-after 0.2 s. ``ct_id``'s identifier runs the same schedule.
+per capture: a 0.3 s closed loop (``arns_inertial+pd``) took 15.6 ms more CPU on
+``paper_planar`` and 21.5 ms on panda (87 and 119 us per extra update in the loop, best of 5 on
+a shared machine; ``update_estimate`` alone, warm, 37 and 41 us). No step costs more than an
+update step of the 10 ms schedule, and nothing changes after 0.2 s (``plan`` after the ramps:
+16.0 against 16.6 us before the hold on planar, 17.7 against 17.4 us on panda without joint
+limits). ``ct_id``'s identifier runs the same schedule.
 
 The estimate is projected onto physically consistent inertias by clipping the eigenvalues of its
 4 x 4 pseudo-inertia ``J = [[Sigma, m c], [m c^T, m]]`` (``Sigma = tr(I_O)/2 1 - I_O``) at a
