@@ -1,6 +1,13 @@
 """The table of issue 13: plant step, closed-loop step and ``coupling_matrices``, before -> after,
 with the anchors measured in the same run (one ``pin.aba``, ``pin.ccrba``, MuJoCo's RK4 step).
 
+The closed-loop rows are the issue's four, as it names them (``arns_vffrls+ssade_elm`` and
+``arns_inertial+pd`` on ``paper_planar``, ``arns_vffrls+ssade_elm`` and
+``arns_inertial+ssade_elm`` on ``panda_satellite``), then the ``+pd`` rows of the other
+planner-scenario pairs. The ``ssade_elm`` ELMs are trained once at a small budget
+(:data:`ELM_BUDGET`, Table 2's 60 hidden nodes, so the law costs what the paper's does) and
+cached; the scenario's online gate is on, and the parts table times the law with it off too.
+
 "Before" is the frozen loop and plant of git 43a72a1 (``tests/reference_loop.py``: every
 array allocated, every signal logged every step, ``np.linalg.solve`` in the projection) and,
 for ``arns_inertial``, the regressor evaluation of 3f21f97 (``ReferenceInertialPlanner``) at
@@ -509,6 +516,8 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
               f"{c['before'] / c['checked']:.2f} | ccrba {c['ccrba']:.2f} us | "
               f"{c['checked'] / c['ccrba']:.1f} x / {c['unchecked'] / c['ccrba']:.1f} x | "
               f"<= 2 x ccrba |")
+    if not ident:  # --periods with no value: no identification runs
+        return
     print("\narns_inertial + PD on paper_planar: identified target (end of run) against the "
           "estimator period and the prior delta")
     print("| period [ms] | delta | mass err [%] | m c_x err [%] | I_zz err [%] | "
