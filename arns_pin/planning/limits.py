@@ -38,6 +38,10 @@ the URDF. Without ``dt`` only the measured positions are used.
 damper is inactive, steps 1 and 3 reduce to the velocity bound, and
 :meth:`JointLimits.damper_inactive` lets the planner skip the projector and the active set
 (:func:`enforce_far_from_limits`): the same command up to the round-off of ``N xi_dot``.
+When that plan also meets the rate bound on every joint (the usual step once more), steps 2
+and 3 and the planner's uniform scaling are each the identity, bit for bit, and are skipped
+(:func:`far_from_limits_rates`; panda's planner 42 -> 32 us a step inside the loop, median,
+shared machine).
 
 Pinocchio gives an unlimited joint limits of about ``+-1.8e308`` (or ``+-inf``), and a
 continuous joint is a (cos, sin) pair whose limits are meaningless: both count as unlimited.
