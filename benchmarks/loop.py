@@ -468,7 +468,8 @@ def print_sections(rows: dict, loops: dict) -> None:
 
 def print_breakdown(rows: dict, loops: dict) -> None:
     for case, parts in rows.items():
-        total = sum(t for name, t in parts.items() if not name.startswith("  of which"))
+        # Per step: neither the share of the law ("of which") nor a once-per-period update.
+        total = sum(t for name, t in parts.items() if not name.startswith(("  of which", "+")))
         measured = loops[(case, "after")]
         print(f"\nwhere a fast step goes, {_label(case)} (each part alone, CPU; the "
               f"whole loop measured {measured:.1f} us/step: the rest is its bookkeeping, the "
@@ -477,7 +478,7 @@ def print_breakdown(rows: dict, loops: dict) -> None:
         print("|---|---|---|")
         for name, t in parts.items():
             print(f"| {name} | {t:.1f} | {100 * t / total:.0f} % |")
-        print(f"| sum | {total:.1f} | |")
+        print(f"| sum per step (without the once-per-period lines) | {total:.1f} | |")
 
 
 def print_tables(plant, mj, loops, coupling, ident) -> None:
