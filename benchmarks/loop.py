@@ -477,7 +477,8 @@ def print_breakdown(rows: dict, loops: dict) -> None:
         print("| part | [us] | share |")
         print("|---|---|---|")
         for name, t in parts.items():
-            print(f"| {name} | {t:.1f} | {100 * t / total:.0f} % |")
+            share = "-" if name.startswith("+") else f"{100 * t / total:.0f} %"
+            print(f"| {name} | {t:.1f} | {share} |")
         print(f"| sum per step (without the once-per-period lines) | {total:.1f} | |")
 
 
