@@ -93,8 +93,9 @@ harm once the ELM is out (draw 15, ELM term gated to ~0: 2.0x PD with ``E_max s(
 ``arns_vffrls``: 0.51x PD with it, 0.95x with it tied to the ELM's gain). Measured effect over
 20 draws on ``arns_vffrls`` (reduced budget, share of draws with RMS over joints <= PD's,
 without -> with the gate): planar ELM 95 -> 100 %, PSO-ELM 55 -> 95 %, SSADE-ELM 60 -> 100 %;
-panda 80 -> 100 %, 40 -> 90 %, 30 -> 85 %, the worst draw from 130x PD to 1.09x; details in
-the closing note of issue 10.
+panda 80 -> 100 %, 40 -> 90 %, 30 -> 85 %, the worst draw from 130x PD to 1.09x. On
+``arns_inertial`` the benefit stays: 100 % of draws either way, median ratio to PD 0.30-0.40
+-> 0.31-0.41 (planar), 0.46-0.50 -> 0.48-0.52 (panda). Details in the closing note of issue 10.
 
 Not for ``ct_elm``. The argument needs each joint's own authority ``G_ii`` > 0 (here ``a``
 acts on ``qddot`` through ``G = Mbar_true^-1 diag(M_ii)``, whose diagonal is positive for
