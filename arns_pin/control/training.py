@@ -479,13 +479,21 @@ def make_controller(
     kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
               guard=None, name=name)
     if not spec.paper_law:
-        kw.update(guarded_adaptation(K, Lam, trained, mu, beta_bound))
-        kw["guard"] = compensation_guard(trained)
-        if gate_time_constant > 0 and not spec.model_based:  # ct_elm: see OnlineGate
-            kw["gate"] = OnlineGate(K, Lam, gate_time_constant)
+        kw.update(_guards(spec, K, Lam, trained, mu, beta_bound, gate_time_constant))
     if spec.model_based:
         return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
     return AdaptiveRobustController(K, Lam, elms, **kw)
+
+
+def _guards(spec, K: np.ndarray, Lam: np.ndarray, trained: Sequence[TrainedELM], mu: float,
+            beta_bound: float | None, gate_time_constant: float) -> dict:
+    """The guarded laws' keywords: adaptation (c), compensation guard (a, b, d), online gate (e)
+    (not for ``ct_elm``: see :class:`OnlineGate`)."""
+    kw = guarded_adaptation(K, Lam, trained, mu, beta_bound)
+    kw["guard"] = compensation_guard(trained)
+    if gate_time_constant > 0 and not spec.model_based:
+        kw["gate"] = OnlineGate(K, Lam, gate_time_constant)
+    return kw
 
 
 def _untrained_controller(name: str, K: np.ndarray, Lam: np.ndarray, robot: SpaceRobot | None,
