@@ -160,7 +160,7 @@ def test_far_from_every_limit_the_fast_path_gives_the_full_enforcement(seed):
     """Second code path: with every joint farther than ``margin`` from its limits (measured and
     planned), the projector-free path equals the active-set path to round-off, and both advance
     ``q_d`` alike; 0.1 rad inside the margin the fast path is refused."""
-    from arns_pin.planning.limits import enforce_far_from_limits
+    from arns_pin.planning.limits import far_from_limits_rates
 
     H_wphi, projector, particular, rng = _random_case(seed)
     xi = rng.uniform(-1.0, 1.0, 6)
@@ -175,7 +175,7 @@ def test_far_from_every_limit_the_fast_path_gives_the_full_enforcement(seed):
     assert full.damper_inactive(positions) and fast.damper_inactive(positions)
     qdot_full = enforce_limits(particular, projector @ xi, projector, full, positions, bound)
     homogeneous = xi - damped_pinv(H_wphi, 1e-3) @ (H_wphi @ xi)
-    qdot_fast = enforce_far_from_limits(particular, homogeneous, fast, bound)
+    qdot_fast = far_from_limits_rates(particular, homogeneous, fast, bound)[0]
     np.testing.assert_allclose(qdot_fast, qdot_full, rtol=0, atol=1e-12)
     np.testing.assert_allclose(fast.planned.positions, full.planned.positions, rtol=0, atol=1e-15)
 

@@ -353,9 +353,9 @@ class InertialARNSPlanner(Planner):
         """The joint rates held before the estimate is trusted: the capture's measured rates
         [rad/s], each clipped to the plan's bound (``qdot_max`` and the URDF's velocity), so the
         plan returns them unchanged whatever coupling it is solved with."""
-        bound = self.settings.qdot_max
-        if self.settings.joint_limits is not None:
-            bound = np.minimum(bound, self.settings.joint_limits.velocity)
+        bound, limits = self.settings.qdot_max, self.settings.joint_limits
+        if limits is not None:  # the bound the planner's own velocity step uses
+            bound = limits.rate_bound(bound)
         return np.clip(qdot, -bound, bound)
 
     def _period_at(self, elapsed: float) -> float:

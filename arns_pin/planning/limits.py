@@ -37,7 +37,7 @@ the URDF. Without ``dt`` only the measured positions are used.
 **Far from every limit** (both distances above ``margin`` on every joint, the usual step) the
 damper is inactive, steps 1 and 3 reduce to the velocity bound, and
 :meth:`JointLimits.damper_inactive` lets the planner skip the projector and the active set
-(:func:`enforce_far_from_limits`): the same command up to the round-off of ``N xi_dot``.
+(:func:`far_from_limits_rates`): the same command up to the round-off of ``N xi_dot``.
 When that plan also meets the rate bound on every joint (the usual step once more), steps 2
 and 3 and the planner's uniform scaling are each the identity, bit for bit, and are skipped
 (:func:`far_from_limits_rates`; panda's planner 42 -> 32 us a step inside the loop, median,
@@ -56,8 +56,7 @@ import numpy as np
 from ..exceptions import ScenarioError
 from ..model import SpaceRobot
 
-__all__ = ["JointLimits", "PlannedPositions", "enforce_far_from_limits", "enforce_limits",
-           "far_from_limits_rates"]
+__all__ = ["JointLimits", "PlannedPositions", "enforce_limits", "far_from_limits_rates"]
 
 #: A URDF limit beyond this size [rad] or [m] means "unlimited".
 UNLIMITED = 1e10
@@ -269,22 +268,11 @@ def enforce_limits(
     return _bound_clip_commit(particular, homogeneous, limits, qdot_max, low, high)
 
 
-def enforce_far_from_limits(particular: np.ndarray, homogeneous: np.ndarray,
-                            limits: JointLimits, qdot_max: np.ndarray) -> np.ndarray:
-    """:func:`enforce_limits` where :meth:`JointLimits.damper_inactive` holds: the damper bounds
-    are infinite, so only the velocity bound (steps 2, 3) and the ``q_d`` update remain.
-
-    Args:
-        particular, homogeneous: (n,) ``p`` and ``N xi_dot`` [rad/s].
-        limits: The joint limits.
-        qdot_max: (n,) the planner's rate bound [rad/s].
-    """
-    return far_from_limits_rates(particular, homogeneous, limits, qdot_max)[0]
-
-
 def far_from_limits_rates(particular: np.ndarray, homogeneous: np.ndarray, limits: JointLimits,
                           qdot_max: np.ndarray) -> tuple[np.ndarray, bool]:
-    """:func:`enforce_far_from_limits` and whether the plan met every bound untouched.
+    """:func:`enforce_limits` where :meth:`JointLimits.damper_inactive` holds (the damper
+    bounds are infinite, so only the velocity bound, steps 2 and 3, and the ``q_d`` update
+    remain), and whether the plan met every bound untouched.
 
     The usual step: ``|p + h| <= bound`` on every joint. Then the null-space scale is 1
     (``p + 1.0 h`` is ``p + h``, bit for bit), the clip to ``+-bound`` returns its input
