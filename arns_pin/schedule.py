@@ -171,10 +171,31 @@ def _timed(work: Callable[[Any], Any], task: Task) -> Done:
                 cpu_s=time.process_time() - cpu, peak_rss_mb=peak)
 
 
-def _ignore_sigint() -> None:
-    # The parent owns Ctrl-C: it stops the workers and keeps what finished. A worker that
-    # also caught SIGINT would print its own KeyboardInterrupt traceback.
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _worker_signals() -> None:
+    """A worker's signal state: Ctrl-C ignored, SIGTERM the default (die quietly).
+
+    The parent owns Ctrl-C: it stops the workers and keeps what finished. A forked worker
+    inherits the parent's handlers, among them the CLI's SIGTERM -> ``KeyboardInterrupt``,
+    so ``_stop_pool``'s ``terminate()`` would make each worker print a traceback. The
+    parent forks with both signals blocked (:func:`_submit`), so none can arrive before
+    this runs; they are unblocked here, once the handlers are the worker's own.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+
+
+def _submit(pool: ProcessPoolExecutor, work: Callable[[Any], Any], task: Task) -> Future:
+    # submit() may fork a worker; blocked signals stay pending in the parent and are
+    # delivered when the mask is restored, so Ctrl-C during a fork is not lost.
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        return pool.submit(_timed, work, task)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def execute(tasks: list[Task], work: Callable[[Any], Any], jobs: int,
@@ -191,12 +212,12 @@ def execute(tasks: list[Task], work: Callable[[Any], Any], jobs: int,
             _report(graph, _timed(work, task), on_done)
         return
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context,
-                               initializer=_ignore_sigint)
+                               initializer=_worker_signals)
     running: dict[Future, Task] = {}
     try:
         while True:
             while len(running) < jobs and (task := graph.pop_ready()) is not None:
-                running[pool.submit(_timed, work, task)] = task
+                running[_submit(pool, work, task)] = task
             if not running:
                 break
             finished, _ = wait(running, return_when=FIRST_COMPLETED)

@@ -80,6 +80,36 @@ def test_two_workers_run_each_task_once_after_its_needs(tmp_path):
             assert ends[need].end <= ends[task.key].start  # a need ends before its user starts
 
 
+def _signal_state(_payload) -> tuple[str, str, bool]:
+    import signal
+
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    return (str(signal.getsignal(signal.SIGINT)), str(signal.getsignal(signal.SIGTERM)),
+            bool(blocked & {signal.SIGINT, signal.SIGTERM}))
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def test_a_worker_ignores_ctrl_c_and_dies_quietly_on_sigterm_whatever_the_parent_set():
+    # The CLI turns SIGTERM into KeyboardInterrupt; a forked worker that kept that handler
+    # printed a traceback when the pool was stopped (seen in CI as a flaky Ctrl-C test).
+    import signal
+
+    before = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    try:
+        ends = []
+        execute([Task("a", 1.0), Task("b", 1.0)], _signal_state, 2, ends.append)
+        assert signal.getsignal(signal.SIGTERM) is _raise_keyboard_interrupt  # parent's kept
+        assert not signal.pthread_sigmask(signal.SIG_BLOCK, set()) & {signal.SIGTERM}
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    for done in ends:
+        assert done.pid != os.getpid() and done.error is None
+        assert done.value == (str(signal.SIG_IGN), str(signal.SIG_DFL), False)
+
+
 def test_figures_drawn_by_two_processes_are_those_drawn_here(tmp_path):
     from arns_pin.results.figures import write_figures
     from arns_pin.results.report import load_runs
