@@ -401,8 +401,11 @@ def _example_robot_urdf(name: str) -> tuple[Path, tuple[str, ...], tuple[str, ..
             wrapper = example_robot_data.load(name)
     except ValueError as exc:
         known = ", ".join(sorted(EXAMPLE_ROBOTS))
+        # EXAMPLE_ROBOTS holds the arms with a known end effector and locked fingers; any
+        # other loadable robot works too, and `list robots` enumerates them all (~70).
         raise ModelError(
-            f"neither a URDF file nor an example-robot-data name (supported arms: {known})",
+            f"neither a URDF file nor an example-robot-data name (arms with a known end "
+            f"effector: {known}; every loadable robot: arns-pin list robots)",
             source=name,
         ) from exc
     urdf = Path(wrapper.urdf) if hasattr(wrapper, "urdf") else None

@@ -71,8 +71,9 @@ def test_unknown_frame_suggests_close_names():
 
 
 def test_unknown_example_robot_name():
-    with pytest.raises(ModelError, match="nosuchrobot.*neither a URDF file nor"):
+    with pytest.raises(ModelError, match="nosuchrobot.*neither a URDF file nor") as info:
         load_robot("nosuchrobot")
+    assert "arns-pin list robots" in str(info.value)  # the full list, not only the 7 curated
 
 
 def test_missing_urdf_file():
