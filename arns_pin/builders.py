@@ -16,7 +16,8 @@ import pinocchio as pin
 from . import registry
 from .control import make_controller, paper_gains
 from .control.base import JointController
-from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
+from .exceptions import ModelError, ScenarioError
+from .model import LOCKED_JOINTS_ELEMENT, Base, Payload, SpaceRobot, attach_payload, load_robot
 from .planning import (
     ARNSPlanner,
     AttitudeARNSPlanner,
@@ -66,7 +67,14 @@ def build_robot(scenario: Scenario, *, check: bool = True) -> SpaceRobot:
         base = Base(mass=b.mass, inertia=_inertia_matrix(b.inertia), mount=mount,
                     size=tuple(b.size))
     source = scenario.robot_source()
-    robot = load_robot(source, base=base, ee_frame=table.ee_frame)
+    try:
+        robot = load_robot(source, base=base, ee_frame=table.ee_frame,
+                           locked_joints=table.locked_joints)
+    except ModelError as exc:
+        if exc.element != LOCKED_JOINTS_ELEMENT:
+            raise
+        raise ScenarioError(f"{scenario.path or '<scenario>'}: robot.locked_joints: "
+                            f"{exc.rule}") from None
     if check:
         scenario.check_robot(robot.n_joints, robot.joint_names, table.source)
     return robot

@@ -445,16 +445,28 @@ def _build_model(
         model.appendBodyToJoint(1, pin.Inertia(base.mass, np.zeros(3), base.inertia), root_M_sat)
         model.addBodyFrame("satellite", 1, root_M_sat, _root_body_frame(model))
     if locked:
-        missing = [name for name in locked if not model.existJointName(name)]
-        if missing:
-            raise ModelError(
-                f"cannot lock unknown joints {missing}; joints: {list(model.names)[2:]}",
-                source=source,
-            )
+        _check_lockable(model, locked, source)
         ids = [model.getJointId(name) for name in locked]
         model = pin.buildReducedModel(model, ids, pin.neutral(model))
         model.gravity = pin.Motion.Zero()
     return model
+
+
+#: The ``element`` of the :class:`ModelError` about ``locked_joints`` (so that a scenario
+#: builder can name its key).
+LOCKED_JOINTS_ELEMENT = "locked_joints"
+
+
+def _check_lockable(model: pin.Model, locked: tuple[str, ...], source: str) -> None:
+    """Every name is an arm joint (not the free flyer); at least one joint stays free."""
+    arm = list(model.names)[2:]
+    unknown = [name for name in locked if name not in arm]
+    if unknown:
+        raise ModelError(f"cannot lock {unknown}: no such arm joint; joints: {arm}",
+                         source=source, element=LOCKED_JOINTS_ELEMENT)
+    if len(set(locked)) >= len(arm):
+        raise ModelError(f"locking {list(locked)} leaves no arm joint to plan with",
+                         source=source, element=LOCKED_JOINTS_ELEMENT)
 
 
 def _root_body_frame(model: pin.Model) -> int:

@@ -172,8 +172,24 @@ class RobotTable(_Table):
                                  description="grasp frame; default: automatic (ee, tool frame)")
     initial_joints: PerJoint = Field(0.0, description="[rad] or [m] arm posture at t = 0")
     ignore_joint_limits: bool = Field(False, description="plan as if the URDF had no joint limits")
+    locked_joints: list[str] | None = Field(
+        None, description="joints held at 0 [rad] or [m] and removed from the arm (e.g. gripper "
+        "fingers); default: none for a URDF, the fingers of a known example-robot-data arm")
     base: BaseTable | None = Field(None, description="satellite for a fixed-base arm; default: "
                                    "the URDF root is the base (example-robot-data: 100 kg cube)")
+
+
+    @field_validator("locked_joints")
+    @classmethod
+    def _distinct_names(cls, names: list[str] | None) -> list[str] | None:
+        if names is None:
+            return names
+        if any(not name.strip() for name in names):
+            raise ValueError("joint names must not be empty")
+        repeated = sorted({name for name in names if names.count(name) > 1})
+        if repeated:
+            raise ValueError(f"names a joint more than once: {repeated}")
+        return names
 
 
 class TargetTable(_Table):

@@ -218,6 +218,7 @@ def size_scenario(source: str, name: str, *, seed: int = 0) -> ScenarioSizing:
     values, payload = _target_table(robot, robot.configuration(joints))
     values.update(_arm_tables(robot, payload, joints, dt))
     values.update({"name": name, "robot.source": source, "robot.ee_frame": robot.ee_frame,
+                   "robot.locked_joints": list(robot.locked_joints),
                    "sim.duration": DURATION,
                    "description": f"{Path(source).stem} captures a target sized to its reach"})
     if base_needed:

@@ -82,7 +82,7 @@ def test_missing_urdf_file():
 
 
 def test_locking_unknown_joint():
-    with pytest.raises(ModelError, match="cannot lock unknown joints.*nope"):
+    with pytest.raises(ModelError, match="cannot lock.*nope.*no such arm joint"):
         load_robot(URDF / "planar_3dof.urdf", locked_joints=["nope"])
 
 
