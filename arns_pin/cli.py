@@ -205,7 +205,8 @@ def cmd_schema(args: argparse.Namespace) -> int:
 def cmd_init(args: argparse.Namespace) -> int:
     from .sizing import write_scenario_file
 
-    path = write_scenario_file(args.source, args.out, name=args.name, force=args.force)
+    path = write_scenario_file(args.source, args.out, name=args.name, force=args.force,
+                               locked_joints=args.lock, ee_frame=args.ee_frame)
     print(f"wrote {path}: run it with  arns-pin run {path}")
     return 0
 
@@ -302,6 +303,10 @@ def _add_tools(sub) -> None:
     init.add_argument("--out", required=True, help="scenario file to write (.toml)")
     init.add_argument("--name", default=None, help="scenario name (default: the file's stem)")
     init.add_argument("--force", action="store_true", help="overwrite an existing file")
+    init.add_argument("--lock", nargs="*", default=None, metavar="JOINT",
+                      help="joints held at zero, sized without them (robot.locked_joints; "
+                      "default: the robot's own, e.g. panda's fingers; none: --lock alone)")
+    init.add_argument("--ee-frame", default=None, help="grasp frame (default: automatic)")
     init.set_defaults(func=cmd_init)
 
     lister = sub.add_parser("list", help="list planners, controllers, estimators, scenarios "

@@ -30,6 +30,7 @@ Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-spac
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -200,16 +201,21 @@ def _spin_rate(robot: SpaceRobot, q0: np.ndarray, mass: float, *, com_offset: fl
     return float(np.clip(PASSIVE_BASE_RATE / per_unit_spin, 0.1, 2.0))
 
 
-def size_scenario(source: str, name: str, *, seed: int = 0) -> ScenarioSizing:
-    """Size a scenario to the robot ``source`` (URDF path or example-robot-data name)."""
+def size_scenario(source: str, name: str, *, seed: int = 0,
+                  locked_joints: Sequence[str] | None = None,
+                  ee_frame: str | None = None) -> ScenarioSizing:
+    """Size a scenario to the robot ``source`` (URDF path or example-robot-data name), with
+    ``locked_joints`` held at zero (default: the robot's own, see :func:`load_robot`) and the
+    grasp at ``ee_frame`` (default: automatic)."""
     notes = []
     base_needed = False
+    options = {"locked_joints": locked_joints, "ee_frame": ee_frame}
     try:
-        robot = load_robot(source)
+        robot = load_robot(source, **options)
     except ModelError as exc:
         if "has no mass" not in str(exc):
             raise
-        robot, base_needed = load_robot(source, base=Base()), True
+        robot, base_needed = load_robot(source, base=Base(), **options), True
         notes.append("the URDF's root link has no mass: the arm is mounted on the default "
                      "100 kg satellite ([robot.base])")
     dt = ScenarioData.model_fields["sim"].default.dt
@@ -284,8 +290,10 @@ def _render_table(prefix: str, field, values: dict) -> list[str]:
 
 
 def write_scenario_file(source: str, out: str | os.PathLike, *, name: str | None = None,
-                        force: bool = False) -> Path:
-    """Size a scenario to ``source`` and write it to ``out``; it is validated before writing."""
+                        force: bool = False, locked_joints: Sequence[str] | None = None,
+                        ee_frame: str | None = None) -> Path:
+    """Size a scenario to ``source`` and write it to ``out``; it is validated before writing.
+    ``locked_joints``, ``ee_frame``: as :func:`size_scenario`."""
     path = Path(out)
     if path.exists() and not force:
         raise UsageError(f"--out {path}: exists already (pass --force to overwrite)")
@@ -294,7 +302,8 @@ def write_scenario_file(source: str, out: str | os.PathLike, *, name: str | None
     is_file = source.endswith(".urdf") or os.sep in source or Path(source).is_file()
     written_source = os.path.relpath(Path(source).resolve(), path.resolve().parent) \
         if is_file else source
-    sizing = size_scenario(source, name or path.stem)
+    sizing = size_scenario(source, name or path.stem, locked_joints=locked_joints,
+                           ee_frame=ee_frame)
     sizing.values["robot.source"] = written_source
     text = _render(sizing.values, sizing.notes)
     from .scenario import tomllib

@@ -94,3 +94,21 @@ def test_init_writes_the_locked_fingers_and_an_empty_list_frees_them(tmp_path):
     with pytest.raises(ScenarioError, match="has 7 entries.*9 joints"):
         build_robot(load_scenario(path))
     assert build_robot(load_scenario(path), check=False).n_joints == 9
+
+
+def test_init_sizes_the_arm_without_the_locked_joints(tmp_path):
+    def init(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "arns_pin", "init", SPATIAL, *args],
+                              cwd=tmp_path, env=ENV, capture_output=True, text=True,
+                              timeout=300)
+
+    done = init("--lock", "joint5", "--ee-frame", "link6", "--out", "arm.toml")
+    assert done.returncode == 0, done.stderr
+    scenario = load_scenario(tmp_path / "arm.toml")
+    assert scenario.robot.locked_joints == ["joint5"] and scenario.robot.ee_frame == "link6"
+    robot = build_robot(scenario)  # checks every per-joint list against the 5 joints left
+    assert robot.n_joints == 5 and "joint5" not in robot.joint_names
+    assert len(scenario.controller.K) == len(scenario.planner.xi_dot) == 5
+    bad = init("--lock", "joint9", "--out", "bad.toml")
+    assert bad.returncode == 2 and not (tmp_path / "bad.toml").exists()
+    assert len(bad.stderr.strip().splitlines()) == 1 and "joint9" in bad.stderr, bad.stderr
