@@ -1,7 +1,8 @@
 """Session set-up: build the compiled plant step once, before any test runs.
 
 The first :class:`~arns_pin.sim.Plant` of an environment compiles ``arns_pin/sim/native``
-(30-60 s, once per user cache). Doing it here keeps that one-time cost out of whichever test
+(30-60 s, once per user cache), and the first ELM controller compiles the control law
+(``arns_pin/native/law.cpp``, ~1 s). Doing it here keeps that one-time cost out of whichever test
 happens to create the first plant, so every single test stays within seconds; the header line
 (shown without ``-q``) says which plant step the suite exercises.
 """
@@ -12,10 +13,15 @@ _STATUS: list[str] = []
 
 
 def pytest_sessionstart(session) -> None:
+    from arns_pin.control import adaptive_robust
+    from arns_pin.native import law
     from arns_pin.sim import native
 
     _STATUS.append(native.status())  # builds the library if this environment has none yet
+    adaptive_robust._checked_library()  # the compiled law (~1 s) and its check of bits
+    _STATUS.append(law.status())
 
 
 def pytest_report_header(config) -> str:
-    return f"arns-pin plant step: {_STATUS[0] if _STATUS else 'unknown'}"
+    plant, law = _STATUS if len(_STATUS) == 2 else ("unknown", "unknown")
+    return f"arns-pin plant step: {plant}\narns-pin control law: {law}"

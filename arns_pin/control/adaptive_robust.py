@@ -116,8 +116,9 @@ import numpy as np
 from scipy.special import expit
 
 from ..exceptions import ControlError
+from ..native import law as _compiled
 from .base import JointController, JointReference
-from .elm import ELM, N_INPUTS
+from .elm import ELM, N_INPUTS, InputNormalizer
 
 __all__ = ["AdaptiveRobustController", "CompensationGuard", "OnlineGate"]
 
@@ -213,18 +214,34 @@ class OnlineGate:
         self._filtered = np.zeros((2, m + 1, n))  # [after 1/K, after 1/Lambda] of [y, p_j]
         self._b = np.zeros((m, n))
         self._gram = np.zeros((m, m, n))
-        self._evidence = 0.0
+        # [evidence, prev_dt]: an array, so that the compiled law writes them in place.
+        self._scalars = np.zeros(2)
         self._prev = np.zeros((m + 2, n))  # qdot, a, p_j of the previous step
-        self._prev_dt = 0.0
         self._weights_dt = -1.0
         self._weights_cache: tuple = ()
 
+    @property
+    def _evidence(self) -> float:
+        """The weight ``1 - exp(-t / T)`` the averages have gathered since :meth:`reset`."""
+        return float(self._scalars[0])
+
+    @_evidence.setter
+    def _evidence(self, value: float) -> None:
+        self._scalars[0] = value
+
+    @property
+    def _prev_dt(self) -> float:
+        """[s] The period of the step :meth:`record` saw last (0: none since :meth:`reset`)."""
+        return float(self._scalars[1])
+
+    @_prev_dt.setter
+    def _prev_dt(self, value: float) -> None:
+        self._scalars[1] = value
+
     def reset(self) -> None:
         """Forget the measured evidence (all gains 0)."""
-        for a in (self.gain, self._raw, self._filtered, self._b, self._gram):
+        for a in (self.gain, self._raw, self._filtered, self._b, self._gram, self._scalars):
             a[...] = 0.0
-        self._evidence = 0.0
-        self._prev_dt = 0.0
 
     def update(self, qdot: np.ndarray) -> np.ndarray:
         """Fold in the step that ended at this measurement ``qdot`` [rad/s]; returns the
@@ -300,6 +317,15 @@ class AdaptiveRobustController(JointController):
             ``tau_a`` is the ELM term times the gate's gain, and Eq. 34 adapts with the same
             factor (the gradient of ``g h beta_hat``).
         name: Label of the controller in results ("elm", "pso_elm", "ssade_elm", ...).
+        backend: ``"auto"`` (the compiled law of :mod:`arns_pin.native.law` if it builds and
+            loads here, else the Python law), ``"native"`` (raise
+            :class:`~arns_pin.native.law.LawUnavailable` if it cannot) or ``"python"``. Both
+            give the same torques and states bit for bit (``tests/test_native_law.py``);
+            :attr:`backend` says which runs. The compiled law reads the gains, ``mu``, the
+            guard and the gate given here once: change them by making a new controller.
+
+    Attributes:
+        backend: ``"native"`` or ``"python"``: the law that runs.
 
     Raises:
         ControlError: On invalid gains, ELMs or hyper-parameters.
@@ -318,8 +344,11 @@ class AdaptiveRobustController(JointController):
         guard: CompensationGuard | None = None,
         gate: OnlineGate | None = None,
         name: str = "elm",
+        backend: str = "auto",
     ) -> None:
         super().__init__(K, Lam)
+        if backend not in ("auto", "native", "python"):
+            raise ControlError(f"backend must be auto, native or python, got {backend!r}")
         n = self.n_joints
         elms = list(elms)
         l_nodes = _hidden_size(elms, n)
@@ -359,6 +388,63 @@ class AdaptiveRobustController(JointController):
         self._shape = (n,)
         self.last_adaptive = np.zeros(n)
         """(n,) the last ELM term ``h_i beta_hat_i`` [rad/s^2] (before the update)."""
+        self._requested = backend
+        self._law = self._compiled_law()
+        self.backend = "python" if self._law is None else "native"
+
+    def _compiled_law(self) -> _compiled.NativeLaw | None:
+        """The compiled law over this controller's arrays, or ``None`` for the Python law."""
+        if self._requested == "python":
+            return None
+        library = _checked_library()
+        if library is None:
+            if self._requested == "native":
+                raise _compiled.LawUnavailable(
+                    f"the native control law is unavailable: {_compiled.status()[8:]}")
+            return None
+        try:
+            return self._bind(library)
+        except _compiled.LawUnavailable:
+            if self._requested == "native":
+                raise
+            return None
+
+    def _bind(self, library) -> _compiled.NativeLaw:
+        """A :class:`~arns_pin.native.law.NativeLaw` over this controller's own arrays."""
+        guard, gate = self.guard, self.gate
+        arrays = {"K": self.K, "Lam": self.Lam, "E_max": self.E_max, "mu": self.mu,
+                  "mu_joint": self._mu_joint, "a_blk": self._a_blk, "b": self._b,
+                  "beta": self._beta, "x": self._x, "x_in": self._x_in, "z": self._z,
+                  "hb": self._hb}
+        if guard is not None:
+            self._enabled = guard.enabled.astype(float)  # the mask as the 0/1 it multiplies by
+            arrays.update(input_low=guard.input_low, input_high=guard.input_high,
+                          target_low=guard.target_low, target_high=guard.target_high,
+                          enabled=self._enabled)
+        if gate is not None:
+            arrays.update(gain=gate.gain, raw=gate._raw, filtered=gate._filtered,
+                          gate_b=gate._b, gram=gate._gram, prev=gate._prev,
+                          scalars=gate._scalars)
+        return _compiled.NativeLaw(library, self.n_joints, self.hidden_nodes,
+                                   self.boundary_layer, self.beta_bound, arrays)
+
+    def __getstate__(self) -> dict:
+        """Pickled and copied without the compiled law (it holds addresses of this object's
+        arrays) nor the views of the work buffers; :meth:`__setstate__` makes both again."""
+        state = dict(self.__dict__)
+        for view in ("_law", "_x_flat", "_e", "_edot", "_h"):
+            del state[view]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        # Pickling copies a view's data, not the view: without this, the copy's ELM would
+        # read a stale input (x_flat) and adapt on stale hidden outputs (h).
+        self._x_flat = self._x.reshape(-1)
+        self._e, self._edot = self._x[:, 3], self._x[:, 4]
+        self._h = self._z.reshape(self._hb.shape)
+        self._law = self._compiled_law()
+        self.backend = "python" if self._law is None else "native"
 
     @property
     def beta(self) -> np.ndarray:
@@ -401,6 +487,20 @@ class AdaptiveRobustController(JointController):
                 inputs); ``beta_hat`` is then left unchanged.
         """
         self._check_inputs(q, qdot, inertia_diag, dt)
+        law = self._law
+        if law is not None:
+            try:  # one copy of every input into the buffer the compiled law reads
+                np.concatenate((q, qdot, ref.q, ref.qdot, ref.qddot, inertia_diag),
+                               out=law.inputs)
+            except (ValueError, TypeError):  # a reference that broadcasts: the Python law
+                pass
+            else:
+                return self._compiled_torque(law, inertia_diag, dt)
+        return self._python_torque(q, qdot, ref, inertia_diag, dt)
+
+    def _python_torque(self, q: np.ndarray, qdot: np.ndarray, ref: JointReference,
+                       inertia_diag: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`torque` in numpy (the reference of the compiled law, bit for bit)."""
         gain = None if self.gate is None else self.gate.update(qdot)
         r, edot, tau_a = self._elm_term(q, qdot, ref)
         if self.boundary_layer is None:
@@ -421,6 +521,30 @@ class AdaptiveRobustController(JointController):
         self._adapt(r, dt, None if gain is None else gain[0])
         if gain is not None:
             self.gate.record(qdot, acc, terms, dt)
+        self.last_adaptive = tau_a
+        return u
+
+    def _compiled_torque(self, law: _compiled.NativeLaw, inertia_diag: np.ndarray,
+                         dt: float) -> np.ndarray:
+        """:meth:`torque` by the compiled law, on the inputs copied into ``law.inputs``."""
+        actuate = type(self)._actuate is AdaptiveRobustController._actuate
+        code, u, tau_a = law.run(dt, actuate)
+        if code == 2:  # the gate's weights for its last period, computed by numpy once
+            prev_dt = self.gate._prev_dt
+            a_k, a_l, w = self.gate._weights(prev_dt)
+            n = self.n_joints
+            law.weights[:n], law.weights[n:2 * n] = a_k, a_l
+            law.weights[2 * n:] = w, prev_dt
+            code, u, tau_a = law.run(dt, actuate)
+        if not actuate:  # a subclass's own torque from the commanded acceleration
+            u = self._actuate(u, inertia_diag)
+            code = 0 if math.isfinite(u.sum()) else 1
+            if code == 0:
+                law.commit(dt)
+        if code != 0:
+            raise ControlError(
+                f"non-finite torque {u}: check q, qdot, ref and inertia_diag for NaN or inf"
+            )
         self.last_adaptive = tau_a
         return u
 
@@ -487,6 +611,60 @@ class AdaptiveRobustController(JointController):
     def _actuate(self, acc: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
         """Torque [N m] from the commanded acceleration [rad/s^2]: ``M_ii acc`` (Eq. 47)."""
         return inertia_diag * acc
+
+
+_CHECKED: dict[str, object] = {}
+
+
+def _checked_library():
+    """The compiled law's library once its bits were checked against the Python law in this
+    process (:func:`_bits_agree`), else ``None`` (and one logged line)."""
+    library = _compiled.load()
+    if library is not None and _CHECKED.get("library") is not library:
+        reason = _bits_agree(library)
+        if reason:
+            _compiled.refuse(reason)
+            return None
+        _CHECKED["library"] = library
+    return library
+
+
+def _check_case(rng: np.random.Generator, guarded: bool) -> tuple[np.ndarray, np.ndarray,
+                                                                   list, dict]:
+    """``(K, Lam, elms, keywords)`` of a random law (3 joints, 21 nodes: odd sizes, the tails
+    of the pairwise sum and of einsum's lanes), guarded, gated and bounded or plain."""
+    n, l_nodes = 3, 21
+    elms = [ELM(rng.uniform(-1, 1, (l_nodes, N_INPUTS)), rng.uniform(-1, 1, l_nodes),
+                rng.standard_normal(l_nodes), InputNormalizer.identity()) for _ in range(n)]
+    K, Lam = rng.uniform(10, 100, n), rng.uniform(1, 3, n)
+    if not guarded:
+        return K, Lam, elms, {"boundary_layer": 0.5}
+    box = np.ones((n, N_INPUTS))
+    guard = CompensationGuard(-box, box, -np.ones(n), np.ones(n), np.array([True, False, True]))
+    return K, Lam, elms, {"mu": rng.uniform(0, 50, (n, l_nodes)), "beta_bound": 2.0,
+                          "guard": guard}
+
+
+def _bits_agree(library) -> str:
+    """``""`` if the compiled law gives the Python law's torques and ``beta_hat`` bit for bit
+    over 40 random steps of a guarded, gated, bounded case and of a plain one, else where not."""
+    rng = np.random.default_rng(20261215)
+    for guarded in (True, False):
+        K, Lam, elms, kw = _check_case(rng, guarded)
+        laws = []
+        for native in (False, True):
+            gate = OnlineGate(K, Lam) if guarded else None
+            ctrl = AdaptiveRobustController(K, Lam, elms, gate=gate, backend="python", **kw)
+            if native:
+                ctrl._law = ctrl._bind(library)
+            laws.append(ctrl)
+        for k, (q, qdot, rq, rqdot, rqddot, m) in enumerate(rng.standard_normal((40, 6, 3))):
+            ref = JointReference(rq, rqdot, rqddot)
+            u = [c.torque(q, qdot, ref, 1.0 + m * m, 1e-3).tobytes() for c in laws]
+            if u[0] != u[1] or laws[0].beta.tobytes() != laws[1].beta.tobytes():
+                case = "guarded and gated" if guarded else "plain"
+                return f"its bits differ from the Python law's at step {k} of the {case} check"
+    return ""
 
 
 def _broadcast_nonneg(name: str, value: float | np.ndarray, shape: tuple[int, ...]) -> np.ndarray:

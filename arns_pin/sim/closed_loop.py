@@ -325,6 +325,7 @@ class _Loop:
             time_other_s=timers.other,
             projection_max=plant.projection_norm,
             plant_step=plant.backend,  # "native" or "python": the same state, bit for bit
+            control_law=getattr(self.controller, "backend", "python"),  # likewise
             dt=config.dt,
             steps=config.steps,
             duration_s=config.steps * config.dt,

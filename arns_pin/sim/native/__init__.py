@@ -7,7 +7,8 @@ the first :class:`~arns_pin.sim.Plant` of a process compiles the two C++ files a
 headers of the ``pin`` wheel (``cmeel.prefix``) and Eigen's (``cmeel-eigen``), 30-60 s
 and 2 GB of RAM once, into a per-user cache keyed by the source's hash, ``pin``'s version, the
 compiler and the flags (``$ARNS_PIN_CACHE`` or ``$XDG_CACHE_HOME/arns-pin``, default
-``~/.cache/arns-pin``). Concurrent processes wait on one lock file; the library is written
+``~/.cache/arns-pin``), by the machinery it shares with the compiled control law
+(:mod:`arns_pin.native`). Concurrent processes wait on one lock file; the library is written
 under a temporary name and renamed, so no process loads a half-written file. The C ABI (no
 Boost.Python, no Python headers) keeps the library independent of the interpreter.
 
@@ -27,26 +28,20 @@ library and prints it.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
-import hashlib
-import logging
-import os
-import shutil
 import subprocess
 import sys
-import tempfile
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ... import native as _native
 from ...exceptions import SimulationError
+from ...native import cache_dir
 
 __all__ = ["NativePlant", "NativeUnavailable", "build", "disabled", "load", "status"]
-
-log = logging.getLogger("arns_pin")
 
 SOURCES = ("plant_step.cpp", "model_io.cpp")  # the step first: the linker keeps its inlines
 #: -ffp-contract=off: no FMA contraction; no -march: the SSE2 baseline of the pin wheel, the
@@ -56,11 +51,10 @@ OPT = {"plant_step.cpp": "-O2", "model_io.cpp": "-O0"}  # model_io runs once per
 PINOCCHIO_DEFINES = ("-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
                      "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
                      "-DBOOST_FUSION_INVOKE_MAX_ARITY=12")
-#: numpy's cblas_dgemv with 64-bit integers, by the names its wheels (and distributions) use.
-GEMV_NAMES = ("scipy_cblas_dgemv64_", "cblas_dgemv64_", "cblas_dgemv_64")
+GEMV_NAMES = _native.GEMV_NAMES
 
 
-class NativeUnavailable(SimulationError):
+class NativeUnavailable(SimulationError, _native.NativeUnavailable):
     """The compiled step cannot be built or loaded here (the message says why)."""
 
 
@@ -74,25 +68,17 @@ class Toolchain:
 
     def key(self) -> str:
         """The cache key: sources, ``pin``'s version, the compiler's version, the flags."""
-        digest = hashlib.sha256()
-        for name in SOURCES:
-            digest.update((Path(__file__).parent / name).read_bytes())
-        version = subprocess.run([self.compiler, "--version"], capture_output=True, text=True,
-                                 check=False).stdout
-        for part in (self.pin_version, version, str(self.prefix), *CXXFLAGS, *PINOCCHIO_DEFINES,
-                     str(OPT), sys.platform):
-            digest.update(part.encode())
-        return digest.hexdigest()[:16]
+        sources = [Path(__file__).parent / name for name in SOURCES]
+        return _native.cache_key(sources, (
+            self.pin_version, _native.compiler_version(self.compiler), str(self.prefix),
+            *CXXFLAGS, *PINOCCHIO_DEFINES, str(OPT), sys.platform))
 
 
 def _toolchain() -> Toolchain:
     """The compiler and the ``pin`` prefix, or :class:`NativeUnavailable` saying what lacks."""
     import pinocchio as pin
 
-    name = os.environ.get("ARNS_PIN_CXX") or os.environ.get("CXX") or "c++"
-    compiler = shutil.which(name)
-    if compiler is None:
-        raise NativeUnavailable(f"no C++ compiler {name!r} (set ARNS_PIN_CXX or CXX)")
+    compiler = _native.compiler()
     # pinocchio lives in <prefix>/lib/pythonX.Y/site-packages/pinocchio.
     prefix = Path(pin.__file__).resolve().parents[4]
     for needed in ("include/pinocchio/algorithm/aba.hpp", "include/eigen3/Eigen/Core",
@@ -101,15 +87,6 @@ def _toolchain() -> Toolchain:
             hint = " (pip install cmeel-eigen)" if "eigen3" in needed else ""
             raise NativeUnavailable(f"{prefix / needed} is missing{hint}")
     return Toolchain(compiler, prefix, pin.__version__)
-
-
-def cache_dir() -> Path:
-    """The per-user cache of built libraries: ``$ARNS_PIN_CACHE/native``, else
-    ``$XDG_CACHE_HOME/arns-pin/native`` (``~/.cache`` without it)."""
-    if os.environ.get("ARNS_PIN_CACHE"):
-        return Path(os.environ["ARNS_PIN_CACHE"]) / "native"
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "arns-pin" / "native"
 
 
 def _compile(tools: Toolchain, out: Path) -> None:
@@ -129,15 +106,9 @@ def _compile(tools: Toolchain, out: Path) -> None:
             "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
     outputs = [job.communicate()[0] for job in jobs]  # wait for both, even if one fails
     for job, output in zip(jobs, outputs):
-        _check(job.args, output, job.returncode)
+        _native.check(job.args, output, job.returncode)
     done = subprocess.run(link, capture_output=True, text=True, check=False)
-    _check(link, done.stdout + done.stderr, done.returncode)
-
-
-def _check(cmd, output: str, code: int) -> None:
-    if code != 0:
-        errors = [line for line in output.splitlines() if "error" in line][:3]
-        raise NativeUnavailable(f"{Path(cmd[0]).name} failed ({code}): " + " | ".join(errors))
+    _native.check(link, done.stdout + done.stderr, done.returncode)
 
 
 def build() -> Path:
@@ -146,62 +117,10 @@ def build() -> Path:
     Raises:
         NativeUnavailable: no compiler or headers, or the build failed (first error lines).
     """
-    try:
-        import fcntl  # POSIX: the lock that lets concurrent processes share one build
-    except ImportError as error:
-        raise NativeUnavailable("no fcntl on this platform") from error
     tools = _toolchain()
-    folder = cache_dir() / tools.key()
-    target = folder / "libarns_plant.so"
-    if target.exists():
-        return target
-    failed = folder / "failed"
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it: wait for it
-        if failed.exists():  # a failed build is not retried by every process
-            raise NativeUnavailable(f"{failed.read_text()} (delete {folder} to retry)")
-        if not target.exists():
-            log.warning("arns-pin: compiling the native plant step once (~30 s) into %s",
-                        folder)
-            with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                partial = Path(tmp) / target.name
-                try:
-                    _compile(tools, partial)
-                except NativeUnavailable as error:
-                    failed.write_text(str(error))
-                    raise
-                os.replace(partial, target)
-    return target
-
-
-def _gemv_pointer() -> int:
-    """Address of numpy's own ``cblas_dgemv`` (ILP64): the BLAS of ``ndarray.dot``."""
-    try:
-        from numpy._core import _multiarray_umath
-    except ImportError:  # numpy < 2
-        from numpy.core import _multiarray_umath
-
-    umath = ctypes.CDLL(_multiarray_umath.__file__)  # dlsym searches its BLAS too
-    for name in GEMV_NAMES:
-        try:
-            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value
-        except AttributeError:
-            continue
-    raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMV_NAMES)}")
-
-
-def _gesv_pointer() -> int:
-    """Address of scipy's LAPACK ``dgesv`` (that of ``scipy.linalg.lapack.dgesv``)."""
-    from scipy.linalg import cython_lapack
-
-    capsule = ctypes.py_object(cython_lapack.__pyx_capi__["dgesv"])
-    api = ctypes.pythonapi
-    api.PyCapsule_GetName.restype = ctypes.c_char_p
-    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
-    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
-    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+    return _native.build_cached(
+        cache_dir() / tools.key(), "libarns_plant.so", lambda out: _compile(tools, out),
+        "arns-pin: compiling the native plant step once (~30 s) into %s")
 
 
 @dataclass
@@ -210,9 +129,6 @@ class _Library:
     path: Path
     gemv: int
     gesv: int
-
-
-_STATE: dict[str, object] = {}
 
 
 def _open(path: Path) -> _Library:
@@ -228,22 +144,17 @@ def _open(path: Path) -> _Library:
     # handle, q0, v0, tau, dt, couple, couple_joint, h_ref, out
     dll.arns_plant_step.argtypes = [pointer, pointer, pointer, pointer, real, pointer, integer,
                                     pointer, pointer]
-    return _Library(dll, path, _gemv_pointer(), _gesv_pointer())
+    return _Library(dll, path, _native.gemv_pointer(), _native.gesv_pointer())
+
+
+_LOADER = _native.Loader("plant step", lambda: _open(build()))
+_STATE = _LOADER.state  # the outcome for this process (tests save and restore it)
 
 
 def load() -> _Library | None:
     """The loaded library, building it if needed; ``None`` (and one logged line) if it cannot
     be used here. The outcome is kept for the process."""
-    if "library" not in _STATE:
-        if os.environ.get("ARNS_PIN_NATIVE", "1") == "0":
-            _STATE.update(library=None, reason="turned off by ARNS_PIN_NATIVE=0")
-        else:
-            try:
-                _STATE.update(library=_open(build()), reason="")
-            except (NativeUnavailable, OSError, ImportError, KeyError, AttributeError) as error:
-                _STATE.update(library=None, reason=str(error))
-                log.warning("arns-pin: the Python plant step is used (%s)", error)
-    return _STATE["library"]
+    return _LOADER.load()
 
 
 def status() -> str:
@@ -256,19 +167,12 @@ def status() -> str:
 
 def reset() -> None:
     """Forget this process's outcome (tests change the environment and load again)."""
-    _STATE.clear()
+    _LOADER.reset()
 
 
-@contextlib.contextmanager
 def disabled():
     """Plants made inside use the Python step (benchmarks time both; the outcome is kept)."""
-    saved = dict(_STATE)
-    _STATE.update(library=None, reason="disabled by arns_pin.sim.native.disabled()")
-    try:
-        yield
-    finally:
-        _STATE.clear()
-        _STATE.update(saved)
+    return _LOADER.disabled("disabled by arns_pin.sim.native.disabled()")
 
 
 def _rebuild(text: bytes) -> NativePlant:

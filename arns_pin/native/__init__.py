@@ -1,0 +1,204 @@
+"""Compiled kernels built on first use, cached per user, loaded by ctypes (issue 13).
+
+The machinery shared by the compiled plant step (:mod:`arns_pin.sim.native`) and the compiled
+ELM control law (:mod:`arns_pin.native.law`). It sits below both ``control`` and ``sim`` so
+that neither imports the other.
+
+A kernel is compiled by the C++ compiler ``$ARNS_PIN_CXX`` (default ``$CXX``, then ``c++``)
+into a per-user cache keyed by its sources, the compiler and the flags (``$ARNS_PIN_CACHE``
+or ``$XDG_CACHE_HOME/arns-pin``, default ``~/.cache/arns-pin``). Concurrent processes wait on
+one lock file; a library is written under a temporary name and renamed, so no process loads a
+half-written file; a failed build is remembered (a ``failed`` file) and not retried by every
+process. ``ARNS_PIN_NATIVE=0`` turns every compiled kernel off. A kernel that cannot be built
+or loaded gives one logged line (logger ``arns_pin``, once per process) and the Python code
+runs instead: each compiled kernel is bit for bit its Python counterpart.
+
+The BLAS and LAPACK entry points are numpy's and scipy's own, found here and passed to the
+kernels as function pointers: numpy's ILP64 ``cblas_dgemv`` (what ``matmul`` and ``dot`` call)
+and scipy's ``dgesv``. A kernel that cannot find them is not used: it could not promise the
+same bits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from ..exceptions import ArnsPinError
+
+__all__ = ["Loader", "NativeUnavailable", "build_cached", "cache_dir", "cache_key", "compiler",
+           "compiler_version",
+           "gemv_pointer", "gesv_pointer"]
+
+log = logging.getLogger("arns_pin")
+
+#: numpy's cblas_dgemv with 64-bit integers, by the names its wheels (and distributions) use.
+GEMV_NAMES = ("scipy_cblas_dgemv64_", "cblas_dgemv64_", "cblas_dgemv_64")
+
+
+class NativeUnavailable(ArnsPinError, RuntimeError):
+    """A compiled kernel cannot be built or loaded here (the message says why)."""
+
+
+def compiler() -> str:
+    """The path of the C++ compiler, or :class:`NativeUnavailable` naming what was looked for."""
+    name = os.environ.get("ARNS_PIN_CXX") or os.environ.get("CXX") or "c++"
+    found = shutil.which(name)
+    if found is None:
+        raise NativeUnavailable(f"no C++ compiler {name!r} (set ARNS_PIN_CXX or CXX)")
+    return found
+
+
+def cache_dir() -> Path:
+    """The per-user cache of built libraries: ``$ARNS_PIN_CACHE/native``, else
+    ``$XDG_CACHE_HOME/arns-pin/native`` (``~/.cache`` without it)."""
+    if os.environ.get("ARNS_PIN_CACHE"):
+        return Path(os.environ["ARNS_PIN_CACHE"]) / "native"
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "arns-pin" / "native"
+
+
+def compiler_version(compiler_path: str) -> str:
+    """What ``compiler --version`` prints (part of every cache key)."""
+    return subprocess.run([compiler_path, "--version"], capture_output=True, text=True,
+                          check=False).stdout
+
+
+def cache_key(sources: Iterable[Path], parts: Iterable[str]) -> str:
+    """A build's cache key: the sources' bytes, then ``parts`` in order (the compiler's
+    version, the flags, the versions of what it links to, the platform)."""
+    digest = hashlib.sha256()
+    for source in sources:
+        digest.update(Path(source).read_bytes())
+    for part in parts:
+        digest.update(part.encode())
+    return digest.hexdigest()[:16]
+
+
+def check(cmd: list[str], output: str, code: int) -> None:
+    """:class:`NativeUnavailable` with the first error lines if a build command failed."""
+    if code != 0:
+        errors = [line for line in output.splitlines() if "error" in line][:3]
+        raise NativeUnavailable(f"{Path(cmd[0]).name} failed ({code}): " + " | ".join(errors))
+
+
+def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
+                 message: str) -> Path:
+    """``folder / name``, compiled first by ``compile_into(partial_path)`` if the cache has
+    none (blocking; ``message`` is logged once when it compiles).
+
+    Raises:
+        NativeUnavailable: the build failed now or before (the ``failed`` file says why).
+    """
+    try:
+        import fcntl  # POSIX: the lock that lets concurrent processes share one build
+    except ImportError as error:
+        raise NativeUnavailable("no fcntl on this platform") from error
+    target = folder / name
+    if target.exists():
+        return target
+    failed = folder / "failed"
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it: wait for it
+        if failed.exists():  # a failed build is not retried by every process
+            raise NativeUnavailable(f"{failed.read_text()} (delete {folder} to retry)")
+        if not target.exists():
+            log.warning(message, folder)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                partial = Path(tmp) / name
+                try:
+                    compile_into(partial)
+                except NativeUnavailable as error:
+                    failed.write_text(str(error))
+                    raise
+                os.replace(partial, target)
+    return target
+
+
+def gemv_pointer() -> int:
+    """Address of numpy's own ``cblas_dgemv`` (ILP64): the BLAS of ``matmul`` and ``dot``."""
+    try:
+        from numpy._core import _multiarray_umath
+    except ImportError:  # numpy < 2
+        from numpy.core import _multiarray_umath
+
+    umath = ctypes.CDLL(_multiarray_umath.__file__)  # dlsym searches its BLAS too
+    for name in GEMV_NAMES:
+        try:
+            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value
+        except AttributeError:
+            continue
+    raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMV_NAMES)}")
+
+
+def gesv_pointer() -> int:
+    """Address of scipy's LAPACK ``dgesv`` (that of ``scipy.linalg.lapack.dgesv``)."""
+    from scipy.linalg import cython_lapack
+
+    capsule = ctypes.py_object(cython_lapack.__pyx_capi__["dgesv"])
+    api = ctypes.pythonapi
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
+    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+
+
+#: What a failed load may raise: kept as the reason, never propagated.
+LOAD_ERRORS = (NativeUnavailable, OSError, ImportError, KeyError, AttributeError)
+
+
+class Loader:
+    """The outcome, for this process, of loading one compiled kernel.
+
+    Args:
+        what: Its name in the logged line ("plant step", "control law").
+        open_library: Builds (if needed) and loads it; raises one of :data:`LOAD_ERRORS`.
+    """
+
+    def __init__(self, what: str, open_library: Callable[[], object]) -> None:
+        self.what = what
+        self.open_library = open_library
+        self.state: dict[str, object] = {}
+
+    def load(self):
+        """The loaded library, or ``None`` (and one logged line) if it cannot be used here."""
+        state = self.state
+        if "library" not in state:
+            if os.environ.get("ARNS_PIN_NATIVE", "1") == "0":
+                state.update(library=None, reason="turned off by ARNS_PIN_NATIVE=0")
+            else:
+                try:
+                    state.update(library=self.open_library(), reason="")
+                except LOAD_ERRORS as error:
+                    state.update(library=None, reason=str(error))
+                    log.warning("arns-pin: the Python %s is used (%s)", self.what, error)
+        return state["library"]
+
+    def reason(self) -> str:
+        """Why the Python code runs (after :meth:`load`), or ``""``."""
+        return str(self.state.get("reason", ""))
+
+    def reset(self) -> None:
+        """Forget this process's outcome (tests change the environment and load again)."""
+        self.state.clear()
+
+    @contextlib.contextmanager
+    def disabled(self, reason: str):
+        """Inside, :meth:`load` gives ``None`` (the outcome is kept and restored after)."""
+        saved = dict(self.state)
+        self.state.update(library=None, reason=reason)
+        try:
+            yield
+        finally:
+            self.state.clear()
+            self.state.update(saved)
