@@ -7,6 +7,10 @@ The closed-loop rows are the issue's four, as it names them (``arns_vffrls+ssade
 planner-scenario pairs. The ``ssade_elm`` ELMs are trained once at a small budget
 (:data:`ELM_BUDGET`, Table 2's 60 hidden nodes, so the law costs what the paper's does) and
 cached; the scenario's online gate is on, and the parts table times the law with it off too.
+The ELM rows run the compiled control law (:mod:`arns_pin.native.law`, bit for bit the Python
+law: ``tests/test_native_law.py``); their "... with the Python control law" row runs the same
+loop with the Python law, and the law table puts both laws side by side, gate on and off.
+"Before" runs the Python law (the law of 43a72a1's loop was numpy's).
 
 "Before" is the frozen loop and plant of git 43a72a1 (``tests/reference_loop.py``: every
 array allocated, every signal logged every step, ``np.linalg.solve`` in the projection) and,
@@ -47,6 +51,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import pickle
 import re
 import sys
 import tempfile
@@ -75,6 +80,7 @@ from arns_pin.exceptions import ModelError  # noqa: E402
 from arns_pin.identification import train_for_scenario  # noqa: E402
 from arns_pin.model import Payload, attach_payload  # noqa: E402
 from arns_pin.momentum import CouplingEvaluator, coupling_matrices  # noqa: E402
+from arns_pin.native import law as compiled_law  # noqa: E402
 from arns_pin.planning import Measurement  # noqa: E402
 from arns_pin.results.metrics import compute_metrics  # noqa: E402
 from arns_pin.scenario import load_scenario  # noqa: E402
@@ -201,8 +207,11 @@ FAST_ESTIMATOR = {"estimator_period": 1e-3, "delta": 100.0}
 def _loop_run(scenario: str, planner: str, controller: str, duration: float,
               mode: str) -> float:
     """CPU time per step [us]; ``mode``: ``before``, ``after``, ``after_python`` (the Python
-    plant step) or ``after_1ms`` (inertial)."""
-    case = loop_case(scenario, planner, controller, duration)
+    plant step), ``after_python_law`` (the Python control law) or ``after_1ms`` (inertial).
+    ``before`` runs the Python control law too (the law of 43a72a1's loop was numpy's)."""
+    python_law = mode in ("before", "after_python_law")
+    with compiled_law.disabled() if python_law else contextlib.nullcontext():
+        case = loop_case(scenario, planner, controller, duration)
     p = case.planner
     if mode == "before" and planner == "arns_inertial":
         case.planner = ReferenceInertialPlanner(case.robot, p.settings, **FAST_ESTIMATOR)
@@ -225,7 +234,7 @@ def time_loops(duration: float, repeat: int) -> dict:
     for _ in range(repeat):
         for case in LOOP_CASES:
             pd = case[2] == "pd"
-            modes = ("before", "after") + (("after_python",) if pd else ()) + (
+            modes = ("before", "after") + (("after_python",) if pd else ("after_python_law",)) + (
                 ("after_1ms",) if pd and case[1] == "arns_inertial" else ())
             for mode in modes:
                 t = _loop_run(*case, duration, mode)
@@ -326,21 +335,39 @@ def breakdown(scenario: str, planner: str, controller_name: str, number: int) ->
         "plant.step": lambda: plant.step(tau, 1e-3),
         "planner.plan": plan,
         "M_ii (joint_inertia_diagonal)": lambda: joint_inertia_diagonal(robot, data, q),
-        f"controller.torque ({controller_name})":
+        f"controller.torque ({controller_name}, {getattr(controller, 'backend', 'python')} law)":
             lambda: controller.torque(q[7:], v[6:], ref, inertia, 1e-3),
         "disturbance.sample": lambda: case.config.disturbance.sample(v[6:], rng),
         "metrics.record": lambda: metrics.record(q, v, A_g, plant.h_ref, coupling, q[7:],
                                                  q[7:]),
         "measurement copies": lambda: Measurement(0.5, q.copy(), v.copy()),
     }
-    if controller_name != "pd":  # the law without its online gate (another helper's work)
-        bare = loop_case(scenario, planner, controller_name, 0.5,
-                         **{"controller.online_gate": 0.0}).controller
-        parts[f"  of which without the online gate ({controller_name}, gate off)"] = \
-            lambda: bare.torque(q[7:], v[6:], ref, inertia, 1e-3)
+    if controller_name != "pd":
+        parts.update(_law_parts(scenario, planner, controller_name, controller,
+                                (q[7:], v[6:], ref, inertia)))
     if planner == "arns_inertial":  # plan() alone skips it until the next period
         parts["+ inertial estimator update (every period)"] = lambda: p.update_estimate(meas)
     return {name: per_call_us(fn, number) for name, fn in parts.items()}
+
+
+def _law_parts(scenario: str, planner: str, name: str, controller, args: tuple) -> dict:
+    """The ELM law's lines of the parts table: the compiled law (the run's own controller, at
+    its state after the run) and the Python law (a copy of it), each with the online gate on
+    and off (a fresh law of the scenario without the gate)."""
+    with compiled_law.disabled():
+        python = pickle.loads(pickle.dumps(controller))  # the same state, the Python law
+        bare_python = loop_case(scenario, planner, name, 0.5,
+                                **{"controller.online_gate": 0.0}).controller
+    bare = loop_case(scenario, planner, name, 0.5, **{"controller.online_gate": 0.0}).controller
+    if (controller.backend, python.backend, bare.backend) != ("native", "python", "native"):
+        print(f"note: {name} law backends {controller.backend}, {python.backend}, {bare.backend}")
+    return {
+        f"  the same, Python law ({python.backend})": lambda: python.torque(*args, 1e-3),
+        f"  of which without the online gate, compiled law ({bare.backend})":
+            lambda: bare.torque(*args, 1e-3),
+        f"  of which without the online gate, Python law ({bare_python.backend})":
+            lambda: bare_python.torque(*args, 1e-3),
+    }
 
 
 class _SectionClock:
@@ -468,8 +495,8 @@ def print_sections(rows: dict, loops: dict) -> None:
 
 def print_breakdown(rows: dict, loops: dict) -> None:
     for case, parts in rows.items():
-        # Per step: neither the share of the law ("of which") nor a once-per-period update.
-        total = sum(t for name, t in parts.items() if not name.startswith(("  of which", "+")))
+        # Per step: neither the indented alternatives of the law nor a once-per-period update.
+        total = sum(t for name, t in parts.items() if not name.startswith(("  ", "+")))
         measured = loops[(case, "after")]
         print(f"\nwhere a fast step goes, {_label(case)} (each part alone, CPU; the "
               f"whole loop measured {measured:.1f} us/step: the rest is its bookkeeping, the "
@@ -480,6 +507,31 @@ def print_breakdown(rows: dict, loops: dict) -> None:
             share = "-" if name.startswith("+") else f"{100 * t / total:.0f} %"
             print(f"| {name} | {t:.1f} | {share} |")
         print(f"| sum per step (without the once-per-period lines) | {total:.1f} | |")
+
+
+#: The law's lines of :func:`breakdown`, in the columns of :func:`print_law_table`.
+LAW_COLUMNS = (("controller.torque", "native law"), ("  the same, Python law", ""),
+               ("  of which without the online gate, compiled", ""),
+               ("  of which without the online gate, Python", ""))
+
+
+def print_law_table(rows: dict) -> None:
+    """The ELM law per call, compiled and Python side by side (from the parts tables)."""
+    print("\nthe ELM control law per call (each alone at the run's last state, CPU, best of 5; "
+          "compiled = arns_pin.native.law, bit for bit the Python law):")
+    print("| row | gate on: compiled [us] | gate on: Python [us] | Python / compiled | "
+          "gate off: compiled [us] | gate off: Python [us] | Python / compiled |")
+    print("|---|---|---|---|---|---|---|")
+    for case, parts in rows.items():
+        cells = []
+        for prefix, must in LAW_COLUMNS:
+            found = [t for name, t in parts.items() if name.startswith(prefix) and must in name]
+            cells.append(found[0] if found else float("nan"))
+        if all(np.isnan(cells)):
+            continue
+        on, on_py, off, off_py = cells
+        print(f"| {_label(case)} | {on:.1f} | {on_py:.1f} | {on_py / on:.1f} x | {off:.1f} | "
+              f"{off_py:.1f} | {off_py / off:.1f} x |")
 
 
 def print_tables(plant, mj, loops, coupling, ident) -> None:
@@ -503,6 +555,10 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
         target = f"<= {TARGETS_US[case]:.0f} us" if case in TARGETS_US else "-"
         print(f"| closed-loop step, {case[0]}, `{case[1]}+{case[2]}`{note} | {before:.1f} | "
               f"{after:.1f} | {before / after:.2f} | - | - | {target} |")
+        if (case, "after_python_law") in loops:
+            slow = loops[(case, "after_python_law")]
+            print(f"| ... with the Python control law | {before:.1f} | {slow:.1f} | "
+                  f"{before / slow:.2f} | - | - | {target} |")
         if (case, "after_python") in loops:
             slow = loops[(case, "after_python")]
             print(f"| ... with the Python plant step | {before:.1f} | {slow:.1f} | "
@@ -564,8 +620,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ssade_elm rows: ELMs trained at {ELM_BUDGET} (60 hidden nodes, seed 1), cached "
           f"in {ELM_CACHE}; the scenario's online gate is on")
     print(f"plant step: {native.status()}")
+    print(f"control law: {compiled_law.status()}")
     print_tables(plant, mj, loops, coupling, ident)
     print_breakdown(parts, loops)
+    print_law_table(parts)
     print_sections(sections, loops)
     return 0
 

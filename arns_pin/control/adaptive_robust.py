@@ -97,6 +97,15 @@ panda 80 -> 100 %, 40 -> 90 %, 30 -> 85 %, the worst draw from 130x PD to 1.09x.
 ``arns_inertial`` the benefit stays: 100 % of draws either way, median ratio to PD 0.30-0.40
 -> 0.31-0.41 (planar), 0.46-0.50 -> 0.48-0.52 (panda). Details in the closing note of issue 10.
 
+Compiled law. :meth:`AdaptiveRobustController.torque` runs in C++ by default
+(:mod:`arns_pin.native.law`, ``backend="auto"``) where that builds, bit for bit this numpy law
+(``tests/test_native_law.py``; checked once per process before use): the same state arrays,
+written in place. Measured per call by ``benchmarks/loop.py`` (``ssade_elm``, 60 nodes, at a
+run's last state; CPU, best of 5, shared 2-core machine): gate on, planar 4.9 us against
+61.2 us for numpy, panda 8.4 against 75.8; gate off 5.1 against 26.9, 7.9 against 32.7. The
+floor on panda is numpy's block-diagonal matmul (420 x 35, which the bits require) and 420
+``exp``.
+
 Not for ``ct_elm``. The argument needs each joint's own authority ``G_ii`` > 0 (here ``a``
 acts on ``qddot`` through ``G = Mbar_true^-1 diag(M_ii)``, whose diagonal is positive for
 any true inertia). Under the nominal computed torque ``G = M_t^-1 Mbar`` and ``G_33 < 0`` in
@@ -425,8 +434,11 @@ class AdaptiveRobustController(JointController):
             arrays.update(gain=gate.gain, raw=gate._raw, filtered=gate._filtered,
                           gate_b=gate._b, gram=gate._gram, prev=gate._prev,
                           scalars=gate._scalars)
-        return _compiled.NativeLaw(library, self.n_joints, self.hidden_nodes,
-                                   self.boundary_layer, self.beta_bound, arrays)
+        law = _compiled.NativeLaw(library, self.n_joints, self.hidden_nodes,
+                                  self.boundary_layer, self.beta_bound, arrays)
+        # 1: the kernel turns acc into M_ii acc itself; 0: a subclass's _actuate does.
+        law.actuate = int(type(self)._actuate is AdaptiveRobustController._actuate)
+        return law
 
     def __getstate__(self) -> dict:
         """Pickled and copied without the compiled law (it holds addresses of this object's
@@ -527,7 +539,7 @@ class AdaptiveRobustController(JointController):
     def _compiled_torque(self, law: _compiled.NativeLaw, inertia_diag: np.ndarray,
                          dt: float) -> np.ndarray:
         """:meth:`torque` by the compiled law, on the inputs copied into ``law.inputs``."""
-        actuate = type(self)._actuate is AdaptiveRobustController._actuate
+        actuate = law.actuate
         code, u, tau_a = law.run(dt, actuate)
         if code == 2:  # the gate's weights for its last period, computed by numpy once
             prev_dt = self.gate._prev_dt
@@ -614,6 +626,13 @@ class AdaptiveRobustController(JointController):
 
 
 _CHECKED: dict[str, object] = {}
+
+
+def compiled_law_status() -> str:
+    """Which law the ELM controllers of this process run (``backend="auto"``), and why:
+    builds the compiled law and checks its bits if that was not done yet."""
+    _checked_library()
+    return _compiled.status()
 
 
 def _checked_library():

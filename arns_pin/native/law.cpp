@@ -143,9 +143,7 @@ void gate_update(Law& L, const double* qdot, double dt) {
   const double* p = f1 + n;
   double* b = L.at[kGateB];
   double* gram = L.at[kGram];
-  for (int j = 0; j < m; ++j) {
-    for (int i = 0; i < n; ++i) b[j * n + i] = b[j * n + i] + w * (y[i] * p[j * n + i] - b[j * n + i]);
-  }
+  for (int k = 0; k < m * n; ++k) b[k] = b[k] + w * (y[k % n] * p[k] - b[k]);
   for (int j = 0; j < m; ++j) {
     for (int k = 0; k < m; ++k) {
       double* G = gram + (j * m + k) * n;

@@ -179,6 +179,9 @@ class NativeLaw:
         weakref.finalize(self, dll.arns_law_free, handle)
         self._handle, self._torque, self._commit = handle, dll.arns_law_torque, dll.arns_law_commit
         self._next = self.ARENA_STEPS
+        self.actuate = 1
+        """1: :meth:`run` returns the torque ``M_ii acc`` (Eq. 47); 0: ``acc`` (the caller
+        makes the torque, then calls :meth:`commit`)."""
 
     def _new_arena(self) -> None:
         n = self.n

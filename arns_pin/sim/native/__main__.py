@@ -1,11 +1,12 @@
-"""``python -m arns_pin.sim.native``: build the compiled plant step (if needed) and say which
-step the simulations of this environment use."""
+"""``python -m arns_pin.sim.native``: build the compiled plant step and control law (if needed)
+and say which the simulations of this environment use (exit 1 if the plant step is Python)."""
 
 from __future__ import annotations
 
 import logging
 import sys
 
+from ...control.adaptive_robust import compiled_law_status
 from . import status
 
 
@@ -13,6 +14,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(format="%(message)s")
     line = status()
     print(line)
+    print(f"control law: {compiled_law_status()}")
     return 0 if line.startswith("native") else 1
 
 
