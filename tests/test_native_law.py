@@ -331,3 +331,31 @@ def test_unknown_backend_is_refused():
     robot = build_case("paper_planar", "free", 0.01).robot
     with pytest.raises(ControlError, match="backend must be auto, native or python"):
         make_law("paper", robot, "fortran")
+
+
+@pytest.mark.parametrize("n", [1, 2, 9])
+@pytest.mark.parametrize("l_nodes", [1, 3, 8, 13, 129, 300])
+def test_every_size_is_bit_identical(library, n, l_nodes):
+    """The size-dependent parts (pairwise sum below 8, at 8, in blocks of 8 with a tail, split
+    in halves above 128; einsum's two lanes and their tail; the gate's per-joint loops)."""
+    rng = np.random.default_rng(100 * n + l_nodes)
+    K, Lam = rng.uniform(40.0, 100.0, n), rng.uniform(1.0, 2.0, n)
+    normalizer = InputNormalizer(np.zeros(5), INPUT_SCALE)
+    elms = [ELM(rng.uniform(-1, 1, (l_nodes, 5)), rng.uniform(-1, 1, l_nodes),
+                0.2 * rng.standard_normal(l_nodes), normalizer) for _ in range(n)]
+    box = 1.5 * INPUT_SCALE * np.ones((n, 5))
+    guard = CompensationGuard(-box, box, -0.4 * np.ones(n), 0.3 * np.ones(n))
+    bound = 1.001 * max(float(np.linalg.norm(m.beta)) for m in elms)
+    mu = rng.uniform(5, 30, (n, l_nodes))
+    kw = {"mu": mu, "beta_bound": bound, "guard": guard}
+    if n * l_nodes == 1:  # numpy's matmul is a ddot there: the compiled law declines
+        with pytest.raises(compiled.LawUnavailable, match="more than one hidden node"):
+            AdaptiveRobustController(K, Lam, elms, backend="native", **kw)
+        assert AdaptiveRobustController(K, Lam, elms, **kw).backend == "python"
+        return
+    laws = [AdaptiveRobustController(K, Lam, elms, gate=OnlineGate(K, Lam), backend=b, **kw)
+            for b in ("python", "native")]
+    for k, (q, qdot, ref, inertia) in enumerate(_random_calls(rng, n, 60)):
+        u = [law.torque(q, qdot, ref, inertia, 1e-3) for law in laws]
+        assert u[1].tobytes() == u[0].tobytes(), k
+        assert _state(laws[1]) == _state(laws[0]), k

@@ -157,6 +157,9 @@ class NativeLaw:
 
     def __init__(self, library: _Library, n: int, l_nodes: int, phi: float | None,
                  bound: float | None, arrays: dict[str, np.ndarray | None]) -> None:
+        if n * l_nodes == 1:  # numpy's matmul of a (1, 5) matrix is a ddot, not the gemv here
+            raise LawUnavailable("the compiled law needs more than one hidden node in all "
+                                 "(numpy computes a single node with ddot)")
         self.n = n
         self.inputs = np.empty(6 * n)
         """(6 n) q, qdot, ref.q, ref.qdot, ref.qddot, inertia_diag of the next call."""
