@@ -81,7 +81,7 @@ class _Library:
 
 
 def _open(path: Path) -> _Library:
-    dll = ctypes.CDLL(str(path))
+    dll = ctypes.PyDLL(str(path))  # keeps the GIL: a call of a few us, no release and retake
     pointer, real, integer = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
     dll.arns_law_new.restype = pointer
     dll.arns_law_new.argtypes = [integer, integer, real, real, pointer, pointer]
