@@ -258,7 +258,8 @@ class ComputedTorqueELMController(AdaptiveRobustController):
         elms: One ELM per joint (see the parent class).
         robot: The nominal robot.
         **kw: ``E_max``, ``mu``, ``boundary_layer``, ``beta_bound``, ``compensation_bound``,
-            ``name`` of the parent class.
+            ``name``, ``backend`` of the parent class (the compiled law computes the commanded
+            acceleration; :meth:`_actuate` turns it into this law's torque).
     """
 
     model_based = True
