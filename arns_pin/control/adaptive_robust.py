@@ -101,8 +101,8 @@ Compiled law. :meth:`AdaptiveRobustController.torque` runs in C++ by default
 (:mod:`arns_pin.native.law`, ``backend="auto"``) where that builds, bit for bit this numpy law
 (``tests/test_native_law.py``; checked once per process before use): the same state arrays,
 written in place. Measured per call by ``benchmarks/loop.py`` (``ssade_elm``, 60 nodes, at a
-run's last state; CPU, best of 5, shared 2-core machine): gate on, planar 4.9 us against
-61.2 us for numpy, panda 8.4 against 75.8; gate off 5.1 against 26.9, 7.9 against 32.7. The
+run's last state; CPU, best of 5, shared 2-core machine): gate on, planar 4.5 us against
+55.5 us for numpy, panda 7.9 against 64.5; gate off 4.5 against 23.2, 7.7 against 31.5. The
 floor on panda is numpy's block-diagonal matmul (420 x 35, which the bits require) and 420
 ``exp``.
 
@@ -640,7 +640,10 @@ def _checked_library():
     process (:func:`_bits_agree`), else ``None`` (and one logged line)."""
     library = _compiled.load()
     if library is not None and _CHECKED.get("library") is not library:
-        reason = _bits_agree(library)
+        try:
+            reason = _bits_agree(library)
+        except (ControlError, _compiled.NativeUnavailable) as error:  # the check's own law
+            reason = f"its check against the Python law failed: {error}"
         if reason:
             _compiled.refuse(reason)
             return None
@@ -675,7 +678,7 @@ def _bits_agree(library) -> str:
             gate = OnlineGate(K, Lam) if guarded else None
             ctrl = AdaptiveRobustController(K, Lam, elms, gate=gate, backend="python", **kw)
             if native:
-                ctrl._law = ctrl._bind(library)
+                ctrl._law, ctrl.backend = ctrl._bind(library), "native"
             laws.append(ctrl)
         for k, (q, qdot, rq, rqdot, rqddot, m) in enumerate(rng.standard_normal((40, 6, 3))):
             ref = JointReference(rq, rqdot, rqddot)
