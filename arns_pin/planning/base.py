@@ -23,6 +23,7 @@ import pinocchio as pin
 from ..exceptions import ScenarioError
 from ..linalg import bound_rates, damped_pinv
 from ..momentum import Coupling
+from ..native import plan as native_plan
 from .limits import JointLimits, enforce_limits, far_from_limits_rates
 
 #: The desired base rate without attitude feedback (3,) [rad/s]: one shared, read-only array,
@@ -157,11 +158,74 @@ def rns_joint_rates(
 ) -> np.ndarray:
     """Eq. 19 with the damped pseudo-inverse, the joint limits and the rate bound.
 
+    The common step (no joint limits, or the damper inactive) runs compiled where the library
+    builds (:mod:`arns_pin.native.plan`), bit for bit this function's Python code; any other
+    step runs the Python code.
+
     Args:
         omega_des: (3,) desired base rate [rad/s], base axes; :data:`ZERO_RATE` (what
             :meth:`Planner.omega_des` returns without feedback) skips ``H_w omega_des``.
         q: (nq,) the configuration, needed when ``settings.joint_limits`` is set.
     """
+    rates = _native_rates(xi_dot.size)
+    if rates is not None and coupling.H_wphi.shape == (3, xi_dot.size):
+        qdot = _native_joint_rates(rates, coupling, L_g, xi_dot, omega_des, settings, q)
+        if qdot is not None:
+            return qdot
+    return python_joint_rates(coupling, L_g, xi_dot, omega_des, settings, q)
+
+
+#: The compiled kernels per joint count (``False``: none for that count), per library.
+_RATES: dict[int, object] = {}
+
+
+def _native_rates(n: int):
+    """The compiled :class:`~arns_pin.native.plan.NativeRates` for ``n`` joints, or ``None``."""
+    library = native_plan.load()
+    if library is None:
+        return None
+    rates = _RATES.get(n)
+    if rates is None or (rates is not False and rates.library is not library):
+        try:
+            rates = native_plan.NativeRates(library, n)
+        except native_plan.NativeUnavailable:
+            rates = False  # fewer than two joints: numpy's products take other BLAS paths
+        _RATES[n] = rates
+    return rates or None
+
+
+def _native_joint_rates(rates, coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
+                        omega_des: np.ndarray, settings: RNSSettings,
+                        q: np.ndarray | None) -> np.ndarray | None:
+    """:func:`python_joint_rates` through the compiled kernel, or ``None`` where that step
+    needs the Python code (the damper active, a zero bound)."""
+    feedback = None if omega_des is ZERO_RATE else omega_des
+    eps = settings.singular_threshold
+    limits = settings.joint_limits
+    if limits is None or q is None:
+        code, _, _, qdot = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot, feedback,
+                                     settings.qdot_max, eps, False)
+        return qdot if code == 0 else None
+    if not limits.damper_inactive(limits.positions(q)):
+        return None
+    bound = limits.rate_bound(settings.qdot_max)
+    code, particular, homogeneous, qdot = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot,
+                                                    feedback, bound, eps, True)
+    if code == 0:  # far_from_limits_rates' within-bound step
+        if limits.dt is not None:
+            limits.planned.commit(qdot, limits.dt)
+        return qdot
+    # A rate breaks the bound: far_from_limits_rates's other branch, from the same p and h.
+    qdot, _ = far_from_limits_rates(particular, homogeneous, limits, settings.qdot_max)
+    qdot, _ = bound_rates(qdot, bound)
+    return qdot
+
+
+def python_joint_rates(
+    coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray, omega_des: np.ndarray,
+    settings: RNSSettings, q: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`rns_joint_rates` in numpy: the reference the compiled kernel reproduces."""
     pinv = damped_pinv(coupling.H_wphi, settings.singular_threshold)
     # L_g - H_w 0 is L_g (up to the sign of a zero entry, which the product below drops).
     target = L_g if omega_des is ZERO_RATE else L_g - coupling.H_w.dot(omega_des)

@@ -36,6 +36,7 @@ from threadpoolctl import threadpool_limits
 from ..control import JointController, JointReference
 from ..exceptions import ScenarioError, SimulationError
 from ..model import Payload, SpaceRobot, attach_payload
+from ..native import plan as native_plan
 from ..planning import Measurement, Planner
 from .capture import TargetMotion, capture_velocity
 from .disturbances import Impulse, JointDisturbance, SensorNoise
@@ -116,7 +117,41 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
 
     This is the inertia a joint feels when the base floats (the base block is eliminated);
     it is the "equivalent moment of inertia" ``M_ii`` of Eq. 2 for a free-floating arm.
+
+    Compiled where the library builds (:mod:`arns_pin.native.plan`, bit for bit the Python
+    code below): it keeps its own copy of ``robot.model``, made at the first call with this
+    ``data`` (one ``data`` per model, as Pinocchio's; a model changed in place afterwards
+    needs a new ``data``), and leaves ``data`` untouched. Otherwise ``data`` is the workspace.
     """
+    library, model = native_plan.load(), robot.model
+    cached = getattr(data, "_arns_inertia", None)
+    if cached is None or cached[0] is not library or cached[1] is not model:
+        cached = _native_inertia(library, model, data)
+    native = cached[2]
+    if native is not None and getattr(q, "shape", None) == native.q_shape:
+        return native(q)
+    return _python_joint_inertia_diagonal(robot, data, q)  # also: Pinocchio's error for a bad q
+
+
+def _native_inertia(library, model: pin.Model, data: pin.Data) -> tuple:
+    """``(library, model, compiled M_ii or None)``, kept on ``data``."""
+    native = None
+    if library is not None and model.nv >= 8:  # one joint: numpy's product is a gemv there
+        try:
+            native = native_plan.NativeInertia(library, model)
+        except native_plan.NativeUnavailable:
+            native = None
+    cached = (library, model, native)
+    try:
+        data._arns_inertia = cached
+    except AttributeError:  # a Data without an instance dictionary: made again per call
+        pass
+    return cached
+
+
+def _python_joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data,
+                                   q: np.ndarray) -> np.ndarray:
+    """:func:`joint_inertia_diagonal` in Python: the reference of the compiled one."""
     M = pin.crba(robot.model, data, q)
     M_bm = M[:6, 6:]
     # M_bb is the composite inertia of the whole system in the base frame, data.Ycrb[1]:

@@ -1,0 +1,274 @@
+// The planner's per-step algebra and the joint inertia diagonal, compiled (issue 13).
+//
+// Two kernels, each the same floating-point operations in the same order as its Python code:
+//
+//   arns_inertia_*: arns_pin.sim.closed_loop.joint_inertia_diagonal, M_ii of the free-floating
+//     arm: pin.crba (the binding's: M zeroed, LOCAL convention; the upper triangle it reads is
+//     crba's own), the closed-form inverse of data.Ycrb[1] (Pinocchio's inline code), numpy's
+//     gemm of that C-ordered 6 x 6 with the C copy numpy makes of the strided M[:6, 6:], the
+//     element-wise product and np.add.reduce(axis=0) over a C array (the rows added in order).
+//
+//   arns_rates_*: the common path of arns_pin.planning.base.rns_joint_rates (Eq. 19): the
+//     damped pseudo-inverse (scipy's own LAPACK dgesdd, jobz 'S', with the lwork the f2py
+//     wrapper computes), the products numpy computes with BLAS, with the arguments numpy's
+//     cblas_matrixproduct passes (a strided operand is copied to C order first, so only an
+//     F-contiguous one is column major; the caller says which), the null-space term, and
+//     either bound_rates (Python's max() of the ratios, first of equals, NaN only if first) or
+//     the within-bound test of far_from_limits_rates.
+//
+// numpy's ILP64 cblas_dgemm and cblas_dgemv and scipy's dgesdd are passed in by the loader
+// (arns_pin/native/plan.py), so this file links to no BLAS. Built with -ffp-contract=off and
+// no -ffast-math (no FMA contraction, no reassociation). C ABI only, loaded through ctypes.
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <exception>
+#include <string>
+#include <vector>
+
+#include "pinocchio/algorithm/crba.hpp"
+#include "pinocchio/multibody.hpp"
+#include "pinocchio/spatial.hpp"
+
+namespace {
+
+using Model = pinocchio::Model;
+using Data = pinocchio::Data;
+using RowMatrix6 = Eigen::Matrix<double, 6, 6, Eigen::RowMajor>;
+
+using Gemv = void (*)(int, int, std::int64_t, std::int64_t, double, const double*,
+                      std::int64_t, const double*, std::int64_t, double, double*, std::int64_t);
+using Gemm = void (*)(int, int, int, std::int64_t, std::int64_t, std::int64_t, double,
+                      const double*, std::int64_t, const double*, std::int64_t, double, double*,
+                      std::int64_t);
+// LAPACK dgesdd as scipy.linalg.cython_lapack exports it (32-bit integers).
+using Gesdd = void (*)(char*, int*, int*, double*, int*, double*, double*, int*, double*, int*,
+                       double*, int*, int*, int*);
+
+constexpr int kRowMajor = 101;
+constexpr int kColMajor = 102;
+constexpr int kNoTrans = 111;
+
+struct Inertia {
+  Model model;
+  Data data;
+  Gemm gemm;
+  int n;
+  std::vector<double> m_bm, x;
+  Inertia(const Model& m, Gemm g) : model(m), data(m), gemm(g), n(m.nv - 6) {
+    m_bm.resize(static_cast<std::size_t>(6 * n));
+    x.resize(static_cast<std::size_t>(6 * n));
+  }
+};
+
+// The flags of arns_rates_run.
+constexpr int kFeedback = 1;   // omega_des is not ZERO_RATE: subtract H_w omega_des
+constexpr int kHwCol = 2;      // H_w is F-contiguous (numpy: column-major gemv)
+constexpr int kHwphiCol = 4;   // H_wphi is F-contiguous
+constexpr int kLimits = 8;     // the within-bound test of far_from_limits_rates
+
+struct Rates {
+  int n, k, lwork;
+  Gemm gemm;
+  Gemv gemv;
+  Gesdd gesdd;
+  std::vector<double> in;  // the inputs, written by Python (see arns_rates_inputs)
+  std::vector<double> a, s, u, vt, w, pinv, work;
+  std::vector<int> iwork;
+  Rates(int n_joints, Gemm g, Gemv v, Gesdd d)
+      : n(n_joints), k(n_joints < 3 ? n_joints : 3), gemm(g), gemv(v), gesdd(d) {
+    // f2py's default for compute_uv = 1: max(4 minmn^2 + max(m, n) + 9 minmn, 1).
+    lwork = 4 * k * k + (n > 3 ? n : 3) + 9 * k;
+    in.resize(static_cast<std::size_t>(18 + 6 * n + 3 + n + 3 + n));
+    a.resize(static_cast<std::size_t>(3 * n));
+    s.resize(static_cast<std::size_t>(k));
+    u.resize(static_cast<std::size_t>(3 * k));
+    vt.resize(static_cast<std::size_t>(k * n));
+    w.resize(static_cast<std::size_t>(n * k));
+    pinv.resize(static_cast<std::size_t>(3 * n));
+    work.resize(static_cast<std::size_t>(lwork));
+    iwork.resize(static_cast<std::size_t>(8 * k));
+  }
+  // Views of `in`, in this order.
+  double* hw_c() { return in.data(); }
+  double* hw_f() { return in.data() + 9; }
+  double* hwphi_c() { return in.data() + 18; }
+  double* hwphi_f() { return in.data() + 18 + 3 * n; }
+  double* lg() { return in.data() + 18 + 6 * n; }
+  double* xi() { return lg() + 3; }
+  double* omega() { return xi() + n; }
+  double* bound() { return omega() + 3; }
+};
+
+// numpy's gemv of a (rows x cols) matrix by a contiguous vector (cblas_matrixproduct).
+void product(const Rates& r, bool column_major, int rows, int cols, const double* A,
+             const double* x, double* y) {
+  if (column_major) {
+    r.gemv(kColMajor, kNoTrans, rows, cols, 1.0, A, rows > 1 ? rows : 1, x, 1, 0.0, y, 1);
+  } else {
+    r.gemv(kRowMajor, kNoTrans, rows, cols, 1.0, A, cols > 1 ? cols : 1, x, 1, 0.0, y, 1);
+  }
+}
+
+// damped_pinv: dgesdd(A, 1, 0), inv = s / maximum(s, eps)**2, (Vt.T * inv).dot(U.T).
+int damped_pinv(Rates& r, const double* hwphi_c, double eps) {
+  const int n = r.n, k = r.k;
+  for (int i = 0; i < 3; ++i) {  // f2py's Fortran-ordered copy of A
+    for (int j = 0; j < n; ++j) r.a[static_cast<std::size_t>(i + 3 * j)] = hwphi_c[i * n + j];
+  }
+  char jobz = 'S';
+  int m = 3, cols = n, lda = 3, ldu = 3, ldvt = k, lwork = r.lwork, info = 0;
+  r.gesdd(&jobz, &m, &cols, r.a.data(), &lda, r.s.data(), r.u.data(), &ldu, r.vt.data(),
+          &ldvt, r.work.data(), &lwork, r.iwork.data(), &info);
+  if (info != 0) return info;
+  double inv[3];
+  for (int j = 0; j < k; ++j) {
+    const double s = r.s[static_cast<std::size_t>(j)];
+    const double big = (s >= eps || std::isnan(s)) ? s : eps;  // np.maximum
+    inv[j] = s / (big * big);                                  // ** 2 is np.square
+  }
+  // Vt (k x n, Fortran) read as Vt.T (n x k, C): the same buffer.
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < k; ++j) {
+      const std::size_t at = static_cast<std::size_t>(i * k + j);
+      r.w[at] = r.vt[at] * inv[j];
+    }
+  }
+  // W (n x k, C) . U.T (k x 3, C: U's Fortran buffer), row major, both untransposed.
+  r.gemm(kRowMajor, kNoTrans, kNoTrans, n, 3, k, 1.0, r.w.data(), k > 1 ? k : 1, r.u.data(),
+         3, 0.0, r.pinv.data(), 3);
+  return 0;
+}
+
+// bound_rates: max(abs(a) / b) as Python's max() over floats; 2 if a bound is zero (Python
+// raises ZeroDivisionError: the caller runs the Python code, which raises it).
+int bound_rates(const double* bound, double* qdot, int n) {
+  double ratio = 0.0;
+  for (int i = 0; i < n; ++i) {
+    if (bound[i] == 0.0) return 2;
+    const double value = std::fabs(qdot[i]) / bound[i];
+    if (i == 0 || value > ratio) ratio = value;
+  }
+  if (ratio <= 1.0) return 0;
+  for (int i = 0; i < n; ++i) qdot[i] = qdot[i] / ratio;
+  return 0;
+}
+
+thread_local std::string last_error;
+
+}  // namespace
+
+bool arns_load_model(const std::string& text, pinocchio::Model& model, std::string& error);
+
+#define ARNS_API __attribute__((visibility("default")))
+
+extern "C" {
+
+ARNS_API const char* arns_plan_error() { return last_error.c_str(); }
+
+// --- joint inertia diagonal ------------------------------------------------------------------
+
+ARNS_API void* arns_inertia_new(const char* text, std::int64_t length, void* gemm) {
+  try {
+    Model model;
+    if (!arns_load_model(std::string(text, static_cast<std::size_t>(length)), model,
+                         last_error)) {
+      return nullptr;
+    }
+    if (model.nv < 8) {
+      last_error = "the compiled M_ii needs at least two joints";
+      return nullptr;
+    }
+    return new Inertia(model, reinterpret_cast<Gemm>(gemm));
+  } catch (const std::exception& failure) {
+    last_error = failure.what();
+    return nullptr;
+  }
+}
+
+ARNS_API void arns_inertia_free(void* handle) { delete static_cast<Inertia*>(handle); }
+
+ARNS_API int arns_inertia_nq(void* handle) { return static_cast<Inertia*>(handle)->model.nq; }
+
+// out (n) = diag(M)[6:] - add.reduce(M_bm * (Ycrb[1]^-1 M_bm), axis=0) at q (nq).
+ARNS_API void arns_inertia_diag(void* handle, const double* q, double* out) {
+  Inertia& p = *static_cast<Inertia*>(handle);
+  const int n = p.n;
+  p.data.M.fill(0.0);
+  pinocchio::crba(p.model, p.data, Eigen::Map<const Eigen::VectorXd>(q, p.model.nq),
+                  pinocchio::Convention::LOCAL);
+  const RowMatrix6 y_inv = p.data.Ycrb[1].inverse();  // numpy holds it C-ordered
+  for (int i = 0; i < 6; ++i) {  // the C copy numpy's matmul makes of M[:6, 6:]
+    for (int j = 0; j < n; ++j) p.m_bm[static_cast<std::size_t>(i * n + j)] = p.data.M(i, 6 + j);
+  }
+  p.gemm(kRowMajor, kNoTrans, kNoTrans, 6, n, 6, 1.0, y_inv.data(), 6, p.m_bm.data(), n, 0.0,
+         p.x.data(), n);
+  for (int j = 0; j < n; ++j) {
+    double sum = p.m_bm[static_cast<std::size_t>(j)] * p.x[static_cast<std::size_t>(j)];
+    for (int i = 1; i < 6; ++i) {
+      const std::size_t at = static_cast<std::size_t>(i * n + j);
+      sum += p.m_bm[at] * p.x[at];
+    }
+    out[j] = p.data.M(6 + j, 6 + j) - sum;
+  }
+}
+
+// --- rns_joint_rates ---------------------------------------------------------------------------
+
+ARNS_API void* arns_rates_new(int n, void* gemm, void* gemv, void* gesdd) {
+  if (n < 2) return nullptr;
+  return new Rates(n, reinterpret_cast<Gemm>(gemm), reinterpret_cast<Gemv>(gemv),
+                   reinterpret_cast<Gesdd>(gesdd));
+}
+
+ARNS_API void arns_rates_free(void* handle) { delete static_cast<Rates*>(handle); }
+
+// The input block Python writes: H_w (3 x 3, C), H_w (F), H_wphi (3 x n, C), H_wphi (F),
+// L_g (3), xi_dot (n), omega_des (3), the rate bound (n).
+ARNS_API double* arns_rates_inputs(void* handle) { return static_cast<Rates*>(handle)->in.data(); }
+
+ARNS_API int arns_rates_size(void* handle) {
+  return static_cast<int>(static_cast<Rates*>(handle)->in.size());
+}
+
+// out (3 n) = particular, homogeneous, qdot. Returns 0 done (qdot is the command), 1 with
+// kLimits: a rate breaks the bound (the caller continues from p and h), 2 a zero bound,
+// 3 dgesdd failed (*info says how).
+ARNS_API int arns_rates_run(void* handle, int flags, double eps, double* out, int* info) {
+  Rates& r = *static_cast<Rates*>(handle);
+  const int n = r.n;
+  const double* hwphi = (flags & kHwphiCol) ? r.hwphi_f() : r.hwphi_c();
+  *info = damped_pinv(r, r.hwphi_c(), eps);
+  if (*info != 0) return 3;
+  double target[3];
+  const double* lg = r.lg();
+  if (flags & kFeedback) {
+    double hw_omega[3];
+    product(r, flags & kHwCol, 3, 3, (flags & kHwCol) ? r.hw_f() : r.hw_c(), r.omega(),
+            hw_omega);
+    for (int i = 0; i < 3; ++i) target[i] = lg[i] - hw_omega[i];
+  } else {
+    for (int i = 0; i < 3; ++i) target[i] = lg[i];
+  }
+  double* particular = out;
+  double* homogeneous = out + n;
+  double* qdot = out + 2 * n;
+  product(r, false, n, 3, r.pinv.data(), target, particular);
+  double h_xi[3];
+  product(r, flags & kHwphiCol, 3, n, hwphi, r.xi(), h_xi);
+  product(r, false, n, 3, r.pinv.data(), h_xi, homogeneous);
+  const double* xi = r.xi();
+  for (int i = 0; i < n; ++i) homogeneous[i] = xi[i] - homogeneous[i];
+  for (int i = 0; i < n; ++i) qdot[i] = particular[i] + homogeneous[i];
+  const double* bound = r.bound();
+  if (flags & kLimits) {
+    for (int i = 0; i < n; ++i) {
+      if (!(std::fabs(qdot[i]) <= bound[i])) return 1;  // NaN fails, as numpy's <=
+    }
+    return 0;
+  }
+  return bound_rates(bound, qdot, n);
+}
+
+}  // extern "C"

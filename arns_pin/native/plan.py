@@ -1,0 +1,301 @@
+"""The compiled planner algebra and joint inertia (``plan.cpp``, issue 13), loaded by ctypes.
+
+Two kernels, each bit for bit its Python code (``tests/test_native_plan.py``):
+
+- :class:`NativeInertia`: :func:`arns_pin.sim.closed_loop.joint_inertia_diagonal` (``pin.crba``,
+  the closed-form inverse of ``data.Ycrb[1]``, numpy's gemm, the row sum in numpy's order);
+- :class:`NativeRates`: the common path of :func:`arns_pin.planning.base.rns_joint_rates`
+  (the damped pseudo-inverse with scipy's own ``dgesdd``, the products with numpy's own
+  ``cblas_dgemm``/``cblas_dgemv``, the null-space term, the uniform rate bound or the
+  within-bound test of the joint-limit fast path). Any other step (the damper active, a bound
+  that scales under joint limits) runs the Python code from the kernel's ``p`` and ``h``.
+
+The library links to Pinocchio (``crba``), so it is built like the compiled plant step
+(:mod:`arns_pin.sim.native`: the same toolchain, headers and flags; ~30 s once, cached per
+user; ``ARNS_PIN_NATIVE=0`` turns it off). Before first use in a process it is checked against
+the Python code on random inputs (:func:`self_check`); a kernel that cannot be built, loaded or
+that fails the check gives one logged line and the Python code runs.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import (
+    GEMV_NAMES,
+    Loader,
+    NativeUnavailable,
+    build_cached,
+    cache_dir,
+    cache_key,
+    check,
+    compiler_version,
+    gemv_pointer,
+)
+
+__all__ = ["NativeInertia", "NativeRates", "build", "disabled", "load", "status"]
+
+HERE = Path(__file__).parent
+#: plan.cpp, then the model's Boost.Serialization shared with the plant step (built at -O0).
+SOURCES = (HERE / "plan.cpp", HERE.parent / "sim" / "native" / "model_io.cpp")
+#: numpy's ILP64 cblas_dgemm, by the names of :data:`GEMV_NAMES` (the same wheel's symbols).
+GEMM_NAMES = tuple(name.replace("dgemv", "dgemm") for name in GEMV_NAMES)
+#: Flags of ``arns_rates_run`` (plan.cpp).
+FEEDBACK, HW_COL, HWPHI_COL, LIMITS = 1, 2, 4, 8
+
+
+def _toolchain():
+    from ..sim.native import _toolchain as plant_toolchain  # lazy: sim imports planning
+
+    return plant_toolchain()
+
+
+def _flags():
+    from ..sim import native as plant
+
+    return plant.CXXFLAGS, plant.PINOCCHIO_DEFINES
+
+
+def _compile(tools, out: Path) -> None:
+    cxxflags, defines = _flags()
+    include = [f"-I{tools.prefix / 'include'}", f"-I{tools.prefix / 'include' / 'eigen3'}"]
+    objects, jobs = [], []
+    for source, opt in zip(SOURCES, ("-O2", "-O0")):
+        obj = out.with_name(f"{source.stem}.o")
+        cmd = [tools.compiler, *cxxflags, opt, *defines, *include, "-c", str(source), "-o",
+               str(obj)]
+        jobs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True))
+        objects.append(str(obj))
+    lib = tools.prefix / "lib"
+    link = [tools.compiler, "-shared", *objects, "-o", str(out), f"-L{lib}",
+            "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
+    outputs = [job.communicate()[0] for job in jobs]
+    for job, output in zip(jobs, outputs):
+        check(job.args, output, job.returncode)
+    done = subprocess.run(link, capture_output=True, text=True, check=False)
+    check(link, done.stdout + done.stderr, done.returncode)
+
+
+def build() -> Path:
+    """The path of the compiled library, building it first if the cache has none (~30 s).
+
+    Raises:
+        NativeUnavailable: no compiler or headers, or the build failed (first error lines).
+    """
+    tools = _toolchain()
+    cxxflags, defines = _flags()
+    key = cache_key(SOURCES, (tools.pin_version, compiler_version(tools.compiler),
+                              str(tools.prefix), *cxxflags, *defines, sys.platform))
+    return build_cached(cache_dir() / f"plan-{key}", "libarns_plan.so",
+                        lambda out: _compile(tools, out),
+                        "arns-pin: compiling the native planner algebra once (~30 s) into %s")
+
+
+def gemm_pointer() -> int:
+    """Address of numpy's own ``cblas_dgemm`` (ILP64): what ``ndarray.dot`` of two matrices
+    calls."""
+    try:
+        from numpy._core import _multiarray_umath
+    except ImportError:  # numpy < 2
+        from numpy.core import _multiarray_umath
+
+    umath = ctypes.CDLL(_multiarray_umath.__file__)
+    for name in GEMM_NAMES:
+        try:
+            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value
+        except AttributeError:
+            continue
+    raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMM_NAMES)}")
+
+
+def gesdd_pointer() -> int:
+    """Address of scipy's LAPACK ``dgesdd`` (the routine of ``scipy.linalg.lapack.dgesdd``)."""
+    from scipy.linalg import cython_lapack
+
+    capsule = ctypes.py_object(cython_lapack.__pyx_capi__["dgesdd"])
+    api = ctypes.pythonapi
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
+    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+
+
+@dataclass
+class _Library:
+    dll: ctypes.CDLL
+    path: Path
+    gemm: int
+    gemv: int
+    gesdd: int
+
+
+def _open(path: Path) -> _Library:
+    dll = ctypes.CDLL(str(path))
+    pointer, integer, real = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+    dll.arns_plan_error.restype = ctypes.c_char_p
+    dll.arns_inertia_new.restype = pointer
+    dll.arns_inertia_new.argtypes = [ctypes.c_char_p, ctypes.c_int64, pointer]
+    dll.arns_inertia_free.argtypes = dll.arns_rates_free.argtypes = [pointer]
+    dll.arns_inertia_free.restype = dll.arns_rates_free.restype = None
+    dll.arns_inertia_nq.argtypes = dll.arns_rates_size.argtypes = [pointer]
+    dll.arns_inertia_diag.restype = None
+    dll.arns_inertia_diag.argtypes = [pointer, pointer, pointer]
+    dll.arns_rates_new.restype = pointer
+    dll.arns_rates_new.argtypes = [integer, pointer, pointer, pointer]
+    dll.arns_rates_inputs.restype = pointer
+    dll.arns_rates_inputs.argtypes = [pointer]
+    dll.arns_rates_run.restype = integer
+    dll.arns_rates_run.argtypes = [pointer, integer, real, pointer, pointer]
+    library = _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer())
+    from .plan_check import self_check  # the Python code it is held against
+
+    self_check(library)
+    return library
+
+
+_LOADER = Loader("planner algebra", lambda: _open(build()))
+_STATE = _LOADER.state
+
+
+def load() -> _Library | None:
+    """The loaded, checked library; ``None`` (and one logged line) if it cannot be used here.
+    The outcome is kept for the process."""
+    return _LOADER.load()
+
+
+def status() -> str:
+    """Which planner algebra and M_ii this process runs, and why."""
+    library = load()
+    return f"python: {_STATE['reason']}" if library is None else f"native: {library.path}"
+
+
+def reset() -> None:
+    """Forget this process's outcome (tests change the environment and load again)."""
+    _LOADER.reset()
+
+
+def disabled():
+    """Inside, the planners and ``joint_inertia_diagonal`` run the Python code."""
+    return _LOADER.disabled("disabled by arns_pin.native.plan.disabled()")
+
+
+def _finalize(owner: object, free, handle: int) -> None:
+    import weakref
+
+    weakref.finalize(owner, free, handle)
+
+
+class _Arena:
+    """Rows of fresh output arrays (a caller may keep any of them), one address per arena."""
+
+    STEPS = 256
+
+    def __init__(self, width: int) -> None:
+        self.width = width
+        self.next = self.STEPS
+
+    def row(self) -> tuple[int, np.ndarray]:
+        if self.next == self.STEPS:
+            self.block = np.empty((self.STEPS, self.width))
+            self.base, self.next = self.block.ctypes.data, 0
+        k = self.next
+        self.next = k + 1
+        return self.base + 8 * self.width * k, self.block[k]
+
+
+class NativeInertia:
+    """The compiled ``joint_inertia_diagonal`` of one model (its own ``pin.Data``).
+
+    Args:
+        library: From :func:`load`.
+        model: The ``pin.Model`` (copied into the library through ``saveToString``).
+    """
+
+    def __init__(self, library: _Library, model) -> None:
+        text = model.saveToString().encode()
+        dll = library.dll
+        handle = dll.arns_inertia_new(text, len(text), library.gemm)
+        if not handle:
+            raise NativeUnavailable(dll.arns_plan_error().decode())
+        _finalize(self, dll.arns_inertia_free, handle)
+        self.library, self.model = library, model
+        self._handle, self._diag = handle, dll.arns_inertia_diag
+        self._q = np.empty(model.nq)
+        self.q_shape = self._q.shape
+        self._q_address = self._q.ctypes.data
+        self._arena = _Arena(model.nv - 6)
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """``M_ii`` (n,) [kg m^2] at ``q`` (nq,): a new array."""
+        self._q[...] = q
+        address, out = self._arena.row()
+        self._diag(self._handle, self._q_address, address)
+        return out
+
+
+class NativeRates:
+    """The compiled common path of ``rns_joint_rates`` for ``n`` joints.
+
+    :meth:`run` takes the coupling, ``L_g``, ``xi_dot`` and ``omega_des`` (``None`` for
+    :data:`~arns_pin.planning.base.ZERO_RATE`) and the bound, and returns
+    ``(code, particular, homogeneous, qdot)`` (``plan.cpp``'s ``arns_rates_run``).
+    """
+
+    def __init__(self, library: _Library, n: int) -> None:
+        dll = library.dll
+        handle = dll.arns_rates_new(n, library.gemm, library.gemv, library.gesdd)
+        if not handle:
+            raise NativeUnavailable(f"the compiled plan needs at least two joints, got {n}")
+        _finalize(self, dll.arns_rates_free, handle)
+        self.library, self.n = library, n
+        size = 24 + 8 * n
+        block = np.ctypeslib.as_array(
+            ctypes.cast(dll.arns_rates_inputs(handle), ctypes.POINTER(ctypes.c_double)),
+            shape=(size,))
+        self._block = block
+        self.hw_c = block[:9].reshape(3, 3)
+        self.hw_f = block[9:18].reshape(3, 3, order="F")
+        self.hwphi_c = block[18:18 + 3 * n].reshape(3, n)
+        self.hwphi_f = block[18 + 3 * n:18 + 6 * n].reshape(3, n, order="F")
+        at = 18 + 6 * n
+        self.lg, self.xi, self.omega = block[at:at + 3], block[at + 3:at + 3 + n], \
+            block[at + 3 + n:at + 6 + n]
+        self.bound = block[at + 6 + n:at + 6 + 2 * n]
+        self._info = ctypes.c_int(0)
+        self._info_ref = ctypes.byref(self._info)
+        self._handle, self._run = handle, dll.arns_rates_run
+        self._arena = _Arena(3 * n)
+
+    def run(self, H_w: np.ndarray, H_wphi: np.ndarray, L_g: np.ndarray, xi_dot: np.ndarray,
+            omega_des: np.ndarray | None, bound: np.ndarray, eps: float, limits: bool):
+        flags = LIMITS if limits else 0
+        self.hwphi_c[...] = H_wphi
+        if H_wphi.flags.f_contiguous:  # numpy's gemv runs column-major on it
+            self.hwphi_f[...] = H_wphi
+            flags |= HWPHI_COL
+        if omega_des is not None:
+            self.omega[...] = omega_des
+            flags |= FEEDBACK
+            if H_w.flags.f_contiguous:
+                self.hw_f[...] = H_w
+                flags |= HW_COL
+            else:
+                self.hw_c[...] = H_w
+        self.lg[...] = L_g
+        self.xi[...] = xi_dot
+        self.bound[...] = bound
+        address, out = self._arena.row()
+        code = self._run(self._handle, flags, eps, address, self._info_ref)
+        if code == 3:
+            raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {self._info.value})")
+        n = self.n
+        return code, out[:n], out[n:2 * n], out[2 * n:]
+
