@@ -38,6 +38,7 @@ from arns_pin.native import plan as compiled
 from arns_pin.planning import base
 from arns_pin.planning.base import (
     ZERO_RATE,
+    Measurement,
     NullSpaceMotion,
     RNSSettings,
     python_joint_rates,
@@ -62,7 +63,7 @@ class _Calls:
     """Counts the compiled kernels' calls (so a test knows the compiled path ran)."""
 
     def __init__(self, monkeypatch) -> None:
-        self.rates = self.inertia = self.scaled = self.over_bound = 0
+        self.rates = self.inertia = self.attitude = self.scaled = self.over_bound = 0
         run, call = compiled.NativeRates.run, compiled.NativeInertia.__call__
 
         def counted_run(rates, *args):
@@ -76,7 +77,18 @@ class _Calls:
             self.inertia += 1
             return call(inertia, q)
 
+        attitude = compiled.NativeAttitude.run
+
+        def counted_attitude(kernel, *args):
+            self.attitude += 1
+            out = attitude(kernel, *args)
+            code, (particular, homogeneous, qdot) = out[0], out[4]
+            self.over_bound += code == 1
+            self.scaled += code == 0 and qdot.tobytes() != (particular + homogeneous).tobytes()
+            return out
+
         monkeypatch.setattr(compiled.NativeRates, "run", counted_run)
+        monkeypatch.setattr(compiled.NativeAttitude, "run", counted_attitude)
         monkeypatch.setattr(compiled.NativeInertia, "__call__", counted_call)
 
 
@@ -101,7 +113,7 @@ def _run(scenario: str, planner: str, controller: str, changes: dict, python: bo
 def _assert_same_run(monkeypatch, scenario, planner, controller="pd", **changes):
     calls = _Calls(monkeypatch)
     slow = _run(scenario, planner, controller, changes, python=True)
-    assert calls.rates == calls.inertia == 0
+    assert calls.rates == calls.inertia == calls.attitude == 0
     fast = _run(scenario, planner, controller, changes, python=False)
     for name in LOGGED:
         assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
@@ -119,7 +131,11 @@ PLANNERS = ("rns_oracle", "arns_rls", "arns_vffrls", "arns_inertial")
 def test_closed_loop_with_pd_is_bit_identical(library, monkeypatch, scenario, planner):
     """2 s, the scenario's own joint limits (planar: none; spatial, panda: the URDF's)."""
     calls = _assert_same_run(monkeypatch, scenario, planner)
-    assert calls.rates > 0  # the plan ran compiled (the damper's steps run the Python code)
+    # The plan ran compiled (the damper's steps run the Python code); the attitude form's
+    # between its estimator updates (9 steps in 10) as one call.
+    assert calls.rates + calls.attitude > 0
+    if planner in ("arns_rls", "arns_vffrls"):
+        assert calls.attitude > 0
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -365,3 +381,72 @@ def test_a_library_whose_bits_differ_is_not_used(library, fresh_plan, monkeypatc
         assert compiled.load() is None
     assert "differs from numpy's" in compiled.status()
     assert any("planner algebra" in r.getMessage() for r in caplog.records)
+
+
+# --- the attitude form's plan between updates -----------------------------------------------
+
+
+def _attitude_planner(scenario: str, **changes):
+    data = load_scenario(scenario).replace(**changes)
+    robot = scenario_robot(scenario)
+    payload, _ = build_payload(data)
+    return robot, build_planner(data, "arns_vffrls", robot, attach_payload(robot, payload))
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("feedback", [0.0, 1.0])
+def test_attitude_plan_single_calls(library, monkeypatch, scenario, feedback):
+    """Random configurations, rates and estimates (theta) between updates: the compiled call
+    against the same planner's Python plan, every output of the step."""
+    changes = {"planner.attitude_gain": feedback, "robot.ignore_joint_limits": True}
+    (robot, planner), (_, twin) = (_attitude_planner(scenario, **changes) for _ in range(2))
+    rng = np.random.default_rng(17)
+    q0 = robot.neutral()
+    v = np.zeros(robot.nv)
+    v[3:] = rng.normal(0.0, 0.1, robot.nv - 3)
+    for p in (planner, twin):
+        p.reset(Measurement(0.0, q0, v))
+    calls = _Calls(monkeypatch)
+    for k in range(100):
+        q = pin.integrate(robot.model, q0, rng.uniform(-1.0, 1.0, robot.nv))
+        v[3:] = rng.normal(0.0, 0.1, robot.nv - 3)
+        theta = rng.normal(0.0, 0.3, planner.estimator.theta.shape)
+        for p in (planner, twin):
+            p.estimator._theta[...] = theta  # the same estimate in both (in place)
+        meas = Measurement(1e-4 * (k % 9 + 1), q, v.copy())  # before the next update (10 ms)
+        with compiled.disabled():
+            want = twin.plan(meas)
+        got = planner.plan(meas)
+        for name in ("qdot_d", "L_g"):
+            assert getattr(got, name).tobytes() == getattr(want, name).tobytes(), (k, name)
+        assert got.H_hat.tobytes() == want.H_hat.tobytes(), k
+        assert repr(got[3:]) == repr(want[3:])  # the estimator's last update, NaN alike
+    assert calls.attitude == 99  # the first plan after the reset updates the estimator
+
+
+def test_a_pickled_attitude_planner_makes_its_own_kernel(library):
+    import pickle
+
+    robot, planner = _attitude_planner("paper_planar")
+    v = np.full(robot.nv, 0.01)
+    planner.reset(Measurement(0.0, robot.neutral(), v))
+    planner.plan(Measurement(0.001, robot.neutral(), v))  # the estimator's update (Python)
+    planner.plan(Measurement(0.002, robot.neutral(), v))  # between updates: the kernel is made
+    assert planner._native[1] is not None
+    twin = pickle.loads(pickle.dumps(planner))
+    assert "_native" not in twin.__dict__
+    later = Measurement(0.003, robot.neutral(), v)
+    assert twin.plan(later).qdot_d.tobytes() == planner.plan(later).qdot_d.tobytes()
+    assert twin._native[1] is not planner._native[1]
+
+
+def test_the_load_check_of_the_attitude_plan_sees_a_wrong_bit(library, monkeypatch):
+    from arns_pin.momentum import Coupling as CouplingType
+    from arns_pin.native import plan_check
+
+    plan_check.check_attitude(library)  # passes as built
+    exact = CouplingType.attitude_map
+    monkeypatch.setattr(CouplingType, "attitude_map",
+                        property(lambda c: np.nextafter(exact.fget(c), np.inf)))
+    with pytest.raises(compiled.NativeUnavailable, match="attitude plan differs"):
+        plan_check.check_attitude(library)

@@ -27,6 +27,7 @@
 #include <string>
 #include <vector>
 
+#include "pinocchio/algorithm/centroidal.hpp"
 #include "pinocchio/algorithm/crba.hpp"
 #include "pinocchio/multibody.hpp"
 #include "pinocchio/spatial.hpp"
@@ -42,6 +43,8 @@ using Gemv = void (*)(int, int, std::int64_t, std::int64_t, double, const double
 using Gemm = void (*)(int, int, int, std::int64_t, std::int64_t, std::int64_t, double,
                       const double*, std::int64_t, const double*, std::int64_t, double, double*,
                       std::int64_t);
+// LAPACK dgesv as scipy.linalg.cython_lapack exports it (32-bit integers).
+using Gesv = void (*)(int*, int*, double*, int*, int*, double*, int*, int*);
 // LAPACK dgesdd as scipy.linalg.cython_lapack exports it (32-bit integers).
 using Gesdd = void (*)(char*, int*, int*, double*, int*, double*, double*, int*, double*, int*,
                        double*, int*, int*, int*);
@@ -49,6 +52,7 @@ using Gesdd = void (*)(char*, int*, int*, double*, int*, double*, double*, int*,
 constexpr int kRowMajor = 101;
 constexpr int kColMajor = 102;
 constexpr int kNoTrans = 111;
+constexpr int kTrans = 112;
 
 struct Inertia {
   Model model;
@@ -155,6 +159,64 @@ int bound_rates(const double* bound, double* qdot, int n) {
   return 0;
 }
 
+// out (3 n) = particular, homogeneous, qdot. Returns 0 done (qdot is the command), 1 with
+// kLimits: a rate breaks the bound (the caller continues from p and h), 2 a zero bound,
+// 3 dgesdd failed (*info says how).
+int run_rates(Rates& r, int flags, double eps, double* out, int* info) {
+  const int n = r.n;
+  const double* hwphi = (flags & kHwphiCol) ? r.hwphi_f() : r.hwphi_c();
+  *info = damped_pinv(r, r.hwphi_c(), eps);
+  if (*info != 0) return 3;
+  double target[3];
+  const double* lg = r.lg();
+  if (flags & kFeedback) {
+    double hw_omega[3];
+    product(r, flags & kHwCol, 3, 3, (flags & kHwCol) ? r.hw_f() : r.hw_c(), r.omega(),
+            hw_omega);
+    for (int i = 0; i < 3; ++i) target[i] = lg[i] - hw_omega[i];
+  } else {
+    for (int i = 0; i < 3; ++i) target[i] = lg[i];
+  }
+  double* particular = out;
+  double* homogeneous = out + n;
+  double* qdot = out + 2 * n;
+  product(r, false, n, 3, r.pinv.data(), target, particular);
+  double h_xi[3];
+  product(r, flags & kHwphiCol, 3, n, hwphi, r.xi(), h_xi);
+  product(r, false, n, 3, r.pinv.data(), h_xi, homogeneous);
+  const double* xi = r.xi();
+  for (int i = 0; i < n; ++i) homogeneous[i] = xi[i] - homogeneous[i];
+  for (int i = 0; i < n; ++i) qdot[i] = particular[i] + homogeneous[i];
+  const double* bound = r.bound();
+  if (flags & kLimits) {
+    for (int i = 0; i < n; ++i) {
+      if (!(std::fabs(qdot[i]) <= bound[i])) return 1;  // NaN fails, as numpy's <=
+    }
+    return 0;
+  }
+  return bound_rates(bound, qdot, n);
+}
+
+// AttitudeARNSPlanner.plan between estimator updates (arns_pin/planning/arns.py): the nominal
+// A_g, attitude_map's dgesv, estimate, then rns_joint_rates on that coupling.
+struct Attitude {
+  Model model;
+  Data data;
+  Gesv gesv;
+  Rates rates;
+  int n, nv;
+  std::vector<double> in;  // q (nq), ratio (n), omega_scale (1): written by Python
+  std::vector<double> lu, x, a_hat, h_w;
+  Attitude(const Model& m, Gemm g, Gemv v, Gesdd d, Gesv s)
+      : model(m), data(m), gesv(s), rates(m.nv - 6, g, v, d), n(m.nv - 6), nv(m.nv) {
+    in.resize(static_cast<std::size_t>(m.nq + n + 1));
+    lu.resize(9);
+    x.resize(static_cast<std::size_t>(3 * n));
+    a_hat.resize(static_cast<std::size_t>(3 * n));
+    h_w.resize(9);
+  }
+};
+
 thread_local std::string last_error;
 
 }  // namespace
@@ -232,43 +294,92 @@ ARNS_API int arns_rates_size(void* handle) {
   return static_cast<int>(static_cast<Rates*>(handle)->in.size());
 }
 
-// out (3 n) = particular, homogeneous, qdot. Returns 0 done (qdot is the command), 1 with
-// kLimits: a rate breaks the bound (the caller continues from p and h), 2 a zero bound,
-// 3 dgesdd failed (*info says how).
 ARNS_API int arns_rates_run(void* handle, int flags, double eps, double* out, int* info) {
-  Rates& r = *static_cast<Rates*>(handle);
-  const int n = r.n;
-  const double* hwphi = (flags & kHwphiCol) ? r.hwphi_f() : r.hwphi_c();
-  *info = damped_pinv(r, r.hwphi_c(), eps);
-  if (*info != 0) return 3;
-  double target[3];
-  const double* lg = r.lg();
-  if (flags & kFeedback) {
-    double hw_omega[3];
-    product(r, flags & kHwCol, 3, 3, (flags & kHwCol) ? r.hw_f() : r.hw_c(), r.omega(),
-            hw_omega);
-    for (int i = 0; i < 3; ++i) target[i] = lg[i] - hw_omega[i];
-  } else {
-    for (int i = 0; i < 3; ++i) target[i] = lg[i];
-  }
-  double* particular = out;
-  double* homogeneous = out + n;
-  double* qdot = out + 2 * n;
-  product(r, false, n, 3, r.pinv.data(), target, particular);
-  double h_xi[3];
-  product(r, flags & kHwphiCol, 3, n, hwphi, r.xi(), h_xi);
-  product(r, false, n, 3, r.pinv.data(), h_xi, homogeneous);
-  const double* xi = r.xi();
-  for (int i = 0; i < n; ++i) homogeneous[i] = xi[i] - homogeneous[i];
-  for (int i = 0; i < n; ++i) qdot[i] = particular[i] + homogeneous[i];
-  const double* bound = r.bound();
-  if (flags & kLimits) {
-    for (int i = 0; i < n; ++i) {
-      if (!(std::fabs(qdot[i]) <= bound[i])) return 1;  // NaN fails, as numpy's <=
-    }
-    return 0;
-  }
-  return bound_rates(bound, qdot, n);
+  return run_rates(*static_cast<Rates*>(handle), flags, eps, out, info);
 }
 
+// --- AttitudeARNSPlanner.plan between updates ------------------------------------------------
+
+ARNS_API void* arns_attitude_new(const char* text, std::int64_t length, void* gemm, void* gemv,
+                                 void* gesdd, void* gesv) {
+  try {
+    Model model;
+    if (!arns_load_model(std::string(text, static_cast<std::size_t>(length)), model,
+                         last_error)) {
+      return nullptr;
+    }
+    if (model.nv < 8) {
+      last_error = "the compiled plan needs at least two joints";
+      return nullptr;
+    }
+    return new Attitude(model, reinterpret_cast<Gemm>(gemm), reinterpret_cast<Gemv>(gemv),
+                        reinterpret_cast<Gesdd>(gesdd), reinterpret_cast<Gesv>(gesv));
+  } catch (const std::exception& failure) {
+    last_error = failure.what();
+    return nullptr;
+  }
+}
+
+ARNS_API void arns_attitude_free(void* handle) { delete static_cast<Attitude*>(handle); }
+
+// Its input block (q, ratio, omega_scale) and that of its rates kernel (xi_dot, omega_des and
+// the bound are read from there; H_w, H_wphi and L_g are written here).
+ARNS_API double* arns_attitude_inputs(void* handle) {
+  return static_cast<Attitude*>(handle)->in.data();
+}
+
+ARNS_API double* arns_attitude_rates_inputs(void* handle) {
+  return static_cast<Attitude*>(handle)->rates.in.data();
+}
+
+// out = A_g (6 nv, C order), H_wphi_hat (3 n, C), L_g_hat (3), then rns's p, h, qdot (n each),
+// from theta (1 + n, 3), C order. Returns run_rates's code, or 4 if H_w is singular (dgesv).
+ARNS_API int arns_attitude_run(void* handle, const double* theta, int flags, double eps,
+                               double* out, int* info) {
+  Attitude& p = *static_cast<Attitude*>(handle);
+  const int n = p.n, nv = p.nv;
+  const double* q = p.in.data();
+  const double* ratio = q + p.model.nq;
+  const double omega_scale = ratio[n];
+  const auto& Ag = pinocchio::computeCentroidalMap(
+      p.model, p.data, Eigen::Map<const Eigen::VectorXd>(q, p.model.nq));
+  double* ag = out;
+  Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>>(ag, 6, nv) = Ag;
+  // attitude_map: dgesv on f2py's Fortran copies of H_w and H_wphi; A_nom = -X.
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) p.lu[static_cast<std::size_t>(i + 3 * j)] = ag[(3 + i) * nv + 3 + j];
+    for (int j = 0; j < n; ++j) p.x[static_cast<std::size_t>(i + 3 * j)] = ag[(3 + i) * nv + 6 + j];
+  }
+  int three = 3, nrhs = n, lda = 3, ldb = 3, pivots[3];
+  *info = 0;
+  p.gesv(&three, &nrhs, p.lu.data(), &lda, pivots, p.x.data(), &ldb, info);
+  if (*info != 0) return 4;
+  // estimate: A = A_nom + ratio * theta_A (both Fortran-ordered 3 x n, theta_A = theta[1:].T).
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < 3; ++i) {
+      const std::size_t at = static_cast<std::size_t>(i + 3 * j);
+      p.a_hat[at] = -p.x[at] + ratio[j] * theta[(1 + j) * 3 + i];
+    }
+  }
+  double* h_wphi = out + 6 * nv;
+  double* l_g = h_wphi + 3 * n;
+  for (int i = 0; i < 3; ++i) {  // -nominal.H_w, C order
+    for (int j = 0; j < 3; ++j) p.h_w[static_cast<std::size_t>(3 * i + j)] = -ag[(3 + i) * nv + 3 + j];
+  }
+  // (-H_w).dot(A): A is F-contiguous, so numpy's gemm transposes it.
+  p.rates.gemm(kRowMajor, kNoTrans, kTrans, 3, n, 3, 1.0, p.h_w.data(), 3, p.a_hat.data(), 3,
+               0.0, h_wphi, n);
+  double b[3], h_w[9];
+  for (int i = 0; i < 3; ++i) b[i] = omega_scale * theta[i];
+  for (int i = 0; i < 3; ++i) {  // the C copy numpy's dot makes of the strided H_w
+    for (int j = 0; j < 3; ++j) h_w[3 * i + j] = ag[(3 + i) * nv + 3 + j];
+  }
+  p.rates.gemv(kRowMajor, kNoTrans, 3, 3, 1.0, h_w, 3, b, 1, 0.0, l_g, 1);
+  // rns_joint_rates on Coupling(H_w, H_wphi_hat), L_g_hat: H_w strided (a C copy, row major),
+  // H_wphi_hat C-contiguous.
+  std::memcpy(p.rates.hw_c(), h_w, sizeof(h_w));
+  std::memcpy(p.rates.hwphi_c(), h_wphi, sizeof(double) * static_cast<std::size_t>(3 * n));
+  std::memcpy(p.rates.lg(), l_g, sizeof(double) * 3);
+  return run_rates(p.rates, flags & (kFeedback | kLimits), eps, l_g + 3, info);
+}
 }  // extern "C"

@@ -37,9 +37,10 @@ from . import (
     check,
     compiler_version,
     gemv_pointer,
+    gesv_pointer,
 )
 
-__all__ = ["NativeInertia", "NativeRates", "build", "disabled", "load", "status"]
+__all__ = ["NativeAttitude", "NativeInertia", "NativeRates", "build", "disabled", "load", "status"]
 
 HERE = Path(__file__).parent
 #: plan.cpp, then the model's Boost.Serialization shared with the plant step (built at -O0).
@@ -135,6 +136,7 @@ class _Library:
     gemm: int
     gemv: int
     gesdd: int
+    gesv: int
 
 
 def _open(path: Path) -> _Library:
@@ -154,7 +156,17 @@ def _open(path: Path) -> _Library:
     dll.arns_rates_inputs.argtypes = [pointer]
     dll.arns_rates_run.restype = integer
     dll.arns_rates_run.argtypes = [pointer, integer, real, pointer, pointer]
-    library = _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer())
+    dll.arns_attitude_new.restype = pointer
+    dll.arns_attitude_new.argtypes = [ctypes.c_char_p, ctypes.c_int64, pointer, pointer,
+                                      pointer, pointer]
+    dll.arns_attitude_free.argtypes = [pointer]
+    dll.arns_attitude_free.restype = None
+    dll.arns_attitude_inputs.restype = dll.arns_attitude_rates_inputs.restype = pointer
+    dll.arns_attitude_inputs.argtypes = dll.arns_attitude_rates_inputs.argtypes = [pointer]
+    dll.arns_attitude_run.restype = integer
+    dll.arns_attitude_run.argtypes = [pointer, pointer, integer, real, pointer, pointer]
+    library = _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(),
+                       gesv_pointer())
     from .plan_check import self_check  # the Python code it is held against
 
     self_check(library)
@@ -299,3 +311,84 @@ class NativeRates:
         n = self.n
         return code, out[:n], out[n:2 * n], out[2 * n:]
 
+
+
+def _doubles(address: int, size: int) -> np.ndarray:
+    """The ``size`` doubles at ``address`` (a buffer the library owns) as a numpy array."""
+    return np.ctypeslib.as_array(ctypes.cast(address, ctypes.POINTER(ctypes.c_double)),
+                                 shape=(size,))
+
+
+class NativeAttitude:
+    """:meth:`AttitudeARNSPlanner.plan <arns_pin.planning.arns.AttitudeARNSPlanner.plan>`
+    between estimator updates, compiled: the nominal ``A_g`` (``computeCentroidalMap``), the
+    attitude map's ``dgesv``, ``estimate`` and ``rns_joint_rates`` in one call.
+
+    Args:
+        library: From :func:`load`.
+        model: The nominal ``pin.Model`` (copied through ``saveToString``).
+    """
+
+    def __init__(self, library: _Library, model) -> None:
+        text = model.saveToString().encode()
+        dll = library.dll
+        handle = dll.arns_attitude_new(text, len(text), library.gemm, library.gemv,
+                                       library.gesdd, library.gesv)
+        if not handle:
+            raise NativeUnavailable(dll.arns_plan_error().decode())
+        _finalize(self, dll.arns_attitude_free, handle)
+        self.library, self.model = library, model
+        nq, nv = model.nq, model.nv
+        n = self.n = nv - 6
+        inputs = _doubles(dll.arns_attitude_inputs(handle), nq + n + 1)
+        self.q, self.ratio, self.scalars = inputs[:nq], inputs[nq:nq + n], inputs[nq + n:]
+        rates = _doubles(dll.arns_attitude_rates_inputs(handle), 24 + 8 * n)
+        at = 18 + 6 * n
+        self.xi, self.omega = rates[at + 3:at + 3 + n], rates[at + 3 + n:at + 6 + n]
+        self.bound = rates[at + 6 + n:at + 6 + 2 * n]
+        self.q_shape = self.q.shape
+        self._info = ctypes.c_int(0)
+        self._info_ref = ctypes.byref(self._info)
+        self._handle, self._run = handle, dll.arns_attitude_run
+        self._theta: tuple[object, int] = (None, 0)
+        self._width = 6 * nv + 6 * n + 3
+        self._next = _Arena.STEPS
+
+    def _new_arena(self) -> None:
+        nv, n, steps = self.model.nv, self.n, _Arena.STEPS
+        arena = np.empty((steps, self._width))
+        self._base, self._next = arena.ctypes.data, 0
+        self._A = arena[:, :6 * nv].reshape(steps, 6, nv)
+        at = 6 * nv
+        self._H = arena[:, at:at + 3 * n].reshape(steps, 3, n)
+        self._L = arena[:, at + 3 * n:at + 3 * n + 3]
+        self._rates = arena[:, at + 3 * n + 3:].reshape(steps, 3, n)
+
+    def set_scales(self, ratio, omega_scale: float) -> None:
+        """The estimate's ``s_y / s_q`` ((n,) or a number) and ``s_y`` (once per reset)."""
+        self.ratio[...] = ratio
+        self.scalars[0] = omega_scale
+
+    def run(self, q: np.ndarray, theta: np.ndarray, xi_dot: np.ndarray,
+            omega_des: np.ndarray | None, bound: np.ndarray, eps: float, limits: bool):
+        """``(code, A_g, H_wphi_hat, L_g_hat, (p, h, qdot))``; code as
+        :meth:`NativeRates.run`'s, or 4 for a singular ``H_w``."""
+        if theta is not self._theta[0]:  # the estimator's theta: one array for the run
+            self._theta = (theta, theta.ctypes.data)
+        self.q[...] = q
+        self.xi[...] = xi_dot
+        self.bound[...] = bound
+        flags = LIMITS if limits else 0
+        if omega_des is not None:
+            self.omega[...] = omega_des
+            flags |= FEEDBACK
+        k = self._next
+        if k == _Arena.STEPS:
+            self._new_arena()
+            k = 0
+        self._next = k + 1
+        code = self._run(self._handle, self._theta[1], flags, eps,
+                         self._base + 8 * self._width * k, self._info_ref)
+        if code == 3:
+            raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {self._info.value})")
+        return code, self._A[k], self._H[k], self._L[k], self._rates[k]

@@ -4,7 +4,8 @@ Run by :func:`arns_pin.native.plan.load` before first use: a few seeded random c
 (full rank, rank-deficient, with and without attitude feedback, C- and F-ordered ``H_wphi``,
 a bound that scales) through :class:`~arns_pin.native.plan.NativeRates`, and random
 configurations of Pinocchio's sample humanoid (a free-flyer root) through
-:class:`~arns_pin.native.plan.NativeInertia`, each compared with the Python code bit for
+:class:`~arns_pin.native.plan.NativeInertia` and :class:`~arns_pin.native.plan.NativeAttitude`
+(random estimates), each compared with the Python code bit for
 bit. A difference means another BLAS or LAPACK build than the one the kernels reproduce: the
 library is then not used (:class:`~arns_pin.native.NativeUnavailable`, one logged line).
 """
@@ -79,7 +80,42 @@ def check_inertia(library) -> None:
                                     "BLAS build?")
 
 
+def check_attitude(library) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled attitude plan differs from the numpy
+    expressions of ``AttitudeARNSPlanner`` (``_nominal``, ``estimate``, ``rns_joint_rates``)."""
+    import pinocchio as pin
+
+    from ..momentum import Coupling, coupling_from_map
+    from ..planning.base import ZERO_RATE, NullSpaceMotion, RNSSettings, python_joint_rates
+    from .plan import NativeAttitude
+
+    model = pin.buildSampleModelHumanoidRandom()
+    data, n = model.createData(), model.nv - 6
+    kernel = NativeAttitude(library, model)
+    rng = np.random.default_rng(14)
+    ratio, omega_scale = rng.uniform(0.5, 2.0, n), 0.7
+    kernel.set_scales(ratio, omega_scale)
+    for case in range(4):
+        q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
+        theta = rng.normal(0.0, 0.3, (1 + n, 3))
+        xi, bound = rng.normal(size=n), np.full(n, 0.5 if case == 1 else 1e3)
+        omega = ZERO_RATE if case < 2 else rng.normal(size=3)
+        nominal = coupling_from_map(model, data, q)
+        A = nominal.attitude_map + ratio * theta[1:].T
+        coupling = Coupling(nominal.H_w, (-nominal.H_w).dot(A))
+        L_g = nominal.H_w.dot(omega_scale * theta[0])
+        settings = RNSSettings(NullSpaceMotion(xi), bound)
+        want = python_joint_rates(coupling, L_g, xi, omega, settings)
+        code, _, H_wphi, L, rates = kernel.run(q, theta, xi, None if omega is ZERO_RATE
+                                               else omega, bound, 0.05, False)
+        got = (H_wphi.tobytes(), L.tobytes(), rates[2].tobytes())
+        if code != 0 or got != (coupling.H_wphi.tobytes(), L_g.tobytes(), want.tobytes()):
+            raise NativeUnavailable(f"the compiled attitude plan differs from numpy's (case "
+                                    f"{case}): another BLAS or LAPACK build?")
+
+
 def self_check(library) -> None:
-    """Both checks (a few milliseconds)."""
+    """The three checks (a few milliseconds)."""
     check_rates(library)
     check_inertia(library)
+    check_attitude(library)

@@ -102,9 +102,12 @@ import numpy as np
 
 from ..estimation import Estimator
 from ..exceptions import ScenarioError
+from ..linalg import bound_rates
 from ..model import SpaceRobot
 from ..momentum import Coupling, coupling_from_map
-from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from ..native import plan as native_plan
+from .base import ZERO_RATE, Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from .limits import far_from_limits_rates
 
 __all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
 
@@ -295,6 +298,71 @@ class AttitudeARNSPlanner(ARNSPlanner):
         scales = self.scales
         self._phi[1:] = meas.v[6:] / scales.qdot
         return (meas.v[3:6] - self._A_nom.dot(meas.v[6:])) / scales.omega
+
+    def plan(self, meas: Measurement) -> PlannerStep:
+        """:meth:`ARNSPlanner.plan`; between estimator updates one compiled call where the
+        library builds (:mod:`arns_pin.native.plan`, bit for bit the Python code)."""
+        if self.scales is not None and meas.t < self._next_update - 1e-12:
+            step = self._compiled_plan(meas)
+            if step is not None:
+                return step
+        return super().plan(meas)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_native", None)  # a compiled kernel is made again where it is used
+        return state
+
+    def _kernel(self):
+        """The compiled plan of this planner's nominal model, or ``None``; its scales are set
+        once per reset (``_views`` is made by each reset)."""
+        library = native_plan.load()
+        cached = getattr(self, "_native", None)
+        if cached is None or cached[0] is not library:
+            kernel = None
+            if library is not None and self.robot.n_joints >= 2:
+                try:
+                    kernel = native_plan.NativeAttitude(library, self.robot.model)
+                except native_plan.NativeUnavailable:
+                    kernel = None
+            cached = self._native = [library, kernel, None]
+        kernel = cached[1]
+        if kernel is not None and cached[2] is not self._views:
+            kernel.set_scales(self._views[2], self.scales.omega)
+            cached[2] = self._views
+        return kernel
+
+    def _compiled_plan(self, meas: Measurement) -> PlannerStep | None:
+        """The plan between updates through :class:`~arns_pin.native.plan.NativeAttitude`, or
+        ``None`` where that step needs the Python code (the damper active, a zero bound, a
+        singular ``H_w`` or a failed SVD, whose errors the Python code raises)."""
+        kernel = self._kernel()
+        if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape:
+            return None
+        settings = self.settings
+        limits, bound = settings.joint_limits, settings.qdot_max
+        if limits is not None:
+            if limits.dt is None or not limits.damper_inactive(limits.positions(meas.q)):
+                return None
+            bound = limits.rate_bound(bound)
+        omega = self.omega_des(meas)
+        try:
+            code, A_g, H_wphi, L_g, rates = kernel.run(
+                meas.q, self.estimator.theta, settings.null_space(meas.t),
+                None if omega is ZERO_RATE else omega, bound, settings.singular_threshold,
+                limits is not None)
+        except np.linalg.LinAlgError:
+            return None
+        if code == 0:
+            qdot = rates[2]
+            if limits is not None:
+                limits.planned.commit(qdot, limits.dt)
+        elif code == 1:  # a rate breaks the bound: the limits' clip from the same p and h
+            qdot, _ = far_from_limits_rates(rates[0], rates[1], limits, settings.qdot_max)
+            qdot, _ = bound_rates(qdot, bound)
+        else:
+            return None
+        return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], H_wphi), L_g, *self._last)
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         # The ratio and the views of theta are made once per reset (the estimator's theta is
