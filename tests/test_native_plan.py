@@ -68,7 +68,8 @@ class _Calls:
 
         def counted_run(rates, *args):
             self.rates += 1
-            code, particular, homogeneous, qdot = out = run(rates, *args)
+            out = run(rates, *args)
+            code, (particular, homogeneous, qdot) = out
             self.over_bound += code == 1  # the limits' clip then runs in Python
             self.scaled += code == 0 and qdot.tobytes() != (particular + homogeneous).tobytes()
             return out

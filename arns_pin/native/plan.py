@@ -206,21 +206,20 @@ def _finalize(owner: object, free, handle: int) -> None:
 
 
 class _Arena:
-    """Rows of fresh output arrays (a caller may keep any of them), one address per arena."""
+    """Rows of fresh output arrays (a caller may keep any of them): ``.ctypes.data`` costs
+    ~1 us, so it is read once per :data:`STEPS` rows and a row's address is an offset. The
+    kernels inline the row step (:attr:`next`, :attr:`base`, :attr:`block`)."""
 
     STEPS = 256
 
-    def __init__(self, width: int) -> None:
-        self.width = width
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.shape = shape
+        self.stride = 8 * int(np.prod(shape))
         self.next = self.STEPS
 
-    def row(self) -> tuple[int, np.ndarray]:
-        if self.next == self.STEPS:
-            self.block = np.empty((self.STEPS, self.width))
-            self.base, self.next = self.block.ctypes.data, 0
-        k = self.next
-        self.next = k + 1
-        return self.base + 8 * self.width * k, self.block[k]
+    def renew(self) -> None:
+        self.block = np.empty((self.STEPS, *self.shape))
+        self.base, self.next = self.block.ctypes.data, 0
 
 
 class NativeInertia:
@@ -243,22 +242,28 @@ class NativeInertia:
         self._q = np.empty(model.nq)
         self.q_shape = self._q.shape
         self._q_address = self._q.ctypes.data
-        self._arena = _Arena(model.nv - 6)
+        self._arena = _Arena((model.nv - 6,))
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
         """``M_ii`` (n,) [kg m^2] at ``q`` (nq,): a new array."""
         self._q[...] = q
-        address, out = self._arena.row()
-        self._diag(self._handle, self._q_address, address)
-        return out
+        arena = self._arena
+        k = arena.next
+        if k == arena.STEPS:
+            arena.renew()
+            k = 0
+        arena.next = k + 1
+        self._diag(self._handle, self._q_address, arena.base + arena.stride * k)
+        return arena.block[k]
 
 
 class NativeRates:
     """The compiled common path of ``rns_joint_rates`` for ``n`` joints.
 
     :meth:`run` takes the coupling, ``L_g``, ``xi_dot`` and ``omega_des`` (``None`` for
-    :data:`~arns_pin.planning.base.ZERO_RATE`) and the bound, and returns
-    ``(code, particular, homogeneous, qdot)`` (``plan.cpp``'s ``arns_rates_run``).
+    :data:`~arns_pin.planning.base.ZERO_RATE`) and the bound, and returns ``(code, out)``
+    with ``out`` (3, n) the rows particular, homogeneous, qdot (``plan.cpp``'s
+    ``arns_rates_run``).
     """
 
     def __init__(self, library: _Library, n: int) -> None:
@@ -284,7 +289,7 @@ class NativeRates:
         self._info = ctypes.c_int(0)
         self._info_ref = ctypes.byref(self._info)
         self._handle, self._run = handle, dll.arns_rates_run
-        self._arena = _Arena(3 * n)
+        self._arena = _Arena((3, n))
 
     def run(self, H_w: np.ndarray, H_wphi: np.ndarray, L_g: np.ndarray, xi_dot: np.ndarray,
             omega_des: np.ndarray | None, bound: np.ndarray, eps: float, limits: bool):
@@ -304,12 +309,16 @@ class NativeRates:
         self.lg[...] = L_g
         self.xi[...] = xi_dot
         self.bound[...] = bound
-        address, out = self._arena.row()
-        code = self._run(self._handle, flags, eps, address, self._info_ref)
+        arena = self._arena
+        k = arena.next
+        if k == arena.STEPS:
+            arena.renew()
+            k = 0
+        arena.next = k + 1
+        code = self._run(self._handle, flags, eps, arena.base + arena.stride * k, self._info_ref)
         if code == 3:
             raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {self._info.value})")
-        n = self.n
-        return code, out[:n], out[n:2 * n], out[2 * n:]
+        return code, arena.block[k]
 
 
 

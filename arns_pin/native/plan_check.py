@@ -52,10 +52,9 @@ def check_rates(library) -> None:
             bound = np.full(n, 0.5 if case == 2 else 1e3)  # case 2: the bound scales
             settings = RNSSettings(NullSpaceMotion(xi), bound, singular_threshold=0.05)
             want = python_joint_rates(coupling, L_g, xi, omega, settings)
-            code, _, _, got = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi,
-                                        None if omega is ZERO_RATE else omega, bound, 0.05,
-                                        False)
-            if code != 0 or want.tobytes() != got.tobytes():
+            code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi,
+                                  None if omega is ZERO_RATE else omega, bound, 0.05, False)
+            if code != 0 or want.tobytes() != out[2].tobytes():
                 raise NativeUnavailable(f"the compiled plan differs from numpy's (n {n}, "
                                         f"case {case}): another BLAS or LAPACK build?")
 

@@ -203,20 +203,23 @@ def _native_joint_rates(rates, coupling: Coupling, L_g: np.ndarray, xi_dot: np.n
     eps = settings.singular_threshold
     limits = settings.joint_limits
     if limits is None or q is None:
-        code, _, _, qdot = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot, feedback,
-                                     settings.qdot_max, eps, False)
-        return qdot if code == 0 else None
+        code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot, feedback,
+                              settings.qdot_max, eps, False)
+        return out[2] if code == 0 else None
     if not limits.damper_inactive(limits.positions(q)):
         return None
     bound = limits.rate_bound(settings.qdot_max)
-    code, particular, homogeneous, qdot = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot,
-                                                    feedback, bound, eps, True)
+    code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot, feedback, bound, eps,
+                          True)
     if code == 0:  # far_from_limits_rates' within-bound step
+        qdot = out[2]
         if limits.dt is not None:
             limits.planned.commit(qdot, limits.dt)
         return qdot
+    if code != 1:
+        return None
     # A rate breaks the bound: far_from_limits_rates's other branch, from the same p and h.
-    qdot, _ = far_from_limits_rates(particular, homogeneous, limits, settings.qdot_max)
+    qdot, _ = far_from_limits_rates(out[0], out[1], limits, settings.qdot_max)
     qdot, _ = bound_rates(qdot, bound)
     return qdot
 
