@@ -154,6 +154,23 @@ def test_failed_build_falls_back_and_is_not_retried(fresh_native, monkeypatch):
     assert list(fresh_native.rglob("failed"))
 
 
+@pytest.mark.parametrize("how", ["kill -9 $$", "echo 'cc1plus: out of memory allocating "
+                                 "65536 bytes' >&2; exit 1"])
+def test_a_build_stopped_from_outside_is_retried_by_the_next_process(fresh_native, monkeypatch,
+                                                                      how):
+    """The OOM killer's SIGKILL or memory exhausted: not the source's fault, not remembered."""
+    script = fresh_native / "cxx"
+    script.write_text(f'#!/bin/sh\nif [ "$1" = "--version" ]; then echo fake 1; exit 0; fi\n'
+                      f"{how}\n")
+    script.chmod(0o755)
+    monkeypatch.setenv("ARNS_PIN_CXX", str(script))
+    first = native.status()
+    assert first.startswith("python:") and "not remembered" in first, first
+    assert not list(fresh_native.rglob("failed"))
+    native.reset()  # as a new process: it compiles again (and fails the same way here)
+    assert "not remembered" in native.status() and "delete" not in native.status()
+
+
 def test_turned_off_by_the_environment(fresh_native, monkeypatch):
     monkeypatch.setenv("ARNS_PIN_NATIVE", "0")
     assert native.status() == "python: turned off by ARNS_PIN_NATIVE=0"

@@ -9,9 +9,11 @@ into a per-user cache keyed by its sources, the compiler and the flags (``$ARNS_
 or ``$XDG_CACHE_HOME/arns-pin``, default ``~/.cache/arns-pin``). Concurrent processes wait on
 one lock file; a library is written under a temporary name and renamed, so no process loads a
 half-written file; a failed build is remembered (a ``failed`` file) and not retried by every
-process. ``ARNS_PIN_NATIVE=0`` turns every compiled kernel off. A kernel that cannot be built
-or loaded gives one logged line (logger ``arns_pin``, once per process) and the Python code
-runs instead: each compiled kernel is bit for bit its Python counterpart.
+process, unless it was stopped from outside (a signal such as the OOM killer's, memory or disk
+exhausted: :data:`RESOURCE_FAILURES`), which the next process retries. ``ARNS_PIN_NATIVE=0``
+turns every compiled kernel off. A kernel that cannot be built or loaded gives one logged line
+(logger ``arns_pin``, once per process) and the Python code runs instead: each compiled kernel
+is bit for bit its Python counterpart.
 
 The BLAS and LAPACK entry points are numpy's and scipy's own, found here and passed to the
 kernels as function pointers: numpy's ILP64 ``cblas_dgemv`` (what ``matmul`` and ``dot`` call)
@@ -45,7 +47,22 @@ GEMV_NAMES = ("scipy_cblas_dgemv64_", "cblas_dgemv64_", "cblas_dgemv_64")
 
 
 class NativeUnavailable(ArnsPinError, RuntimeError):
-    """A compiled kernel cannot be built or loaded here (the message says why)."""
+    """A compiled kernel cannot be built or loaded here (the message says why).
+
+    Attributes:
+        transient: The build was stopped from outside (a signal, e.g. the kernel's OOM
+            killer, or memory exhausted): another attempt may succeed, so it is not
+            remembered as a failed build.
+    """
+
+    def __init__(self, message: str, *, transient: bool = False) -> None:
+        super().__init__(message)
+        self.transient = transient
+
+
+#: Compiler output that says the build ran out of resources, not that the source is wrong.
+RESOURCE_FAILURES = ("virtual memory exhausted", "out of memory", "cannot allocate memory",
+                     "killed signal terminated program", "no space left on device")
 
 
 def compiler() -> str:
@@ -87,7 +104,10 @@ def check(cmd: list[str], output: str, code: int) -> None:
     """:class:`NativeUnavailable` with the first error lines if a build command failed."""
     if code != 0:
         errors = [line for line in output.splitlines() if "error" in line][:3]
-        raise NativeUnavailable(f"{Path(cmd[0]).name} failed ({code}): " + " | ".join(errors))
+        # A negative code is a signal (the OOM killer sends SIGKILL): not the source's fault.
+        transient = code < 0 or any(words in output.lower() for words in RESOURCE_FAILURES)
+        raise NativeUnavailable(f"{Path(cmd[0]).name} failed ({code}): " + " | ".join(errors),
+                                transient=transient)
 
 
 def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
@@ -118,6 +138,10 @@ def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
                 try:
                     compile_into(partial)
                 except NativeUnavailable as error:
+                    if error.transient:  # the next process tries again
+                        raise NativeUnavailable(f"{error} (stopped from outside: not "
+                                                "remembered, the next run retries)",
+                                                transient=True) from error
                     failed.write_text(str(error))
                     raise
                 os.replace(partial, target)
