@@ -272,7 +272,7 @@ def test_joint_inertia_single_calls(library, scenario):
     for _ in range(50):
         q = pin.integrate(robot.model, robot.neutral(), rng.uniform(-2.0, 2.0, robot.nv))
         got = closed_loop.joint_inertia_diagonal(robot, data, q)
-        want = closed_loop._python_joint_inertia_diagonal(robot, reference, q)
+        want = closed_loop._python_joint_inertia_diagonal(robot.model, reference, q)
         assert got.tobytes() == want.tobytes()
     assert isinstance(data._arns_inertia[2], compiled.NativeInertia)
     # Hand check of the formula once: M_mm - M_mb M_bb^-1 M_bm with numpy's own solve.
@@ -287,7 +287,8 @@ def test_joint_inertia_of_a_bad_q_raises_as_python_does(library):
     data = robot.model.createData()
     closed_loop.joint_inertia_diagonal(robot, data, robot.neutral())  # the compiled one is made
     messages = []
-    for run in (closed_loop.joint_inertia_diagonal, closed_loop._python_joint_inertia_diagonal):
+    for run in (closed_loop.joint_inertia_diagonal,
+                lambda r, d, q: closed_loop._python_joint_inertia_diagonal(r.model, d, q)):
         with pytest.raises(Exception) as error:  # noqa: PT011 (Pinocchio's own exception type)
             run(robot, data, np.zeros((1, robot.nq)))
         messages.append((type(error.value), str(error.value)))
@@ -305,7 +306,7 @@ def test_joint_inertia_of_a_one_joint_arm_runs_python(library):
     got = closed_loop.joint_inertia_diagonal(robot, data, q)
     assert data._arns_inertia[2] is None
     assert got.tobytes() == closed_loop._python_joint_inertia_diagonal(
-        robot, model.createData(), q).tobytes()
+        model, model.createData(), q).tobytes()
 
 
 def test_a_changed_model_gets_a_new_copy(library):
@@ -317,7 +318,7 @@ def test_a_changed_model_gets_a_new_copy(library):
     other = SimpleNamespace(model=robot.model.copy())
     other.model.inertias[3] = pin.Inertia.FromBox(5.0, 0.1, 0.1, 1.0)
     got = closed_loop.joint_inertia_diagonal(other, data, q)
-    want = closed_loop._python_joint_inertia_diagonal(other, other.model.createData(), q)
+    want = closed_loop._python_joint_inertia_diagonal(other.model, other.model.createData(), q)
     assert got.tobytes() == want.tobytes()
     assert data._arns_inertia[1] is other.model
 
@@ -347,7 +348,7 @@ def _python_only_results():
     assert data._arns_inertia[2] is None
     assert qdot.tobytes() == python_joint_rates(coupling, np.ones(3), np.ones(n), ZERO_RATE,
                                                 settings).tobytes()
-    want = closed_loop._python_joint_inertia_diagonal(robot, robot.model.createData(),
+    want = closed_loop._python_joint_inertia_diagonal(robot.model, robot.model.createData(),
                                                       robot.neutral())
     assert inertia.tobytes() == want.tobytes()
 
@@ -444,10 +445,30 @@ def test_a_pickled_attitude_planner_makes_its_own_kernel(library):
 def test_the_load_check_of_the_attitude_plan_sees_a_wrong_bit(library, monkeypatch):
     from arns_pin.momentum import Coupling as CouplingType
     from arns_pin.native import plan_check
+    from arns_pin.planning.arns import _attitude_reference
 
-    plan_check.check_attitude(library)  # passes as built
+    plan_check.check_attitude(library, _attitude_reference)  # passes as built
     exact = CouplingType.attitude_map
     monkeypatch.setattr(CouplingType, "attitude_map",
                         property(lambda c: np.nextafter(exact.fget(c), np.inf)))
     with pytest.raises(compiled.NativeUnavailable, match="attitude plan differs"):
-        plan_check.check_attitude(library)
+        plan_check.check_attitude(library, _attitude_reference)
+
+
+def test_a_check_registered_after_the_load_runs_at_once(library, monkeypatch, caplog):
+    """A module imported after the library loaded still has its kernel checked before use."""
+    saved = dict(compiled._STATE)
+    monkeypatch.setattr(compiled, "_CHECKS", list(compiled._CHECKS))
+
+    def parts(lib):
+        raise compiled.NativeUnavailable("the kernel differs (a test)")
+
+    try:
+        with caplog.at_level(logging.WARNING, logger="arns_pin"):
+            compiled.register_check(parts)
+        assert compiled.load() is None
+        assert compiled.status() == "python: the kernel differs (a test)"
+        assert sum("planner algebra" in r.getMessage() for r in caplog.records) == 1
+    finally:
+        compiled._STATE.clear()
+        compiled._STATE.update(saved)

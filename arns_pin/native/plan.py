@@ -13,8 +13,9 @@ Two kernels, each bit for bit its Python code (``tests/test_native_plan.py``):
 The library links to Pinocchio (``crba``), so it is built like the compiled plant step
 (:mod:`arns_pin.sim.native`: the same toolchain, headers and flags; ~30 s once, cached per
 user; ``ARNS_PIN_NATIVE=0`` turns it off). Before first use in a process it is checked against
-the Python code on random inputs (:func:`self_check`); a kernel that cannot be built, loaded or
-that fails the check gives one logged line and the Python code runs.
+the Python code on random inputs (the checks of :mod:`arns_pin.native.plan_check`, registered
+by the modules that use each kernel: :func:`register_check`); a library that cannot be built,
+loaded or that fails a check gives one logged line and the Python code runs.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import ctypes
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,9 +40,11 @@ from . import (
     compiler_version,
     gemv_pointer,
     gesv_pointer,
+    log,
 )
 
-__all__ = ["NativeAttitude", "NativeInertia", "NativeRates", "build", "disabled", "load", "status"]
+__all__ = ["NativeAttitude", "NativeInertia", "NativeRates", "build", "disabled", "load",
+           "register_check", "status"]
 
 HERE = Path(__file__).parent
 #: plan.cpp, then the model's Boost.Serialization shared with the plant step (built at -O0).
@@ -58,9 +62,9 @@ def _toolchain():
 
 
 def _flags():
-    from ..sim import native as plant
+    from ..sim.native import CXXFLAGS, PINOCCHIO_DEFINES  # the plant step's: same ABI
 
-    return plant.CXXFLAGS, plant.PINOCCHIO_DEFINES
+    return CXXFLAGS, PINOCCHIO_DEFINES
 
 
 def _compile(tools, out: Path) -> None:
@@ -165,16 +169,36 @@ def _open(path: Path) -> _Library:
     dll.arns_attitude_inputs.argtypes = dll.arns_attitude_rates_inputs.argtypes = [pointer]
     dll.arns_attitude_run.restype = integer
     dll.arns_attitude_run.argtypes = [pointer, pointer, integer, real, pointer, pointer]
-    library = _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(),
-                       gesv_pointer())
-    from .plan_check import self_check  # the Python code it is held against
+    return _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(), gesv_pointer())
 
-    self_check(library)
+
+#: The checks of the library against the Python code, registered by the modules that use it.
+_CHECKS: list[Callable[[_Library], None]] = []
+
+
+def _open_checked() -> _Library:
+    library = _open(build())
+    for run_check in list(_CHECKS):  # raises NativeUnavailable: the loader logs it
+        run_check(library)
     return library
 
 
-_LOADER = Loader("planner algebra", lambda: _open(build()))
+_LOADER = Loader("planner algebra", _open_checked)
 _STATE = _LOADER.state
+
+
+def register_check(kernel_check: Callable[[_Library], None]) -> None:
+    """Run ``kernel_check(library)`` (raising :class:`NativeUnavailable` on a difference from the
+    Python code) before the library is used: at load, or now if it is loaded already (a
+    failure then turns the library off for the process, with one logged line)."""
+    _CHECKS.append(kernel_check)
+    library = _STATE.get("library")
+    if library is not None:
+        try:
+            kernel_check(library)
+        except NativeUnavailable as error:
+            _STATE.update(library=None, reason=str(error))
+            log.warning("arns-pin: the Python %s is used (%s)", _LOADER.what, error)
 
 
 def load() -> _Library | None:

@@ -1,30 +1,40 @@
-"""The once-per-process check of the compiled planner algebra against its Python code.
+"""The once-per-process checks of the compiled planner algebra against its Python code.
 
-Run by :func:`arns_pin.native.plan.load` before first use: a few seeded random couplings
-(full rank, rank-deficient, with and without attitude feedback, C- and F-ordered ``H_wphi``,
-a bound that scales) through :class:`~arns_pin.native.plan.NativeRates`, and random
-configurations of Pinocchio's sample humanoid (a free-flyer root) through
-:class:`~arns_pin.native.plan.NativeInertia` and :class:`~arns_pin.native.plan.NativeAttitude`
-(random estimates), each compared with the Python code bit for
-bit. A difference means another BLAS or LAPACK build than the one the kernels reproduce: the
-library is then not used (:class:`~arns_pin.native.NativeUnavailable`, one logged line).
+Each module that uses a kernel registers its check with the Python code it replaces
+(:func:`arns_pin.native.plan.register_check`): ``planning.base`` the rates, ``planning.arns``
+the attitude plan, ``sim.closed_loop`` M_ii. They run when the library is loaded (or at
+registration, if it is loaded already), before the kernel is used: seeded random couplings
+(full rank, rank-deficient, with and without attitude feedback, C- and F-ordered ``H_wphi``, a
+bound that scales) through :class:`~arns_pin.native.plan.NativeRates`, and random
+configurations and estimates of Pinocchio's sample humanoid (a free-flyer root) through
+:class:`~arns_pin.native.plan.NativeInertia` and :class:`~arns_pin.native.plan.NativeAttitude`,
+each compared with the Python code bit for bit. A difference means another BLAS or LAPACK
+build than the one the kernels reproduce: the library is then not used
+(:class:`~arns_pin.native.NativeUnavailable`, one logged line). The Python code is passed in
+(this module imports none of its users: no import cycle).
 """
 
 from __future__ import annotations
 
-from types import SimpleNamespace
+from collections.abc import Callable
 
 import numpy as np
 
+from ..momentum import Coupling
 from . import NativeUnavailable
+from .plan import NativeAttitude, NativeInertia, NativeRates
 
-#: Joint counts of the check (planar, 6-dof, panda and one of each small shape).
+__all__ = ["check_attitude", "check_inertia", "check_rates"]
+
+#: Joint counts of the rates check (planar, 6-dof, panda and the smallest shape).
 JOINTS = (2, 3, 6, 7)
 
+#: ``reference(coupling, L_g, xi_dot, omega_des or None, bound) -> qdot`` [rad/s].
+RatesReference = Callable[[Coupling, np.ndarray, np.ndarray, "np.ndarray | None", np.ndarray],
+                          np.ndarray]
 
-def _random_coupling(rng: np.random.Generator, n: int, case: int):
-    from ..momentum import Coupling
 
+def _random_coupling(rng: np.random.Generator, n: int, case: int) -> Coupling:
     H_w = rng.normal(size=(3, 3)) + 3.0 * np.eye(3)
     H_wphi = rng.normal(size=(3, n))
     if case % 3 == 1:  # rank-deficient: one singular value below the threshold
@@ -37,84 +47,64 @@ def _random_coupling(rng: np.random.Generator, n: int, case: int):
     return Coupling(H_w, H_wphi)
 
 
-def check_rates(library) -> None:
-    """Raise :class:`NativeUnavailable` if a compiled plan differs from the Python one."""
-    from ..planning.base import ZERO_RATE, NullSpaceMotion, RNSSettings, python_joint_rates
-    from .plan import NativeRates
-
+def check_rates(library, reference: RatesReference) -> None:
+    """Raise :class:`NativeUnavailable` if a compiled plan differs from ``reference``'s
+    (``python_joint_rates`` with ``eps = 0.05``)."""
     rng = np.random.default_rng(13)
     for n in JOINTS:
         rates = NativeRates(library, n)
         for case in range(6):
             coupling = _random_coupling(rng, n, case)
             L_g, xi = rng.normal(size=3), rng.normal(size=n)
-            omega = ZERO_RATE if case < 3 else rng.normal(size=3)
+            omega = None if case < 3 else rng.normal(size=3)
             bound = np.full(n, 0.5 if case == 2 else 1e3)  # case 2: the bound scales
-            settings = RNSSettings(NullSpaceMotion(xi), bound, singular_threshold=0.05)
-            want = python_joint_rates(coupling, L_g, xi, omega, settings)
-            code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi,
-                                  None if omega is ZERO_RATE else omega, bound, 0.05, False)
+            want = reference(coupling, L_g, xi, omega, bound)
+            code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi, omega, bound, 0.05,
+                                  False)
             if code != 0 or want.tobytes() != out[2].tobytes():
                 raise NativeUnavailable(f"the compiled plan differs from numpy's (n {n}, "
                                         f"case {case}): another BLAS or LAPACK build?")
 
 
-def check_inertia(library) -> None:
-    """Raise :class:`NativeUnavailable` if the compiled M_ii differs from the Python one."""
+def _sample():
+    """Pinocchio's random humanoid (free-flyer root) and seeded configurations of it."""
     import pinocchio as pin
 
-    from ..sim.closed_loop import _python_joint_inertia_diagonal
-    from .plan import NativeInertia
-
     model = pin.buildSampleModelHumanoidRandom()
-    robot, data = SimpleNamespace(model=model), model.createData()
-    native = NativeInertia(library, model)
     rng = np.random.default_rng(13)
-    for _ in range(5):
-        tangent = rng.uniform(-1.0, 1.0, model.nv)
-        q = pin.integrate(model, pin.neutral(model), tangent)
-        want = _python_joint_inertia_diagonal(robot, data, q)
-        if want.tobytes() != native(q).tobytes():
+    configurations = [pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
+                      for _ in range(4)]
+    return model, configurations, rng
+
+
+def check_inertia(library, reference: Callable) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled M_ii differs from
+    ``reference(model, data, q)``'s."""
+    model, configurations, _ = _sample()
+    data = model.createData()
+    native = NativeInertia(library, model)
+    for q in configurations:
+        if reference(model, data, q).tobytes() != native(q).tobytes():
             raise NativeUnavailable("the compiled M_ii differs from the Python code: another "
                                     "BLAS build?")
 
 
-def check_attitude(library) -> None:
-    """Raise :class:`NativeUnavailable` if the compiled attitude plan differs from the numpy
-    expressions of ``AttitudeARNSPlanner`` (``_nominal``, ``estimate``, ``rns_joint_rates``)."""
-    import pinocchio as pin
-
-    from ..momentum import Coupling, coupling_from_map
-    from ..planning.base import ZERO_RATE, NullSpaceMotion, RNSSettings, python_joint_rates
-    from .plan import NativeAttitude
-
-    model = pin.buildSampleModelHumanoidRandom()
+def check_attitude(library, reference: Callable) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled attitude plan differs from
+    ``reference(model, data, q, theta, ratio, omega_scale, xi_dot, omega_des or None, bound)
+    -> (H_wphi_hat, L_g_hat, qdot)``."""
+    model, configurations, rng = _sample()
     data, n = model.createData(), model.nv - 6
     kernel = NativeAttitude(library, model)
-    rng = np.random.default_rng(14)
     ratio, omega_scale = rng.uniform(0.5, 2.0, n), 0.7
     kernel.set_scales(ratio, omega_scale)
-    for case in range(4):
-        q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
+    for case, q in enumerate(configurations):
         theta = rng.normal(0.0, 0.3, (1 + n, 3))
         xi, bound = rng.normal(size=n), np.full(n, 0.5 if case == 1 else 1e3)
-        omega = ZERO_RATE if case < 2 else rng.normal(size=3)
-        nominal = coupling_from_map(model, data, q)
-        A = nominal.attitude_map + ratio * theta[1:].T
-        coupling = Coupling(nominal.H_w, (-nominal.H_w).dot(A))
-        L_g = nominal.H_w.dot(omega_scale * theta[0])
-        settings = RNSSettings(NullSpaceMotion(xi), bound)
-        want = python_joint_rates(coupling, L_g, xi, omega, settings)
-        code, _, H_wphi, L, rates = kernel.run(q, theta, xi, None if omega is ZERO_RATE
-                                               else omega, bound, 0.05, False)
-        got = (H_wphi.tobytes(), L.tobytes(), rates[2].tobytes())
-        if code != 0 or got != (coupling.H_wphi.tobytes(), L_g.tobytes(), want.tobytes()):
+        omega = None if case < 2 else rng.normal(size=3)
+        want = reference(model, data, q, theta, ratio, omega_scale, xi, omega, bound)
+        code, _, H_wphi, L_g, rates = kernel.run(q, theta, xi, omega, bound, 0.05, False)
+        got = (H_wphi.tobytes(), L_g.tobytes(), rates[2].tobytes())
+        if code != 0 or got != tuple(a.tobytes() for a in want):
             raise NativeUnavailable(f"the compiled attitude plan differs from numpy's (case "
                                     f"{case}): another BLAS or LAPACK build?")
-
-
-def self_check(library) -> None:
-    """The three checks (a few milliseconds)."""
-    check_rates(library)
-    check_inertia(library)
-    check_attitude(library)

@@ -98,6 +98,8 @@ is a memory of about 100 updates, 1 s at this rate.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from ..estimation import Estimator
@@ -106,7 +108,17 @@ from ..linalg import bound_rates
 from ..model import SpaceRobot
 from ..momentum import Coupling, coupling_from_map
 from ..native import plan as native_plan
-from .base import ZERO_RATE, Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from ..native import plan_check
+from .base import (
+    ZERO_RATE,
+    Measurement,
+    NullSpaceMotion,
+    Planner,
+    PlannerStep,
+    RNSSettings,
+    python_joint_rates,
+    rns_joint_rates,
+)
 from .limits import far_from_limits_rates
 
 __all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
@@ -371,3 +383,24 @@ class AttitudeARNSPlanner(ARNSPlanner):
         A = self._A_nom + ratio * theta_A
         b = self.scales.omega * theta_b
         return Coupling(nominal.H_w, (-nominal.H_w).dot(A)), nominal.H_w.dot(b)
+
+
+def _attitude_reference(model, data, q: np.ndarray, theta: np.ndarray, ratio, omega_scale: float,
+                        xi_dot: np.ndarray, omega_des: np.ndarray | None, bound: np.ndarray):
+    """The attitude form's plan between updates in Python (``_nominal``, :meth:`estimate`,
+    :func:`python_joint_rates`): the load-time check of the compiled one.
+
+    Returns ``(H_wphi_hat, L_g_hat, qdot_d)``.
+    """
+    nominal = coupling_from_map(model, data, q)
+    planner = SimpleNamespace(_views=(theta[1:].T, theta[0], ratio), _A_nom=nominal.attitude_map,
+                              scales=SimpleNamespace(omega=omega_scale))
+    coupling, L_g = AttitudeARNSPlanner.estimate(planner, nominal)
+    omega = ZERO_RATE if omega_des is None else omega_des
+    qdot = python_joint_rates(coupling, L_g, xi_dot, omega, RNSSettings(NullSpaceMotion(xi_dot),
+                                                                        bound))
+    return coupling.H_wphi, L_g, qdot
+
+
+native_plan.register_check(
+    lambda library: plan_check.check_attitude(library, _attitude_reference))

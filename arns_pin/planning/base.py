@@ -24,6 +24,7 @@ from ..exceptions import ScenarioError
 from ..linalg import bound_rates, damped_pinv
 from ..momentum import Coupling
 from ..native import plan as native_plan
+from ..native import plan_check
 from .limits import JointLimits, enforce_limits, far_from_limits_rates
 
 #: The desired base rate without attitude feedback (3,) [rad/s]: one shared, read-only array,
@@ -251,6 +252,17 @@ def python_joint_rates(
                               settings.qdot_max)
     qdot, _ = bound_rates(qdot, limits.rate_bound(settings.qdot_max))
     return qdot
+
+
+def _rates_reference(coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
+                     omega_des: np.ndarray | None, bound: np.ndarray) -> np.ndarray:
+    """:func:`python_joint_rates` as the load-time check of the compiled kernel calls it."""
+    settings = RNSSettings(NullSpaceMotion(xi_dot), bound)
+    omega = ZERO_RATE if omega_des is None else omega_des
+    return python_joint_rates(coupling, L_g, xi_dot, omega, settings)
+
+
+native_plan.register_check(lambda library: plan_check.check_rates(library, _rates_reference))
 
 
 def attitude_error(R0: np.ndarray, q: np.ndarray) -> np.ndarray:

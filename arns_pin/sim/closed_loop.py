@@ -37,6 +37,7 @@ from ..control import JointController, JointReference
 from ..exceptions import ScenarioError, SimulationError
 from ..model import Payload, SpaceRobot, attach_payload
 from ..native import plan as native_plan
+from ..native import plan_check
 from ..planning import Measurement, Planner
 from .capture import TargetMotion, capture_velocity
 from .disturbances import Impulse, JointDisturbance, SensorNoise
@@ -130,7 +131,7 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
     native = cached[2]
     if native is not None and getattr(q, "shape", None) == native.q_shape:
         return native(q)
-    return _python_joint_inertia_diagonal(robot, data, q)  # also: Pinocchio's error for a bad q
+    return _python_joint_inertia_diagonal(model, data, q)  # also: Pinocchio's error for a bad q
 
 
 def _native_inertia(library, model: pin.Model, data: pin.Data) -> tuple:
@@ -149,10 +150,10 @@ def _native_inertia(library, model: pin.Model, data: pin.Data) -> tuple:
     return cached
 
 
-def _python_joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data,
+def _python_joint_inertia_diagonal(model: pin.Model, data: pin.Data,
                                    q: np.ndarray) -> np.ndarray:
     """:func:`joint_inertia_diagonal` in Python: the reference of the compiled one."""
-    M = pin.crba(robot.model, data, q)
+    M = pin.crba(model, data, q)
     M_bm = M[:6, 6:]
     # M_bb is the composite inertia of the whole system in the base frame, data.Ycrb[1]:
     # Pinocchio inverts a spatial inertia in closed form (no 6 x 6 solve, no symmetrization).
@@ -160,6 +161,11 @@ def _python_joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data,
     # np.add.reduce(M_bm * X, axis=0) adds the six rows in order, as einsum("ij,ij->j") and
     # .sum(axis=0) do (the same bits); the bare ufunc reduction skips sum's Python wrapper.
     return M.diagonal()[6:] - np.add.reduce(M_bm * X, axis=0)
+
+
+
+native_plan.register_check(
+    lambda library: plan_check.check_inertia(library, _python_joint_inertia_diagonal))
 
 
 class JointOdometer:
