@@ -163,7 +163,6 @@ def _python_joint_inertia_diagonal(model: pin.Model, data: pin.Data,
     return M.diagonal()[6:] - np.add.reduce(M_bm * X, axis=0)
 
 
-
 native_plan.register_check(
     lambda library: plan_check.check_inertia(library, _python_joint_inertia_diagonal))
 
