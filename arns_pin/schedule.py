@@ -199,15 +199,21 @@ def _submit(pool: ProcessPoolExecutor, work: Callable[[Any], Any], task: Task) -
 
 
 def execute(tasks: list[Task], work: Callable[[Any], Any], jobs: int,
-            on_done: Callable[[Done], None], *, context: BaseContext | None = None) -> None:
+            on_done: Callable[[Done], None], *, context: BaseContext | None = None,
+            in_workers: bool = False) -> None:
     """Run every task (``work(task.payload)``) on ``jobs`` processes, or here if ``jobs <= 1``.
 
     ``work`` must be picklable (a module-level function, or a ``functools.partial`` of one)
     when ``jobs > 1``. ``on_done`` is called in this process as each task ends or is skipped.
     ``context``: the multiprocessing start method of the workers (default: the platform's).
+    ``in_workers``: run on ``max(1, jobs)`` worker processes even for one job or one task (what
+    the work imports and allocates then stays out of this process).
     """
     graph = _Graph(tasks)
-    if jobs <= 1 or len(tasks) <= 1:
+    if not tasks:
+        return
+    jobs = max(1, jobs) if in_workers else jobs
+    if not in_workers and (jobs <= 1 or len(tasks) <= 1):
         while (task := graph.pop_ready()) is not None:
             _report(graph, _timed(work, task), on_done)
         return

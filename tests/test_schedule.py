@@ -110,8 +110,8 @@ def test_a_worker_ignores_ctrl_c_and_dies_quietly_on_sigterm_whatever_the_parent
         assert done.value == (str(signal.SIG_IGN), str(signal.SIG_DFL), False)
 
 
-def test_figures_drawn_by_two_processes_are_those_drawn_here(tmp_path):
-    from arns_pin.results.figures import write_figures
+def test_figures_drawn_by_forked_processes_are_those_drawn_here(tmp_path):
+    from arns_pin.results import figures
     from arns_pin.results.report import load_runs
     from arns_pin.runner import run_scenario
     from arns_pin.scenario import load_scenario
@@ -119,11 +119,39 @@ def test_figures_drawn_by_two_processes_are_those_drawn_here(tmp_path):
     metrics = run_scenario(load_scenario("paper_planar"), tmp_path / "run",
                            variants=["free", "arns_vffrls"], duration=0.3)
     results, _ = load_runs(metrics, tmp_path / "run")
-    here = write_figures(results, tmp_path / "here")
-    forked = write_figures(results, tmp_path / "forked", jobs=2)
-    assert [p.name for p in forked] == [p.name for p in here] and len(here) >= 4
-    for a, b in zip(here, forked):
-        assert a.read_bytes() == b.read_bytes(), a.name  # Agg draws the same pixels
+    (tmp_path / "here").mkdir()
+    drawn = [figures._draw(name, results, tmp_path / "here") for name in figures.FIGURES]
+    here = [path for path in drawn if path is not None]  # in this process, one by one
+    for jobs in (1, 2):  # one forked process (--jobs 1) or two
+        forked = figures.write_figures(results, tmp_path / f"forked{jobs}", jobs=jobs)
+        assert [p.name for p in forked] == [p.name for p in here] and len(here) >= 4
+        for a, b in zip(here, forked):
+            assert a.read_bytes() == b.read_bytes(), a.name  # Agg draws the same pixels
+
+
+def test_a_report_with_one_job_draws_in_a_forked_process_without_matplotlib_here(tmp_path):
+    # With --jobs 1 the run's own process drew the figures and peaked at 213 MB (230 on a
+    # 20 s run); the drawing process now holds matplotlib, so this one never loads it.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from arns_pin.results.report import write_report\n"
+        "from arns_pin.runner import run_scenario\n"
+        "from arns_pin.scenario import load_scenario\n"
+        f"out = {str(tmp_path / 'run')!r}\n"
+        "metrics = run_scenario(load_scenario('paper_planar'), out, variants=['free'],"
+        " duration=0.2)\n"
+        "write_report(metrics, out, quiet=True, jobs=1)\n"
+        "print('matplotlib' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "False"
+    assert (tmp_path / "run" / "figures" / "fig7_attitude.png").stat().st_size > 1000
+    assert (tmp_path / "run" / "report.html").exists()
 
 
 def test_the_run_command_forks_its_workers_without_the_table_and_plot_libraries():

@@ -27,15 +27,16 @@ import multiprocessing
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from .. import registry
 from ..sim.result import SimResult
 from .metrics import base_attitude, relative_errors
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "FIGURES",
@@ -65,6 +66,11 @@ def _stride(n: int, max_points: int = MAX_POINTS) -> slice:
 
 
 def _new_figure(width: float, height: float) -> Figure:
+    # matplotlib is imported where a figure is drawn, not with this module: the process that
+    # runs the simulations and only hands the drawing to a forked one never loads it (~25 MB).
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -116,6 +122,8 @@ def _colours(names) -> dict:
     names = list(names)
     if len(names) <= 10:
         return {name: f"C{i}" for i, name in enumerate(names)}
+    import matplotlib
+
     cmap = matplotlib.colormaps["tab20"]
     return {name: cmap(i % 20) for i, name in enumerate(names)}
 
@@ -468,8 +476,8 @@ def write_figures(results: dict[str, SimResult], out_dir: str | os.PathLike,
         return []
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
-        drawn = _draw_forked(results, out, jobs)
+    if "fork" in multiprocessing.get_all_start_methods():
+        drawn = _draw_forked(results, out, max(1, jobs))
     else:
         drawn = {name: _draw(name, results, out) for name in FIGURES}
     return [drawn[name] for name in FIGURES if drawn[name] is not None]
@@ -483,7 +491,7 @@ def _draw_forked(results: dict[str, SimResult], out: Path, jobs: int) -> dict[st
     _SHARED.update(results=results, out=out)
     try:
         execute(tasks, _draw_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
-                context=multiprocessing.get_context("fork"))
+                context=multiprocessing.get_context("fork"), in_workers=True)
     finally:
         _SHARED.clear()
     # A figure that failed in a worker is drawn again here, so its error is raised as it is.
