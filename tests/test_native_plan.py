@@ -472,3 +472,26 @@ def test_a_check_registered_after_the_load_runs_at_once(library, monkeypatch, ca
     finally:
         compiled._STATE.clear()
         compiled._STATE.update(saved)
+
+
+def test_attitude_plan_with_a_nan_configuration_acts_as_python(library):
+    """A NaN joint angle: the compiled step declines (its SVD fails) and the Python plan
+    raises its own error; the same outcome for both planners."""
+    outcomes = []
+    for disable in (True, False):
+        robot, planner = _attitude_planner("paper_planar")
+        v = np.full(robot.nv, 0.01)
+        planner.reset(Measurement(0.0, robot.neutral(), v))
+        planner.plan(Measurement(0.001, robot.neutral(), v))
+        q = robot.neutral()
+        q[8] = np.nan
+        try:
+            if disable:
+                with compiled.disabled():
+                    step = planner.plan(Measurement(0.002, q, v))
+            else:
+                step = planner.plan(Measurement(0.002, q, v))
+            outcomes.append(("value", step.qdot_d.tobytes()))
+        except np.linalg.LinAlgError as error:
+            outcomes.append(("error", str(error)))
+    assert outcomes[0] == outcomes[1]
