@@ -332,6 +332,7 @@ def fresh_plan(monkeypatch, tmp_path):
     saved = dict(compiled._STATE)
     compiled.reset()
     monkeypatch.setenv("ARNS_PIN_CACHE", str(tmp_path))
+    monkeypatch.delenv("ARNS_PIN_NATIVE", raising=False)  # each test sets what it tests
     yield tmp_path
     compiled.reset()
     compiled._STATE.update(saved)
