@@ -63,7 +63,8 @@ class _Calls:
     """Counts the compiled kernels' calls (so a test knows the compiled path ran)."""
 
     def __init__(self, monkeypatch) -> None:
-        self.rates = self.inertia = self.attitude = self.scaled = self.over_bound = 0
+        self.rates = self.inertia = self.attitude = self.measured = 0
+        self.scaled = self.over_bound = 0
         run, call = compiled.NativeRates.run, compiled.NativeInertia.__call__
 
         def counted_run(rates, *args):
@@ -88,8 +89,19 @@ class _Calls:
             self.scaled += code == 0 and qdot.tobytes() != (particular + homogeneous).tobytes()
             return out
 
+        measured = compiled.NativeMeasured.run
+
+        def counted_measured(kernel, *args):
+            self.measured += 1
+            out = measured(kernel, *args)
+            code, (particular, homogeneous, qdot) = out[0], out[3]
+            self.over_bound += code == 1
+            self.scaled += code == 0 and qdot.tobytes() != (particular + homogeneous).tobytes()
+            return out
+
         monkeypatch.setattr(compiled.NativeRates, "run", counted_run)
         monkeypatch.setattr(compiled.NativeAttitude, "run", counted_attitude)
+        monkeypatch.setattr(compiled.NativeMeasured, "run", counted_measured)
         monkeypatch.setattr(compiled.NativeInertia, "__call__", counted_call)
 
 
@@ -114,7 +126,7 @@ def _run(scenario: str, planner: str, controller: str, changes: dict, python: bo
 def _assert_same_run(monkeypatch, scenario, planner, controller="pd", **changes):
     calls = _Calls(monkeypatch)
     slow = _run(scenario, planner, controller, changes, python=True)
-    assert calls.rates == calls.inertia == calls.attitude == 0
+    assert calls.rates == calls.inertia == calls.attitude == calls.measured == 0
     fast = _run(scenario, planner, controller, changes, python=False)
     for name in LOGGED:
         assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
@@ -137,6 +149,8 @@ def test_closed_loop_with_pd_is_bit_identical(library, monkeypatch, scenario, pl
     assert calls.rates + calls.attitude > 0
     if planner in ("arns_rls", "arns_vffrls"):
         assert calls.attitude > 0
+    if planner == "arns_inertial":  # after its ramp (~1 s): the estimated model's kernel
+        assert calls.measured > 0
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -496,3 +510,14 @@ def test_attitude_plan_with_a_nan_configuration_acts_as_python(library):
         except np.linalg.LinAlgError as error:
             outcomes.append(("error", str(error)))
     assert outcomes[0] == outcomes[1]
+
+
+def test_the_load_check_of_the_inertial_plan_sees_a_stale_body(library, monkeypatch):
+    """The check changes a body after the copy: a kernel that missed it fails the check."""
+    from arns_pin.native import plan_check
+    from arns_pin.planning.inertial import _measured_reference
+
+    plan_check.check_measured(library, _measured_reference)  # passes as built
+    monkeypatch.setattr(compiled.NativeMeasured, "set_inertia", lambda kernel, joint, body: None)
+    with pytest.raises(compiled.NativeUnavailable, match="inertial plan differs"):
+        plan_check.check_measured(library, _measured_reference)

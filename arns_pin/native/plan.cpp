@@ -217,6 +217,21 @@ struct Attitude {
   }
 };
 
+// InertialARNSPlanner.plan between estimator updates once its ramp is done (planning/
+// inertial.py): Pinocchio's A_g on the estimated model, L_g = H_w omega_b + H_wphi qdot with
+// matmul's gemv, then rns_joint_rates on that coupling.
+struct Measured {
+  Model model;
+  Data data;
+  Rates rates;
+  int n, nv;
+  std::vector<double> in;  // q (nq), v (nv): written by Python
+  Measured(const Model& m, Gemm g, Gemv v, Gesdd d)
+      : model(m), data(m), rates(m.nv - 6, g, v, d), n(m.nv - 6), nv(m.nv) {
+    in.resize(static_cast<std::size_t>(m.nq + m.nv));
+  }
+};
+
 thread_local std::string last_error;
 
 }  // namespace
@@ -382,4 +397,72 @@ ARNS_API int arns_attitude_run(void* handle, const double* theta, int flags, dou
   std::memcpy(p.rates.lg(), l_g, sizeof(double) * 3);
   return run_rates(p.rates, flags & (kFeedback | kLimits), eps, l_g + 3, info);
 }
+// --- InertialARNSPlanner.plan after its ramp -----------------------------------------------
+
+ARNS_API void* arns_measured_new(const char* text, std::int64_t length, void* gemm, void* gemv,
+                                 void* gesdd) {
+  try {
+    Model model;
+    if (!arns_load_model(std::string(text, static_cast<std::size_t>(length)), model,
+                         last_error)) {
+      return nullptr;
+    }
+    if (model.nv < 8) {
+      last_error = "the compiled plan needs at least two joints";
+      return nullptr;
+    }
+    return new Measured(model, reinterpret_cast<Gemm>(gemm), reinterpret_cast<Gemv>(gemv),
+                        reinterpret_cast<Gesdd>(gesdd));
+  } catch (const std::exception& failure) {
+    last_error = failure.what();
+    return nullptr;
+  }
+}
+
+ARNS_API void arns_measured_free(void* handle) { delete static_cast<Measured*>(handle); }
+
+ARNS_API double* arns_measured_inputs(void* handle) {
+  return static_cast<Measured*>(handle)->in.data();
+}
+
+ARNS_API double* arns_measured_rates_inputs(void* handle) {
+  return static_cast<Measured*>(handle)->rates.in.data();
+}
+
+// The body of joint `joint` (the estimated model's grasp body, after an estimator update):
+// mass [kg], lever (3) [m], rotational inertia (3 x 3, row major) [kg m^2] about the CoM.
+ARNS_API void arns_measured_set_inertia(void* handle, int joint, double mass,
+                                        const double* lever, const double* inertia) {
+  Measured& p = *static_cast<Measured*>(handle);
+  const Eigen::Matrix3d I = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(inertia);
+  p.model.inertias[static_cast<std::size_t>(joint)] =
+      pinocchio::Inertia(mass, Eigen::Map<const Eigen::Vector3d>(lever), pinocchio::Symmetric3(I));
+}
+
+// out = A_g (6 nv, C order), L_g (3), then rns's p, h, qdot (n each). Returns run_rates's code.
+ARNS_API int arns_measured_run(void* handle, int flags, double eps, double* out, int* info) {
+  Measured& p = *static_cast<Measured*>(handle);
+  const int n = p.n, nv = p.nv;
+  const double* q = p.in.data();
+  const double* v = q + p.model.nq;
+  const auto& Ag = pinocchio::computeCentroidalMap(
+      p.model, p.data, Eigen::Map<const Eigen::VectorXd>(q, p.model.nq));
+  double* ag = out;
+  Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>>(ag, 6, nv) = Ag;
+  // coupling.H_w @ v[3:6] + coupling.H_wphi @ v[6:]: matmul's gemv on the strided views
+  // (column major, transposed, lda = nv).
+  double* l_g = out + 6 * nv;
+  double base[3], arm[3];
+  p.rates.gemv(kColMajor, kTrans, 3, 3, 1.0, ag + 3 * nv + 3, nv, v + 3, 1, 0.0, base, 1);
+  p.rates.gemv(kColMajor, kTrans, n, 3, 1.0, ag + 3 * nv + 6, nv, v + 6, 1, 0.0, arm, 1);
+  for (int i = 0; i < 3; ++i) l_g[i] = base[i] + arm[i];
+  // rns_joint_rates on the strided views: numpy's dot copies them to C order (row major).
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) p.rates.hw_c()[3 * i + j] = ag[(3 + i) * nv + 3 + j];
+    for (int j = 0; j < n; ++j) p.rates.hwphi_c()[i * n + j] = ag[(3 + i) * nv + 6 + j];
+  }
+  std::memcpy(p.rates.lg(), l_g, sizeof(double) * 3);
+  return run_rates(p.rates, flags & (kFeedback | kLimits), eps, l_g + 3, info);
+}
+
 }  // extern "C"

@@ -43,8 +43,8 @@ from . import (
     log,
 )
 
-__all__ = ["NativeAttitude", "NativeInertia", "NativeRates", "build", "disabled", "load",
-           "register_check", "status"]
+__all__ = ["NativeAttitude", "NativeInertia", "NativeMeasured", "NativeRates", "build",
+           "disabled", "load", "register_check", "status"]
 
 HERE = Path(__file__).parent
 #: plan.cpp, then the model's Boost.Serialization shared with the plant step (built at -O0).
@@ -169,6 +169,16 @@ def _open(path: Path) -> _Library:
     dll.arns_attitude_inputs.argtypes = dll.arns_attitude_rates_inputs.argtypes = [pointer]
     dll.arns_attitude_run.restype = integer
     dll.arns_attitude_run.argtypes = [pointer, pointer, integer, real, pointer, pointer]
+    dll.arns_measured_new.restype = pointer
+    dll.arns_measured_new.argtypes = [ctypes.c_char_p, ctypes.c_int64, pointer, pointer, pointer]
+    dll.arns_measured_free.argtypes = [pointer]
+    dll.arns_measured_free.restype = None
+    dll.arns_measured_inputs.restype = dll.arns_measured_rates_inputs.restype = pointer
+    dll.arns_measured_inputs.argtypes = dll.arns_measured_rates_inputs.argtypes = [pointer]
+    dll.arns_measured_set_inertia.restype = None
+    dll.arns_measured_set_inertia.argtypes = [pointer, integer, real, pointer, pointer]
+    dll.arns_measured_run.restype = integer
+    dll.arns_measured_run.argtypes = [pointer, integer, real, pointer, pointer]
     return _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(), gesv_pointer())
 
 
@@ -425,3 +435,73 @@ class NativeAttitude:
         if code == 3:
             raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {self._info.value})")
         return code, self._A[k], self._H[k], self._L[k], self._rates[k]
+
+
+class NativeMeasured:
+    """:meth:`InertialARNSPlanner.plan <arns_pin.planning.inertial.InertialARNSPlanner.plan>`
+    between estimator updates once its ramp is done, compiled: ``A_g`` of the estimated model
+    (``computeCentroidalMap``), ``L_g = H_w omega_b + H_wphi qdot`` (numpy's ``@``) and
+    ``rns_joint_rates`` in one call. The estimated model changes at the estimator's updates:
+    :meth:`set_inertia` copies the changed body in.
+
+    Args:
+        library: From :func:`load`.
+        model: The estimated ``pin.Model`` (copied through ``saveToString``).
+    """
+
+    def __init__(self, library: _Library, model) -> None:
+        text = model.saveToString().encode()
+        dll = library.dll
+        handle = dll.arns_measured_new(text, len(text), library.gemm, library.gemv,
+                                       library.gesdd)
+        if not handle:
+            raise NativeUnavailable(dll.arns_plan_error().decode())
+        _finalize(self, dll.arns_measured_free, handle)
+        self.library, self.model = library, model
+        nq, nv = model.nq, model.nv
+        n = self.n = nv - 6
+        inputs = _doubles(dll.arns_measured_inputs(handle), nq + nv)
+        self.q, self.v = inputs[:nq], inputs[nq:]
+        rates = _doubles(dll.arns_measured_rates_inputs(handle), 24 + 8 * n)
+        at = 18 + 6 * n
+        self.xi, self.omega = rates[at + 3:at + 3 + n], rates[at + 3 + n:at + 6 + n]
+        self.bound = rates[at + 6 + n:at + 6 + 2 * n]
+        self.q_shape, self.v_shape = self.q.shape, self.v.shape
+        self._info = ctypes.c_int(0)
+        self._info_ref = ctypes.byref(self._info)
+        self._handle, self._run = handle, dll.arns_measured_run
+        self._set = dll.arns_measured_set_inertia
+        self._arena = _Arena((6 * nv + 3 + 3 * n,))
+        self.synced: object = None
+        """What the caller last synchronized the model with (its own token)."""
+
+    def set_inertia(self, joint: int, inertia) -> None:
+        """Body ``joint`` of the copy set to the ``pin.Inertia`` ``inertia`` (exact values)."""
+        lever = np.array(inertia.lever, dtype=float)
+        rotational = np.ascontiguousarray(inertia.inertia, dtype=float)
+        self._set(self._handle, joint, float(inertia.mass), lever.ctypes.data,
+                  rotational.ctypes.data)
+
+    def run(self, q: np.ndarray, v: np.ndarray, xi_dot: np.ndarray,
+            omega_des: np.ndarray | None, bound: np.ndarray, eps: float, limits: bool):
+        """``(code, A_g, L_g, (p, h, qdot))``; code as :meth:`NativeRates.run`'s."""
+        self.q[...] = q
+        self.v[...] = v
+        self.xi[...] = xi_dot
+        self.bound[...] = bound
+        flags = LIMITS if limits else 0
+        if omega_des is not None:
+            self.omega[...] = omega_des
+            flags |= FEEDBACK
+        arena = self._arena
+        k = arena.next
+        if k == arena.STEPS:
+            arena.renew()
+            k = 0
+        arena.next = k + 1
+        code = self._run(self._handle, flags, eps, arena.base + arena.stride * k, self._info_ref)
+        if code == 3:
+            raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {self._info.value})")
+        row, nv, n = arena.block[k], self.model.nv, self.n
+        return (code, row[:6 * nv].reshape(6, nv), row[6 * nv:6 * nv + 3],
+                row[6 * nv + 3:].reshape(3, n))

@@ -22,9 +22,9 @@ import numpy as np
 
 from ..momentum import Coupling
 from . import NativeUnavailable
-from .plan import NativeAttitude, NativeInertia, NativeRates
+from .plan import NativeAttitude, NativeInertia, NativeMeasured, NativeRates
 
-__all__ = ["check_attitude", "check_inertia", "check_rates"]
+__all__ = ["check_attitude", "check_inertia", "check_measured", "check_rates"]
 
 #: Joint counts of the rates check (planar, 6-dof, panda and the smallest shape).
 JOINTS = (2, 3, 6, 7)
@@ -107,4 +107,31 @@ def check_attitude(library, reference: Callable) -> None:
         got = (H_wphi.tobytes(), L_g.tobytes(), rates[2].tobytes())
         if code != 0 or got != tuple(a.tobytes() for a in want):
             raise NativeUnavailable(f"the compiled attitude plan differs from numpy's (case "
+                                    f"{case}): another BLAS or LAPACK build?")
+
+
+def check_measured(library, reference: Callable) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled plan of a changed model differs from
+    ``reference(model, data, q, v, xi_dot, omega_des or None, bound) -> (A_g, L_g, qdot)``
+    (one body is changed after the copy, as the inertial estimator does, and set in)."""
+    import pinocchio as pin
+
+    model, configurations, rng = _sample()
+    data, n = model.createData(), model.nv - 6
+    kernel = NativeMeasured(library, model)
+    joint = model.njoints - 1
+    model = model.copy()  # the planner's model_est changes in place: so does this one
+    data = model.createData()
+    model.inertias[joint] = pin.Inertia(rng.uniform(0.5, 2.0), rng.normal(0.0, 0.1, 3),
+                                        np.diag(rng.uniform(0.01, 0.1, 3)))
+    kernel.set_inertia(joint, model.inertias[joint])
+    for case, q in enumerate(configurations):
+        v = rng.normal(0.0, 0.2, model.nv)
+        xi, bound = rng.normal(size=n), np.full(n, 0.5 if case == 1 else 1e3)
+        omega = None if case < 2 else rng.normal(size=3)
+        want = reference(model, data, q, v, xi, omega, bound)
+        code, A_g, L_g, rates = kernel.run(q, v, xi, omega, bound, 0.05, False)
+        if code != 0 or (A_g.tobytes(), L_g.tobytes(), rates[2].tobytes()) != \
+                tuple(a.tobytes() for a in want):
+            raise NativeUnavailable(f"the compiled inertial plan differs from numpy's (case "
                                     f"{case}): another BLAS or LAPACK build?")

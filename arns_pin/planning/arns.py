@@ -104,7 +104,6 @@ import numpy as np
 
 from ..estimation import Estimator
 from ..exceptions import ScenarioError
-from ..linalg import bound_rates
 from ..model import SpaceRobot
 from ..momentum import Coupling, coupling_from_map
 from ..native import plan as native_plan
@@ -116,10 +115,11 @@ from .base import (
     Planner,
     PlannerStep,
     RNSSettings,
+    compiled_step_bound,
+    compiled_step_command,
     python_joint_rates,
     rns_joint_rates,
 )
-from .limits import far_from_limits_rates
 
 __all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
 
@@ -352,27 +352,19 @@ class AttitudeARNSPlanner(ARNSPlanner):
         if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape:
             return None
         settings = self.settings
-        limits, bound = settings.joint_limits, settings.qdot_max
-        if limits is not None:
-            if limits.dt is None or not limits.damper_inactive(limits.positions(meas.q)):
-                return None
-            bound = limits.rate_bound(bound)
+        bound = compiled_step_bound(settings, meas.q)
+        if bound is None:
+            return None
         omega = self.omega_des(meas)
         try:
             code, A_g, H_wphi, L_g, rates = kernel.run(
                 meas.q, self.estimator.theta, settings.null_space(meas.t),
                 None if omega is ZERO_RATE else omega, bound, settings.singular_threshold,
-                limits is not None)
+                settings.joint_limits is not None)
         except np.linalg.LinAlgError:
             return None
-        if code == 0:
-            qdot = rates[2]
-            if limits is not None:
-                limits.planned.commit(qdot, limits.dt)
-        elif code == 1:  # a rate breaks the bound: the limits' clip from the same p and h
-            qdot, _ = far_from_limits_rates(rates[0], rates[1], limits, settings.qdot_max)
-            qdot, _ = bound_rates(qdot, bound)
-        else:
+        qdot = compiled_step_command(code, rates, settings, bound)
+        if qdot is None:
             return None
         return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], H_wphi), L_g, *self._last)
 

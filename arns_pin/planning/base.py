@@ -225,6 +225,34 @@ def _native_joint_rates(rates, coupling: Coupling, L_g: np.ndarray, xi_dot: np.n
     return qdot
 
 
+def compiled_step_bound(settings: RNSSettings, q: np.ndarray) -> np.ndarray | None:
+    """The rate bound a compiled plan step uses, or ``None`` where the step needs the Python
+    code (the damper active, or limits without ``dt``)."""
+    limits = settings.joint_limits
+    if limits is None:
+        return settings.qdot_max
+    if limits.dt is None or not limits.damper_inactive(limits.positions(q)):
+        return None
+    return limits.rate_bound(settings.qdot_max)
+
+
+def compiled_step_command(code: int, rates: np.ndarray, settings: RNSSettings,
+                          bound: np.ndarray) -> np.ndarray | None:
+    """The command from a compiled plan step's ``code`` and (3, n) ``rates`` (p, h, qdot), as
+    :func:`python_joint_rates` finishes it, or ``None`` (a zero bound: Python raises)."""
+    limits = settings.joint_limits
+    if code == 0:
+        qdot = rates[2]
+        if limits is not None:
+            limits.planned.commit(qdot, limits.dt)
+        return qdot
+    if code != 1:
+        return None
+    qdot, _ = far_from_limits_rates(rates[0], rates[1], limits, settings.qdot_max)
+    qdot, _ = bound_rates(qdot, bound)
+    return qdot
+
+
 def python_joint_rates(
     coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray, omega_des: np.ndarray,
     settings: RNSSettings, q: np.ndarray | None = None,

@@ -134,7 +134,20 @@ from ..estimation import StackedRLS
 from ..exceptions import ScenarioError
 from ..model import GraspLink, SpaceRobot
 from ..momentum import Coupling, coupling_from_map
-from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from ..native import plan as native_plan
+from ..native import plan_check
+from .base import (
+    ZERO_RATE,
+    Measurement,
+    NullSpaceMotion,
+    Planner,
+    PlannerStep,
+    RNSSettings,
+    compiled_step_bound,
+    compiled_step_command,
+    python_joint_rates,
+    rns_joint_rates,
+)
 
 __all__ = ["InertialARNSPlanner", "PayloadEstimate", "project_physical"]
 
@@ -458,6 +471,11 @@ class InertialARNSPlanner(Planner):
         if self._scales is None:
             self.reset(meas)
         self.update_if_due(meas)
+        if self._ramp_done and self.momentum_source == "measured":
+            # After the ramp: one compiled call where the library builds, bit for bit.
+            step = self._compiled_plan(meas)
+            if step is not None:
+                return step
         coupling = coupling_from_map(self.model_est, self.data_est, meas.q)
         if self.momentum_source == "measured":
             L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
@@ -470,6 +488,58 @@ class InertialARNSPlanner(Planner):
                                  meas.q)
         return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor,
                            self._trace_P, self._last_error)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_native", None)  # a compiled kernel is made again where it is used
+        return state
+
+    def _kernel(self):
+        """The compiled plan of the estimated model (:class:`~arns_pin.native.plan.
+        NativeMeasured`), or ``None``; its grasp body follows ``model_est``'s (which
+        :meth:`_set_payload` changes, at a reset and at the updates that make a new
+        ``_payload_used``)."""
+        library = native_plan.load()
+        cached = getattr(self, "_native", None)
+        if cached is None or cached[0] is not library:
+            kernel = None
+            if library is not None and self.robot.n_joints >= 2:
+                try:
+                    kernel = native_plan.NativeMeasured(library, self.model_est)
+                except native_plan.NativeUnavailable:
+                    kernel = None
+            cached = self._native = (library, kernel)
+        kernel = cached[1]
+        if kernel is not None and kernel.synced is not self._payload_used:
+            kernel.set_inertia(self.grasp.joint, self.model_est.inertias[self.grasp.joint])
+            kernel.synced = self._payload_used
+        return kernel
+
+    def _compiled_plan(self, meas: Measurement) -> PlannerStep | None:
+        """The plan after the ramp through the compiled kernel, or ``None`` where the step
+        needs the Python code (the damper active, a zero bound, a failed SVD, whose errors
+        the Python code raises). ``data_est`` is not written (nothing reads it there)."""
+        kernel = self._kernel()
+        if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape \
+                or getattr(meas.v, "shape", None) != kernel.v_shape:
+            return None
+        settings = self.settings
+        bound = compiled_step_bound(settings, meas.q)
+        if bound is None:
+            return None
+        omega = self.omega_des(meas)
+        try:
+            code, A_g, L_g, rates = kernel.run(
+                meas.q, meas.v, settings.null_space(meas.t),
+                None if omega is ZERO_RATE else omega, bound, settings.singular_threshold,
+                settings.joint_limits is not None)
+        except np.linalg.LinAlgError:
+            return None
+        qdot = compiled_step_command(code, rates, settings, bound)
+        if qdot is None:
+            return None
+        return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], A_g[3:6, 6:]), L_g,
+                           self.estimator.forgetting_factor, self._trace_P, self._last_error)
 
     def _plan_targets(self, coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
                       meas: Measurement) -> tuple[np.ndarray, np.ndarray]:
@@ -489,3 +559,20 @@ class InertialARNSPlanner(Planner):
                                                  / MOMENTUM_RAMP)
         return ((1.0 - w_L) * self._L_hold + w_L * L_g,
                 (1.0 - w) * self._qdot_hold + w * xi_dot)
+
+
+def _measured_reference(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                        xi_dot: np.ndarray, omega_des: np.ndarray | None, bound: np.ndarray):
+    """:meth:`InertialARNSPlanner.plan` after the ramp, in Python (the load-time check of the
+    compiled one): ``(A_g, L_g, qdot_d)``."""
+    A_g = pin.computeCentroidalMap(model, data, q)  # coupling_from_map's, with all six rows
+    coupling = Coupling(A_g[3:6, 3:6], A_g[3:6, 6:])
+    L_g = coupling.H_w @ v[3:6] + coupling.H_wphi @ v[6:]
+    omega = ZERO_RATE if omega_des is None else omega_des
+    qdot = python_joint_rates(coupling, L_g, xi_dot, omega,
+                              RNSSettings(NullSpaceMotion(xi_dot), bound))
+    return A_g, L_g, qdot
+
+
+native_plan.register_check(
+    lambda library: plan_check.check_measured(library, _measured_reference))
