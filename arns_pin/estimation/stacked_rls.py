@@ -17,6 +17,8 @@ import math
 import numpy as np
 
 from ..exceptions import EstimatorError
+from ..native import plan as native_plan
+from ..native import plan_check
 
 __all__ = ["StackedRLS"]
 
@@ -65,6 +67,39 @@ class StackedRLS:
     def update(self, Phi: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Fold one block sample in; returns the a-priori residual ``y - Phi theta``.
 
+        Through the compiled kernel (:class:`~arns_pin.native.plan.NativeRLS`, bit for bit
+        :meth:`python_update`) where the library builds, else :meth:`python_update`.
+        """
+        kernel = self._kernel(Phi)
+        if kernel is not None:
+            error = kernel.update(self, Phi, y)
+            if error is not None:
+                return error
+        return self.python_update(Phi, y)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_native", None)  # a compiled kernel is made again where it is used
+        return state
+
+    def _kernel(self, Phi: np.ndarray):
+        """The compiled update for ``Phi``'s shape, or ``None``."""
+        library = native_plan.load()
+        cached = getattr(self, "_native", None)
+        shape = getattr(Phi, "shape", None)
+        if cached is None or cached[0] is not library or cached[1] != shape:
+            kernel = None
+            if library is not None and len(shape or ()) == 2 and shape[1] == self.n_params:
+                try:
+                    kernel = native_plan.NativeRLS(library, shape[0], shape[1])
+                except native_plan.NativeUnavailable:
+                    kernel = None
+            cached = self._native = (library, shape, kernel)
+        return cached[2]
+
+    def python_update(self, Phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`update` in numpy.
+
         The operations are the textbook ones above, in the same order, so the bits are those of
         the plain numpy form. What is cheaper: the finiteness check is one sum (a NaN or inf
         makes it non-finite; normalized regressors cannot overflow it), the diagonal of ``S``
@@ -91,3 +126,10 @@ class StackedRLS:
         self.P = P
         self.k += 1
         return error
+
+
+native_plan.register_check(lambda library: plan_check.check_rls(
+    library,
+    lambda p, lam, trace_max: StackedRLS(p, forgetting_factor=lam, delta=1.0,
+                                         trace_max=trace_max),
+    StackedRLS.python_update))

@@ -466,3 +466,257 @@ ARNS_API int arns_measured_run(void* handle, int flags, double eps, double* out,
 }
 
 }  // extern "C"
+
+// --- StackedRLS.update and project_physical (the inertial estimator) -------------------------
+//
+// arns_pin/estimation/stacked_rls.py's StackedRLS.update and arns_pin/planning/inertial.py's
+// project_physical, each numpy's operations in numpy's order: the products are matmul's
+// (matmul.c.src: cblas_dgemm, RowMajor, a strided operand transposed, lda its long stride;
+// matrix @ vector as cblas_dgemv ColMajor/RowMajor Trans), np.linalg.solve and np.linalg.eigh
+// are _umath_linalg's (numpy's own ILP64 LAPACK dgesv, and dsyevd with jobz 'V', uplo 'L' and
+// the workspace its query returns, on the Fortran copies numpy makes), sums are np.add.reduce's
+// pairwise sum (eight accumulators up to 128 elements).
+
+namespace {
+
+// LAPACK of numpy's bundled OpenBLAS (scipy_openblas64: 64-bit integers).
+using GesvI64 = void (*)(std::int64_t*, std::int64_t*, double*, std::int64_t*, std::int64_t*,
+                         double*, std::int64_t*, std::int64_t*);
+using SyevdI64 = void (*)(char*, char*, std::int64_t*, double*, std::int64_t*, double*,
+                          double*, std::int64_t*, std::int64_t*, std::int64_t*, std::int64_t*);
+
+// numpy's DOUBLE_pairwise_sum of n values `stride` apart.
+double pairwise_sum(const double* a, std::int64_t n, std::int64_t stride) {
+  if (n < 8) {
+    double res = 0.0;
+    for (std::int64_t i = 0; i < n; ++i) res += a[i * stride];
+    return res;
+  }
+  if (n <= 128) {
+    double r[8];
+    for (int j = 0; j < 8; ++j) r[j] = a[j * stride];
+    std::int64_t i = 8;
+    for (; i < n - (n % 8); i += 8) {
+      for (int j = 0; j < 8; ++j) r[j] += a[(i + j) * stride];
+    }
+    double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for (; i < n; ++i) res += a[i * stride];
+    return res;
+  }
+  std::int64_t n2 = n / 2;
+  n2 -= n2 % 8;
+  return pairwise_sum(a, n2, stride) + pairwise_sum(a + n2 * stride, n - n2, stride);
+}
+
+// np.add.reduce of a float64 array: the identity 0.0 plus the pairwise sum.
+double numpy_sum(const double* a, std::int64_t n, std::int64_t stride) {
+  return 0.0 + pairwise_sum(a, n, stride);
+}
+
+struct Rls {
+  int m, p;
+  Gemm gemm;
+  Gemv gemv;
+  GesvI64 gesv;
+  std::vector<double> in;  // Phi (m p, C), y (m): written by Python
+  std::vector<double> pphit, s, a, b, x, kp, tmp;
+  std::vector<std::int64_t> ipiv;
+  Rls(int rows, int params, Gemm g, Gemv v, GesvI64 s_)
+      : m(rows), p(params), gemm(g), gemv(v), gesv(s_) {
+    const auto mp = static_cast<std::size_t>(m * p);
+    in.resize(mp + static_cast<std::size_t>(m));
+    pphit.resize(mp);
+    s.resize(static_cast<std::size_t>(m * m));
+    a.resize(static_cast<std::size_t>(m * m));
+    b.resize(mp);
+    x.resize(mp);
+    kp.resize(static_cast<std::size_t>(p * p));
+    tmp.resize(static_cast<std::size_t>(p > m ? p : m));
+    ipiv.resize(static_cast<std::size_t>(m));
+  }
+};
+
+// K = solve(S, PPhiT.T).T: dgesv on the Fortran copy of S, B = PPhiT.T (whose Fortran buffer
+// is PPhiT's C buffer); x = numpy's C-ordered result X (m x p), K = X.T. False if singular.
+bool rls_gain(Rls& r) {
+  const int m = r.m, p = r.p;
+  for (int i = 0; i < m; ++i) {
+    for (int j = 0; j < m; ++j) r.a[static_cast<std::size_t>(i + m * j)] = r.s[static_cast<std::size_t>(i * m + j)];
+  }
+  std::vector<double>& b = r.b;
+  std::memcpy(b.data(), r.pphit.data(), sizeof(double) * static_cast<std::size_t>(m * p));
+  std::int64_t n = m, nrhs = p, lda = m, ldb = m, info = 0;
+  r.gesv(&n, &nrhs, r.a.data(), &lda, r.ipiv.data(), b.data(), &ldb, &info);
+  if (info != 0) return false;
+  for (int i = 0; i < m; ++i) {
+    for (int j = 0; j < p; ++j) r.x[static_cast<std::size_t>(i * p + j)] = b[static_cast<std::size_t>(i + m * j)];
+  }
+  return true;
+}
+
+// P_out = sym((P - K PPhiT^T) / lam), the trace bounded by trace_max.
+void rls_covariance(Rls& r, const double* P, double* P_out, double lam, double trace_max) {
+  const int m = r.m, p = r.p;
+  // K @ PPhiT.T: both F-contiguous views, so both transposed (lda p, ldb m).
+  r.gemm(kRowMajor, kTrans, kTrans, p, p, m, 1.0, r.x.data(), p, r.pphit.data(), m, 0.0,
+         r.kp.data(), p);
+  const std::size_t pp = static_cast<std::size_t>(p * p);
+  for (std::size_t i = 0; i < pp; ++i) r.kp[i] = P[i] - r.kp[i];
+  if (lam != 1.0) {
+    for (std::size_t i = 0; i < pp; ++i) r.kp[i] /= lam;
+  }
+  for (int i = 0; i < p; ++i) {
+    for (int j = 0; j < p; ++j) {
+      P_out[i * p + j] = 0.5 * (r.kp[static_cast<std::size_t>(i * p + j)] +
+                                r.kp[static_cast<std::size_t>(j * p + i)]);
+    }
+  }
+  const double trace = numpy_sum(P_out, p, p + 1);
+  if (trace > trace_max) {
+    const double scale = trace_max / trace;
+    for (std::size_t i = 0; i < pp; ++i) P_out[i] *= scale;
+  }
+}
+
+struct Physical {
+  SyevdI64 syevd;
+  Gemm gemm;
+  std::int64_t lwork = 0, liwork = 0;
+  std::vector<double> work, a, v, scaled, j;
+  std::vector<std::int64_t> iwork;
+  double in[11];  // params (10), floor: written by Python
+};
+
+}  // namespace
+
+extern "C" {
+
+ARNS_API void* arns_rls_new(int m, int p, void* gemm, void* gemv, void* gesv) {
+  if (m < 2 || p < 2) return nullptr;
+  return new Rls(m, p, reinterpret_cast<Gemm>(gemm), reinterpret_cast<Gemv>(gemv),
+                 reinterpret_cast<GesvI64>(gesv));
+}
+
+ARNS_API void arns_rls_free(void* handle) { delete static_cast<Rls*>(handle); }
+
+// Its input block: Phi (m x p, C order), then y (m).
+ARNS_API double* arns_rls_inputs(void* handle) { return static_cast<Rls*>(handle)->in.data(); }
+
+// One StackedRLS.update: theta (p) in place, P (p x p, C) read, P_out (p x p) and error (m)
+// written. Returns 0 done, 1 non-finite Phi or y, 2 a singular S (nothing written: the caller
+// runs the Python code, which raises).
+ARNS_API int arns_rls_update(void* handle, double* theta, const double* P, double* out,
+                             double lam, double trace_max) {
+  Rls& r = *static_cast<Rls*>(handle);
+  const int m = r.m, p = r.p;
+  const double* phi = r.in.data();
+  const double* y = phi + m * p;
+  if (!std::isfinite(numpy_sum(phi, m * p, 1) + numpy_sum(y, m, 1))) return 1;
+  // P @ Phi.T: P C (no transpose, lda p), Phi.T a strided view (transposed, ldb p).
+  r.gemm(kRowMajor, kNoTrans, kTrans, p, m, p, 1.0, P, p, phi, p, 0.0, r.pphit.data(), m);
+  r.gemm(kRowMajor, kNoTrans, kNoTrans, m, m, p, 1.0, phi, p, r.pphit.data(), m, 0.0,
+         r.s.data(), m);
+  for (int i = 0; i < m; ++i) r.s[static_cast<std::size_t>(i * m + i)] += lam;
+  if (!rls_gain(r)) return 2;
+  double* P_out = out;
+  double* error = out + p * p;
+  double* tmp = r.tmp.data();
+  // Phi @ theta: Phi C, so matmul's gemv is column major, transposed (lda p).
+  r.gemv(kColMajor, kTrans, p, m, 1.0, phi, p, theta, 1, 0.0, tmp, 1);
+  for (int i = 0; i < m; ++i) error[i] = y[i] - tmp[i];
+  // K @ error: K = X.T is F-contiguous, so row major, transposed, on X (lda p).
+  r.gemv(kRowMajor, kTrans, m, p, 1.0, r.x.data(), p, error, 1, 0.0, tmp, 1);
+  for (int j = 0; j < p; ++j) theta[j] += tmp[j];
+  rls_covariance(r, P, P_out, lam, trace_max);
+  return 0;
+}
+
+ARNS_API void* arns_physical_new(void* syevd, void* gemm) {
+  auto* k = new Physical();
+  k->syevd = reinterpret_cast<SyevdI64>(syevd);
+  k->gemm = reinterpret_cast<Gemm>(gemm);
+  k->a.resize(16);
+  k->v.resize(16);
+  k->scaled.resize(16);
+  k->j.resize(16);
+  // _umath_linalg's init_evd: the workspace query, then buffers of the sizes it returns.
+  char jobz = 'V', uplo = 'L';
+  std::int64_t n = 4, lda = 4, lwork = -1, liwork = -1, info = 0, iwork_size = 0;
+  double work_size = 0.0, w[4];
+  k->syevd(&jobz, &uplo, &n, k->a.data(), &lda, w, &work_size, &lwork, &iwork_size, &liwork,
+           &info);
+  if (info != 0) {
+    delete k;
+    return nullptr;
+  }
+  k->lwork = static_cast<std::int64_t>(work_size);
+  k->liwork = iwork_size;
+  k->work.resize(static_cast<std::size_t>(k->lwork > 1 ? k->lwork : 1));
+  k->iwork.resize(static_cast<std::size_t>(k->liwork > 1 ? k->liwork : 1));
+  return k;
+}
+
+ARNS_API void arns_physical_free(void* handle) { delete static_cast<Physical*>(handle); }
+
+ARNS_API double* arns_physical_inputs(void* handle) {
+  return static_cast<Physical*>(handle)->in;
+}
+
+// project_physical(params, floor) into out (10). Returns 0, or 1 if dsyevd failed (the caller
+// runs the Python code, which raises numpy's LinAlgError).
+ARNS_API int arns_physical_run(void* handle, double* out) {
+  Physical& k = *static_cast<Physical*>(handle);
+  const double* params = k.in;
+  const double floor = k.in[10];
+  const double ixx = params[4], ixy = params[5], iyy = params[6], ixz = params[7],
+               iyz = params[8], izz = params[9];
+  const double I_O[3][3] = {{ixx, ixy, ixz}, {ixy, iyy, iyz}, {ixz, iyz, izz}};
+  const double diag[3] = {ixx, iyy, izz};
+  const double half = 0.5 * numpy_sum(diag, 3, 1);
+  double J[4][4];
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) J[i][j] = half * (i == j ? 1.0 : 0.0) - I_O[i][j];
+    J[i][3] = J[3][i] = params[1 + i];
+  }
+  J[3][3] = params[0];
+  for (int i = 0; i < 4; ++i) {  // linearize_matrix: the Fortran copy
+    for (int j = 0; j < 4; ++j) k.a[static_cast<std::size_t>(i + 4 * j)] = J[i][j];
+  }
+  char jobz = 'V', uplo = 'L';
+  std::int64_t n = 4, lda = 4, info = 0;
+  double w[4];
+  k.syevd(&jobz, &uplo, &n, k.a.data(), &lda, w, k.work.data(), &k.lwork, k.iwork.data(),
+          &k.liwork, &info);
+  if (info != 0) return 1;
+  double clipped[4];
+  for (int j = 0; j < 4; ++j) {
+    clipped[j] = (w[j] >= floor || std::isnan(w[j])) ? w[j] : floor;  // np.maximum
+  }
+  for (int i = 0; i < 4; ++i) {
+    for (int j = 0; j < 4; ++j) {
+      const double vij = k.a[static_cast<std::size_t>(i + 4 * j)];  // V = delinearized A
+      k.v[static_cast<std::size_t>(4 * i + j)] = vij;
+      k.scaled[static_cast<std::size_t>(4 * i + j)] = vij * clipped[j];
+    }
+  }
+  // (V * w) @ V.T: the first C (no transpose), V.T strided (transposed, ldb 4).
+  k.gemm(kRowMajor, kNoTrans, kTrans, 4, 4, 4, 1.0, k.scaled.data(), 4, k.v.data(), 4, 0.0,
+         k.j.data(), 4);
+  const double* Jp = k.j.data();
+  const double trace = numpy_sum(Jp, 3, 5);
+  double I[3][3];
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) I[i][j] = trace * (i == j ? 1.0 : 0.0) - Jp[4 * i + j];
+  }
+  out[0] = Jp[15];
+  for (int i = 0; i < 3; ++i) out[1 + i] = Jp[4 * i + 3];
+  out[4] = I[0][0];
+  out[5] = I[0][1];
+  out[6] = I[1][1];
+  out[7] = I[0][2];
+  out[8] = I[1][2];
+  out[9] = I[2][2];
+  return 0;
+}
+
+}  // extern "C"

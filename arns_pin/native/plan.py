@@ -43,7 +43,8 @@ from . import (
     log,
 )
 
-__all__ = ["NativeAttitude", "NativeInertia", "NativeMeasured", "NativeRates", "build",
+__all__ = ["NativeAttitude", "NativeInertia", "NativeMeasured", "NativePhysical", "NativeRLS",
+           "NativeRates", "build",
            "disabled", "load", "register_check", "status"]
 
 HERE = Path(__file__).parent
@@ -133,6 +134,25 @@ def gesdd_pointer() -> int:
     return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
 
 
+#: numpy's own LAPACK (its bundled scipy-openblas64, 64-bit integers), as _umath_linalg calls it.
+NUMPY_LAPACK_NAMES = {"dgesv": ("scipy_dgesv_64_", "dgesv_64_", "dgesv64_"),
+                      "dsyevd": ("scipy_dsyevd_64_", "dsyevd_64_", "dsyevd64_")}
+
+
+def numpy_lapack_pointer(routine: str) -> int:
+    """Address of the ILP64 LAPACK ``routine`` that ``np.linalg`` calls (its ``_umath_linalg``
+    links numpy's bundled OpenBLAS; scipy's is another build, whose bits differ), or 0."""
+    from numpy.linalg import _umath_linalg
+
+    linalg = ctypes.CDLL(_umath_linalg.__file__)  # dlsym searches its OpenBLAS too
+    for name in NUMPY_LAPACK_NAMES[routine]:
+        try:
+            return ctypes.cast(getattr(linalg, name), ctypes.c_void_p).value or 0
+        except AttributeError:
+            continue
+    return 0
+
+
 @dataclass
 class _Library:
     dll: ctypes.CDLL
@@ -141,6 +161,10 @@ class _Library:
     gemv: int
     gesdd: int
     gesv: int
+    numpy_gesv: int = 0
+    """numpy's ILP64 ``dgesv`` (``np.linalg.solve``), 0 if not found."""
+    numpy_syevd: int = 0
+    """numpy's ILP64 ``dsyevd`` (``np.linalg.eigh``), 0 if not found."""
 
 
 def _open(path: Path) -> _Library:
@@ -179,7 +203,20 @@ def _open(path: Path) -> _Library:
     dll.arns_measured_set_inertia.argtypes = [pointer, integer, real, pointer, pointer]
     dll.arns_measured_run.restype = integer
     dll.arns_measured_run.argtypes = [pointer, integer, real, pointer, pointer]
-    return _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(), gesv_pointer())
+    dll.arns_rls_new.restype = dll.arns_rls_inputs.restype = pointer
+    dll.arns_rls_new.argtypes = [integer, integer, pointer, pointer, pointer]
+    dll.arns_rls_free.argtypes = dll.arns_rls_inputs.argtypes = [pointer]
+    dll.arns_rls_free.restype = None
+    dll.arns_rls_update.restype = integer
+    dll.arns_rls_update.argtypes = [pointer, pointer, pointer, pointer, real, real]
+    dll.arns_physical_new.restype = dll.arns_physical_inputs.restype = pointer
+    dll.arns_physical_new.argtypes = [pointer, pointer]
+    dll.arns_physical_free.argtypes = dll.arns_physical_inputs.argtypes = [pointer]
+    dll.arns_physical_free.restype = None
+    dll.arns_physical_run.restype = integer
+    dll.arns_physical_run.argtypes = [pointer, pointer]
+    return _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(), gesv_pointer(),
+                    numpy_lapack_pointer("dgesv"), numpy_lapack_pointer("dsyevd"))
 
 
 #: The checks of the library against the Python code, registered by the modules that use it.
@@ -505,3 +542,113 @@ class NativeMeasured:
         row, nv, n = arena.block[k], self.model.nv, self.n
         return (code, row[:6 * nv].reshape(6, nv), row[6 * nv:6 * nv + 3],
                 row[6 * nv + 3:].reshape(3, n))
+
+
+class NativeRLS:
+    """:meth:`StackedRLS.update <arns_pin.estimation.StackedRLS.update>` compiled for ``Phi``
+    (m, p): the products with numpy's ``cblas_dgemm``/``cblas_dgemv`` as matmul calls them,
+    ``np.linalg.solve``'s ``dgesv`` (numpy's own LAPACK), the symmetrization and the trace
+    bound, bit for bit.
+
+    :meth:`update` takes the estimator and returns the a-priori error, or ``None`` where the
+    Python code must run (another layout or dtype, a non-finite input or a singular ``S``,
+    whose errors the Python code raises).
+    """
+
+    def __init__(self, library: _Library, m: int, p: int) -> None:
+        dll = library.dll
+        if not library.numpy_gesv:
+            raise NativeUnavailable("numpy's LAPACK dgesv (ILP64) not found")
+        handle = dll.arns_rls_new(m, p, library.gemm, library.gemv, library.numpy_gesv)
+        if not handle:
+            raise NativeUnavailable(f"the compiled RLS needs m, p >= 2, got {m}, {p}")
+        _finalize(self, dll.arns_rls_free, handle)
+        self.library, self.m, self.p = library, m, p
+        inputs = _doubles(dll.arns_rls_inputs(handle), m * p + m)
+        self.phi, self.y = inputs[:m * p].reshape(m, p), inputs[m * p:]
+        self._handle, self._run = handle, dll.arns_rls_update
+        self._theta: tuple[object, int] = (None, 0)
+        self._P: tuple[object, int] = (None, 0)
+        self._width = p * p + m
+        self._next = _Arena.STEPS
+
+    def _new_arena(self) -> None:
+        p, steps = self.p, _Arena.STEPS
+        block = np.empty((steps, self._width))
+        self._base, self._next = block.ctypes.data, 0
+        self._P_rows = block[:, :p * p].reshape(steps, p, p)
+        self._errors = block[:, p * p:]
+
+    def _address(self, cached: tuple[object, int], array: np.ndarray, shape: tuple[int, ...]):
+        """``(array, its address)``, or ``None`` if it is not a C-contiguous float64 of
+        ``shape`` (the layouts matmul's BLAS arguments were worked out for)."""
+        if array is cached[0]:
+            return cached
+        if not (isinstance(array, np.ndarray) and array.shape == shape
+                and array.dtype == np.float64 and array.flags.c_contiguous
+                and array.flags.writeable):
+            return None
+        return array, array.ctypes.data
+
+    def update(self, estimator, Phi: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+        m, p = self.m, self.p
+        if not (isinstance(Phi, np.ndarray) and Phi.shape == (m, p) and Phi.dtype == np.float64
+                and Phi.flags.c_contiguous and isinstance(y, np.ndarray)
+                and y.shape == (m,) and y.dtype == np.float64):
+            return None
+        theta = self._address(self._theta, estimator.theta, (p,))
+        P = self._address(self._P, estimator.P, (p, p))
+        if theta is None or P is None:
+            return None
+        self._theta = theta
+        self.phi[...] = Phi
+        self.y[...] = y
+        k = self._next
+        if k == _Arena.STEPS:
+            self._new_arena()
+            k = 0
+        out = self._base + 8 * self._width * k
+        if self._run(self._handle, theta[1], P[1], out, estimator.forgetting_factor,
+                     estimator.trace_max) != 0:
+            return None
+        self._next = k + 1
+        P_new = self._P_rows[k]
+        self._P = (P_new, out)
+        estimator.P = P_new
+        estimator.k += 1
+        return self._errors[k]
+
+
+class NativePhysical:
+    """:func:`arns_pin.planning.inertial.project_physical` compiled: the pseudo-inertia,
+    ``np.linalg.eigh``'s ``dsyevd`` (numpy's own LAPACK, its workspace), the clip, matmul's
+    ``dgemm`` and the element picks, bit for bit (signed zeros included)."""
+
+    def __init__(self, library: _Library) -> None:
+        dll = library.dll
+        if not library.numpy_syevd:
+            raise NativeUnavailable("numpy's LAPACK dsyevd (ILP64) not found")
+        handle = dll.arns_physical_new(library.numpy_syevd, library.gemm)
+        if not handle:
+            raise NativeUnavailable("numpy's dsyevd workspace query failed")
+        _finalize(self, dll.arns_physical_free, handle)
+        self.library = library
+        inputs = _doubles(dll.arns_physical_inputs(handle), 11)
+        self.params, self.floor = inputs[:10], inputs[10:]
+        self._handle, self._run = handle, dll.arns_physical_run
+        self._arena = _Arena((10,))
+
+    def __call__(self, params: np.ndarray, floor: float) -> np.ndarray | None:
+        """The projected (10,) parameters (a new array), or ``None`` where the Python code
+        must run (dsyevd failed: the Python code raises numpy's error)."""
+        self.params[...] = params
+        self.floor[0] = floor
+        arena = self._arena
+        k = arena.next
+        if k == arena.STEPS:
+            arena.renew()
+            k = 0
+        if self._run(self._handle, arena.base + arena.stride * k) != 0:
+            return None
+        arena.next = k + 1
+        return arena.block[k]

@@ -22,9 +22,17 @@ import numpy as np
 
 from ..momentum import Coupling
 from . import NativeUnavailable
-from .plan import NativeAttitude, NativeInertia, NativeMeasured, NativeRates
+from .plan import (
+    NativeAttitude,
+    NativeInertia,
+    NativeMeasured,
+    NativePhysical,
+    NativeRates,
+    NativeRLS,
+)
 
-__all__ = ["check_attitude", "check_inertia", "check_measured", "check_rates"]
+__all__ = ["check_attitude", "check_inertia", "check_measured", "check_physical", "check_rates",
+           "check_rls"]
 
 #: Joint counts of the rates check (planar, 6-dof, panda and the smallest shape).
 JOINTS = (2, 3, 6, 7)
@@ -135,3 +143,53 @@ def check_measured(library, reference: Callable) -> None:
                 tuple(a.tobytes() for a in want):
             raise NativeUnavailable(f"the compiled inertial plan differs from numpy's (case "
                                     f"{case}): another BLAS or LAPACK build?")
+
+
+def _random_rls_samples(rng: np.random.Generator, m: int, p: int, count: int):
+    """``count`` block samples ``(Phi, y)`` of a seeded random regression: the first columns
+    an identity block (as the inertial planner's), the rest random of mixed scales."""
+    theta = rng.normal(size=p)
+    for _ in range(count):
+        Phi = np.zeros((m, p))
+        Phi[:, :m] = np.eye(m)
+        Phi[:, m:] = rng.normal(size=(m, p - m)) * 10.0 ** rng.uniform(-2, 1, (m, p - m))
+        yield Phi, Phi @ theta + 1e-3 * rng.normal(size=m)
+
+
+def check_rls(library, make_estimator: Callable, reference: Callable) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled block RLS differs from
+    ``reference(estimator, Phi, y) -> error`` (the Python ``StackedRLS.update``) on two
+    seeded estimators from ``make_estimator(p, forgetting_factor, trace_max)``: plain RLS, and
+    forgetting with the trace bound active."""
+    rng = np.random.default_rng(13)
+    m, p = 6, 16
+    kernel = NativeRLS(library, m, p)
+    for case, (lam, trace_max) in enumerate(((1.0, None), (0.8, 17.0))):
+        compiled, python = make_estimator(p, lam, trace_max), make_estimator(p, lam, trace_max)
+        theta0 = rng.normal(size=p)
+        compiled.reset(theta0)
+        python.reset(theta0)
+        for Phi, y in _random_rls_samples(rng, m, p, 30):
+            want = reference(python, Phi, y)
+            got = kernel.update(compiled, Phi, y)
+            if got is None or (got.tobytes(), compiled.theta.tobytes(), compiled.P.tobytes()) \
+                    != (want.tobytes(), python.theta.tobytes(), python.P.tobytes()):
+                raise NativeUnavailable(f"the compiled RLS differs from numpy's (case {case}): "
+                                        "another BLAS or LAPACK build?")
+
+
+def check_physical(library, reference: Callable) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled projection differs from
+    ``reference(params, floor)``'s on seeded bodies, physical and not (clipped)."""
+    rng = np.random.default_rng(13)
+    kernel = NativePhysical(library)
+    for case in range(12):
+        params = rng.normal(size=10) * np.array([1.0, *[0.3] * 3, *[0.1] * 6])
+        if case % 3 == 0:  # a physical body: m > 0, inertia about the CoM positive
+            params[0] = abs(params[0]) + 0.5
+            params[4:] = [0.2, 0.0, 0.2, 0.0, 0.0, 0.2]
+        floor = 1e-6 if case % 2 else 1e-2
+        got = kernel(params, floor)
+        if got is None or got.tobytes() != reference(params, floor).tobytes():
+            raise NativeUnavailable(f"the compiled projection differs from numpy's (case "
+                                    f"{case}): another LAPACK build?")

@@ -211,7 +211,40 @@ def project_physical(params: np.ndarray, floor: float) -> np.ndarray:
     Args:
         params: (10,) ``[m, m c, Ixx, Ixy, Iyy, Ixz, Iyz, Izz]`` about the frame origin.
         floor: Smallest eigenvalue allowed for the pseudo-inertia [kg m^2] (> 0).
+
+    Through the compiled kernel (:class:`~arns_pin.native.plan.NativePhysical`, bit for bit
+    :func:`python_project_physical`) where the library builds.
     """
+    kernel = _physical_kernel()
+    if kernel is not None and floor > 0.0 and getattr(params, "shape", None) == (10,):
+        projected = kernel(params, floor)
+        if projected is not None:
+            return projected
+    return python_project_physical(params, floor)
+
+
+def _physical_kernel():
+    """The process's compiled projection (:class:`~arns_pin.native.plan.NativePhysical`), or
+    ``None``."""
+    library = native_plan.load()
+    cached = _PHYSICAL.get("kernel")
+    if cached is None or cached[0] is not library:
+        kernel = None
+        if library is not None:
+            try:
+                kernel = native_plan.NativePhysical(library)
+            except native_plan.NativeUnavailable:
+                kernel = None
+        cached = _PHYSICAL["kernel"] = (library, kernel)
+    return cached[1]
+
+
+#: The process's compiled projection, keyed by the library it came from.
+_PHYSICAL: dict[str, tuple] = {}
+
+
+def python_project_physical(params: np.ndarray, floor: float) -> np.ndarray:
+    """:func:`project_physical` in numpy."""
     w, V = np.linalg.eigh(_pseudo_inertia(params))
     J = (V * np.maximum(w, floor)) @ V.T
     Sigma = J[:3, :3]
@@ -576,3 +609,5 @@ def _measured_reference(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.n
 
 native_plan.register_check(
     lambda library: plan_check.check_measured(library, _measured_reference))
+native_plan.register_check(
+    lambda library: plan_check.check_physical(library, python_project_physical))
