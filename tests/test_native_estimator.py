@@ -53,8 +53,14 @@ class _Counts:
     """Counts the compiled estimator's calls that returned a result."""
 
     def __init__(self, monkeypatch) -> None:
-        self.rls = self.physical = 0
+        self.rls = self.physical = self.regression = 0
         update, project = compiled.NativeRLS.update, compiled.NativePhysical.__call__
+        regression = compiled.NativeRegression.update
+
+        def counted_regression(kernel, *args):
+            out = regression(kernel, *args)
+            self.regression += out is not None
+            return out
 
         def counted_update(kernel, *args):
             out = update(kernel, *args)
@@ -68,6 +74,7 @@ class _Counts:
 
         monkeypatch.setattr(compiled.NativeRLS, "update", counted_update)
         monkeypatch.setattr(compiled.NativePhysical, "__call__", counted_project)
+        monkeypatch.setattr(compiled.NativeRegression, "update", counted_regression)
 
 
 def _run(scenario: str, controller: str, python: bool):
@@ -99,7 +106,7 @@ def test_closed_loop_is_bit_identical(library, monkeypatch, scenario, controller
     array and every estimator attribute the planner reads, compiled against Python."""
     counts = _Counts(monkeypatch)
     slow, slow_plan = _run(scenario, controller, python=True)
-    assert counts.rls == counts.physical == 0
+    assert counts.rls == counts.physical == counts.regression == 0
     fast, fast_plan = _run(scenario, controller, python=False)
     for name in LOGGED:
         assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
@@ -111,7 +118,7 @@ def test_closed_loop_is_bit_identical(library, monkeypatch, scenario, controller
         assert repr(getattr(fast_plan, name)) == repr(getattr(slow_plan, name)), name
         if isinstance(getattr(fast_plan, name), np.ndarray):
             assert getattr(fast_plan, name).tobytes() == getattr(slow_plan, name).tobytes()
-    assert counts.rls == 380  # every update ran compiled
+    assert counts.regression == 380 and counts.rls == 0  # every update ran compiled, whole
     assert fast_plan.confident and counts.physical > 0
 
 
@@ -333,3 +340,82 @@ def test_without_numpy_s_lapack_the_python_code_runs(library, monkeypatch):
     with pytest.raises(compiled.NativeUnavailable, match="dsyevd"):
         compiled.NativePhysical(library)
     _python_results_match()
+
+
+# --- the whole regression (step 3) -----------------------------------------------------------
+
+
+def _planner_pair(scenario: str):
+    data = load_scenario(scenario)
+    robot = scenario_robot(scenario)
+    payload, _ = build_payload(data)
+    captured = attach_payload(robot, payload)
+    return robot, [build_planner(data, "arns_inertial", robot, captured) for _ in range(2)]
+
+
+@pytest.mark.parametrize("scenario", ["paper_planar", "spatial_6dof", "panda_satellite"])
+def test_regression_single_updates(library, scenario):
+    """Random states of each robot: the compiled regression's Phi and y, and the whole
+    estimator state after each update, against the Python code (``compiled.disabled()``)."""
+    from arns_pin.planning.base import Measurement
+
+    robot, (fast, slow) = _planner_pair(scenario)
+    rng = np.random.default_rng(17)
+    q0 = initial_configuration(load_scenario(scenario), robot)
+    meas = Measurement(0.0, q0, rng.normal(0.0, 0.3, robot.model.nv))
+    with threadpool_limits(1):
+        fast.reset(meas)
+        with compiled.disabled():
+            slow.reset(meas)
+        for step in range(1, 80):
+            q = pin_integrate(robot, q0, rng.normal(0.0, 0.5, robot.model.nv))
+            meas = Measurement(0.001 * step, q, rng.normal(0.0, 0.3, robot.model.nv))
+            fast.update_estimate(meas)
+            with compiled.disabled():
+                slow.update_estimate(meas)
+            kernel = fast._native_regression[1]
+            assert kernel.phi.tobytes() == (slow._Phi * slow._column_scales).tobytes()
+            for name in ("theta", "P"):
+                assert getattr(fast.estimator, name).tobytes() == \
+                    getattr(slow.estimator, name).tobytes()
+            for name in ESTIMATOR_STATE:
+                assert repr(getattr(fast, name)) == repr(getattr(slow, name)), name
+    assert fast.estimator.k == 79
+
+
+def pin_integrate(robot, q0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    return pin.integrate(robot.model, q0, dv)
+
+
+def test_regression_of_a_nan_state_raises_the_estimator_error(library):
+    from arns_pin.planning.base import Measurement
+
+    robot, (planner, _) = _planner_pair("paper_planar")
+    q0 = initial_configuration(load_scenario("paper_planar"), robot)
+    planner.reset(Measurement(0.0, q0, np.zeros(robot.model.nv)))
+    before = (planner.estimator.theta.tobytes(), planner.estimator.P.tobytes())
+    v = np.zeros(robot.model.nv)
+    v[7] = np.nan
+    with pytest.raises(EstimatorError, match="non-finite Phi or y"):
+        planner.update_estimate(Measurement(0.001, q0, v))
+    assert (planner.estimator.theta.tobytes(), planner.estimator.P.tobytes()) == before
+    assert planner.estimator.k == 0
+
+
+def test_the_load_check_of_the_regression_sees_a_wrong_bit(library):
+    from arns_pin.native import plan_check
+
+    def make():
+        return StackedRLS(16, forgetting_factor=1.0, delta=1000.0)
+
+    plan_check.check_regression(library, inertial._regression_reference, make,
+                                StackedRLS.python_update)  # passes as built
+
+    def one_ulp_off(model, data, frame, q, v, scale, columns):
+        Phi, y = inertial._regression_reference(model, data, frame, q, v, scale, columns)
+        return Phi, np.nextafter(y, np.inf)
+
+    with pytest.raises(compiled.NativeUnavailable, match="compiled regression differs"):
+        plan_check.check_regression(library, one_ulp_off, make, StackedRLS.python_update)

@@ -29,6 +29,8 @@
 
 #include "pinocchio/algorithm/centroidal.hpp"
 #include "pinocchio/algorithm/crba.hpp"
+#include "pinocchio/algorithm/frames.hpp"
+#include "pinocchio/algorithm/regressor.hpp"
 #include "pinocchio/multibody.hpp"
 #include "pinocchio/spatial.hpp"
 
@@ -578,6 +580,92 @@ void rls_covariance(Rls& r, const double* P, double* P_out, double lam, double t
   }
 }
 
+// One StackedRLS.update: theta (p) in place, P (p x p, C) read, out = P_out (p x p), error (m).
+// Returns 0 done, 1 non-finite Phi or y, 2 a singular S (nothing written: the caller runs the
+// Python code, which raises).
+int rls_step(Rls& r, double* theta, const double* P, double* out, double lam,
+             double trace_max) {
+  const int m = r.m, p = r.p;
+  const double* phi = r.in.data();
+  const double* y = phi + m * p;
+  if (!std::isfinite(numpy_sum(phi, m * p, 1) + numpy_sum(y, m, 1))) return 1;
+  // P @ Phi.T: P C (no transpose, lda p), Phi.T a strided view (transposed, ldb p).
+  r.gemm(kRowMajor, kNoTrans, kTrans, p, m, p, 1.0, P, p, phi, p, 0.0, r.pphit.data(), m);
+  r.gemm(kRowMajor, kNoTrans, kNoTrans, m, m, p, 1.0, phi, p, r.pphit.data(), m, 0.0,
+         r.s.data(), m);
+  for (int i = 0; i < m; ++i) r.s[static_cast<std::size_t>(i * m + i)] += lam;
+  if (!rls_gain(r)) return 2;
+  double* P_out = out;
+  double* error = out + p * p;
+  double* tmp = r.tmp.data();
+  // Phi @ theta: Phi C, so matmul's gemv is column major, transposed (lda p).
+  r.gemv(kColMajor, kTrans, p, m, 1.0, phi, p, theta, 1, 0.0, tmp, 1);
+  for (int i = 0; i < m; ++i) error[i] = y[i] - tmp[i];
+  // K @ error: K = X.T is F-contiguous, so row major, transposed, on X (lda p).
+  r.gemv(kRowMajor, kTrans, m, p, 1.0, r.x.data(), p, error, 1, 0.0, tmp, 1);
+  for (int j = 0; j < p; ++j) theta[j] += tmp[j];
+  rls_covariance(r, P, P_out, lam, trace_max);
+  return 0;
+}
+
+// InertialARNSPlanner.update_estimate's regression (planning/inertial.py): y = h_O,nom / scale
+// (_nominal_momentum_origin: computeCentroidalMomentum, h[3:6] += skew(c) @ h[:3] with
+// matmul's gemv) and Phi = [I_6, -X_g^* Y(V_g)] * column_scales (_payload_regressor:
+// updateFramePlacement, getFrameVelocity LOCAL, bodyRegressor, toDualActionMatrix, matmul's
+// gemm on the C-ordered arrays eigenpy returns), then rls_step.
+struct Regression {
+  Model model;
+  Data data;
+  pinocchio::FrameIndex frame;
+  Rls rls;
+  std::vector<double> in;  // q (nq), v (nv), momentum scale (1), column scales (16)
+  Regression(const Model& m, std::size_t f, Gemm g, Gemv v, GesvI64 s)
+      : model(m), data(m), frame(f), rls(6, 16, g, v, s) {
+    in.resize(static_cast<std::size_t>(m.nq + m.nv + 1 + 16));
+  }
+};
+
+void regression(Regression& p) {
+  const double* q = p.in.data();
+  const double* v = q + p.model.nq;
+  const double scale = v[p.model.nv];
+  const double* columns = v + p.model.nv + 1;
+  const auto& hg = pinocchio::computeCentroidalMomentum(
+      p.model, p.data, Eigen::Map<const Eigen::VectorXd>(q, p.model.nq),
+      Eigen::Map<const Eigen::VectorXd>(v, p.model.nv));
+  double h[6], skew[9], cross[3];
+  for (int i = 0; i < 3; ++i) {
+    h[i] = hg.linear()[i];
+    h[3 + i] = hg.angular()[i];
+  }
+  const Eigen::Matrix3d c_skew = pinocchio::skew(p.data.com[0]);
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) skew[3 * i + j] = c_skew(i, j);
+  }
+  p.rls.gemv(kColMajor, kTrans, 3, 3, 1.0, skew, 3, h, 1, 0.0, cross, 1);
+  for (int i = 0; i < 3; ++i) h[3 + i] += cross[i];
+  pinocchio::updateFramePlacement(p.model, p.data, p.frame);
+  const pinocchio::Motion V_g =
+      pinocchio::getFrameVelocity(p.model, p.data, p.frame, pinocchio::LOCAL);
+  const Eigen::Matrix<double, 6, 10> Y = pinocchio::bodyRegressor(pinocchio::Motion::Zero(), V_g);
+  const Eigen::Matrix<double, 6, 6> X = p.data.oMf[p.frame].toDualActionMatrix();
+  double x_c[36], y_c[60], xy[60];
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 6; ++j) x_c[6 * i + j] = X(i, j);
+    for (int j = 0; j < 10; ++j) y_c[10 * i + j] = Y(i, j);
+  }
+  p.rls.gemm(kRowMajor, kNoTrans, kNoTrans, 6, 10, 6, 1.0, x_c, 6, y_c, 10, 0.0, xy, 10);
+  double* phi = p.rls.in.data();
+  double* y = phi + 6 * 16;
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j < 16; ++j) {
+      const double entry = j < 6 ? (i == j ? 1.0 : 0.0) : -xy[10 * i + j - 6];
+      phi[16 * i + j] = entry * columns[j];
+    }
+    y[i] = h[i] / scale;
+  }
+}
+
 struct Physical {
   SyevdI64 syevd;
   Gemm gemm;
@@ -607,28 +695,46 @@ ARNS_API double* arns_rls_inputs(void* handle) { return static_cast<Rls*>(handle
 // runs the Python code, which raises).
 ARNS_API int arns_rls_update(void* handle, double* theta, const double* P, double* out,
                              double lam, double trace_max) {
-  Rls& r = *static_cast<Rls*>(handle);
-  const int m = r.m, p = r.p;
-  const double* phi = r.in.data();
-  const double* y = phi + m * p;
-  if (!std::isfinite(numpy_sum(phi, m * p, 1) + numpy_sum(y, m, 1))) return 1;
-  // P @ Phi.T: P C (no transpose, lda p), Phi.T a strided view (transposed, ldb p).
-  r.gemm(kRowMajor, kNoTrans, kTrans, p, m, p, 1.0, P, p, phi, p, 0.0, r.pphit.data(), m);
-  r.gemm(kRowMajor, kNoTrans, kNoTrans, m, m, p, 1.0, phi, p, r.pphit.data(), m, 0.0,
-         r.s.data(), m);
-  for (int i = 0; i < m; ++i) r.s[static_cast<std::size_t>(i * m + i)] += lam;
-  if (!rls_gain(r)) return 2;
-  double* P_out = out;
-  double* error = out + p * p;
-  double* tmp = r.tmp.data();
-  // Phi @ theta: Phi C, so matmul's gemv is column major, transposed (lda p).
-  r.gemv(kColMajor, kTrans, p, m, 1.0, phi, p, theta, 1, 0.0, tmp, 1);
-  for (int i = 0; i < m; ++i) error[i] = y[i] - tmp[i];
-  // K @ error: K = X.T is F-contiguous, so row major, transposed, on X (lda p).
-  r.gemv(kRowMajor, kTrans, m, p, 1.0, r.x.data(), p, error, 1, 0.0, tmp, 1);
-  for (int j = 0; j < p; ++j) theta[j] += tmp[j];
-  rls_covariance(r, P, P_out, lam, trace_max);
-  return 0;
+  return rls_step(*static_cast<Rls*>(handle), theta, P, out, lam, trace_max);
+}
+
+ARNS_API void* arns_regression_new(const char* text, std::int64_t length, std::int64_t frame,
+                                   void* gemm, void* gemv, void* gesv) {
+  try {
+    Model model;
+    if (!arns_load_model(std::string(text, static_cast<std::size_t>(length)), model,
+                         last_error)) {
+      return nullptr;
+    }
+    if (frame < 0 || static_cast<std::size_t>(frame) >= model.frames.size()) {
+      last_error = "no such frame";
+      return nullptr;
+    }
+    return new Regression(model, static_cast<std::size_t>(frame), reinterpret_cast<Gemm>(gemm),
+                          reinterpret_cast<Gemv>(gemv), reinterpret_cast<GesvI64>(gesv));
+  } catch (const std::exception& failure) {
+    last_error = failure.what();
+    return nullptr;
+  }
+}
+
+ARNS_API void arns_regression_free(void* handle) { delete static_cast<Regression*>(handle); }
+
+ARNS_API double* arns_regression_inputs(void* handle) {
+  return static_cast<Regression*>(handle)->in.data();
+}
+
+// Its RLS's input block: Phi (6 x 16, C), y (6), as the last run wrote them.
+ARNS_API double* arns_regression_rls_inputs(void* handle) {
+  return static_cast<Regression*>(handle)->rls.in.data();
+}
+
+// The regression at (q, v), then rls_step (its codes).
+ARNS_API int arns_regression_run(void* handle, double* theta, const double* P, double* out,
+                                 double lam, double trace_max) {
+  Regression& p = *static_cast<Regression*>(handle);
+  regression(p);
+  return rls_step(p.rls, theta, P, out, lam, trace_max);
 }
 
 ARNS_API void* arns_physical_new(void* syevd, void* gemm) {

@@ -44,7 +44,7 @@ from . import (
 )
 
 __all__ = ["NativeAttitude", "NativeInertia", "NativeMeasured", "NativePhysical", "NativeRLS",
-           "NativeRates", "build",
+           "NativeRates", "NativeRegression", "build",
            "disabled", "load", "register_check", "status"]
 
 HERE = Path(__file__).parent
@@ -209,6 +209,15 @@ def _open(path: Path) -> _Library:
     dll.arns_rls_free.restype = None
     dll.arns_rls_update.restype = integer
     dll.arns_rls_update.argtypes = [pointer, pointer, pointer, pointer, real, real]
+    dll.arns_regression_new.restype = dll.arns_regression_inputs.restype = pointer
+    dll.arns_regression_rls_inputs.restype = pointer
+    dll.arns_regression_new.argtypes = [ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, pointer,
+                                        pointer, pointer]
+    dll.arns_regression_free.argtypes = dll.arns_regression_inputs.argtypes = [pointer]
+    dll.arns_regression_rls_inputs.argtypes = [pointer]
+    dll.arns_regression_free.restype = None
+    dll.arns_regression_run.restype = integer
+    dll.arns_regression_run.argtypes = [pointer, pointer, pointer, pointer, real, real]
     dll.arns_physical_new.restype = dll.arns_physical_inputs.restype = pointer
     dll.arns_physical_new.argtypes = [pointer, pointer]
     dll.arns_physical_free.argtypes = dll.arns_physical_inputs.argtypes = [pointer]
@@ -544,7 +553,63 @@ class NativeMeasured:
                 row[6 * nv + 3:].reshape(3, n))
 
 
-class NativeRLS:
+class _RLSStep:
+    """The output rows and the address cache of a compiled block RLS step (``rls_step`` in
+    plan.cpp) of ``Phi`` (m, p): :meth:`_step` folds the sample the library holds into an
+    estimator (``theta`` in place, a new ``P``, ``k``), as ``StackedRLS.update`` does."""
+
+    def __init__(self, m: int, p: int) -> None:
+        self.m, self.p = m, p
+        self._theta: tuple[object, int] = (None, 0)
+        self._P: tuple[object, int] = (None, 0)
+        self._width = p * p + m
+        self._next = _Arena.STEPS
+
+    def _new_arena(self) -> None:
+        p, steps = self.p, _Arena.STEPS
+        block = np.empty((steps, self._width))
+        self._base, self._next = block.ctypes.data, 0
+        self._P_rows = block[:, :p * p].reshape(steps, p, p)
+        self._errors = block[:, p * p:]
+
+    @staticmethod
+    def _address(cached: tuple[object, int], array: np.ndarray, shape: tuple[int, ...]):
+        """``(array, its address)``, or ``None`` if it is not a C-contiguous, writeable
+        float64 of ``shape`` (the layouts matmul's BLAS arguments were worked out for)."""
+        if array is cached[0]:
+            return cached
+        if not (isinstance(array, np.ndarray) and array.shape == shape
+                and array.dtype == np.float64 and array.flags.c_contiguous
+                and array.flags.writeable):
+            return None
+        return array, array.ctypes.data
+
+    def _step(self, estimator, run, handle) -> np.ndarray | None:
+        """``run(handle, theta, P, out, lambda, trace_max)``'s step folded into ``estimator``:
+        the error (m,), or ``None`` (nothing changed) where the Python code must run."""
+        p = self.p
+        theta = self._address(self._theta, estimator.theta, (p,))
+        P = self._address(self._P, estimator.P, (p, p))
+        if theta is None or P is None:
+            return None
+        self._theta = theta
+        k = self._next
+        if k == _Arena.STEPS:
+            self._new_arena()
+            k = 0
+        out = self._base + 8 * self._width * k
+        if run(handle, theta[1], P[1], out, estimator.forgetting_factor,
+               estimator.trace_max) != 0:
+            return None
+        self._next = k + 1
+        P_new = self._P_rows[k]
+        self._P = (P_new, out)
+        estimator.P = P_new
+        estimator.k += 1
+        return self._errors[k]
+
+
+class NativeRLS(_RLSStep):
     """:meth:`StackedRLS.update <arns_pin.estimation.StackedRLS.update>` compiled for ``Phi``
     (m, p): the products with numpy's ``cblas_dgemm``/``cblas_dgemv`` as matmul calls them,
     ``np.linalg.solve``'s ``dgesv`` (numpy's own LAPACK), the symmetrization and the trace
@@ -563,32 +628,11 @@ class NativeRLS:
         if not handle:
             raise NativeUnavailable(f"the compiled RLS needs m, p >= 2, got {m}, {p}")
         _finalize(self, dll.arns_rls_free, handle)
-        self.library, self.m, self.p = library, m, p
+        super().__init__(m, p)
+        self.library = library
         inputs = _doubles(dll.arns_rls_inputs(handle), m * p + m)
         self.phi, self.y = inputs[:m * p].reshape(m, p), inputs[m * p:]
         self._handle, self._run = handle, dll.arns_rls_update
-        self._theta: tuple[object, int] = (None, 0)
-        self._P: tuple[object, int] = (None, 0)
-        self._width = p * p + m
-        self._next = _Arena.STEPS
-
-    def _new_arena(self) -> None:
-        p, steps = self.p, _Arena.STEPS
-        block = np.empty((steps, self._width))
-        self._base, self._next = block.ctypes.data, 0
-        self._P_rows = block[:, :p * p].reshape(steps, p, p)
-        self._errors = block[:, p * p:]
-
-    def _address(self, cached: tuple[object, int], array: np.ndarray, shape: tuple[int, ...]):
-        """``(array, its address)``, or ``None`` if it is not a C-contiguous float64 of
-        ``shape`` (the layouts matmul's BLAS arguments were worked out for)."""
-        if array is cached[0]:
-            return cached
-        if not (isinstance(array, np.ndarray) and array.shape == shape
-                and array.dtype == np.float64 and array.flags.c_contiguous
-                and array.flags.writeable):
-            return None
-        return array, array.ctypes.data
 
     def update(self, estimator, Phi: np.ndarray, y: np.ndarray) -> np.ndarray | None:
         m, p = self.m, self.p
@@ -596,27 +640,56 @@ class NativeRLS:
                 and Phi.flags.c_contiguous and isinstance(y, np.ndarray)
                 and y.shape == (m,) and y.dtype == np.float64):
             return None
-        theta = self._address(self._theta, estimator.theta, (p,))
-        P = self._address(self._P, estimator.P, (p, p))
-        if theta is None or P is None:
-            return None
-        self._theta = theta
         self.phi[...] = Phi
         self.y[...] = y
-        k = self._next
-        if k == _Arena.STEPS:
-            self._new_arena()
-            k = 0
-        out = self._base + 8 * self._width * k
-        if self._run(self._handle, theta[1], P[1], out, estimator.forgetting_factor,
-                     estimator.trace_max) != 0:
-            return None
-        self._next = k + 1
-        P_new = self._P_rows[k]
-        self._P = (P_new, out)
-        estimator.P = P_new
-        estimator.k += 1
-        return self._errors[k]
+        return self._step(estimator, self._run, self._handle)
+
+
+class NativeRegression(_RLSStep):
+    """:meth:`InertialARNSPlanner.update_estimate
+    <arns_pin.planning.inertial.InertialARNSPlanner.update_estimate>`'s regression and block
+    RLS step in one call: ``y = h_O,nom / s`` (``computeCentroidalMomentum``, ``c x p`` with
+    matmul's gemv), ``Phi = [I_6, -X_g^* Y(V_g)] * column_scales`` (``updateFramePlacement``,
+    ``getFrameVelocity`` LOCAL, ``bodyRegressor``, ``toDualActionMatrix``, matmul's gemm),
+    then :class:`NativeRLS`'s step, bit for bit. The planner's ``data`` and ``_Phi`` are not
+    written (nothing reads them after the update).
+
+    Args:
+        library: From :func:`load`.
+        model: The nominal ``pin.Model`` (copied through ``saveToString``).
+        frame: The grasp (end-effector) frame's index.
+    """
+
+    def __init__(self, library: _Library, model, frame: int) -> None:
+        dll = library.dll
+        if not library.numpy_gesv:
+            raise NativeUnavailable("numpy's LAPACK dgesv (ILP64) not found")
+        text = model.saveToString().encode()
+        handle = dll.arns_regression_new(text, len(text), frame, library.gemm, library.gemv,
+                                         library.numpy_gesv)
+        if not handle:
+            raise NativeUnavailable(dll.arns_plan_error().decode())
+        _finalize(self, dll.arns_regression_free, handle)
+        super().__init__(6, 16)
+        self.library, self.model = library, model
+        nq, nv = model.nq, model.nv
+        inputs = _doubles(dll.arns_regression_inputs(handle), nq + nv + 17)
+        self.q, self.v = inputs[:nq], inputs[nq:nq + nv]
+        self.scale, self.columns = inputs[nq + nv:nq + nv + 1], inputs[nq + nv + 1:]
+        self.q_shape, self.v_shape = self.q.shape, self.v.shape
+        rls = _doubles(dll.arns_regression_rls_inputs(handle), 6 * 16 + 6)
+        self.phi, self.y = rls[:96].reshape(6, 16), rls[96:]
+        self._handle, self._run = handle, dll.arns_regression_run
+
+    def update(self, estimator, q: np.ndarray, v: np.ndarray, momentum_scale: float,
+               column_scales: np.ndarray) -> np.ndarray | None:
+        """The a-priori error (6,) of the update at ``(q, v)``, or ``None`` (nothing changed)
+        where the Python code must run."""
+        self.q[...] = q
+        self.v[...] = v
+        self.scale[0] = momentum_scale
+        self.columns[...] = column_scales
+        return self._step(estimator, self._run, self._handle)
 
 
 class NativePhysical:

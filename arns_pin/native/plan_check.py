@@ -28,11 +28,12 @@ from .plan import (
     NativeMeasured,
     NativePhysical,
     NativeRates,
+    NativeRegression,
     NativeRLS,
 )
 
 __all__ = ["check_attitude", "check_inertia", "check_measured", "check_physical", "check_rates",
-           "check_rls"]
+           "check_regression", "check_rls"]
 
 #: Joint counts of the rates check (planar, 6-dof, panda and the smallest shape).
 JOINTS = (2, 3, 6, 7)
@@ -193,3 +194,31 @@ def check_physical(library, reference: Callable) -> None:
         if got is None or got.tobytes() != reference(params, floor).tobytes():
             raise NativeUnavailable(f"the compiled projection differs from numpy's (case "
                                     f"{case}): another LAPACK build?")
+
+
+def check_regression(library, reference: Callable, make_estimator: Callable,
+                     update: Callable) -> None:
+    """Raise :class:`NativeUnavailable` if the compiled regression and RLS step differ from
+    ``reference(model, data, frame, q, v, momentum_scale, column_scales) -> (Phi, y)`` then
+    ``update(estimator, Phi, y)`` (estimators from ``make_estimator()``), on seeded states of
+    Pinocchio's sample humanoid (its last frame as the grasp frame)."""
+    model, configurations, rng = _sample()
+    data, frame = model.createData(), len(model.frames) - 1
+    kernel = NativeRegression(library, model, frame)
+    compiled, python = make_estimator(), make_estimator()
+    theta0 = rng.normal(size=16)
+    compiled.reset(theta0)
+    python.reset(theta0)
+    columns = np.concatenate([np.ones(6), rng.uniform(0.1, 2.0, 10)])
+    for case, q in enumerate(configurations * 3):
+        v = rng.normal(0.0, 0.5, model.nv)
+        scale = float(rng.uniform(0.5, 5.0))
+        Phi, y = reference(model, data, frame, q, v, scale, columns)
+        want = update(python, Phi, y)
+        got = kernel.update(compiled, q, v, scale, columns)
+        if got is None or (kernel.phi.tobytes(), kernel.y.tobytes(), got.tobytes(),
+                           compiled.theta.tobytes(), compiled.P.tobytes()) != \
+                (Phi.tobytes(), y.tobytes(), want.tobytes(), python.theta.tobytes(),
+                 python.P.tobytes()):
+            raise NativeUnavailable(f"the compiled regression differs from the Python code "
+                                    f"(case {case}): another BLAS or Pinocchio build?")

@@ -345,21 +345,12 @@ class InertialARNSPlanner(Planner):
     # --------------------------------------------------------------- regression
 
     def _nominal_momentum_origin(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        h_g = pin.computeCentroidalMomentum(self.robot.model, self.data, q, v)
-        c = self.data.com[0]
-        h = h_g.vector.copy()
-        h[3:6] += pin.skew(c) @ h[:3]  # c x p; np.cross costs ~16 us per call
-        return h
+        return _momentum_origin(self.robot.model, self.data, q, v)
 
     def _payload_regressor(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``X_g^* Y(V_g)`` (6, 10). Reads the kinematics at ``(q, v)`` that
         :meth:`_nominal_momentum_origin` has just computed (call it first)."""
-        model, data = self.robot.model, self.data
-        # computeCentroidalMomentum ran forwardKinematics(q, v) on this data: no second pass.
-        pin.updateFramePlacement(model, data, self.robot.ee_frame_id)
-        V_g = pin.getFrameVelocity(model, data, self.robot.ee_frame_id, pin.LOCAL)
-        Y = pin.bodyRegressor(pin.Motion.Zero(), V_g)
-        return data.oMf[self.robot.ee_frame_id].toDualActionMatrix() @ Y
+        return _grasp_regressor(self.robot.model, self.data, self.robot.ee_frame_id)
 
     def reset(self, meas: Measurement) -> None:
         super().reset(meas)
@@ -427,10 +418,12 @@ class InertialARNSPlanner(Planner):
         return True
 
     def update_estimate(self, meas: Measurement) -> None:
-        y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
-        self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
-        Phi = self._Phi * self._column_scales
-        error = self.estimator.update(Phi, y)
+        error = self._compiled_regression(meas)
+        if error is None:
+            y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
+            self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
+            Phi = self._Phi * self._column_scales
+            error = self.estimator.update(Phi, y)
         self._trace_P = float(np.trace(self.estimator.P))  # P changes only here
         self._last_error = float(np.linalg.norm(error))
         # P is the covariance up to the residual variance; estimate it from the a-priori errors.
@@ -452,6 +445,29 @@ class InertialARNSPlanner(Planner):
             self.payload_estimate = project_physical(params, self._floor)
             self._payload_used = self.trust_weight(meas.t) * self.payload_estimate
             self._set_payload(self._payload_used)
+
+    def _compiled_regression(self, meas: Measurement) -> np.ndarray | None:
+        """The regression and the RLS step of :meth:`update_estimate` in one compiled call
+        (:class:`~arns_pin.native.plan.NativeRegression`), returning the a-priori error; or
+        ``None`` (nothing changed) where the Python code runs (no library, other shapes, a
+        non-finite sample or a singular ``S``, whose errors the Python code raises)."""
+        library = native_plan.load()
+        cached = getattr(self, "_native_regression", None)
+        if cached is None or cached[0] is not library:
+            kernel = None
+            if library is not None:
+                try:
+                    kernel = native_plan.NativeRegression(library, self.robot.model,
+                                                          self.robot.ee_frame_id)
+                except native_plan.NativeUnavailable:
+                    kernel = None
+            cached = self._native_regression = (library, kernel)
+        kernel = cached[1]
+        if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape \
+                or getattr(meas.v, "shape", None) != kernel.v_shape:
+            return None
+        return kernel.update(self.estimator, meas.q, meas.v, self._momentum_scale,
+                             self._column_scales)
 
     def trust_weight(self, t: float) -> float:
         """Share ``w`` in [0, 1] of the estimate in the plan at time ``t`` [s].
@@ -525,6 +541,7 @@ class InertialARNSPlanner(Planner):
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state.pop("_native", None)  # a compiled kernel is made again where it is used
+        state.pop("_native_regression", None)
         return state
 
     def _kernel(self):
@@ -594,6 +611,37 @@ class InertialARNSPlanner(Planner):
                 (1.0 - w) * self._qdot_hold + w * xi_dot)
 
 
+def _momentum_origin(model: pin.Model, data: pin.Data, q: np.ndarray,
+                     v: np.ndarray) -> np.ndarray:
+    """(6,) the spatial momentum ``[p; L_O]`` of ``model`` about the world origin, world axes
+    [kg m/s], [N m s] (leaves the kinematics at ``(q, v)`` in ``data``)."""
+    h_g = pin.computeCentroidalMomentum(model, data, q, v)
+    c = data.com[0]
+    h = h_g.vector.copy()
+    h[3:6] += pin.skew(c) @ h[:3]  # c x p; np.cross costs ~16 us per call
+    return h
+
+
+def _grasp_regressor(model: pin.Model, data: pin.Data, frame: int) -> np.ndarray:
+    """``X_g^* Y(V_g)`` (6, 10) of the body on ``frame``, from the kinematics in ``data``."""
+    # computeCentroidalMomentum ran forwardKinematics(q, v) on this data: no second pass.
+    pin.updateFramePlacement(model, data, frame)
+    V_g = pin.getFrameVelocity(model, data, frame, pin.LOCAL)
+    Y = pin.bodyRegressor(pin.Motion.Zero(), V_g)
+    return data.oMf[frame].toDualActionMatrix() @ Y
+
+
+def _regression_reference(model: pin.Model, data: pin.Data, frame: int, q: np.ndarray,
+                          v: np.ndarray, momentum_scale: float, column_scales: np.ndarray):
+    """``(Phi, y)`` of :meth:`InertialARNSPlanner.update_estimate`, in Python (the load-time
+    check of the compiled regression)."""
+    y = _momentum_origin(model, data, q, v) / momentum_scale
+    Phi = np.zeros((6, 16))
+    Phi[:, :6] = np.eye(6)
+    Phi[:, 6:] = -_grasp_regressor(model, data, frame)
+    return Phi * column_scales, y
+
+
 def _measured_reference(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
                         xi_dot: np.ndarray, omega_des: np.ndarray | None, bound: np.ndarray):
     """:meth:`InertialARNSPlanner.plan` after the ramp, in Python (the load-time check of the
@@ -611,3 +659,6 @@ native_plan.register_check(
     lambda library: plan_check.check_measured(library, _measured_reference))
 native_plan.register_check(
     lambda library: plan_check.check_physical(library, python_project_physical))
+native_plan.register_check(lambda library: plan_check.check_regression(
+    library, _regression_reference,
+    lambda: StackedRLS(16, forgetting_factor=1.0, delta=1000.0), StackedRLS.python_update))
