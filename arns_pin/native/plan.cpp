@@ -484,6 +484,7 @@ namespace {
 // LAPACK of numpy's bundled OpenBLAS (scipy_openblas64: 64-bit integers).
 using GesvI64 = void (*)(std::int64_t*, std::int64_t*, double*, std::int64_t*, std::int64_t*,
                          double*, std::int64_t*, std::int64_t*);
+using Dot = double (*)(std::int64_t, const double*, std::int64_t, const double*, std::int64_t);
 using SyevdI64 = void (*)(char*, char*, std::int64_t*, double*, std::int64_t*, double*,
                           double*, std::int64_t*, std::int64_t*, std::int64_t*, std::int64_t*);
 
@@ -618,9 +619,10 @@ struct Regression {
   Data data;
   pinocchio::FrameIndex frame;
   Rls rls;
+  Dot dot;
   std::vector<double> in;  // q (nq), v (nv), momentum scale (1), column scales (16)
-  Regression(const Model& m, std::size_t f, Gemm g, Gemv v, GesvI64 s)
-      : model(m), data(m), frame(f), rls(6, 16, g, v, s) {
+  Regression(const Model& m, std::size_t f, Gemm g, Gemv v, GesvI64 s, Dot d)
+      : model(m), data(m), frame(f), rls(6, 16, g, v, s), dot(d) {
     in.resize(static_cast<std::size_t>(m.nq + m.nv + 1 + 16));
   }
 };
@@ -699,7 +701,7 @@ ARNS_API int arns_rls_update(void* handle, double* theta, const double* P, doubl
 }
 
 ARNS_API void* arns_regression_new(const char* text, std::int64_t length, std::int64_t frame,
-                                   void* gemm, void* gemv, void* gesv) {
+                                   void* gemm, void* gemv, void* gesv, void* dot) {
   try {
     Model model;
     if (!arns_load_model(std::string(text, static_cast<std::size_t>(length)), model,
@@ -711,7 +713,8 @@ ARNS_API void* arns_regression_new(const char* text, std::int64_t length, std::i
       return nullptr;
     }
     return new Regression(model, static_cast<std::size_t>(frame), reinterpret_cast<Gemm>(gemm),
-                          reinterpret_cast<Gemv>(gemv), reinterpret_cast<GesvI64>(gesv));
+                          reinterpret_cast<Gemv>(gemv), reinterpret_cast<GesvI64>(gesv),
+                          reinterpret_cast<Dot>(dot));
   } catch (const std::exception& failure) {
     last_error = failure.what();
     return nullptr;
@@ -729,12 +732,22 @@ ARNS_API double* arns_regression_rls_inputs(void* handle) {
   return static_cast<Regression*>(handle)->rls.in.data();
 }
 
-// The regression at (q, v), then rls_step (its codes).
+// The regression at (q, v), then rls_step (its codes); out = P_out (256), error (6), then
+// update_estimate's statistics: np.trace(P_out), np.linalg.norm(error) (sqrt of ndarray.dot's
+// 0.0 + cblas_ddot) and error @ error (the same ddot).
 ARNS_API int arns_regression_run(void* handle, double* theta, const double* P, double* out,
                                  double lam, double trace_max) {
   Regression& p = *static_cast<Regression*>(handle);
   regression(p);
-  return rls_step(p.rls, theta, P, out, lam, trace_max);
+  const int code = rls_step(p.rls, theta, P, out, lam, trace_max);
+  if (code != 0) return code;
+  const double* error = out + 16 * 16;
+  double* stats = out + 16 * 16 + 6;
+  const double squares = 0.0 + p.dot(6, error, 1, error, 1);
+  stats[0] = numpy_sum(out, 16, 17);
+  stats[1] = std::sqrt(squares);
+  stats[2] = squares;
+  return 0;
 }
 
 ARNS_API void* arns_physical_new(void* syevd, void* gemm) {

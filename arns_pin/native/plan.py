@@ -153,6 +153,23 @@ def numpy_lapack_pointer(routine: str) -> int:
     return 0
 
 
+def dot_pointer() -> int:
+    """Address of numpy's own ``cblas_ddot`` (ILP64): what ``ndarray.dot`` and ``@`` of two
+    vectors call, or 0."""
+    try:
+        from numpy._core import _multiarray_umath
+    except ImportError:  # numpy < 2
+        from numpy.core import _multiarray_umath
+
+    umath = ctypes.CDLL(_multiarray_umath.__file__)
+    for name in (name.replace("dgemv", "ddot") for name in GEMV_NAMES):
+        try:
+            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value or 0
+        except AttributeError:
+            continue
+    return 0
+
+
 @dataclass
 class _Library:
     dll: ctypes.CDLL
@@ -165,6 +182,8 @@ class _Library:
     """numpy's ILP64 ``dgesv`` (``np.linalg.solve``), 0 if not found."""
     numpy_syevd: int = 0
     """numpy's ILP64 ``dsyevd`` (``np.linalg.eigh``), 0 if not found."""
+    numpy_dot: int = 0
+    """numpy's ILP64 ``cblas_ddot`` (``ndarray.dot`` of vectors), 0 if not found."""
 
 
 def _open(path: Path) -> _Library:
@@ -212,7 +231,7 @@ def _open(path: Path) -> _Library:
     dll.arns_regression_new.restype = dll.arns_regression_inputs.restype = pointer
     dll.arns_regression_rls_inputs.restype = pointer
     dll.arns_regression_new.argtypes = [ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, pointer,
-                                        pointer, pointer]
+                                        pointer, pointer, pointer]
     dll.arns_regression_free.argtypes = dll.arns_regression_inputs.argtypes = [pointer]
     dll.arns_regression_rls_inputs.argtypes = [pointer]
     dll.arns_regression_free.restype = None
@@ -225,7 +244,7 @@ def _open(path: Path) -> _Library:
     dll.arns_physical_run.restype = integer
     dll.arns_physical_run.argtypes = [pointer, pointer]
     return _Library(dll, path, gemm_pointer(), gemv_pointer(), gesdd_pointer(), gesv_pointer(),
-                    numpy_lapack_pointer("dgesv"), numpy_lapack_pointer("dsyevd"))
+                    numpy_lapack_pointer("dgesv"), numpy_lapack_pointer("dsyevd"), dot_pointer())
 
 
 #: The checks of the library against the Python code, registered by the modules that use it.
@@ -558,11 +577,11 @@ class _RLSStep:
     plan.cpp) of ``Phi`` (m, p): :meth:`_step` folds the sample the library holds into an
     estimator (``theta`` in place, a new ``P``, ``k``), as ``StackedRLS.update`` does."""
 
-    def __init__(self, m: int, p: int) -> None:
+    def __init__(self, m: int, p: int, extra: int = 0) -> None:
         self.m, self.p = m, p
         self._theta: tuple[object, int] = (None, 0)
         self._P: tuple[object, int] = (None, 0)
-        self._width = p * p + m
+        self._width = p * p + m + extra
         self._next = _Arena.STEPS
 
     def _new_arena(self) -> None:
@@ -570,7 +589,8 @@ class _RLSStep:
         block = np.empty((steps, self._width))
         self._base, self._next = block.ctypes.data, 0
         self._P_rows = block[:, :p * p].reshape(steps, p, p)
-        self._errors = block[:, p * p:]
+        self._errors = block[:, p * p:p * p + self.m]
+        self._extras = block[:, p * p + self.m:]
 
     @staticmethod
     def _address(cached: tuple[object, int], array: np.ndarray, shape: tuple[int, ...]):
@@ -662,15 +682,15 @@ class NativeRegression(_RLSStep):
 
     def __init__(self, library: _Library, model, frame: int) -> None:
         dll = library.dll
-        if not library.numpy_gesv:
-            raise NativeUnavailable("numpy's LAPACK dgesv (ILP64) not found")
+        if not (library.numpy_gesv and library.numpy_dot):
+            raise NativeUnavailable("numpy's LAPACK dgesv or cblas_ddot (ILP64) not found")
         text = model.saveToString().encode()
         handle = dll.arns_regression_new(text, len(text), frame, library.gemm, library.gemv,
-                                         library.numpy_gesv)
+                                         library.numpy_gesv, library.numpy_dot)
         if not handle:
             raise NativeUnavailable(dll.arns_plan_error().decode())
         _finalize(self, dll.arns_regression_free, handle)
-        super().__init__(6, 16)
+        super().__init__(6, 16, extra=3)
         self.library, self.model = library, model
         nq, nv = model.nq, model.nv
         inputs = _doubles(dll.arns_regression_inputs(handle), nq + nv + 17)
@@ -682,14 +702,18 @@ class NativeRegression(_RLSStep):
         self._handle, self._run = handle, dll.arns_regression_run
 
     def update(self, estimator, q: np.ndarray, v: np.ndarray, momentum_scale: float,
-               column_scales: np.ndarray) -> np.ndarray | None:
-        """The a-priori error (6,) of the update at ``(q, v)``, or ``None`` (nothing changed)
-        where the Python code must run."""
+               column_scales: np.ndarray):
+        """``(error, [trace P, |error|, error @ error])`` of the update at ``(q, v)`` (the
+        a-priori error (6,), then update_estimate's statistics as Python floats, each as numpy
+        computes it), or ``None`` (nothing changed) where the Python code must run."""
         self.q[...] = q
         self.v[...] = v
         self.scale[0] = momentum_scale
         self.columns[...] = column_scales
-        return self._step(estimator, self._run, self._handle)
+        error = self._step(estimator, self._run, self._handle)
+        if error is None:
+            return None
+        return error, self._extras[self._next - 1].tolist()
 
 
 class NativePhysical:

@@ -215,10 +215,12 @@ def check_regression(library, reference: Callable, make_estimator: Callable,
         scale = float(rng.uniform(0.5, 5.0))
         Phi, y = reference(model, data, frame, q, v, scale, columns)
         want = update(python, Phi, y)
+        stats = [float(np.trace(python.P)), float(np.linalg.norm(want)), float(want @ want)]
         got = kernel.update(compiled, q, v, scale, columns)
-        if got is None or (kernel.phi.tobytes(), kernel.y.tobytes(), got.tobytes(),
-                           compiled.theta.tobytes(), compiled.P.tobytes()) != \
+        if got is None or (kernel.phi.tobytes(), kernel.y.tobytes(), got[0].tobytes(),
+                           compiled.theta.tobytes(), compiled.P.tobytes(),
+                           np.array(got[1]).tobytes()) != \
                 (Phi.tobytes(), y.tobytes(), want.tobytes(), python.theta.tobytes(),
-                 python.P.tobytes()):
+                 python.P.tobytes(), np.array(stats).tobytes()):
             raise NativeUnavailable(f"the compiled regression differs from the Python code "
                                     f"(case {case}): another BLAS or Pinocchio build?")

@@ -418,16 +418,19 @@ class InertialARNSPlanner(Planner):
         return True
 
     def update_estimate(self, meas: Measurement) -> None:
-        error = self._compiled_regression(meas)
-        if error is None:
+        compiled = self._compiled_regression(meas)
+        if compiled is None:
             y = self._nominal_momentum_origin(meas.q, meas.v) / self._momentum_scale
             self._Phi[:, 6:] = -self._payload_regressor(meas.q, meas.v)
             Phi = self._Phi * self._column_scales
             error = self.estimator.update(Phi, y)
-        self._trace_P = float(np.trace(self.estimator.P))  # P changes only here
-        self._last_error = float(np.linalg.norm(error))
+            self._trace_P = float(np.trace(self.estimator.P))  # P changes only here
+            self._last_error = float(np.linalg.norm(error))
+            squares = float(error @ error)
+        else:  # the same three numbers, computed there as numpy computes them
+            error, (self._trace_P, self._last_error, squares) = compiled
         # P is the covariance up to the residual variance; estimate it from the a-priori errors.
-        mean_sq = float(error @ error) / error.size
+        mean_sq = squares / error.size
         self._residual_var = mean_sq if self.estimator.k == 1 else (
             0.99 * self._residual_var + 0.01 * mean_sq
         )
@@ -446,9 +449,10 @@ class InertialARNSPlanner(Planner):
             self._payload_used = self.trust_weight(meas.t) * self.payload_estimate
             self._set_payload(self._payload_used)
 
-    def _compiled_regression(self, meas: Measurement) -> np.ndarray | None:
+    def _compiled_regression(self, meas: Measurement):
         """The regression and the RLS step of :meth:`update_estimate` in one compiled call
-        (:class:`~arns_pin.native.plan.NativeRegression`), returning the a-priori error; or
+        (:class:`~arns_pin.native.plan.NativeRegression`), returning the a-priori error and
+        ``[trace P, |error|, error @ error]``; or
         ``None`` (nothing changed) where the Python code runs (no library, other shapes, a
         non-finite sample or a singular ``S``, whose errors the Python code raises)."""
         library = native_plan.load()
