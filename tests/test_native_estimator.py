@@ -419,3 +419,30 @@ def test_the_load_check_of_the_regression_sees_a_wrong_bit(library):
 
     with pytest.raises(compiled.NativeUnavailable, match="compiled regression differs"):
         plan_check.check_regression(library, one_ulp_off, make, StackedRLS.python_update)
+
+
+def test_a_subclass_with_its_own_regressor_runs_it(library):
+    """An override of ``_payload_regressor`` (the benchmark's reference planner has one) is
+    called: the compiled regression is not used for it (the RLS step alone still is)."""
+    from arns_pin.planning.base import Measurement
+
+    calls = []
+
+    class Traced(inertial.InertialARNSPlanner):
+        def _payload_regressor(self, q, v):
+            calls.append(1)
+            return super()._payload_regressor(q, v)
+
+    robot, (plain, _) = _planner_pair("paper_planar")
+    data = load_scenario("paper_planar")
+    payload, _ = build_payload(data)
+    traced = build_planner(data, "arns_inertial", robot, attach_payload(robot, payload))
+    traced.__class__ = Traced
+    q0 = initial_configuration(data, robot)
+    meas = Measurement(0.0, q0, np.full(robot.model.nv, 0.1))
+    for planner in (plain, traced):
+        planner.reset(meas)
+        planner.update_estimate(meas)
+    assert calls == [1] and traced._native_regression[1] is None
+    assert plain._native_regression[1] is not None
+    assert traced.estimator.P.tobytes() == plain.estimator.P.tobytes()

@@ -459,7 +459,7 @@ class InertialARNSPlanner(Planner):
         cached = getattr(self, "_native_regression", None)
         if cached is None or cached[0] is not library:
             kernel = None
-            if library is not None:
+            if library is not None and self._regression_is_this_class():
                 try:
                     kernel = native_plan.NativeRegression(library, self.robot.model,
                                                           self.robot.ee_frame_id)
@@ -472,6 +472,14 @@ class InertialARNSPlanner(Planner):
             return None
         return kernel.update(self.estimator, meas.q, meas.v, self._momentum_scale,
                              self._column_scales)
+
+    def _regression_is_this_class(self) -> bool:
+        """Whether the regression is this class's own (a subclass that overrides
+        :meth:`_nominal_momentum_origin` or :meth:`_payload_regressor`, as the benchmark's
+        reference planner does, gets its own Python code, not the compiled one)."""
+        cls = type(self)
+        return (cls._nominal_momentum_origin is InertialARNSPlanner._nominal_momentum_origin
+                and cls._payload_regressor is InertialARNSPlanner._payload_regressor)
 
     def trust_weight(self, t: float) -> float:
         """Share ``w`` in [0, 1] of the estimate in the plan at time ``t`` [s].
