@@ -37,8 +37,8 @@ from pathlib import Path
 from ..exceptions import ArnsPinError
 
 __all__ = ["Loader", "NativeUnavailable", "build_cached", "cache_dir", "cache_key", "compiler",
-           "compiler_version",
-           "gemv_pointer", "gesv_pointer"]
+           "compiler_version", "gemv_pointer", "gesv_pointer", "numpy_blas_symbol",
+           "scipy_lapack_pointer"]
 
 log = logging.getLogger("arns_pin")
 
@@ -148,33 +148,47 @@ def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
     return target
 
 
-def gemv_pointer() -> int:
-    """Address of numpy's own ``cblas_dgemv`` (ILP64): the BLAS of ``matmul`` and ``dot``."""
+def numpy_blas_symbol(names: Iterable[str]) -> int:
+    """Address of the first of ``names`` in numpy's own BLAS (its ILP64 OpenBLAS, what
+    ``matmul`` and ``dot`` call), or 0 if it has none of them."""
     try:
         from numpy._core import _multiarray_umath
     except ImportError:  # numpy < 2
         from numpy.core import _multiarray_umath
 
     umath = ctypes.CDLL(_multiarray_umath.__file__)  # dlsym searches its BLAS too
-    for name in GEMV_NAMES:
+    for name in names:
         try:
-            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value
+            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value or 0
         except AttributeError:
             continue
-    raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMV_NAMES)}")
+    return 0
 
 
-def gesv_pointer() -> int:
-    """Address of scipy's LAPACK ``dgesv`` (that of ``scipy.linalg.lapack.dgesv``)."""
+def scipy_lapack_pointer(routine: str) -> int:
+    """Address of scipy's LAPACK ``routine`` (that of ``scipy.linalg.lapack.<routine>``)."""
     from scipy.linalg import cython_lapack
 
-    capsule = ctypes.py_object(cython_lapack.__pyx_capi__["dgesv"])
+    capsule = ctypes.py_object(cython_lapack.__pyx_capi__[routine])
     api = ctypes.pythonapi
     api.PyCapsule_GetName.restype = ctypes.c_char_p
     api.PyCapsule_GetName.argtypes = [ctypes.py_object]
     api.PyCapsule_GetPointer.restype = ctypes.c_void_p
     api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
     return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+
+
+def gemv_pointer() -> int:
+    """Address of numpy's own ``cblas_dgemv`` (ILP64): the BLAS of ``matmul`` and ``dot``."""
+    address = numpy_blas_symbol(GEMV_NAMES)
+    if not address:
+        raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMV_NAMES)}")
+    return address
+
+
+def gesv_pointer() -> int:
+    """Address of scipy's LAPACK ``dgesv`` (that of ``scipy.linalg.lapack.dgesv``)."""
+    return scipy_lapack_pointer("dgesv")
 
 
 #: What a failed load may raise: kept as the reason, never propagated.

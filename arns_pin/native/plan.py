@@ -41,6 +41,8 @@ from . import (
     gemv_pointer,
     gesv_pointer,
     log,
+    numpy_blas_symbol,
+    scipy_lapack_pointer,
 )
 
 __all__ = ["NativeAttitude", "NativeInertia", "NativeMeasured", "NativePhysical", "NativeRLS",
@@ -107,31 +109,15 @@ def build() -> Path:
 def gemm_pointer() -> int:
     """Address of numpy's own ``cblas_dgemm`` (ILP64): what ``ndarray.dot`` of two matrices
     calls."""
-    try:
-        from numpy._core import _multiarray_umath
-    except ImportError:  # numpy < 2
-        from numpy.core import _multiarray_umath
-
-    umath = ctypes.CDLL(_multiarray_umath.__file__)
-    for name in GEMM_NAMES:
-        try:
-            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value
-        except AttributeError:
-            continue
-    raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMM_NAMES)}")
+    address = numpy_blas_symbol(GEMM_NAMES)
+    if not address:
+        raise NativeUnavailable(f"numpy's BLAS has none of {', '.join(GEMM_NAMES)}")
+    return address
 
 
 def gesdd_pointer() -> int:
     """Address of scipy's LAPACK ``dgesdd`` (the routine of ``scipy.linalg.lapack.dgesdd``)."""
-    from scipy.linalg import cython_lapack
-
-    capsule = ctypes.py_object(cython_lapack.__pyx_capi__["dgesdd"])
-    api = ctypes.pythonapi
-    api.PyCapsule_GetName.restype = ctypes.c_char_p
-    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
-    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
-    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    return api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
+    return scipy_lapack_pointer("dgesdd")
 
 
 #: numpy's own LAPACK (its bundled scipy-openblas64, 64-bit integers), as _umath_linalg calls it.
@@ -156,18 +142,7 @@ def numpy_lapack_pointer(routine: str) -> int:
 def dot_pointer() -> int:
     """Address of numpy's own ``cblas_ddot`` (ILP64): what ``ndarray.dot`` and ``@`` of two
     vectors call, or 0."""
-    try:
-        from numpy._core import _multiarray_umath
-    except ImportError:  # numpy < 2
-        from numpy.core import _multiarray_umath
-
-    umath = ctypes.CDLL(_multiarray_umath.__file__)
-    for name in (name.replace("dgemv", "ddot") for name in GEMV_NAMES):
-        try:
-            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value or 0
-        except AttributeError:
-            continue
-    return 0
+    return numpy_blas_symbol(name.replace("dgemv", "ddot") for name in GEMV_NAMES)
 
 
 @dataclass
