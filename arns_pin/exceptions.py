@@ -37,6 +37,11 @@ class ModelError(ArnsPinError, ValueError):
         super().__init__(f"{prefix}: {rule}" if prefix else rule)
 
 
+class MasslessRoot(ModelError):
+    """The URDF's root link, the free-floating base, has no mass (``init`` mounts such an arm
+    on a satellite)."""
+
+
 class FrameNotFound(ModelError, KeyError):
     """A frame name does not exist in the model; the message lists close matches."""
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import FrameNotFound, ModelError
+from .exceptions import FrameNotFound, MasslessRoot, ModelError
 from .validation import capture_c_stderr, validate_inertia, validate_model_inertias, validate_urdf
 
 __all__ = [
@@ -379,7 +379,7 @@ def _check_base_mass(model: pin.Model, source: str, *, mounted: bool) -> None:
         return
     root = next(f.name for f in model.frames
                 if f.parentJoint == 1 and f.type == pin.FrameType.BODY)
-    raise ModelError(
+    raise MasslessRoot(
         f"root link {root!r} has no mass (no <inertial>), but it is the free-floating base: "
         "add a [robot.base] table to mount the arm on a satellite, or give the root link an "
         "<inertial>",

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import ModelError, UsageError
+from .exceptions import MasslessRoot, UsageError
 from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
 from .momentum import coupling_matrices
 from .planning.limits import JointLimits
@@ -212,9 +212,7 @@ def size_scenario(source: str, name: str, *, seed: int = 0,
     options = {"locked_joints": locked_joints, "ee_frame": ee_frame}
     try:
         robot = load_robot(source, **options)
-    except ModelError as exc:
-        if "has no mass" not in str(exc):
-            raise
+    except MasslessRoot:
         robot, base_needed = load_robot(source, base=Base(), **options), True
         notes.append("the URDF's root link has no mass: the arm is mounted on the default "
                      "100 kg satellite ([robot.base])")

@@ -171,6 +171,18 @@ def test_a_build_stopped_from_outside_is_retried_by_the_next_process(fresh_nativ
     assert "not remembered" in native.status() and "delete" not in native.status()
 
 
+def test_a_model_the_compiled_step_refuses_runs_the_python_step(library, monkeypatch):
+    """``auto``: a model the compiled step cannot take falls back (it raised a traceback)."""
+    def refuse(*args, **kwargs):
+        raise native.NativeUnavailable("this model cannot be serialized")
+
+    monkeypatch.setattr(native, "NativePlant", refuse)
+    robot = attach_payload(scenario_robot("paper_planar"), Payload.paper_target())
+    assert Plant(robot, robot.neutral(), np.zeros(robot.nv)).backend == "python"
+    with pytest.raises(native.NativeUnavailable, match="cannot be serialized"):
+        Plant(robot, robot.neutral(), np.zeros(robot.nv), backend="native")
+
+
 def test_turned_off_by_the_environment(fresh_native, monkeypatch):
     monkeypatch.setenv("ARNS_PIN_NATIVE", "0")
     assert native.status() == "python: turned off by ARNS_PIN_NATIVE=0"

@@ -164,6 +164,11 @@ def test_bad_gate_arguments_raise_one_control_error():
         OnlineGate(K, LAM, time_constant=0.0)
     with pytest.raises(ControlError, match=">= 1 gated terms"):
         OnlineGate(K, LAM, terms=0)
+    with pytest.raises(ControlError, match="time_constant must be > 0"):
+        OnlineGate(K, LAM, time_constant=None)  # was accepted, then a TypeError per step
+    for terms in ("x", "2", 1.5, True):
+        with pytest.raises(ControlError, match=">= 1 gated terms"):
+            OnlineGate(K, LAM, terms=terms)
     elms = [tr.elm for tr in _trained(1.0)]
     with pytest.raises(ControlError, match="2 terms"):
         AdaptiveRobustController(K, LAM, elms, gate=OnlineGate(K, LAM, terms=1))

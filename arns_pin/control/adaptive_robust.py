@@ -208,13 +208,15 @@ class OnlineGate:
 
     def __init__(self, K: np.ndarray, Lam: np.ndarray,
                  time_constant: float = DEFAULT_GATE_TIME_CONSTANT, terms: int = 2) -> None:
+        if time_constant is None:
+            raise ControlError("gate time_constant must be > 0 [s], got None")
         self.time_constant = _positive_or_none("gate time_constant", time_constant, "s")
         poles = np.stack([np.asarray(K, dtype=float).reshape(-1),
                           np.asarray(Lam, dtype=float).reshape(-1)])
         if not (np.isfinite(poles).all() and (poles > 0).all()):
             raise ControlError(f"gate needs gains K, Lambda > 0 [1/s], got {poles}")
-        if int(terms) != terms or terms < 1:
-            raise ControlError(f"gate needs >= 1 gated terms, got {terms}")
+        if not isinstance(terms, (int, np.integer)) or isinstance(terms, bool) or terms < 1:
+            raise ControlError(f"gate needs >= 1 gated terms (an integer), got {terms!r}")
         m, n = int(terms), poles.shape[1]
         self.poles = poles
         self.gain = np.zeros((m, n))

@@ -114,7 +114,12 @@ class Plant:
                 reason = native.status().removeprefix("python: ")
                 raise native.NativeUnavailable(f"the native plant step is unavailable: {reason}")
             return None
-        return native.NativePlant(library, self.model)
+        try:
+            return native.NativePlant(library, self.model)
+        except native.NativeUnavailable:  # a model the compiled step cannot take
+            if self._requested == "native":
+                raise
+            return None
 
     # ----------------------------------------------------------------- queries
 
