@@ -178,7 +178,6 @@ class RobotTable(_Table):
     base: BaseTable | None = Field(None, description="satellite for a fixed-base arm; default: "
                                    "the URDF root is the base (example-robot-data: 100 kg cube)")
 
-
     @field_validator("locked_joints")
     @classmethod
     def _distinct_names(cls, names: list[str] | None) -> list[str] | None:

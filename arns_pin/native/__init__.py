@@ -148,18 +148,21 @@ def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
     return target
 
 
-def numpy_blas_symbol(names: Iterable[str]) -> int:
+def numpy_blas_symbol(names: Iterable[str], library_file: str | None = None) -> int:
     """Address of the first of ``names`` in numpy's own BLAS (its ILP64 OpenBLAS, what
-    ``matmul`` and ``dot`` call), or 0 if it has none of them."""
-    try:
-        from numpy._core import _multiarray_umath
-    except ImportError:  # numpy < 2
-        from numpy.core import _multiarray_umath
-
-    umath = ctypes.CDLL(_multiarray_umath.__file__)  # dlsym searches its BLAS too
+    ``matmul`` and ``dot`` call), or 0 if it has none of them. ``library_file``: the numpy
+    extension whose links are searched (default ``_multiarray_umath``; ``np.linalg``'s
+    ``_umath_linalg`` for its LAPACK)."""
+    if library_file is None:
+        try:
+            from numpy._core import _multiarray_umath
+        except ImportError:  # numpy < 2
+            from numpy.core import _multiarray_umath
+        library_file = _multiarray_umath.__file__
+    library = ctypes.CDLL(library_file)  # dlsym searches the libraries it links too
     for name in names:
         try:
-            return ctypes.cast(getattr(umath, name), ctypes.c_void_p).value or 0
+            return ctypes.cast(getattr(library, name), ctypes.c_void_p).value or 0
         except AttributeError:
             continue
     return 0

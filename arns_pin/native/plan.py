@@ -23,6 +23,7 @@ from __future__ import annotations
 import ctypes
 import subprocess
 import sys
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,13 +131,7 @@ def numpy_lapack_pointer(routine: str) -> int:
     links numpy's bundled OpenBLAS; scipy's is another build, whose bits differ), or 0."""
     from numpy.linalg import _umath_linalg
 
-    linalg = ctypes.CDLL(_umath_linalg.__file__)  # dlsym searches its OpenBLAS too
-    for name in NUMPY_LAPACK_NAMES[routine]:
-        try:
-            return ctypes.cast(getattr(linalg, name), ctypes.c_void_p).value or 0
-        except AttributeError:
-            continue
-    return 0
+    return numpy_blas_symbol(NUMPY_LAPACK_NAMES[routine], _umath_linalg.__file__)
 
 
 def dot_pointer() -> int:
@@ -274,8 +269,6 @@ def disabled():
 
 
 def _finalize(owner: object, free, handle: int) -> None:
-    import weakref
-
     weakref.finalize(owner, free, handle)
 
 
@@ -351,7 +344,6 @@ class NativeRates:
         block = np.ctypeslib.as_array(
             ctypes.cast(dll.arns_rates_inputs(handle), ctypes.POINTER(ctypes.c_double)),
             shape=(size,))
-        self._block = block
         self.hw_c = block[:9].reshape(3, 3)
         self.hw_f = block[9:18].reshape(3, 3, order="F")
         self.hwphi_c = block[18:18 + 3 * n].reshape(3, n)

@@ -541,8 +541,8 @@ class InertialARNSPlanner(Planner):
         if self.momentum_source == "measured":
             L_g = coupling.H_w @ meas.v[3:6] + coupling.H_wphi @ meas.v[6:]
         else:
-            L_g = self.momentum_estimate()[3:6] - pin.skew(self.data_est.com[0]) @ \
-                self.momentum_estimate()[:3]
+            momentum = self.momentum_estimate()
+            L_g = momentum[3:6] - pin.skew(self.data_est.com[0]) @ momentum[:3]
         L_plan, xi_plan = self._plan_targets(coupling, L_g, self.settings.null_space(meas.t),
                                              meas)
         qdot_d = rns_joint_rates(coupling, L_plan, xi_plan, self.omega_des(meas), self.settings,

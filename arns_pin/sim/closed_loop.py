@@ -143,10 +143,7 @@ def _native_inertia(library, model: pin.Model, data: pin.Data) -> tuple:
         except native_plan.NativeUnavailable:
             native = None
     cached = (library, model, native)
-    try:
-        data._arns_inertia = cached
-    except AttributeError:  # a Data without an instance dictionary: made again per call
-        pass
+    data._arns_inertia = cached  # pin.Data takes attributes
     return cached
 
 
