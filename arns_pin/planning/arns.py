@@ -109,15 +109,12 @@ from ..momentum import Coupling, coupling_from_map
 from ..native import plan as native_plan
 from ..native import plan_check
 from .base import (
-    ZERO_RATE,
     Measurement,
-    NullSpaceMotion,
     Planner,
     PlannerStep,
     RNSSettings,
-    compiled_step_bound,
-    compiled_step_command,
-    python_joint_rates,
+    compiled_plan_step,
+    reference_joint_rates,
     rns_joint_rates,
 )
 
@@ -351,21 +348,11 @@ class AttitudeARNSPlanner(ARNSPlanner):
         kernel = self._kernel()
         if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape:
             return None
-        settings = self.settings
-        bound = compiled_step_bound(settings, meas.q)
-        if bound is None:
+        step = compiled_plan_step(
+            self, meas, lambda *args: kernel.run(meas.q, self.estimator.theta, *args))
+        if step is None:
             return None
-        omega = self.omega_des(meas)
-        try:
-            code, A_g, H_wphi, L_g, rates = kernel.run(
-                meas.q, self.estimator.theta, settings.null_space(meas.t),
-                None if omega is ZERO_RATE else omega, bound, settings.singular_threshold,
-                settings.joint_limits is not None)
-        except np.linalg.LinAlgError:
-            return None
-        qdot = compiled_step_command(code, rates, settings, bound)
-        if qdot is None:
-            return None
+        qdot, (A_g, H_wphi, L_g) = step
         return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], H_wphi), L_g, *self._last)
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
@@ -388,10 +375,7 @@ def _attitude_reference(model, data, q: np.ndarray, theta: np.ndarray, ratio, om
     planner = SimpleNamespace(_views=(theta[1:].T, theta[0], ratio), _A_nom=nominal.attitude_map,
                               scales=SimpleNamespace(omega=omega_scale))
     coupling, L_g = AttitudeARNSPlanner.estimate(planner, nominal)
-    omega = ZERO_RATE if omega_des is None else omega_des
-    qdot = python_joint_rates(coupling, L_g, xi_dot, omega, RNSSettings(NullSpaceMotion(xi_dot),
-                                                                        bound))
-    return coupling.H_wphi, L_g, qdot
+    return coupling.H_wphi, L_g, reference_joint_rates(coupling, L_g, xi_dot, omega_des, bound)
 
 
 native_plan.register_check(

@@ -200,54 +200,63 @@ def _native_joint_rates(rates, coupling: Coupling, L_g: np.ndarray, xi_dot: np.n
                         q: np.ndarray | None) -> np.ndarray | None:
     """:func:`python_joint_rates` through the compiled kernel, or ``None`` where that step
     needs the Python code (the damper active, a zero bound)."""
-    feedback = None if omega_des is ZERO_RATE else omega_des
-    eps = settings.singular_threshold
+    bound = compiled_step_bound(settings, q)
+    if bound is None:
+        return None
+    limited = settings.joint_limits is not None and q is not None
+    code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot,
+                          None if omega_des is ZERO_RATE else omega_des, bound,
+                          settings.singular_threshold, limited)
+    return compiled_step_command(code, out, settings, bound, limited)
+
+
+def compiled_plan_step(planner: Planner, meas: Measurement, run) -> tuple | None:
+    """One plan step through a compiled kernel: ``run(xi_dot, omega_des or None, bound, eps,
+    limited)`` returns ``(code, *outputs, rates)``; the command is finished as
+    :func:`python_joint_rates` does. ``(qdot, outputs)``, or ``None`` where the step needs the
+    Python code (the damper active, a zero bound, a failed SVD or a singular ``H_w``, whose
+    errors the Python code raises)."""
+    settings = planner.settings
+    bound = compiled_step_bound(settings, meas.q)
+    if bound is None:
+        return None
+    omega = planner.omega_des(meas)
+    limited = settings.joint_limits is not None
+    try:
+        code, *outputs, rates = run(settings.null_space(meas.t),
+                                    None if omega is ZERO_RATE else omega, bound,
+                                    settings.singular_threshold, limited)
+    except np.linalg.LinAlgError:
+        return None
+    qdot = compiled_step_command(code, rates, settings, bound, limited)
+    return None if qdot is None else (qdot, outputs)
+
+
+def compiled_step_bound(settings: RNSSettings, q: np.ndarray | None) -> np.ndarray | None:
+    """The rate bound a compiled plan step uses, or ``None`` where the step needs the Python
+    code (the damper active). Without limits, or without ``q``, the plain ``qdot_max``."""
     limits = settings.joint_limits
     if limits is None or q is None:
-        code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot, feedback,
-                              settings.qdot_max, eps, False)
-        return out[2] if code == 0 else None
-    if not limits.damper_inactive(limits.positions(q)):
-        return None
-    bound = limits.rate_bound(settings.qdot_max)
-    code, out = rates.run(coupling.H_w, coupling.H_wphi, L_g, xi_dot, feedback, bound, eps,
-                          True)
-    if code == 0:  # far_from_limits_rates' within-bound step
-        qdot = out[2]
-        if limits.dt is not None:
-            limits.planned.commit(qdot, limits.dt)
-        return qdot
-    if code != 1:
-        return None
-    # A rate breaks the bound: far_from_limits_rates's other branch, from the same p and h.
-    qdot, _ = far_from_limits_rates(out[0], out[1], limits, settings.qdot_max)
-    qdot, _ = bound_rates(qdot, bound)
-    return qdot
-
-
-def compiled_step_bound(settings: RNSSettings, q: np.ndarray) -> np.ndarray | None:
-    """The rate bound a compiled plan step uses, or ``None`` where the step needs the Python
-    code (the damper active, or limits without ``dt``)."""
-    limits = settings.joint_limits
-    if limits is None:
         return settings.qdot_max
-    if limits.dt is None or not limits.damper_inactive(limits.positions(q)):
+    if not limits.damper_inactive(limits.positions(q)):
         return None
     return limits.rate_bound(settings.qdot_max)
 
 
 def compiled_step_command(code: int, rates: np.ndarray, settings: RNSSettings,
-                          bound: np.ndarray) -> np.ndarray | None:
+                          bound: np.ndarray, limited: bool) -> np.ndarray | None:
     """The command from a compiled plan step's ``code`` and (3, n) ``rates`` (p, h, qdot), as
-    :func:`python_joint_rates` finishes it, or ``None`` (a zero bound: Python raises)."""
+    :func:`python_joint_rates` finishes it, or ``None`` where Python must (a zero bound: it
+    raises). ``limited``: the step ran with the joint limits' within-bound test."""
     limits = settings.joint_limits
     if code == 0:
         qdot = rates[2]
-        if limits is not None:
+        if limited and limits.dt is not None:
             limits.planned.commit(qdot, limits.dt)
         return qdot
-    if code != 1:
+    if code != 1 or not limited:
         return None
+    # A rate breaks the bound: far_from_limits_rates's other branch, from the same p and h.
     qdot, _ = far_from_limits_rates(rates[0], rates[1], limits, settings.qdot_max)
     qdot, _ = bound_rates(qdot, bound)
     return qdot
@@ -282,7 +291,7 @@ def python_joint_rates(
     return qdot
 
 
-def _rates_reference(coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
+def reference_joint_rates(coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
                      omega_des: np.ndarray | None, bound: np.ndarray) -> np.ndarray:
     """:func:`python_joint_rates` as the load-time check of the compiled kernel calls it."""
     settings = RNSSettings(NullSpaceMotion(xi_dot), bound)
@@ -290,7 +299,7 @@ def _rates_reference(coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,
     return python_joint_rates(coupling, L_g, xi_dot, omega, settings)
 
 
-native_plan.register_check(lambda library: plan_check.check_rates(library, _rates_reference))
+native_plan.register_check(lambda library: plan_check.check_rates(library, reference_joint_rates))
 
 
 def attitude_error(R0: np.ndarray, q: np.ndarray) -> np.ndarray:

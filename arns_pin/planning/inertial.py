@@ -137,15 +137,12 @@ from ..momentum import Coupling, coupling_from_map
 from ..native import plan as native_plan
 from ..native import plan_check
 from .base import (
-    ZERO_RATE,
     Measurement,
-    NullSpaceMotion,
     Planner,
     PlannerStep,
     RNSSettings,
-    compiled_step_bound,
-    compiled_step_command,
-    python_joint_rates,
+    compiled_plan_step,
+    reference_joint_rates,
     rns_joint_rates,
 )
 
@@ -585,21 +582,11 @@ class InertialARNSPlanner(Planner):
         if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape \
                 or getattr(meas.v, "shape", None) != kernel.v_shape:
             return None
-        settings = self.settings
-        bound = compiled_step_bound(settings, meas.q)
-        if bound is None:
+        step = compiled_plan_step(self, meas,
+                                  lambda *args: kernel.run(meas.q, meas.v, *args))
+        if step is None:
             return None
-        omega = self.omega_des(meas)
-        try:
-            code, A_g, L_g, rates = kernel.run(
-                meas.q, meas.v, settings.null_space(meas.t),
-                None if omega is ZERO_RATE else omega, bound, settings.singular_threshold,
-                settings.joint_limits is not None)
-        except np.linalg.LinAlgError:
-            return None
-        qdot = compiled_step_command(code, rates, settings, bound)
-        if qdot is None:
-            return None
+        qdot, (A_g, L_g) = step
         return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], A_g[3:6, 6:]), L_g,
                            self.estimator.forgetting_factor, self._trace_P, self._last_error)
 
@@ -661,10 +648,7 @@ def _measured_reference(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.n
     A_g = pin.computeCentroidalMap(model, data, q)  # coupling_from_map's, with all six rows
     coupling = Coupling(A_g[3:6, 3:6], A_g[3:6, 6:])
     L_g = coupling.H_w @ v[3:6] + coupling.H_wphi @ v[6:]
-    omega = ZERO_RATE if omega_des is None else omega_des
-    qdot = python_joint_rates(coupling, L_g, xi_dot, omega,
-                              RNSSettings(NullSpaceMotion(xi_dot), bound))
-    return A_g, L_g, qdot
+    return A_g, L_g, reference_joint_rates(coupling, L_g, xi_dot, omega_des, bound)
 
 
 native_plan.register_check(
