@@ -373,7 +373,7 @@ def test_regression_single_updates(library, scenario):
             fast.update_estimate(meas)
             with compiled.disabled():
                 slow.update_estimate(meas)
-            kernel = fast._native_regression[1]
+            kernel = fast._native_regression[2]
             assert kernel.phi.tobytes() == (slow._Phi * slow._column_scales).tobytes()
             for name in ("theta", "P"):
                 assert getattr(fast.estimator, name).tobytes() == \
@@ -443,6 +443,6 @@ def test_a_subclass_with_its_own_regressor_runs_it(library):
     for planner in (plain, traced):
         planner.reset(meas)
         planner.update_estimate(meas)
-    assert calls == [1] and traced._native_regression[1] is None
-    assert plain._native_regression[1] is not None
+    assert calls == [1] and traced._native_regression[2] is None
+    assert plain._native_regression[2] is not None
     assert traced.estimator.P.tobytes() == plain.estimator.P.tobytes()

@@ -449,12 +449,12 @@ def test_a_pickled_attitude_planner_makes_its_own_kernel(library):
     planner.reset(Measurement(0.0, robot.neutral(), v))
     planner.plan(Measurement(0.001, robot.neutral(), v))  # the estimator's update (Python)
     planner.plan(Measurement(0.002, robot.neutral(), v))  # between updates: the kernel is made
-    assert planner._native[1] is not None
+    assert planner._native[2] is not None
     twin = pickle.loads(pickle.dumps(planner))
     assert "_native" not in twin.__dict__
     later = Measurement(0.003, robot.neutral(), v)
     assert twin.plan(later).qdot_d.tobytes() == planner.plan(later).qdot_d.tobytes()
-    assert twin._native[1] is not planner._native[1]
+    assert twin._native[2] is not planner._native[2]
 
 
 def test_the_load_check_of_the_attitude_plan_sees_a_wrong_bit(library, monkeypatch):

@@ -23,7 +23,7 @@ from ..native import plan_check
 __all__ = ["StackedRLS"]
 
 
-class StackedRLS:
+class StackedRLS(native_plan.KernelHolder):
     """Block RLS for ``y = Phi theta``: ``Phi`` (m, p), ``theta`` (p,).
 
     Args:
@@ -77,25 +77,16 @@ class StackedRLS:
                 return error
         return self.python_update(Phi, y)
 
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_native", None)  # a compiled kernel is made again where it is used
-        return state
-
     def _kernel(self, Phi: np.ndarray):
         """The compiled update for ``Phi``'s shape, or ``None``."""
-        library = native_plan.load()
-        cached = getattr(self, "_native", None)
         shape = getattr(Phi, "shape", None)
-        if cached is None or cached[0] is not library or cached[1] != shape:
-            kernel = None
-            if library is not None and len(shape or ()) == 2 and shape[1] == self.n_params:
-                try:
-                    kernel = native_plan.NativeRLS(library, shape[0], shape[1])
-                except native_plan.NativeUnavailable:
-                    kernel = None
-            cached = self._native = (library, shape, kernel)
-        return cached[2]
+
+        def make(library):
+            if len(shape or ()) == 2 and shape[1] == self.n_params:
+                return native_plan.NativeRLS(library, shape[0], shape[1])
+            return None
+
+        return native_plan.cached_kernel(self, "_native", shape, make)
 
     def python_update(self, Phi: np.ndarray, y: np.ndarray) -> np.ndarray:
         """:meth:`update` in numpy.

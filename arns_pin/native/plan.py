@@ -46,9 +46,9 @@ from . import (
     scipy_lapack_pointer,
 )
 
-__all__ = ["NativeAttitude", "NativeInertia", "NativeMeasured", "NativePhysical", "NativeRLS",
-           "NativeRates", "NativeRegression", "build",
-           "disabled", "load", "register_check", "status"]
+__all__ = ["KernelHolder", "NativeAttitude", "NativeInertia", "NativeMeasured", "NativePhysical",
+           "NativeRLS", "NativeRates", "NativeRegression", "build", "cached_kernel", "disabled",
+           "load", "register_check", "status"]
 
 HERE = Path(__file__).parent
 #: plan.cpp, then the model's Boost.Serialization shared with the plant step (built at -O0).
@@ -252,6 +252,39 @@ def load() -> _Library | None:
     return _LOADER.load()
 
 
+def cached_kernel(holder: object, attr: str, key: object,
+                  make: Callable[[_Library], object | None]):
+    """The compiled kernel kept in ``holder`` (a dict, or an object's attribute ``attr``),
+    made again by ``make(library)`` when this process's library or ``key`` (a shape, a model)
+    changed; ``None`` without a library, or where ``make`` returns ``None`` or raises
+    :class:`NativeUnavailable` (the caller then runs the Python code)."""
+    library = load()
+    store = holder if isinstance(holder, dict) else holder.__dict__
+    cached = store.get(attr)
+    if cached is None or cached[0] is not library or (cached[1] is not key
+                                                      and cached[1] != key):
+        kernel = None
+        if library is not None:
+            try:
+                kernel = make(library)
+            except NativeUnavailable:
+                kernel = None
+        cached = store[attr] = (library, key, kernel)
+    return cached[2]
+
+
+class KernelHolder:
+    """A mixin for objects that keep compiled kernels (:func:`cached_kernel`) in the
+    attributes :attr:`kernel_attributes`: a pickled copy leaves them out, and makes its own
+    where it is used (a kernel holds process-local pointers)."""
+
+    kernel_attributes: tuple[str, ...] = ("_native",)
+
+    def __getstate__(self) -> dict:
+        return {key: value for key, value in self.__dict__.items()
+                if key not in self.kernel_attributes}
+
+
 def status() -> str:
     """Which planner algebra and M_ii this process runs, and why."""
     library = load()
@@ -422,6 +455,7 @@ class NativeAttitude:
         self.xi, self.omega = rates[at + 3:at + 3 + n], rates[at + 3 + n:at + 6 + n]
         self.bound = rates[at + 6 + n:at + 6 + 2 * n]
         self.q_shape = self.q.shape
+        self.scaled_for: object = None  # the planner views its scales were set from
         self._info = ctypes.c_int(0)
         self._info_ref = ctypes.byref(self._info)
         self._handle, self._run = handle, dll.arns_attitude_run

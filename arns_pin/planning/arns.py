@@ -247,7 +247,7 @@ class ARNSPlanner(Planner):
         return PlannerStep(qdot_d, coupling, L_g, *self._last)
 
 
-class AttitudeARNSPlanner(ARNSPlanner):
+class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
     """ARNS on the base-attitude regression ``omega_b = A(q) qdot + b`` (an alternative form).
 
     With zero external torque, ``omega_b = -H_w^-1 H_wphi qdot + H_w^-1 L_g = A qdot + b``.
@@ -317,28 +317,15 @@ class AttitudeARNSPlanner(ARNSPlanner):
                 return step
         return super().plan(meas)
 
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_native", None)  # a compiled kernel is made again where it is used
-        return state
-
     def _kernel(self):
         """The compiled plan of this planner's nominal model, or ``None``; its scales are set
         once per reset (``_views`` is made by each reset)."""
-        library = native_plan.load()
-        cached = getattr(self, "_native", None)
-        if cached is None or cached[0] is not library:
-            kernel = None
-            if library is not None and self.robot.n_joints >= 2:
-                try:
-                    kernel = native_plan.NativeAttitude(library, self.robot.model)
-                except native_plan.NativeUnavailable:
-                    kernel = None
-            cached = self._native = [library, kernel, None]
-        kernel = cached[1]
-        if kernel is not None and cached[2] is not self._views:
+        kernel = native_plan.cached_kernel(
+            self, "_native", None, lambda library: native_plan.NativeAttitude(
+                library, self.robot.model) if self.robot.n_joints >= 2 else None)
+        if kernel is not None and kernel.scaled_for is not self._views:
             kernel.set_scales(self._views[2], self.scales.omega)
-            cached[2] = self._views
+            kernel.scaled_for = self._views
         return kernel
 
     def _compiled_plan(self, meas: Measurement) -> PlannerStep | None:

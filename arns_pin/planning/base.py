@@ -176,23 +176,15 @@ def rns_joint_rates(
     return python_joint_rates(coupling, L_g, xi_dot, omega_des, settings, q)
 
 
-#: The compiled kernels per joint count (``False``: none for that count), per library.
-_RATES: dict[int, object] = {}
+#: The compiled kernels per joint count, with the library they came from.
+_RATES: dict[int, tuple] = {}
 
 
 def _native_rates(n: int):
     """The compiled :class:`~arns_pin.native.plan.NativeRates` for ``n`` joints, or ``None``."""
-    library = native_plan.load()
-    if library is None:
-        return None
-    rates = _RATES.get(n)
-    if rates is None or (rates is not False and rates.library is not library):
-        try:
-            rates = native_plan.NativeRates(library, n)
-        except native_plan.NativeUnavailable:
-            rates = False  # fewer than two joints: numpy's products take other BLAS paths
-        _RATES[n] = rates
-    return rates or None
+    # Fewer than two joints: NativeRates refuses (numpy's products take other BLAS paths).
+    return native_plan.cached_kernel(_RATES, n, None,
+                                     lambda library: native_plan.NativeRates(library, n))
 
 
 def _native_joint_rates(rates, coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarray,

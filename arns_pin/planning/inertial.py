@@ -223,17 +223,7 @@ def project_physical(params: np.ndarray, floor: float) -> np.ndarray:
 def _physical_kernel():
     """The process's compiled projection (:class:`~arns_pin.native.plan.NativePhysical`), or
     ``None``."""
-    library = native_plan.load()
-    cached = _PHYSICAL.get("kernel")
-    if cached is None or cached[0] is not library:
-        kernel = None
-        if library is not None:
-            try:
-                kernel = native_plan.NativePhysical(library)
-            except native_plan.NativeUnavailable:
-                kernel = None
-        cached = _PHYSICAL["kernel"] = (library, kernel)
-    return cached[1]
+    return native_plan.cached_kernel(_PHYSICAL, "kernel", None, native_plan.NativePhysical)
 
 
 #: The process's compiled projection, keyed by the library it came from.
@@ -250,7 +240,7 @@ def python_project_physical(params: np.ndarray, floor: float) -> np.ndarray:
                      I_O[1, 2], I_O[2, 2]])
 
 
-class InertialARNSPlanner(Planner):
+class InertialARNSPlanner(native_plan.KernelHolder, Planner):
     """ARNS with the target identified as a rigid body from the conserved momentum.
 
     Args:
@@ -283,6 +273,7 @@ class InertialARNSPlanner(Planner):
     """
 
     name = "arns_inertial"
+    kernel_attributes = ("_native", "_native_regression")
 
     def __init__(
         self,
@@ -452,18 +443,10 @@ class InertialARNSPlanner(Planner):
         ``[trace P, |error|, error @ error]``; or
         ``None`` (nothing changed) where the Python code runs (no library, other shapes, a
         non-finite sample or a singular ``S``, whose errors the Python code raises)."""
-        library = native_plan.load()
-        cached = getattr(self, "_native_regression", None)
-        if cached is None or cached[0] is not library:
-            kernel = None
-            if library is not None and self._regression_is_this_class():
-                try:
-                    kernel = native_plan.NativeRegression(library, self.robot.model,
-                                                          self.robot.ee_frame_id)
-                except native_plan.NativeUnavailable:
-                    kernel = None
-            cached = self._native_regression = (library, kernel)
-        kernel = cached[1]
+        kernel = native_plan.cached_kernel(
+            self, "_native_regression", None, lambda library: native_plan.NativeRegression(
+                library, self.robot.model, self.robot.ee_frame_id)
+            if self._regression_is_this_class() else None)
         if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape \
                 or getattr(meas.v, "shape", None) != kernel.v_shape:
             return None
@@ -547,28 +530,14 @@ class InertialARNSPlanner(Planner):
         return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor,
                            self._trace_P, self._last_error)
 
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_native", None)  # a compiled kernel is made again where it is used
-        state.pop("_native_regression", None)
-        return state
-
     def _kernel(self):
         """The compiled plan of the estimated model (:class:`~arns_pin.native.plan.
         NativeMeasured`), or ``None``; its grasp body follows ``model_est``'s (which
         :meth:`_set_payload` changes, at a reset and at the updates that make a new
         ``_payload_used``)."""
-        library = native_plan.load()
-        cached = getattr(self, "_native", None)
-        if cached is None or cached[0] is not library:
-            kernel = None
-            if library is not None and self.robot.n_joints >= 2:
-                try:
-                    kernel = native_plan.NativeMeasured(library, self.model_est)
-                except native_plan.NativeUnavailable:
-                    kernel = None
-            cached = self._native = (library, kernel)
-        kernel = cached[1]
+        kernel = native_plan.cached_kernel(
+            self, "_native", None, lambda library: native_plan.NativeMeasured(
+                library, self.model_est) if self.robot.n_joints >= 2 else None)
         if kernel is not None and kernel.synced is not self._payload_used:
             kernel.set_inertia(self.grasp.joint, self.model_est.inertias[self.grasp.joint])
             kernel.synced = self._payload_used

@@ -124,27 +124,13 @@ def joint_inertia_diagonal(robot: SpaceRobot, data: pin.Data, q: np.ndarray) -> 
     ``data`` (one ``data`` per model, as Pinocchio's; a model changed in place afterwards
     needs a new ``data``), and leaves ``data`` untouched. Otherwise ``data`` is the workspace.
     """
-    library, model = native_plan.load(), robot.model
-    cached = getattr(data, "_arns_inertia", None)
-    if cached is None or cached[0] is not library or cached[1] is not model:
-        cached = _native_inertia(library, model, data)
-    native = cached[2]
+    model = robot.model
+    # One joint: numpy's product is a gemv there, which the kernel does not reproduce.
+    native = native_plan.cached_kernel(data, "_arns_inertia", model, lambda library: (
+        native_plan.NativeInertia(library, model) if model.nv >= 8 else None))
     if native is not None and getattr(q, "shape", None) == native.q_shape:
         return native(q)
     return _python_joint_inertia_diagonal(model, data, q)  # also: Pinocchio's error for a bad q
-
-
-def _native_inertia(library, model: pin.Model, data: pin.Data) -> tuple:
-    """``(library, model, compiled M_ii or None)``, kept on ``data``."""
-    native = None
-    if library is not None and model.nv >= 8:  # one joint: numpy's product is a gemv there
-        try:
-            native = native_plan.NativeInertia(library, model)
-        except native_plan.NativeUnavailable:
-            native = None
-    cached = (library, model, native)
-    data._arns_inertia = cached  # pin.Data takes attributes
-    return cached
 
 
 def _python_joint_inertia_diagonal(model: pin.Model, data: pin.Data,
