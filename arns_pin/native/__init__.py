@@ -221,9 +221,19 @@ class Loader:
                 try:
                     state.update(library=self.open_library(), reason="")
                 except LOAD_ERRORS as error:
-                    state.update(library=None, reason=str(error))
-                    log.warning("arns-pin: the Python %s is used (%s)", self.what, error)
+                    self.refuse(str(error))
         return state["library"]
+
+    def refuse(self, reason: str) -> None:
+        """Mark the library unusable for this process, with one logged line (a failed load,
+        or a failed check of its bits against the Python code)."""
+        self.state.update(library=None, reason=reason)
+        log.warning("arns-pin: the Python %s is used (%s)", self.what, reason)
+
+    def status(self) -> str:
+        """``"native: <library path>"`` or ``"python: <why>"`` (loads the library if needed)."""
+        library = self.load()
+        return f"python: {self.reason()}" if library is None else f"native: {library.path}"
 
     def reason(self) -> str:
         """Why the Python code runs (after :meth:`load`), or ``""``."""

@@ -33,7 +33,6 @@ from . import (
     compiler,
     compiler_version,
     gemv_pointer,
-    log,
 )
 
 __all__ = ["SLOTS", "LawUnavailable", "NativeLaw", "build", "disabled", "load", "status"]
@@ -108,8 +107,7 @@ def load() -> _Library | None:
 
 def status() -> str:
     """Which control law the ELM controllers of this process run, and why."""
-    library = load()
-    return f"python: {_STATE['reason']}" if library is None else f"native: {library.path}"
+    return _LOADER.status()
 
 
 def reset() -> None:
@@ -125,8 +123,7 @@ def disabled():
 def refuse(reason: str) -> None:
     """Mark the library unusable for this process (one logged line), e.g. after a failed
     check of its bits against the Python law."""
-    _STATE.update(library=None, reason=reason)
-    log.warning("arns-pin: the Python control law is used (%s)", reason)
+    _LOADER.refuse(reason)
 
 
 def _address(name: str, array: np.ndarray | None, size: int) -> int:

@@ -41,7 +41,6 @@ from . import (
     compiler_version,
     gemv_pointer,
     gesv_pointer,
-    log,
     numpy_blas_symbol,
     scipy_lapack_pointer,
 )
@@ -242,8 +241,7 @@ def register_check(kernel_check: Callable[[_Library], None]) -> None:
         try:
             kernel_check(library)
         except NativeUnavailable as error:
-            _STATE.update(library=None, reason=str(error))
-            log.warning("arns-pin: the Python %s is used (%s)", _LOADER.what, error)
+            _LOADER.refuse(str(error))
 
 
 def load() -> _Library | None:
@@ -287,8 +285,7 @@ class KernelHolder:
 
 def status() -> str:
     """Which planner algebra and M_ii this process runs, and why."""
-    library = load()
-    return f"python: {_STATE['reason']}" if library is None else f"native: {library.path}"
+    return _LOADER.status()
 
 
 def reset() -> None:

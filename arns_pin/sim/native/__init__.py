@@ -159,10 +159,7 @@ def load() -> _Library | None:
 
 def status() -> str:
     """Which plant step runs in this process, and why (builds the library if needed)."""
-    library = load()
-    if library is None:
-        return f"python: {_STATE['reason']}"
-    return f"native: {library.path}"
+    return _LOADER.status()
 
 
 def reset() -> None:
