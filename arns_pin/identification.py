@@ -2,11 +2,12 @@
 
 The ELM learns the joint disturbance (Eq. 29) from data the spacecraft can record: an
 identification run of the same scenario (same planner, another random seed, flown by the law
-the controller's spec names: PD for the Eq. 47 laws, ``ct`` for ``ct_elm``) logs ``q, v, qddot,
-u, M_ii`` and the plan; :func:`~arns_pin.control.training.training_data_from_log` turns them into
-the inputs ``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30) and the targets (Eq. 29, or the
-residual of the nominal model for ``ct_elm``). The plant's accelerations are logged exactly, so
-no differentiation noise enters. Every ELM variant of one kind trains on the same data.
+the controller's spec names: PD for the Eq. 47 laws, ``pd_ff`` for ``ct_elm``, ``ct`` for
+``ct_elm_full``) logs ``q, v, qddot, u, M_ii`` and the plan;
+:func:`~arns_pin.control.training.training_data_from_log` turns them into the inputs
+``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30) and the targets (Eq. 29, or the residual of
+the nominal model for ``ct_elm`` and ``ct_elm_full``). The plant's accelerations are logged
+exactly, so no differentiation noise enters. Every ELM variant of one kind trains on the same data.
 
 The identification data and the trained ELMs are computed once per (scenario, plan, seed) and
 kept on disk (``cache_dir``, under the run folder), keyed by a fingerprint of every scenario key

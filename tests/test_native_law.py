@@ -30,7 +30,10 @@ from arns_pin.control.adaptive_robust import (
     OnlineGate,
 )
 from arns_pin.control.base import JointReference
-from arns_pin.control.computed_torque import ComputedTorqueELMController
+from arns_pin.control.computed_torque import (
+    ComputedTorqueELMController,
+    FeedforwardELMController,
+)
 from arns_pin.control.elm import ELM, InputNormalizer
 from arns_pin.exceptions import ControlError
 from arns_pin.native import law as compiled
@@ -39,14 +42,16 @@ from arns_pin.sim import simulate
 #: (name, options): the law's variants. ``paper``: the paper's law (elm_paper, pso_elm_paper,
 #: ssade_elm_paper: no guard, no gate); ``guarded``: the guards a-d with the gate off;
 #: ``gated``: the scenario default of elm, pso_elm and ssade_elm (guards a-e);
-#: ``ct_elm``: computed torque plus the ELM term (guards a-d).
+#: ``ct_elm_full``: computed torque plus the ELM term under the full Mbar (guards a-d);
+#: ``ct_elm``: the nominal feedforward plus the gated ELM bracket (guards a-e).
 VARIANTS = {
     "paper": {},
     "guarded": {"guard": True, "bound": True},
     "gated": {"guard": True, "bound": True, "gate": True},
     "gated_boundary_layer": {"guard": True, "gate": True, "boundary_layer": 0.05},
     "gated_per_node_mu": {"guard": True, "bound": True, "gate": True, "per_node_mu": True},
-    "ct_elm": {"guard": True, "bound": True, "ct": True},
+    "ct_elm_full": {"guard": True, "bound": True, "ct": True},
+    "ct_elm": {"guard": True, "bound": True, "gate": True, "feedforward": True},
 }
 
 #: Scales of the five ELM inputs [rad/s^2, rad/s, rad, rad, rad/s] of the stand-in ELMs.
@@ -88,6 +93,8 @@ def make_law(variant: str, robot, backend: str, seed: int = 5) -> AdaptiveRobust
         kw["gate"] = OnlineGate(K, Lam, time_constant=0.2)
     if options.get("ct"):
         return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
+    if options.get("feedforward"):
+        return FeedforwardELMController(K, Lam, elms, robot, **kw)
     return AdaptiveRobustController(K, Lam, elms, **kw)
 
 
@@ -193,7 +200,7 @@ def test_sign_of_zero_and_a_zero_sliding_variable(library):
     np.testing.assert_array_equal(u[1], ref.qddot - laws[1].last_adaptive)  # hand: Eq. 47
 
 
-@pytest.mark.parametrize("variant", ["gated", "ct_elm", "paper"])
+@pytest.mark.parametrize("variant", ["gated", "ct_elm", "ct_elm_full", "paper"])
 def test_non_finite_inputs_raise_the_same_error_and_leave_beta(library, variant):
     robot = build_case("paper_planar", "free", 0.01).robot
     laws = [make_law(variant, robot, b) for b in ("python", "native")]

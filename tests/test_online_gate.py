@@ -174,7 +174,7 @@ def test_bad_gate_arguments_raise_one_control_error():
         AdaptiveRobustController(K, LAM, elms, gate=OnlineGate(K, LAM, terms=1))
 
 
-def test_the_diagonal_laws_get_the_gate_and_ct_elm_does_not():
+def test_the_diagonal_laws_and_ct_elm_get_the_gate_and_ct_elm_full_does_not():
     import dataclasses
 
     from arns_pin import builders
@@ -188,4 +188,5 @@ def test_the_diagonal_laws_get_the_gate_and_ct_elm_does_not():
     assert gated.gate is not None and gated.gate.time_constant == DEFAULT_GATE_TIME_CONSTANT
     assert make_controller("ssade_elm", K3, L3, trained, gate_time_constant=0.0).gate is None
     assert make_controller("ssade_elm_paper", K3, L3, trained).gate is None  # as written
-    assert make_controller("ct_elm", K3, L3, trained, robot=robot).gate is None
+    assert make_controller("ct_elm", K3, L3, trained, robot=robot).gate is not None
+    assert make_controller("ct_elm_full", K3, L3, trained, robot=robot).gate is None

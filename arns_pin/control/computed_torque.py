@@ -77,6 +77,36 @@ torque at Table 2's ``K`` on this disturbance, nominal or identified; ``ct_id``
 (:mod:`.identified_torque`) reaches 0.35x (VFF-RLS plan) and 0.39x (inertial plan) over seeds
 1-3 (``benchmarks/computed_torque_seeds.py``).
 
+The model as feedforward, the feedback decoupled (``pd_ff``, and ``ct_elm`` on it). The
+cause above is the nominal ``Mbar`` *inside the feedback loop*. The classical alternative (the
+"PD+" law of Paden and Panja, 1988) keeps the model out of it: the model supplies the torque
+the nominal robot needs to follow the reference, the reduced inverse dynamics
+``Mbar qddot_d + bbar`` of (2), and the feedback is the decoupled law's::
+
+    u = Mbar qddot_d + bbar + M_ii (qddot_r - qddot_d - K r)                     (5)
+      = M_ii (qddot_r - K r) + [(Mbar - diag Mbar) qddot_d + bbar]
+
+(``M_ii``: the loop's nominal joint inertias, the diagonal of ``Mbar``; ``qddot_r - qddot_d =
+-Lambda edot``). In the form (4) the feedback matrix is ``M_t^-1 diag(M_ii)``, PD's, whose
+diagonal is positive for every true inertia; the reference term is
+``(M_t^-1 Mbar - 1) qddot_d`` instead of PD's ``(M_t^-1 diag(M_ii) - 1) qddot_d``: the law
+removes the coupling of the reference accelerations as far as the nominal model knows it, and
+is PD where the model knows nothing. Measured over the 20 draws of the Table 3 campaigns
+(``arns_vffrls`` | ``arns_inertial`` plan, RMS over joints, median ratio to PD and share of
+draws <= PD): planar 0.99 (60 %) | 0.98 (95 %), where the 5 kg target dwarfs the nominal
+coupling; panda 0.78 (100 %) | 0.50 (100 %), where the 1-4 kg target is a small share of
+the arm (``ct``: 2.55x and 3.49x PD there).
+
+``ct_elm`` (:class:`FeedforwardELMController`) is (5) plus the guarded, gated ELM and robust
+terms of Eq. 47 inside the decoupled bracket, trained on the residual of (5),
+``d' = qddot - qddot_d - (u - Mbar qddot_d - bbar) / M_ii``: the ELM learns only what the
+nominal model does not explain, and since the bracket acts through ``M_t^-1 diag(M_ii)`` the
+online gate of :mod:`.adaptive_robust` applies (its argument needs that positive diagonal). A
+faded-out ``ct_elm`` is ``pd_ff``. The law with the ELM under the full ``Mbar``, ``u = Mbar
+(qddot_r - K r - h beta_hat - E_max s(r)) + bbar``, stays available as ``ct_elm_full``
+(:class:`ComputedTorqueELMController`, guards a-d, no gate: a faded-out ``ct_elm_full`` is
+``ct``).
+
 Cost per control step: one ``crba`` and one ``nonLinearEffects`` on the nominal model, a 6 x n
 product with the closed-form ``M_bb^-1`` and two small GEMVs; all buffers are preallocated.
 """
@@ -98,6 +128,8 @@ from .elm import ELM
 __all__ = [
     "ComputedTorqueController",
     "ComputedTorqueELMController",
+    "FeedforwardELMController",
+    "FeedforwardPDController",
     "ReducedDynamics",
     "ReducedJointDynamics",
 ]
@@ -244,8 +276,62 @@ class ComputedTorqueController(JointController):
         return self.dynamics.update(self.state.q, self.state.v)
 
 
+class FeedforwardPDController(ComputedTorqueController):
+    """The nominal model as feedforward, PD's decoupled feedback (5) (``pd_ff``)::
+
+        u = Mbar qddot_d + bbar + M_ii (qddot_r - qddot_d - K r)
+
+    Args:
+        K, Lam: (n,) gains [1/s], > 0 (those of PD).
+        robot: The nominal robot (without the target).
+        name: Label in results.
+    """
+
+    name = "pd_ff"
+
+    def __init__(self, K: np.ndarray, Lam: np.ndarray, robot: SpaceRobot, *,
+                 name: str = "pd_ff"):
+        super().__init__(K, Lam, robot, name=name)
+        self._feedforward = NominalFeedforward(self.dynamics, self.state)
+
+    def torque(
+        self,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        ref: JointReference,
+        inertia_diag: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """Law (5) [N m]; ``inertia_diag`` (n,) the loop's nominal ``M_ii`` [kg m^2]."""
+        self.state.require(self.name)
+        _check_joint_state(q, qdot, self.n_joints, self.name)
+        _, edot, r = sliding_variable(q, qdot, ref, self.Lam)
+        feedback = self._acc
+        np.multiply(self.Lam, edot, out=feedback)
+        feedback += self.K * r
+        feedback *= inertia_diag  # M_ii (qddot_r - qddot_d - K r), negated
+        return self._feedforward.torque(ref.qddot) - feedback
+
+
+class NominalFeedforward:
+    """``Mbar qddot_d + bbar`` [N m] at the observed state: the torque (2) of the nominal robot
+    for the joint accelerations ``qddot_d`` [rad/s^2] with the base floating."""
+
+    def __init__(self, dynamics: ReducedJointDynamics, state: _ObservedState):
+        self.dynamics = dynamics
+        self.state = state
+        self._u = np.empty(dynamics.n_joints)
+
+    def torque(self, qddot_d: np.ndarray) -> np.ndarray:
+        """A view of a buffer that the next call overwrites."""
+        reduced = self.dynamics.update(self.state.q, self.state.v)
+        np.matmul(reduced.inertia, qddot_d, out=self._u)
+        self._u += reduced.bias
+        return self._u
+
+
 class ComputedTorqueELMController(AdaptiveRobustController):
-    """Computed torque plus the ELM and robust terms of Eq. 47 on the residual (``ct_elm``).
+    """Computed torque plus the ELM and robust terms of Eq. 47 on the residual (``ct_elm_full``).
 
     ``u = Mbar (qddot_r - K r - h beta_hat - E_max s(r)) + bbar``, ``beta_hat`` adapted by
     Eq. 34 as in :class:`~arns_pin.control.adaptive_robust.AdaptiveRobustController`; the ELMs
@@ -285,6 +371,41 @@ class ComputedTorqueELMController(AdaptiveRobustController):
         self.state.require(self.name)
         reduced = self.dynamics.update(self.state.q, self.state.v)
         return reduced.inertia @ acc + reduced.bias
+
+
+class FeedforwardELMController(ComputedTorqueELMController):
+    """The nominal feedforward (5) plus Eq. 47's bracket on its residual (``ct_elm``)::
+
+        u = Mbar qddot_d + bbar + M_ii (qddot_r - qddot_d - K r - h beta_hat - E_max s(r))
+
+    with the guards and the online gate of the diagonal ELM laws; the ELMs must be trained on
+    ``d' = qddot - qddot_d - (u - Mbar qddot_d - bbar) / M_ii``
+    (:func:`~arns_pin.control.training.feedforward_targets`, from a ``pd_ff`` run).
+
+    Args:
+        K, Lam, elms, robot, **kw: As :class:`ComputedTorqueELMController` (``gate`` too).
+    """
+
+    def __init__(self, K: np.ndarray, Lam: np.ndarray, elms: Sequence[ELM], robot: SpaceRobot,
+                 **kw) -> None:
+        kw.setdefault("name", "ct_elm")
+        super().__init__(K, Lam, elms, robot, **kw)
+        self._feedforward = NominalFeedforward(self.dynamics, self.state)
+        self._qddot_d = np.zeros(self.n_joints)
+
+    def torque(self, q: np.ndarray, qdot: np.ndarray, ref: JointReference,
+               inertia_diag: np.ndarray, dt: float) -> np.ndarray:
+        """Law (5) with the ELM bracket [N m] (see the class)."""
+        np.copyto(self._qddot_d, np.asarray(ref.qddot, dtype=float).reshape(self._qddot_d.shape))
+        return super().torque(q, qdot, ref, inertia_diag, dt)
+
+    def _actuate(self, acc: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
+        # acc is the whole bracket's acceleration, qddot_r - K r - (gated terms); (5) feeds
+        # the model's own qddot_d through Mbar and the rest through M_ii.
+        self.state.require(self.name)
+        u = inertia_diag * (acc - self._qddot_d)
+        u += self._feedforward.torque(self._qddot_d)
+        return u
 
 
 def _check_joint_state(q: np.ndarray, qdot: np.ndarray, n_joints: int, name: str) -> None:

@@ -24,9 +24,11 @@ enter the target. Two cautions:
 Controllers and their training (:data:`CONTROLLER_SPECS`). Each name has a
 :class:`ControllerSpec`: the training method, whether the law is model-based, whether it is the
 paper's law as written, which targets it learns (``"diagonal"``: Eq. 29 above;
-``"reduced"``: the residual of the nominal free-floating dynamics for ``ct_elm``,
-:func:`computed_torque_targets`) and which controller flies its identification run (PD, or
-``ct`` for ``ct_elm``: the residual is learned under the law it will correct).
+``"feedforward"``: the residual of the nominal feedforward law ``pd_ff`` for ``ct_elm``,
+:func:`feedforward_targets`; ``"reduced"``: the residual of the nominal free-floating dynamics
+for ``ct_elm_full``, :func:`computed_torque_targets`), which controller flies its
+identification run (PD, ``pd_ff`` for ``ct_elm``, ``ct`` for ``ct_elm_full``: the residual is
+learned under the law it will correct) and whether the law gets the online gate.
 :func:`training_data_from_log` turns an identification log into ``(X, targets)`` for any name.
 
 Paper gap: Eq. 33 says ``beta`` "can be solved by the RLS algorithm" and prints the batch
@@ -51,7 +53,12 @@ from .adaptive_robust import (
     OnlineGate,
 )
 from .base import JointController
-from .computed_torque import ComputedTorqueController, ComputedTorqueELMController
+from .computed_torque import (
+    ComputedTorqueController,
+    ComputedTorqueELMController,
+    FeedforwardELMController,
+    FeedforwardPDController,
+)
 from .elm_fit import TrainedELM, TrainingMethod, train_elm
 from .identified_torque import ComputedTorqueIDController
 from .pd import PDController
@@ -65,6 +72,7 @@ __all__ = [
     "guarded_adaptation",
     "computed_torque_targets",
     "disturbance_targets",
+    "feedforward_targets",
     "make_controller",
     "training_data_from_log",
     "train_joint_elms",
@@ -88,6 +96,9 @@ class ControllerSpec:
             :func:`computed_torque_targets`), or ``None`` without training.
         identification_controller: The controller that flies the identification run whose
             log trains this one (the law the residual is learned under).
+        online_gate: The law takes :class:`OnlineGate` (guard (e)): its bracket acts on the
+            joints through ``M_t^-1 diag(M_ii)``, whose diagonal is positive (not under the
+            full ``Mbar`` of ``ct_elm_full``; see :mod:`.adaptive_robust`).
     """
 
     name: str
@@ -97,6 +108,7 @@ class ControllerSpec:
     description: str = ""
     training_targets: str | None = None
     identification_controller: str = "pd"
+    online_gate: bool = False
 
     @property
     def needs_training(self) -> bool:
@@ -107,7 +119,7 @@ def _elm_specs(name: str, method: str, label: str) -> dict[str, ControllerSpec]:
     """The guarded law ``name`` and the paper's law ``name_paper`` for one training method."""
     return {
         name: ControllerSpec(
-            name, method, training_targets="diagonal",
+            name, method, training_targets="diagonal", online_gate=True,
             description=f"Eq. 47 with a {label} ELM, inputs clipped to the training box and "
             f"tau_a to the training targets' range (never extrapolates)",
         ),
@@ -125,6 +137,11 @@ CONTROLLER_SPECS: dict[str, ControllerSpec] = {
         description="computed torque on the nominal free-floating dynamics, u = Mbar (qddot_r - "
         "K r) + bbar",
     ),
+    "pd_ff": ControllerSpec(
+        "pd_ff", None, model_based=True,
+        description="PD plus the nominal free-floating dynamics as feedforward, u = Mbar "
+        "qddot_d + bbar + M_ii (qddot_r - qddot_d - K r)",
+    ),
     "ct_id": ControllerSpec(
         "ct_id", None, model_based=True,
         description="computed torque on the nominal model plus the target identified online "
@@ -135,10 +152,16 @@ CONTROLLER_SPECS: dict[str, ControllerSpec] = {
     **_elm_specs("ssade_elm", "ssade", "SSADE-tuned (§3.2)"),
     **_elm_specs("de_elm", "de", "DE-tuned"),
     "ct_elm": ControllerSpec(
-        "ct_elm", "ssade", model_based=True, training_targets="reduced",
-        identification_controller="ct",
-        description="computed torque plus a guarded SSADE-ELM (Eq. 47) on the residual of the "
+        "ct_elm", "ssade", model_based=True, training_targets="feedforward",
+        identification_controller="pd_ff", online_gate=True,
+        description="pd_ff plus a guarded, gated SSADE-ELM (Eq. 47) on the residual of the "
         "nominal model",
+    ),
+    "ct_elm_full": ControllerSpec(
+        "ct_elm_full", "ssade", model_based=True, training_targets="reduced",
+        identification_controller="ct",
+        description="computed torque with a guarded SSADE-ELM (Eq. 47) under the full nominal "
+        "Mbar, on the residual of the nominal model",
     ),
 }
 """Controller name -> its spec; the names of :func:`make_controller`."""
@@ -298,7 +321,7 @@ def computed_torque_targets(
     qdot_d: np.ndarray,
     qddot_d: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """ELM inputs (Eq. 30) and the residual targets of ``ct_elm`` from a logged run.
+    """ELM inputs (Eq. 30) and the residual targets of ``ct_elm_full`` from a logged run.
 
     The nominal free-floating joint dynamics are ``Mbar qddot + bbar = u``
     (:mod:`~arns_pin.control.computed_torque`); on the true plant ``Mbar qddot + bbar = u + d``
@@ -342,6 +365,60 @@ def computed_torque_targets(
     return disturbance_targets(t, joints, v[:, 6:], qddot, explained, ones, q_d, qdot_d, qddot_d)
 
 
+def feedforward_targets(
+    robot: SpaceRobot,
+    t: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    qddot: np.ndarray,
+    u: np.ndarray,
+    inertia_diag: np.ndarray,
+    joints: np.ndarray,
+    q_d: np.ndarray,
+    qdot_d: np.ndarray,
+    qddot_d: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """ELM inputs (Eq. 30) and the residual targets of ``ct_elm`` from a logged run.
+
+    Under the law (5) of :mod:`~arns_pin.control.computed_torque`,
+    ``u = Mbar qddot_d + bbar + M_ii (a - qddot_d)`` with ``a`` the bracket's commanded
+    acceleration, the joint follows ``qddot = a + d'``; the residual the ELM must cancel is
+    Eq. 29 with the torque the nominal feedforward leaves to the bracket::
+
+        d' = qddot - qddot_d - (u - Mbar qddot_d - bbar) / M_ii
+
+    Args:
+        robot: The nominal robot (without the target).
+        t: (N,) sample times [s].
+        q: (N, nq) configurations, v: (N, nv) velocities (free-flyer layout, base twist in
+            the base frame).
+        qddot: (N, n) joint accelerations [rad/s^2] (the plant's, logged).
+        u: (N, n) actuation torques [N m].
+        inertia_diag: (N, n) the loop's nominal ``M_ii`` [kg m^2].
+        joints: (N, n) multi-turn joint positions [rad] (``q_d`` is in these coordinates).
+        q_d, qdot_d, qddot_d: (N, n) desired motion.
+
+    Returns:
+        ``(X, target)`` shaped as :func:`disturbance_targets`'s.
+    """
+    from .computed_torque import ReducedJointDynamics  # the model-based part, lazily
+
+    q, v, u, inertia_diag, qddot_d = (np.asarray(a, dtype=float)
+                                      for a in (q, v, u, inertia_diag, qddot_d))
+    if q.ndim != 2 or v.shape != (q.shape[0], robot.nv) or q.shape[1] != robot.nq:
+        raise ControlError(
+            f"q must be (N, {robot.nq}) and v (N, {robot.nv}); got {q.shape} and {v.shape}"
+        )
+    dynamics = ReducedJointDynamics(robot)
+    bracket = np.empty_like(u)  # M_ii a: the torque the feedforward leaves to the bracket
+    for k in range(q.shape[0]):
+        reduced = dynamics.update(q[k], v[k])
+        bracket[k] = u[k] - reduced.inertia @ qddot_d[k] - reduced.bias
+    bracket += inertia_diag * qddot_d
+    return disturbance_targets(t, joints, v[:, 6:], qddot, bracket, inertia_diag, q_d, qdot_d,
+                               qddot_d)
+
+
 def training_data_from_log(
     name: str, log, robot: SpaceRobot | None = None, *, start: int = 0, stride: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -366,9 +443,15 @@ def training_data_from_log(
     sl = slice(start, None, max(1, int(stride)))
     series = {f: np.asarray(getattr(log, f))[sl] for f in
               ("t", "joint_positions", "v", "qddot", "tau", "q_d", "qdot_d", "qddot_d")}
+    if spec.training_targets in ("reduced", "feedforward") and robot is None:
+        raise ControlError(f"controller {name!r} trains on the nominal model: pass robot=")
+    if spec.training_targets == "feedforward":
+        return feedforward_targets(
+            robot, series["t"], np.asarray(log.q)[sl], series["v"], series["qddot"],
+            series["tau"], np.asarray(log.inertia_diag)[sl], series["joint_positions"],
+            series["q_d"], series["qdot_d"], series["qddot_d"],
+        )
     if spec.training_targets == "reduced":
-        if robot is None:
-            raise ControlError(f"controller {name!r} trains on the nominal model: pass robot=")
         return computed_torque_targets(
             robot, series["t"], np.asarray(log.q)[sl], series["v"], series["qddot"],
             series["tau"], series["joint_positions"], series["q_d"], series["qdot_d"],
@@ -445,7 +528,8 @@ def make_controller(
     Args:
         name: ``"pd"``, ``"ct"``, an ELM law (``"elm"``, ``"pso_elm"``, ``"ssade_elm"``,
             ``"de_elm"``: guarded; with ``_paper``: the paper's law as written) or
-            ``"ct_elm"``.
+            ``"ct_elm"`` (on ``pd_ff``), ``"ct_elm_full"`` (under the full ``Mbar``); untrained:
+            ``"pd_ff"``, ``"ct_id"``.
         K: (n,) gains [1/s] (Table 2: 100, 50; :func:`~arns_pin.control.base.paper_gains`).
         Lam: (n,) slopes [1/s] (Table 2: 2, 1).
         trained: One trained ELM per joint, trained with the spec's method on the spec's
@@ -458,9 +542,9 @@ def make_controller(
         identifier: ``ct_id``'s payload identifier (an ``InertialARNSPlanner`` on ``robot``),
             or ``None`` for its default.
         start_time: ``ct_id``: the grasp time [s], where its estimator starts.
-        gate_time_constant: Guarded diagonal ELM laws (``elm``, ``pso_elm``, ``ssade_elm``,
-            ``de_elm``; not ``ct_elm``): memory of the :class:`OnlineGate` [s], or 0 for no
-            online gate (the guards a-d only).
+        gate_time_constant: The laws whose spec has ``online_gate`` (the guarded diagonal ELM
+            laws and ``ct_elm``; not ``ct_elm_full``): memory of the :class:`OnlineGate` [s],
+            or 0 for no online gate (the guards a-d only).
 
     Returns:
         The controller, with ``name`` set.
@@ -480,6 +564,8 @@ def make_controller(
               guard=None, name=name)
     if not spec.paper_law:
         kw.update(_guards(spec, K, Lam, trained, mu, beta_bound, gate_time_constant))
+    if spec.training_targets == "feedforward":
+        return FeedforwardELMController(K, Lam, elms, robot, **kw)
     if spec.model_based:
         return ComputedTorqueELMController(K, Lam, elms, robot, **kw)
     return AdaptiveRobustController(K, Lam, elms, **kw)
@@ -488,21 +574,23 @@ def make_controller(
 def _guards(spec, K: np.ndarray, Lam: np.ndarray, trained: Sequence[TrainedELM], mu: float,
             beta_bound: float | None, gate_time_constant: float) -> dict:
     """The guarded laws' keywords: adaptation (c), compensation guard (a, b, d), online gate (e)
-    (not for ``ct_elm``: see :class:`OnlineGate`)."""
+    (only where ``spec.online_gate``: not for ``ct_elm_full``, see :class:`OnlineGate`)."""
     kw = guarded_adaptation(K, Lam, trained, mu, beta_bound)
     kw["guard"] = compensation_guard(trained)
-    if gate_time_constant > 0 and not spec.model_based:
+    if gate_time_constant > 0 and spec.online_gate:
         kw["gate"] = OnlineGate(K, Lam, gate_time_constant)
     return kw
 
 
 def _untrained_controller(name: str, K: np.ndarray, Lam: np.ndarray, robot: SpaceRobot | None,
                           identifier, start_time: float) -> JointController:
-    """The laws without ELMs: ``pd``, ``ct`` and ``ct_id``."""
+    """The laws without ELMs: ``pd``, ``ct``, ``pd_ff`` and ``ct_id``."""
     if name == "pd":
         return PDController(K, Lam)
     if name == "ct":
         return ComputedTorqueController(K, Lam, robot)
+    if name == "pd_ff":
+        return FeedforwardPDController(K, Lam, robot)
     if name == "ct_id":
         return ComputedTorqueIDController(K, Lam, robot, identifier=identifier,
                                           start_time=start_time)
