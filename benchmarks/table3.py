@@ -1,4 +1,4 @@
-"""Table 3 over seeds: tracking of PD, ct, the ELM laws and ct_elm on two plans, paired vs PD.
+"""Table 3 over seeds: tracking of PD, ct, pd_ff, the ELM laws and ct_elm on two plans, vs PD.
 
 Superseded for the README's Table 3 by the campaigns over draws of seed AND target
 (``arns-pin campaign table3_planar_campaign`` and ``table3_panda_campaign``; their report's
@@ -9,7 +9,8 @@ For each scenario, plan and seed ``s`` (the run's disturbance seed; the identifi
 uses ``[training] seed + s``, as the runner does):
 
 1. identification runs (the spec's ``identification_controller``: PD for the Eq. 29 laws,
-   ``ct`` for ``ct_elm``) of ``[training] duration``, logged at every step;
+   ``pd_ff`` for ``ct_elm``, ``ct`` for ``ct_elm_full``) of ``[training] duration``, logged at
+   every step;
 2. one ELM per joint trained on that log (:func:`arns_pin.control.training_data_from_log`,
    :func:`arns_pin.control.train_joint_elms`; ``--max-iter`` overrides Table 2's 1000);
 3. the run, and its tracking error ``e = q - q_d`` after capture.
@@ -19,9 +20,8 @@ Printed per (scenario, plan, controller): the signed mean and the RMS of ``e`` p
 seed: the win rate (RMS over joints <= PD's) and the geometric mean of the RMS ratio with a
 seeded 95 % bootstrap confidence interval (2000 resamples of the seeds).
 
-Runs are built with :mod:`arns_pin.builders` and :func:`arns_pin.sim.simulate` directly
-because the identification step of :mod:`arns_pin.identification` trains every law on Eq. 29
-targets from a PD run, which is wrong for ``ct_elm``.
+Runs are built with :mod:`arns_pin.builders` and :func:`arns_pin.sim.simulate` directly, a
+second code path beside the runner's :mod:`arns_pin.identification`.
 
 Run: ``python benchmarks/table3.py [--seeds 20] [--duration S] [--max-iter N]``; a quick look:
 ``python benchmarks/table3.py --seeds 3 --duration 5 --max-iter 100``.
@@ -55,7 +55,7 @@ from arns_pin.control.training import (
 from arns_pin.scenario import Scenario
 from arns_pin.sim import simulate
 
-CONTROLLERS = ("pd", "ct", "elm", "pso_elm", "ssade_elm", "ct_elm")
+CONTROLLERS = ("pd", "ct", "pd_ff", "elm", "pso_elm", "ssade_elm", "ct_elm")
 PLANS = ("arns_vffrls", "arns_inertial")
 SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}  # as arns_pin.identification
 
@@ -267,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", default=".table3_cache", help="--campaign training cache")
     args = parser.parse_args(argv)
     if args.campaign:
-        controllers = [c for c in args.controllers if c != "ct"]  # untouched by the gate
+        # Only the laws that take the gate: the others are the same run at every value.
+        controllers = [c for c in args.controllers if CONTROLLER_SPECS[c].online_gate]
         rows = gate_rows(args.campaign, args.plans, controllers, args.gates,
                          range(args.seeds), args.rows, args.cache)
         print("\n".join(summarize_gates(rows)))

@@ -4,12 +4,15 @@
 - :class:`AdaptiveRobustController`: ELM compensation, Eq. 34 adaptation, robust term (Eq. 47),
   optionally guarded (:class:`CompensationGuard`).
 - :class:`ComputedTorqueController` (``ct``) and :class:`ComputedTorqueELMController`
-  (``ct_elm``): computed torque on the nominal free-floating dynamics (:mod:`.computed_torque`);
+  (``ct_elm_full``): computed torque on the nominal free-floating dynamics
+  (:mod:`.computed_torque`); :class:`FeedforwardPDController` (``pd_ff``) and
+  :class:`FeedforwardELMController` (``ct_elm``): the same dynamics as feedforward, with PD's
+  decoupled feedback and the gated ELM bracket;
   :class:`ComputedTorqueIDController` (``ct_id``): the same on the nominal model plus the target
   identified online (:mod:`.identified_torque`).
 - :mod:`.elm`: the ELM (Eq. 30-33) and its training (plain, SSADE, PSO, DE; §3.2).
 - :mod:`.training`: :data:`CONTROLLER_SPECS`, targets from an identification run (Eq. 29, and
-  the nominal-model residual of ``ct_elm``) and :func:`make_controller`.
+  the nominal-model residuals of ``ct_elm`` and ``ct_elm_full``) and :func:`make_controller`.
 """
 
 from .adaptive_robust import AdaptiveRobustController, CompensationGuard
@@ -17,6 +20,8 @@ from .base import JointController, JointReference, paper_gains, sliding_variable
 from .computed_torque import (
     ComputedTorqueController,
     ComputedTorqueELMController,
+    FeedforwardELMController,
+    FeedforwardPDController,
     ReducedDynamics,
     ReducedJointDynamics,
 )
@@ -44,6 +49,8 @@ __all__ = [
     "CompensationGuard",
     "ComputedTorqueController",
     "ComputedTorqueELMController",
+    "FeedforwardELMController",
+    "FeedforwardPDController",
     "ComputedTorqueIDController",
     "ControllerSpec",
     "InputNormalizer",

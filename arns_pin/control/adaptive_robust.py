@@ -106,13 +106,16 @@ run's last state; CPU, best of 5, shared 2-core machine): gate on, planar 4.5 us
 floor on panda is numpy's block-diagonal matmul (420 x 35, which the bits require) and 420
 ``exp``.
 
-Not for ``ct_elm``. The argument needs each joint's own authority ``G_ii`` > 0 (here ``a``
-acts on ``qddot`` through ``G = Mbar_true^-1 diag(M_ii)``, whose diagonal is positive for
+Not for ``ct_elm_full``. The argument needs each joint's own authority ``G_ii`` > 0 (here
+``a`` acts on ``qddot`` through ``G = Mbar_true^-1 diag(M_ii)``, whose diagonal is positive for
 any true inertia). Under the nominal computed torque ``G = M_t^-1 Mbar`` and ``G_33 < 0`` in
-28 % of the planar arm's configurations (:mod:`.computed_torque`), and a faded-out ``ct_elm``
-is ``ct``, itself worse than PD. Measured with the gate over the same 20 draws: planar 65 %
-<= PD (80 % without), panda 60 % (75 %); so :func:`~arns_pin.control.training.make_controller`
-leaves ``ct_elm`` with the guards a-d only.
+28 % of the planar arm's configurations (:mod:`.computed_torque`), and a faded-out
+``ct_elm_full`` is ``ct``, itself worse than PD. Measured with the gate over the same 20 draws:
+planar 65 % <= PD (80 % without), panda 60 % (75 %); so
+:func:`~arns_pin.control.training.make_controller` leaves ``ct_elm_full`` with the guards a-d
+only. ``ct_elm`` keeps the model out of the feedback (the nominal dynamics as feedforward,
+law (5) of :mod:`.computed_torque`): its bracket acts through ``M_t^-1 diag(M_ii)`` as here,
+so it takes the gate, and a faded-out ``ct_elm`` is ``pd_ff``.
 """
 
 from __future__ import annotations

@@ -259,10 +259,17 @@ class ComputedTorqueController(JointController):
         inertia_diag: np.ndarray,
         dt: float,
     ) -> np.ndarray:
-        """Law (3); ``inertia_diag`` is unused (the full ``Mbar`` replaces it) [N m]."""
+        """The law [N m] at joint positions ``q`` [rad] and rates ``qdot`` [rad/s] (n,);
+        ``inertia_diag`` (n,) the loop's nominal ``M_ii`` [kg m^2] (unused by (3): the full
+        ``Mbar`` replaces it)."""
         self.state.require(self.name)
         _check_joint_state(q, qdot, self.n_joints, self.name)
         _, edot, r = sliding_variable(q, qdot, ref, self.Lam)
+        return self._law(edot, r, ref, inertia_diag, dt)
+
+    def _law(self, edot: np.ndarray, r: np.ndarray, ref: JointReference,
+             inertia_diag: np.ndarray, dt: float) -> np.ndarray:
+        """Law (3) from ``edot`` [rad/s] and ``r`` [rad/s]."""
         acc = self._acc
         np.subtract(ref.qddot, self.Lam * edot, out=acc)
         acc -= self.K * r
@@ -294,18 +301,9 @@ class FeedforwardPDController(ComputedTorqueController):
         super().__init__(K, Lam, robot, name=name)
         self._feedforward = NominalFeedforward(self.dynamics, self.state)
 
-    def torque(
-        self,
-        q: np.ndarray,
-        qdot: np.ndarray,
-        ref: JointReference,
-        inertia_diag: np.ndarray,
-        dt: float,
-    ) -> np.ndarray:
-        """Law (5) [N m]; ``inertia_diag`` (n,) the loop's nominal ``M_ii`` [kg m^2]."""
-        self.state.require(self.name)
-        _check_joint_state(q, qdot, self.n_joints, self.name)
-        _, edot, r = sliding_variable(q, qdot, ref, self.Lam)
+    def _law(self, edot: np.ndarray, r: np.ndarray, ref: JointReference,
+             inertia_diag: np.ndarray, dt: float) -> np.ndarray:
+        """Law (5) [N m]."""
         feedback = self._acc
         np.multiply(self.Lam, edot, out=feedback)
         feedback += self.K * r

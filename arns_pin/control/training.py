@@ -351,10 +351,7 @@ def computed_torque_targets(
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
     u = np.asarray(u, dtype=float)
-    if q.ndim != 2 or v.shape != (q.shape[0], robot.nv) or q.shape[1] != robot.nq:
-        raise ControlError(
-            f"q must be (N, {robot.nq}) and v (N, {robot.nv}); got {q.shape} and {v.shape}"
-        )
+    _check_logged_state(robot, q, v)
     dynamics = ReducedJointDynamics(robot)
     explained = np.empty_like(u)  # Mbar^-1 (u - bbar) per sample
     for k in range(q.shape[0]):
@@ -363,6 +360,14 @@ def computed_torque_targets(
     # Eq. 29 with M_ii = 1 and u replaced by the explained acceleration: d' = qddot - it.
     ones = np.ones(u.shape[1])
     return disturbance_targets(t, joints, v[:, 6:], qddot, explained, ones, q_d, qdot_d, qddot_d)
+
+
+def _check_logged_state(robot: SpaceRobot, q: np.ndarray, v: np.ndarray) -> None:
+    """One line for logged configurations (N, nq) or velocities (N, nv) of the wrong shape."""
+    if q.ndim != 2 or v.shape != (q.shape[0], robot.nv) or q.shape[1] != robot.nq:
+        raise ControlError(
+            f"q must be (N, {robot.nq}) and v (N, {robot.nv}); got {q.shape} and {v.shape}"
+        )
 
 
 def feedforward_targets(
@@ -405,10 +410,7 @@ def feedforward_targets(
 
     q, v, u, inertia_diag, qddot_d = (np.asarray(a, dtype=float)
                                       for a in (q, v, u, inertia_diag, qddot_d))
-    if q.ndim != 2 or v.shape != (q.shape[0], robot.nv) or q.shape[1] != robot.nq:
-        raise ControlError(
-            f"q must be (N, {robot.nq}) and v (N, {robot.nv}); got {q.shape} and {v.shape}"
-        )
+    _check_logged_state(robot, q, v)
     dynamics = ReducedJointDynamics(robot)
     bracket = np.empty_like(u)  # M_ii a: the torque the feedforward leaves to the bracket
     for k in range(q.shape[0]):
