@@ -1,7 +1,8 @@
 """The controller comparison of Table 3 on paper_planar, at a reduced budget, on both plans.
 
-The guarded ELM laws (issue 10) must not track worse than their PD baseline on the plan where
-the paper's law hurts (``arns_vffrls``) nor where it helps (``arns_inertial``). Reduced
+The guarded ELM laws (issue 10), and ``ct_elm`` on the nominal feedforward, must not track
+worse than their PD baseline on the plan where the paper's law hurts (``arns_vffrls``) nor
+where it helps (``arns_inertial``). Reduced
 budget: 5 s runs, a 5 s identification run, 15 generations of 10 individuals. The full
 comparison over seeds is ``benchmarks/table3.py``.
 """
@@ -14,7 +15,7 @@ import pytest
 from arns_pin.runner import RunSpec, run_variant
 from arns_pin.scenario import Scenario
 
-CONTROLLERS = ("pd", "elm", "pso_elm", "ssade_elm")
+CONTROLLERS = ("pd", "elm", "pso_elm", "ssade_elm", "ct_elm")
 PLANS = ("arns_vffrls", "arns_inertial")
 
 
@@ -44,11 +45,11 @@ def runs():
 @pytest.mark.parametrize("plan", PLANS)
 def test_guarded_elm_laws_track_no_worse_than_pd(runs, plan: str):
     pd_rms = _tracking_rms(runs[(plan, "pd")])
-    for name in ("elm", "pso_elm", "ssade_elm"):
+    for name in ("elm", "pso_elm", "ssade_elm", "ct_elm"):
         rms = _tracking_rms(runs[(plan, name)])
         # Measured at this budget (seed 1, 5 s): 0.55-0.74x PD's joint-summed RMS on
-        # arns_vffrls, 0.32-0.53x on arns_inertial; PD's seed-to-seed spread is ~2 %
-        # (benchmarks/table3.py), so "no worse" is asserted without a margin.
+        # arns_vffrls, 0.32-0.53x on arns_inertial (ct_elm 0.61x, 0.28x); PD's seed-to-seed
+        # spread is ~2 % (benchmarks/table3.py), so "no worse" is asserted without a margin.
         assert rms.sum() <= pd_rms.sum(), (plan, name, rms, pd_rms)
 
 
