@@ -184,7 +184,7 @@ def build_controller(scenario: Scenario, name: str, robot: SpaceRobot,
     c = scenario.controller
     K, Lam = controller_gains(scenario, robot.n_joints)
     kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer,
-              "gate_time_constant": c.online_gate}
+              "gate_time_constant": c.online_gate, "error_inputs": c.elm_error_inputs}
     if registry.CONTROLLERS[name].model_based:
         kwargs["robot"] = robot
     if name == "ct_id":

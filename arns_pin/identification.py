@@ -49,7 +49,8 @@ _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 #: Scenario keys that cannot change an identification run or a training (everything else can).
 _NOT_TRAINING = {"": ("name", "description", "variants", "seeds"),
                  "sim": ("duration", "log_rate", "full_log"),
-                 "controller": ("online_gate",)}  # the run's law only: not PD's, not ct's
+                 # the run's law only: not PD's, pd_ff's or ct's
+                 "controller": ("online_gate", "elm_error_inputs")}
 #: ``[training]`` keys of the ELM fit only: they change the network, not the identification data.
 _FIT_ONLY = ("hidden_nodes", "max_iter", "pop_size", "stage_factor", "pso_c1", "pso_c2", "pso_w",
              "ridge", "validation_fraction")

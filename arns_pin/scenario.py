@@ -342,9 +342,14 @@ class ControllerTable(_Table):
                                          "default sign")
     identification_period: float = Field(0.01, gt=0, description="[s] ct_id: time between "
                                          "updates of its payload estimate ([inertial] rule)")
-    online_gate: float = Field(0.5, ge=0, description="[s] elm, pso_elm, ssade_elm, de_elm: "
+    online_gate: float = Field(0.5, ge=0, description="[s] elm, pso_elm, ssade_elm, de_elm, "
+                               "ct_elm: "
                                "memory of the online per-joint gate of the ELM and robust "
                                "terms; 0: off")
+    elm_error_inputs: bool = Field(False, description="guarded ELM laws and ct_elm: feed the "
+                                   "tracking error e, edot to the ELM (Eq. 30, clipped to the "
+                                   "training box); false: held at the box's point nearest 0, "
+                                   "the compensation evaluated on the reference (guard f)")
 
     @field_validator("type")
     @classmethod

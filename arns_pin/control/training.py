@@ -475,13 +475,29 @@ def _spec(name: str) -> ControllerSpec:
     return CONTROLLER_SPECS[name]
 
 
-def compensation_guard(trained: Sequence[TrainedELM]) -> CompensationGuard:
-    """The guard of the safe laws from the training data each ELM saw (:class:`TrainedELM`)."""
+ERROR_INPUTS = slice(3, 5)
+"""The tracking-error inputs ``e, edot`` in the ELM input ``x = [qddot_d, qdot_d, q_d, e, edot]``
+(Eq. 30): the guarded laws hold them at the training box's point nearest 0 (guard (f) of
+:mod:`.adaptive_robust`)."""
+
+
+def compensation_guard(trained: Sequence[TrainedELM],
+                       error_inputs: bool = False) -> CompensationGuard:
+    """The guard of the safe laws from the training data each ELM saw (:class:`TrainedELM`):
+    inputs clipped into the training box, whose ``e, edot`` sides are collapsed to the point
+    nearest 0 (the compensation is evaluated on the reference, guard (f)) unless
+    ``error_inputs`` (the paper's Eq. 30 inputs, only clipped)."""
     if any(tr.input_low is None for tr in trained):
         raise ControlError("the trained ELMs carry no training ranges; retrain with train_elm")
+    low = np.stack([tr.input_low for tr in trained])
+    high = np.stack([tr.input_high for tr in trained])
+    if not error_inputs:
+        held = np.clip(0.0, low[:, ERROR_INPUTS], high[:, ERROR_INPUTS])
+        low[:, ERROR_INPUTS] = held
+        high[:, ERROR_INPUTS] = held
     return CompensationGuard(
-        np.stack([tr.input_low for tr in trained]),
-        np.stack([tr.input_high for tr in trained]),
+        low,
+        high,
         np.array([tr.target_low for tr in trained]),
         np.array([tr.target_high for tr in trained]),
         np.array([tr.beats_no_compensation for tr in trained]),
@@ -524,6 +540,7 @@ def make_controller(
     identifier=None,
     start_time: float = 0.0,
     gate_time_constant: float = DEFAULT_GATE_TIME_CONSTANT,
+    error_inputs: bool = False,
 ) -> JointController:
     """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
@@ -547,6 +564,8 @@ def make_controller(
         gate_time_constant: The laws whose spec has ``online_gate`` (the guarded diagonal ELM
             laws and ``ct_elm``; not ``ct_elm_full``): memory of the :class:`OnlineGate` [s],
             or 0 for no online gate (the guards a-d only).
+        error_inputs: Guarded laws: feed ``e, edot`` to the ELM (only clipped to the training
+            box) instead of holding them at the box's point nearest 0 (guard (f)).
 
     Returns:
         The controller, with ``name`` set.
@@ -565,7 +584,8 @@ def make_controller(
     kw = dict(E_max=E_max, mu=mu, boundary_layer=boundary_layer, beta_bound=beta_bound,
               guard=None, name=name)
     if not spec.paper_law:
-        kw.update(_guards(spec, K, Lam, trained, mu, beta_bound, gate_time_constant))
+        kw.update(_guards(spec, K, Lam, trained, mu, beta_bound, gate_time_constant,
+                          error_inputs))
     if spec.training_targets == "feedforward":
         return FeedforwardELMController(K, Lam, elms, robot, **kw)
     if spec.model_based:
@@ -574,11 +594,11 @@ def make_controller(
 
 
 def _guards(spec, K: np.ndarray, Lam: np.ndarray, trained: Sequence[TrainedELM], mu: float,
-            beta_bound: float | None, gate_time_constant: float) -> dict:
-    """The guarded laws' keywords: adaptation (c), compensation guard (a, b, d), online gate (e)
-    (only where ``spec.online_gate``: not for ``ct_elm_full``, see :class:`OnlineGate`)."""
+            beta_bound: float | None, gate_time_constant: float, error_inputs: bool) -> dict:
+    """The guarded laws' keywords: adaptation (c), compensation guard (a, b, d, f), online gate
+    (e) (only where ``spec.online_gate``: not for ``ct_elm_full``, see :class:`OnlineGate`)."""
     kw = guarded_adaptation(K, Lam, trained, mu, beta_bound)
-    kw["guard"] = compensation_guard(trained)
+    kw["guard"] = compensation_guard(trained, error_inputs)
     if gate_time_constant > 0 and spec.online_gate:
         kw["gate"] = OnlineGate(K, Lam, gate_time_constant)
     return kw
