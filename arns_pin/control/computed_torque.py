@@ -92,10 +92,11 @@ diagonal is positive for every true inertia; the reference term is
 ``(M_t^-1 Mbar - 1) qddot_d`` instead of PD's ``(M_t^-1 diag(M_ii) - 1) qddot_d``: the law
 removes the coupling of the reference accelerations as far as the nominal model knows it, and
 is PD where the model knows nothing. Measured over the 20 draws of the Table 3 campaigns
-(``arns_vffrls`` | ``arns_inertial`` plan, RMS over joints, median ratio to PD and share of
-draws <= PD): planar 0.99 (60 %) | 0.98 (95 %), where the 5 kg target dwarfs the nominal
-coupling; panda 0.78 (100 %) | 0.50 (100 %), where the 1-4 kg target is a small share of
-the arm (``ct``: 2.55x and 3.49x PD there).
+(``arns_vffrls`` | ``arns_inertial`` plan, RMS over joints, median ratio to PD [95 % CI] and
+share of draws <= PD): planar 0.99 [0.94, 1.00], 65 % | 0.98 [0.97, 0.98], 95 %, where the
+1-20 kg target dwarfs the nominal coupling; panda 0.80 [0.75, 0.85], 100 % | 0.51 [0.45,
+0.60], 100 %, where the 1-4 kg target is a small share of the arm (``ct``: 2.55x and 3.49x PD
+there).
 
 ``ct_elm`` (:class:`FeedforwardELMController`) is (5) plus the guarded, gated ELM and robust
 terms of Eq. 47 inside the decoupled bracket, trained on the residual of (5),
