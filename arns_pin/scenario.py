@@ -346,7 +346,7 @@ class ControllerTable(_Table):
                                "ct_elm: "
                                "memory of the online per-joint gate of the ELM and robust "
                                "terms; 0: off")
-    elm_error_inputs: bool = Field(False, description="guarded ELM laws and ct_elm: feed the "
+    elm_error_inputs: bool = Field(True, description="guarded ELM laws and ct_elm: feed the "
                                    "tracking error e, edot to the ELM (Eq. 30, clipped to the "
                                    "training box); false: held at the box's point nearest 0, "
                                    "the compensation evaluated on the reference (guard f)")

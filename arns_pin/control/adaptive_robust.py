@@ -97,25 +97,36 @@ panda 80 -> 100 %, 40 -> 90 %, 30 -> 85 %, the worst draw from 130x PD to 1.09x.
 ``arns_inertial`` the benefit stays: 100 % of draws either way, median ratio to PD 0.30-0.40
 -> 0.31-0.41 (planar), 0.46-0.50 -> 0.48-0.52 (panda). Details in the closing note of issue 10.
 
-(f) The compensation sees the reference only: the ELM inputs ``e, edot`` of Eq. 30 are held at
-the point of the training box nearest 0 (:func:`~arns_pin.control.training.compensation_guard`;
-``controller.elm_error_inputs = true`` feeds them, clipped, as Eq. 30 does). Why: with ``e``
-and ``edot`` among its inputs, ``h beta_hat`` is partly a feedback of the tracking error,
-whose sign and loop gain no offline fit controls, and (e) cannot judge such a term: ``e`` is
-the filtered residual ``w`` itself, so a term that is a function of ``e`` correlates with the
-past ``d'`` whether or not it predicts it (the bias of a least-squares fit inside a closed
-loop). Measured on panda, draw 19 of ``table3_panda_campaign``, ``arns_vffrls`` plan,
-SSADE-ELM (the draw at 1.08x PD): joint 1 at 1.79 mrad RMS against PD's 1.02, with its own
-ELM term let in at a mean gain of only 0.019 (max 0.26). Zeroing joint 1's ELM gain alone gave
-0.78 mrad, zeroing the other joints' changed nothing (1.78-1.80), and zeroing every robust
-term made it 6.3 mrad: the harm was joint 1's own error feedback, not the cross-joint coupling
-(the explanation the previous note gave). With (f) joint 1 is at 0.78 mrad and the draw at
-0.96x PD. Over the 20 draws of ``arns_vffrls`` (share <= PD, median ratio, worst draw; before
--> with (f)): panda SSADE-ELM 85 % -> 100 %, 0.93 -> 0.92, 1.08 -> 0.98; PSO-ELM 90 % -> 90 %,
-0.92 -> 0.91, 1.05 -> 1.13; ELM 100 % -> 100 %, 0.93 -> 0.93. The price is on the planar arm,
-where the error feedback the ELM had learned was mostly right: SSADE-ELM's median 0.58 -> 0.72,
-PSO-ELM 0.65 -> 0.70, ELM 0.70 -> 0.70 (100 % of draws <= PD with (f), PSO-ELM 95 % before).
-The README's Table 3 gives both.
+(f), optional (``controller.elm_error_inputs = false``): the compensation sees the reference
+only, the ELM inputs ``e, edot`` of Eq. 30 held at the point of the training box nearest 0
+(:func:`~arns_pin.control.training.compensation_guard`). Why it exists: with ``e`` and
+``edot`` among its inputs, ``h beta_hat`` is partly a feedback of the tracking error, whose
+sign and loop gain no offline fit controls, and (e) cannot judge such a term: ``e`` is the
+filtered residual ``w`` itself, so a term that is a function of ``e`` correlates with the past
+``d'`` whether or not it predicts it (the bias of a least-squares fit inside a closed loop).
+Measured on panda, draw 19 of ``table3_panda_campaign``, ``arns_vffrls`` plan, SSADE-ELM (the
+draw at 1.08x PD): joint 1 at 1.79 mrad RMS against PD's 1.02, with its own ELM term let in at
+a mean gain of only 0.019 (max 0.26). Zeroing joint 1's ELM gain alone gave 0.78 mrad,
+zeroing the other joints' changed nothing (1.78-1.80), and zeroing every robust term made it
+6.3 mrad: the harm was joint 1's own error feedback, not the cross-joint coupling (the
+explanation the previous note gave). With (f) joint 1 is at 0.78 mrad and the draw at 0.96x
+PD. Why it is not the default: the error feedback the ELMs learn is mostly right, and most of
+their gain on the planar arm. Over the 20 draws of the Table 3 campaigns (share of draws <=
+PD, median ratio to PD; without -> with (f)):
+
+==========================  =====================  =====================
+law, arm, plan              without (f)            with (f)
+==========================  =====================  =====================
+SSADE-ELM, panda, VFF-RLS   85 %, 0.93             100 %, 0.92
+PSO-ELM, panda, VFF-RLS     90 %, 0.92             90 %, 0.91 (worst 1.13)
+SSADE-ELM, planar, VFF-RLS  100 %, 0.58            100 %, 0.72
+SSADE-ELM, planar, inertial 100 %, 0.31            100 %, 0.53
+ELM, planar, inertial       100 %, 0.40            100 %, 0.72
+ct_elm_full, planar, VFF    80 %, 0.73             40 %, 1.04
+==========================  =====================  =====================
+
+It trades half of the planar gain for panda's last 15 % of draws, and it still lets PSO-ELM
+lose one panda draw; the README's Table 3 gives both.
 
 Compiled law. :meth:`AdaptiveRobustController.torque` runs in C++ by default
 (:mod:`arns_pin.native.law`, ``backend="auto"``) where that builds, bit for bit this numpy law

@@ -482,11 +482,11 @@ ERROR_INPUTS = slice(3, 5)
 
 
 def compensation_guard(trained: Sequence[TrainedELM],
-                       error_inputs: bool = False) -> CompensationGuard:
+                       error_inputs: bool = True) -> CompensationGuard:
     """The guard of the safe laws from the training data each ELM saw (:class:`TrainedELM`):
-    inputs clipped into the training box, whose ``e, edot`` sides are collapsed to the point
-    nearest 0 (the compensation is evaluated on the reference, guard (f)) unless
-    ``error_inputs`` (the paper's Eq. 30 inputs, only clipped)."""
+    inputs clipped into the training box; without ``error_inputs`` the box's ``e, edot`` sides
+    are collapsed to the point nearest 0 (the compensation evaluated on the reference, guard
+    (f) of :mod:`.adaptive_robust`)."""
     if any(tr.input_low is None for tr in trained):
         raise ControlError("the trained ELMs carry no training ranges; retrain with train_elm")
     low = np.stack([tr.input_low for tr in trained])
@@ -540,7 +540,7 @@ def make_controller(
     identifier=None,
     start_time: float = 0.0,
     gate_time_constant: float = DEFAULT_GATE_TIME_CONSTANT,
-    error_inputs: bool = False,
+    error_inputs: bool = True,
 ) -> JointController:
     """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
@@ -564,8 +564,8 @@ def make_controller(
         gate_time_constant: The laws whose spec has ``online_gate`` (the guarded diagonal ELM
             laws and ``ct_elm``; not ``ct_elm_full``): memory of the :class:`OnlineGate` [s],
             or 0 for no online gate (the guards a-d only).
-        error_inputs: Guarded laws: feed ``e, edot`` to the ELM (only clipped to the training
-            box) instead of holding them at the box's point nearest 0 (guard (f)).
+        error_inputs: Guarded laws: feed ``e, edot`` to the ELM (clipped to the training box,
+            the default); ``False`` holds them at the box's point nearest 0 (guard (f)).
 
     Returns:
         The controller, with ``name`` set.
