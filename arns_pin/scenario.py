@@ -346,10 +346,11 @@ class ControllerTable(_Table):
                                "ct_elm: "
                                "memory of the online per-joint gate of the ELM and robust "
                                "terms; 0: off")
-    elm_error_inputs: bool = Field(True, description="guarded ELM laws and ct_elm: feed the "
-                                   "tracking error e, edot to the ELM (Eq. 30, clipped to the "
-                                   "training box); false: held at the box's point nearest 0, "
-                                   "the compensation evaluated on the reference (guard f)")
+    elm_error_inputs: Literal["damping", "full", "held"] = Field(
+        "damping", description="guarded ELM laws and ct_elm, the ELM inputs e, edot: damping "
+        "(the error-dependent part of the term only where it adds damping along r, guard g), "
+        "full (Eq. 30, clipped to the training box) or held (at the box's point nearest 0, "
+        "guard f)")
 
     @field_validator("type")
     @classmethod

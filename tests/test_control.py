@@ -552,16 +552,16 @@ def test_guard_clips_inputs_and_compensation():
 
 
 def test_guarded_laws_see_the_reference_only_and_the_paper_law_sees_the_error(identification):
-    """Guard (f), ``error_inputs=False``: the guarded law's ELM input holds e, edot at the
+    """Guard (f), ``error_inputs="held"``: the guarded law's ELM input holds e, edot at the
     training box's point nearest 0, so its compensation is the same whatever the tracking
-    error; by default (and in the paper's law) it is not."""
+    error; with ``"full"`` (and in the paper's law) it is not."""
     log, X, targets = identification
     trained = train_joint_elms(X, targets, "random", np.random.default_rng(6), hidden_nodes=30)
     n = X.shape[0]
     box_low = np.stack([tr.input_low for tr in trained])
     box_high = np.stack([tr.input_high for tr in trained])
-    guard = compensation_guard(trained, error_inputs=False)
-    np.testing.assert_array_equal(compensation_guard(trained).input_low, box_low)  # default
+    guard = compensation_guard(trained, error_inputs="held")
+    np.testing.assert_array_equal(compensation_guard(trained, "full").input_low, box_low)
     for col in (3, 4):  # hand: 0 if the box holds it, else the nearer side
         want = np.where(box_low[:, col] > 0, box_low[:, col],
                         np.where(box_high[:, col] < 0, box_high[:, col], 0.0))
@@ -571,15 +571,15 @@ def test_guarded_laws_see_the_reference_only_and_the_paper_law_sees_the_error(id
     K, Lam = paper_gains(n)
     ref = JointReference(X[:, 100, 2], X[:, 100, 1], X[:, 100, 0])
     terms = {}
-    for name, error_inputs in (("elm", False), ("elm", True), ("elm_paper", True)):
+    for name, error_inputs in (("elm", "held"), ("elm", "full"), ("elm_paper", "full")):
         for offset in (0.0, 0.02):  # on the reference, and 20 mrad / 0.1 rad/s off it
             law = make_controller(name, K, Lam, trained, E_max=0.0, gate_time_constant=0.0,
                                   error_inputs=error_inputs)
             law.torque(ref.q + offset, ref.qdot + 5 * offset, ref, np.ones(n), DT)
             terms[name, error_inputs, offset] = law.last_adaptive.copy()
-    np.testing.assert_array_equal(terms["elm", False, 0.0], terms["elm", False, 0.02])
-    assert not np.allclose(terms["elm", True, 0.0], terms["elm", True, 0.02])
-    assert not np.allclose(terms["elm_paper", True, 0.0], terms["elm_paper", True, 0.02])
+    np.testing.assert_array_equal(terms["elm", "held", 0.0], terms["elm", "held", 0.02])
+    assert not np.allclose(terms["elm", "full", 0.0], terms["elm", "full", 0.02])
+    assert not np.allclose(terms["elm_paper", "full", 0.0], terms["elm_paper", "full", 0.02])
 
 
 def test_guarded_laws_adapt_at_the_sliding_surface_rate(identification):

@@ -41,7 +41,8 @@ from arns_pin.sim import simulate
 
 #: (name, options): the law's variants. ``paper``: the paper's law (elm_paper, pso_elm_paper,
 #: ssade_elm_paper: no guard, no gate); ``guarded``: the guards a-d with the gate off;
-#: ``gated``: the scenario default of elm, pso_elm and ssade_elm (guards a-e);
+#: ``gated``: the gated law with the error inputs in full (guards a-e);
+#: ``gated_damping``: the scenario default of elm, pso_elm and ssade_elm (guards a-e, g);
 #: ``ct_elm_full``: computed torque plus the ELM term under the full Mbar (guards a-d);
 #: ``ct_elm``: the nominal feedforward plus the gated ELM bracket (guards a-e).
 VARIANTS = {
@@ -50,6 +51,7 @@ VARIANTS = {
     "gated": {"guard": True, "bound": True, "gate": True},
     "gated_boundary_layer": {"guard": True, "gate": True, "boundary_layer": 0.05},
     "gated_per_node_mu": {"guard": True, "bound": True, "gate": True, "per_node_mu": True},
+    "gated_damping": {"guard": True, "bound": True, "gate": True, "damping": True},
     "ct_elm_full": {"guard": True, "bound": True, "ct": True},
     "ct_elm": {"guard": True, "bound": True, "gate": True, "feedforward": True},
 }
@@ -86,7 +88,8 @@ def make_law(variant: str, robot, backend: str, seed: int = 5) -> AdaptiveRobust
         box = 1.5 * INPUT_SCALE * np.ones((n, 5))
         enabled = np.ones(n, bool)
         enabled[1] = False  # one joint's ELM lost to no compensation offline
-        kw["guard"] = CompensationGuard(-box, box, -0.4 * np.ones(n), 0.3 * np.ones(n), enabled)
+        kw["guard"] = CompensationGuard(-box, box, -0.4 * np.ones(n), 0.3 * np.ones(n), enabled,
+                                        damping_only=bool(options.get("damping")))
     if options.get("bound"):  # just above the trained norms: the projection acts
         kw["beta_bound"] = 1.02 * max(float(np.linalg.norm(m.beta)) for m in elms)
     if options.get("gate"):

@@ -185,6 +185,9 @@ class CompensationGuard:
         enabled: (n,) bool, or ``None`` for all: the joints whose ELM predicts held-out data
             better than no compensation; the others get ``tau_a = 0`` and no adaptation (PD
             plus the robust term).
+        damping_only: Guard (g): per joint and step, the part of ``h beta_hat`` that depends
+            on ``e, edot`` is kept only where it adds damping along ``r``; elsewhere the term
+            is its value on the reference (``e, edot`` at the box's point nearest 0).
     """
 
     input_low: np.ndarray
@@ -192,6 +195,7 @@ class CompensationGuard:
     target_low: np.ndarray
     target_high: np.ndarray
     enabled: np.ndarray | None = None
+    damping_only: bool = False
 
     def __post_init__(self) -> None:
         arrays = [np.array(getattr(self, f), dtype=float) for f in
@@ -213,6 +217,12 @@ class CompensationGuard:
             raise ControlError(f"guard.enabled must have {n} entries, got {enabled.shape}")
         enabled.flags.writeable = False
         object.__setattr__(self, "enabled", enabled)
+        object.__setattr__(self, "damping_only", bool(self.damping_only))
+
+    @property
+    def reference_errors(self) -> np.ndarray:
+        """(n, 2) the inputs ``e, edot`` on the reference: 0 clipped into the box."""
+        return np.clip(0.0, self.input_low[:, 3:], self.input_high[:, 3:])
 
 
 class OnlineGate:
@@ -430,6 +440,10 @@ class AdaptiveRobustController(JointController):
         self._z = np.empty(n * l_nodes)
         self._h = self._z.reshape(n, l_nodes)  # sigmoid is applied in place on _z
         self._hb = np.empty((n, l_nodes))
+        # Guard (g): the same network on the reference inputs, into buffers of its own.
+        self._x_ref = np.empty((n, N_INPUTS))
+        self._z_ref = np.empty(n * l_nodes)
+        self._hb_ref = np.empty((n, l_nodes))
         self._shape = (n,)
         self.last_adaptive = np.zeros(n)
         """(n,) the last ELM term ``h_i beta_hat_i`` [rad/s^2] (before the update)."""
@@ -461,6 +475,8 @@ class AdaptiveRobustController(JointController):
                   "mu_joint": self._mu_joint, "a_blk": self._a_blk, "b": self._b,
                   "beta": self._beta, "x": self._x, "x_in": self._x_in, "z": self._z,
                   "hb": self._hb}
+        if guard is not None and guard.damping_only:
+            arrays.update(x_ref=self._x_ref, z_ref=self._z_ref, hb_ref=self._hb_ref)
         if guard is not None:
             self._enabled = guard.enabled.astype(float)  # the mask as the 0/1 it multiplies by
             arrays.update(input_low=guard.input_low, input_high=guard.input_high,
@@ -623,17 +639,34 @@ class AdaptiveRobustController(JointController):
         if self.guard is not None:  # no extrapolation: stay in the training data's box
             x_in = np.clip(x, self.guard.input_low, self.guard.input_high, out=self._x_in)
             x_in = x_in.reshape(-1)
-        z = self._z
-        np.matmul(self._a_blk, x_in, out=z)
-        z += self._b
-        expit(z, out=z)  # now self._h = g(A x + b), (n, l), Eq. 31
-        hb = self._hb
-        np.multiply(self._h, self._beta, out=hb)
-        tau_a = hb.sum(axis=1)  # h_i beta_hat_i, Eq. 35
+        tau_a = self._hidden_term(x_in, self._z, self._hb)  # h_i beta_hat_i, Eq. 31, 35
+        if self.guard is not None and self.guard.damping_only:
+            self._keep_damping_errors(r, tau_a)
         if self.guard is not None:
             np.clip(tau_a, self.guard.target_low, self.guard.target_high, out=tau_a)
             tau_a *= self.guard.enabled
         return r, edot, tau_a
+
+    def _hidden_term(self, x_in: np.ndarray, z: np.ndarray, hb: np.ndarray) -> np.ndarray:
+        """``h_i beta_hat_i`` (n,) [rad/s^2] at the flat input ``x_in``; the hidden outputs
+        ``g(A x + b)`` are left in ``z`` (Eq. 31), their products with ``beta_hat`` in ``hb``."""
+        np.matmul(self._a_blk, x_in, out=z)
+        z += self._b
+        expit(z, out=z)
+        np.multiply(z.reshape(hb.shape), self._beta, out=hb)
+        return hb.sum(axis=1)
+
+    def _keep_damping_errors(self, r: np.ndarray, tau_a: np.ndarray) -> None:
+        """Guard (g): where the error-dependent part ``tau_a - tau_ref`` of the term does not
+        add damping along ``r`` (``r (tau_a - tau_ref) < 0``), use the term on the reference
+        (and its hidden outputs for Eq. 34). ``tau_a`` and the hidden outputs in place."""
+        x_ref = self._x_ref
+        np.copyto(x_ref, self._x_in)
+        x_ref[:, 3:] = self.guard.reference_errors
+        tau_ref = self._hidden_term(x_ref.reshape(-1), self._z_ref, self._hb_ref)
+        drop = ~(r * (tau_a - tau_ref) >= 0.0)
+        tau_a[drop] = tau_ref[drop]
+        self._h[drop] = self._z_ref.reshape(self._h.shape)[drop]
 
     def _adapt(self, r: np.ndarray, dt: float, gain: np.ndarray | None = None) -> None:
         """One explicit Euler step of Eq. 34, ``beta_hat += dt mu g_0 h r`` (``g_0 = 1``

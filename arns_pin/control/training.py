@@ -481,17 +481,27 @@ ERROR_INPUTS = slice(3, 5)
 :mod:`.adaptive_robust`)."""
 
 
+ERROR_INPUT_MODES = ("damping", "full", "held")
+"""How the guarded laws use the ELM inputs ``e, edot`` (:mod:`.adaptive_robust`): ``"damping"``
+(guard (g): the error-dependent part of the term only where it adds damping along ``r``),
+``"full"`` (Eq. 30, clipped to the training box) or ``"held"`` (guard (f): held at the box's
+point nearest 0)."""
+DEFAULT_ERROR_INPUTS = "damping"
+
+
 def compensation_guard(trained: Sequence[TrainedELM],
-                       error_inputs: bool = True) -> CompensationGuard:
+                       error_inputs: str = DEFAULT_ERROR_INPUTS) -> CompensationGuard:
     """The guard of the safe laws from the training data each ELM saw (:class:`TrainedELM`):
-    inputs clipped into the training box; without ``error_inputs`` the box's ``e, edot`` sides
-    are collapsed to the point nearest 0 (the compensation evaluated on the reference, guard
-    (f) of :mod:`.adaptive_robust`)."""
+    inputs clipped into the training box, ``e, edot`` used as ``error_inputs`` says
+    (:data:`ERROR_INPUT_MODES`)."""
+    if error_inputs not in ERROR_INPUT_MODES:
+        raise ControlError(f"error_inputs must be one of {ERROR_INPUT_MODES}, got "
+                           f"{error_inputs!r}")
     if any(tr.input_low is None for tr in trained):
         raise ControlError("the trained ELMs carry no training ranges; retrain with train_elm")
     low = np.stack([tr.input_low for tr in trained])
     high = np.stack([tr.input_high for tr in trained])
-    if not error_inputs:
+    if error_inputs == "held":
         held = np.clip(0.0, low[:, ERROR_INPUTS], high[:, ERROR_INPUTS])
         low[:, ERROR_INPUTS] = held
         high[:, ERROR_INPUTS] = held
@@ -501,6 +511,7 @@ def compensation_guard(trained: Sequence[TrainedELM],
         np.array([tr.target_low for tr in trained]),
         np.array([tr.target_high for tr in trained]),
         np.array([tr.beats_no_compensation for tr in trained]),
+        damping_only=error_inputs == "damping",
     )
 
 
@@ -540,7 +551,7 @@ def make_controller(
     identifier=None,
     start_time: float = 0.0,
     gate_time_constant: float = DEFAULT_GATE_TIME_CONSTANT,
-    error_inputs: bool = True,
+    error_inputs: str = DEFAULT_ERROR_INPUTS,
 ) -> JointController:
     """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
@@ -564,8 +575,7 @@ def make_controller(
         gate_time_constant: The laws whose spec has ``online_gate`` (the guarded diagonal ELM
             laws and ``ct_elm``; not ``ct_elm_full``): memory of the :class:`OnlineGate` [s],
             or 0 for no online gate (the guards a-d only).
-        error_inputs: Guarded laws: feed ``e, edot`` to the ELM (clipped to the training box,
-            the default); ``False`` holds them at the box's point nearest 0 (guard (f)).
+        error_inputs: Guarded laws: how the ELM uses ``e, edot`` (:data:`ERROR_INPUT_MODES`).
 
     Returns:
         The controller, with ``name`` set.
@@ -594,7 +604,7 @@ def make_controller(
 
 
 def _guards(spec, K: np.ndarray, Lam: np.ndarray, trained: Sequence[TrainedELM], mu: float,
-            beta_bound: float | None, gate_time_constant: float, error_inputs: bool) -> dict:
+            beta_bound: float | None, gate_time_constant: float, error_inputs: str) -> dict:
     """The guarded laws' keywords: adaptation (c), compensation guard (a, b, d, f), online gate
     (e) (only where ``spec.online_gate``: not for ``ct_elm_full``, see :class:`OnlineGate`)."""
     kw = guarded_adaptation(K, Lam, trained, mu, beta_bound)

@@ -47,6 +47,7 @@ enum Slot {
   kInLow, kInHigh, kTargetLow, kTargetHigh, kEnabled,  // the guard (kEnabled as 0/1 doubles)
   kBeta, kX, kXIn, kZ, kHb,  // state and the Python law's work buffers
   kGain, kRaw, kFiltered, kGateB, kGram, kPrev, kScalars, kWeights,  // the gate
+  kXRef, kZRef, kHbRef,  // guard (g): the network on the reference inputs
   kSlots
 };
 
@@ -55,7 +56,7 @@ struct Law {
   double phi, bound;  // 0: sign(r) (Eq. 46); 0: no projection
   Gemv gemv;
   double* at[kSlots];
-  double *r, *edot, *tau, *terms, *acc;  // between the torque and the commit
+  double *r, *edot, *tau, *terms, *acc, *tau_ref;  // between the torque and the commit
 };
 
 // numpy's pairwise_sum (loops_utils.h.src) of n contiguous doubles.
@@ -167,6 +168,40 @@ void gate_update(Law& L, const double* qdot, double dt) {
   for (int k = 0; k < m * n; ++k) gain[k] = g[k] * *evidence;
 }
 
+// AdaptiveRobustController._hidden_term: h beta_hat (n) into tau for the flat input x_in,
+// the hidden outputs g(A x + b) left in z and their products with beta_hat in hb.
+void hidden_term(Law& L, const double* x_in, double* z, double* hb, double* tau) {
+  const int n = L.n, l = L.l;
+  const std::int64_t rows = static_cast<std::int64_t>(n) * l, cols = kInputs * n;
+  L.gemv(kColMajor, kTrans, cols, rows, 1.0, L.at[kA], cols, x_in, 1, 0.0, z, 1);
+  const double* bias = L.at[kB];
+  for (std::int64_t k = 0; k < rows; ++k) z[k] += bias[k];
+  for (std::int64_t k = 0; k < rows; ++k) z[k] = 1 / (1 + std::exp(-z[k]));
+  const double* beta = L.at[kBeta];
+  for (std::int64_t k = 0; k < rows; ++k) hb[k] = z[k] * beta[k];
+  for (int i = 0; i < n; ++i) tau[i] = row_sum(hb + static_cast<std::int64_t>(i) * l, l);
+}
+
+// AdaptiveRobustController._keep_damping_errors (guard (g)): where r (tau - tau_ref) < 0, the
+// term and the hidden outputs on the reference inputs (e, edot at 0 clipped into the box).
+void keep_damping_errors(Law& L) {
+  const int n = L.n, l = L.l;
+  double* x_ref = L.at[kXRef];
+  std::memcpy(x_ref, L.at[kXIn], sizeof(double) * kInputs * n);
+  for (int k = 0; k < kInputs * n; ++k) {
+    if (k % kInputs >= 3) x_ref[k] = clip_array(0.0, L.at[kInLow][k], L.at[kInHigh][k]);
+  }
+  hidden_term(L, x_ref, L.at[kZRef], L.at[kHbRef], L.tau_ref);
+  double* z = L.at[kZ];
+  for (int i = 0; i < n; ++i) {
+    if (!(L.r[i] * (L.tau[i] - L.tau_ref[i]) >= 0.0)) {
+      L.tau[i] = L.tau_ref[i];
+      std::memcpy(z + static_cast<std::int64_t>(i) * l, L.at[kZRef] + static_cast<std::int64_t>(i) * l,
+                  sizeof(double) * l);
+    }
+  }
+}
+
 // AdaptiveRobustController._elm_term: r, edot and the (guarded) h beta_hat into L.tau.
 void elm_term(Law& L) {
   const int n = L.n, l = L.l;
@@ -193,16 +228,8 @@ void elm_term(Law& L) {
     }
     x_in = clipped;
   }
-  double* z = L.at[kZ];
-  const std::int64_t rows = static_cast<std::int64_t>(n) * l, cols = kInputs * n;
-  L.gemv(kColMajor, kTrans, cols, rows, 1.0, L.at[kA], cols, x_in, 1, 0.0, z, 1);
-  const double* bias = L.at[kB];
-  for (std::int64_t k = 0; k < rows; ++k) z[k] += bias[k];
-  for (std::int64_t k = 0; k < rows; ++k) z[k] = 1 / (1 + std::exp(-z[k]));
-  double* hb = L.at[kHb];
-  const double* beta = L.at[kBeta];
-  for (std::int64_t k = 0; k < rows; ++k) hb[k] = z[k] * beta[k];
-  for (int i = 0; i < n; ++i) L.tau[i] = row_sum(hb + static_cast<std::int64_t>(i) * l, l);
+  hidden_term(L, x_in, L.at[kZ], L.at[kHb], L.tau);
+  if (L.at[kZRef] != nullptr) keep_damping_errors(L);
   if (guarded) {
     for (int i = 0; i < n; ++i) {
       L.tau[i] = clip_array(L.tau[i], L.at[kTargetLow][i], L.at[kTargetHigh][i]);
@@ -270,11 +297,12 @@ ARNS_API void* arns_law_new(int n, int l, double phi, double bound, const std::i
   L->bound = bound;
   L->gemv = reinterpret_cast<Gemv>(gemv);
   for (int k = 0; k < kSlots; ++k) L->at[k] = reinterpret_cast<double*>(slots[k]);
-  L->r = new double[6 * n];
+  L->r = new double[7 * n];
   L->edot = L->r + n;
   L->tau = L->r + 2 * n;
   L->terms = L->r + 3 * n;  // 2 n
   L->acc = L->r + 5 * n;
+  L->tau_ref = L->r + 6 * n;
   return L;
 }
 

@@ -46,7 +46,8 @@ CXXFLAGS = ("-std=c++17", "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-
 SLOTS = ("input", "K", "Lam", "E_max", "mu", "mu_joint", "a_blk", "b",
          "input_low", "input_high", "target_low", "target_high", "enabled",
          "beta", "x", "x_in", "z", "hb",
-         "gain", "raw", "filtered", "gate_b", "gram", "prev", "scalars", "weights")
+         "gain", "raw", "filtered", "gate_b", "gram", "prev", "scalars", "weights",
+         "x_ref", "z_ref", "hb_ref")
 
 
 class LawUnavailable(ControlError, NativeUnavailable):
@@ -169,7 +170,7 @@ class NativeLaw:
                  "hb": nl, "x": 5 * n, "x_in": 5 * n, "input_low": 5 * n, "input_high": 5 * n,
                  "filtered": 2 * (m + 1) * n, "gram": m * m * n, "prev": (m + 2) * n,
                  "scalars": 2, "weights": 2 * n + 2, "gain": m * n, "raw": m * n,
-                 "gate_b": m * n}
+                 "gate_b": m * n, "x_ref": 5 * n, "z_ref": nl, "hb_ref": nl}
         slots = np.array([_address(name, arrays.get(name), sizes.get(name, n))
                           for name in SLOTS], dtype=np.int64)
         self._arrays = arrays  # the kernel holds their addresses: keep them alive
