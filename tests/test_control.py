@@ -582,6 +582,38 @@ def test_guarded_laws_see_the_reference_only_and_the_paper_law_sees_the_error(id
     assert not np.allclose(terms["elm_paper", "full", 0.0], terms["elm_paper", "full", 0.02])
 
 
+def test_damping_guard_keeps_the_error_part_only_where_it_damps_r():
+    """Guard (g), by hand with ELM.predict: tau = ELM(x) where r (ELM(x) - ELM(x_ref)) >= 0,
+    else ELM(x_ref), x_ref with e, edot at 0 clipped into the box; then the target clip."""
+    rng = np.random.default_rng(23)
+    n = 6
+    elms = [random_elm(rng, 20, beta=rng.normal(scale=5.0, size=20)) for _ in range(n)]
+    K, Lam = np.full(n, 10.0), np.full(n, 1.0)
+    low, high = np.full((n, 5), -0.5), np.full((n, 5), 0.5)
+    low[0, 3] = 0.1  # joint 1: 0 lies outside its e range, the reference holds e at 0.1
+    guard = CompensationGuard(low, high, np.full(n, -3.0), np.full(n, 3.0), damping_only=True)
+    law = AdaptiveRobustController(K, Lam, elms, mu=0.0, E_max=0.0, guard=guard,
+                                   backend="python")
+    kept = dropped = 0
+    for _ in range(20):
+        ref = JointReference(rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n),
+                             rng.uniform(-0.4, 0.4, n))
+        q, qdot = ref.q + rng.normal(0, 0.2, n), ref.qdot + rng.normal(0, 0.2, n)
+        law.torque(q, qdot, ref, np.ones(n), DT)
+        x = np.stack([ref.qddot, ref.qdot, ref.q, q - ref.q, qdot - ref.qdot], axis=1)
+        x = np.clip(x, low, high)
+        x_ref = x.copy()
+        x_ref[:, 3:] = np.clip(0.0, low[:, 3:], high[:, 3:])
+        full = np.array([m.predict(x[i]) for i, m in enumerate(elms)])
+        on_ref = np.array([m.predict(x_ref[i]) for i, m in enumerate(elms)])
+        r = (qdot - ref.qdot) + Lam * (q - ref.q)
+        keep = r * (full - on_ref) >= 0
+        want = np.clip(np.where(keep, full, on_ref), -3.0, 3.0)
+        np.testing.assert_allclose(law.last_adaptive, want, rtol=1e-12, atol=1e-12)
+        kept, dropped = kept + keep.sum(), dropped + (~keep).sum()
+    assert kept > 10 and dropped > 10  # both branches were taken
+
+
 def test_guarded_laws_adapt_at_the_sliding_surface_rate(identification):
     """make_controller's guarded law: mu_i = K_i Lambda_i / E|h|^2, projection radius 3 ||beta||."""
     log, X, targets = identification
