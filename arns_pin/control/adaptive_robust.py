@@ -97,36 +97,36 @@ panda 80 -> 100 %, 40 -> 90 %, 30 -> 85 %, the worst draw from 130x PD to 1.09x.
 ``arns_inertial`` the benefit stays: 100 % of draws either way, median ratio to PD 0.30-0.40
 -> 0.31-0.41 (planar), 0.46-0.50 -> 0.48-0.52 (panda). Details in the closing note of issue 10.
 
-(f), optional (``controller.elm_error_inputs = false``): the compensation sees the reference
-only, the ELM inputs ``e, edot`` of Eq. 30 held at the point of the training box nearest 0
-(:func:`~arns_pin.control.training.compensation_guard`). Why it exists: with ``e`` and
-``edot`` among its inputs, ``h beta_hat`` is partly a feedback of the tracking error, whose
-sign and loop gain no offline fit controls, and (e) cannot judge such a term: ``e`` is the
-filtered residual ``w`` itself, so a term that is a function of ``e`` correlates with the past
-``d'`` whether or not it predicts it (the bias of a least-squares fit inside a closed loop).
-Measured on panda, draw 19 of ``table3_panda_campaign``, ``arns_vffrls`` plan, SSADE-ELM (the
-draw at 1.08x PD): joint 1 at 1.79 mrad RMS against PD's 1.02, with its own ELM term let in at
-a mean gain of only 0.019 (max 0.26). Zeroing joint 1's ELM gain alone gave 0.78 mrad,
-zeroing the other joints' changed nothing (1.78-1.80), and zeroing every robust term made it
-6.3 mrad: the harm was joint 1's own error feedback, not the cross-joint coupling (the
-explanation the previous note gave). With (f) joint 1 is at 0.78 mrad and the draw at 0.96x
-PD. Why it is not the default: the error feedback the ELMs learn is mostly right, and most of
-their gain on the planar arm. Over the 20 draws of the Table 3 campaigns (share of draws <=
-PD, median ratio to PD; without -> with (f)):
+(g) The error-dependent part of the ELM term only where it damps (the default,
+``controller.elm_error_inputs = "damping"``). With ``e`` and ``edot`` among its inputs (Eq. 30),
+``h beta_hat`` is partly a feedback of the tracking error, whose sign and loop gain no offline
+fit controls, and (e) cannot judge such a term: ``e`` is the filtered residual ``w`` itself,
+so a term that is a function of ``e`` correlates with the past ``d'`` whether or not it
+predicts it (the bias of a least-squares fit inside a closed loop). Measured on panda, draw 19
+of ``table3_panda_campaign``, ``arns_vffrls`` plan, SSADE-ELM with the inputs in full (the draw
+at 1.08x PD): joint 1 at 1.79 mrad RMS against PD's 1.02, its own ELM term let in at a mean
+gain of only 0.019 (max 0.26). Zeroing joint 1's ELM gain alone gave 0.78 mrad, zeroing the
+other joints' changed nothing (1.78-1.80), zeroing every robust term made it 6.3 mrad: the
+harm was joint 1's own error feedback, not the cross-joint coupling. So each step the network
+is evaluated twice, at the (clipped) input ``x`` and at the reference input ``x_ref`` (``e,
+edot`` at the training box's point nearest 0), and per joint::
 
-==========================  =====================  =====================
-law, arm, plan              without (f)            with (f)
-==========================  =====================  =====================
-SSADE-ELM, panda, VFF-RLS   85 %, 0.93             100 %, 0.92
-PSO-ELM, panda, VFF-RLS     90 %, 0.92             90 %, 0.91 (worst 1.13)
-SSADE-ELM, planar, VFF-RLS  100 %, 0.58            100 %, 0.72
-SSADE-ELM, planar, inertial 100 %, 0.31            100 %, 0.53
-ELM, planar, inertial       100 %, 0.40            100 %, 0.72
-ct_elm_full, planar, VFF    80 %, 0.73             40 %, 1.04
-==========================  =====================  =====================
+    tau_a = h(x) beta_hat      if r (h(x) - h(x_ref)) beta_hat >= 0
+            h(x_ref) beta_hat  otherwise                    (and Eq. 34 adapts on that h)
 
-It trades half of the planar gain for panda's last 15 % of draws, and it still lets PSO-ELM
-lose one panda draw; the README's Table 3 gives both.
+The kept error part then only adds dissipation: in ``r rdot = -K r^2 - g_0 r tau_a + ...`` its
+share ``-g_0 r (h(x) - h(x_ref)) beta_hat`` is <= 0, while the reference part, a function of
+the plan alone, is what (e)'s least squares can judge. Over the 20 draws of the Table 3
+campaigns (share of draws <= PD, median ratio to PD, worst draw), inputs in full -> (g): panda
+VFF-RLS SSADE-ELM 85 % -> 100 %, 0.93 -> 0.93, 1.08 -> 0.999; PSO-ELM 90 % -> 95 %, worst 1.05
+-> 1.001; planar VFF-RLS SSADE-ELM 0.58 -> 0.54, PSO-ELM 0.65 -> 0.62, ELM 0.70 -> 0.61; the
+inertial plans within 0.01. Cost: a second hidden layer per step (speed table of the README).
+
+(f) ``"held"``: the reference input only, ``e, edot`` held at the box's point nearest 0
+(:func:`~arns_pin.control.training.compensation_guard`). It fixes the same panda draws (SSADE-ELM
+100 %, worst 0.98) but halves the planar gain, where the learned error feedback is mostly right:
+SSADE-ELM 0.58 -> 0.72 (VFF-RLS) and 0.31 -> 0.53 (inertial), ELM 0.40 -> 0.72 (inertial).
+``"full"`` is Eq. 30's inputs, clipped to the training box (the law before (g)).
 
 Compiled law. :meth:`AdaptiveRobustController.torque` runs in C++ by default
 (:mod:`arns_pin.native.law`, ``backend="auto"``) where that builds, bit for bit this numpy law

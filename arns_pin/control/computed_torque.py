@@ -104,8 +104,9 @@ terms of Eq. 47 inside the decoupled bracket, trained on the residual of (5),
 nominal model does not explain, and since the bracket acts through ``M_t^-1 diag(M_ii)`` the
 online gate of :mod:`.adaptive_robust` applies (its argument needs that positive diagonal). A
 faded-out ``ct_elm`` is ``pd_ff``. Measured over the same draws (median ratio to PD, share
-of draws <= PD): planar 0.49, 100 % | 0.30, 100 %; panda 0.73, 100 % | 0.29, 100 % (the law
-below: planar 0.73, 80 % | 0.51, 100 %; panda 0.76, 75 % | 0.16, 100 %). The law with the ELM
+of draws <= PD, guard (g) of :mod:`.adaptive_robust`): planar 0.47, 100 % | 0.30, 100 %; panda
+0.74, 100 % | 0.29, 100 % (the law below: planar 0.71, 80 % | 0.51, 100 %; panda 0.75, 75 % |
+0.16, 100 %). The law with the ELM
 under the full ``Mbar``, ``u = Mbar
 (qddot_r - K r - h beta_hat - E_max s(r)) + bbar``, stays available as ``ct_elm_full``
 (:class:`ComputedTorqueELMController`, guards a-d, no gate: a faded-out ``ct_elm_full`` is
