@@ -393,15 +393,9 @@ def feedforward_targets(
         d' = qddot - qddot_d - (u - Mbar qddot_d - bbar) / M_ii
 
     Args:
-        robot: The nominal robot (without the target).
-        t: (N,) sample times [s].
-        q: (N, nq) configurations, v: (N, nv) velocities (free-flyer layout, base twist in
-            the base frame).
-        qddot: (N, n) joint accelerations [rad/s^2] (the plant's, logged).
-        u: (N, n) actuation torques [N m].
+        robot, t, q, v, qddot, u, joints, q_d, qdot_d, qddot_d: As
+            :func:`computed_torque_targets`.
         inertia_diag: (N, n) the loop's nominal ``M_ii`` [kg m^2].
-        joints: (N, n) multi-turn joint positions [rad] (``q_d`` is in these coordinates).
-        q_d, qdot_d, qddot_d: (N, n) desired motion.
 
     Returns:
         ``(X, target)`` shaped as :func:`disturbance_targets`'s.
