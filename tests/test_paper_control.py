@@ -47,8 +47,8 @@ def test_guarded_elm_laws_track_no_worse_than_pd(runs, plan: str):
     pd_rms = _tracking_rms(runs[(plan, "pd")])
     for name in ("elm", "pso_elm", "ssade_elm", "ct_elm"):
         rms = _tracking_rms(runs[(plan, name)])
-        # Measured at this budget (seed 1, 5 s): 0.67-0.77x PD's joint-summed RMS on
-        # arns_vffrls, 0.29-0.47x on arns_inertial (ct_elm 0.61x, 0.28x); PD's seed-to-seed
+        # Measured at this budget (seed 1, 5 s, guard (g)): 0.61-0.77x PD's joint-summed RMS
+        # on arns_vffrls, 0.28-0.47x on arns_inertial (ct_elm 0.62x, 0.28x); PD's seed-to-seed
         # spread is ~2 % (benchmarks/table3.py), so "no worse" is asserted without a margin.
         assert rms.sum() <= pd_rms.sum(), (plan, name, rms, pd_rms)
 
