@@ -430,12 +430,21 @@ class AdaptiveRobustController(JointController):
         self._a_blk, self._b = _block_input_layer(elms, l_nodes)
         self._beta0 = np.stack([m.beta for m in elms])  # (n, l) trained weights
         self._beta = self._beta0.copy()
-        # Preallocated work buffers.
+        self._mu_joint = self.mu[:, 0].copy() if (self.mu == self.mu[:, :1]).all() else None
+        self._allocate_buffers(n, l_nodes)
+        self._shape = (n,)
+        self.last_adaptive = np.zeros(n)
+        """(n,) the last ELM term ``h_i beta_hat_i`` [rad/s^2] (before the update)."""
+        self._requested = backend
+        self._law = self._compiled_law()
+        self.backend = "python" if self._law is None else "native"
+
+    def _allocate_buffers(self, n: int, l_nodes: int) -> None:
+        """The preallocated work buffers of :meth:`_elm_term` (the compiled law writes them)."""
         self._x = np.empty((n, N_INPUTS))
         self._x_flat = self._x.reshape(-1)
         self._e = self._x[:, 3]  # views written in place each step
         self._edot = self._x[:, 4]
-        self._mu_joint = self.mu[:, 0].copy() if (self.mu == self.mu[:, :1]).all() else None
         self._x_in = np.empty((n, N_INPUTS))  # the ELM's input: x, clipped by the guard
         self._z = np.empty(n * l_nodes)
         self._h = self._z.reshape(n, l_nodes)  # sigmoid is applied in place on _z
@@ -444,12 +453,6 @@ class AdaptiveRobustController(JointController):
         self._x_ref = np.empty((n, N_INPUTS))
         self._z_ref = np.empty(n * l_nodes)
         self._hb_ref = np.empty((n, l_nodes))
-        self._shape = (n,)
-        self.last_adaptive = np.zeros(n)
-        """(n,) the last ELM term ``h_i beta_hat_i`` [rad/s^2] (before the update)."""
-        self._requested = backend
-        self._law = self._compiled_law()
-        self.backend = "python" if self._law is None else "native"
 
     def _compiled_law(self) -> _compiled.NativeLaw | None:
         """The compiled law over this controller's arrays, or ``None`` for the Python law."""

@@ -550,14 +550,11 @@ def make_controller(
     """Build any controller of :data:`CONTROLLER_SPECS` by name.
 
     Args:
-        name: ``"pd"``, ``"ct"``, an ELM law (``"elm"``, ``"pso_elm"``, ``"ssade_elm"``,
-            ``"de_elm"``: guarded; with ``_paper``: the paper's law as written) or
-            ``"ct_elm"`` (on ``pd_ff``), ``"ct_elm_full"`` (under the full ``Mbar``); untrained:
-            ``"pd_ff"``, ``"ct_id"``.
+        name: A name of :data:`CONTROLLER_SPECS` (``pd``, ``ct``, ``pd_ff``, ``ct_id``, the
+            guarded ELM laws, their ``_paper`` forms, ``ct_elm``, ``ct_elm_full``).
         K: (n,) gains [1/s] (Table 2: 100, 50; :func:`~arns_pin.control.base.paper_gains`).
         Lam: (n,) slopes [1/s] (Table 2: 2, 1).
-        trained: One trained ELM per joint, trained with the spec's method on the spec's
-            targets; ignored (may be ``None``) for ``"pd"`` and ``"ct"``.
+        trained: One trained ELM per joint (the spec's method and targets), or ``None``.
         robot: The nominal robot (without the target); required by model-based laws.
         E_max: Robust gain [rad/s^2] (Table 2: 1).
         mu: Adaptation step [1/s^2] (Eq. 34: 1).
@@ -566,9 +563,8 @@ def make_controller(
         identifier: ``ct_id``'s payload identifier (an ``InertialARNSPlanner`` on ``robot``),
             or ``None`` for its default.
         start_time: ``ct_id``: the grasp time [s], where its estimator starts.
-        gate_time_constant: The laws whose spec has ``online_gate`` (the guarded diagonal ELM
-            laws and ``ct_elm``; not ``ct_elm_full``): memory of the :class:`OnlineGate` [s],
-            or 0 for no online gate (the guards a-d only).
+        gate_time_constant: Memory of the :class:`OnlineGate` [s] of the laws whose spec has
+            ``online_gate``; 0: no online gate.
         error_inputs: Guarded laws: how the ELM uses ``e, edot`` (:data:`ERROR_INPUT_MODES`).
 
     Returns:
