@@ -153,7 +153,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import expit
@@ -161,7 +161,7 @@ from scipy.special import expit
 from ..exceptions import ControlError
 from ..native import law as _compiled
 from .base import JointController, JointReference
-from .elm import ELM, N_INPUTS, InputNormalizer
+from .elm import ELM, ERROR_INPUTS, N_INPUTS, InputNormalizer
 
 __all__ = ["AdaptiveRobustController", "CompensationGuard", "OnlineGate"]
 
@@ -196,6 +196,8 @@ class CompensationGuard:
     target_high: np.ndarray
     enabled: np.ndarray | None = None
     damping_only: bool = False
+    reference_errors: np.ndarray = field(init=False, repr=False, compare=False)
+    """(n, 2) the inputs ``e, edot`` on the reference: 0 clipped into the box (derived)."""
 
     def __post_init__(self) -> None:
         arrays = [np.array(getattr(self, f), dtype=float) for f in
@@ -218,11 +220,15 @@ class CompensationGuard:
         enabled.flags.writeable = False
         object.__setattr__(self, "enabled", enabled)
         object.__setattr__(self, "damping_only", bool(self.damping_only))
+        held = reference_errors(self.input_low, self.input_high)
+        held.flags.writeable = False
+        object.__setattr__(self, "reference_errors", held)
 
-    @property
-    def reference_errors(self) -> np.ndarray:
-        """(n, 2) the inputs ``e, edot`` on the reference: 0 clipped into the box."""
-        return np.clip(0.0, self.input_low[:, 3:], self.input_high[:, 3:])
+
+def reference_errors(input_low: np.ndarray, input_high: np.ndarray) -> np.ndarray:
+    """(n, 2) the ELM inputs ``e, edot`` on the reference (``e = edot = 0``) clipped into the
+    training box ``input_low, input_high`` (n, 5): guards (f) and (g)."""
+    return np.clip(0.0, input_low[:, ERROR_INPUTS], input_high[:, ERROR_INPUTS])
 
 
 class OnlineGate:
@@ -665,7 +671,7 @@ class AdaptiveRobustController(JointController):
         (and its hidden outputs for Eq. 34). ``tau_a`` and the hidden outputs in place."""
         x_ref = self._x_ref
         np.copyto(x_ref, self._x_in)
-        x_ref[:, 3:] = self.guard.reference_errors
+        x_ref[:, ERROR_INPUTS] = self.guard.reference_errors
         tau_ref = self._hidden_term(x_ref.reshape(-1), self._z_ref, self._hb_ref)
         drop = ~(r * (tau_a - tau_ref) >= 0.0)
         tau_a[drop] = tau_ref[drop]

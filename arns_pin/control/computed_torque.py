@@ -394,12 +394,12 @@ class FeedforwardELMController(ComputedTorqueELMController):
         kw.setdefault("name", "ct_elm")
         super().__init__(K, Lam, elms, robot, **kw)
         self._feedforward = NominalFeedforward(self.dynamics, self.state)
-        self._qddot_d = np.zeros(self.n_joints)
+        self._qddot_d = np.zeros(self.n_joints)  # this call's reference, for _actuate
 
     def torque(self, q: np.ndarray, qdot: np.ndarray, ref: JointReference,
                inertia_diag: np.ndarray, dt: float) -> np.ndarray:
         """Law (5) with the ELM bracket [N m] (see the class)."""
-        np.copyto(self._qddot_d, np.asarray(ref.qddot, dtype=float).reshape(self._qddot_d.shape))
+        self._qddot_d = ref.qddot  # read by _actuate within this call only
         return super().torque(q, qdot, ref, inertia_diag, dt)
 
     def _actuate(self, acc: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:

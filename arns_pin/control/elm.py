@@ -64,6 +64,8 @@ __all__ = [
 
 N_INPUTS = 5
 """Number of ELM inputs, ``x = [qddot_d, qdot_d, q_d, e, edot]`` (Eq. 30)."""
+ERROR_INPUTS = slice(3, 5)
+"""The tracking-error inputs ``e, edot`` in ``x`` (Eq. 30); the others follow the reference."""
 
 DEFAULT_RIDGE = 1e-6
 """Default relative Tikhonov weight ``ridge`` [-] of :func:`fit_output_weights`.

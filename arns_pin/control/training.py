@@ -51,6 +51,7 @@ from .adaptive_robust import (
     AdaptiveRobustController,
     CompensationGuard,
     OnlineGate,
+    reference_errors,
 )
 from .base import JointController
 from .computed_torque import (
@@ -59,6 +60,7 @@ from .computed_torque import (
     FeedforwardELMController,
     FeedforwardPDController,
 )
+from .elm import ERROR_INPUTS
 from .elm_fit import TrainedELM, TrainingMethod, train_elm
 from .identified_torque import ComputedTorqueIDController
 from .pd import PDController
@@ -469,12 +471,6 @@ def _spec(name: str) -> ControllerSpec:
     return CONTROLLER_SPECS[name]
 
 
-ERROR_INPUTS = slice(3, 5)
-"""The tracking-error inputs ``e, edot`` in the ELM input ``x = [qddot_d, qdot_d, q_d, e, edot]``
-(Eq. 30): the guarded laws hold them at the training box's point nearest 0 (guard (f) of
-:mod:`.adaptive_robust`)."""
-
-
 ERROR_INPUT_MODES = ("damping", "full", "held")
 """How the guarded laws use the ELM inputs ``e, edot`` (:mod:`.adaptive_robust`): ``"damping"``
 (guard (g): the error-dependent part of the term only where it adds damping along ``r``),
@@ -496,7 +492,7 @@ def compensation_guard(trained: Sequence[TrainedELM],
     low = np.stack([tr.input_low for tr in trained])
     high = np.stack([tr.input_high for tr in trained])
     if error_inputs == "held":
-        held = np.clip(0.0, low[:, ERROR_INPUTS], high[:, ERROR_INPUTS])
+        held = reference_errors(low, high)
         low[:, ERROR_INPUTS] = held
         high[:, ERROR_INPUTS] = held
     return CompensationGuard(
