@@ -20,6 +20,8 @@ import numpy as np
 from .exceptions import ArnsPinError, RunFailed, UsageError
 
 log = logging.getLogger("arns_pin")
+STRICT_HELP = ("refuse the URDF's benign export defects (no <limit>, CAD zero limits, massless "
+               "inertias, lost meshes, mimic joints) instead of repairing them")
 
 
 def _payload_from_spec(spec: str):
@@ -70,6 +72,7 @@ def _inspect_report(robot, q: np.ndarray) -> dict:
         "rank_H_wphi": null.rank,
         "null_space_dim": null.dim,
         "singular_values_H_wphi": null.singular_values.tolist(),
+        "repairs": [r.to_dict() for r in robot.repairs],
     }
 
 
@@ -96,12 +99,17 @@ def _print_inspect_body(report: dict) -> None:
         f"rank H_wphi = {report['rank_H_wphi']}, "
         f"reaction null space dimension = {report['null_space_dim']}"
     )
+    if report["repairs"]:
+        print("\nrepaired on import (--strict refuses these):")
+        for r in report["repairs"]:
+            where = f"line {r['line']}" if r["line"] is not None else "-"
+            print(f"  {where:<10} {r['element']}: {r['action']} [{r['kind']}]")
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     from .model import attach_payload, load_robot
 
-    robot = load_robot(args.source, ee_frame=args.ee_frame)
+    robot = load_robot(args.source, ee_frame=args.ee_frame, strict=args.strict)
     if args.payload is not None:
         robot = attach_payload(robot, args.payload)
     if args.q is None:
@@ -151,6 +159,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.full_log:
         scenario = scenario.replace(**{"sim.full_log": True})
+    if args.strict:
+        scenario = scenario.replace(**{"robot.strict": True})
     out = args.out or os.path.join("runs", scenario.name)
     jobs = args.jobs or (os.cpu_count() or 1)
     start = time.perf_counter()
@@ -164,7 +174,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     metrics = run_scenario(scenario, out, variants=_split_variants(args.variants),
                            duration=args.duration, jobs=jobs, resume=args.resume,
-                           progress=args.verbosity >= 0, on_done=on_done)
+                           progress=args.verbosity >= 0, on_done=on_done,
+                           cache=not args.no_cache)
     n_ok, n_failed = len(metrics["runs"]), len(metrics["failed"])
     print(f"scenario {scenario.name}: {n_ok} runs in {time.perf_counter() - start:.1f} s -> {out}")
     print(format_table(metrics))
@@ -206,7 +217,8 @@ def cmd_init(args: argparse.Namespace) -> int:
     from .sizing import write_scenario_file
 
     path = write_scenario_file(args.source, args.out, name=args.name, force=args.force,
-                               locked_joints=args.lock, ee_frame=args.ee_frame)
+                               locked_joints=args.lock, ee_frame=args.ee_frame,
+                               strict=args.strict)
     print(f"wrote {path}: run it with  arns-pin run {path}")
     return 0
 
@@ -234,6 +246,51 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_build(args: argparse.Namespace) -> int:
+    from .native.build import build_all, format_report
+
+    print(format_report(build_all()))
+    return 0
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return ""
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    import shutil
+
+    from .store import cache_entries, cache_limit, training_cache_dir, user_cache_root
+
+    training, native = training_cache_dir(), user_cache_root() / "native"
+    entries = cache_entries(training)
+    if args.action == "clear":
+        for entry in entries:
+            entry.path.unlink(missing_ok=True)
+        print(f"removed {len(entries)} training entries ({_size(sum(e.size for e in entries))}) "
+              f"from {training}")
+        if args.native and native.is_dir():
+            shutil.rmtree(native, ignore_errors=True)
+            print(f"removed the compiled kernels: {native}")
+        return 0
+    print(f"training cache  {training}")
+    for kind in ("identification", "elm"):
+        mine = [e for e in entries if e.path.name.startswith(f"{kind}-")]
+        print(f"  {kind:<15} {len(mine):4d} entries  {_size(sum(e.size for e in mine))}")
+    print(f"  total {_size(sum(e.size for e in entries))} of a {_size(cache_limit())} limit "
+          "(ARNS_PIN_CACHE_LIMIT; least recently used entries go first)")
+    libraries = sorted(native.glob("*/*.so")) if native.is_dir() else []
+    print(f"compiled kernels  {native}: {len(libraries)} libraries "
+          f"({_size(sum(p.stat().st_size for p in libraries))})")
+    for library in libraries:
+        print(f"  {library.parent.name}/{library.name}")
+    return 0
+
+
 def cmd_campaign(args: argparse.Namespace) -> int:
     from .campaign import run_campaign_cli
 
@@ -257,6 +314,7 @@ def _add_inspect(sub) -> None:
         "--json", nargs="?", const="-", metavar="FILE",
         help="write JSON (keys nq, nv, joints, H_w [kg m^2], H_wphi [kg m^2], ...) to FILE, or "
         "stdout without FILE")
+    inspect.add_argument("--strict", action="store_true", help=STRICT_HELP)
     inspect.set_defaults(func=cmd_inspect)
 
 
@@ -277,6 +335,10 @@ def _add_run(sub) -> None:
     run.add_argument("--full-log", action="store_true",
                      help="keep every step in the .npz (default: sim.log_rate [Hz])")
     run.add_argument("--no-figures", action="store_true", help="skip figures and report")
+    run.add_argument("--strict", action="store_true", help=STRICT_HELP + " (robot.strict)")
+    run.add_argument("--no-cache", action="store_true",
+                     help="train the ELMs afresh: neither read nor write the per-user training "
+                     "cache (arns-pin cache info)")
     run.set_defaults(func=cmd_run)
 
 
@@ -307,6 +369,7 @@ def _add_tools(sub) -> None:
                       help="joints held at zero, sized without them (robot.locked_joints; "
                       "default: the robot's own, e.g. panda's fingers; none: --lock alone)")
     init.add_argument("--ee-frame", default=None, help="grasp frame (default: automatic)")
+    init.add_argument("--strict", action="store_true", help=STRICT_HELP)
     init.set_defaults(func=cmd_init)
 
     lister = sub.add_parser("list", help="list planners, controllers, estimators, scenarios "
@@ -314,6 +377,16 @@ def _add_tools(sub) -> None:
     lister.add_argument("what", choices=["planners", "controllers", "estimators", "scenarios",
                                          "robots"])
     lister.set_defaults(func=cmd_list)
+
+    build = sub.add_parser("build", help="compile every kernel now (CI images, containers, "
+                           "cluster nodes): what, where, how long; a no-op when built")
+    build.set_defaults(func=cmd_build)
+    cache = sub.add_parser("cache", help="show or empty the per-user cache (trained ELMs, "
+                           "identification data, compiled kernels)")
+    cache.add_argument("action", choices=["info", "clear"])
+    cache.add_argument("--native", action="store_true",
+                       help="clear: the compiled kernels too (the next run rebuilds them)")
+    cache.set_defaults(func=cmd_cache)
 
 
 def _add_campaign(sub, full: bool = True) -> None:

@@ -42,7 +42,7 @@ from .results.metrics import compute_metrics
 from .scenario import Scenario, load_scenario
 from .schedule import Done, Task, execute
 from .sim import SimResult, simulate
-from .store import RunFolder
+from .store import RunFolder, training_cache_dir
 
 __all__ = [
     "Interrupted",
@@ -124,6 +124,7 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     result.meta.update(scenario=scenario.name, variant=spec.variant, seed=spec.seed,
                        planner=planner_name, controller=controller_name,
                        robot=objects.robot.source, joint_names=list(objects.robot.joint_names),
+                       repairs=[r.to_dict() for r in objects.robot.repairs],
                        scenario_path=scenario.path,
                        scenario_tables=scenario.data.model_dump(exclude_none=True))
     if hasattr(planner, "payload_report"):  # the identified target, beside the truth
@@ -386,8 +387,13 @@ def run_scenario(
     resume: bool = False,
     progress: bool = False,
     on_done: Callable[[RunOutcome, int, int], None] | None = None,
+    cache: bool = True,
 ) -> dict:
     """Run the scenario into ``out_dir``; returns the final ``metrics.json`` content.
+
+    ``cache``: read and write the identification data and trained ELMs in the per-user
+    training cache (:func:`~arns_pin.store.training_cache_dir`); ``False`` (``--no-cache``):
+    train afresh, into a temporary cache this call deletes.
 
     Raises:
         Interrupted: On Ctrl-C or SIGTERM, after ``metrics.json`` lists the finished runs.
@@ -401,8 +407,10 @@ def run_scenario(
     folder = RunFolder(out_dir, header)
     with folder.locked():
         todo = _resume_or_clear(folder, specs, header["fingerprint"], resume)
-        cache = str(folder.path / ".cache")
-        todo = [dataclasses.replace(s, cache_dir=cache) for s in todo]
+        # The per-user training cache, shared by every folder; without it, a temporary one
+        # (_execute): each training still runs once per command, not once per run.
+        cache_dir = str(training_cache_dir()) if cache else None
+        todo = [dataclasses.replace(s, cache_dir=cache_dir) for s in todo]
         total = len(specs)
 
         def finished(outcome: RunOutcome) -> None:

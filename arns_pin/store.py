@@ -7,13 +7,15 @@ Layout of a run folder ``DIR``::
     DIR/RUN.npz         one run's log (:class:`~arns_pin.sim.SimResult`)
     DIR/tasks.json      the tasks of the last ``run`` (identification, training, runs): their
                         process, start and end [s since the epoch], CPU [s], peak memory [MiB]
-    DIR/.cache/         identification data and trained ELMs (:mod:`arns_pin.identification`)
     DIR/.arns-pin.lock  held (``flock``) by the process writing the folder
 
 Every file is written to a temporary name in ``DIR`` and renamed, so a reader (or a crash, or a
 Ctrl-C) never sees half a file. ``metrics.json`` is rewritten after each run finishes, so the
 finished runs survive an interruption and ``--resume`` redoes only the missing ones, and only
 when the scenario's fingerprint is unchanged.
+
+The identification data and trained ELMs are not in the run folder: they live in the per-user
+training cache (:func:`training_cache_dir`, below), shared by every folder and campaign task.
 """
 
 from __future__ import annotations
@@ -21,19 +23,23 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import hashlib
 import json
 import os
+import pickle
 import socket
 import tempfile
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .exceptions import OutputLocked, UsageError
 
-__all__ = ["RunFolder", "atomic_path", "atomic_write_bytes", "atomic_write_json",
-           "check_output_folder"]
+__all__ = ["CacheEntry", "RunFolder", "atomic_path", "atomic_write_bytes", "atomic_write_json",
+           "cache_entries", "cache_limit", "check_output_folder", "evict", "read_entry",
+           "training_cache_dir", "user_cache_root", "write_entry"]
 
 LOCK_NAME = ".arns-pin.lock"
 
@@ -196,3 +202,136 @@ class RunFolder:
         data = {**self.header, "runs": runs, "failed": self.failed, "complete": complete}
         atomic_write_json(self.path / "metrics.json", data)
         return data
+
+
+# -- the per-user cache (issue 24) ---------------------------------------------------------------
+#
+#   $ARNS_PIN_CACHE (else $XDG_CACHE_HOME/arns-pin, else ~/.cache/arns-pin)
+#       native/      the compiled kernels (arns_pin.native)
+#       training/    identification data and trained ELMs (arns_pin.identification), one file
+#                    an entry: the SHA-256 of the payload, then the pickled payload
+#                    ($ARNS_PIN_TRAINING_CACHE puts it elsewhere)
+#
+# Training entries are shared by every run folder and campaign task of this user (and host, or
+# of every host if $ARNS_PIN_CACHE is on a shared file system). The folder is kept under
+# $ARNS_PIN_CACHE_LIMIT (default 2G): after each write, the least recently used entries (a read
+# touches an entry's mtime) are removed until the rest fit. Writers rename whole files into
+# place; the eviction runs under training/.lock, so two writers never evict each other's
+# half-counted entries.
+
+#: Default size limit of the training cache [bytes].
+DEFAULT_CACHE_LIMIT = 2 * 1024**3
+_UNITS = {"": 1, "K": 1024, "M": 1024**2, "G": 1024**3, "T": 1024**4}
+
+
+def user_cache_root() -> Path:
+    """The per-user cache: ``$ARNS_PIN_CACHE``, else ``$XDG_CACHE_HOME/arns-pin`` (``~/.cache``
+    without it)."""
+    if os.environ.get("ARNS_PIN_CACHE"):
+        return Path(os.environ["ARNS_PIN_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "arns-pin"
+
+
+def training_cache_dir() -> Path:
+    """The training cache's folder (identification data and trained ELMs):
+    ``$ARNS_PIN_TRAINING_CACHE``, else ``training`` in :func:`user_cache_root`. The trained ELMs
+    do not depend on the host (the compiled kernels do): a campaign's hosts may share this one
+    folder on a shared file system while each builds its kernels in its own cache."""
+    if os.environ.get("ARNS_PIN_TRAINING_CACHE"):
+        return Path(os.environ["ARNS_PIN_TRAINING_CACHE"])
+    return user_cache_root() / "training"
+
+
+def cache_limit() -> int:
+    """``$ARNS_PIN_CACHE_LIMIT`` [bytes] (``500M``, ``2G``, a number of bytes; ``0``: no entry
+    is kept past its run), default :data:`DEFAULT_CACHE_LIMIT`."""
+    text = os.environ.get("ARNS_PIN_CACHE_LIMIT", "").strip().upper().removesuffix("B")
+    if not text:
+        return DEFAULT_CACHE_LIMIT
+    unit = text[-1] if text[-1] in _UNITS else ""
+    try:
+        value = float(text[: len(text) - len(unit)])
+    except ValueError:
+        value = -1.0
+    if not value >= 0:
+        raise UsageError(f"ARNS_PIN_CACHE_LIMIT={os.environ['ARNS_PIN_CACHE_LIMIT']!r}: expected "
+                         "a size such as 500M or 2G")
+    return int(value * _UNITS[unit])
+
+
+@dataclass(frozen=True)
+class CacheEntry:
+    """One file of the training cache: its path, size [bytes] and last use [s since epoch]."""
+
+    path: Path
+    size: int
+    used: float
+
+
+def cache_entries(folder: Path) -> list[CacheEntry]:
+    """The entries of ``folder`` (not the lock, not a writer's temporary file), least recently
+    used first."""
+    entries = []
+    for path in folder.glob("*.pkl"):
+        with contextlib.suppress(OSError):  # removed meanwhile by another process
+            stat = path.stat()
+            entries.append(CacheEntry(path, stat.st_size, stat.st_mtime))
+    return sorted(entries, key=lambda e: (e.used, e.path.name))
+
+
+def read_entry(path: Path | None) -> tuple[Any | None, str]:
+    """``(object, "")`` from the cache file ``path``, or ``(None, why)``: ``""`` if absent,
+    else what is wrong with it (truncated, checksum, unpickling). A hit marks it used."""
+    if path is None:
+        return None, ""
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None, ""
+    digest, payload = blob[:32], blob[32:]
+    if len(blob) <= 32:
+        return None, f"truncated ({len(blob)} bytes)"
+    if hashlib.sha256(payload).digest() != digest:
+        return None, "checksum mismatch (truncated or corrupt)"
+    try:
+        obj = pickle.loads(payload)  # our own file, its checksum verified
+    except Exception as error:  # noqa: BLE001 - an unreadable cache entry is rebuilt
+        return None, f"cannot be read ({type(error).__name__})"
+    with contextlib.suppress(OSError):
+        os.utime(path)  # least recently used: a read is a use
+    return obj, ""
+
+
+def write_entry(path: Path | None, obj: Any, limit: int | None = None) -> None:
+    """Write ``obj`` to ``path`` (checksum, then pickle; atomic rename), then evict the least
+    recently used entries of its folder beyond ``limit`` [bytes] (default :func:`cache_limit`).
+    A cache that cannot be written only costs time: no error."""
+    if path is None:
+        return
+    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, hashlib.sha256(payload).digest() + payload)
+        evict(path.parent, cache_limit() if limit is None else limit, keep=path)
+
+
+def evict(folder: Path, limit: int, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used entries of ``folder`` until the rest fit in ``limit``
+    [bytes] (never ``keep``, the entry just written); the removed paths. Under the folder's
+    lock: concurrent writers evict one at a time."""
+    removed = []
+    with open(folder / ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        entries = cache_entries(folder)
+        total = sum(e.size for e in entries)
+        for entry in entries:
+            if total <= limit:
+                break
+            if keep is not None and entry.path == keep:
+                continue
+            with contextlib.suppress(FileNotFoundError):
+                entry.path.unlink()
+                removed.append(entry.path)
+            total -= entry.size
+    return removed

@@ -9,7 +9,25 @@ happens to create the first plant, so every single test stays within seconds; th
 
 from __future__ import annotations
 
+import os
+import tempfile
+
+import pytest
+
+# The suite exercises the compiled kernels: a missing one is compiled here, before the tests,
+# not in the background (the default; tests/test_background_build.py tests that mode).
+os.environ.setdefault("ARNS_PIN_BUILD", "wait")
+# Trained ELMs: never the user's cache (a test counts its trainings), one folder per test below.
+os.environ["ARNS_PIN_TRAINING_CACHE"] = os.environ["ARNS_PIN_TRAINING_CACHE_SESSION"] = (
+    tempfile.mkdtemp(prefix="arns-pin-test-training-"))
+
 _STATUS: list[str] = []
+
+
+@pytest.fixture(autouse=True)
+def _own_training_cache(monkeypatch, tmp_path_factory):
+    """Each test its own empty training cache (subprocesses inherit it)."""
+    monkeypatch.setenv("ARNS_PIN_TRAINING_CACHE", str(tmp_path_factory.mktemp("training")))
 
 
 def pytest_sessionstart(session) -> None:
@@ -25,3 +43,11 @@ def pytest_sessionstart(session) -> None:
 def pytest_report_header(config) -> str:
     plant, law = _STATUS if len(_STATUS) == 2 else ("unknown", "unknown")
     return f"arns-pin plant step: {plant}\narns-pin control law: {law}"
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    import shutil
+
+    session_cache = os.environ.get("ARNS_PIN_TRAINING_CACHE_SESSION")
+    if session_cache:
+        shutil.rmtree(session_cache, ignore_errors=True)

@@ -15,6 +15,16 @@ turns every compiled kernel off. A kernel that cannot be built or loaded gives o
 (logger ``arns_pin``, once per process) and the Python code runs instead: each compiled kernel
 is bit for bit its Python counterpart.
 
+No compiler on the critical path (issue 24): a process that finds a kernel missing does not
+compile it (~65 s and 2.2 GB for the two Pinocchio kernels). It starts one detached builder
+(``python -m arns_pin.native build --background``, niced, in its own session, so it outlives a
+short run and its memory is not the run's), runs the Python code meanwhile and says so in one
+line; the next :class:`~arns_pin.sim.Plant` of the process, and every later process, picks up the
+built library (:func:`refresh_pending`). One builder runs per cache at a time: it holds
+``builder.lock`` for its life, and a process only starts one if it can take that lock itself
+(the builder inherits it). ``ARNS_PIN_BUILD=wait`` compiles in the foreground instead (the old
+behaviour; the test suite's); ``arns-pin build`` compiles every kernel up front.
+
 The BLAS and LAPACK entry points are numpy's and scipy's own, found here and passed to the
 kernels as function pointers: numpy's ILP64 ``cblas_dgemv`` (what ``matmul`` and ``dot`` call)
 and scipy's ``dgesv``. A kernel that cannot find them is not used: it could not promise the
@@ -30,15 +40,18 @@ import logging
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from ..exceptions import ArnsPinError
+from ..store import user_cache_root
 
-__all__ = ["Loader", "NativeUnavailable", "build_cached", "cache_dir", "cache_key", "compiler",
-           "compiler_version", "gemv_pointer", "gesv_pointer", "numpy_blas_symbol",
-           "scipy_lapack_pointer"]
+__all__ = ["BuildPending", "Loader", "NativeUnavailable", "build_cached", "build_mode",
+           "builder_running", "cache_dir", "cache_key", "compiler", "compiler_version",
+           "gemv_pointer", "gesv_pointer", "numpy_blas_symbol", "refresh_pending",
+           "scipy_lapack_pointer", "start_background_build"]
 
 log = logging.getLogger("arns_pin")
 
@@ -60,6 +73,18 @@ class NativeUnavailable(ArnsPinError, RuntimeError):
         self.transient = transient
 
 
+class BuildPending(NativeUnavailable):
+    """The library is being compiled in the background (:func:`start_background_build`).
+
+    Attributes:
+        target: The library's path once built.
+    """
+
+    def __init__(self, message: str, target: Path) -> None:
+        super().__init__(message, transient=True)
+        self.target = target
+
+
 #: Compiler output that says the build ran out of resources, not that the source is wrong.
 RESOURCE_FAILURES = ("virtual memory exhausted", "out of memory", "cannot allocate memory",
                      "killed signal terminated program", "no space left on device")
@@ -77,10 +102,7 @@ def compiler() -> str:
 def cache_dir() -> Path:
     """The per-user cache of built libraries: ``$ARNS_PIN_CACHE/native``, else
     ``$XDG_CACHE_HOME/arns-pin/native`` (``~/.cache`` without it)."""
-    if os.environ.get("ARNS_PIN_CACHE"):
-        return Path(os.environ["ARNS_PIN_CACHE"]) / "native"
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "arns-pin" / "native"
+    return user_cache_root() / "native"
 
 
 def compiler_version(compiler_path: str) -> str:
@@ -110,12 +132,29 @@ def check(cmd: list[str], output: str, code: int) -> None:
                                 transient=transient)
 
 
+#: ``ARNS_PIN_BUILD``: ``background`` (the default: a missing kernel is compiled by a detached
+#: builder while the Python code runs) or ``wait`` (compiled here, blocking).
+BUILD_MODES = ("background", "wait")
+#: The libraries this process compiled itself (``arns-pin build`` reports built or found).
+COMPILED: set[Path] = set()
+
+
+def build_mode() -> str:
+    """``$ARNS_PIN_BUILD`` (:data:`BUILD_MODES`); an unknown value is :class:`NativeUnavailable`."""
+    mode = os.environ.get("ARNS_PIN_BUILD", "background") or "background"
+    if mode not in BUILD_MODES:
+        raise NativeUnavailable(f"ARNS_PIN_BUILD={mode!r}: expected background or wait")
+    return mode
+
+
 def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
                  message: str) -> Path:
     """``folder / name``, compiled first by ``compile_into(partial_path)`` if the cache has
-    none (blocking; ``message`` is logged once when it compiles).
+    none: here, blocking (``ARNS_PIN_BUILD=wait``; ``message`` is logged once when it
+    compiles), or by the background builder (the default: :class:`BuildPending`).
 
     Raises:
+        BuildPending: the library is being compiled in the background; the Python code runs.
         NativeUnavailable: the build failed now or before (the ``failed`` file says why).
     """
     try:
@@ -126,6 +165,12 @@ def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
     if target.exists():
         return target
     failed = folder / "failed"
+    if failed.exists():  # read without the lock: a builder writes it before it lets go
+        raise NativeUnavailable(f"{failed.read_text()} (delete {folder} to retry)")
+    if build_mode() == "background":
+        log_path = start_background_build()
+        raise BuildPending(f"being compiled in the background into {folder}, log {log_path}; "
+                           "later runs use it (arns-pin build compiles it now)", target)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it: wait for it
@@ -145,7 +190,98 @@ def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
                     failed.write_text(str(error))
                     raise
                 os.replace(partial, target)
+                COMPILED.add(target)
     return target
+
+
+# -- the background builder --------------------------------------------------------------------
+
+BUILDER_LOCK = "builder.lock"
+BUILDER_LOG = "build.log"
+#: The fd of ``builder.lock`` a started builder inherits (``--lock-fd``), -1 in a process that
+#: started none; a process starts at most one builder.
+_STARTED: dict[str, object] = {}
+
+
+def _try_lock(path: Path):
+    """``path`` opened and locked (exclusive, non-blocking), or ``None`` if another holds it."""
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle = open(path, "a")  # noqa: SIM115 - the caller keeps or closes it
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return None
+    return handle
+
+
+def builder_running() -> bool:
+    """Whether a background builder holds this cache's ``builder.lock`` now."""
+    handle = _try_lock(cache_dir() / BUILDER_LOCK)
+    if handle is None:
+        return True
+    handle.close()  # closing the only descriptor releases the lock
+    return False
+
+
+def start_background_build() -> Path:
+    """Start the detached builder of every kernel, unless one runs (or this process started
+    one); the path of its log. Only a process that takes ``builder.lock`` starts it, and the
+    builder inherits that lock: two processes never start two builders."""
+    folder = cache_dir()
+    log_path = folder / BUILDER_LOG
+    if _STARTED:
+        return log_path
+    handle = _try_lock(folder / BUILDER_LOCK)
+    _STARTED["log"] = log_path
+    if handle is None:  # a builder runs: it builds this kernel too
+        return log_path
+    try:
+        with open(log_path, "ab") as out:
+            # sh puts the builder in the background and exits: the builder is init's child (no
+            # zombie here) in its own session (Ctrl-C of this run does not reach it).
+            subprocess.Popen(
+                ["sh", "-c", 'exec "$@" </dev/null &', "sh", sys.executable, "-m",
+                 "arns_pin.native", "build", "--background", "--lock-fd", str(handle.fileno())],
+                stdout=out, stderr=subprocess.STDOUT, pass_fds=(handle.fileno(),),
+                start_new_session=True, env={**os.environ, "ARNS_PIN_BUILD": "wait"}).wait()
+    finally:
+        handle.close()  # the builder holds its own copy of the locked descriptor
+    return log_path
+
+
+def hold_builder_lock(lock_fd: int | None):
+    """In the builder: the inherited locked descriptor, or ``builder.lock`` taken (blocking:
+    ``arns-pin build`` waits for a builder that runs, then finds its libraries)."""
+    import fcntl
+
+    if lock_fd is not None:
+        return os.fdopen(lock_fd, "a")
+    path = cache_dir() / BUILDER_LOCK
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle = open(path, "a")  # noqa: SIM115 - held for the builder's life
+    fcntl.flock(handle, fcntl.LOCK_EX)
+    return handle
+
+
+#: Every loader of this process (for :func:`refresh_pending`).
+_LOADERS: list[Loader] = []
+
+
+def refresh_pending() -> None:
+    """Let the loaders waiting for a background build load again if it has ended (built or
+    failed), so the next plant, law or plan of this process uses the library. Called where a
+    simulation starts (:class:`~arns_pin.sim.Plant`), never within one."""
+    for loader in _LOADERS:
+        pending = loader.state.get("pending")
+        if pending is None:
+            continue
+        done = pending.exists() or (pending.parent / "failed").exists()
+        if done or not builder_running():
+            loader.state.clear()
+            loader.state["announced"] = True  # the first line was said: no second one
 
 
 def numpy_blas_symbol(names: Iterable[str], library_file: str | None = None) -> int:
@@ -210,6 +346,7 @@ class Loader:
         self.what = what
         self.open_library = open_library
         self.state: dict[str, object] = {}
+        _LOADERS.append(self)
 
     def load(self):
         """The loaded library, or ``None`` (and one logged line) if it cannot be used here."""
@@ -220,9 +357,21 @@ class Loader:
             else:
                 try:
                     state.update(library=self.open_library(), reason="")
+                except BuildPending as pending:
+                    self._wait_for(pending)
                 except LOAD_ERRORS as error:
                     self.refuse(str(error))
         return state["library"]
+
+    def _wait_for(self, pending: BuildPending) -> None:
+        """The Python code until the background build ends; one line for all kernels of the
+        process (the first one found missing)."""
+        announced = self.state.get("announced") or any(
+            loader.state.get("pending") is not None for loader in _LOADERS)
+        self.state.update(library=None, reason=str(pending), pending=pending.target)
+        if not announced:
+            log.warning("arns-pin: the Python %s is used (bit for bit the same) while the "
+                        "compiled kernels are %s", self.what, pending)
 
     def refuse(self, reason: str) -> None:
         """Mark the library unusable for this process, with one logged line (a failed load,

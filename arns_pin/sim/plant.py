@@ -46,6 +46,7 @@ from scipy.linalg import lapack
 
 from ..exceptions import SimulationError
 from ..model import SpaceRobot
+from ..native import refresh_pending
 from . import native
 
 __all__ = ["Plant"]
@@ -108,6 +109,7 @@ class Plant:
         """The compiled step of this model, or ``None`` for the Python step."""
         if self._requested == "python":
             return None
+        refresh_pending()  # a new simulation: a kernel built in the background meanwhile
         library = native.load()
         if library is None:
             if self._requested == "native":
