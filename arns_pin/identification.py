@@ -10,22 +10,23 @@ the nominal model for ``ct_elm`` and ``ct_elm_full``). The plant's accelerations
 exactly, so no differentiation noise enters. Every ELM variant of one kind trains on the same data.
 
 The identification data and the trained ELMs are computed once per (scenario, plan, seed) and
-kept on disk (``cache_dir``, under the run folder), keyed by a fingerprint of every scenario key
-that can change them, so a second ``run``, a ``--resume`` or a campaign reuses them (the
-runner computes each entry in one task, before the runs that read it: no two workers compute
-the same one). A cache file carries the SHA-256 of its payload: a corrupt or truncated file is
-rebuilt, never trusted.
+kept on disk (``cache_dir``: the per-user training cache, :func:`arns_pin.store.training_cache_dir`,
+unless ``--no-cache``), keyed by a fingerprint of every scenario key that can change them (the
+robot file's bytes included), so a second ``run`` into any folder, a ``--resume`` or a campaign
+task with the same key reuses them (the runner computes each entry in one task, before the runs
+that read it: no two workers compute the same one). A cache file carries the SHA-256 of its
+payload: a corrupt or truncated file is rebuilt with one logged line, never trusted. The cache
+is bounded (least recently used entries evicted, :func:`arns_pin.store.write_entry`).
 
 This module sits above the simulator (it runs one); the controllers themselves do not.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
+import logging
 import os
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,10 +39,12 @@ from .control.training import train_joint_elms, training_data_from_log
 from .exceptions import ScenarioError
 from .scenario import Scenario
 from .sim import SimResult, simulate
-from .store import atomic_write_bytes
+from .store import read_entry, write_entry
 
 __all__ = ["TrainingEntries", "cached", "identification_run", "prepare_training_data",
            "train_for_scenario", "training_entries", "training_key"]
+
+log = logging.getLogger("arns_pin")
 
 #: Which random stream each training method draws from (fixed, so results stay reproducible).
 _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
@@ -92,29 +95,16 @@ def training_key(scenario: Scenario, planner_name: str, controller_name: str, se
 # -- the disk cache -----------------------------------------------------------------------------
 
 def _read_cached(path: Path | None) -> Any | None:
-    """The object in ``path``, or ``None`` if it is missing, truncated or corrupt."""
-    if path is None:
-        return None
-    try:
-        blob = path.read_bytes()
-    except OSError:
-        return None
-    digest, payload = blob[:32], blob[32:]
-    if len(blob) <= 32 or hashlib.sha256(payload).digest() != digest:
-        return None
-    try:
-        return pickle.loads(payload)  # our own file, its checksum verified
-    except Exception:  # noqa: BLE001 - an unreadable cache entry is rebuilt, whatever broke
-        return None
+    """The object in ``path``, or ``None`` if it is missing, truncated or corrupt (then one
+    logged line: it is rebuilt, never trusted)."""
+    obj, problem = read_entry(path)
+    if problem:
+        log.warning("arns-pin: cache entry %s is %s: rebuilt", path, problem)
+    return obj
 
 
 def _write_cached(path: Path | None, obj: Any) -> None:
-    if path is None:
-        return
-    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    with contextlib.suppress(OSError):  # a cache that cannot be written only costs time
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(path, hashlib.sha256(payload).digest() + payload)
+    write_entry(path, obj)  # and the least recently used entries beyond the limit go
 
 
 def _cache_file(cache_dir: str | os.PathLike | None, name: str) -> Path | None:
@@ -123,7 +113,8 @@ def _cache_file(cache_dir: str | os.PathLike | None, name: str) -> Path | None:
 
 def cached(cache_dir: str | os.PathLike | None, name: str) -> bool:
     """Whether ``cache_dir/name`` holds a valid entry (present, checksum verified)."""
-    return _read_cached(_cache_file(cache_dir, name)) is not None
+    # Silent: the task that rebuilds a damaged entry reads it again and says so, once.
+    return read_entry(_cache_file(cache_dir, name))[0] is not None
 
 
 @dataclass(frozen=True)

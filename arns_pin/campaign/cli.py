@@ -9,6 +9,7 @@ cancels the tasks, closes the cluster and returns 130.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -42,6 +43,9 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--dashboard-address", default=":8787", metavar="HOST:PORT",
                         help="dashboard of the local cluster (':0': any free port)")
     parser.add_argument("--no-figures", action="store_true", help="report without figures")
+    parser.add_argument("--no-cache", action="store_true",
+                        help="train every ELM afresh: neither read nor write the per-user "
+                        "training cache (arns-pin cache info)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -97,6 +101,18 @@ def _finish(campaign, out: Path, joint_names, figures: bool) -> None:
     print(f"\nwrote {parquet}, {csv.name}, summary.csv, {md.name}, {page.name}")
 
 
+def _cache_line(scheduler: str | None, training: bool) -> str:
+    """Which cache the tasks use: the compiled kernels are built once per host (one builder
+    per user cache, the others run the Python code meanwhile), the ELMs trained once per key."""
+    from ..store import user_cache_root
+
+    what = "kernels and trained ELMs" if training else "kernels (--no-cache: no trained ELMs)"
+    if scheduler is None:
+        return f"cache: {what} in {user_cache_root()}"
+    return (f"cache: {what} in each worker host's per-user cache ($ARNS_PIN_CACHE there, else "
+            "~/.cache/arns-pin), built and trained once per host")
+
+
 def run_campaign_cli(args: argparse.Namespace) -> int:
     """Run ``campaign`` with the options of :func:`add_campaign_arguments`; the exit code."""
     from .engine import execute
@@ -105,10 +121,13 @@ def run_campaign_cli(args: argparse.Namespace) -> int:
     workers = _validate(args)
     campaign = load_campaign(args.file, draws=args.draws, variants=args.variants,
                              duration=args.duration)
+    if args.no_cache:
+        campaign = dataclasses.replace(campaign, training_cache=False)
     out = Path(args.out or os.path.join("runs", campaign.name))
     joint_names = _joint_names(campaign)
     print(f"campaign {campaign.name}: {campaign.draws} draws x {len(campaign.variants)} "
           f"variants -> {out}", flush=True)
+    print(_cache_line(args.scheduler, campaign.training_cache), flush=True)
     outcome = execute(
         campaign, out, workers=workers, scheduler=args.scheduler, resume=args.resume,
         keep_logs=args.keep_logs, progress=not args.quiet and sys.stderr.isatty(),

@@ -99,11 +99,14 @@ def _simulate(campaign: Campaign, overrides: dict, variant: str, seed: int, log_
 
     from ..results.metrics import compute_metrics
     from ..runner import RunSpec, run_variant
+    from ..store import training_cache_dir
 
     scenario = campaign.scenario_for(overrides)
+    # This host's per-user cache, resolved here on the worker: one training per key and host.
+    cache = str(training_cache_dir()) if campaign.training_cache else None
     # Small matrices: threaded BLAS only contends with the other workers on the same cores.
     with threadpool_limits(limits=1):
-        result = run_variant(RunSpec(scenario, variant, variant, seed, None))
+        result = run_variant(RunSpec(scenario, variant, variant, seed, None, cache))
         metrics = compute_metrics(result)
     joint_names = result.meta.get("joint_names")
     if log_path is not None:

@@ -45,6 +45,9 @@ class Campaign:
         draws: Number of draws to run (the file's, or ``--draws``).
         duration: ``--duration`` override [s], or ``None``.
         fingerprint: SHA-256 of everything a task result depends on.
+        training_cache: The tasks read and write identification data and trained ELMs in
+            the per-user training cache of the host they run on (``--no-cache``: ``False``,
+            each task trains afresh). Not in the fingerprint: the results are the same.
     """
 
     spec: CampaignSpec
@@ -53,6 +56,7 @@ class Campaign:
     draws: int
     duration: float | None
     fingerprint: str
+    training_cache: bool = True
 
     @property
     def name(self) -> str:
