@@ -143,7 +143,8 @@ def test_memory_estimate_matches_the_allocation():
     rows = config.log_rows
     assert rows == 300 + 1  # 100 Hz and the capture step at 0.5055 s (between two rows)
     log = SimResult.allocate("x", rows, 10, 9, 3)
-    allocated = sum(getattr(log, name).nbytes for name in LOGGED)
+    believed = ("believed_base_rate", "believed_base_attitude")  # not in the reference loop
+    allocated = sum(getattr(log, name).nbytes for name in (*LOGGED, *believed))
     assert SimResult.memory_bytes(rows, 10, 9, 3) == allocated
 
 

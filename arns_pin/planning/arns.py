@@ -114,6 +114,7 @@ from .base import (
     PlannerStep,
     RNSSettings,
     compiled_plan_step,
+    momentum_base_rate,
     reference_joint_rates,
     rns_joint_rates,
 )
@@ -246,6 +247,24 @@ class ARNSPlanner(Planner):
                                  meas.q)
         return PlannerStep(qdot_d, coupling, L_g, *self._last)
 
+    def _belief_nominal(self, q: np.ndarray) -> Coupling:
+        """The nominal coupling at ``q`` on the believed rate's own ``pin.Data`` (the plan's
+        ``data`` and its attributes are left as they are)."""
+        data = self.__dict__.get("_belief_data") or self.__dict__.setdefault(
+            "_belief_data", self.robot.model.createData())
+        return coupling_from_map(self.robot.model, data, q)
+
+    def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
+        """Momentum form: ``H_w_hat^-1 (L_g_hat - H_wphi_hat qdot)`` from ``Theta`` before this
+        step's update (``L_g_hat = s_L Theta[0]``, the conserved momentum the regression holds),
+        at the nominal ``H(q)`` of this step. Zero when the estimate predicts the measured
+        ``omega_b``: the base-rate share of the regression's a-priori residual.
+        ``None`` before the first :meth:`reset`."""
+        if self.scales is None:
+            return None
+        coupling, L_g = ARNSPlanner.estimate(self, self._belief_nominal(meas.q))
+        return momentum_base_rate(coupling.H_w, coupling.H_wphi, L_g, meas.v[6:])
+
 
 class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
     """ARNS on the base-attitude regression ``omega_b = A(q) qdot + b`` (an alternative form).
@@ -341,6 +360,22 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
             return None
         qdot, (A_g, H_wphi, L_g) = step
         return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], H_wphi), L_g, *self._last)
+
+    def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
+        """Attitude form: ``A_hat(q) qdot + b_hat`` from ``Theta`` before this step's update
+        (``A_hat = A_nom(q) + s_y / s_q Theta_A``, ``b_hat = s_y Theta_b``): the regression's
+        own a-priori prediction of ``omega_b``, so ``omega_hat - omega_b`` is ``s_y`` times its
+        a-priori residual. Read from ``estimator.theta``, which the compiled plan between
+        updates only reads. NaN where ``H_w,nom`` is singular; ``None`` before the first
+        :meth:`reset`."""
+        if self.scales is None:
+            return None
+        try:
+            A_nom = self._belief_nominal(meas.q).attitude_map
+        except np.linalg.LinAlgError:
+            return np.full(3, np.nan)
+        theta_A, theta_b, ratio = self._views
+        return (A_nom + ratio * theta_A).dot(meas.v[6:]) + self.scales.omega * theta_b
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         # The ratio and the views of theta are made once per reset (the estimator's theta is

@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from ..exceptions import ScenarioError
 from ..linalg import bound_rates, damped_pinv
@@ -39,6 +40,7 @@ __all__ = [
     "Planner",
     "PlannerStep",
     "RNSSettings",
+    "momentum_base_rate",
     "rns_joint_rates",
 ]
 
@@ -51,11 +53,14 @@ class Measurement(NamedTuple):
         q: (nq,) configuration: base pose (navigation, star tracker) and joint encoders.
         v: (nv,) ``[v_b, omega_b, qdot]``: base twist in base axes (navigation, gyro) [m/s],
             [rad/s] and joint rates [rad/s].
+        tau: (n,) the actuation torque ``u`` applied over the previous control step [N m]
+            (the disturbance not included), or ``None`` before the first step.
     """
 
     t: float
     q: np.ndarray
     v: np.ndarray
+    tau: np.ndarray | None = None
 
 
 class PlannerStep(NamedTuple):
@@ -294,6 +299,20 @@ def reference_joint_rates(coupling: Coupling, L_g: np.ndarray, xi_dot: np.ndarra
 native_plan.register_check(lambda library: plan_check.check_rates(library, reference_joint_rates))
 
 
+def momentum_base_rate(H_w: np.ndarray, H_wphi: np.ndarray, L_g: np.ndarray,
+                       qdot: np.ndarray) -> np.ndarray:
+    """``omega_b = H_w^-1 (L_g - H_wphi qdot)`` (3,), base axes [rad/s] (Eq. 18 solved for the
+    base rate): the base rate that a coupling ``(H_w, H_wphi)`` [kg m^2] and a momentum ``L_g``
+    about the CoM (world axes) [N m s] predict for the joint rates ``qdot`` (n,) [rad/s].
+
+    NaN (3,) where ``H_w`` is singular; a non-finite input gives a non-finite rate (no base
+    rate follows from either). LAPACK's ``dgesv`` directly (``np.linalg.solve``'s LU without
+    its ~3 us of gufunc set-up).
+    """
+    _, _, x, info = lapack.dgesv(H_w, L_g - H_wphi.dot(qdot))
+    return x if info == 0 else np.full(3, np.nan)
+
+
 def attitude_error(R0: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``log3(R_0^T R)`` (3,), base axes [rad]."""
     R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
@@ -301,7 +320,11 @@ def attitude_error(R0: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 class Planner(ABC):
-    """A joint-rate planner. ``reset`` at capture, then ``plan`` every control step."""
+    """A joint-rate planner. ``reset`` at capture, then ``plan`` every control step.
+
+    Implements :class:`arns_pin.plugins.PlannerInterface`; a plug-in planner may subclass it
+    (for :meth:`omega_des` and the settings of Eq. 19) or implement the interface alone.
+    """
 
     name: str = "planner"
 
@@ -325,3 +348,18 @@ class Planner(ABC):
     @abstractmethod
     def plan(self, meas: Measurement) -> PlannerStep:
         """Desired joint rates for this measurement."""
+
+    def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
+        """The base rate (3,) [rad/s, base axes] that the planner's estimate, as held *before*
+        this step's update, predicts for the measured joint rates ``meas.v[6:]``.
+
+        It is the estimate's a-priori prediction error made visible (the loop integrates it
+        into a believed base attitude, :mod:`arns_pin.sim.belief`): a coupling that is right
+        predicts the base rate that occurs. Call it after :meth:`reset` and before
+        :meth:`plan` of the same step; it reads the estimate and changes nothing the plan uses
+        (observation only: the run is bit for bit the same with or without it). NaN (3,) where
+        the estimate gives no base rate (a singular ``H_w_hat``).
+
+        ``None`` for a planner without an estimate of ``H`` (this default; ``free``).
+        """
+        return None

@@ -142,6 +142,7 @@ from .base import (
     PlannerStep,
     RNSSettings,
     compiled_plan_step,
+    momentum_base_rate,
     reference_joint_rates,
     rns_joint_rates,
 )
@@ -529,6 +530,25 @@ class InertialARNSPlanner(native_plan.KernelHolder, Planner):
                                  meas.q)
         return PlannerStep(qdot_d, coupling, L_g, self.estimator.forgetting_factor,
                            self._trace_P, self._last_error)
+
+    def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
+        """``H_w_hat^-1 (L_g_hat - H_wphi_hat qdot)`` from the estimate before this step's
+        update: ``H_hat`` is Pinocchio's coupling of the estimated model (the nominal robot with
+        the body ``w pi_hat`` the plan uses, :attr:`model_est`), ``L_g_hat = L_O_hat - c_hat x
+        p_hat`` the conserved momentum the block RLS holds (``theta[:6]``, about the estimated
+        model's CoM). Zero when the estimated model and momentum predict the measured
+        ``omega_b``: the angular part of the regression's a-priori residual, seen as a base rate.
+        (The plan's own ``L_g = H_hat v`` would predict ``omega_b`` exactly, whatever ``H_hat``.)
+        Computed on its own ``pin.Data`` of ``model_est``, which the compiled plan after the
+        ramp leaves as the last update set it. ``None`` before the first :meth:`reset`."""
+        if self._scales is None:
+            return None
+        data = self.__dict__.get("_belief_data") or self.__dict__.setdefault(
+            "_belief_data", self.model_est.createData())
+        A_g = pin.computeCentroidalMap(self.model_est, data, meas.q)
+        momentum = self.momentum_estimate()
+        L_g = momentum[3:6] - pin.skew(data.com[0]).dot(momentum[:3])
+        return momentum_base_rate(A_g[3:6, 3:6], A_g[3:6, 6:], L_g, meas.v[6:])
 
     def _kernel(self):
         """The compiled plan of the estimated model (:class:`~arns_pin.native.plan.

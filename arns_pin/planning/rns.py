@@ -6,7 +6,14 @@ import numpy as np
 
 from ..model import SpaceRobot
 from ..momentum import coupling_from_map
-from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from .base import (
+    Measurement,
+    Planner,
+    PlannerStep,
+    RNSSettings,
+    momentum_base_rate,
+    rns_joint_rates,
+)
 
 __all__ = ["HoldPlanner", "RNSPlanner"]
 
@@ -35,6 +42,16 @@ class RNSPlanner(Planner):
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
                                  meas.q)
         return PlannerStep(qdot_d, coupling, L_g)
+
+    def believed_base_rate(self, meas: Measurement) -> np.ndarray:
+        """The oracle believes the truth: ``H_w^-1 (L_g - H_wphi qdot)`` with Pinocchio's
+        coupling and ``L_g = H v`` of the measurement (its plan's momentum), which is the
+        measured ``omega_b`` to round-off: the end-to-end check of the believed base."""
+        data = self.__dict__.get("_belief_data") or self.__dict__.setdefault(
+            "_belief_data", self.robot.model.createData())
+        coupling = coupling_from_map(self.robot.model, data, meas.q)
+        L_g = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
+        return momentum_base_rate(coupling.H_w, coupling.H_wphi, L_g, meas.v[6:])
 
 
 class HoldPlanner(Planner):

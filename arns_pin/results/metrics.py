@@ -33,6 +33,10 @@ rows, which were then every step.
   (``{"lower": (n,), "upper": (n,)}``, multi-turn joint coordinates, ``inf`` if unlimited) is
   present; ``None`` otherwise.
 - ``tracking_*_rad``: per joint, of ``e = q - q_d``: signed mean (Table 3), RMS, max |e|.
+- ``believed_base_angle_peak_rad``, ``_final_rad``: the angle ``|log3(R^T R_hat)|`` between the
+  true base and the base the planner's estimate believes (:mod:`arns_pin.sim.belief`), and
+  ``believed_base_stopped_at_s``, where a singular ``H_w_hat`` stopped it; ``None`` for a
+  planner without an estimate of ``H``.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from ..identifiability import (
     excited_subspace_from_information,
     identifiable_H_error,
 )
+from ..sim.belief import quat_angle
 from ..sim.result import SimResult
 from ..sim.run_metrics import LoopMetrics, coupling_errors
 
@@ -109,11 +114,30 @@ def _metrics_from_log(result: SimResult) -> dict:
     if limits:
         limits = (np.asarray(limits["lower"], float), np.asarray(limits["upper"], float))
     dt = float(result.meta.get("dt", 0.0)) or float(result.t[1] - result.t[0])
-    return LoopMetrics.from_arrays(
+    metrics = LoopMetrics.from_arrays(
         result.q[sl], result.v[sl], result.H_true[sl], result.momentum[sl],
         result.momentum_ref[sl], result.H_hat[sl], result.joint_positions[sl], result.q_d[sl],
         dt, joint_limits=limits or None,
     ).finish()
+    metrics.update(believed_base_metrics(result))
+    return metrics
+
+
+def believed_base_metrics(result: SimResult) -> dict:
+    """The believed-base metrics from the logged rows (every step in a full log): the angle
+    between ``q``'s base and ``believed_base_attitude`` [rad]; ``None`` without a belief."""
+    belief = result.meta.get("believed_base") or {}
+    if not belief.get("available"):
+        return {"believed_base_angle_peak_rad": None, "believed_base_angle_final_rad": None,
+                "believed_base_stopped_at_s": None}
+    sl = result.after_capture
+    angles = quat_angle(result.q[sl, 3:7], result.believed_base_attitude[sl])
+    finite = angles[np.isfinite(angles)]
+    return {
+        "believed_base_angle_peak_rad": float(finite.max(initial=0.0)),
+        "believed_base_angle_final_rad": float(finite[-1]) if finite.size else 0.0,
+        "believed_base_stopped_at_s": belief.get("stopped_at_s"),
+    }
 
 
 def compute_metrics(result: SimResult) -> dict:

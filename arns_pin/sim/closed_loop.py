@@ -10,6 +10,10 @@ One control step of period ``dt`` (zero-order hold):
 5. the plant integrates one RKMK4 step with ``u + d`` (joint disturbance) and the external
    impulse, if any.
 
+Between 2 and 3 the planner's estimate, as held before its update of this step, gives the
+believed base rate (:meth:`~arns_pin.planning.Planner.believed_base_rate`), integrated into the
+believed base attitude (:mod:`.belief`): observation only, nothing the loop computes reads it.
+
 Before capture the arm holds its initial posture.
 
 Logging and metrics. The metrics are accumulated on every step after capture
@@ -39,6 +43,7 @@ from ..model import Payload, SpaceRobot, attach_payload
 from ..native import plan as native_plan
 from ..native import plan_check
 from ..planning import Measurement, Planner
+from .belief import BelievedBase
 from .capture import TargetMotion, capture_velocity
 from .disturbances import Impulse, JointDisturbance, SensorNoise
 from .plant import Plant
@@ -253,6 +258,29 @@ class _Loop:
         self.odometer = JointOdometer(robot, q_init)
         self.q_d = self.odometer.theta.copy()
         self.zero = np.zeros(robot.n_joints)
+        self.belief: BelievedBase | None = None
+        self.last_u: np.ndarray | None = None
+
+    def _believe(self, t: float, meas: Measurement, row: int, just_captured: bool) -> None:
+        """The believed base rate of this step (before the plan's update), buffered for the
+        believed attitude and stored in the log row (if any). At the capture step it decides:
+        a planner that returns ``None`` holds no estimate of ``H``, and no belief is kept."""
+        if just_captured:
+            rate = self.planner.believed_base_rate(meas)
+            if rate is None:
+                self.log.meta["believed_base"] = {
+                    "available": False,
+                    "reason": f"planner {self.planner.name!r} holds no estimate of H"}
+                return
+            self.belief = BelievedBase(self.config.dt, self.log.believed_base_attitude)
+        elif self.belief is None:
+            return
+        else:
+            rate = self.planner.believed_base_rate(meas)
+        plant = self.plant
+        self.belief.record(t, plant.q, plant.v[3:6], rate, row)
+        if row >= 0:
+            self.log.believed_base_rate[row] = rate
 
     def _capture(self, row: int) -> None:
         """The grasp: momentum-conserving velocity jump, model switch, reference restart."""
@@ -289,10 +317,12 @@ class _Loop:
         t = k * dt
         just_captured = k == self.capture_step
         tic = clock()
-        meas = _measure(plant, t, config.noise, rng)
+        meas = _measure(plant, t, config.noise, rng, self.last_u)
         joints = self.odometer.update(plant.q)
         if just_captured:
             self.planner.reset(meas)
+        if is_captured:
+            self._believe(t, meas, row, just_captured)
         toc = clock()
         timers.other += toc - tic
         if is_captured:
@@ -308,6 +338,7 @@ class _Loop:
         inertia = joint_inertia_diagonal(self.robot, self.nominal_data, meas.q)
         self.controller.observe(meas.q, meas.v)
         u = self.controller.torque(joints, meas.v[6:], ref, inertia, dt)
+        self.last_u = u  # the next measurement's tau (a planner may read the torque)
         toc = clock()
         timers.controller += toc - tic
         d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
@@ -335,6 +366,18 @@ class _Loop:
         if not (np.isfinite(plant.q).all() and np.isfinite(plant.v).all()):
             raise SimulationError("the simulation diverged (non-finite final state)")
         log.meta["loop_metrics"] = self.metrics.finish()
+        if self.belief is not None:
+            belief = self.belief.finish()
+            log.meta["believed_base"] = {
+                "available": True, "stopped_at_s": belief["believed_base_stopped_at_s"],
+                "reason": self.belief.stop_reason}
+        else:  # no estimate of H (or no step after capture): no believed base
+            belief = dict.fromkeys(("believed_base_angle_peak_rad",
+                                    "believed_base_angle_final_rad",
+                                    "believed_base_stopped_at_s"))
+            log.meta.setdefault("believed_base", {"available": False,
+                                                  "reason": "no step after capture"})
+        log.meta["loop_metrics"].update(belief)
         if config.joint_limits is not None:
             lower, upper = config.joint_limits
             log.meta["joint_limits"] = {"lower": np.asarray(lower, float).tolist(),
@@ -361,10 +404,12 @@ class _Loop:
         return log
 
 
-def _measure(plant: Plant, t: float, noise: SensorNoise, rng: np.random.Generator) -> Measurement:
-    """The measurement: copies of the plant's state, with sensor noise if any."""
+def _measure(plant: Plant, t: float, noise: SensorNoise, rng: np.random.Generator,
+             tau: np.ndarray | None = None) -> Measurement:
+    """The measurement: copies of the plant's state, with sensor noise if any, and the torque
+    ``tau`` of the previous step."""
     v = plant.v.copy()
     if noise.enabled:
         v[3:6] += noise.omega_std * rng.standard_normal(3)
         v[6:] += noise.qdot_std * rng.standard_normal(v.size - 6)
-    return Measurement(t, plant.q.copy(), v)
+    return Measurement(t, plant.q.copy(), v, tau)

@@ -34,11 +34,12 @@ _ARRAYS = (
     "t", "q", "v", "joint_positions", "tau", "disturbance", "q_d", "qdot_d", "qddot_d", "qddot",
     "inertia_diag",
     "H_true", "H_hat", "L_true", "L_hat", "momentum", "momentum_ref", "forgetting_factor",
-    "trace_P", "prior_error",
+    "trace_P", "prior_error", "believed_base_rate", "believed_base_attitude",
 )
 
 #: Arrays kept in float64 on disk (see the module docstring); the others are float32.
-FLOAT64 = frozenset({"t", "q", "joint_positions", "q_d", "momentum", "momentum_ref"})
+FLOAT64 = frozenset({"t", "q", "joint_positions", "q_d", "momentum", "momentum_ref",
+                     "believed_base_attitude"})
 
 #: Named dimensions of every array, in order (``to_xarray``).
 DIMS: dict[str, tuple[str, ...]] = {
@@ -50,7 +51,12 @@ DIMS: dict[str, tuple[str, ...]] = {
     "L_true": ("time", "axis"), "L_hat": ("time", "axis"),
     "momentum": ("time", "momentum_component"), "momentum_ref": ("time", "momentum_component"),
     "forgetting_factor": ("time",), "trace_P": ("time",), "prior_error": ("time",),
+    "believed_base_rate": ("time", "axis"), "believed_base_attitude": ("time", "quaternion"),
 }
+
+#: Arrays added after the first files were written: NaN when an older file lacks them
+#: (``meta["believed_base"]`` is then absent too, which says why).
+_OPTIONAL = ("believed_base_rate", "believed_base_attitude")
 
 
 @dataclass
@@ -76,6 +82,14 @@ class SimResult:
         momentum: (N, 6) ``[p; L_g]`` of the plant; momentum_ref: (N, 6) the conserved value
             (changed only by the external impulse).
         forgetting_factor, trace_P, prior_error: (N,) estimator signals (NaN without one).
+        believed_base_rate: (N, 3) ``omega_hat_b``, the base rate the planner's estimate
+            (held before the step's update) predicts for the joint rates that occurred, base
+            axes [rad/s] (:meth:`arns_pin.planning.Planner.believed_base_rate`; NaN before
+            capture and for a planner without an estimate of ``H``).
+        believed_base_attitude: (N, 4) the believed base orientation, quaternion (x, y, z, w)
+            in world axes, integrated from the capture (:mod:`arns_pin.sim.belief`; NaN where
+            there is none, and after a step where ``H_w_hat`` was singular).
+            ``meta["believed_base"]`` says whether the run has it, and where it stopped.
         capture_index: Step index of the grasp.
         meta: JSON-able settings and timings.
     """
@@ -101,6 +115,8 @@ class SimResult:
     forgetting_factor: np.ndarray
     trace_P: np.ndarray
     prior_error: np.ndarray
+    believed_base_rate: np.ndarray
+    believed_base_attitude: np.ndarray
     capture_index: int = 0
     meta: dict = field(default_factory=dict)
 
@@ -120,13 +136,14 @@ class SimResult:
             H_true=np.zeros((steps, 3, 3 + n)), H_hat=nan(steps, 3, 3 + n),
             L_true=np.zeros((steps, 3)), L_hat=nan(steps, 3), momentum=np.zeros((steps, 6)),
             momentum_ref=np.zeros((steps, 6)), forgetting_factor=nan(steps), trace_P=nan(steps),
-            prior_error=nan(steps),
+            prior_error=nan(steps), believed_base_rate=nan(steps, 3),
+            believed_base_attitude=nan(steps, 4),
         )
 
     @staticmethod
     def memory_bytes(rows: int, nq: int, nv: int, n: int) -> int:
         """Bytes :meth:`allocate` needs for ``rows`` rows (float64 in memory) [B]."""
-        per_row = (1 + nq + nv + 8 * n + 2 * 3 * (3 + n) + 2 * 3 + 2 * 6 + 3)
+        per_row = (1 + nq + nv + 8 * n + 2 * 3 * (3 + n) + 2 * 3 + 2 * 6 + 3 + 3 + 4)
         return 8 * rows * per_row
 
     def record(self, k, t, plant, joints, A_g, u, d, ref, step, inertia) -> None:
@@ -195,6 +212,9 @@ class SimResult:
                 if "joint_positions" not in kwargs:  # files from before the field existed
                     n = kwargs["tau"].shape[1]
                     kwargs["joint_positions"] = kwargs["q"][:, 7 : 7 + n]
+                rows = kwargs["t"].shape[0]
+                for name, width in zip(_OPTIONAL, (3, 4)):  # files from before the belief
+                    kwargs.setdefault(name, np.full((rows, width), np.nan))
                 kwargs["name"] = str(npz["name"])
                 kwargs["capture_index"] = int(npz["capture_index"])
                 kwargs["meta"] = json.loads(str(npz["meta"]))
