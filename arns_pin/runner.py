@@ -29,7 +29,7 @@ import os
 import sys
 import tempfile
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -453,8 +453,14 @@ def _resume_or_clear(folder: RunFolder, specs: list[RunSpec], fingerprint: str,
 
 # -- the Python front end -----------------------------------------------------------------------
 
-class ResultSet:
-    """The runs of one :func:`run`: ``.metrics`` (one row per run), ``[name]`` the log.
+class ResultSet(Mapping):
+    """The runs of one :func:`run`, a read-only mapping run name -> log (:class:`SimResult`),
+    and ``.metrics`` (one row per run).
+
+    Its keys are the runs that finished, in the scenario's order (``list(results)``,
+    ``"free" in results``, ``results.items()``); a failed run is not a key, it is in
+    :attr:`failed` and ``results[name]`` says why. A log written to a folder is read from
+    it at each access.
 
     Attributes:
         scenario: The scenario that was run.
@@ -468,10 +474,26 @@ class ResultSet:
 
     @property
     def names(self) -> list[str]:
+        """Every run's name, failed or not."""
         return [o.name for o in self.outcomes]
 
+    @property
+    def failed(self) -> dict[str, str]:
+        """The failed runs: name -> error."""
+        return {o.name: o.error for o in self.outcomes if o.error is not None}
+
+    def __iter__(self):
+        return (o.name for o in self.outcomes if o.error is None)
+
+    def __len__(self) -> int:
+        return sum(1 for o in self.outcomes if o.error is None)
+
+    def __contains__(self, name) -> bool:
+        outcome = self._by_name.get(name) if isinstance(name, str) else None
+        return outcome is not None and outcome.error is None
+
     def __getitem__(self, name: str) -> SimResult:
-        outcome = self._by_name.get(name)
+        outcome = self._by_name.get(name) if isinstance(name, str) else None
         if outcome is None:
             raise KeyError(f"no run {name!r}; runs: {', '.join(self.names)}")
         if outcome.error is not None:
