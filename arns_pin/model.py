@@ -19,6 +19,7 @@ Model gravity is set to zero: a free-floating system feels no external force.
 from __future__ import annotations
 
 import copy
+import logging
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -29,7 +30,14 @@ import numpy as np
 import pinocchio as pin
 
 from .exceptions import FrameNotFound, MasslessRoot, ModelError
-from .validation import capture_c_stderr, validate_inertia, validate_model_inertias, validate_urdf
+from .validation import (
+    Repair,
+    UrdfSummary,
+    capture_c_stderr,
+    validate_inertia,
+    validate_model_inertias,
+    validate_urdf,
+)
 
 __all__ = [
     "Base",
@@ -146,6 +154,9 @@ class SpaceRobot:
         package_dirs: Folders searched for ``package://`` meshes.
         base: The satellite body added under a fixed-base arm, or ``None``.
         locked_joints: Joint names locked at their neutral value (e.g. panda's fingers).
+        repairs: What loading repaired in the URDF (:mod:`arns_pin.validation.repairs`).
+        urdf_xml: The repaired URDF text Pinocchio was given (mesh paths absolute), or ``None``
+            where the file was read as it is.
     """
 
     model: pin.Model
@@ -158,6 +169,8 @@ class SpaceRobot:
     base: Base | None = None
     locked_joints: tuple[str, ...] = ()
     payloads: tuple[tuple[Payload, int], ...] = ()
+    repairs: tuple[Repair, ...] = ()
+    urdf_xml: str | None = None
 
     @property
     def nq(self) -> int:
@@ -245,6 +258,7 @@ def load_robot(
     base: Base | None = None,
     ee_frame: str | None = None,
     locked_joints: Sequence[str] | None = None,
+    strict: bool = False,
 ) -> SpaceRobot:
     """Load a free-floating space robot.
 
@@ -257,27 +271,28 @@ def load_robot(
         ee_frame: The end-effector frame. Default: the frame ``ee`` if the model has one, the
             known tool frame of an example-robot-data arm, else the last body frame.
         locked_joints: Joints to lock at zero (``pin.buildReducedModel``). Default: the grippers
-            of example-robot-data arms (panda's two fingers), nothing for a URDF.
+            of example-robot-data arms (panda's two fingers), nothing for a URDF. Mimic joints
+            are always locked (a repair, see :mod:`arns_pin.validation.repairs`).
+        strict: Refuse the URDF's benign export defects instead of repairing them.
 
     Returns:
-        The robot with a free-flyer root joint and zero gravity.
+        The robot with a free-flyer root joint and zero gravity; ``robot.repairs`` lists what
+        was repaired, each also logged once per process as one warning line.
 
     Raises:
         ModelError: the file is missing or broken, the name is unknown, a body is physically
             invalid, or a frame or joint name does not exist.
     """
     source_str = os.fspath(source)
-    path = Path(source_str)
-    is_file = path.suffix.lower() == ".urdf" or os.sep in source_str or path.is_file()
-    if is_file:
-        validate_urdf(path)
-        urdf_path, package_dirs, default_locked, default_ee = path, (str(path.parent),), (), None
-    else:
-        urdf_path, package_dirs, default_locked, default_ee = _example_robot_urdf(source_str)
-        if base is None:
-            base = Base()
+    summary, urdf_path, package_dirs, default_locked, default_ee = _read_source(source_str,
+                                                                                strict)
+    if default_ee is not None or urdf_path.name != Path(source_str).name:
+        base = Base() if base is None else base  # an example-robot-data arm: on a satellite
     locked = tuple(default_locked if locked_joints is None else locked_joints)
-    model = _build_model(urdf_path, source_str, base, locked)
+    mimic = summary.mimic_joints if summary is not None else ()
+    locked += tuple(name for name in mimic if name not in locked)
+    xml = summary.xml if summary is not None else None
+    model = _build_model(urdf_path, xml, source_str, base, locked)
     validate_model_inertias(model, source=source_str)
     _check_base_mass(model, source_str, mounted=base is not None)
     base_frame_id = (
@@ -294,9 +309,50 @@ def load_robot(
         package_dirs=package_dirs,
         base=base,
         locked_joints=locked,
+        repairs=summary.repairs if summary is not None else (),
+        urdf_xml=xml,
     )
     _check_mass_matrix(robot)
+    log_repairs(robot.repairs)
     return robot
+
+
+_LOGGED_REPAIRS: set[str] = set()
+_log = logging.getLogger("arns_pin.model")
+
+
+def log_repairs(repairs: Sequence[Repair]) -> None:
+    """Log each repair once per process, one warning line each (a robot is loaded many times
+    per run: by the builders, the identification and every worker)."""
+    for repair in repairs:
+        line = str(repair)
+        if line not in _LOGGED_REPAIRS:
+            _LOGGED_REPAIRS.add(line)
+            if repair.is_note:
+                _log.debug("note: %s", line)
+            else:
+                _log.warning("repaired %s", line)
+
+
+def _read_source(source: str, strict: bool
+                 ) -> tuple[UrdfSummary | None, Path, tuple[str, ...], tuple[str, ...], str | None]:
+    """``(summary, urdf, package_dirs, default locked joints, default ee frame)`` of a URDF
+    path or an example-robot-data name."""
+    path = Path(source)
+    if path.suffix.lower() == ".urdf" or os.sep in source or path.is_file():
+        return validate_urdf(path, strict=strict), path, (str(path.parent),), (), None
+    urdf_path, package_dirs, default_locked, default_ee = _example_robot_urdf(source)
+    return _curated_summary(urdf_path), urdf_path, package_dirs, default_locked, default_ee
+
+
+def _curated_summary(urdf: Path) -> UrdfSummary | None:
+    """The checker's summary of an example-robot-data URDF, for its mimic joints and repairs;
+    ``None`` where the checker refuses a file of that curated set, which then loads as it is
+    (as before this check existed: those files are Pinocchio's own test models)."""
+    try:
+        return validate_urdf(urdf)
+    except ModelError:
+        return None
 
 
 def attach_payload(robot: SpaceRobot, payload: Payload, frame: str | None = None) -> SpaceRobot:
@@ -427,12 +483,19 @@ def _package_dirs(urdf: Path) -> tuple[str, ...]:
     return tuple(dirs)
 
 
+def _urdf_model(urdf_path: Path, xml: str | None) -> pin.Model:
+    """Pinocchio's model with a free flyer, from the repaired text where there is one."""
+    if xml is not None:
+        return pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
+    return pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+
+
 def _build_model(
-    urdf_path: Path, source: str, base: Base | None, locked: tuple[str, ...]
+    urdf_path: Path, xml: str | None, source: str, base: Base | None, locked: tuple[str, ...]
 ) -> pin.Model:
     with capture_c_stderr() as err:
         try:
-            model = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
+            model = _urdf_model(urdf_path, xml)
         except (RuntimeError, ValueError) as exc:
             raise ModelError(
                 f"Pinocchio could not parse the URDF: {exc} {err.text.strip()}".strip(),
@@ -512,14 +575,12 @@ def _build_geometry(robot: SpaceRobot) -> tuple[pin.GeometryModel, pin.GeometryM
     """Visual and collision geometry for ``robot.model``, plus boxes for satellite and payloads."""
     if robot.urdf_path is None:
         raise ModelError("this robot has no URDF to load geometry from", source=robot.source)
-    full = pin.buildModelFromUrdf(str(robot.urdf_path), pin.JointModelFreeFlyer())
+    full = _urdf_model(robot.urdf_path, robot.urdf_xml)
     geometries = []
     for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION):
         with capture_c_stderr() as err:
             try:
-                geom = pin.buildGeomFromUrdf(
-                    full, str(robot.urdf_path), kind, package_dirs=list(robot.package_dirs)
-                )
+                geom = _urdf_geometry(robot, full, kind)
             except (RuntimeError, ValueError) as exc:
                 raise ModelError(
                     f"cannot load the {kind.name.lower()} geometry (missing mesh file?): "
@@ -530,6 +591,15 @@ def _build_geometry(robot: SpaceRobot) -> tuple[pin.GeometryModel, pin.GeometryM
     visual, collision = geometries
     _add_boxes(robot, visual)
     return visual, collision
+
+
+def _urdf_geometry(robot: SpaceRobot, full: pin.Model, kind: pin.GeometryType
+                   ) -> pin.GeometryModel:
+    if robot.urdf_xml is not None:
+        return pin.buildGeomFromUrdfString(full, robot.urdf_xml, kind,
+                                           package_dirs=list(robot.package_dirs))
+    return pin.buildGeomFromUrdf(full, str(robot.urdf_path), kind,
+                                 package_dirs=list(robot.package_dirs))
 
 
 def _remap_geometry(

@@ -36,12 +36,15 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import MasslessRoot, UsageError
-from .model import Base, Payload, SpaceRobot, attach_payload, load_robot
+from .exceptions import MasslessRoot, ModelError, UsageError
+from .joint_choice import JointChoice, choose_joints
+from .model import EXAMPLE_ROBOTS, Base, Payload, SpaceRobot, attach_payload, load_robot
+from .model import _example_robot_urdf as example_robot_urdf
 from .momentum import coupling_matrices
 from .planning.limits import JointLimits
 from .scenario import Scenario, ScenarioData, _table_class
 from .store import atomic_write_bytes
+from .validation import validate_urdf
 
 __all__ = ["ScenarioSizing", "size_scenario", "write_scenario_file"]
 
@@ -201,21 +204,49 @@ def _spin_rate(robot: SpaceRobot, q0: np.ndarray, mass: float, *, com_offset: fl
     return float(np.clip(PASSIVE_BASE_RATE / per_unit_spin, 0.1, 2.0))
 
 
+def _joint_choice(source: str, locked_joints: Sequence[str] | None, ee_frame: str | None,
+                  strict: bool) -> JointChoice | None:
+    """The joints to lock of an arm arns-pin does not know (:mod:`arns_pin.joint_choice`);
+    ``None`` where the user locked joints or the arm is a known example-robot-data one."""
+    if locked_joints is not None or source in EXAMPLE_ROBOTS:
+        return None
+    is_file = source.endswith(".urdf") or os.sep in source or Path(source).is_file()
+    if is_file:
+        summary = validate_urdf(source, strict=strict)
+    else:
+        try:
+            summary = validate_urdf(example_robot_urdf(source)[0])
+        except ModelError:
+            return None  # a curated file the checker refuses loads as it is: nothing to choose
+    return choose_joints(summary, ee_frame)
+
+
 def size_scenario(source: str, name: str, *, seed: int = 0,
                   locked_joints: Sequence[str] | None = None,
-                  ee_frame: str | None = None) -> ScenarioSizing:
+                  ee_frame: str | None = None, strict: bool = False) -> ScenarioSizing:
     """Size a scenario to the robot ``source`` (URDF path or example-robot-data name), with
-    ``locked_joints`` held at zero (default: the robot's own, see :func:`load_robot`) and the
-    grasp at ``ee_frame`` (default: automatic)."""
+    ``locked_joints`` held at zero (default: the robot's own, see :func:`load_robot`, or for an
+    arm arns-pin does not know, every joint off the arms, :mod:`arns_pin.joint_choice`) and the
+    grasp at ``ee_frame`` (default: automatic); ``strict`` refuses a URDF that needs repairs."""
     notes = []
     base_needed = False
-    options = {"locked_joints": locked_joints, "ee_frame": ee_frame}
+    choice = _joint_choice(source, locked_joints, ee_frame, strict)
+    if choice is not None:
+        locked_joints, ee_frame = choice.locked, ee_frame or choice.grasp_frame
+        notes += [f"locked {joint}: {why}" for joint, why in choice.reasons.items()]
+    options = {"locked_joints": locked_joints, "ee_frame": ee_frame, "strict": strict}
     try:
         robot = load_robot(source, **options)
     except MasslessRoot:
         robot, base_needed = load_robot(source, base=Base(), **options), True
         notes.append("the URDF's root link has no mass: the arm is mounted on the default "
                      "100 kg satellite ([robot.base])")
+    if robot.n_joints == 0:
+        raise UsageError(f"init {source}: the robot has no joint to plan with (every joint is "
+                         "fixed or locked); arns-pin inspect shows its H_w, and a scenario with "
+                         "variants = [\"free\"] runs it")
+    notes += [f"repaired {r.element} (line {r.line}): {r.action}" for r in robot.repairs
+              if not r.is_note]
     dt = ScenarioData.model_fields["sim"].default.dt
     lower, upper, _ = _limits(robot)
     joints = _initial_joints(robot, lower, upper, np.random.default_rng(seed))
@@ -223,6 +254,7 @@ def size_scenario(source: str, name: str, *, seed: int = 0,
     values.update(_arm_tables(robot, payload, joints, dt))
     values.update({"name": name, "robot.source": source, "robot.ee_frame": robot.ee_frame,
                    "robot.locked_joints": list(robot.locked_joints),
+                   "robot.repairs": [r.key for r in robot.repairs if not r.is_note],
                    "sim.duration": DURATION,
                    "description": f"{Path(source).stem} captures a target sized to its reach"})
     if base_needed:
@@ -289,7 +321,7 @@ def _render_table(prefix: str, field, values: dict) -> list[str]:
 
 def write_scenario_file(source: str, out: str | os.PathLike, *, name: str | None = None,
                         force: bool = False, locked_joints: Sequence[str] | None = None,
-                        ee_frame: str | None = None) -> Path:
+                        ee_frame: str | None = None, strict: bool = False) -> Path:
     """Size a scenario to ``source`` and write it to ``out``; it is validated before writing.
     ``locked_joints``, ``ee_frame``: as :func:`size_scenario`."""
     path = Path(out)
@@ -301,7 +333,7 @@ def write_scenario_file(source: str, out: str | os.PathLike, *, name: str | None
     written_source = os.path.relpath(Path(source).resolve(), path.resolve().parent) \
         if is_file else source
     sizing = size_scenario(source, name or path.stem, locked_joints=locked_joints,
-                           ee_frame=ee_frame)
+                           ee_frame=ee_frame, strict=strict)
     sizing.values["robot.source"] = written_source
     text = _render(sizing.values, sizing.notes)
     from .scenario import tomllib

@@ -89,11 +89,12 @@ def test_init_writes_the_locked_fingers_and_an_empty_list_frees_them(tmp_path):
     assert build_robot(load_scenario(path)).n_joints == 7
     path.write_text(text.replace(
         'locked_joints = ["panda_finger_joint1", "panda_finger_joint2"]', "locked_joints = []"))
-    # The sized per-joint lists have 7 entries; with the fingers free the arm has 9 joints,
-    # and the check says so rather than planning with the wrong lengths.
-    with pytest.raises(ScenarioError, match="has 7 entries.*9 joints"):
+    # The sized per-joint lists have 7 entries; with the fingers free the arm has 8 joints
+    # (panda_finger_joint2 mimics joint1: it stays locked, a repair), and the check says so
+    # rather than planning with the wrong lengths.
+    with pytest.raises(ScenarioError, match="has 7 entries.*8 joints"):
         build_robot(load_scenario(path))
-    assert build_robot(load_scenario(path), check=False).n_joints == 9
+    assert build_robot(load_scenario(path), check=False).n_joints == 8
 
 
 def test_init_sizes_the_arm_without_the_locked_joints(tmp_path):

@@ -11,6 +11,8 @@ import pinocchio as pin
 import pytest
 
 from arns_pin import FrameNotFound, ModelError, Payload, attach_payload, load_robot
+from arns_pin.exceptions import MasslessRoot
+from arns_pin.model import Base
 from arns_pin.cli import main
 
 URDF = Path(__file__).resolve().parent.parent / "urdf"
@@ -22,7 +24,10 @@ EXAMPLE_ARMS = ["panda", "ur5", "kinova"]
 def test_every_urdf_loads_with_positive_definite_mass_matrix(path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        robot = load_robot(path)
+        try:
+            robot = load_robot(path)
+        except MasslessRoot:  # the gallery's fixed-base export: it flies on a satellite
+            robot = load_robot(path, base=Base())
     assert robot.model.joints[1].shortname() == "JointModelFreeFlyer"
     np.testing.assert_array_equal(robot.model.gravity.vector, np.zeros(6))
     rng = np.random.default_rng(0)
@@ -109,10 +114,12 @@ def test_missing_mesh_stops_only_the_viewer(tmp_path):
     )
     path = tmp_path / "mesh_missing.urdf"
     path.write_text(text)
-    robot = load_robot(path)  # dynamics load fine
+    robot = load_robot(path)  # dynamics load fine; the lost mesh is dropped and reported
     assert robot.n_joints == 3
-    with pytest.raises(ModelError, match="visual geometry"):
-        _ = robot.visual_model
+    assert [r.kind for r in robot.repairs] == ["mesh_dropped"]
+    assert len(robot.visual_model.geometryObjects) > 0  # the viewer draws a box in its place
+    with pytest.raises(ModelError, match="mesh 'nowhere/base.stl' not found"):
+        load_robot(path, strict=True)
 
 
 def test_inspect_cli_on_path_json(tmp_path, capsys):

@@ -513,8 +513,11 @@ def test_lower_above_upper(tmp_path: Path) -> None:
 
 
 def test_revolute_without_limit(tmp_path: Path) -> None:
-    text = two_link(joint_extra='<axis xyz="0 0 1"/>')
-    fails(write(tmp_path, text), "joint 'j1': a revolute joint needs <limit")
+    """Repaired by default (tests/test_urdf_repairs.py), refused as before under strict."""
+    path = write(tmp_path, two_link(joint_extra='<axis xyz="0 0 1"/>'))
+    assert [r.kind for r in validate_urdf(path).repairs] == ["limit_missing"]
+    with pytest.raises(ModelError, match="joint 'j1': a revolute joint needs <limit"):
+        validate_urdf(path, strict=True)
 
 
 def test_limit_without_effort(tmp_path: Path) -> None:
@@ -579,7 +582,10 @@ def test_package_uri(tmp_path: Path) -> None:
 )
 def test_project_urdfs_pass(path: Path) -> None:
     summary = validate_urdf(path)
-    assert summary.missing_meshes == ()
+    # The gallery's exports lose meshes on purpose: each such mesh is repaired and reported.
+    repaired = {r.element for r in summary.repairs if r.kind.startswith("mesh_")}
+    lost = {f"link {m.link!r}" for m in (*summary.missing_meshes, *summary.unresolved_meshes)}
+    assert lost <= repaired
 
 
 def arm_urdf(name: str) -> str:
@@ -599,7 +605,10 @@ def test_example_robot_data_urdf_passes(arm: tuple[str, pin.Model]) -> None:
     name, model = arm
     path = arm_urdf(name)
     summary = validate_urdf(path)
-    assert summary.missing_meshes == ()
+    # The gallery's exports lose meshes on purpose: each such mesh is repaired and reported.
+    repaired = {r.element for r in summary.repairs if r.kind.startswith("mesh_")}
+    lost = {f"link {m.link!r}" for m in (*summary.missing_meshes, *summary.unresolved_meshes)}
+    assert lost <= repaired
     assert set(summary.movable_joints) == set(model.names[1:])
     # Two code paths: the URDF's link masses against Pinocchio's merged bodies. Free-floating,
     # as arns-pin builds it: a fixed base would weld the root and its fixed links to the universe.

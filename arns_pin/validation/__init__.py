@@ -43,6 +43,7 @@ from .inertia import (
     validate_inertia,
     validate_model_inertias,
 )
+from .repairs import STRICT_REFUSES, Repair
 from .stderr import CapturedText, capture_c_stderr
 from .urdf import (
     AXIS_MIN_NORM,
@@ -58,10 +59,12 @@ __all__ = [
     "INERTIA_ATOL",
     "INERTIA_RTOL",
     "MOVABLE_JOINT_TYPES",
+    "STRICT_REFUSES",
     "SUPPORTED_JOINT_TYPES",
     "SYMMETRY_RTOL",
     "CapturedText",
     "MeshReference",
+    "Repair",
     "UrdfSummary",
     "capture_c_stderr",
     "validate_inertia",

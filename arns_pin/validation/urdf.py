@@ -15,6 +15,15 @@ from lxml import etree
 
 from ..exceptions import ModelError
 from .inertia import validate_inertia
+from .repairs import (
+    Repair,
+    RepairLog,
+    note_mimic_joints,
+    note_unknown_elements,
+    repair_limits,
+    repair_massless_inertias,
+    repair_meshes,
+)
 
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 MOVABLE_JOINT_TYPES = ("revolute", "continuous", "prismatic")
@@ -107,6 +116,9 @@ class UrdfSummary:
         missing_meshes: Mesh references that resolve to a file that does not exist.
         unresolved_meshes: Mesh references that cannot be resolved (``package://`` without the
             package nearby, ``http://``, ...).
+        repairs: What loading repaired (:mod:`arns_pin.validation.repairs`), in file order.
+        mimic_joints: Movable joints with a ``<mimic>``: to be locked.
+        xml: The repaired URDF text, mesh URIs absolute: what Pinocchio is given.
     """
 
     source: str
@@ -124,6 +136,9 @@ class UrdfSummary:
     meshes: tuple[MeshReference, ...]
     missing_meshes: tuple[MeshReference, ...]
     unresolved_meshes: tuple[MeshReference, ...]
+    repairs: tuple[Repair, ...] = ()
+    mimic_joints: tuple[str, ...] = ()
+    xml: str = ""
 
     @property
     def nv(self) -> int:
@@ -131,11 +146,13 @@ class UrdfSummary:
         return len(self.movable_joints)
 
 
-def validate_urdf(path: str | os.PathLike[str]) -> UrdfSummary:
-    """Check a URDF file before Pinocchio sees it.
+def validate_urdf(path: str | os.PathLike[str], *, strict: bool = False) -> UrdfSummary:
+    """Check a URDF file before Pinocchio sees it, and repair its benign export defects.
 
     Args:
         path: The URDF file.
+        strict: Refuse every defect that would be repaired
+            (:data:`arns_pin.validation.repairs.STRICT_REFUSES`) instead of repairing it.
 
     Returns:
         The summary of the robot.
@@ -144,15 +161,16 @@ def validate_urdf(path: str | os.PathLike[str]) -> UrdfSummary:
         ModelError: On the first broken rule; the message names the file, the link or joint,
             the rule and the line.
     """
-    return _UrdfChecker(path).run()
+    return _UrdfChecker(path, strict).run()
 
 
 class _UrdfChecker:
     """One validation run over one URDF file."""
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], strict: bool = False) -> None:
         self.path = Path(path)
         self.source = os.fspath(path)
+        self.log = RepairLog(self.source, strict, self.fail)
 
     def fail(
         self, rule: str, element: str | None = None, node: etree._Element | None = None
@@ -165,6 +183,7 @@ class _UrdfChecker:
     def run(self) -> UrdfSummary:
         """Run every check in order and build the summary."""
         robot = self.parse()
+        note_unknown_elements(robot, self.log)
         links = self.check_links(robot)
         joints = self.check_joints(robot)
         for material in robot.iterchildren("material"):
@@ -179,14 +198,18 @@ class _UrdfChecker:
         parent_joint = self.check_single_parents(joint_child, joints, links)
         self.check_loops(joint_parent, joint_child, parent_joint)
         root_link = self.check_roots(links, parent_joint)
+        repair_limits(joints, self.log)
         for name, joint in joints.items():
             self.check_joint_values(joint, name, joints)
+        mimic_joints = note_mimic_joints(joints, self.log)
 
+        repair_massless_inertias(links, root_link, parent_joint, joint_types, self.log)
         link_masses = {name: self.check_inertial(link, name) for name, link in links.items()}
         self.check_moving_masses(
             root_link, link_masses, joint_types, joint_child, joint_parent, joints
         )
         meshes = tuple(self.mesh_references(links))
+        repair_meshes(links, self.path.resolve().parent, self.resolve, self.log)
         return UrdfSummary(
             source=self.source,
             robot_name=robot.get("name"),
@@ -203,6 +226,9 @@ class _UrdfChecker:
             meshes=meshes,
             missing_meshes=tuple(m for m in meshes if m.path and not os.path.isfile(m.path)),
             unresolved_meshes=tuple(m for m in meshes if m.path is None),
+            repairs=tuple(sorted(self.log.repairs, key=lambda r: r.line or 0)),
+            mimic_joints=mimic_joints,
+            xml=etree.tostring(robot, encoding="unicode"),
         )
 
     # --- file and XML ---------------------------------------------------------------------
