@@ -352,6 +352,8 @@ def _add_view(sub) -> None:
     view.add_argument("--timeout", type=float, default=15.0,
                       help="give up starting meshcat after [s]")
     view.add_argument("--hold", type=float, default=0.0, help="keep the server up for [s]")
+    view.add_argument("--no-estimate", action="store_true",
+                      help="do not draw the planner's belief (ghost, momentum arrows, plot)")
     view.set_defaults(func=cmd_view)
 
 

@@ -37,6 +37,7 @@ import os
 import re
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,7 @@ import numpy as np
 
 from ..exceptions import ArnsPinError, ViewerError
 from ..sim.result import SimResult
+from .estimate_overlay import EstimateDrawing, draw_estimate, estimate_status, legend_html
 from .meshcat_server import (
     DEFAULT_WEB_PORT,
     DEFAULT_ZMQ_PORT,
@@ -213,6 +215,10 @@ class Scene:
         objects: Names of the visual geometry objects.
         ee_trail: (frames, 3) end-effector positions in the world [m].
         center: Centre of the scene's bounding box, world [m]; extent: its largest edge [m].
+        estimate: What was drawn of the planner's belief (:mod:`.estimate_overlay`), or
+            ``None`` (not asked for, or nothing to draw).
+        note: One line on the estimate: why it is not drawn, or where it stopped ("" if
+            nothing to say).
     """
 
     frames: int
@@ -222,6 +228,8 @@ class Scene:
     ee_trail: np.ndarray
     center: np.ndarray
     extent: float
+    estimate: EstimateDrawing | None = None
+    note: str = ""
 
 
 def frame_indices(t: np.ndarray, fps: float = FPS) -> np.ndarray:
@@ -232,7 +240,8 @@ def frame_indices(t: np.ndarray, fps: float = FPS) -> np.ndarray:
     return np.clip(np.searchsorted(t, targets - 1e-12), 0, t.size - 1)
 
 
-def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = True) -> Scene:
+def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = True,
+               estimate: bool = False) -> Scene:
     """Load ``robot`` into ``vis`` and the replay of ``result`` as a meshcat animation.
 
     Args:
@@ -241,6 +250,9 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
         result: The run; ``result.q`` rows are Pinocchio configurations of ``robot``.
         fps: Animation frame rate [1/s]; frame ``i`` is shown at ``i / fps`` [s].
         play: Start playing when the page opens.
+        estimate: Draw the planner's belief beside the truth (the ghost at the believed base
+            attitude, its triad, the true and believed ``L_g``: :mod:`.estimate_overlay`)
+            where the run has one; ``Scene.note`` says why not otherwise.
     """
     _import_meshcat()
     import pinocchio as pin
@@ -258,13 +270,19 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
     trail, center, extent = _animate(vis, anim, robot, viz, result.q[indices], names, radii)
     viz.display(result.q[indices[0]])
     pin.updateFramePlacements(model, viz.data)
-    _draw_base_axes_and_trail(vis, robot, viz.data, radii, trail, extent)
+    axes_length = _draw_base_axes_and_trail(vis, robot, viz.data, radii, trail, extent)
+    drawing, note = None, ""
+    if estimate:
+        drawable, note = estimate_status(result)
+        if drawable:
+            drawing = draw_estimate(vis, anim, robot, result, indices, ROOT_NODE, extent,
+                                    axes_length, fps)
     _set_camera(vis, center, extent)
     vis.set_animation(anim, play=play, repetitions=1)
     return Scene(
         frames=int(indices.size), fps=fps, duration=float(result.t[indices[-1]] - result.t[0]),
         objects=tuple(obj.name for obj in visual.geometryObjects), ee_trail=trail,
-        center=center, extent=extent,
+        center=center, extent=extent, estimate=drawing, note=note,
     )
 
 
@@ -299,8 +317,9 @@ def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
 
 
 def _draw_base_axes_and_trail(vis, robot, data, radii: np.ndarray, trail: np.ndarray,
-                              extent: float) -> None:
-    """The base frame's triad at the first frame and the end-effector's path as a line."""
+                              extent: float) -> float:
+    """The base frame's triad at the first frame and the end-effector's path as a line;
+    returns the triad's length [m]."""
     import meshcat.geometry as mg
 
     # Long enough to stick out of the base body's geometry (joint 1 is the free flyer).
@@ -314,6 +333,7 @@ def _draw_base_axes_and_trail(vis, robot, data, radii: np.ndarray, trail: np.nda
             mg.Line(mg.PointsGeometry(trail.T.astype(np.float32)),
                     mg.LineBasicMaterial(color=0x1a9850, linewidth=2))
         )
+    return axes_length
 
 
 def _radius(obj) -> float:
@@ -356,8 +376,12 @@ def static_page_commands(page: str) -> list[dict]:
     return [umsgpack.unpackb(base64.b64decode(blob)) for blob in _COMMAND.findall(page)]
 
 
-def export_static_html(vis, path: str | os.PathLike) -> Path:
+def export_static_html(vis, path: str | os.PathLike,
+                       compose: Callable[[str], str] | None = None) -> Path:
     """Write ``vis``'s scene and animation as one self-contained HTML page.
+
+    ``compose`` turns meshcat's page into the page written (:func:`replay_page`'s legend
+    and plot); default: meshcat's page as it is.
 
     Raises:
         ViewerError: the page lacks the animation (nothing to replay), or cannot be written.
@@ -366,6 +390,8 @@ def export_static_html(vis, path: str | os.PathLike) -> Path:
     commands = static_page_commands(page)
     if not any(c.get("type") == "set_animation" and c.get("animations") for c in commands):
         raise ViewerError("the exported meshcat page contains no animation")
+    if compose is not None:
+        page = compose(page)
     out = Path(path)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -373,6 +399,46 @@ def export_static_html(vis, path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise ViewerError(f"{out}: cannot write the page ({exc.strerror})") from exc
     return out
+
+
+#: The page's layout with the estimate: meshcat on the left 60 %, the legend and the coupling
+#: plot on the right; without it, meshcat's full window and the caption in a corner box.
+_SIDE_PANEL_STYLE = """<style>
+#meshcat-pane { width: 60vw !important; height: 100vh !important; }
+#arns-panel { position: absolute; left: 60vw; top: 0; width: 40vw; height: 100vh;
+  overflow-y: auto; box-sizing: border-box; padding: 6px 10px; background: #fff;
+  font: 12px sans-serif; }
+#arns-panel ul { padding-left: 16px; margin: 4px 0; }
+.dg.ac { right: 40vw !important; }
+</style>"""
+_CORNER_STYLE = """<style>
+#arns-panel { position: absolute; left: 8px; bottom: 8px; max-width: 45vw; padding: 4px 8px;
+  background: rgba(255, 255, 255, 0.85); font: 12px sans-serif; border-radius: 4px; }
+#arns-panel ul { padding-left: 16px; margin: 2px 0; }
+</style>"""
+
+
+def replay_page(meshcat_page: str, result: SimResult, scene: Scene, link: bool = True) -> str:
+    """meshcat's static page of ``scene`` with the legend and caption, and, where the estimate
+    was drawn, the coupling plot beside it, its cursor linked to the animation clock
+    (``link``; :mod:`.coupling_plot`): one self-contained page."""
+    from .coupling_plot import bokeh_resources, coupling_components, link_script
+
+    legend = legend_html(result, scene.estimate, scene.note)
+    if scene.estimate is None:
+        head, body = _CORNER_STYLE, f'<div id="arns-panel">{legend}</div>'
+    else:
+        script, div = coupling_components(result)
+        head = _SIDE_PANEL_STYLE + bokeh_resources()
+        body = (f'<div id="arns-panel">{legend}{div}</div>{script}'
+                + (link_script(float(result.t[0])) if link else ""))
+    page = meshcat_page.replace("</head>", f"{head}</head>", 1)
+    cut = page.rfind("</body>")
+    return page[:cut] + body + page[cut:]
+
+
+def _replay_label(result: SimResult) -> str:
+    return f"{result.name} ({result.meta.get('scenario', '?')})"
 
 
 class InlineReplay:
@@ -414,22 +480,25 @@ def _robot_from_tables(meta: dict):
     return attach_payload(build_robot(scenario, check=False), build_payload(scenario)[0])
 
 
-def show(result: SimResult) -> InlineReplay:
+def show(result: SimResult, estimate: bool = True) -> InlineReplay:
     """The meshcat replay of ``result`` for a notebook: ``ap.show(results["arns_inertial"])``.
 
     The robot is rebuilt from the run's scenario (``meta["scenario_path"]``, else its name or
-    ``meta["robot"]``); no server is started.
+    ``meta["robot"]``); no server is started. ``estimate``: draw the planner's belief beside
+    the truth and the coupling plot (:func:`replay_page`), where the run has one.
     """
     meta = result.meta
     metrics = {"scenario": meta.get("scenario"), "source": meta.get("scenario_path")}
     run = RunToView(name=result.name, result=result, metrics=metrics, run_dir=Path.cwd())
     robot = _robot_from_tables(meta) or robot_for_run(run)
     vis = offline_visualizer()
-    load_scene(vis, robot, result)
+    scene = load_scene(vis, robot, result, estimate=estimate)
     page = vis.static_html()
     if not any(c.get("type") == "set_animation" for c in static_page_commands(page)):
         raise ViewerError(f"{result.name}: the replay holds no animation")
-    return InlineReplay(page, f"{result.name} ({meta.get('scenario', '?')})")
+    if scene.note:
+        print(scene.note)
+    return InlineReplay(replay_page(page, result, scene), _replay_label(result))
 
 
 # --------------------------------------------------------------------------- the command
@@ -465,7 +534,10 @@ def _hold(seconds: float | None) -> None:
 
 def view_cli(args) -> int:
     """``arns-pin view RUN [--variant NAME] [--html OUT] [--open] [--port P] [--timeout S]
-    [--hold S]``.
+    [--hold S] [--no-estimate]``.
+
+    The planner's belief is drawn beside the truth where the run has one (``--no-estimate``:
+    not), with the legend and the coupling plot on the page (:func:`replay_page`).
 
     With ``--html`` alone (``--hold 0``) only the static page is written, without a server.
     Otherwise a meshcat server serves the replay: ``--hold S`` seconds [s], or until Ctrl-C when
@@ -484,27 +556,59 @@ def view_cli(args) -> int:
     robot = robot_for_run(run)
     html_out = getattr(args, "html", None)
     open_browser = bool(getattr(args, "open", False))
-    label = f"{run.name} ({run.result.meta.get('scenario', '?')})"
+    estimate = not getattr(args, "no_estimate", False)
     if html_out is not None and hold == 0:
         vis = offline_visualizer()
-        scene = load_scene(vis, robot, run.result)
-        page = export_static_html(vis, html_out)
-        print(f"wrote {page}: {label}, {scene.frames} frames at {scene.fps:g} fps, "
-              f"{scene.duration:.2f} s")
+        scene = load_scene(vis, robot, run.result, estimate=estimate)
+        if scene.note:
+            print(scene.note)
+        page = export_static_html(vis, html_out,
+                                  lambda page: replay_page(page, run.result, scene))
+        print(f"wrote {page}: {_replay_label(run.result)}, {scene.frames} frames at "
+              f"{scene.fps:g} fps, {scene.duration:.2f} s")
         if open_browser:
             _open_browser(page.resolve().as_uri(), wait=3.0)  # we exit right after
         return 0
+    return _view_live(run, robot, port, timeout, hold, html_out, open_browser, estimate)
+
+
+def companion_page(result: SimResult, scene: Scene, url: str) -> str:
+    """The live viewer's companion page: the replay served at ``url`` in an iframe, the legend
+    and the coupling plot beside it. Not linked to the animation clock: the server's page is
+    another origin, which this page cannot script (:mod:`.coupling_plot`)."""
+    frame = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>'
+             f'{html_module.escape(_replay_label(result))}</title></head><body>'
+             f'<iframe id="meshcat-pane" src="{html_module.escape(url)}" '
+             'style="position:absolute;left:0;top:0;border:none"></iframe></body></html>')
+    return replay_page(frame, result, scene, link=False)
+
+
+def _view_live(run: RunToView, robot, port, timeout: float, hold: float, html_out,
+               open_browser: bool, estimate: bool) -> int:
+    """``arns-pin view`` with a meshcat server (see :func:`view_cli`)."""
+    import tempfile
+
     with MeshcatServer.start(zmq_port=port, timeout=timeout) as server:
         wanted = port or DEFAULT_ZMQ_PORT
         if server.zmq_port != wanted or server.web_port != DEFAULT_WEB_PORT:
             print(f"meshcat: port {wanted} or {DEFAULT_WEB_PORT} is taken; using zmq port "
                   f"{server.zmq_port} and web port {server.web_port}", flush=True)
         vis = server.visualizer()
-        scene = load_scene(vis, robot, run.result)
-        print(f"meshcat: {server.web_url}  {label}, {scene.frames} frames at {scene.fps:g} fps, "
-              f"{scene.duration:.2f} s", flush=True)
+        scene = load_scene(vis, robot, run.result, estimate=estimate)
+        if scene.note:
+            print(scene.note, flush=True)
+        print(f"meshcat: {server.web_url}  {_replay_label(run.result)}, {scene.frames} frames "
+              f"at {scene.fps:g} fps, {scene.duration:.2f} s", flush=True)
+        if scene.estimate is not None:
+            with tempfile.NamedTemporaryFile("w", suffix=f"_{run.name}_estimate.html",
+                                             delete=False, encoding="utf-8") as f:
+                f.write(companion_page(run.result, scene, server.web_url))
+            print(f"legend and coupling plot beside the replay: {Path(f.name).as_uri()}",
+                  flush=True)
         if html_out is not None:
-            print(f"wrote {export_static_html(vis, html_out)}")
+            page = export_static_html(vis, html_out,
+                                      lambda page: replay_page(page, run.result, scene))
+            print(f"wrote {page}")
         if open_browser:
             _open_browser(server.web_url)
         _hold(hold if hold > 0 else None)

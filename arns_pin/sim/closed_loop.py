@@ -282,6 +282,12 @@ class _Loop:
         if row >= 0:
             self.log.believed_base_rate[row] = rate
 
+    def _trusted_at(self) -> float | None:
+        """When the plan started to use the estimate [s]: a planner's ``trusted_at`` (the
+        inertial planner's hold; ``None`` if never), else the capture (used at once)."""
+        trusted = getattr(self.planner, "trusted_at", self.capture_step * self.config.dt)
+        return float(trusted) if trusted is not None and np.isfinite(trusted) else None
+
     def _capture(self, row: int) -> None:
         """The grasp: momentum-conserving velocity jump, model switch, reference restart."""
         robot, plant = self.robot, self.plant
@@ -370,7 +376,7 @@ class _Loop:
             belief = self.belief.finish()
             log.meta["believed_base"] = {
                 "available": True, "stopped_at_s": belief["believed_base_stopped_at_s"],
-                "reason": self.belief.stop_reason}
+                "reason": self.belief.stop_reason, "trusted_at_s": self._trusted_at()}
         else:  # no estimate of H (or no step after capture): no believed base
             belief = dict.fromkeys(("believed_base_angle_peak_rad",
                                     "believed_base_angle_final_rad",
