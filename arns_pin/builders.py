@@ -8,6 +8,7 @@ from the scenario's typed tables, where each default lives; they hold none of th
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,15 +70,39 @@ def build_robot(scenario: Scenario, *, check: bool = True) -> SpaceRobot:
     source = scenario.robot_source()
     try:
         robot = load_robot(source, base=base, ee_frame=table.ee_frame,
-                           locked_joints=table.locked_joints)
+                           locked_joints=table.locked_joints, strict=table.strict)
     except ModelError as exc:
         if exc.element != LOCKED_JOINTS_ELEMENT:
             raise
         raise ScenarioError(f"{scenario.path or '<scenario>'}: robot.locked_joints: "
                             f"{exc.rule}") from None
+    if robot.n_joints == 0:
+        # A body without joints has nothing to plan, control or compare: every variant, even
+        # 'free', is a rigid body's tumble. inspect shows its H_w.
+        raise ScenarioError(f"{scenario.path or '<scenario>'}: robot.source = {table.source!r}: "
+                            "the robot has no joint to plan with (every joint fixed or "
+                            "locked); a run needs an arm: arns-pin inspect shows its H_w")
     if check:
         scenario.check_robot(robot.n_joints, robot.joint_names, table.source)
+        _check_repairs(scenario, robot)
     return robot
+
+
+def _check_repairs(scenario: Scenario, robot: SpaceRobot) -> None:
+    """Warn once when the URDF now needs other repairs than ``robot.repairs`` records (the
+    file changed since ``init`` wrote the scenario)."""
+    listed = scenario.robot.repairs
+    actual = sorted(r.key for r in robot.repairs if not r.is_note)
+    if listed is None or sorted(listed) == actual:
+        return
+    message = (f"{scenario.path or '<scenario>'}: robot.repairs lists {sorted(listed)}, but "
+               f"loading {robot.source} repaired {actual} (did the URDF change?)")
+    if message not in _WARNED:
+        _WARNED.add(message)
+        logging.getLogger("arns_pin.builders").warning("%s", message)
+
+
+_WARNED: set[str] = set()
 
 
 def build_payload(scenario: Scenario) -> tuple[Payload, TargetMotion]:

@@ -7,8 +7,10 @@ momentum; a finger or a head that the planner moves anyway only adds rates that 
 the head and fingers locked, 0.017x). The rules, on the URDF's tree with the fixed joints
 contracted:
 
-1. **Mimic joints** and **prismatic joints with a range under** :data:`SMALL_PRISMATIC_RANGE`
-   (parallel grippers' fingers) are locked wherever they are.
+1. **Mimic joints**, **prismatic joints with a range under** :data:`SMALL_PRISMATIC_RANGE`
+   (parallel grippers' fingers) and joints whose limits pin them (``lower == upper`` with an
+   effort or velocity set: not the CAD placeholder, which is repaired) are locked wherever
+   they are.
 2. The **mission chain** runs from the root to the grasp link: the ``--ee-frame`` (a link, or
    a joint's child link), else the end of the longest chain, found by following from the root
    the child branch with the most movable joints until a *hand*: a link whose every movable
@@ -123,10 +125,15 @@ def _locked_anywhere(summary: UrdfSummary) -> dict[str, str]:
     robot = etree.fromstring(summary.xml.encode()) if summary.xml else None
     for joint in () if robot is None else robot.iterchildren("joint"):
         name, limit = joint.get("name"), joint.find("limit")
-        if joint.get("type") != "prismatic" or limit is None or name in reasons:
+        kind = joint.get("type")
+        if kind not in ("revolute", "prismatic") or limit is None or name in reasons:
             continue
         lower, upper = float(limit.get("lower", 0.0)), float(limit.get("upper", 0.0))
-        if max(abs(lower), abs(upper)) < UNLIMITED and upper - lower < SMALL_PRISMATIC_RANGE:
+        if max(abs(lower), abs(upper)) >= UNLIMITED:
+            continue
+        if upper <= lower:  # a deliberate pin (the CAD placeholder was repaired already)
+            reasons[name] = f"its limits [{lower:g}, {upper:g}] pin it: nothing to plan with"
+        elif kind == "prismatic" and upper - lower < SMALL_PRISMATIC_RANGE:
             reasons[name] = (f"a prismatic joint with {1000 * (upper - lower):.0f} mm of travel "
                              "(a gripper finger)")
     return reasons

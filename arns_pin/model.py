@@ -290,6 +290,9 @@ def load_robot(
         base = Base() if base is None else base  # an example-robot-data arm: on a satellite
     locked = tuple(default_locked if locked_joints is None else locked_joints)
     mimic = summary.mimic_joints if summary is not None else ()
+    repairs = () if summary is None else tuple(  # a mimic joint locked anyway needs no repair
+        r for r in summary.repairs
+        if not (r.kind == "mimic_locked" and r.element.split("'")[1] in locked))
     locked += tuple(name for name in mimic if name not in locked)
     xml = summary.xml if summary is not None else None
     model = _build_model(urdf_path, xml, source_str, base, locked)
@@ -309,7 +312,7 @@ def load_robot(
         package_dirs=package_dirs,
         base=base,
         locked_joints=locked,
-        repairs=summary.repairs if summary is not None else (),
+        repairs=repairs,
         urdf_xml=xml,
     )
     _check_mass_matrix(robot)

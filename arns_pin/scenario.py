@@ -177,6 +177,12 @@ class RobotTable(_Table):
         "fingers); default: none for a URDF, the fingers of a known example-robot-data arm")
     base: BaseTable | None = Field(None, description="satellite for a fixed-base arm; default: "
                                    "the URDF root is the base (example-robot-data: 100 kg cube)")
+    strict: bool = Field(False, description="refuse the URDF's benign export defects instead of "
+                         "repairing them (missing limits, CAD zero limits, massless inertias, "
+                         "lost meshes, mimic joints)")
+    repairs: list[str] | None = Field(
+        None, description="the repairs the URDF needed when this file was written (kind: "
+        "element), for the record: a run warns if loading repairs something else")
 
     @field_validator("locked_joints")
     @classmethod
@@ -558,13 +564,19 @@ class Scenario:
         source = self.robot.source
         if not (source.endswith(".urdf") or "/" in source or os.sep in source):
             return source
+        # One rule, the README's: a relative path starts at the scenario file's folder (at the
+        # current folder only for a scenario that has no file). A file that exists only under
+        # the current folder is not taken silently: the message says where it is.
         anchor = Path(self.path).parent if self.path else Path.cwd()
-        for candidate in (anchor / source, Path(source)):
-            if candidate.is_file():
-                return str(candidate.resolve())
+        candidate = anchor / source
+        if candidate.is_file():
+            return str(candidate.resolve())
+        elsewhere = Path(source).resolve()
+        hint = (f"; a file of that path exists under the current folder, {elsewhere}: write "
+                "robot.source relative to the scenario file" if elsewhere.is_file() else "")
         raise ScenarioError(
             f"{self.path or '<scenario>'}: robot.source = {source!r}: no such file (a relative "
-            "path is resolved against the scenario file's folder)"
+            f"path is resolved against the scenario file's folder, {anchor}){hint}"
         )
 
     def check_robot(self, n_joints: int, joint_names: list[str], source: str) -> None:

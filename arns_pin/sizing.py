@@ -91,7 +91,9 @@ def _posture_score(robot: SpaceRobot, joints: np.ndarray, lower, upper, reach: f
     # absorb: the null-space plan of Eq. 19 would need unbounded rates there.
     reaction = np.linalg.svd(coupling_matrices(robot, q).H_wphi, compute_uv=False)
     bounded = np.isfinite(lower)
-    span = np.where(bounded, upper - lower, 1.0)
+    # A pinned joint (zero range) counts as unbounded: no division by zero, no warning leaks.
+    span = np.where(bounded & (upper > lower), upper - lower, 1.0)
+    bounded &= upper > lower
     margin = np.min(np.where(bounded, np.minimum(joints - lower, upper - joints) / span, 0.5))
     return float(sigma[rank - 1] * reaction[-1] / reaction[0] * max(margin, 0.0))
 

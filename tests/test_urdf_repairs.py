@@ -321,7 +321,69 @@ def test_init_on_a_body_with_no_joint_is_one_line_and_inspect_works(tmp_path):
     assert inspect.returncode == 0, inspect.stderr
     report = json.loads(inspect.stdout)
     assert report["n_joints"] == 0 and np.asarray(report["H_w"]).shape == (3, 3)
+    (tmp_path / "sc.toml").write_text('name = "sc"\nvariants = ["free"]\n[robot]\n'
+                                      'source = "sc.urdf"\n')
+    run = _cli("run", "sc.toml", "--duration", "1", "--no-figures", cwd=tmp_path)
+    assert run.returncode == 2 and "Traceback" not in run.stderr
+    assert "no joint to plan with" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     # H_w of a rigid body is its rotational inertia about the system CoM, base axes.
     model = pin.buildModelFromUrdf(str(tmp_path / "sc.urdf"))
     total = sum((model.inertias[i] for i in range(model.njoints)), pin.Inertia.Zero())
     np.testing.assert_allclose(report["H_w"], total.inertia, rtol=0, atol=1e-12)
+
+
+def test_a_relative_source_resolves_against_the_scenario_file_only(tmp_path, monkeypatch):
+    """The README's rule: a file found only under the current folder is named, not taken."""
+    from arns_pin.exceptions import ScenarioError
+    from arns_pin.scenario import load_scenario
+
+    text = (ROOT / "scenarios" / "paper_planar.toml").read_text()
+    text = text.replace('source = "../urdf/planar_3dof.urdf"', 'source = "arm.urdf"')
+    (tmp_path / "scenarios").mkdir()
+    scenario_file = tmp_path / "scenarios" / "arm.toml"
+    scenario_file.write_text(text)
+    (tmp_path / "arm.urdf").write_text((ROOT / "urdf" / "planar_3dof.urdf").read_text())
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ScenarioError, match=r"robot.source = 'arm.urdf'.*exists under the "
+                       r"current folder.*relative to the scenario file") as info:
+        load_scenario(scenario_file)
+    assert "\n" not in str(info.value)
+    (tmp_path / "arm.urdf").rename(tmp_path / "scenarios" / "arm.urdf")
+    assert load_scenario(scenario_file).robot_source() == str(tmp_path / "scenarios" / "arm.urdf")
+
+
+def test_a_pinned_joint_is_locked_by_init_without_a_warning(tmp_path):
+    """[0.3, 0.3] with an effort set is deliberate (not the CAD placeholder): init locks it,
+    and no Python warning (a division by its zero range) reaches the terminal."""
+    path = write(tmp_path, "pinned.urdf", robot_text(
+        HAND_LIMIT, j2='<limit lower="0.3" upper="0.3" effort="5" velocity="1"/>'))
+    choice = choose_joints(validate_urdf(path))
+    assert choice.locked == ("j2",) and "pin it" in choice.reasons["j2"]
+    done = subprocess.run(  # -W error: any Python warning would fail the command
+        [sys.executable, "-W", "error", "-m", "arns_pin", "init", "pinned.urdf", "--out",
+         "p.toml"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr
+    assert 'locked_joints = ["j2"]' in (tmp_path / "p.toml").read_text()
+
+
+def test_gallery_meshes_render_in_chromium(tmp_path, caplog):
+    """The relocated base mesh (gold) is drawn; the forearm's lost mesh is one warning and
+    the page still renders (its collision box stands in)."""
+    from tests.test_viewer import _blank_page, _chromium, _coloured_pixels, _screenshot
+
+    _chromium()
+    from arns_pin.cli import main
+
+    scenario = tmp_path / "cad.toml"
+    assert _cli("init", str(GALLERY), "--out", str(scenario), cwd=tmp_path).returncode == 0
+    with caplog.at_level(logging.WARNING, logger="arns_pin"):
+        assert main(["-q", "run", str(scenario), "--duration", "0.2", "--variants", "free",
+                     "--no-figures", "--jobs", "1", "--out", str(tmp_path / "out")]) == 0
+        assert main(["view", str(tmp_path / "out"), "--html", str(tmp_path / "page.html")]) == 0
+    dropped = [m for m in repair_lines(caplog) if "forearm_cover.dae" in m]
+    assert len(dropped) <= 1  # once per process (it may have been logged by an earlier test)
+    image = _screenshot((tmp_path / "page.html").as_uri(), tmp_path / "page.png")
+    blank = _screenshot(_blank_page(tmp_path).as_uri(), tmp_path / "blank.png")
+    gold = _coloured_pixels(image)[1]
+    print(f"gold pixels {gold}, mean difference {np.abs(image - blank).mean():.4f}")
+    assert gold >= 30 and _coloured_pixels(blank)[1] < 30

@@ -60,7 +60,7 @@ def paper_gains(n_joints: int) -> tuple[np.ndarray, np.ndarray]:
     """
     K = np.full(n_joints, 50.0)
     Lam = np.full(n_joints, 1.0)
-    K[0], Lam[0] = 100.0, 2.0
+    K[:1], Lam[:1] = 100.0, 2.0  # a slice: a body without joints (n = 0) has no gains
     return K, Lam
 
 
