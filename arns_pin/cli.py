@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -445,6 +446,15 @@ def _setup_output(verbosity: int) -> None:
             stream.reconfigure(errors="backslashreplace")
     level = {1: logging.DEBUG, 0: logging.INFO, -1: logging.WARNING}[verbosity]
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr, force=True)
+    warnings.showwarning = _one_line_warning
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A Python warning reaches the terminal as one log line, never as a source excerpt (the
+    URDF repairs and the errors say what the user can act on; this names the rest)."""
+    text = str(message).strip().splitlines() or [""]
+    log.warning("arns-pin: warning: %s: %s (%s:%d)", category.__name__, text[0],
+                os.path.basename(filename), lineno)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

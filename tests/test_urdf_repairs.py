@@ -194,6 +194,7 @@ def test_a_mesh_found_by_its_file_name_is_relocated(tmp_path):
     path = write(tmp_path, "moved.urdf", mesh_urdf("meshes_kuka_iiwa/link2.stl"))
     robot = load_robot(path)
     assert [r.kind for r in robot.repairs] == ["mesh_relocated"]
+    assert robot.repairs[0].line == 15 and robot.repairs[0].element == "link 'l2'"
     assert "meshes_iiwa/link2.stl" in robot.repairs[0].action
     names = [obj.meshPath for obj in robot.visual_model.geometryObjects]
     assert any(Path(p).resolve() == (tmp_path / "meshes_iiwa" / "link2.stl").resolve()
@@ -206,6 +207,7 @@ def test_a_mesh_found_nowhere_is_replaced_by_a_primitive(tmp_path):
     path = write(tmp_path, "lost.urdf", mesh_urdf("package://nowhere/meshes/link2.dae"))
     robot = load_robot(path)
     assert [r.kind for r in robot.repairs] == ["mesh_dropped"]
+    assert robot.repairs[0].line == 15 and "dropped" in str(robot.repairs[0])
     shapes = {type(obj.geometry).__name__ for obj in robot.visual_model.geometryObjects}
     assert "Box" in shapes  # the box of l2's inertia, drawn in the mesh's place
 
@@ -272,8 +274,17 @@ def test_init_locks_fingers_and_mast_and_the_oracle_holds_the_base(tmp_path):
     assert peak["rns_oracle"] <= 0.1 * peak["free"], peak
     for name, m in metrics["runs"].items():
         assert len(m["tracking_rms_rad"]) == 5 and max(m["tracking_rms_rad"]) <= 0.02, name
-    meta = json.loads((tmp_path / "out" / "metrics.json").read_text())
-    assert meta["complete"]
+    assert metrics["complete"]
+    from arns_pin.sim.result import SimResult
+
+    recorded = SimResult.load(next((tmp_path / "out").glob("rns_oracle*.npz"))).meta["repairs"]
+    # init locks the mimic finger itself, so that one needs no repair in the run.
+    expected = {r.kind for r in validate_urdf(GALLERY).repairs} - {"mimic_locked"}
+    assert {r["kind"] for r in recorded} == expected
+    strict = _cli("run", "cad.toml", "--strict", "--duration", "1", "--no-figures", "--out",
+                  "strict", cwd=tmp_path)
+    assert strict.returncode == 2 and len(strict.stderr.strip().splitlines()) == 1, strict.stderr
+    assert "--strict: not repaired" in strict.stderr and "Traceback" not in strict.stderr
 
 
 def test_choice_on_a_torso_with_two_arms_a_head_and_fingers(tmp_path):
