@@ -190,3 +190,21 @@ def test_ghost_renders_translucent_and_the_plot_follows_the_replay(run_dir, tmp_
     print(f"replay time read by the plot's cursor after the virtual time budget: {time} s")
     assert time > 0.0
     assert translucent != plain_page
+
+
+def test_run_report_shows_the_estimate_of_each_estimating_run(run_dir):
+    import json
+
+    from arns_pin.results.report import write_report
+
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    md, page = write_report(metrics, run_dir, quiet=True)
+    text = page.read_text(encoding="utf-8")
+    assert "<h2>Estimate against truth</h2>" in text
+    assert "<h3>arns_vffrls</h3>" in text and "<h3>free</h3>" not in text
+    assert "href='replays/arns_vffrls.html'" in text
+    assert '"H_w[x,x] estimated"' in text  # the coupling plot of the run
+    replay = (run_dir / "replays" / "arns_vffrls.html").read_text(encoding="utf-8")
+    assert any("/replay/ghost/" in p for p in _object_paths(replay))
+    assert not (run_dir / "replays" / "free.html").exists()
+    assert "[replay with the estimate](replays/arns_vffrls.html)" in md.read_text()

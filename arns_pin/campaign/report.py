@@ -5,8 +5,11 @@ controller: per-joint signed mean and RMS of the tracking error, medians over th
 paired comparison with PD on the same draws, :func:`.stats.table3`; only when the variants include
 a PD baseline with other controllers), then the summary per variant, then the figures: the
 distribution of each metric per variant (box plots over the draws), and the peak base angle
-and tracking RMS against the target's mass and spin. ``report.html`` is self-contained (figures
-embedded as base64 PNG).
+and tracking RMS against the target's mass and spin, and the distribution over the draws of the
+final identifiable ``H`` error per planner (``H_error_identifiable_rel_final``, the error of the
+estimate on the rates the motion excited: :mod:`arns_pin.identifiability`; one box per planner
+that estimates ``H``, pooled over its controllers, with the median, p90 and worst in a table).
+``report.html`` is self-contained (figures embedded as base64 PNG).
 """
 
 from __future__ import annotations
@@ -185,6 +188,54 @@ def _scatter_figure(table: pd.DataFrame, variants: Sequence[str], x: str, path: 
     plt.close(fig)
 
 
+#: The metric of the per-planner distribution.
+IDENTIFIABLE = "H_error_identifiable_rel_final"
+
+
+def identifiable_by_planner(table: pd.DataFrame) -> dict[str, np.ndarray]:
+    """The final identifiable ``H`` error of the finished draws, per planner (the variant's
+    part before ``+``), finite values only; planners without an estimate (all ``None``) are
+    left out."""
+    if IDENTIFIABLE not in table or "variant" not in table:
+        return {}
+    ok = table[table["status"] == "ok"] if "status" in table else table
+    out: dict[str, np.ndarray] = {}
+    planners = ok["variant"].astype(str).str.split("+").str[0]
+    for planner in dict.fromkeys(planners):
+        values = pd.to_numeric(ok.loc[planners == planner, IDENTIFIABLE], errors="coerce")
+        values = values[np.isfinite(values)].to_numpy(dtype=float)
+        if values.size:
+            out[planner] = values
+    return out
+
+
+def identifiable_rows(by_planner: dict[str, np.ndarray]) -> list[list[str]]:
+    """Header and one row per planner: draws, median, p90, worst of the identifiable error."""
+    rows = [["planner", "draws", "median [-]", "p90 [-]", "worst [-]"]]
+    for planner, values in by_planner.items():
+        rows.append([planner, str(values.size), _num(float(np.median(values))),
+                     _num(float(np.percentile(values, 90))), _num(float(values.max()))])
+    return rows
+
+
+def _identifiable_figure(by_planner: dict[str, np.ndarray], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(by_planner)), 3.8))
+    names = list(by_planner)
+    data = [np.maximum(by_planner[n], 1e-16) for n in names]  # the oracle's exact 0 on the axis
+    ax.boxplot(data, showfliers=True, **{_BOX_LABELS: names})
+    for i, values in enumerate(data, start=1):  # every draw, jittered, over the box
+        jitter = np.random.default_rng(i).uniform(-0.12, 0.12, values.size)
+        ax.scatter(i + jitter, values, s=8, alpha=0.6, color="k", zorder=3)
+    ax.set_yscale("log")
+    ax.set_ylabel("final identifiable H error [-]", fontsize=8)
+    ax.tick_params(axis="x", labelrotation=20, labelsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def write_figures(table: pd.DataFrame, variants: Sequence[str], out_dir: Path) -> list[Path]:
     """The figures (Agg backend); those whose columns are missing are skipped."""
     import matplotlib
@@ -198,6 +249,10 @@ def write_figures(table: pd.DataFrame, variants: Sequence[str], out_dir: Path) -
         if x in table:
             _scatter_figure(table, variants, x, folder / name)
             written.append(folder / name)
+    by_planner = identifiable_by_planner(table)
+    if by_planner:
+        written.append(folder / "identifiable_H_error.png")
+        _identifiable_figure(by_planner, written[-1])
     return written
 
 
@@ -206,6 +261,8 @@ _CAPTIONS = {
                          "zeros, e.g. the oracle's map error, cannot be drawn).",
     "vs_mass.png": "Peak base angle and worst-joint tracking RMS against the target mass.",
     "vs_spin.png": "Peak base angle and worst-joint tracking RMS against the target spin.",
+    "identifiable_H_error.png": "Final identifiable H error per planner over the draws (box and "
+                                "every draw; log scale, an exact 0 drawn at 1e-16).",
 }
 
 
@@ -229,6 +286,10 @@ def write_report(
     if plans:
         md += [f"## {_TABLE3_TITLE}", "", format_table3(t3)]
     md += ["## Summary per variant", "", format_summary(summary), ""]
+    by_planner = identifiable_by_planner(table)
+    if by_planner:
+        md += ["## Final identifiable H error per planner", "",
+               _markdown(identifiable_rows(by_planner)), ""]
     md += [f"![{_CAPTIONS[p.name]}](figures/{p.name})\n\n{_CAPTIONS[p.name]}\n" for p in images]
     (out / "report.md").write_text("\n".join(md), encoding="utf-8")
     parts = [f"<h1>Campaign {html.escape(title)}</h1>", f"<p>{html.escape(intro)}</p>",
@@ -238,8 +299,11 @@ def write_report(
         for plan in plans:
             parts += [f"<h3>{html.escape(plan)}</h3>", _html_table(table3_rows(t3, plan, "rms")),
                       _html_table(table3_rows(t3, plan, "mean"))]
-    parts += ["<h2>Summary per variant</h2>", _html_table(summary_rows(summary)),
-              "<h2>Figures</h2>"]
+    parts += ["<h2>Summary per variant</h2>", _html_table(summary_rows(summary))]
+    if by_planner:
+        parts += ["<h2>Final identifiable H error per planner</h2>",
+                  _html_table(identifiable_rows(by_planner))]
+    parts.append("<h2>Figures</h2>")
     for p in images:
         data = base64.b64encode(p.read_bytes()).decode()
         parts.append(f'<figure><img src="data:image/png;base64,{data}">'

@@ -141,7 +141,7 @@ def plot_coupling(result: SimResult):
     ``"H error identifiable"``.
     """
     from bokeh.layouts import column
-    from bokeh.models import ColumnDataSource, Div
+    from bokeh.models import ColumnDataSource
     from bokeh.plotting import figure
 
     series = coupling_series(result)
@@ -166,9 +166,7 @@ def plot_coupling(result: SimResult):
                  line_width=2, legend_label=label, name=label)
     err.legend.location = "bottom_left"
     _marks(err, series)
-    note = Div(text="grey dotted: capture; green dash-dot: the plan uses the estimate from here; "
-                    "orange: the replay's time (tap a panel to seek the replay there).")
-    return column(w, phi, err, note, sizing_mode="stretch_width")
+    return column(w, phi, err, sizing_mode="stretch_width")
 
 
 def coupling_components(result: SimResult) -> tuple[str, str]:
@@ -179,19 +177,34 @@ def coupling_components(result: SimResult) -> tuple[str, str]:
     return components(plot_coupling(result))
 
 
+#: BokehJS fetches MathJax from a CDN when a label holds TeX; these plots hold none, and the
+#: page must not name a network resource: the fetch is pointed nowhere (it fails, unused).
+_MATHJAX_CDN = 'src="https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-svg.js"'
+
+
+def _offline(page: str) -> str:
+    return page.replace(_MATHJAX_CDN, 'src=""')
+
+
+def _resources():
+    """Bokeh's core library only (1.3 MB inline; the plots use no widget, table, WebGL or
+    TeX: the full INLINE bundle is 3.9 MB)."""
+    from bokeh.resources import Resources
+
+    return Resources(mode="inline", components=["bokeh"])
+
+
 def bokeh_resources() -> str:
     """Bokeh's JavaScript and CSS inline (``<script>`` tags; no network)."""
-    from bokeh.resources import INLINE
-
-    return INLINE.render()
+    return _offline(_resources().render())
 
 
 def coupling_html(result: SimResult, title: str | None = None) -> str:
     """A self-contained page of :func:`plot_coupling` (``bokeh.embed.file_html``, INLINE)."""
     from bokeh.embed import file_html
-    from bokeh.resources import INLINE
 
-    return file_html(plot_coupling(result), INLINE, title or f"{result.name}: coupling")
+    return _offline(file_html(plot_coupling(result), _resources(),
+                              title or f"{result.name}: coupling"))
 
 
 def link_script(t0: float) -> str:

@@ -236,6 +236,9 @@ def legend_html(result: SimResult, drawing: EstimateDrawing | None, note: str) -
             f"{_fmt(metrics.get('believed_base_angle_peak_rad'))} rad, final "
             f"{_fmt(metrics.get('believed_base_angle_final_rad'))} rad",
         ]
+    if drawing is not None:
+        rows.append("plot: grey dotted line the capture, green dash-dot the moment the plan "
+                    "uses the estimate, orange the replay's time (tap a panel to seek there)")
     rows.append("H error at the end of the run (relative, Frobenius): identifiable "
                 f"{_fmt(metrics.get('H_error_identifiable_rel_final'))}, whole "
                 f"{_fmt(metrics.get('H_error_rel_final'))}")

@@ -10,6 +10,12 @@
 - ``report.html``: self-contained, the figures embedded as ``data:image/png;base64`` URIs, no
   external resource (opens offline, can be mailed).
 
+For every run whose planner estimates the coupling (a believed base in its log), both show the
+estimate against the truth: ``report.html`` the interactive coupling plot of
+:mod:`~arns_pin.results.coupling_plot` (Bokeh, inline), both a link to the run's replay page
+with the estimate drawn, ``DIR/replays/RUN.html`` (:func:`~arns_pin.results.viewer.replay_page`,
+written here).
+
 Every run of the scenario appears in both tables, also one whose log file is missing.
 """
 
@@ -258,7 +264,81 @@ def _header_lines(metrics: dict, scenario: Scenario | None, results: dict[str, S
     return name, description, facts
 
 
-def _markdown(metrics, scenario, results, tables, figures, problems) -> str:
+@dataclass(frozen=True)
+class EstimatePanel:
+    """The estimate of one run in the report: its replay page and its coupling plot.
+
+    Attributes:
+        name: The run.
+        replay: ``replays/RUN.html`` relative to the run folder, or ``None`` if not written.
+        script, div: The Bokeh plot's components (:func:`~.coupling_plot.coupling_components`).
+    """
+
+    name: str
+    replay: str | None
+    script: str
+    div: str
+
+
+def _estimating(results: dict[str, SimResult]) -> list[str]:
+    return [name for name, r in results.items()
+            if (r.meta.get("believed_base") or {}).get("available")]
+
+
+def estimate_panels(metrics: dict, out: Path, results: dict[str, SimResult],
+                    problems: list[str]) -> list[EstimatePanel]:
+    """The panels of the estimating runs; writes ``out/replays/RUN.html`` of each (a replay
+    that cannot be built, e.g. without the robot's files, is a line in ``problems``)."""
+    from ..exceptions import ArnsPinError
+    from .coupling_plot import coupling_components
+    from .viewer import RunToView, load_scene, offline_visualizer, replay_page, robot_for_run
+
+    panels, robot = [], None
+    for name in _estimating(results):
+        result = results[name]
+        replay = f"replays/{name}.html"
+        try:
+            if robot is None:  # the runs of a folder share the scenario's robot
+                robot = robot_for_run(RunToView(name, result, metrics, out))
+            vis = offline_visualizer()
+            scene = load_scene(vis, robot, result, estimate=True)
+            (out / "replays").mkdir(exist_ok=True)
+            (out / replay).write_text(replay_page(vis.static_html(), result, scene),
+                                      encoding="utf-8")
+        except (ArnsPinError, OSError) as exc:
+            problems.append(f"{name}: no replay page ({exc})")
+            replay = None
+        panels.append(EstimatePanel(name, replay, *coupling_components(result)))
+    return panels
+
+
+def _estimate_markdown(panels: list[EstimatePanel]) -> list[str]:
+    if not panels:
+        return []
+    lines = ["## Estimate against truth", "",
+             "The planner's coupling against Pinocchio's, over time, is in report.html; the "
+             "replays draw the believed base beside the true one.", ""]
+    for panel in panels:
+        link = f"[replay with the estimate]({panel.replay})" if panel.replay else "no replay"
+        lines.append(f"- {panel.name}: {link}")
+    return lines + [""]
+
+
+def _estimate_html(panels: list[EstimatePanel]) -> str:
+    if not panels:
+        return ""
+    parts = ["<h2>Estimate against truth</h2><p>Each entry of H_w and H_wphi, Pinocchio's truth "
+             "solid and the planner's estimate dashed, and the relative H error, whole and "
+             "identifiable; the replay draws the believed base beside the true one.</p>"]
+    for panel in panels:
+        link = (f"<a href='{html.escape(panel.replay)}'>replay with the estimate</a>"
+                if panel.replay else "no replay page")
+        parts.append(f"<h3>{html.escape(panel.name)}</h3><p>{link}</p>{panel.div}"
+                     f"{panel.script}")
+    return "".join(parts)
+
+
+def _markdown(metrics, scenario, results, tables, figures, problems, panels=()) -> str:
     name, description, facts = _header_lines(metrics, scenario, results)
     lines = [f"# {name}", "", description, ""] + [f"- {fact}" for fact in facts] + [""]
     for problem in problems:
@@ -271,14 +351,17 @@ def _markdown(metrics, scenario, results, tables, figures, problems) -> str:
     for fig in figures:
         caption = _CAPTIONS.get(fig.name, fig.stem)
         lines += [f"![{fig.stem}](figures/{fig.name})", "", f"*{caption}*", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + _estimate_markdown(list(panels)))
 
 
-def _html(metrics, scenario, results, tables, figures, problems) -> str:
+def _html(metrics, scenario, results, tables, figures, problems, panels=()) -> str:
+    from .coupling_plot import bokeh_resources
+
     name, description, facts = _header_lines(metrics, scenario, results)
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
-        f"<title>{html.escape(str(name))}: arns-pin report</title><style>{_CSS}</style></head>",
+        f"<title>{html.escape(str(name))}: arns-pin report</title><style>{_CSS}</style>",
+        bokeh_resources() if panels else "", "</head>",
         f"<body><h1>{html.escape(str(name))}</h1><p>{html.escape(description)}</p><ul>",
         "".join(f"<li>{html.escape(fact)}</li>" for fact in facts),
         "</ul>",
@@ -292,6 +375,7 @@ def _html(metrics, scenario, results, tables, figures, problems) -> str:
         parts.append(f"<figure><img alt='{html.escape(fig.stem)}' "
                      f"src='data:image/png;base64,{data}'><figcaption>{caption}</figcaption>"
                      "</figure>")
+    parts.append(_estimate_html(list(panels)))
     parts.append("</body></html>")
     return "".join(parts)
 
@@ -315,10 +399,11 @@ def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = Fal
     scenario = find_run_scenario(metrics, out, meta)
     figures = write_figures(results, out / "figures", jobs=jobs)
     tables = [arns_table(metrics, results), tracking_table(metrics, results)]
+    panels = estimate_panels(metrics, out, results, problems)
     md_path, html_path = out / "report.md", out / "report.html"
-    md_path.write_text(_markdown(metrics, scenario, results, tables, figures, problems),
+    md_path.write_text(_markdown(metrics, scenario, results, tables, figures, problems, panels),
                        encoding="utf-8")
-    html_path.write_text(_html(metrics, scenario, results, tables, figures, problems),
+    html_path.write_text(_html(metrics, scenario, results, tables, figures, problems, panels),
                          encoding="utf-8")
     if not quiet:
         print(f"report: {md_path}, {html_path} ({len(figures)} figures in {out / 'figures'})")
