@@ -56,11 +56,20 @@ def run(scenario, variants=None, seeds=None, **kwargs):
     return _run(scenario, variants, seeds, **kwargs)
 
 
-def show(result):
-    """The meshcat replay of a run, inline in Jupyter; see :func:`arns_pin.results.viewer.show`."""
+def show(result, estimate: bool = True):
+    """The meshcat replay of a run, inline in Jupyter, with the planner's belief beside the truth
+    (``estimate=False``: without); see :func:`arns_pin.results.viewer.show`."""
     from .results.viewer import show as _show
 
-    return _show(result)
+    return _show(result, estimate=estimate)
+
+
+def plot_coupling(result):
+    """The coupling over time, estimated against true, as a Bokeh figure; see
+    :func:`arns_pin.results.coupling_plot.plot_coupling`."""
+    from .results.coupling_plot import plot_coupling as _plot
+
+    return _plot(result)
 
 
 __all__ = [
@@ -91,6 +100,7 @@ __all__ = [
     "load_robot",
     "momentum",
     "reaction_null_space",
+    "plot_coupling",
     "run",
     "show",
 ]
