@@ -142,6 +142,10 @@ def test_oracle_believes_the_true_base_over_a_whole_run():
     assert metrics["believed_base_angle_peak_rad"] < 1e-9
     np.testing.assert_allclose(result.believed_base_rate[sl], result.v[sl, 3:6], rtol=0,
                                atol=1e-12)
+    data = result.to_xarray()
+    assert data["believed_base_attitude"].dims == ("time", "quaternion")
+    assert data["believed_base_rate"].dims == ("time", "axis")
+    assert list(data["quaternion"].values) == ["x", "y", "z", "w"]
 
 
 def test_free_has_no_believed_base():

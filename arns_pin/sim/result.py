@@ -235,7 +235,7 @@ class SimResult:
         (JSON) as attributes. Needs ``xarray``."""
         import xarray as xr
 
-        coords = {"time": self.t}
+        coords = {"time": self.t, "quaternion": ["x", "y", "z", "w"]}
         if "joint_names" in self.meta:
             coords["joint"] = list(self.meta["joint_names"])
         data = {name: (DIMS[name], getattr(self, name)) for name in _ARRAYS if name != "t"}
