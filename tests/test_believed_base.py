@@ -209,3 +209,35 @@ def test_singular_estimate_stops_the_ghost_in_a_run():
     rows = result.t > 0.3 + 1e-9
     assert np.isnan(result.believed_base_attitude[rows]).all()
     assert np.isfinite(result.believed_base_attitude[~rows]).all()
+
+
+def test_a_planner_without_the_method_or_with_a_bad_rate():
+    """A plug-in planner with only ``reset``/``plan``: no belief, one reason; a (2,) rate: one
+    clear error naming the planner."""
+    from arns_pin.exceptions import SimulationError
+
+    case = build_case("paper_planar", "arns_vffrls", 0.05)
+
+    class PlanOnly:
+        name = "plan_only"
+
+        def __init__(self, inner):
+            self.inner = inner
+
+        def reset(self, meas):
+            self.inner.reset(meas)
+
+        def plan(self, meas):
+            return self.inner.plan(meas)
+
+    with threadpool_limits(1):
+        result = simulate(case.robot, case.payload, PlanOnly(case.planner), case.controller,
+                          case.config, case.rng, q0=case.q0)
+    assert result.meta["believed_base"] == {
+        "available": False, "reason": "planner 'plan_only' holds no estimate of H"}
+    case = build_case("paper_planar", "arns_vffrls", 0.05)
+    case.planner.believed_base_rate = lambda meas: np.zeros(2)
+    with pytest.raises(SimulationError, match=r"believed_base_rate must return a \(3,\)"):
+        with threadpool_limits(1):
+            simulate(case.robot, case.payload, case.planner, case.controller, case.config,
+                     case.rng, q0=case.q0)

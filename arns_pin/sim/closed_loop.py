@@ -49,6 +49,7 @@ from .disturbances import Impulse, JointDisturbance, SensorNoise
 from .plant import Plant
 from .result import SimResult
 from .run_metrics import LoopMetrics
+from .sensors import ControlClock, ControlSampling, EncoderModel, Fault, GyroModel, SensorSuite
 
 __all__ = ["JointOdometer", "SimConfig", "joint_inertia_diagonal", "simulate"]
 
@@ -71,6 +72,10 @@ class SimConfig:
         full_log: Store every step (overrides ``log_rate``).
         joint_limits: ``(lower, upper)`` (n,) position limits in multi-turn joint coordinates
             [rad] / [m] (``inf`` where unlimited) for the joint-limit metrics, or ``None``.
+        gyro, encoders, sampling: The sensors and the control computer's clock
+            (:mod:`.sensors`; the defaults are ideal: today's loop, bit for bit).
+        faults: Scheduled sensor and actuator faults (:class:`~.sensors.Fault`).
+        torque_limit: (n,) actuator torque limits [N m] (``inf``: none), or ``None``.
     """
 
     duration: float = 20.0
@@ -84,6 +89,11 @@ class SimConfig:
     log_rate: float = 100.0
     full_log: bool = False
     joint_limits: tuple[np.ndarray, np.ndarray] | None = None
+    gyro: GyroModel = field(default_factory=GyroModel)
+    encoders: EncoderModel = field(default_factory=EncoderModel)
+    sampling: ControlSampling = field(default_factory=ControlSampling)
+    faults: tuple[Fault, ...] = ()
+    torque_limit: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not (self.duration > 0.0 and np.isfinite(self.duration)):
@@ -266,12 +276,18 @@ class _Loop:
         believed attitude and stored in the log row (if any). At the capture step it decides:
         a planner that returns ``None`` holds no estimate of ``H``, and no belief is kept."""
         if just_captured:
-            rate = self.planner.believed_base_rate(meas)
+            # A plug-in planner that implements only the plan interface has no belief to give.
+            believed = getattr(self.planner, "believed_base_rate", None)
+            rate = believed(meas) if believed is not None else None
             if rate is None:
                 self.log.meta["believed_base"] = {
                     "available": False,
                     "reason": f"planner {self.planner.name!r} holds no estimate of H"}
                 return
+            if np.shape(rate) != (3,):
+                raise SimulationError(
+                    f"planner {self.planner.name!r}: believed_base_rate must return a (3,) base "
+                    f"rate [rad/s] or None, got shape {np.shape(rate)}")
             self.belief = BelievedBase(self.config.dt, self.log.believed_base_attitude)
         elif self.belief is None:
             return
