@@ -25,6 +25,7 @@ from .exceptions import (
     FrameNotFound,
     ModelError,
     OptimizerError,
+    PluginError,
     ScenarioError,
     SimulationError,
     ViewerError,
@@ -40,7 +41,14 @@ from .momentum import (
     momentum,
     reaction_null_space,
 )
-from .registry import CONTROLLERS, ESTIMATORS, PLANNERS
+from .registry import (
+    CONTROLLERS,
+    ESTIMATORS,
+    PLANNERS,
+    register_controller,
+    register_estimator,
+    register_planner,
+)
 from .scenario import Scenario
 
 try:
@@ -89,6 +97,7 @@ __all__ = [
     "Momentum",
     "NullSpace",
     "OptimizerError",
+    "PluginError",
     "Payload",
     "ScenarioError",
     "SimulationError",
@@ -100,6 +109,9 @@ __all__ = [
     "load_robot",
     "momentum",
     "reaction_null_space",
+    "register_controller",
+    "register_estimator",
+    "register_planner",
     "plot_coupling",
     "run",
     "show",

@@ -9,27 +9,19 @@ from the scenario's typed tables, where each default lives; they hold none of th
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 
 from . import registry
-from .control import make_controller, paper_gains
+from .control import paper_gains
 from .control.base import JointController
-from .exceptions import ModelError, ScenarioError
+from .exceptions import ModelError, PluginError, ScenarioError
 from .model import LOCKED_JOINTS_ELEMENT, Base, Payload, SpaceRobot, attach_payload, load_robot
-from .planning import (
-    ARNSPlanner,
-    AttitudeARNSPlanner,
-    HoldPlanner,
-    InertialARNSPlanner,
-    NullSpaceMotion,
-    Planner,
-    RNSPlanner,
-    RNSSettings,
-)
+from .planning import InertialARNSPlanner, NullSpaceMotion, Planner, RNSSettings
 from .planning.limits import JointLimits
+from .plugins import BuildContext, CheckedController, CheckedEstimator, CheckedPlanner
 from .scenario import Scenario
 from .sim import Impulse, JointDisturbance, SensorNoise, SimConfig, TargetMotion
 
@@ -37,12 +29,14 @@ __all__ = [
     "RunObjects",
     "build_config",
     "build_controller",
+    "build_estimator",
     "build_payload",
     "build_planner",
     "build_robot",
     "build_run",
     "initial_configuration",
     "joint_limits",
+    "payload_identifier",
     "per_joint",
 ]
 
@@ -158,37 +152,49 @@ def _settings(scenario: Scenario, spec: registry.PlannerSpec, robot: SpaceRobot)
                        else joint_limits(scenario, robot))
 
 
-def _estimator(scenario: Scenario, spec: registry.PlannerSpec, n: int):
-    est_spec = registry.ESTIMATORS[spec.estimator]
-    e = scenario.estimator
-    options = {arg: getattr(e, key) for key, arg in est_spec.options}
-    size = registry.estimator_size(scenario.planner.regression, n)
-    return est_spec.estimator_class(*size, delta=e.delta, trace_max=e.trace_max, **options)
+def _options(scenario: Scenario, method: registry.Method):
+    """The method's own table, validated with the scenario, or ``None`` without one."""
+    return None if method.table_name is None else getattr(scenario.data, method.table_name)
+
+
+def build_estimator(context: BuildContext, name: str):
+    """The estimator ``name`` (:data:`arns_pin.registry.ESTIMATORS`) sized for the ARNS
+    regression of ``context.scenario``; a plug-in's inside :class:`CheckedEstimator`."""
+    registry.estimator_spec(name)
+    method = registry.method("estimator", name)
+    scenario = context.scenario
+    p, m = registry.estimator_size(scenario.planner.regression, context.robot.n_joints)
+    own = replace(context, name=name, options=_options(scenario, method))
+    estimator = _built(method, own, p, m)
+    return estimator if method.shipped else CheckedEstimator(estimator, method, p, m)
+
+
+def _built(method: registry.Method, context: BuildContext, *sizes: int):
+    """``method.factory(*sizes, context)``; a plug-in's failure is one :class:`PluginError`."""
+    if method.shipped:
+        return method.factory(*sizes, context)
+    try:
+        return method.factory(*sizes, context)
+    except PluginError:
+        raise
+    except Exception as exc:  # noqa: BLE001 -- foreign code: one line, no traceback
+        raise PluginError(f"{method.label()}: its factory raised {type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())[:300]}") from None
 
 
 def build_planner(scenario: Scenario, name: str, robot: SpaceRobot,
                   captured: SpaceRobot) -> Planner:
-    """The planner ``name`` (:data:`arns_pin.registry.PLANNERS`) on the nominal ``robot``;
-    only the oracle is given the ``captured`` robot (Pinocchio's truth)."""
+    """The planner ``name`` (:data:`arns_pin.registry.PLANNERS`) on the nominal ``robot``,
+    built by its registered factory; only a planner that ``uses_truth`` (the oracle) is given
+    the ``captured`` robot (Pinocchio's truth). A plug-in's is inside :class:`CheckedPlanner`."""
     spec = registry.planner_spec(name)
-    settings = _settings(scenario, spec, robot)
-    if spec.family == "hold":
-        planner: Planner = HoldPlanner(robot, settings)
-    elif spec.family == "oracle":
-        planner = RNSPlanner(captured, settings)
-    elif spec.family == "inertial":
-        i = scenario.inertial
-        planner = InertialARNSPlanner(
-            robot, settings, estimator_period=i.estimator_period,
-            forgetting_factor=i.forgetting_factor, delta=i.delta, confidence=i.confidence,
-            trust_ramp=i.trust_ramp, momentum_source=i.momentum_source,
-        )
-    else:
-        p = scenario.planner
-        planner_class = ARNSPlanner if p.regression == "momentum" else AttitudeARNSPlanner
-        planner = planner_class(robot, _estimator(scenario, spec, robot.n_joints), settings,
-                                estimator_period=p.estimator_period, omega_scale=p.omega_scale,
-                                joint_scaling=p.joint_scaling)
+    method = registry.method("planner", name)
+    context = BuildContext(name, scenario, robot, _settings(scenario, spec, robot),
+                           _options(scenario, method),
+                           captured=captured if spec.uses_truth else None)
+    planner = _built(method, context)
+    if not method.shipped and spec.family == "plugin":
+        planner = CheckedPlanner(planner, method, robot.n_joints)
     planner.name = name
     return planner
 
@@ -204,21 +210,19 @@ def controller_gains(scenario: Scenario, n: int) -> tuple[np.ndarray, np.ndarray
 
 def build_controller(scenario: Scenario, name: str, robot: SpaceRobot,
                      trained=None) -> JointController:
-    """The controller ``name`` (:data:`arns_pin.registry.CONTROLLERS`) with its trained ELMs."""
+    """The controller ``name`` (:data:`arns_pin.registry.CONTROLLERS`) with its trained ELMs,
+    built by its registered factory (a plug-in's inside :class:`CheckedController`)."""
     registry.controller_spec(name)
-    c = scenario.controller
-    K, Lam = controller_gains(scenario, robot.n_joints)
-    kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer,
-              "gate_time_constant": c.online_gate, "error_inputs": c.elm_error_inputs}
-    if registry.CONTROLLERS[name].model_based:
-        kwargs["robot"] = robot
-    if name == "ct_id":
-        kwargs["identifier"] = _payload_identifier(scenario, robot)
-        kwargs["start_time"] = scenario.sim.capture_time
-    return make_controller(name, K, Lam, trained, **kwargs)
+    method = registry.method("controller", name)
+    context = BuildContext(name, scenario, robot, options=_options(scenario, method),
+                           gains=controller_gains(scenario, robot.n_joints), trained=trained)
+    controller = _built(method, context)
+    if not method.shipped:
+        controller = CheckedController(controller, method, robot.n_joints)
+    return controller
 
 
-def _payload_identifier(scenario: Scenario, robot: SpaceRobot) -> InertialARNSPlanner:
+def payload_identifier(scenario: Scenario, robot: SpaceRobot) -> InertialARNSPlanner:
     """``ct_id``'s identifier: the inertial planner's estimator with the ``[inertial]`` rule,
     updated every ``controller.identification_period``."""
     i = scenario.inertial

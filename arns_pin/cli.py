@@ -224,16 +224,24 @@ def cmd_init(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_list(args: argparse.Namespace) -> int:
+def _method_rows(kind: str) -> list[tuple[str, str, str]]:
+    """``(name, package, description)`` of every registered method of one kind."""
     from . import registry
 
-    if args.what == "planners":
-        rows = [(s.name, s.description) for s in registry.PLANNERS.values()]
-    elif args.what == "controllers":
-        rows = [(s.name, s.description) for s in registry.CONTROLLERS.values()]
-    elif args.what == "estimators":
-        rows = [(s.name, s.description) for s in registry.ESTIMATORS.values()]
-    elif args.what == "scenarios":
+    specs = {"planner": registry.PLANNERS, "controller": registry.CONTROLLERS,
+             "estimator": registry.ESTIMATORS}[kind]
+    return [(m.name, m.package, specs[m.name].description) for m in registry.methods(kind)]
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    if args.what in ("planners", "controllers", "estimators"):
+        rows = _method_rows(args.what[:-1])
+        name_width = max(len(name) for name, _, _ in rows)
+        package_width = max(len(package) for _, package, _ in rows)
+        for name, package, text in rows:
+            print(f"{name:<{name_width}}  {package:<{package_width}}  {text}")
+        return 0
+    if args.what == "scenarios":
         from .scenario import list_scenarios
 
         rows = [(name, str(path)) for name, path in list_scenarios().items()]
@@ -375,8 +383,9 @@ def _add_tools(sub) -> None:
     init.add_argument("--strict", action="store_true", help=STRICT_HELP)
     init.set_defaults(func=cmd_init)
 
-    lister = sub.add_parser("list", help="list planners, controllers, estimators, scenarios "
-                            "or the example-robot-data arms that load")
+    lister = sub.add_parser("list", help="list planners, controllers, estimators (with the "
+                            "package of each: arns-pin or a plug-in), scenarios or the "
+                            "example-robot-data arms that load")
     lister.add_argument("what", choices=["planners", "controllers", "estimators", "scenarios",
                                          "robots"])
     lister.set_defaults(func=cmd_list)
@@ -407,6 +416,19 @@ def _add_campaign(sub, full: bool = True) -> None:
     campaign.set_defaults(func=cmd_campaign)
 
 
+def _add_verbosity(parser: argparse.ArgumentParser, default) -> None:
+    """``-v`` / ``-q``; a subcommand's default is SUPPRESS, so that it keeps the value given
+    before the subcommand (``arns-pin -q run FILE`` and ``arns-pin run FILE -q`` alike). The
+    long forms are skipped where a subcommand has its own (``campaign --quiet``: no bar)."""
+    for flags, const, text in ((("-v", "--verbose"), 1, "debug logging, tracebacks of errors, "
+                                "Dask's own log lines on the terminal"),
+                               (("-q", "--quiet"), -1, "only results and errors")):
+        taken = {option for action in parser._actions for option in action.option_strings}
+        free = [flag for flag in flags if flag not in taken]
+        parser.add_argument(*free, dest="verbosity", action="store_const", const=const,
+                            default=default, help=text)
+
+
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser; given the command line ``argv``, the campaign's options only if it names
     ``campaign`` (every other command parses the same without them)."""
@@ -415,16 +437,15 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="arns-pin", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"arns-pin {__version__}")
-    parser.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1,
-                        default=0, help="debug logging, tracebacks of errors")
-    parser.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
-                        help="only results and errors")
+    _add_verbosity(parser, default=0)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_inspect(sub)
     _add_run(sub)
     _add_view(sub)
     _add_tools(sub)
     _add_campaign(sub, full=argv is None or "campaign" in argv)
+    for command in sub.choices.values():  # -v and -q after the subcommand too, as pip's
+        _add_verbosity(command, default=argparse.SUPPRESS)
     return parser
 
 

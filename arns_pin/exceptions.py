@@ -79,6 +79,12 @@ class SimulationError(ArnsPinError, RuntimeError):
     """The simulation diverged (non-finite state) or was configured inconsistently."""
 
 
+class PluginError(ArnsPinError, ValueError):
+    """A plug-in method (:mod:`arns_pin.plugins`) failed to register, load or keep its contract
+    (output shape, finiteness, an exception inside its step); the message names the method, its
+    package and the rule."""
+
+
 class ViewerError(ArnsPinError, RuntimeError):
     """The meshcat viewer could not start, or a run file cannot be replayed."""
 

@@ -101,6 +101,7 @@ class Interrupted(ArnsPinError):
 def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
     """Build and simulate one run; the result's ``meta`` carries the metrics' inputs."""
     from .identification import train_for_scenario
+    from .plugins import plugin_reports
 
     scenario = spec.scenario
     if spec.duration is not None:
@@ -133,6 +134,9 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
                                            for k, v in report._asdict().items()}
         result.meta["payload_true"] = objects.payload.spatial_inertia().toDynamicParameters(
             ).tolist()
+    reports = plugin_reports(planner, controller)  # a plug-in's own record of the run
+    if reports:
+        result.meta["plugin_report"] = reports
     if optimize_s is not None:
         result.meta["optimize_s"] = optimize_s
         result.meta["optimizer"] = history

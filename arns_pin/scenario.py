@@ -34,6 +34,7 @@ from pydantic import (
     PlainValidator,
     ValidationError,
     WithJsonSchema,
+    create_model,
     field_validator,
     model_validator,
 )
@@ -420,6 +421,30 @@ class ScenarioData(_Table):
         return v
 
 
+_MODELS: dict[int, type[ScenarioData]] = {}
+
+
+def scenario_model() -> type[ScenarioData]:
+    """:class:`ScenarioData` with the tables of the registered plug-ins (``[kalman]``...), each
+    optional (its defaults) and validated with the rest of the file (:mod:`arns_pin.plugins`)."""
+    tables = registry.plugin_tables()
+    if not tables:
+        return ScenarioData
+    key = registry.generation()
+    model = _MODELS.get(key)
+    if model is None:
+        fields: dict[str, Any] = {
+            name: (table, Field(default_factory=table, description=(
+                table.__doc__ or f"the table of plug-in {name!r}").strip().splitlines()[0]))
+            for name, table in tables
+        }
+        model = create_model("ScenarioData", __base__=ScenarioData, __module__=__name__,
+                             **fields)
+        _MODELS.clear()
+        _MODELS[key] = model
+    return model
+
+
 # --- errors ------------------------------------------------------------------------------------
 
 def _format_errors(path: str, exc: ValidationError, data: dict | None) -> str:
@@ -453,7 +478,7 @@ def _value_at(data: Any, loc: tuple) -> Any:
 
 
 def _did_you_mean(loc: tuple) -> str:
-    model: type[BaseModel] = ScenarioData
+    model: type[BaseModel] = scenario_model()
     for part in loc[:-1]:
         field = model.model_fields.get(str(part))
         inner = getattr(field, "annotation", None) if field else None
@@ -490,15 +515,20 @@ class Scenario:
         self.path = path
 
     def __getattr__(self, name: str) -> Any:
-        if name in ScenarioData.model_fields:
-            return getattr(self.__dict__["data"], name)
+        data = self.__dict__.get("data")
+        if data is not None and name in type(data).model_fields:
+            return getattr(data, name)
         raise AttributeError(name)
 
     def __getstate__(self) -> dict:
-        return {"data": self.data.model_dump(), "path": self.path}
+        # The plug-ins registered from Python travel with the scenario (by reference), so a
+        # worker process validates and builds it with the same methods (arns_pin.plugins).
+        return {"data": self.data.model_dump(), "path": self.path,
+                "plugins": registry.python_registrations()}
 
     def __setstate__(self, state: dict) -> None:
-        self.data = ScenarioData.model_validate(state["data"])
+        registry.adopt(state.get("plugins", ()))
+        self.data = scenario_model().model_validate(state["data"])
         self.path = state["path"]
 
     def __repr__(self) -> str:
@@ -514,7 +544,7 @@ class Scenario:
         """Validate TOML-like nested tables; ``path`` anchors relative robot sources."""
         where = path or "<scenario>"
         try:
-            return cls(ScenarioData.model_validate(data), path)
+            return cls(scenario_model().model_validate(data), path)
         except ValidationError as exc:
             raise ScenarioError(_format_errors(where, exc, data)) from None
 
@@ -665,7 +695,7 @@ def find_scenario(name_or_path: str | os.PathLike, *, campaigns: bool = False) -
 
 def json_schema() -> dict:
     """The JSON Schema of a scenario file (``arns-pin schema``)."""
-    schema = ScenarioData.model_json_schema()
+    schema = scenario_model().model_json_schema()
     schema["title"] = "arns-pin scenario"
     return schema
 

@@ -130,7 +130,9 @@ def run_campaign_cli(args: argparse.Namespace) -> int:
     print(_cache_line(args.scheduler, campaign.training_cache), flush=True)
     outcome = execute(
         campaign, out, workers=workers, scheduler=args.scheduler, resume=args.resume,
-        keep_logs=args.keep_logs, progress=not args.quiet and sys.stderr.isatty(),
+        keep_logs=args.keep_logs,
+        progress=not args.quiet and getattr(args, "verbosity", 0) >= 0 and sys.stderr.isatty(),
+        verbose=getattr(args, "verbosity", 0) > 0,
         dashboard_address=args.dashboard_address, joint_names=joint_names,
         echo=lambda line: print(line, flush=True),
     )

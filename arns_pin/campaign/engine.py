@@ -6,6 +6,7 @@ Layout of the output folder ``DIR``:
 - ``DIR/tasks/<task>.json``: one row per finished task, written by the client as soon as the
   task ends, atomically (temporary file + ``os.replace``), so an interrupted campaign loses no
   finished task and ``--resume`` skips every task with a file.
+- ``DIR/campaign.log``: Dask's own log lines (the terminal shows them with ``-v``).
 - ``DIR/logs/<task>.npz``: with ``--keep-logs`` only, written by the worker itself (decimated
   :class:`~arns_pin.sim.SimResult`); on a remote cluster ``DIR`` must then be a shared folder.
 
@@ -54,6 +55,9 @@ QUIET_CLUSTER = {
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "1s",
 }
+
+#: Dask's own log lines, in the output folder.
+CAMPAIGN_LOG = "campaign.log"
 
 #: Statuses of a task file that ``--resume`` keeps (``lost`` tasks run again).
 KEPT_STATUSES = ("ok", "failed")
@@ -280,6 +284,7 @@ def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo,
     from dask.distributed import as_completed
 
     echo(_dashboard(client, local))
+    _load_plugins_on_workers(client)
     [shared] = client.scatter([campaign], broadcast=True, hash=False)
     token = uuid.uuid4().hex[:8]
     futures = {client.submit(run_task, shared, key.draw, key.variant, log_dir,
@@ -296,6 +301,55 @@ def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo,
     finally:
         if futures:
             client.cancel(list(futures), force=True)
+
+
+def _load_plugins_on_workers(client) -> None:
+    """Every worker registers the client's plug-ins before any task (:class:`PluginLoader`)."""
+    from .. import registry
+    from .worker_plugin import PluginLoader
+
+    registry.load_plugins()  # a broken plug-in is one line here, before any worker runs it
+    client.register_plugin(PluginLoader(registry.python_registrations()))
+
+
+class _LineHandler(logging.Handler):
+    """Log records as lines to a text stream. Not a ``logging.StreamHandler``: Dask's
+    ``silence_logs`` sets every StreamHandler of its logger to ERROR while a cluster runs."""
+
+    def __init__(self, stream) -> None:
+        super().__init__(logging.INFO)
+        self.stream = stream
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.stream.write(self.format(record) + "\n")
+            self.stream.flush()
+        except Exception:  # noqa: BLE001 -- logging must never stop the campaign
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def dask_log(path: Path, verbose: bool):
+    """Dask's own log lines (INFO: "Starting worker compute stream", "Receive client
+    connection", ...) go to ``path``, the campaign's log file, instead of the terminal; with
+    ``verbose`` to both. The loggers are restored afterwards."""
+    with open(path, "a", encoding="utf-8") as file:
+        to_file = _LineHandler(file)
+        to_file.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s "
+                                               "%(message)s"))
+        handlers = [to_file] + ([_LineHandler(sys.stderr)] if verbose else [])
+        saved = []
+        for name in ("distributed", "dask"):
+            logger = logging.getLogger(name)
+            saved.append((logger, list(logger.handlers), logger.propagate, logger.level))
+            logger.handlers, logger.propagate = list(handlers), False
+            logger.setLevel(logging.INFO)
+        try:
+            yield
+        finally:
+            for logger, old, propagate, level in saved:
+                logger.handlers, logger.propagate = old, propagate
+                logger.setLevel(level)
 
 
 def _run_todo(campaign, todo, log_dir, sink, workers, scheduler, dashboard_address, echo):
@@ -332,6 +386,7 @@ def execute(
     dashboard_address: str | None = ":8787",
     joint_names: list[str] | None = None,
     echo: Callable[[str], None] = print,
+    verbose: bool = False,
 ) -> CampaignOutcome:
     """Run the missing tasks of ``campaign`` into ``out_dir``.
 
@@ -342,6 +397,7 @@ def execute(
         resume: Skip the tasks already finished in ``out_dir`` (required if there are any).
         dashboard_address: Of the LocalCluster (``":0"``: any free port; ``None``: none).
         joint_names: Written to the manifest, for the per-joint columns of the table.
+        verbose: Dask's own log lines on the terminal too (always in ``DIR/campaign.log``).
     """
     start = time.perf_counter()
     out = Path(out_dir)
@@ -353,10 +409,13 @@ def execute(
         log_dir = str((out / "logs").resolve())
         os.makedirs(log_dir, exist_ok=True)
     echo(f"{len(tasks)} tasks: {len(tasks) - len(todo)} finished before, {len(todo)} to run")
+    if todo and (workers or scheduler):
+        echo(f"Dask's log: {out / CAMPAIGN_LOG}" + ("" if verbose else " (-v: on the terminal)"))
     sink = _Sink(out / "tasks", len(todo), progress)
     try:
-        interrupted, startup_s = _run_todo(campaign, todo, log_dir, sink, workers, scheduler,
-                                           dashboard_address, echo)
+        with dask_log(out / CAMPAIGN_LOG, verbose):
+            interrupted, startup_s = _run_todo(campaign, todo, log_dir, sink, workers,
+                                               scheduler, dashboard_address, echo)
     finally:
         sink.close()
     ids = {key.id for key in tasks}

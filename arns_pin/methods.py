@@ -1,0 +1,144 @@
+"""The shipped planners, estimators and controllers, registered through the public calls.
+
+:func:`register_shipped` is what :mod:`arns_pin.registry` runs before its first lookup: every
+shipped name enters the registry by :func:`~arns_pin.registry.register_estimator`,
+:func:`~arns_pin.registry.register_planner` and :func:`~arns_pin.registry.register_controller`,
+exactly as a plug-in's do (:mod:`arns_pin.plugins`). Each factory builds what the builders built
+before the registry was opened, from the same tables, so a run is the same bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .control import make_controller
+from .control.training import CONTROLLER_SPECS
+from .estimation import FFRLS, RLS, VFFRLS, SlidingWindowRLS
+from .planning import (
+    ARNSPlanner,
+    AttitudeARNSPlanner,
+    HoldPlanner,
+    InertialARNSPlanner,
+    Planner,
+    RNSPlanner,
+)
+
+__all__ = ["ARNSFactory", "register_shipped"]
+
+
+@dataclass(frozen=True)
+class _RLSFactory:
+    """A shipped RLS: ``estimator_class(p, m, delta, trace_max, **options)`` from
+    ``[estimator]``; ``options`` are ``(table key, constructor argument)``."""
+
+    estimator_class: type
+    options: tuple[tuple[str, str], ...] = ()
+
+    def __call__(self, n_params: int, n_outputs: int, context):
+        e = context.scenario.estimator
+        options = {arg: getattr(e, key) for key, arg in self.options}
+        return self.estimator_class(n_params, n_outputs, delta=e.delta, trace_max=e.trace_max,
+                                    **options)
+
+
+@dataclass(frozen=True)
+class ARNSFactory:
+    """The ARNS planner (Eq. 18-27) around the registered estimator ``estimator``: the attitude
+    or momentum regression of ``[planner] regression`` (:mod:`arns_pin.planning.arns`)."""
+
+    estimator: str
+
+    def __call__(self, context) -> Planner:
+        from .builders import build_estimator
+
+        p = context.scenario.planner
+        planner_class = ARNSPlanner if p.regression == "momentum" else AttitudeARNSPlanner
+        estimator = build_estimator(context, self.estimator)
+        return planner_class(context.robot, estimator, context.settings,
+                             estimator_period=p.estimator_period, omega_scale=p.omega_scale,
+                             joint_scaling=p.joint_scaling)
+
+
+def _hold(context) -> Planner:
+    return HoldPlanner(context.robot, context.settings)
+
+
+def _oracle(context) -> Planner:
+    return RNSPlanner(context.captured, context.settings)
+
+
+def _inertial(context) -> Planner:
+    i = context.scenario.inertial
+    return InertialARNSPlanner(
+        context.robot, context.settings, estimator_period=i.estimator_period,
+        forgetting_factor=i.forgetting_factor, delta=i.delta, confidence=i.confidence,
+        trust_ramp=i.trust_ramp, momentum_source=i.momentum_source,
+    )
+
+
+@dataclass(frozen=True)
+class _ShippedController:
+    """:func:`~arns_pin.control.make_controller` of ``name`` with the ``[controller]`` keys."""
+
+    name: str
+
+    def __call__(self, context):
+        from .builders import payload_identifier
+
+        c = context.scenario.controller
+        K, Lam = context.gains
+        kwargs = {"E_max": c.E_max, "mu": c.mu, "boundary_layer": c.boundary_layer,
+                  "gate_time_constant": c.online_gate, "error_inputs": c.elm_error_inputs}
+        if CONTROLLER_SPECS[self.name].model_based:
+            kwargs["robot"] = context.robot
+        if self.name == "ct_id":
+            kwargs["identifier"] = payload_identifier(context.scenario, context.robot)
+            kwargs["start_time"] = context.scenario.sim.capture_time
+        return make_controller(self.name, K, Lam, context.trained, **kwargs)
+
+
+_ESTIMATORS = (
+    ("rls", _RLSFactory(RLS), "recursive least squares, lambda = 1 (baseline)"),
+    ("ffrls", _RLSFactory(FFRLS, (("forgetting_factor", "forgetting_factor"),)),
+     "constant forgetting factor"),
+    ("vffrls", _RLSFactory(VFFRLS, (("lambda_max", "lambda_max"), ("sigma1", "sigma1"),
+                                    ("sigma2", "sigma2"))),
+     "the paper's variable forgetting factor, Eq. 26"),
+    ("swrls", _RLSFactory(SlidingWindowRLS, (("window", "window"),)),
+     "exact least squares on a sliding window"),
+)
+
+
+def register_shipped() -> None:
+    """Register every shipped method (called once by the registry, package ``arns-pin``)."""
+    from .registry import (
+        PLANNERS,
+        register_controller,
+        register_estimator,
+        register_planner,
+    )
+
+    register_planner("free", _hold, description="the arm holds still after capture",
+                     _family="hold")
+    register_planner("rns_oracle", _oracle, uses_truth=True, _family="oracle",
+                     description="Eq. 19 with Pinocchio's exact captured coupling")
+    for name, factory, description in _ESTIMATORS:
+        register_estimator(name, factory, description=description)
+    register_planner("arns_inertial", _inertial, _family="inertial",
+                     description="ARNS, the target's 10 inertial parameters identified "
+                     "(beyond the paper)")
+    feedback = {"rns_oracle": _oracle, "arns_rls": ARNSFactory("rls"),
+                "arns_vffrls": ARNSFactory("vffrls"), "arns_inertial": _inertial}
+    for base, factory in feedback.items():
+        spec = dict.__getitem__(PLANNERS, base)  # no plug-in loading while the shipped register
+        register_planner(f"{base}_fb", factory,
+                         description=f"{spec.description}, with attitude feedback",
+                         attitude_feedback=True, uses_truth=spec.uses_truth,
+                         _family=spec.family, _estimator=spec.estimator)
+    for name, spec in CONTROLLER_SPECS.items():
+        register_controller(
+            name, _ShippedController(name), description=spec.description,
+            model_based=spec.model_based, training_method=spec.training_method,
+            paper_law=spec.paper_law, training_targets=spec.training_targets,
+            identification_controller=spec.identification_controller,
+            online_gate=spec.online_gate)
