@@ -39,8 +39,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.blas import dsyrk as _dsyrk
-from scipy.linalg.blas import ssyrk as _ssyrk
 from scipy.linalg.lapack import dposv as _dposv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dpotrs as _dpotrs
@@ -76,8 +74,14 @@ accurate to ~1e-8 relative; and the ridge adds only 1e-6 of the mean diagonal, w
 about 1 % of training RMS on the 200-node smooth-function test (``tests/test_control.py``).
 """
 
-FITNESS_CHUNK_BYTES = 2.5e5
+FITNESS_CHUNK_BYTES = 8e6
 """Default memory budget [B] of one population chunk in :func:`elm_population_fitness`.
+
+8 MB: Table 2's whole population (30 x 64 rows x 704 samples in float32, 5.4 MB) in one pass,
+no Python per individual (issue 24). On the shared machine under load (load average 4-8),
+alternating the two in one process, one pass measured 11.3-12.3 ms per population against
+11.5-12.5 ms in chunks of one individual: the same, within the noise. What follows is the
+earlier measurement that had chosen one individual per chunk (250 kB), on a quieter machine:
 
 The batched fitness is memory-bound: each chunk's hidden-output block is written by a GEMM,
 swept by the activation and read by the Gram product, and a block that stays in the L2 cache
@@ -402,9 +406,11 @@ class PopulationFitness:
        its nodes, then ``e_1 = [0, .., 1, 0]``, ``e_t = [0, .., 0, 1]`` and zeros, so its block
        of the product is ``[A Z^T + b; 1; t^T; 0]`` (exact rows: products with 0 and 1).
     2. The activation in place on the node rows only.
-    3. One ``syrk`` per individual on its ``(r, n)`` block: the Gram matrix of
-       ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at once (half the
-       flops of a GEMM, no separate right-hand-side product).
+    3. One batched product of the chunk's ``(r, n)`` blocks with their transposes: the Gram
+       matrix of each ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at
+       once (no separate right-hand-side product). It replaced one ``syrk`` per individual
+       (half the flops, but a Python call each): on Table 2's population the two gave the
+       same bits and the same time (``benchmarks/ssade_floor.py``).
     4. Ridge (:func:`fit_output_weights`) and Cholesky solve per individual in float64
        (:func:`_batched_cholesky_solve`).
     5. The validation block by the same GEMM on ``[Z_val^T; 1; t_val^T]``; the residual
@@ -556,6 +562,7 @@ class _FitnessWork:
         rhs: (N, l) float64 ``H^T t`` (x 4 when folded).
         coef: (N, 1, r) validation coefficients ``[beta, 0, -1, 0]`` (folded: see there).
         resid: (N, 1, n_val) validation residuals [rad/s^2].
+        gram_chunk: (C, r, r) the chunk's Gram matrices in the working precision.
     """
 
     n_pop: int
@@ -568,6 +575,7 @@ class _FitnessWork:
     rhs: np.ndarray
     coef: np.ndarray
     resid: np.ndarray
+    gram_chunk: np.ndarray
 
     @classmethod
     def allocate(cls, n_pop: int, chunks: tuple[int, int], l_nodes: int, n_in: int,
@@ -583,7 +591,8 @@ class _FitnessWork:
                    np.empty((chunks[0], rows, n_train), dtype=dtype),
                    np.empty((chunks[1], rows, n_val), dtype=dtype),
                    np.zeros((n_pop, rows, rows)), np.empty((n_pop, l_nodes, l_nodes)),
-                   np.empty((n_pop, l_nodes)), coef, np.empty((n_pop, 1, n_val), dtype=dtype))
+                   np.empty((n_pop, l_nodes)), coef, np.empty((n_pop, 1, n_val), dtype=dtype),
+                   np.empty((chunks[0], rows, rows), dtype=dtype))
 
     def load(self, a: np.ndarray, b: np.ndarray, weight_scale: float) -> None:
         """Node rows ``weight_scale [A_j, b_j]`` of the (N, l, n_in) and (N, l) layers."""
@@ -598,14 +607,16 @@ class _FitnessWork:
 
 
 def _training_gram(work: _FitnessWork, sl: slice, train: np.ndarray, fold: bool) -> None:
-    """Steps 1-3 for the individuals ``sl``: their training blocks, then one ``syrk`` each
-    into ``work.gram_aug[sl]`` (its (r, n) block seen as the F-ordered (n, r) matrix)."""
+    """Steps 1-3 for the individuals ``sl``: their training blocks, then their Gram matrices
+    ``[H; 1; t] [H; 1; t]^T`` by one batched product into ``work.gram_aug[sl]`` (numpy loops
+    over the individuals in C: no Python per individual; both triangles, of which the upper
+    is read)."""
     c = sl.stop - sl.start
     weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
     h = _hidden_rows(weights, train, work.hidden_train[:c], work.l_nodes, fold)
-    syrk = _SYRK[h.dtype.type]
-    for k in range(c):
-        work.gram_aug[sl.start + k] = syrk(1.0, h[k].T, trans=1)
+    gram = work.gram_chunk[:c]
+    np.matmul(h, h.transpose(0, 2, 1), out=gram)
+    work.gram_aug[sl] = gram
 
 
 def _output_weights(work: _FitnessWork, ridge: float, fold: bool) -> np.ndarray:
@@ -671,7 +682,6 @@ def _fold_tanh_gram(gram_aug: np.ndarray, gram: np.ndarray, rhs: np.ndarray) -> 
 
 
 _PRECISIONS = {"float64": np.float64, "float32": np.float32}
-_SYRK = {np.float32: _ssyrk, np.float64: _dsyrk}
 
 FLOAT32_FITNESS_RTOL = 1e-3
 """Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
