@@ -178,6 +178,15 @@ def mujoco_rk4_us(scenario: str, number: int) -> float | str:
         import mujoco
     except ImportError:
         return "mujoco not installed (pip install -e '.[bench]')"
+    model, data = mujoco_model(scenario)
+    return per_call_us(lambda: mujoco.mj_step(model, data), number)
+
+
+def mujoco_model(scenario: str):
+    """``(MjModel, MjData)``: the scenario's URDF, geometry stripped, a free joint at the root,
+    zero gravity, RK4 at 1 ms, all velocities 0.1 (needs ``mujoco``)."""
+    import mujoco
+
     robot = scenario_robot(scenario)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "robot.urdf"
@@ -196,7 +205,7 @@ def mujoco_rk4_us(scenario: str, number: int) -> float | str:
     model = spec.compile()
     data = mujoco.MjData(model)
     data.qvel[:] = 0.1
-    return per_call_us(lambda: mujoco.mj_step(model, data), number)
+    return model, data
 
 
 #: The inertial estimator's former default, 1 ms and ``delta = 100`` (the scenario default is
@@ -587,6 +596,62 @@ def print_tables(plant, mj, loops, coupling, ident) -> None:
               f"{peak:.4f} | {final:.4f} | {H} | {cpu:.0f} |")
 
 
+def _kalman_plugin():
+    """The example plug-in (``examples/plugin``): its entry point when installed, else its
+    source registered from Python (the same factory); its estimator class."""
+    from arns_pin import registry
+
+    if "kalman" not in registry.ESTIMATORS:
+        sys.path.insert(0, str(ROOT / "examples" / "plugin" / "src"))
+        import arns_pin_kalman
+
+        registry.register_estimator("kalman", arns_pin_kalman.make_kalman,
+                                    table=arns_pin_kalman.KalmanTable,
+                                    description="Kalman filter (example plug-in)",
+                                    package="arns-pin-kalman")
+    from arns_pin_kalman import KalmanEstimator
+
+    return KalmanEstimator
+
+
+def plugin_rows(duration: float, repeat: int, number: int) -> dict:
+    """Issue 21: one estimator update [us] (paper_planar's attitude regression, p = 4, m = 3)
+    of the shipped VFF-RLS, of the pure-Python Kalman plug-in, and of the plug-in inside the
+    contract's checks (what a run calls); then the closed-loop step with each, alternately."""
+    from arns_pin import registry
+    from arns_pin.estimation import VFFRLS
+    from arns_pin.plugins import CheckedEstimator
+
+    kalman_class = _kalman_plugin()
+    rng = np.random.default_rng(21)
+    phi, y = rng.normal(size=4), rng.normal(size=3)
+    checked = CheckedEstimator(kalman_class(4, 3), registry.method("estimator", "kalman"), 4, 3)
+    estimators = {"VFF-RLS (shipped, numpy)": VFFRLS(4, 3), "Kalman plug-in": kalman_class(4, 3),
+                  "Kalman plug-in, with the contract's checks": checked}
+    rows = {}
+    for label, estimator in estimators.items():
+        estimator.reset()
+        rows[label] = per_call_us(lambda e=estimator: e.update(phi, y), number)
+    best = {}
+    for _ in range(repeat):
+        for planner in ("arns_vffrls", "arns_kalman"):
+            t = _loop_run("paper_planar", planner, "pd", duration, "after")
+            best[planner] = min(best.get(planner, np.inf), t)
+    rows.update({f"closed-loop step, paper_planar, `{p}+pd`": t for p, t in best.items()})
+    return rows
+
+
+def print_plugin_rows(rows: dict) -> None:
+    print("\nplug-ins (issue 21): one estimator update, then the closed-loop step (CPU time)")
+    print("| workload | [us] | / VFF-RLS |")
+    print("|---|---|---|")
+    for ref, keys in (("VFF-RLS (shipped, numpy)", [k for k in rows if "loop" not in k]),
+                      ("closed-loop step, paper_planar, `arns_vffrls+pd`",
+                       [k for k in rows if "loop" in k])):
+        for key in keys:
+            print(f"| {key} | {rows[key]:.1f} | {rows[key] / rows[ref]:.2f} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -614,6 +679,7 @@ def main(argv: list[str] | None = None) -> int:
         ident = identification_rows(args.periods, args.id_duration) if args.periods else []
         parts = {case: breakdown(*case, args.number) for case in LOOP_CASES}
         sections = {case: in_loop_sections(*case, args.duration) for case in LOOP_CASES}
+        plugins = plugin_rows(args.duration, args.repeat, args.number)
     print(f"{args.duration:g} s per closed-loop run, fastest of {args.repeat}, 1 BLAS thread; "
           f"CPU time (process_time); shared machine: other processes were running "
           f"(load average {os.getloadavg()[0]:.2f})")
@@ -625,6 +691,7 @@ def main(argv: list[str] | None = None) -> int:
     print_breakdown(parts, loops)
     print_law_table(parts)
     print_sections(sections, loops)
+    print_plugin_rows(plugins)
     return 0
 
 

@@ -76,6 +76,9 @@ def sliding_variable(
 class JointController(ABC):
     """A joint-space tracking controller. One instance per run; ``reset`` before reuse.
 
+    Implements :class:`arns_pin.plugins.ControllerInterface`; a plug-in controller may subclass
+    it (for the gain checks) or implement the interface alone.
+
     Args:
         K: (n,) feedback gains ``K_i`` [1/s], > 0 (Eq. 47).
         Lam: (n,) sliding-surface slopes ``Lambda_i`` [1/s], > 0 (Eq. 6).

@@ -138,6 +138,7 @@ def nonfinite_message(name: str, arr: np.ndarray) -> str | None:
 class Estimator(ABC):
     """Recursive least-squares estimator of ``Θ`` in ``y = Θᵀ φ`` with one shared covariance.
 
+    Implements :class:`arns_pin.plugins.EstimatorInterface` (what the ARNS planners call).
     Subclasses choose the forgetting factor λ(k) (:meth:`forgetting_factor_at`); the sliding
     window variant also overrides :meth:`update`. All state lives in arrays allocated once, and
     :attr:`theta` and :attr:`P` are read-only views of them that stay valid across updates and
