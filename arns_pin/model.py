@@ -31,6 +31,7 @@ import pinocchio as pin
 
 from .exceptions import FrameNotFound, MasslessRoot, ModelError
 from .validation import (
+    AXIS_MIN_NORM,
     Repair,
     UrdfSummary,
     capture_c_stderr,
@@ -42,6 +43,8 @@ from .validation import (
 __all__ = [
     "Base",
     "GraspLink",
+    "Wheel",
+    "add_wheels",
     "Payload",
     "SpaceRobot",
     "attach_payload",
@@ -138,6 +141,71 @@ class Payload:
         return self.spatial_inertia().toDynamicParameters()
 
 
+@dataclass(frozen=True)
+class Wheel:
+    """A reaction wheel: a rotor on the base that spins about a fixed axis.
+
+    The rotor is a body of mass ``mass`` centred at ``mount`` on the base, with the spin inertia
+    ``J_s`` about its axis and ``J_s / 2`` about every transverse axis (a thin disc). Its spin
+    ``Ω`` moves no mass, so its share of ``L_g`` is ``J_s Ω ĝ`` (world axes, ``ĝ`` the axis
+    rotated by the base attitude), the column ``H_wheel`` of :func:`arns_pin.momentum.
+    coupling_matrices`; its transverse inertia and mass belong to ``H_w``.
+
+    Attributes:
+        axis: (3,) spin axis in base axes, normalised here (its norm must be > 1e-9).
+        spin_inertia: ``J_s`` [kg m^2], > 0.
+        max_torque: Motor torque limit [N m], > 0 (0.2 for a large wheel, 0.004 for a
+            small-satellite one).
+        max_momentum: ``|J_s Ω|`` limit [N m s], > 0 (50 and 0.015): the speed limit is
+            ``max_momentum / J_s`` [rad/s].
+        initial_speed: ``Ω`` at t = 0 [rad/s], within the speed limit.
+        mount: (3,) rotor centre in the base frame [m].
+        mass: Rotor mass [kg], > 0.
+        name: Joint name in the model.
+    """
+
+    axis: np.ndarray
+    spin_inertia: float
+    max_torque: float
+    max_momentum: float
+    initial_speed: float = 0.0
+    mount: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    mass: float = 1.0
+    name: str = "wheel"
+
+    def __post_init__(self) -> None:
+        axis = np.asarray(self.axis, dtype=float).reshape(-1)
+        mount = np.asarray(self.mount, dtype=float).reshape(-1)
+        where = {"source": "Wheel", "element": self.name}
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or \
+                np.linalg.norm(axis) < AXIS_MIN_NORM:
+            raise ModelError(f"axis {axis.tolist()}: a wheel needs a finite non-zero axis",
+                             **where)
+        if mount.shape != (3,) or not np.all(np.isfinite(mount)):
+            raise ModelError(f"mount {mount.tolist()}: must be 3 finite numbers [m]", **where)
+        for key in ("spin_inertia", "max_torque", "max_momentum", "mass"):
+            value = float(getattr(self, key))
+            if not (np.isfinite(value) and value > 0.0):
+                raise ModelError(f"{key} = {value!r}: must be finite and > 0", **where)
+        if not (np.isfinite(self.initial_speed)
+                and abs(self.initial_speed) * self.spin_inertia <= self.max_momentum):
+            raise ModelError(f"initial_speed = {self.initial_speed!r} [rad/s]: beyond the "
+                             f"momentum limit ({self.max_speed:.6g} rad/s)", **where)
+        object.__setattr__(self, "axis", axis / np.linalg.norm(axis))
+        object.__setattr__(self, "mount", mount)
+
+    @property
+    def max_speed(self) -> float:
+        """Speed limit ``max_momentum / J_s`` [rad/s]."""
+        return self.max_momentum / self.spin_inertia
+
+    def rotor_inertia(self) -> pin.Inertia:
+        """The rotor about its centre, wheel-joint axes: ``J_s`` on the axis, ``J_s / 2`` across."""
+        a = self.axis
+        rotational = self.spin_inertia * (0.5 * np.eye(3) + 0.5 * np.outer(a, a))
+        return pin.Inertia(self.mass, np.zeros(3), rotational)
+
+
 @dataclass
 class SpaceRobot:
     """A free-floating robot: Pinocchio model and data, with its frames and geometry.
@@ -157,6 +225,8 @@ class SpaceRobot:
         repairs: What loading repaired in the URDF (:mod:`arns_pin.validation.repairs`).
         urdf_xml: The repaired URDF text Pinocchio was given (mesh paths absolute), or ``None``
             where the file was read as it is.
+        wheels: The reaction wheels, whose joints come last in ``q`` and ``v``
+            (:func:`add_wheels`); none for a free-floating robot without them.
     """
 
     model: pin.Model
@@ -171,6 +241,7 @@ class SpaceRobot:
     payloads: tuple[tuple[Payload, int], ...] = ()
     repairs: tuple[Repair, ...] = ()
     urdf_xml: str | None = None
+    wheels: tuple[Wheel, ...] = ()
 
     @property
     def nq(self) -> int:
@@ -184,13 +255,13 @@ class SpaceRobot:
 
     @property
     def n_joints(self) -> int:
-        """Number of arm degrees of freedom (``nv - 6``)."""
-        return self.model.nv - 6
+        """Number of arm degrees of freedom (``nv - 6``, less one per wheel)."""
+        return self.model.nv - 6 - len(self.wheels)
 
     @property
     def joint_names(self) -> list[str]:
-        """Arm joint names, in ``q`` order (the free flyer excluded)."""
-        return list(self.model.names)[2:]
+        """Arm joint names, in ``q`` order (the free flyer and the wheels excluded)."""
+        return list(self.model.names)[2:self.model.njoints - len(self.wheels)]
 
     @property
     def ee_frame(self) -> str:
@@ -206,7 +277,8 @@ class SpaceRobot:
         return pin.neutral(self.model)
 
     def configuration(self, joints: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Neutral base with the given arm joint angles (one value per velocity DoF) [rad]/[m].
+        """Neutral base with the given arm joint angles (one value per velocity DoF) [rad]/[m],
+        wheels at angle 0.
 
         A continuous joint's angle is mapped to its (cos, sin) pair by ``pin.integrate``.
         """
@@ -220,7 +292,7 @@ class SpaceRobot:
         if not np.all(np.isfinite(joints)):
             raise ModelError("joint values must be finite", source=self.source)
         v = np.zeros(self.nv)
-        v[6:] = joints
+        v[6:6 + self.n_joints] = joints
         return pin.integrate(self.model, self.neutral(), v)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -356,6 +428,37 @@ def _curated_summary(urdf: Path) -> UrdfSummary | None:
         return validate_urdf(urdf)
     except ModelError:
         return None
+
+
+def add_wheels(robot: SpaceRobot, wheels: Sequence[Wheel]) -> SpaceRobot:
+    """A new robot with reaction ``wheels`` on its base joint (the free flyer).
+
+    Each wheel is a ``JointModelRevoluteUnaligned`` about its axis at its mount, appended after
+    the arm, so ``q = [base, arm, wheels]`` and ``v = [v_b, ω_b, q̇, Ω]``; its velocity limit is
+    the speed limit, its effort limit the torque limit. The input robot is unchanged.
+    """
+    if robot.payloads:
+        raise ModelError("add the wheels before attaching a payload", source=robot.source)
+    names = [w.name for w in wheels]
+    for name in names:
+        if names.count(name) > 1 or robot.model.existJointName(name) \
+                or robot.model.existFrame(name):
+            raise ModelError(f"wheel name {name!r} is taken: give every wheel its own name",
+                             source=robot.source, element=name)
+    out = robot.copy()
+    model = out.model
+    for wheel in wheels:
+        joint = model.addJoint(
+            1, pin.JointModelRevoluteUnaligned(wheel.axis), pin.SE3(np.eye(3), wheel.mount),
+            wheel.name, np.array([wheel.max_torque]), np.array([wheel.max_speed]),
+            np.array([-np.inf]), np.array([np.inf]))
+        model.appendBodyToJoint(joint, wheel.rotor_inertia(), pin.SE3.Identity())
+        joint_frame = model.addJointFrame(joint, 0)
+        model.addBodyFrame(f"{wheel.name}_rotor", joint, pin.SE3.Identity(), joint_frame)
+    out.data = model.createData()
+    out.wheels = (*robot.wheels, *wheels)
+    out.__dict__.pop("_geometry", None)
+    return out
 
 
 def attach_payload(robot: SpaceRobot, payload: Payload, frame: str | None = None) -> SpaceRobot:

@@ -65,10 +65,14 @@ class Coupling(NamedTuple):
     Attributes:
         H_w: (3, 3) [kg m^2]: ``omega_b`` (base axes) -> ``L_g`` (world axes, about the CoM).
         H_wphi: (3, n) [kg m^2] (or [kg m] for a prismatic joint): ``qdot`` -> ``L_g``.
+        H_wheel: (3, k) [kg m^2]: the reaction wheels' speeds ``Ω`` -> ``L_g``, so that
+            ``L_g = H_w ω_b + H_wphi q̇ + H_wheel Ω``; column ``j`` is ``J_s,j R_WB ĝ_j``.
+            ``None`` for a robot without wheels.
     """
 
     H_w: np.ndarray
     H_wphi: np.ndarray
+    H_wheel: np.ndarray | None = None
 
     @property
     def stacked(self) -> np.ndarray:
@@ -146,14 +150,18 @@ def _check_q(robot: SpaceRobot, q: np.ndarray) -> np.ndarray:
     return q
 
 
-def coupling_from_map(model: pin.Model, data: pin.Data, q: np.ndarray) -> Coupling:
-    """``(H_w, H_wphi)`` from Pinocchio's centroidal map at ``q``, without input checks.
+def coupling_from_map(model: pin.Model, data: pin.Data, q: np.ndarray,
+                      n_wheels: int = 0) -> Coupling:
+    """``(H_w, H_wphi[, H_wheel])`` from Pinocchio's centroidal map at ``q``, unchecked.
 
-    The fast path for the control loop; :func:`coupling_matrices` checks ``q`` first. The two
+    The fast path for the control loop; :func:`coupling_matrices` checks ``q`` first. The
     matrices are views of one new array (``computeCentroidalMap`` returns a copy of
-    ``data.Ag``): nothing else refers to it, and no further copy is made.
+    ``data.Ag``): nothing else refers to it, and no further copy is made. The last
+    ``n_wheels`` velocity columns are the wheels' (:func:`arns_pin.model.add_wheels`).
     """
     A_g = pin.computeCentroidalMap(model, data, q)
+    if n_wheels:
+        return Coupling(A_g[3:6, 3:6], A_g[3:6, 6:-n_wheels], A_g[3:6, -n_wheels:])
     return Coupling(A_g[3:6, 3:6], A_g[3:6, 6:])
 
 
@@ -174,9 +182,10 @@ class CouplingEvaluator:
     def __init__(self, robot: SpaceRobot):
         self.model = robot.model
         self.data = robot.model.createData()
+        self.n_wheels = len(robot.wheels)
 
     def __call__(self, q: np.ndarray) -> Coupling:
-        return coupling_from_map(self.model, self.data, q)
+        return coupling_from_map(self.model, self.data, q, self.n_wheels)
 
 
 def coupling_matrices(robot: SpaceRobot, q: np.ndarray, *, check: bool = True) -> Coupling:
@@ -197,7 +206,7 @@ def coupling_matrices(robot: SpaceRobot, q: np.ndarray, *, check: bool = True) -
     """
     if check:
         q = _check_q(robot, q)
-    return coupling_from_map(robot.model, robot.data, q)
+    return coupling_from_map(robot.model, robot.data, q, len(robot.wheels))
 
 
 def momentum(robot: SpaceRobot, q: np.ndarray, v: np.ndarray) -> Momentum:
