@@ -228,6 +228,12 @@ class ARNSPlanner(Planner):
         H_wphi = nominal.H_wphi - ratio_q * theta_q
         return Coupling(H_w, H_wphi), self.scales.momentum * theta_L
 
+    def skip_update(self, meas: Measurement) -> None:
+        """No regression update on this step's (bad) sample: the due update moves one
+        ``estimator_period`` on (:meth:`Planner.skip_update`)."""
+        if self.scales is not None and meas.t >= self._next_update - 1e-12:
+            self._next_update += self.estimator_period
+
     def plan(self, meas: Measurement) -> PlannerStep:
         if self.scales is None:
             self.reset(meas)

@@ -349,6 +349,12 @@ class Planner(ABC):
     def plan(self, meas: Measurement) -> PlannerStep:
         """Desired joint rates for this measurement."""
 
+    def skip_update(self, meas: Measurement) -> None:
+        """This step's sample is bad (a sensor fault, :mod:`arns_pin.sim.sensors`): the
+        estimator update due at ``meas.t``, if one is, is not made (the next comes one period
+        later); the plan of this step still runs, on the substituted sample the loop gives.
+        This default: a planner without an estimator has nothing to skip."""
+
     def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
         """The base rate (3,) [rad/s, base axes] that the planner's estimate, as held *before*
         this step's update, predicts for the measured joint rates ``meas.v[6:]``.

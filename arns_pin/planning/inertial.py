@@ -406,6 +406,12 @@ class InertialARNSPlanner(native_plan.KernelHolder, Planner):
         self._next_update += self._period_at(self._next_update - self._reset_time)
         return True
 
+    def skip_update(self, meas: Measurement) -> None:
+        """No update on this step's (bad) sample: the due update moves one period on
+        (:meth:`~arns_pin.planning.Planner.skip_update`)."""
+        if meas.t >= self._next_update - 1e-12:
+            self._next_update += self._period_at(self._next_update - self._reset_time)
+
     def update_estimate(self, meas: Measurement) -> None:
         compiled = self._compiled_regression(meas)
         if compiled is None:

@@ -270,6 +270,15 @@ class _Loop:
         self.zero = np.zeros(robot.n_joints)
         self.belief: BelievedBase | None = None
         self.last_u: np.ndarray | None = None
+        self.sensors = SensorSuite(
+            robot, config.gyro, config.encoders, config.faults,
+            np.full(robot.n_joints, np.inf) if config.torque_limit is None
+            else np.asarray(config.torque_limit, dtype=float),
+            config.dt, _sensor_rng(rng), self.odometer.theta)
+        self.clock = ControlClock(config.sampling, robot.n_joints, self.capture_step)
+        self.limited = self.sensors.limits(0.0) is not None or any(
+            fault.sensor == "actuator" for fault in config.faults)
+        self.meas: Measurement | None = None
 
     def _believe(self, t: float, meas: Measurement, row: int, just_captured: bool) -> None:
         """The believed base rate of this step (before the plan's update), buffered for the
@@ -333,36 +342,19 @@ class _Loop:
         return self._finish(wall_start)
 
     def _step(self, k: int, row: int) -> None:
-        """One control step; ``row >= 0`` stores it in that log row."""
+        """One plant step; ``row >= 0`` stores it in that log row. The planner and controller
+        run on the control computer's ticks (every step by default); in between, the
+        reference moves on with the held ``qdot_d`` and the actuators hold their torque."""
         config, plant, timers, rng = self.config, self.plant, self.timers, self.rng
         dt, zero, is_captured, clock = config.dt, self.zero, self.is_captured, time.perf_counter
         t = k * dt
-        just_captured = k == self.capture_step
-        tic = clock()
-        meas = _measure(plant, t, config.noise, rng, self.last_u)
-        joints = self.odometer.update(plant.q)
-        if just_captured:
-            self.planner.reset(meas)
-        if is_captured:
-            self._believe(t, meas, row, just_captured)
+        joints = self.odometer.update(plant.q)  # the truth, for the metrics and the log
+        if self.clock.tick(k):
+            self._control(k, t, row, joints)
+        elif is_captured:
+            self._believe(t, self.meas, row, False)
+        qdot_d, u = self.qdot_d, self.clock.applied
         toc = clock()
-        timers.other += toc - tic
-        if is_captured:
-            self.step_out = self.planner.plan(meas)
-            qdot_d = self.step_out.qdot_d
-        else:
-            qdot_d = zero
-        if just_captured:  # first step after capture: the plan starts without a jump term
-            self.qdot_d_prev = qdot_d
-        ref = JointReference(self.q_d, qdot_d, (qdot_d - self.qdot_d_prev) / dt)
-        tic = clock()
-        timers.planner += tic - toc
-        inertia = joint_inertia_diagonal(self.robot, self.nominal_data, meas.q)
-        self.controller.observe(meas.q, meas.v)
-        u = self.controller.torque(joints, meas.v[6:], ref, inertia, dt)
-        self.last_u = u  # the next measurement's tau (a planner may read the torque)
-        toc = clock()
-        timers.controller += toc - tic
         d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
         impulse = config.impulse
         if impulse is not None and is_captured:
@@ -373,7 +365,10 @@ class _Loop:
             self.metrics.record(plant.q, plant.v, A_g, plant.h_ref, self.step_out.coupling,
                                 joints, self.q_d)
         if row >= 0:
-            self.log.record(row, t, plant, joints, A_g, u, d, ref, self.step_out, inertia)
+            self.log.record(row, t, plant, joints, A_g, u, d, self.ref, self.step_out,
+                            self.inertia)
+        if self.limited:
+            plant.torque_limit = self.sensors.limits(t)
         tic = clock()
         timers.other += tic - toc
         plant.step(u + d, dt)
@@ -381,13 +376,59 @@ class _Loop:
             self.log.qddot[row] = plant.last_acceleration[6:]
         timers.plant += clock() - tic
         self.q_d = self.q_d + dt * qdot_d
-        self.qdot_d_prev = qdot_d
+
+    def _control(self, k: int, t: float, row: int, joints: np.ndarray) -> None:
+        """A control tick: measure (through the sensors, if any), plan, command the torque.
+
+        On a tick with a bad sample (:mod:`.sensors`) the planner skips its estimator update
+        and plans on the substituted sample. Sets the held ``meas``, ``qdot_d``, ``ref`` and
+        ``inertia``; the clock keeps the torque."""
+        config, plant, timers, clock = self.config, self.plant, self.timers, time.perf_counter
+        just_captured, is_captured = k == self.capture_step, self.is_captured
+        period = config.dt * config.sampling.period_steps
+        tic = clock()
+        meas = _measure(plant, t, config.noise, self.rng, self.last_u)
+        good = True
+        if not self.sensors.passive:
+            if just_captured:
+                self.sensors.capture()
+            meas, joints, good = self.sensors.measure(k, meas, joints, self.qdot_d_prev,
+                                                      self.step_out)
+        self.meas = meas
+        if just_captured:
+            self.planner.reset(meas)
+        if is_captured:
+            self._believe(t, meas, row, just_captured)
+        toc = clock()
+        timers.other += toc - tic
+        if is_captured:
+            if not (good or just_captured):  # a bad sample: no estimator update on it
+                self.sensors.counts.planner_skipped += 1
+                skip = getattr(self.planner, "skip_update", None)  # a plug-in may have none
+                if skip is not None:
+                    skip(meas)
+            self.step_out = self.planner.plan(meas)
+            qdot_d = self.step_out.qdot_d
+        else:
+            qdot_d = self.zero
+        if just_captured:  # first step after capture: the plan starts without a jump term
+            self.qdot_d_prev = qdot_d
+        ref = JointReference(self.q_d, qdot_d, (qdot_d - self.qdot_d_prev) / period)
+        tic = clock()
+        timers.planner += tic - toc
+        inertia = joint_inertia_diagonal(self.robot, self.nominal_data, meas.q)
+        self.controller.observe(meas.q, meas.v)
+        u = self.clock.command(self.controller.torque(joints, meas.v[6:], ref, inertia, period))
+        self.last_u = u  # the next measurement's tau (a planner may read the torque)
+        timers.controller += clock() - tic
+        self.qdot_d, self.ref, self.inertia, self.qdot_d_prev = qdot_d, ref, inertia, qdot_d
 
     def _finish(self, wall_start: float) -> SimResult:
         plant, config, log = self.plant, self.config, self.log
         if not (np.isfinite(plant.q).all() and np.isfinite(plant.v).all()):
             raise SimulationError("the simulation diverged (non-finite final state)")
         log.meta["loop_metrics"] = self.metrics.finish()
+        log.meta["loop_metrics"].update(self.sensors.metrics(plant.saturated_steps))
         if self.belief is not None:
             belief = self.belief.finish()
             log.meta["believed_base"] = {
@@ -424,6 +465,16 @@ class _Loop:
             controller=self.controller.name,
         )
         return log
+
+
+def _sensor_rng(rng: np.random.Generator) -> np.random.Generator:
+    """The sensors' generator, derived from the run's seed without drawing from the run's
+    generator (its stream, the disturbance's, is the same with or without sensors)."""
+    seed_seq = getattr(rng.bit_generator, "seed_seq", None)
+    if isinstance(seed_seq, np.random.SeedSequence):
+        return np.random.default_rng(np.random.SeedSequence(
+            seed_seq.entropy, spawn_key=(*seed_seq.spawn_key, 23)))
+    return np.random.default_rng(0)  # a generator built from a bare bit generator
 
 
 def _measure(plant: Plant, t: float, noise: SensorNoise, rng: np.random.Generator,

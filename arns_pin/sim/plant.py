@@ -85,6 +85,10 @@ class Plant:
         self.project_momentum = project_momentum
         self.projection_norm = 0.0
         self.q = np.array(q, dtype=float)
+        #: (n,) actuator torque limits [N m] (``inf``: none), or ``None``; ``saturated_steps``
+        #: counts the steps on which :meth:`step` clipped a torque to them.
+        self.torque_limit: np.ndarray | None = None
+        self.saturated_steps = 0
         self._set_model(robot, v)
 
     def _set_model(self, robot: SpaceRobot, v: np.ndarray) -> None:
@@ -184,7 +188,12 @@ class Plant:
         return acceleration, rate
 
     def step(self, joint_torque: np.ndarray, dt: float) -> None:
-        """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4)."""
+        """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4),
+        clipped to ``torque_limit`` if set (the actuators saturate)."""
+        limit = self.torque_limit
+        if limit is not None and (np.abs(joint_torque) > limit).any():
+            joint_torque = np.clip(joint_torque, -limit, limit)
+            self.saturated_steps += 1
         self._tau[6:] = joint_torque
         if self._fext_active:
             self.h_ref[3:6] += self._couple[1] * dt  # a pure couple changes L_g only

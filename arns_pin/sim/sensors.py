@@ -64,7 +64,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import ScenarioError
-from ..planning import Measurement
+from ..planning import Measurement, PlannerStep
+from ..planning.base import momentum_base_rate
 
 __all__ = [
     "ControlClock",
@@ -472,21 +473,39 @@ class SensorSuite:
         #: Nothing to do on the measurement: the loop skips the suite (today's loop, exactly).
         self.passive = gyro.ideal and encoders.ideal and not sensed
         self.plain = robot.nq == robot.nv + 1
+        self.momentum_held: np.ndarray | None = None  # L_g through a gyro outage
 
     def capture(self) -> None:
         """At the grasp: the gyro's next sample is not gated (the base rate jumps)."""
         self.gyro.reset_gate()
 
-    def measure(self, k: int, meas: Measurement, joints: np.ndarray,
-                qdot_d: np.ndarray) -> tuple[Measurement, np.ndarray, bool]:
+    def measure(self, k: int, meas: Measurement, joints: np.ndarray, qdot_d: np.ndarray,
+                last_plan: PlannerStep | None) -> tuple[Measurement, np.ndarray, bool]:
         """The sensed measurement, the sensed multi-turn joints, and whether every sample of
-        this step was good (else the planner skips the step)."""
+        this step was good (else the planner skips its estimator update).
+
+        ``qdot_d`` (n,) is the last commanded rate (the stuck-encoder test and its dead
+        reckoning), ``last_plan`` the planner's last output: a bad gyro sample is replaced by
+        the base rate its coupling and conserved ``L_g`` predict for the sensed joint rates,
+        ``H_w^-1 (L_g - H_wphi qdot)`` with ``L_g`` held from the outage's start (momentum is
+        conserved), else by the last good sample."""
         good_gyro = self.gyro.sample(k, meas.t, meas.v[3:6])
         theta, rate, good_encoders = self.encoders.sample(k, meas.t, joints, meas.v[6:],
                                                           qdot_d)
         v = meas.v.copy()
         v[3:6] = self.gyro.held
         v[6:] = rate
+        if good_gyro:
+            self.momentum_held = None
+        elif last_plan is not None and last_plan.L_g is not None:
+            # L_g as the plan held it at the outage's start: conserved, so it stays; the
+            # plan's own L_g of later steps would carry the coupling's change along.
+            if self.momentum_held is None:
+                self.momentum_held = np.array(last_plan.L_g, dtype=float)
+            predicted = momentum_base_rate(last_plan.coupling.H_w, last_plan.coupling.H_wphi,
+                                           self.momentum_held, rate)
+            if np.isfinite(predicted).all():
+                v[3:6] = predicted
         if self.plain:
             q = meas.q.copy()
             q[7:] = theta
