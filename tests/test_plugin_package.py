@@ -101,3 +101,44 @@ def test_a_campaign_runs_the_plug_in_on_two_workers(plugin_python, tmp_path):
     assert "Kalman vs VFF-RLS" in done.stdout
     assert "Starting worker compute stream" not in done.stdout + done.stderr
     assert "Starting worker compute stream" in (out / "campaign.log").read_text()
+
+
+def _wait_for(path: Path, process: subprocess.Popen, seconds: float = 60.0) -> None:
+    import time
+
+    deadline = time.monotonic() + seconds
+    while not path.exists():
+        assert process.poll() is None, process.communicate()[1]
+        assert time.monotonic() < deadline, f"{path} not written in {seconds} s"
+        time.sleep(0.2)
+
+
+def test_a_real_scheduler_s_workers_load_the_plug_in(plugin_python, tmp_path):
+    """``--scheduler``: a scheduler and a worker started apart (as on a cluster) find the
+    plug-in through its entry point in their own environment."""
+    file = tmp_path / "scheduler.json"
+    common = ["--scheduler-file", str(file), "--no-dashboard"]
+    scheduler = subprocess.Popen(
+        [str(plugin_python), "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+         "--port", "0", *common], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True)
+    worker = None
+    try:
+        _wait_for(file, scheduler)
+        worker = subprocess.Popen(
+            [str(plugin_python), "-m", "distributed.cli.dask_worker", "--nworkers", "1",
+             "--nthreads", "1", "--host", "127.0.0.1", *common], env=ENV,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        address = json.loads(file.read_text())["address"]
+        out = tmp_path / "campaign"
+        done = _cli(plugin_python, "campaign", str(PLUGIN / "kalman_planar_campaign.toml"),
+                    "--draws", "1", "--duration", "0.3", "--scheduler", address, "--out",
+                    str(out), "--no-figures", "--variants", "arns_kalman", cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        [row] = [json.loads(p.read_text()) for p in (out / "tasks").glob("*.json")]
+        assert row["status"] == "ok" and row["variant"] == "arns_kalman", row
+    finally:
+        for process in (worker, scheduler):
+            if process is not None:
+                process.terminate()
+                process.wait(timeout=30)
