@@ -23,6 +23,7 @@ from .planning import InertialARNSPlanner, NullSpaceMotion, Planner, RNSSettings
 from .planning.limits import JointLimits
 from .plugins import BuildContext, CheckedController, CheckedEstimator, CheckedPlanner
 from .scenario import Scenario
+from .sensing import sensor_settings
 from .sim import Impulse, JointDisturbance, SensorNoise, SimConfig, TargetMotion
 
 __all__ = [
@@ -130,6 +131,7 @@ def build_config(scenario: Scenario, motion: TargetMotion, robot: SpaceRobot) ->
         log_rate=s.log_rate,
         full_log=s.full_log,
         joint_limits=(limits.lower, limits.upper),
+        **sensor_settings(scenario, robot),  # [sensors], [[faults]]: ideal by default
     )
 
 

@@ -391,6 +391,118 @@ class TrainingTable(_Table):
     seed: int = Field(1000, ge=0, description="identification seed offset")
 
 
+class GyroTable(_Table):
+    """``[sensors.gyro]``: the base's rate gyro (:class:`arns_pin.sim.sensors.GyroModel`);
+    an unset key takes the preset's value."""
+
+    preset: Literal["ideal", "tactical_fog", "mems"] = Field(
+        "ideal", description="ideal (the true rate), tactical_fog (KVH DSP-1760 class) or mems "
+        "(ADXRS453 class)")
+    noise_density: float | None = Field(None, ge=0, description="[rad/s/sqrt(Hz)] angle "
+                                        "random walk N (Allan deviation at 1 s)")
+    bias: float | None = Field(None, description="[rad/s] constant bias, every axis")
+    bias_walk: float | None = Field(None, ge=0, description="[rad/s/sqrt(s)] rate random walk")
+    rate: float | None = Field(None, gt=0, description="[Hz] sample rate; 1/rate a whole "
+                               "number of sim.dt; default: every step")
+    spike_gate: float = Field(0.2, gt=0, description="[rad/s] a jump beyond this from the "
+                              "last good sample is a spike")
+
+
+class EncoderTable(_Table):
+    """``[sensors.encoders]``: absolute encoders on every joint
+    (:class:`arns_pin.sim.sensors.EncoderModel`); an unset key takes the preset's value."""
+
+    preset: Literal["ideal", "bits17", "eac58p"] = Field(
+        "ideal", description="ideal (the true angle and rate), bits17 (17-bit) or eac58p "
+        "(the paper's 12-bit EAC58P)")
+    bits: int | None = Field(None, ge=1, le=32, description="single-turn resolution [bits]")
+    counts_per_rev: float | None = Field(None, gt=0, description="[counts/rev] (instead of "
+                                         "bits)")
+    linear_resolution: float | None = Field(None, ge=0, description="[m] one count of a "
+                                            "prismatic joint")
+    rate: float | None = Field(None, gt=0, description="[Hz] sample rate; default: every "
+                               "step")
+    rate_cutoff: float | None = Field(None, ge=0, description="[Hz] low-pass on the count "
+                                      "difference; 0: the raw difference")
+    spike_gate: float = Field(0.02, gt=0, description="[rad] / [m] a jump beyond this from "
+                              "the prediction is a spike")
+    stuck_counts: float = Field(4.0, gt=0, description="counts the commanded motion must "
+                                "exceed, the count unmoved, to call it stuck")
+
+    @model_validator(mode="after")
+    def _one_resolution(self) -> EncoderTable:
+        if self.bits is not None and self.counts_per_rev is not None:
+            raise ValueError("sensors.encoders: give bits or counts_per_rev, not both")
+        return self
+
+
+class SamplingTable(_Table):
+    """``[sensors.sampling]``: the control computer (an FPGA card on a CAN bus in §5)."""
+
+    period: float | None = Field(None, gt=0, description="[s] control period, a whole number "
+                                 "of sim.dt; default sim.dt")
+    delay: float = Field(0.0, ge=0, description="[s] measurement to torque, a whole number of "
+                         "periods; the torque is held in between")
+
+
+class ActuatorTable(_Table):
+    """``[sensors.actuators]``: the joints' torque limits, applied by the plant and counted."""
+
+    torque_limit: PerJoint | None = Field(None, description="[N m] per joint, > 0; default: "
+                                          "the URDF's effort (0 there: none)")
+    urdf_effort: bool = Field(True, description="use the URDF's effort where torque_limit is "
+                              "not given")
+
+    @field_validator("torque_limit")
+    @classmethod
+    def _positive_limit(cls, v: float | list[float] | None) -> float | list[float] | None:
+        if v is not None and min(np.atleast_1d(v)) <= 0:
+            raise ValueError("must be > 0")
+        return v
+
+
+class SensorsTable(_Table):
+    """``[sensors]``: what the planner and controller see (the defaults: the true state)."""
+
+    gyro: GyroTable = GyroTable()
+    encoders: EncoderTable = EncoderTable()
+    sampling: SamplingTable = SamplingTable()
+    actuators: ActuatorTable = ActuatorTable()
+
+
+class FaultTable(_Table):
+    """``[[faults]]``: one scheduled fault (:class:`arns_pin.sim.sensors.Fault`)."""
+
+    kind: Literal["dropout", "nan", "stuck", "spike", "torque_limit"] = Field(
+        description="dropout, nan, stuck (encoder), spike or torque_limit (actuator)")
+    sensor: Literal["gyro", "encoder", "actuator"] = Field(description="the faulty part")
+    joint: str | None = Field(None, min_length=1, description="URDF joint name (encoder, "
+                              "actuator)")
+    start: float = Field(0.0, ge=0, description="[s] start of the window, < sim.duration")
+    duration: float | None = Field(None, gt=0, description="[s] default: to the end")
+    magnitude: float = Field(0.0, description="spike [rad/s] (gyro) or [rad] / [m] "
+                             "(encoder); torque limit [N m] > 0")
+    probability: float = Field(1.0, gt=0, le=1, description="chance per sample in the window")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> FaultTable:
+        allowed = {"gyro": ("dropout", "nan", "spike"),
+                   "encoder": ("dropout", "nan", "spike", "stuck"),
+                   "actuator": ("torque_limit",)}[self.sensor]
+        if self.kind not in allowed:
+            raise ValueError(f"kind = {self.kind!r} does not apply to sensor = "
+                             f"{self.sensor!r} (its kinds: {', '.join(allowed)})")
+        if self.sensor == "gyro" and self.joint is not None:
+            raise ValueError("a gyro fault names no joint")
+        if self.sensor != "gyro" and self.joint is None:
+            raise ValueError(f"an {self.sensor} fault needs joint (a URDF joint name)")
+        if self.kind == "spike" and self.magnitude == 0.0:
+            raise ValueError("a spike needs magnitude != 0")
+        if self.kind == "torque_limit" and not self.magnitude > 0.0:
+            raise ValueError("a torque_limit needs magnitude > 0 [N m]")
+        return self
+
+
 class ScenarioData(_Table):
     """A whole scenario file."""
 
@@ -410,6 +522,8 @@ class ScenarioData(_Table):
     inertial: InertialTable = InertialTable()
     controller: ControllerTable = ControllerTable()
     training: TrainingTable = TrainingTable()
+    sensors: SensorsTable = SensorsTable()
+    faults: list[FaultTable] = Field([], description="scheduled sensor and actuator faults")
 
     @field_validator("variants")
     @classmethod
@@ -544,9 +658,11 @@ class Scenario:
         """Validate TOML-like nested tables; ``path`` anchors relative robot sources."""
         where = path or "<scenario>"
         try:
-            return cls(scenario_model().model_validate(data), path)
+            validated = scenario_model().model_validate(data)
         except ValidationError as exc:
             raise ScenarioError(_format_errors(where, exc, data)) from None
+        _check_sensor_times(validated, where)
+        return cls(validated, path)
 
     def to_dict(self) -> dict:
         """Every table with every key, defaults filled in (``None`` for 'not set')."""
@@ -621,8 +737,52 @@ class Scenario:
                     f"entries; {source} has {n_joints} joints ({', '.join(joint_names)}): give "
                     f"one number or {n_joints}"
                 )
+        limit = self.sensors.actuators.torque_limit
+        if isinstance(limit, list) and len(limit) != n_joints:
+            lines.append(f"{self.path or '<scenario>'}: sensors.actuators.torque_limit = "
+                         f"{limit!r}: has {len(limit)} entries; {source} has {n_joints} joints: "
+                         f"give one number or {n_joints}")
+        for i, fault in enumerate(self.faults):
+            if fault.joint is not None and fault.joint not in joint_names:
+                lines.append(f"{self.path or '<scenario>'}: faults[{i}].joint = "
+                             f"{fault.joint!r}: no such joint in {source} (joints: "
+                             f"{', '.join(joint_names)})")
         if lines:
             raise ScenarioError("\n".join(lines))
+
+
+def whole_steps(value: float, step: float) -> int | None:
+    """``value / step`` if it is a whole number >= 1 (to 1e-9), else ``None``."""
+    ratio = value / step
+    count = round(ratio)
+    return int(count) if count >= 1 and abs(ratio - count) <= 1e-9 * max(1.0, ratio) else None
+
+
+def _check_sensor_times(data: ScenarioData, where: str) -> None:
+    """The sensors' periods are whole numbers of ``sim.dt`` (the delay of control periods),
+    and every fault window starts inside the run: all errors in one message."""
+    sensors, dt = data.sensors, data.sim.dt
+    lines = []
+    for key, rate in (("gyro.rate", sensors.gyro.rate), ("encoders.rate", sensors.encoders.rate)):
+        if rate is not None and whole_steps(1.0 / rate, dt) is None:
+            lines.append(f"{where}: sensors.{key} = {rate!r}: its period 1/rate must be a whole "
+                         f"number of sim.dt = {dt} [s]")
+    period = sensors.sampling.period
+    if period is not None and whole_steps(period, dt) is None:
+        lines.append(f"{where}: sensors.sampling.period = {period!r}: must be a whole number "
+                     f"of sim.dt = {dt} [s]")
+        period = None
+    period = dt if period is None else period
+    delay = sensors.sampling.delay
+    if delay > 0 and whole_steps(delay, period) is None:
+        lines.append(f"{where}: sensors.sampling.delay = {delay!r}: must be a whole number of "
+                     f"control periods ({period} [s])")
+    for i, fault in enumerate(data.faults):
+        if fault.start >= data.sim.duration:
+            lines.append(f"{where}: faults[{i}].start = {fault.start!r}: the window is outside "
+                         f"the run (sim.duration = {data.sim.duration} [s])")
+    if lines:
+        raise ScenarioError("\n".join(lines))
 
 
 _PER_JOINT_KEYS = ("robot.initial_joints", "disturbance.bias", "disturbance.scale",
