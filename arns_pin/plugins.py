@@ -384,7 +384,7 @@ def plugin_reports(planner: Any, controller: Any) -> dict[str, dict]:
     for kind, obj in found.items():
         if not isinstance(obj, (CheckedPlanner, CheckedEstimator, CheckedController)):
             continue
-        inner = obj.__dict__[f"_{'planner' if kind == 'planner' else kind}"]
+        inner = obj.__dict__[f"_{kind}"]
         report = getattr(inner, "report", None)
         if not callable(report):
             continue

@@ -161,6 +161,29 @@ def test_a_clash_is_refused_at_registration_in_one_line(plugins, case, message):
     assert str(err.value) == message
 
 
+def test_a_broken_entry_point_is_one_line_naming_it_and_its_package(plugins):
+    from importlib.metadata import EntryPoint
+
+    broken = EntryPoint(name="broken", value="plugin_cases:no_such_callable",
+                        group=registry.ENTRY_POINT_GROUP)
+    with pytest.raises(PluginError) as err:
+        registry._load_entry_point(broken)
+    assert str(err.value) == (
+        "plug-in 'broken' (package plugin_cases, entry point plugin_cases:no_such_callable): "
+        "failed to load: AttributeError: module 'plugin_cases' has no attribute "
+        "'no_such_callable'")
+    clashing = EntryPoint(name="clash", value="tests_clash:register",
+                          group=registry.ENTRY_POINT_GROUP)
+    sys.modules["tests_clash"] = type(sys)("tests_clash")
+    sys.modules["tests_clash"].register = lambda: plugin_cases.register("clash")
+    try:
+        with pytest.raises(PluginError, match="clashes with estimator 'vffrls' "
+                                              r"\(package arns-pin\)"):
+            registry._load_entry_point(clashing)
+    finally:
+        del sys.modules["tests_clash"]
+
+
 def test_a_lambda_cannot_reach_a_worker_and_is_refused(plugins):
     with pytest.raises(PluginError, match="picklable by reference"):
         ap.register_planner("anonymous", lambda context: None)
