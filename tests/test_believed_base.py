@@ -46,7 +46,7 @@ def _constructed_log(rate: np.ndarray, steps: int, dt: float, stop_at: int | Non
     belief = BelievedBase(dt, log, chunk=7)  # a small chunk: many carried rows
     q = np.zeros(7 + 2)
     q[6] = 1.0
-    still = np.zeros(3)
+    still = np.zeros(6 + 2)  # v: the base does not turn
     for k in range(steps):
         r = np.full(3, np.nan) if stop_at is not None and k >= stop_at else rate
         belief.record(k * dt, q, still, r, k)

@@ -121,6 +121,11 @@ from .base import (
 
 __all__ = ["ARNSPlanner", "AttitudeARNSPlanner", "RegressionScales"]
 
+#: ``L_g = 0`` (3,) [N m s]: with it :func:`momentum_base_rate` is the nominal map's
+#: ``A_nom qdot`` (read-only, shared).
+ZERO_MOMENTUM = np.zeros(3)
+ZERO_MOMENTUM.flags.writeable = False
+
 
 class RegressionScales:
     """Scales ``s_w`` [rad/s], ``s_q`` [rad/s], ``s_L`` [N m s] of the normalized regression.
@@ -372,16 +377,17 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         (``A_hat = A_nom(q) + s_y / s_q Theta_A``, ``b_hat = s_y Theta_b``): the regression's
         own a-priori prediction of ``omega_b``, so ``omega_hat - omega_b`` is ``s_y`` times its
         a-priori residual. Read from ``estimator.theta``, which the compiled plan between
-        updates only reads. NaN where ``H_w,nom`` is singular; ``None`` before the first
-        :meth:`reset`."""
+        updates only reads (``ratio`` is one number or one per joint, so ``(ratio Theta_A)
+        qdot = Theta_A (ratio qdot)``). NaN where ``H_w,nom`` is singular; ``None`` before the
+        first :meth:`reset`."""
         if self.scales is None:
             return None
-        try:
-            A_nom = self._belief_nominal(meas.q).attitude_map
-        except np.linalg.LinAlgError:
-            return np.full(3, np.nan)
+        nominal = self._belief_nominal(meas.q)
+        qdot = meas.v[6:]
         theta_A, theta_b, ratio = self._views
-        return (A_nom + ratio * theta_A).dot(meas.v[6:]) + self.scales.omega * theta_b
+        # A_nom qdot = -H_w,nom^-1 H_wphi,nom qdot: one solve with a vector, no (3, n) map.
+        nominal_rate = momentum_base_rate(nominal.H_w, nominal.H_wphi, ZERO_MOMENTUM, qdot)
+        return nominal_rate + theta_A.dot(ratio * qdot) + self.scales.omega * theta_b
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         # The ratio and the views of theta are made once per reset (the estimator's theta is

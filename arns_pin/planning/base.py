@@ -366,6 +366,7 @@ class Planner(ABC):
         (observation only: the run is bit for bit the same with or without it). NaN (3,) where
         the estimate gives no base rate (a singular ``H_w_hat``).
 
-        ``None`` for a planner without an estimate of ``H`` (this default; ``free``).
+        A new array at every call (the loop keeps it by reference). ``None`` for a planner
+        without an estimate of ``H`` (this default; ``free``).
         """
         return None

@@ -95,15 +95,16 @@ class BelievedBase:
         chunk: Steps buffered between reductions.
     """
 
-    def __init__(self, dt: float, attitude_log: np.ndarray, chunk: int = 256):
+    def __init__(self, dt: float, attitude_log: np.ndarray, chunk: int = 1024):
         self.dt = float(dt)
         self.attitude_log = attitude_log
-        self.rates = np.empty((chunk + 1, 3))
-        self.rows = np.empty(chunk + 1, dtype=int)
-        self.times = np.empty(chunk + 1)
+        self.chunk = chunk + 1
+        # Kept by reference (a list append costs less than a row copy); stacked per chunk.
         self._q: list[np.ndarray] = []
-        self._omega: list[np.ndarray] = []
-        self.m = 0
+        self._v: list[np.ndarray] = []
+        self._rates: list[np.ndarray] = []
+        self._rows: list[int] = []
+        self._times: list[float] = []
         self._start: np.ndarray | None = None  # R_hat at the first buffered step
         self._carried = False  # the first buffered step was reduced already (its angle kept)
         self.peak = 0.0
@@ -111,27 +112,31 @@ class BelievedBase:
         self.stopped_at: float | None = None
         self.stop_reason = ""
 
-    def record(self, t: float, q: np.ndarray, omega: np.ndarray, rate: np.ndarray,
+    def record(self, t: float, q: np.ndarray, v: np.ndarray, rate: np.ndarray,
                row: int) -> None:
-        """One step after capture, at its start: the plant's ``q`` (nq,) and ``omega_b`` (3,)
-        (kept by reference: the plant's arrays are new every step), the believed rate (3,)
-        [rad/s] and the log row (-1 if not logged)."""
-        i = self.m
+        """One step after capture, at its start: the plant's ``q`` (nq,) and ``v`` (nv,) (its
+        ``omega_b`` is ``v[3:6]``), the believed rate (3,) [rad/s] and the log row (-1 if not
+        logged). The arrays are kept by reference: the plant's are new every step, and so is
+        a planner's rate."""
         self._q.append(q)
-        self._omega.append(omega)
-        self.rates[i] = rate
-        self.rows[i] = row
-        self.times[i] = t
-        self.m = i + 1
-        if self.m == self.rates.shape[0]:
+        self._v.append(v)
+        self._rates.append(rate)
+        self._rows.append(row)
+        self._times.append(t)
+        if len(self._rows) == self.chunk:
             self._reduce()
 
+    @property
+    def m(self) -> int:
+        """Steps buffered."""
+        return len(self._rows)
+
     def _reduce(self) -> None:
-        m = self.m
-        if m == 0:
+        if not self._rows:
             return
-        quats = np.array([q[3:7] for q in self._q])
-        errors = self.rates[:m] - np.array(self._omega)
+        quats = np.array(self._q)[:, 3:7]  # one stacking of whole rows: cheaper than slices
+        self.rates = np.array(self._rates, dtype=float)
+        errors = self.rates - np.array(self._v)[:, 3:6]
         if self._start is None:
             self._start = quats[0]
         # M_k = (Q_k^* Q_(k+1)) exp(e_k dt) for the steps whose next attitude is buffered.
@@ -140,24 +145,24 @@ class BelievedBase:
         believed = prefix_products(self._start, factors)
         self._emit(quats, believed)
         # The last step waits for its successor: it opens the next chunk (already emitted).
-        self._q, self._omega = [self._q[-1]], [self._omega[-1]]
-        self.rates[0], self.rows[0], self.times[0] = self.rates[m - 1], -1, self.times[m - 1]
-        self._start, self._carried, self.m = believed[-1], True, 1
+        self._q, self._v, self._rates = [self._q[-1]], [self._v[-1]], [self._rates[-1]]
+        self._rows, self._times = [-1], [self._times[-1]]
+        self._start, self._carried = believed[-1], True
 
     def _emit(self, quats: np.ndarray, believed: np.ndarray) -> None:
         """The angles and the logged rows of the buffered steps (not the carried one)."""
         first = 1 if self._carried else 0
-        rates_ok = np.isfinite(self.rates[: self.m]).all(axis=1)
+        rates_ok = np.isfinite(self.rates).all(axis=1)
         if self.stopped_at is None and not rates_ok.all():
             j = int(np.argmin(rates_ok))
-            self.stopped_at = float(self.times[j])
+            self.stopped_at = float(self._times[j])
             self.stop_reason = "the believed rate is not finite (H_w_hat singular)"
         angles = quat_angle(quats[first:], believed[first:])
         finite = angles[np.isfinite(angles)]
         if finite.size:
             self.peak = max(self.peak, float(finite.max()))
             self.final = float(finite[-1])
-        rows = self.rows[first: self.m]
+        rows = np.array(self._rows[first:], dtype=int)
         logged = rows >= 0
         self.attitude_log[rows[logged]] = believed[first:][logged]
 

@@ -303,7 +303,7 @@ class _Loop:
         else:
             rate = self.planner.believed_base_rate(meas)
         plant = self.plant
-        self.belief.record(t, plant.q, plant.v[3:6], rate, row)
+        self.belief.record(t, plant.q, plant.v, rate, row)
         if row >= 0:
             self.log.believed_base_rate[row] = rate
 
@@ -355,6 +355,9 @@ class _Loop:
             self._believe(t, self.meas, row, False)
         qdot_d, u = self.qdot_d, self.clock.applied
         toc = clock()
+        if self.limited:
+            plant.torque_limit = self.sensors.limits(t)
+            u = plant.saturate(u)
         d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
         impulse = config.impulse
         if impulse is not None and is_captured:
@@ -367,8 +370,6 @@ class _Loop:
         if row >= 0:
             self.log.record(row, t, plant, joints, A_g, u, d, self.ref, self.step_out,
                             self.inertia)
-        if self.limited:
-            plant.torque_limit = self.sensors.limits(t)
         tic = clock()
         timers.other += tic - toc
         plant.step(u + d, dt)
