@@ -187,13 +187,18 @@ class Plant:
         rate[:6] = pin.Jlog6(pin.exp6(u[:6])).dot(rate[:6])
         return acceleration, rate
 
-    def step(self, joint_torque: np.ndarray, dt: float) -> None:
-        """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4),
-        clipped to ``torque_limit`` if set (the actuators saturate)."""
+    def saturate(self, actuation: np.ndarray) -> np.ndarray:
+        """The actuators' torque (n,) [N m]: ``actuation`` clipped to ``torque_limit`` (if
+        set; ``saturated_steps`` counts the calls that clip). The joint disturbance is added
+        after it: friction is not limited by the motor."""
         limit = self.torque_limit
-        if limit is not None and (np.abs(joint_torque) > limit).any():
-            joint_torque = np.clip(joint_torque, -limit, limit)
-            self.saturated_steps += 1
+        if limit is None or not (np.abs(actuation) > limit).any():
+            return actuation
+        self.saturated_steps += 1
+        return np.clip(actuation, -limit, limit)
+
+    def step(self, joint_torque: np.ndarray, dt: float) -> None:
+        """Advance one step of ``dt`` [s] with the arm torques held constant [N m] (RKMK4)."""
         self._tau[6:] = joint_torque
         if self._fext_active:
             self.h_ref[3:6] += self._couple[1] * dt  # a pure couple changes L_g only
