@@ -450,8 +450,10 @@ class ActuatorTable(_Table):
 
     torque_limit: PerJoint | None = Field(None, description="[N m] per joint, > 0; default: "
                                           "the URDF's effort (0 there: none)")
-    urdf_effort: bool = Field(True, description="use the URDF's effort where torque_limit is "
-                              "not given")
+    # Off by default: with it, paper_planar's PD asks joint1 for up to 169 N m against the
+    # URDF's 100 N m effort, and today's results would change.
+    urdf_effort: bool = Field(False, description="limit by the URDF's effort (0 there: none) "
+                              "where torque_limit is not given")
 
     @field_validator("torque_limit")
     @classmethod
@@ -535,6 +537,7 @@ class ScenarioData(_Table):
         return v
 
 
+registry.reserve_tables(ScenarioData.model_fields)  # no plug-in table may take these names
 _MODELS: dict[int, type[ScenarioData]] = {}
 
 

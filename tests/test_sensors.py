@@ -142,7 +142,7 @@ def _assert_no_nan(result) -> None:
     after = slice(1, None)  # the capture row holds the a-priori estimate
     for name in ("tau", "q", "v", "H_hat", "L_hat", "qdot_d"):
         assert np.isfinite(getattr(result, name)[after]).all(), name
-    metrics = result.meta["loop_metrics"]
+    metrics = {**result.meta["loop_metrics"], **result.meta["sensor_faults"]}
     json.dumps(metrics, allow_nan=False)  # no NaN, no inf in the metrics
 
 
@@ -164,7 +164,7 @@ def test_each_fault_is_detected_counted_and_skipped(kind, sensor, joint, magnitu
     fault = Fault(kind, sensor, joint=joint, start=2.0, duration=hit * 1e-3 - 1e-4,
                   magnitude=magnitude)
     result = _faulty_run((fault,))
-    metrics = result.meta["loop_metrics"]
+    metrics = {**result.meta["loop_metrics"], **result.meta["sensor_faults"]}
     assert metrics["faults_injected"] == hit
     assert metrics["faults_detected"] == flagged
     assert metrics[f"faults_detected_{sensor}"] == flagged
@@ -187,7 +187,7 @@ def test_two_nan_gyro_samples_no_longer_end_the_run():
 def test_a_stuck_encoder_is_detected_and_dead_reckoned():
     fault = Fault("stuck", "encoder", joint=1, start=2.0, duration=0.2)
     result = _faulty_run((fault,))
-    metrics = result.meta["loop_metrics"]
+    metrics = {**result.meta["loop_metrics"], **result.meta["sensor_faults"]}
     assert metrics["faults_injected"] == 200
     # undetected until the commanded motion passes stuck_min = 2 mrad (|qdot_d| <= 3 rad/s:
     # at least 1 ms), detected on every later sample of the window
@@ -205,8 +205,8 @@ def test_an_actuator_limit_saturates_in_the_plant_and_is_counted():
     applied = np.abs(result.tau[:, 0])  # the log holds the actuators' torque
     assert applied.max() == 0.5
     # a clipped torque is the limit exactly; PD's own torque never is
-    assert result.meta["loop_metrics"]["torque_saturated_steps"] == int(np.sum(applied == 0.5))
-    assert result.meta["loop_metrics"]["torque_saturated_steps"] > 0
+    assert result.meta["sensor_faults"]["torque_saturated_steps"] == int(np.sum(applied == 0.5))
+    assert result.meta["sensor_faults"]["torque_saturated_steps"] > 0
     _assert_no_nan(result)
 
 

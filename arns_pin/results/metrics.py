@@ -149,6 +149,7 @@ def compute_metrics(result: SimResult) -> dict:
     """
     metrics = dict(result.meta.get("loop_metrics") or _metrics_from_log(result))
     metrics.pop("metric_steps", None)
+    metrics.update(result.meta.get("sensor_faults") or {})  # faults seen, samples skipped
     if not registry.estimates_coupling(str(result.meta.get("planner", ""))):
         for key in ("H_error_rel_final", "H_error_rel_mean", "H_error_identifiable_rel_final",
                     "H_error_identifiable_rel_at_2s"):

@@ -429,7 +429,8 @@ class _Loop:
         if not (np.isfinite(plant.q).all() and np.isfinite(plant.v).all()):
             raise SimulationError("the simulation diverged (non-finite final state)")
         log.meta["loop_metrics"] = self.metrics.finish()
-        log.meta["loop_metrics"].update(self.sensors.metrics(plant.saturated_steps))
+        # the counts of the measurement path: not signals a log could be reduced to again
+        log.meta["sensor_faults"] = self.sensors.metrics(plant.saturated_steps)
         if self.belief is not None:
             belief = self.belief.finish()
             log.meta["believed_base"] = {

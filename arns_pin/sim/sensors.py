@@ -261,8 +261,7 @@ class FaultCounts:
                 "faults_detected_gyro": self.detected_gyro,
                 "faults_detected_encoder": self.detected_encoder,
                 "planner_samples_skipped": self.planner_skipped,
-                "torque_saturated_steps": self.torque_saturated_steps,
-                "faults_injected_by_kind": dict(self.by_kind)}
+                "torque_saturated_steps": self.torque_saturated_steps}
 
 
 def allan_deviation(samples: np.ndarray, sample_period: float, tau: float) -> np.ndarray:
