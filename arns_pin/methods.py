@@ -116,7 +116,10 @@ def register_shipped() -> None:
         register_controller,
         register_estimator,
         register_planner,
+        set_estimator_planner,
     )
+
+    set_estimator_planner(ARNSFactory)
 
     register_planner("free", _hold, description="the arm holds still after capture",
                      _family="hold")

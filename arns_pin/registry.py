@@ -184,19 +184,24 @@ class _LoadState(threading.local):
 
 _state = _LoadState()
 _loaded = {"shipped": False, "entry_points": False}
+_RESERVED_TABLES: set[str] = set()
+_ESTIMATOR_PLANNER: list[Callable[[str], Callable]] = []
 _generation = [0]
 
 
 # --- loading -----------------------------------------------------------------------------------
 
+#: The shipped methods' registration, loaded by name like an entry point (first).
+SHIPPED_ENTRY_POINT = "arns_pin.methods:register_shipped"
+
+
 def _ensure_loaded() -> None:
     """Register the shipped methods, then the installed plug-ins (once per process)."""
     if not _loaded["shipped"]:
         _loaded["shipped"] = True
-        from .methods import register_shipped
-
-        with _registering(SHIPPED_PACKAGE, "shipped"):
-            register_shipped()
+        shipped = importlib.metadata.EntryPoint(name=SHIPPED_PACKAGE, value=SHIPPED_ENTRY_POINT,
+                                                group=ENTRY_POINT_GROUP)
+        _load_entry_point(shipped, package=SHIPPED_PACKAGE, origin="shipped")
     if not _loaded["entry_points"]:
         _loaded["entry_points"] = True
         for entry in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
@@ -222,11 +227,12 @@ def _registering(package: str, origin: str) -> Iterator[None]:
         _state.package, _state.origin = previous
 
 
-def _load_entry_point(entry: importlib.metadata.EntryPoint) -> None:
+def _load_entry_point(entry: importlib.metadata.EntryPoint, package: str | None = None,
+                      origin: str = "entry point") -> None:
     dist = getattr(entry, "dist", None)
-    package = dist.name if dist is not None else entry.module
+    package = package or (dist.name if dist is not None else entry.module)
     where = f"plug-in {entry.name!r} (package {package}, entry point {entry.value})"
-    with _registering(package, "entry point"):
+    with _registering(package, origin):
         try:
             target = entry.load()
             if callable(target):
@@ -240,10 +246,20 @@ def _load_entry_point(entry: importlib.metadata.EntryPoint) -> None:
 
 # --- registration ------------------------------------------------------------------------------
 
+def reserve_tables(names) -> None:
+    """The scenario's own tables and top-level keys, which no plug-in table may take (called by
+    :mod:`arns_pin.scenario` when it defines them)."""
+    _RESERVED_TABLES.update(names)
+
+
+def set_estimator_planner(make: Callable[[str], Callable]) -> None:
+    """``make(estimator name) -> planner factory``: the planner ``arns_<name>`` that
+    :func:`register_estimator` adds (the shipped ARNS planner, set by :mod:`arns_pin.methods`)."""
+    _ESTIMATOR_PLANNER[:] = [make]
+
+
 def _check_table(label: str, table_name: str | None, table: type | None) -> None:
     from pydantic import BaseModel, ValidationError
-
-    from .scenario import ScenarioData
 
     if table is None:
         if table_name is not None:
@@ -253,7 +269,7 @@ def _check_table(label: str, table_name: str | None, table: type | None) -> None
         raise PluginError(f"{label}: table must be a pydantic BaseModel class, got {table!r}")
     if not (table_name and table_name.isidentifier()):
         raise PluginError(f"{label}: table_name must be an identifier, got {table_name!r}")
-    if table_name in ScenarioData.model_fields:
+    if table_name in _RESERVED_TABLES:
         raise PluginError(f"{label}: its table [{table_name}] clashes with the scenario's own "
                           f"table or key {table_name!r}")
     for other in _METHODS.values():
@@ -355,9 +371,7 @@ def register_estimator(name: str, factory: Callable, *, description: str = "",
                        package=package, table_name=table_name, table=table,
                        options={"description": description, "planner": planner})
     if planner:
-        from .methods import ARNSFactory
-
-        register_planner(f"arns_{name}", ARNSFactory(name),
+        register_planner(f"arns_{name}", _ESTIMATOR_PLANNER[0](name),
                          description=f"ARNS, coupling estimated online by {description}",
                          package=package, _family="arns", _estimator=name)
     return method
