@@ -256,7 +256,8 @@ def cached_kernel(holder: object, attr: str, key: object,
     made again by ``make(library)`` when this process's library or ``key`` (a shape, a model)
     changed; ``None`` without a library, or where ``make`` returns ``None`` or raises
     :class:`NativeUnavailable` (the caller then runs the Python code)."""
-    library = load()
+    # The loaded library without the two calls of load() (the loop asks twice a step).
+    library = _STATE["library"] if "library" in _STATE else load()
     store = holder if isinstance(holder, dict) else holder.__dict__
     cached = store.get(attr)
     if cached is None or cached[0] is not library or (cached[1] is not key

@@ -259,13 +259,26 @@ class NativePlant:
         k = self._next
         self._next = k + 1
         address = self._base + 8 * self.row * k
+        inputs = self._inputs
+        # Inline _input for the arrays of every step (a Python call each costs ~2 % of a loop
+        # step, benchmarks/loop_callgrind.py): q and v are the last step's rows, tau the
+        # plant's own buffer, h_ref its reference.
+        seen_q, seen_v, seen_tau = inputs.get("q"), inputs.get("v"), inputs.get("tau")
+        q_address = seen_q[1] if seen_q is not None and seen_q[0] is q0 else self._input("q", q0)
+        v_address = seen_v[1] if seen_v is not None and seen_v[0] is v0 else self._input("v", v0)
+        tau_address = (seen_tau[1] if seen_tau is not None and seen_tau[0] is tau
+                       else self._input("tau", tau))
+        h_address = None
+        if h_ref is not None:
+            seen_h = inputs.get("h_ref")
+            h_address = (seen_h[1] if seen_h is not None and seen_h[0] is h_ref
+                         else self._input("h_ref", h_ref))
         joint, torque = (0, None) if couple is None else (couple[0],
                                                           self._input("couple", couple[1]))
-        info = self._step(self._handle, self._input("q", q0), self._input("v", v0),
-                          self._input("tau", tau), dt, torque, joint,
-                          None if h_ref is None else self._input("h_ref", h_ref), address)
+        info = self._step(self._handle, q_address, v_address, tau_address, dt, torque, joint,
+                          h_address, address)
         q, v = self._q[k], self._v[k]
         # The next step starts from these: their addresses are known without asking numpy.
-        self._inputs["q"], self._inputs["v"] = (q, address), (v, address + 8 * self.nq)
+        inputs["q"], inputs["v"] = (q, address), (v, address + 8 * self.nq)
         A_g = None if h_ref is None else self._A[k]
         return q, v, self._a[k], A_g, info, float(self._check[k])
