@@ -17,6 +17,7 @@ import pinocchio as pin
 from . import registry
 from .control import paper_gains
 from .control.base import JointController
+from .control.disturbance_observer import DisturbanceObserver
 from .exceptions import ModelError, PluginError, ScenarioError
 from .model import LOCKED_JOINTS_ELEMENT, Base, Payload, SpaceRobot, attach_payload, load_robot
 from .planning import InertialARNSPlanner, NullSpaceMotion, Planner, RNSSettings
@@ -221,7 +222,15 @@ def build_controller(scenario: Scenario, name: str, robot: SpaceRobot,
     controller = _built(method, context)
     if not method.shipped:
         controller = CheckedController(controller, method, robot.n_joints)
+    elif name in OBSERVED_LAWS and scenario.controller.disturbance_observer:
+        bandwidth = scenario.controller.observer_bandwidth
+        controller.observer = DisturbanceObserver(
+            None if bandwidth is None else per_joint(bandwidth, robot.n_joints))
     return controller
+
+
+#: The model-based laws that take the disturbance observer (the ELM laws keep Eq. 47).
+OBSERVED_LAWS = ("ct", "ct_id", "pd_ff")
 
 
 def payload_identifier(scenario: Scenario, robot: SpaceRobot) -> InertialARNSPlanner:

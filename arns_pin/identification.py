@@ -53,7 +53,8 @@ _SEED_STREAM = {"random": 0, "pso": 1, "ssade": 2, "de": 3}
 _NOT_TRAINING = {"": ("name", "description", "variants", "seeds"),
                  "sim": ("duration", "log_rate", "full_log"),
                  # the run's law only: not PD's, pd_ff's or ct's
-                 "controller": ("online_gate", "elm_error_inputs")}
+                 "controller": ("online_gate", "elm_error_inputs", "disturbance_observer",
+                                "observer_bandwidth")}
 #: ``[training]`` keys of the ELM fit only: they change the network, not the identification data.
 _FIT_ONLY = ("hidden_nodes", "max_iter", "pop_size", "stage_factor", "pso_c1", "pso_c2", "pso_w",
              "ridge", "validation_fraction")
@@ -67,7 +68,9 @@ def identification_run(scenario: Scenario, planner_name: str, seed: int,
     objects = build_run(scenario.replace(**{"sim.full_log": True}),
                         duration=scenario.training.duration)
     planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
-    law = build_controller(scenario, controller, objects.robot)
+    # The ELM laws' targets are the residual of the law without the disturbance observer.
+    law = build_controller(scenario.replace(**{"controller.disturbance_observer": False}),
+                           controller, objects.robot)
     return simulate(objects.robot, objects.payload, planner, law, objects.config,
                     np.random.default_rng(seed), q0=objects.q0, name="identification")
 

@@ -359,13 +359,18 @@ class ControllerTable(_Table):
         "full (Eq. 30, clipped to the training box) or held (at the box's point nearest 0, "
         "guard f)")
 
+    disturbance_observer: bool = Field(True, description="ct, ct_id, pd_ff: the disturbance "
+                                       "observer on r (control/disturbance_observer.py)")
+    observer_bandwidth: PerJoint | None = Field(None, description="[1/s] its bandwidth L > 0; "
+                                                "default K")
+
     @field_validator("type")
     @classmethod
     def _known_controller(cls, v: str) -> str:
         registry.controller_spec(v)
         return v
 
-    @field_validator("K", "Lambda")
+    @field_validator("K", "Lambda", "observer_bandwidth")
     @classmethod
     def _positive_gains(cls, v: float | list[float] | None) -> float | list[float] | None:
         if v is not None and min(np.atleast_1d(v)) <= 0:
@@ -789,7 +794,8 @@ def _check_sensor_times(data: ScenarioData, where: str) -> None:
 
 
 _PER_JOINT_KEYS = ("robot.initial_joints", "disturbance.bias", "disturbance.scale",
-                   "planner.xi_dot", "planner.qdot_max", "controller.K", "controller.Lambda")
+                   "planner.xi_dot", "planner.qdot_max", "controller.K", "controller.Lambda",
+                   "controller.observer_bandwidth")
 
 
 def read_toml(path: Path) -> dict:

@@ -128,6 +128,7 @@ from ..exceptions import ControlError
 from ..model import SpaceRobot
 from .adaptive_robust import AdaptiveRobustController
 from .base import JointController, JointReference, sliding_variable
+from .disturbance_observer import DisturbanceObserver
 from .elm import ELM
 
 __all__ = [
@@ -251,6 +252,14 @@ class ComputedTorqueController(JointController):
         self.name = name
         self._acc = np.empty(self.n_joints)
         self._u = np.empty(self.n_joints)
+        #: The disturbance observer (:mod:`.disturbance_observer`), or ``None`` (the law as it
+        #: was); the builders set it from ``controller.disturbance_observer``.
+        self.observer: DisturbanceObserver | None = None
+
+    def reset(self) -> None:
+        """Forget the observer's integral."""
+        if self.observer is not None:
+            self.observer.reset()
 
     def observe(self, q: np.ndarray, v: np.ndarray) -> None:
         """Store the measured ``q`` (nq,) and ``v`` (nv,) for the next :meth:`torque`."""
@@ -278,6 +287,8 @@ class ComputedTorqueController(JointController):
         acc = self._acc
         np.subtract(ref.qddot, self.Lam * edot, out=acc)
         acc -= self.K * r
+        if self.observer is not None:
+            acc -= self.observer.correction(r, self.K, dt)
         reduced = self._reduced_dynamics(dt)
         np.matmul(reduced.inertia, acc, out=self._u)
         self._u += reduced.bias
@@ -312,6 +323,8 @@ class FeedforwardPDController(ComputedTorqueController):
         feedback = self._acc
         np.multiply(self.Lam, edot, out=feedback)
         feedback += self.K * r
+        if self.observer is not None:
+            feedback += self.observer.correction(r, self.K, dt)
         feedback *= inertia_diag  # M_ii (qddot_r - qddot_d - K r), negated
         return self._feedforward.torque(ref.qddot) - feedback
 

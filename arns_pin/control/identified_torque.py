@@ -146,6 +146,7 @@ class ComputedTorqueIDController(ComputedTorqueController):
         self._steps = 0
         self._started = False
         self.set_payload(np.zeros(10))
+        super().reset()
 
     @property
     def trusted(self) -> bool:
@@ -197,6 +198,8 @@ class ComputedTorqueIDController(ComputedTorqueController):
         weight = self._advance(dt)
         _, edot, r = sliding_variable(q, qdot, ref, self.Lam)
         acc = ref.qddot - self.Lam * edot - self.K * r
+        if self.observer is not None:
+            acc = acc - self.observer.correction(r, self.K, dt)
         if weight < 1.0 and self.fallback == "pd":
             u = inertia_diag * acc
             if weight == 0.0:
