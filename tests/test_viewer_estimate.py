@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_viewer import CHROMIUM_FLAGS, _chromium, _screenshot
+from test_viewer import CHROMIUM_FLAGS, _chromium, _screenshot, no_leftover_server  # noqa: F401
 
 from arns_pin.cli import main
 from arns_pin.results import estimate_overlay
@@ -208,3 +208,17 @@ def test_run_report_shows_the_estimate_of_each_estimating_run(run_dir):
     assert any("/replay/ghost/" in p for p in _object_paths(replay))
     assert not (run_dir / "replays" / "free.html").exists()
     assert "[replay with the estimate](replays/arns_vffrls.html)" in md.read_text()
+
+
+def test_live_viewer_writes_the_companion_page(run_dir, capsys, no_leftover_server):  # noqa: F811
+    assert main(["view", str(run_dir), "--hold", "0.2", "--timeout", "15"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    line = next(x for x in out if x.startswith("legend and coupling plot beside the replay: "))
+    assert out[-1].startswith("meshcat: http://127.0.0.1:")  # the URL last: the viewer is ready
+    path = Path(line.split("file://", 1)[1])
+    page = path.read_text(encoding="utf-8")
+    path.unlink()
+    url = out[-1].split()[1]
+    assert f'<iframe id="meshcat-pane" src="{url}"' in page
+    assert '"H_w[x,x] estimated"' in page and "translucent ghost" in page
+    assert "replayTime" not in page  # another origin: no clock link (coupling_plot docstring)

@@ -597,8 +597,8 @@ def _view_live(run: RunToView, robot, port, timeout: float, hold: float, html_ou
         scene = load_scene(vis, robot, run.result, estimate=estimate)
         if scene.note:
             print(scene.note, flush=True)
-        print(f"meshcat: {server.web_url}  {_replay_label(run.result)}, {scene.frames} frames "
-              f"at {scene.fps:g} fps, {scene.duration:.2f} s", flush=True)
+        # Every page is written before the URL is printed: the URL says the viewer is ready
+        # (a Ctrl-C after it ends --hold, not a page being written).
         if scene.estimate is not None:
             with tempfile.NamedTemporaryFile("w", suffix=f"_{run.name}_estimate.html",
                                              delete=False, encoding="utf-8") as f:
@@ -609,6 +609,8 @@ def _view_live(run: RunToView, robot, port, timeout: float, hold: float, html_ou
             page = export_static_html(vis, html_out,
                                       lambda page: replay_page(page, run.result, scene))
             print(f"wrote {page}")
+        print(f"meshcat: {server.web_url}  {_replay_label(run.result)}, {scene.frames} frames "
+              f"at {scene.fps:g} fps, {scene.duration:.2f} s", flush=True)
         if open_browser:
             _open_browser(server.web_url)
         _hold(hold if hold > 0 else None)
