@@ -156,3 +156,46 @@ def test_cache_info_and_clear(scenario, tmp_path):
                            capture_output=True, text=True, timeout=120)
     assert clear.stdout.startswith("removed 2 training entries"), clear.stdout
     assert cache_entries(training_cache_dir()) == []
+
+
+CAMPAIGN = """
+[campaign]
+name = "cached"
+base = "paper_planar"
+variants = ["arns_vffrls+elm"]
+draws = 1
+seed = 11
+
+[set]
+"sim.duration" = 0.3
+"training.duration" = 1.2
+"training.skip" = 0.2
+
+[target]
+geometry = "planar"
+mass = { dist = "uniform", low = 1.0, high = 20.0 }
+"""
+
+
+@pytest.mark.parametrize("use_cache", [True, False])
+def test_a_campaign_task_reads_the_training_of_another(tmp_path, counted, use_cache):
+    """The same task twice (two workers, or a rerun): trained once with the cache, twice with
+    ``--no-cache`` (which writes nothing)."""
+    import dataclasses
+
+    from arns_pin.campaign.engine import run_task
+    from arns_pin.campaign.plan import load_campaign
+
+    path = tmp_path / "c.toml"
+    path.write_text(CAMPAIGN, encoding="utf-8")
+    campaign = dataclasses.replace(load_campaign(path), training_cache=use_cache)
+    rows = []
+    for _ in range(2):
+        identification._MEMORY.clear()  # as another worker process would
+        rows.append(run_task(campaign, 0, "arns_vffrls+elm", None))
+    assert [r["status"] for r in rows] == ["ok", "ok"], rows
+    timing = ("wall_s", "real_time_factor")
+    first, second = ({k: v for k, v in r["metrics"].items() if k not in timing} for r in rows)
+    assert first == second
+    assert counted.count("identify") == (1 if use_cache else 2)
+    assert bool(cache_entries(training_cache_dir())) == use_cache
