@@ -273,12 +273,14 @@ def test_ct_id_model_with_the_true_payload_is_attach_payloads(robot):
 
 
 def _errors_after_capture(controller_name: str, duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(t, e)`` of paper_planar's oracle plan without disturbance, the given law."""
+    """``(t, e)`` of paper_planar's oracle plan without disturbance, the given law (without
+    the disturbance observer: the laws as the captured-model reference has them)."""
     from arns_pin.builders import build_controller, build_planner, build_run, controller_gains
     from arns_pin.sim.closed_loop import simulate
 
     scenario = ap.Scenario.load("paper_planar").replace(
-        **{"sim.duration": duration, "disturbance.bias": 0.0, "disturbance.scale": 0.0})
+        **{"sim.duration": duration, "disturbance.bias": 0.0, "disturbance.scale": 0.0,
+           "controller.disturbance_observer": False})
     objects = build_run(scenario)
     if controller_name == "ct_captured":
         K, Lam = controller_gains(scenario, objects.robot.n_joints)
