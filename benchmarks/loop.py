@@ -41,6 +41,11 @@ copy of ``_Loop._step`` that is checked to give the real loop's states). The gap
 parts' sum and the loop's CPU time is mostly the sections running slower inside the loop than
 alone (colder caches, other processes), not unaccounted work.
 
+The last table is issue 21's: one estimator update of the shipped VFF-RLS, of the example
+plug-in's pure-Python Kalman filter (``examples/plugin``, its entry point if installed, else its
+source registered from Python) alone and inside the contract's checks a plug-in runs in, and the
+closed-loop step with each (``arns_vffrls+pd`` against ``arns_kalman+pd``, alternately).
+
 Run from the repository root::
 
     python benchmarks/loop.py [--duration 2] [--repeat 3] [--id-duration 10]
