@@ -30,6 +30,7 @@ Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-spac
 from __future__ import annotations
 
 import os
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -300,6 +301,8 @@ def _render(values: dict, notes: list[str]) -> str:
 
 
 def _render_table(prefix: str, field, values: dict) -> list[str]:
+    if typing.get_origin(field.annotation) is list:
+        return _render_array_of_tables(prefix, field)
     cls = _table_class(field.annotation)
     if field.default is None and not any(k.startswith(prefix + ".") for k in values):
         return []  # an optional table (robot.base) that this robot does not need
@@ -318,6 +321,19 @@ def _render_table(prefix: str, field, values: dict) -> list[str]:
             lines.append(f"{key} = {_toml_value(_plain(value))}  # {sub.description}")
     for dotted, sub in subtables:
         lines += _render_table(dotted, sub, values)
+    return lines
+
+
+def _render_array_of_tables(prefix: str, field) -> list[str]:
+    """An array of tables (``[[faults]]``): empty by default, so a commented example entry
+    with every key and its description."""
+    cls = _table_class(field.annotation)
+    doc = (cls.__doc__ or "").splitlines()[0].split(":", 1)[-1].strip()
+    lines = ["", f"# [[{prefix}]]  # {field.description or doc} (none by default; an entry:)"]
+    for key, sub in cls.model_fields.items():
+        shown = "" if sub.is_required() or sub.default is None else _toml_value(
+            _plain(sub.default))
+        lines.append(f"# {key} = {shown}  # {sub.description}")
     return lines
 
 
