@@ -82,3 +82,60 @@ def test_two_wheels_of_one_name_are_refused():
     wheel = Wheel(np.array([0, 0, 1.0]), 0.08, 0.2, 50.0)
     with pytest.raises(ModelError, match="wheel name 'wheel' is taken"):
         add_wheels(arm, [wheel, wheel])
+
+
+def dyadic_wheel(**changes) -> Wheel:
+    """Powers of two, so that every speed below is exact in floating point."""
+    values = {"axis": np.array([0.0, 0.0, 1.0]), "spin_inertia": 0.125, "max_torque": 0.25,
+              "max_momentum": 1.0, **changes}
+    return Wheel(**values)  # max speed 8 rad/s
+
+
+def test_the_limits_clip_and_count_a_hand_built_case():
+    from arns_pin.sim.wheels import WheelLimits
+
+    limits = WheelLimits([dyadic_wheel()], dt=2.0**-7)
+    # Over the torque limit, and 1/128 rad/s short of the speed limit: both cuts.
+    applied = limits.apply(np.array([0.5]), np.array([8.0 - 2.0**-7]))
+    assert applied[0] == 2.0**-7 * 0.125 / 2.0**-7  # ends the step at 8 rad/s exactly
+    assert (limits.torque_clips[0], limits.momentum_clips[0]) == (1, 1)
+    # At the limit: cannot be driven further, can be driven back.
+    assert limits.apply(np.array([0.25]), np.array([8.0]))[0] == 0.0
+    assert limits.apply(np.array([-0.25]), np.array([8.0]))[0] == -0.25
+    assert (limits.torque_clips[0], limits.momentum_clips[0]) == (1, 2)
+    assert limits.time_at_limit[0] == 2 * 2.0**-7 and limits.peak_fraction[0] == 1.0
+    assert limits.apply(np.array([np.nan]), np.array([0.0]))[0] == 0.0  # a NaN applies nothing
+    assert limits.torque_clips[0] == 2
+
+
+def test_a_wheel_spun_up_stops_at_its_limit():
+    """Full torque for 1000 steps: 2^-6 rad/s per step reaches 8 rad/s after 512 steps; the
+    488 later steps are cut, and the speed never passes the limit."""
+    from arns_pin.sim.wheels import WheelLimits
+
+    wheel = dyadic_wheel()
+    limits = WheelLimits([wheel], dt=2.0**-7)
+    speed = np.zeros(1)
+    for _ in range(1000):
+        tau = limits.apply(np.array([0.25]), speed)
+        speed = speed + tau / wheel.spin_inertia * limits.dt
+        assert speed[0] <= wheel.max_speed
+    assert speed[0] == 8.0 and limits.momentum_clips[0] == 488 and limits.torque_clips[0] == 0
+
+
+def test_the_attitude_law_is_pd_through_the_wheel_axes():
+    from arns_pin.sim.wheels import wheel_attitude_torques
+
+    rng = np.random.default_rng(2)
+    inertia = np.diag([900.0, 800.0, 600.0])
+    theta = np.array([0.01, -0.02, 0.005])
+    R = pin.exp3(theta)
+    omega = rng.normal(0.0, 0.01, 3)
+    tau = wheel_attitude_torques(np.eye(3), inertia, R, omega, natural_frequency=0.2,
+                                 damping_ratio=0.7)
+    # The wheels push the base with -tau: the base torque is -I (w_n^2 theta + 2 zeta w_n w).
+    np.testing.assert_allclose(-tau, -inertia @ (0.04 * theta + 0.28 * omega), rtol=1e-12)
+    # Four skewed wheels: the least-norm torques give the same base torque.
+    G = np.column_stack([np.eye(3), np.ones(3) / np.sqrt(3)])
+    tau4 = wheel_attitude_torques(G, inertia, R, omega, natural_frequency=0.2, damping_ratio=0.7)
+    np.testing.assert_allclose(G @ tau4, tau, rtol=1e-12, atol=1e-15)
