@@ -108,7 +108,7 @@ def _wait_for(path: Path, process: subprocess.Popen, seconds: float = 60.0) -> N
 
     deadline = time.monotonic() + seconds
     while not path.exists():
-        assert process.poll() is None, process.communicate()[1]
+        assert process.poll() is None, f"the scheduler exited with {process.returncode}"
         assert time.monotonic() < deadline, f"{path} not written in {seconds} s"
         time.sleep(0.2)
 
@@ -120,8 +120,8 @@ def test_a_real_scheduler_s_workers_load_the_plug_in(plugin_python, tmp_path):
     common = ["--scheduler-file", str(file), "--no-dashboard"]
     scheduler = subprocess.Popen(
         [str(plugin_python), "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-         "--port", "0", *common], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        text=True)
+         "--port", "0", *common], env=ENV, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
     worker = None
     try:
         _wait_for(file, scheduler)
