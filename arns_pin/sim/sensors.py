@@ -23,7 +23,11 @@ joint rate is the count difference over the samples since the last good one,
 ``y += a (x - y)``, ``a = 1 - exp(-2 pi f_c (k - j) T_e)`` (``f_c = rate_cutoff`` [Hz]; 0: the
 raw difference). The filter's lag is ``1 / (2 pi f_c)`` [s] plus half a sample of the
 difference; the raw difference of a 12-bit count at 1 kHz is 1.5 rad/s of quantisation noise
-per count, which is why a cut-off is needed there.
+per count, which is why a cut-off is needed there. With a filter, the gyro's rate passes
+through the same filter before the planner sees it: the ARNS regression ``omega_b = A(q) qdot
++ b`` on a lagged ``qdot`` and an unlagged ``omega_b`` is biased. Measured on
+``paper_experiment`` (seed 1, arns_vffrls): without the matched filter the joints run away
+(peak base angle pi), with it 0.11 rad.
 
 Faults (:class:`Fault`) act on the samples before detection. How each is detected and what
 the loop does with the sample (the planner and its estimator never see a bad sample):
@@ -473,6 +477,7 @@ class SensorSuite:
         self.passive = gyro.ideal and encoders.ideal and not sensed
         self.plain = robot.nq == robot.nv + 1
         self.momentum_held: np.ndarray | None = None  # L_g through a gyro outage
+        self._omega_filtered: np.ndarray | None = None
 
     def capture(self) -> None:
         """At the grasp: the gyro's next sample is not gated (the base rate jumps)."""
@@ -492,7 +497,7 @@ class SensorSuite:
         theta, rate, good_encoders = self.encoders.sample(k, meas.t, joints, meas.v[6:],
                                                           qdot_d)
         v = meas.v.copy()
-        v[3:6] = self.gyro.held
+        v[3:6] = self._matched(k, self.gyro.held)
         v[6:] = rate
         if good_gyro:
             self.momentum_held = None
@@ -513,6 +518,21 @@ class SensorSuite:
             delta[6:] = theta - joints
             q = pin.integrate(self.model, meas.q, delta)
         return Measurement(meas.t, q, v, meas.tau), theta.copy(), good_gyro and good_encoders
+
+    def _matched(self, k: int, omega: np.ndarray) -> np.ndarray:
+        """The gyro's rate through the encoders' rate filter (same cut-off, same sample
+        period), so that the planner regresses rates of one lag (``omega_b = A(q) qdot + b``
+        with a lagged ``qdot`` and an unlagged ``omega_b`` is biased); unfiltered without a
+        filter."""
+        encoders = self.encoders
+        if encoders.model.rate_cutoff == 0.0 or not encoders.differences:
+            return omega
+        if self._omega_filtered is None:
+            self._omega_filtered = omega.copy()
+        elif k % encoders.model.period_steps == 0:
+            a = 1.0 - math.exp(-2.0 * math.pi * encoders.model.rate_cutoff * encoders.period)
+            self._omega_filtered = self._omega_filtered + a * (omega - self._omega_filtered)
+        return self._omega_filtered
 
     def limits(self, t: float) -> np.ndarray | None:
         """The actuators' torque limits at ``t`` (n,) [N m], ``None`` when there are none."""
