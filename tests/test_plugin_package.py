@@ -53,13 +53,16 @@ def _cli(python: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess:
                           text=True, env=ENV, cwd=cwd, timeout=600)
 
 
-def test_list_shows_the_plug_in_with_its_package(plugin_python, tmp_path):
+def test_list_and_schema_show_the_plug_in(plugin_python, tmp_path):
     done = _cli(plugin_python, "list", "estimators", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     rows = {line.split()[0]: line.split()[1] for line in done.stdout.splitlines()}
     assert rows["kalman"] == "arns-pin-kalman" and rows["vffrls"] == "arns-pin"
     planners = _cli(plugin_python, "list", "planners", "-q", cwd=tmp_path)
     assert "arns_kalman" in planners.stdout
+    schema = json.loads(_cli(plugin_python, "schema", cwd=tmp_path).stdout)
+    kalman = schema["$defs"][schema["properties"]["kalman"]["$ref"].rsplit("/", 1)[1]]
+    assert kalman["properties"]["process_noise"]["minimum"] == 0
 
 
 def test_a_scenario_naming_the_plug_in_runs(plugin_python, tmp_path):
