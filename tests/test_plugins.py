@@ -237,3 +237,19 @@ def test_verbosity_flags_after_the_subcommand(tmp_path):
                           capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "[1/1]" not in done.stderr  # -q: the per-run progress lines (INFO) are not shown
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+def test_dask_info_lines_go_to_the_log_file_and_to_the_terminal_only_with_v(
+        tmp_path, capsys, verbose):
+    import logging
+
+    from arns_pin.campaign.engine import dask_log
+
+    logger = logging.getLogger("distributed.scheduler")
+    before = logging.getLogger("distributed").handlers[:]
+    with dask_log(tmp_path / "campaign.log", verbose):
+        logger.info("Receive client connection: Client-1")
+    assert "Receive client connection: Client-1" in (tmp_path / "campaign.log").read_text()
+    assert ("Receive client connection" in capsys.readouterr().err) == verbose
+    assert logging.getLogger("distributed").handlers == before  # restored
