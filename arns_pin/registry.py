@@ -396,6 +396,8 @@ def register_controller(name: str, factory: Callable, *, description: str = "",
     """
     if table is not None and table_name is None:
         table_name = name
+    if training_method is not None:  # the ELMs learn Eq. 29's targets unless told otherwise
+        spec.setdefault("training_targets", "diagonal")
     try:
         controller = ControllerSpec(name, training_method, model_based=model_based,
                                     description=description, **spec)
