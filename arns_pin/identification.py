@@ -195,7 +195,7 @@ def _compute_training_data(scenario: Scenario, planner_name: str, controller_nam
         )
     robot = build_run(scenario).robot if spec.model_based else None
     return training_data_from_log(controller_name, log, robot,
-                                  start=log.capture_index + skip, stride=t.stride)
+                                  start=log.capture_index + skip, stride=t.stride, spec=spec)
 
 
 def _training_options(scenario: Scenario, method: str) -> dict:

@@ -108,6 +108,17 @@ def half_pd(context):
     return PDController(0.5 * K, Lam)
 
 
+def trained_elm(context):
+    """The shipped SSADE-ELM law from the ELMs the registry trains for this plug-in."""
+    from arns_pin.control import make_controller
+
+    K, Lam = context.gains
+    c = context.scenario.controller
+    return make_controller("ssade_elm", K, Lam, context.trained, E_max=c.E_max, mu=c.mu,
+                           boundary_layer=c.boundary_layer, gate_time_constant=c.online_gate,
+                           error_inputs=c.elm_error_inputs)
+
+
 def register(case: str) -> None:
     """Register the plug-in(s) of one case under the package ``plugin-cases``."""
     cases = {
@@ -126,6 +137,9 @@ def register(case: str) -> None:
                                                        package=PACKAGE),
         "half_pd": lambda: ap.register_controller("half_pd", half_pd, package=PACKAGE,
                                                   description="PD at half gain"),
+        "trained": lambda: ap.register_controller(
+            "my_ssade_elm", trained_elm, training_method="ssade", package=PACKAGE,
+            description="SSADE-ELM trained through the plug-in path"),
         "clash": lambda: ap.register_estimator("vffrls", plain_rls, package=PACKAGE),
         "table_clash": lambda: ap.register_planner(
             "clashing", scaled_oracle, table=GainTable, table_name="estimator",

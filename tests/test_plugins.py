@@ -198,6 +198,18 @@ def test_a_python_plug_in_estimator_is_the_shipped_rls_through_the_checks(plugin
     np.testing.assert_array_equal(result["arns_plain_rls"].H_hat, result["arns_rls"].H_hat)
 
 
+def test_a_plug_in_controller_that_needs_training_gets_the_shipped_training(plugins, planar):
+    """Registered with ``training_method="ssade"``, it is given the ELMs of the same
+    identification run and training as ``ssade_elm`` (same seed): the same torques."""
+    plugins("trained")
+    scenario = planar.replace(**{"training.duration": 3.0, "training.max_iter": 3,
+                                 "training.pop_size": 6})
+    result = ap.run(scenario, variants=["arns_vffrls+my_ssade_elm", "arns_vffrls+ssade_elm"])
+    mine, shipped = result["arns_vffrls+my_ssade_elm"], result["arns_vffrls+ssade_elm"]
+    assert mine.meta["controller"] == "my_ssade_elm"
+    np.testing.assert_array_equal(mine.tau, shipped.tau)
+
+
 def test_python_plug_ins_reach_local_cluster_workers(plugins, tmp_path):
     """Dask's workers are fresh processes: the registrations travel with the campaign."""
     from arns_pin.campaign.engine import execute

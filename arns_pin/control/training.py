@@ -418,7 +418,8 @@ def feedforward_targets(
 
 
 def training_data_from_log(
-    name: str, log, robot: SpaceRobot | None = None, *, start: int = 0, stride: int = 1
+    name: str, log, robot: SpaceRobot | None = None, *, start: int = 0, stride: int = 1,
+    spec: ControllerSpec | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(X, targets)`` for controller ``name`` from a logged run (a :class:`SimResult`).
 
@@ -434,8 +435,10 @@ def training_data_from_log(
         robot: The nominal robot, for ``"reduced"`` targets.
         start: First sample used (skip the grasp transient).
         stride: Use every ``stride``-th sample.
+        spec: The controller's spec when it is not one of :data:`CONTROLLER_SPECS` (a
+            plug-in's, from the registry).
     """
-    spec = _spec(name)
+    spec = spec or _spec(name)
     if spec.training_targets is None:
         raise ControlError(f"controller {name!r} needs no training data")
     sl = slice(start, None, max(1, int(stride)))
