@@ -454,7 +454,7 @@ class ActuatorTable(_Table):
     """``[sensors.actuators]``: the joints' torque limits, applied by the plant and counted."""
 
     torque_limit: PerJoint | None = Field(None, description="[N m] per joint, > 0; default: "
-                                          "the URDF's effort (0 there: none)")
+                                          "none (or the URDF's effort, urdf_effort)")
     # Off by default: with it, paper_planar's PD asks joint1 for up to 169 N m against the
     # URDF's 100 N m effort, and today's results would change.
     urdf_effort: bool = Field(False, description="limit by the URDF's effort (0 there: none) "
@@ -870,6 +870,8 @@ def json_schema() -> dict:
 
 
 def _table_class(annotation: Any) -> type[BaseModel] | None:
+    if getattr(annotation, "__origin__", None) is list:  # [[faults]]: a list, one key here
+        return None
     for arg in getattr(annotation, "__args__", (annotation,)):
         if isinstance(arg, type) and issubclass(arg, BaseModel):
             return arg
