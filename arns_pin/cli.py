@@ -101,7 +101,7 @@ def _print_inspect_body(report: dict) -> None:
         f"reaction null space dimension = {report['null_space_dim']}"
     )
     if report["repairs"]:
-        print("\nrepaired on import (--strict refuses these):")
+        print("\nrepaired on import (--strict refuses all but the ignored elements):")
         for r in report["repairs"]:
             where = f"line {r['line']}" if r["line"] is not None else "-"
             print(f"  {where:<10} {r['element']}: {r['action']} [{r['kind']}]")

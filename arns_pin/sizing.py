@@ -43,7 +43,7 @@ from .model import EXAMPLE_ROBOTS, Base, Payload, SpaceRobot, attach_payload, lo
 from .model import _example_robot_urdf as example_robot_urdf
 from .momentum import coupling_matrices
 from .planning.limits import JointLimits
-from .scenario import Scenario, ScenarioData, _table_class
+from .scenario import Scenario, ScenarioData, _table_class, scenario_model
 from .store import atomic_write_bytes
 from .validation import validate_urdf
 
@@ -290,7 +290,7 @@ def _render(values: dict, notes: list[str]) -> str:
     lines = ["# Written by arns-pin init: a complete scenario sized to this robot (see",
              "# arns_pin/sizing.py for the rules). Units are SI; each key's comment is its",
              "# schema description (arns-pin schema).", *(f"# Note: {n}" for n in notes), ""]
-    top = ScenarioData.model_fields
+    top = scenario_model().model_fields  # with the registered plug-ins' own tables
     for key in ("name", "description", "variants", "seeds"):
         value = values.get(key, top[key].default)
         lines.append(f"{key} = {_toml_value(value)}  # {top[key].description}")

@@ -265,3 +265,16 @@ def test_dask_info_lines_go_to_the_log_file_and_to_the_terminal_only_with_v(
     assert "Receive client connection: Client-1" in (tmp_path / "campaign.log").read_text()
     assert ("Receive client connection" in capsys.readouterr().err) == verbose
     assert logging.getLogger("distributed").handlers == before  # restored
+
+
+def test_init_writes_a_plug_in_s_table(plugins, tmp_path):
+    """``arns-pin init`` writes every table of the file, a registered plug-in's included, and
+    the file it writes validates with it."""
+    from arns_pin.scenario import load_scenario
+    from arns_pin.sizing import write_scenario_file
+
+    plugins("scaled")
+    path = write_scenario_file(str(ROOT / "urdf" / "planar_3dof.urdf"), tmp_path / "arm.toml")
+    text = path.read_text()
+    assert "\n[scaled]  #" in text and "scale = 1.0" in text
+    assert load_scenario(path).scaled.scale == 1.0
