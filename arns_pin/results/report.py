@@ -27,10 +27,11 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..exceptions import ScenarioError, SimulationError
-from ..scenario import ControllerTable, Scenario, load_scenario
+from ..exceptions import SimulationError
+from ..scenario import ControllerTable, Scenario
 from ..sim.result import SimResult
 from .figures import write_figures
+from .run_source import find_run_scenario
 
 __all__ = ["PAPER_TABLE3", "find_run_scenario", "load_runs", "write_report"]
 
@@ -50,46 +51,6 @@ _CAPTIONS = {
     "ssade_convergence.png": "Optimizer convergence: best fitness per generation and SSADE "
                              "stage, per joint ELM.",
 }
-
-
-def find_run_scenario(
-    metrics: dict | None, run_dir: str | os.PathLike | None = None, meta: dict | None = None
-) -> Scenario | None:
-    """The scenario a run came from, or ``None`` if its file cannot be found any more.
-
-    Tried in order: ``metrics["source"]`` as given (absolute, or relative to the working
-    directory, the run folder and its parents), then the scenario name (``metrics["scenario"]``
-    or ``meta["scenario"]``) in the registry (:func:`arns_pin.scenario.find_scenario`). A file
-    whose ``name`` differs from the run's scenario name is skipped.
-    """
-    metrics = metrics or {}
-    meta = meta or {}
-    name = metrics.get("scenario") or meta.get("scenario")
-    candidates: list[Path] = []
-    source = metrics.get("source")
-    if source:
-        path = Path(source)
-        if path.is_absolute():
-            candidates.append(path)
-        else:
-            candidates.append(Path.cwd() / path)
-            if run_dir is not None:
-                folder = Path(run_dir).resolve()
-                candidates += [parent / path for parent in (folder, *folder.parents[:3])]
-    for candidate in candidates:
-        if candidate.is_file():
-            try:
-                scenario = load_scenario(candidate)
-            except ScenarioError:
-                continue
-            if name is None or scenario.name == name:
-                return scenario
-    if name:
-        try:
-            return load_scenario(str(name))
-        except ScenarioError:
-            return None
-    return None
 
 
 def load_runs(metrics: dict, out_dir: str | os.PathLike) -> tuple[dict[str, SimResult], list[str]]:

@@ -167,13 +167,13 @@ def load_run(path: str | os.PathLike, variant: str | None = None) -> RunToView:
 def robot_for_run(run: RunToView):
     """The captured robot of ``run`` (:class:`arns_pin.model.SpaceRobot` with the target).
 
-    The scenario is found with :func:`arns_pin.results.report.find_run_scenario`; without it,
+    The scenario is found with :func:`arns_pin.results.run_source.find_run_scenario`; without it,
     ``meta["robot"]`` and the scenario defaults (the Table 1 target) are used.
     """
     from ..builders import build_payload, build_robot
     from ..model import attach_payload
     from ..scenario import Scenario
-    from .report import find_run_scenario
+    from .run_source import find_run_scenario
 
     meta = run.result.meta
     scenario = find_run_scenario(run.metrics, run.run_dir, meta)
