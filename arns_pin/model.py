@@ -360,12 +360,8 @@ def load_robot(
                                                                                 strict)
     if default_ee is not None or urdf_path.name != Path(source_str).name:
         base = Base() if base is None else base  # an example-robot-data arm: on a satellite
-    locked = tuple(default_locked if locked_joints is None else locked_joints)
-    mimic = summary.mimic_joints if summary is not None else ()
-    repairs = () if summary is None else tuple(  # a mimic joint locked anyway needs no repair
-        r for r in summary.repairs
-        if not (r.kind == "mimic_locked" and r.element.split("'")[1] in locked))
-    locked += tuple(name for name in mimic if name not in locked)
+    locked, repairs = _locked_and_repairs(
+        summary, tuple(default_locked if locked_joints is None else locked_joints))
     xml = summary.xml if summary is not None else None
     model = _build_model(urdf_path, xml, source_str, base, locked)
     validate_model_inertias(model, source=source_str)
@@ -390,6 +386,17 @@ def load_robot(
     _check_mass_matrix(robot)
     log_repairs(robot.repairs)
     return robot
+
+
+def _locked_and_repairs(summary: UrdfSummary | None, locked: tuple[str, ...]
+                        ) -> tuple[tuple[str, ...], tuple[Repair, ...]]:
+    """The joints to lock, the mimic joints added, and the repairs that loading made: a mimic
+    joint the caller locks anyway needs no repair."""
+    if summary is None:
+        return locked, ()
+    repairs = tuple(r for r in summary.repairs
+                    if not (r.kind == "mimic_locked" and r.element.split("'")[1] in locked))
+    return locked + tuple(m for m in summary.mimic_joints if m not in locked), repairs
 
 
 _LOGGED_REPAIRS: set[str] = set()
