@@ -37,22 +37,33 @@ NUMBER_RULES = {
     "training.duration": "gt0", "training.skip": "ge0", "training.ridge": "open_unit",
     "training.stage_factor": "open_unit", "training.pso_c1": "ge0", "training.pso_c2": "ge0",
     "training.pso_w": "ge0", "training.validation_fraction": "open_unit",
+    "sensors.gyro.noise_density": "ge0", "sensors.gyro.bias_walk": "ge0",
+    "sensors.gyro.rate": "gt0", "sensors.gyro.spike_gate": "gt0",
+    "sensors.encoders.counts_per_rev": "gt0", "sensors.encoders.linear_resolution": "ge0",
+    "sensors.encoders.rate": "gt0", "sensors.encoders.rate_cutoff": "ge0",
+    "sensors.encoders.spike_gate": "gt0", "sensors.encoders.stuck_counts": "gt0",
+    "sensors.sampling.period": "gt0", "sensors.sampling.delay": "ge0",
 }
 INTEGER_MINIMUM = {"estimator.window": 2, "training.stride": 1, "training.hidden_nodes": 1,
-                   "training.max_iter": 1, "training.pop_size": 4, "training.seed": 0}
+                   "training.max_iter": 1, "training.pop_size": 4, "training.seed": 0,
+                   "sensors.encoders.bits": 1}
 PER_JOINT = {"robot.initial_joints": None, "disturbance.bias": None, "disturbance.scale": "ge0",
              "planner.xi_dot": None, "planner.qdot_max": "gt0", "controller.K": "gt0",
-             "controller.Lambda": "gt0"}
+             "controller.Lambda": "gt0", "controller.observer_bandwidth": "gt0",
+             "sensors.actuators.torque_limit": "gt0"}
 VECTOR3 = ["robot.base.mount_xyz", "robot.base.mount_rpy", "robot.base.size", "target.com",
            "target.angular_velocity", "target.com_velocity", "target.size",
            "disturbance.impulse_torque"]
 POSITIVE_VECTOR3 = ["robot.base.size", "target.size"]
 INERTIA = ["robot.base.inertia", "target.inertia"]
-BOOLEAN = ["robot.ignore_joint_limits", "sim.project_momentum", "sim.full_log"]
+BOOLEAN = ["robot.ignore_joint_limits", "sim.project_momentum", "sim.full_log",
+           "controller.disturbance_observer", "sensors.actuators.urdf_effort"]
 STRING = ["robot.ee_frame", "controller.type", "planner.regression", "description",
-          "planner.joint_scaling", "inertial.momentum_source"]
+          "planner.joint_scaling", "inertial.momentum_source", "sensors.gyro.preset",
+          "sensors.encoders.preset"]
 TABLES = ["robot", "robot.base", "target", "sim", "disturbance", "planner", "estimator",
-          "inertial", "controller", "training"]
+          "inertial", "controller", "training", "sensors", "sensors.gyro", "sensors.encoders",
+          "sensors.sampling", "sensors.actuators"]
 
 
 def _toml(value) -> str:
@@ -127,6 +138,8 @@ def cases() -> dict[str, str]:
     out["planner.regression.unknown"] = scenario_text("planner.regression", "energy")
     out["planner.joint_scaling.unknown"] = scenario_text("planner.joint_scaling", "per_link")
     out["inertial.momentum_source.unknown"] = scenario_text("inertial.momentum_source", "guess")
+    out["sensors.gyro.preset.unknown"] = scenario_text("sensors.gyro.preset", "laser")
+    out["sensors.encoders.preset.unknown"] = scenario_text("sensors.encoders.preset", "bits9")
     out["planner.safety_above_margin"] = scenario_text(
         raw="[planner]\njoint_limit_margin = 0.1\njoint_limit_safety = 0.2\n")
     out["planner.joint_scaling.momentum_form"] = scenario_text(
