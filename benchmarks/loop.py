@@ -317,6 +317,14 @@ def breakdown(scenario: str, planner: str, controller_name: str, number: int) ->
     The parts run on copies of the loop's own objects, so their sum approximates the step
     (the loop adds its bookkeeping: timers, the reference update, the log at 100 Hz).
     """
+    parts = step_parts(scenario, planner, controller_name, extras=True)
+    return {name: per_call_us(fn, number) for name, fn in parts.items()}
+
+
+def step_parts(scenario: str, planner: str, controller_name: str, *, extras: bool) -> dict:
+    """The parts of one fast closed-loop step as callables (:func:`breakdown`; also counted by
+    ``benchmarks/loop_callgrind.py``); with ``extras``, the law's variants and the estimator's
+    once-per-period update too."""
     case = loop_case(scenario, planner, controller_name, 0.5)
     with threadpool_limits(1):
         run = simulate(case.robot, case.payload, case.planner, case.controller, case.config,
@@ -356,12 +364,12 @@ def breakdown(scenario: str, planner: str, controller_name: str, number: int) ->
                                                  q[7:]),
         "measurement copies": lambda: Measurement(0.5, q.copy(), v.copy()),
     }
-    if controller_name != "pd":
+    if extras and controller_name != "pd":
         parts.update(_law_parts(scenario, planner, controller_name, controller,
                                 (q[7:], v[6:], ref, inertia)))
-    if planner == "arns_inertial":  # plan() alone skips it until the next period
+    if extras and planner == "arns_inertial":  # plan() alone skips it until the next period
         parts["+ inertial estimator update (every period)"] = lambda: p.update_estimate(meas)
-    return {name: per_call_us(fn, number) for name, fn in parts.items()}
+    return parts
 
 
 def _law_parts(scenario: str, planner: str, name: str, controller, args: tuple) -> dict:

@@ -14,6 +14,10 @@ Workloads, on ``paper_planar`` by default:
 - the closed loop of ``arns_vffrls+ssade_elm`` (:func:`arns_pin.sim.simulate`, the compiled
   kernels where they load, the 100 Hz log; the ELMs of ``benchmarks/loop.py``'s small budget,
   trained natively before valgrind starts);
+- each part of that step alone, per call, as ``benchmarks/loop.py``'s parts table times them
+  (plant step, plan, M_ii, the law, the disturbance, the metrics, the measurement copies, at
+  the state after 0.5 s): the loop's count against their sum is the glue, free of the
+  machine's load (the CPU times of the parts table are not);
 - ``mujoco.mj_step`` of the same URDF (free joint, RK4, 1 ms), if ``mujoco`` is installed.
 
 Then the loop's instructions per step by object file (the compiled kernels, Pinocchio, numpy,
@@ -63,6 +67,12 @@ def child(kind: str, scenario: str, steps: int) -> None:
             for n in (steps, 2 * steps):
                 run_region(lambda n=n: [mujoco.mj_step(model, data) for _ in range(n)])
             return
+        if kind == "parts":
+            for fn in step_parts(loop, scenario).values():
+                fn()  # outside the regions: first calls load kernels
+                for n in (steps, 2 * steps):
+                    run_region(lambda fn=fn, n=n: [fn() for _ in range(n)])
+            return
         warm, *cases = (loop.loop_case(scenario, "arns_vffrls", "ssade_elm", n * 1e-3)
                         for n in (10, steps, 2 * steps))
         # Outside the regions: each kernel's load and check of its bits.
@@ -72,6 +82,15 @@ def child(kind: str, scenario: str, steps: int) -> None:
             run_region(lambda case=case: loop.simulate(
                 case.robot, case.payload, case.planner, case.controller, case.config,
                 case.rng, q0=case.q0))
+
+
+#: The names of the parts, in the order the child counts them (filled by :func:`main`).
+PART_NAMES: list[str] = []
+
+
+def step_parts(loop, scenario: str) -> dict:
+    """The parts of one step of the counted loop, as ``benchmarks/loop.py`` times them."""
+    return loop.step_parts(scenario, "arns_vffrls", "ssade_elm", extras=False)
 
 
 def self_cost_by_object(profile: Path) -> dict[str, int]:
@@ -95,9 +114,9 @@ def self_cost_by_object(profile: Path) -> dict[str, int]:
 
 
 def counted(kind: str, scenario: str, steps: int, folder: Path
-            ) -> tuple[float, dict[str, float]]:
-    """Instructions per step, and per step by object file, of one workload: the difference
-    of its two regions (``steps`` and ``2 steps``)."""
+            ) -> list[tuple[float, dict[str, float]]]:
+    """Instructions per step (or call), and per step by object file, of each workload of
+    ``kind`` in turn: the difference of its two regions (``steps`` and ``2 steps``)."""
     out = folder / f"{kind}.cg"
     cmd = ["valgrind", "--tool=callgrind", "--collect-atstart=no",
            f"--toggle-collect={REGION_FUNCTION}", f"--dump-after={REGION_FUNCTION}",
@@ -107,17 +126,17 @@ def counted(kind: str, scenario: str, steps: int, folder: Path
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"})
     dumps = sorted(folder.glob(f"{kind}.cg.*"), key=lambda p: int(p.suffix[1:]))
-    costs = [self_cost_by_object(p) for p in dumps]
-    totals = [sum(c.values()) for c in costs]
-    # The two regions; a call of functools.reduce elsewhere (at exit, in a library) dumps a
-    # few thousand instructions of its own, and one inside a region would split it: refused.
-    big = sorted(sorted(range(len(costs)), key=lambda i: -totals[i])[:2])
-    if len(big) != 2 or any(0.01 * min(totals[i] for i in big) < t
-                            for i, t in enumerate(totals) if i not in big):
-        raise RuntimeError(f"expected two callgrind dumps of the regions, found {totals}")
-    short, long = (costs[i] for i in big)
-    per_object = {o: (long.get(o, 0) - short.get(o, 0)) / steps for o in set(short) | set(long)}
-    return sum(per_object.values()), per_object
+    # The regions' dumps, in order; a call of functools.reduce elsewhere (at exit, in a
+    # library) dumps a few thousand instructions of its own: left out.
+    costs = [c for c in (self_cost_by_object(p) for p in dumps) if sum(c.values()) > 50_000]
+    if len(costs) % 2:
+        raise RuntimeError(f"expected pairs of region dumps, found {len(costs)}")
+    pairs = []
+    for short, long in zip(costs[::2], costs[1::2]):
+        per_object = {o: (long.get(o, 0) - short.get(o, 0)) / steps
+                      for o in set(short) | set(long)}
+        pairs.append((sum(per_object.values()), per_object))
+    return pairs
 
 
 def main() -> int:
@@ -136,12 +155,13 @@ def main() -> int:
     import loop
 
     loop.trained_elms(args.scenario, "arns_vffrls")  # natively: the child reads the cache
-    kinds = ["loop"]
+    kinds = ["loop", "parts"]
     try:
         import mujoco  # noqa: F401
         kinds.append("mujoco")
     except ImportError:
         print("mujoco not installed (pip install -e '.[bench]'): no anchor")
+    PART_NAMES[:] = step_parts(loop, args.scenario)
     with tempfile.TemporaryDirectory() as tmp:
         results = {kind: counted(kind, args.scenario, args.steps, Path(tmp)) for kind in kinds}
     print_report(args, results)
@@ -149,12 +169,18 @@ def main() -> int:
 
 
 def print_report(args, results: dict) -> None:
-    loop_ir, by_object = results["loop"]
+    [(loop_ir, by_object)] = results["loop"]
     print(f"instructions per step (callgrind, {args.scenario}, steps {args.steps} -> "
           f"{2 * args.steps}, the difference)")
     print(f"  closed loop arns_vffrls+ssade_elm   {loop_ir / 1e3:9.1f} k")
+    names = list(PART_NAMES)
+    parts = [ir for ir, _ in results["parts"]]
+    for name, ir in zip(names, parts):
+        print(f"    part alone: {name:<40} {ir / 1e3:9.1f} k")
+    print(f"  sum of the parts                    {sum(parts) / 1e3:9.1f} k   loop / sum "
+          f"{loop_ir / sum(parts):.2f}")
     if "mujoco" in results:
-        mj_ir = results["mujoco"][0]
+        [(mj_ir, _)] = results["mujoco"]
         print(f"  MuJoCo mj_step (RK4)                {mj_ir / 1e3:9.1f} k   loop / MuJoCo "
               f"{loop_ir / mj_ir:.2f}")
     print("the loop's step by object file (self cost)")
