@@ -128,12 +128,12 @@ def test_the_delay_shifts_the_torque_by_whole_periods(period_steps, delay_period
 
 
 def _faulty_run(faults: tuple[Fault, ...], planner_name: str = "arns_vffrls",
-                duration: float = 2.5, **changes):
+                duration: float = 2.5, controller_name: str = "pd", **changes):
     scenario = Scenario.load("paper_planar")
     objects = build_run(scenario, duration=duration)
     config = dataclasses.replace(objects.config, faults=faults, full_log=True, **changes)
     planner = build_planner(scenario, planner_name, objects.robot, objects.captured)
-    controller = build_controller(scenario, "pd", objects.robot)
+    controller = build_controller(scenario, controller_name, objects.robot)
     return simulate(objects.robot, objects.payload, planner, controller, config,
                     np.random.default_rng(1), q0=objects.q0)
 
@@ -182,6 +182,29 @@ def test_two_nan_gyro_samples_no_longer_end_the_run():
         _assert_no_nan(faulty)
         peak = faulty.meta["loop_metrics"]["base_attitude_peak_rad"]
         assert peak <= 1.01 * clean.meta["loop_metrics"]["base_attitude_peak_rad"], name
+
+
+def test_ct_id_skips_its_identifier_update_on_a_bad_sample(monkeypatch):
+    """ct_id identifies the target from the measured momentum: no identifier update is made
+    on a bad gyro sample (every 10 ms from the grasp; the window holds 3 update times), and
+    no NaN reaches its torque."""
+    from arns_pin.planning.inertial import InertialARNSPlanner
+
+    updated: list[float] = []
+    original = InertialARNSPlanner.update_estimate
+
+    def recording(self, meas):
+        updated.append(meas.t)
+        return original(self, meas)
+
+    monkeypatch.setattr(InertialARNSPlanner, "update_estimate", recording)
+    fault = Fault("nan", "gyro", start=1.0, duration=0.0305)  # 31 samples
+    result = _faulty_run((fault,), "free", duration=1.2, controller_name="ct_id")
+    assert result.meta["sensor_faults"]["faults_detected"] == 31
+    times = np.array(updated)
+    assert not np.any((times >= 1.0 - 1e-9) & (times < 1.0305)), times[times > 0.99][:5]
+    assert np.any((times > 1.035) & (times < 1.05))  # the schedule goes on after the window
+    _assert_no_nan(result)
 
 
 def test_a_stuck_encoder_is_detected_and_dead_reckoned():

@@ -139,7 +139,13 @@ class ComputedTorqueIDController(ComputedTorqueController):
         self._nominal = ReducedJointDynamics(robot)  # reads the nominal model, own data
         self.grasp = GraspLink.of(robot)  # attach_payload's grasp frame
         self.payload_used = np.zeros(10)
+        self._bad_sample = False
         self.reset()
+
+    def skip_update(self) -> None:
+        """The next :meth:`observe` sample is bad (a sensor fault, :mod:`arns_pin.sim.sensors`):
+        the identifier's update due on it is not made (the law still runs on it)."""
+        self._bad_sample = True
 
     def reset(self) -> None:
         """Back to the nominal model; the estimator restarts at the next grasp time."""
@@ -216,6 +222,7 @@ class ComputedTorqueIDController(ComputedTorqueController):
         t = self._steps * dt
         self._steps += 1
         if t < self.start_time - 1e-12:
+            self._bad_sample = False  # nothing to skip before the grasp
             return 0.0
         self._identify(t)
         return self.identifier.trust_weight(t) if self.identifier.confident else 0.0
@@ -228,6 +235,9 @@ class ComputedTorqueIDController(ComputedTorqueController):
         if not self._started:
             identifier.reset(meas)  # its schedule starts here, at the grasp
             self._started = True
+        if self._bad_sample:  # no update on a bad sample: the due one moves a period on
+            self._bad_sample = False
+            identifier.skip_update(meas)
         # The planner's estimator step, without its plan.
         if identifier.update_if_due(meas) and identifier.confident:
             self.set_payload(identifier.payload_estimate)

@@ -396,6 +396,10 @@ class _Loop:
             meas, joints, good = self.sensors.measure(k, meas, joints, self.qdot_d_prev,
                                                       self.step_out)
         self.meas = meas
+        if not good:  # a model-based law that identifies (ct_id) skips its update too
+            controller_skip = getattr(self.controller, "skip_update", None)
+            if controller_skip is not None:
+                controller_skip()
         if just_captured:
             self.planner.reset(meas)
         if is_captured:
