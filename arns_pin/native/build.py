@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import COMPILED, NativeUnavailable, cache_dir, hold_builder_lock
+from . import COMPILED, NativeUnavailable, builder_running, cache_dir, hold_builder_lock
 
 __all__ = ["KERNELS", "Built", "build_all", "format_report"]
 
@@ -54,6 +54,8 @@ def build_all(lock_fd: int | None = None) -> list[Built]:
     as ``lock_fd`` by the background builder; else taken, waiting for a builder that runs)."""
     os.environ["ARNS_PIN_BUILD"] = "wait"  # this process is the builder
     done = []
+    if lock_fd is None and builder_running():
+        print(f"waiting for the background builder ({cache_dir() / 'build.log'})", flush=True)
     with hold_builder_lock(lock_fd):
         for what, module_name in KERNELS:
             start = time.perf_counter()
