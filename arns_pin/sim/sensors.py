@@ -12,7 +12,10 @@ with ``n ~ N(0, N^2 / T_g)`` white per sample (``N`` the noise density or angle 
 [rad/s/sqrt(Hz)]; the Allan deviation of such a sequence is ``N / sqrt(tau)``, so ``N`` is the
 Allan deviation at ``tau = 1 s``), ``b_0`` a constant bias [rad/s] and ``b_w`` a rate random
 walk, ``b_w(t + T_g) = b_w(t) + K sqrt(T_g) w`` (``K`` [rad/s/sqrt(s)]: the bias's standard
-deviation grows as ``K sqrt(t)``). The sample is the rate at the sampling instant (base axes).
+deviation grows as ``K sqrt(t)``). The sample is the rate at the sampling instant (base axes). The sensors are read on
+the control computer's ticks: a new sample is taken on a tick that falls on the sensor's own
+period (a multiple of the plant step), otherwise the last one is held; the bias walk advances by
+the time since the last read.
 The base pose is not modelled (a star tracker is taken as exact).
 
 Encoders (:class:`EncoderModel`), sampled every ``T_e``: ``theta_m = c round(theta / c)``, with
@@ -305,8 +308,9 @@ class _Gyro:
 
     def __init__(self, model: GyroModel, faults: _Schedule, rng: np.random.Generator,
                  dt: float):
-        self.model, self.faults, self.rng = model, faults, rng
+        self.model, self.faults, self.rng, self.dt = model, faults, rng, dt
         self.period = model.period_steps * dt
+        self.last_k: int | None = None  # the step of the last sample (the walk's clock)
         self.white_std = model.noise_density / math.sqrt(self.period)
         self.walk_std = model.bias_walk * math.sqrt(self.period)
         self.bias = np.broadcast_to(np.asarray(model.bias, dtype=float), (3,)).copy()
@@ -328,7 +332,11 @@ class _Gyro:
         if model.noise_density > 0.0:
             reading = reading + self.white_std * self.rng.standard_normal(3)
         if model.bias_walk > 0.0:
-            self.walk = self.walk + self.walk_std * self.rng.standard_normal(3)
+            # read only on control ticks: the walk advances by the time since the last read
+            steps = model.period_steps if self.last_k is None else k - self.last_k
+            std = self.walk_std * math.sqrt(steps / model.period_steps)
+            self.walk = self.walk + std * self.rng.standard_normal(3)
+        self.last_k = k
         missing = False
         for fault in self.faults.at(t):
             if fault.kind == "dropout":
