@@ -411,6 +411,8 @@ class GyroTable(_Table):
                                "number of sim.dt; default: every step")
     spike_gate: float = Field(0.2, gt=0, description="[rad/s] a jump beyond this from the "
                               "last good sample is a spike")
+    bandwidth: float | None = Field(None, ge=0, description="[Hz] the gyro's own output "
+                                    "filter; 0: white samples")
 
 
 class EncoderTable(_Table):

@@ -29,7 +29,8 @@ def build_gyro(table, dt: float) -> GyroModel:
     """The ``[sensors.gyro]`` table as a :class:`GyroModel` (its preset, then its keys)."""
     base = {"ideal": GyroModel, "tactical_fog": GyroModel.tactical_fog,
             "mems": GyroModel.mems}[table.preset]()
-    changes = {key: getattr(table, key) for key in ("noise_density", "bias", "bias_walk")
+    changes = {key: getattr(table, key) for key in ("noise_density", "bias", "bias_walk",
+                                                    "bandwidth")
                if getattr(table, key) is not None}
     period = None if table.rate is None else 1.0 / table.rate
     return GyroModel(**{**base.__dict__, **changes, "period_steps": _steps(period, dt),

@@ -46,10 +46,12 @@ def _gyro(model: GyroModel, dt: float, seed: int = 3) -> _Gyro:
     return _Gyro(model, _Schedule([], rng, FaultCounts()), rng, dt)
 
 
-def test_gyro_noise_density_is_the_allan_deviation_at_one_second():
-    # 100 Hz samples for 3000 s: ~3000 independent 1 s clusters, a ~2 % estimate.
+@pytest.mark.parametrize("bandwidth", [0.0, 20.0])
+def test_gyro_noise_density_is_the_allan_deviation_at_one_second(bandwidth):
+    # 100 Hz samples for 3000 s: ~3000 independent 1 s clusters, a ~2 % estimate; an output
+    # filter far faster than 1 s leaves the Allan deviation at 1 s (and 4 s) as it is.
     N, dt = 2.6e-4, 0.01
-    gyro = _gyro(GyroModel(noise_density=N), dt)
+    gyro = _gyro(GyroModel(noise_density=N, bandwidth=bandwidth), dt)
     samples = np.empty((300_000, 3))
     for k in range(samples.shape[0]):
         assert gyro.sample(k, k * dt, np.zeros(3))

@@ -12,10 +12,11 @@ with ``n ~ N(0, N^2 / T_g)`` white per sample (``N`` the noise density or angle 
 [rad/s/sqrt(Hz)]; the Allan deviation of such a sequence is ``N / sqrt(tau)``, so ``N`` is the
 Allan deviation at ``tau = 1 s``), ``b_0`` a constant bias [rad/s] and ``b_w`` a rate random
 walk, ``b_w(t + T_g) = b_w(t) + K sqrt(T_g) w`` (``K`` [rad/s/sqrt(s)]: the bias's standard
-deviation grows as ``K sqrt(t)``). The sample is the rate at the sampling instant (base axes). The sensors are read on
-the control computer's ticks: a new sample is taken on a tick that falls on the sensor's own
-period (a multiple of the plant step), otherwise the last one is held; the bias walk advances by
-the time since the last read.
+deviation grows as ``K sqrt(t)``), through the sensor's own first-order output filter when it
+has a ``bandwidth``. The sample is the rate at the sampling instant (base axes). The sensors are
+read on the control computer's ticks: a new sample is taken on a tick that falls on the sensor's
+own period (a multiple of the plant step), otherwise the last one is held; the bias walk
+advances by the time since the last read.
 The base pose is not modelled (a star tracker is taken as exact).
 
 Encoders (:class:`EncoderModel`), sampled every ``T_e``: ``theta_m = c round(theta / c)``, with
@@ -108,6 +109,8 @@ class GyroModel:
         bias_walk: ``K`` [rad/s/sqrt(s)] (rate random walk), >= 0.
         period_steps: Sample period in plant steps (the scenario gives a rate [Hz]).
         spike_gate: A sample farther than this from the last good one is a spike [rad/s].
+        bandwidth: The sensor's own first-order output filter [Hz] (0: none, white samples);
+            the Allan deviation at ``tau >> 1 / bandwidth`` stays ``N / sqrt(tau)``.
     """
 
     noise_density: float = 0.0
@@ -115,9 +118,11 @@ class GyroModel:
     bias_walk: float = 0.0
     period_steps: int = 1
     spike_gate: float = 0.2
+    bandwidth: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (self.noise_density >= 0.0 and self.bias_walk >= 0.0 and self.spike_gate > 0.0):
+        if not (self.noise_density >= 0.0 and self.bias_walk >= 0.0 and self.spike_gate > 0.0
+                and self.bandwidth >= 0.0):
             raise ScenarioError("gyro: noise_density and bias_walk must be >= 0, spike_gate > 0")
         if not np.all(np.isfinite(self.bias)):
             raise ScenarioError("gyro: bias must be finite")
@@ -132,9 +137,10 @@ class GyroModel:
         """A tactical-grade fibre-optic gyro, KVH DSP-1760 class (KVH DSP-1760 datasheet,
         2019): angle random walk 0.012 deg/sqrt(h) (= 3.5e-6 rad/s/sqrt(Hz)), bias
         instability 0.05 deg/h (taken as the rate random walk over 1 h: 0.05 deg/h/sqrt(3600
-        s) = 4.0e-9 rad/s/sqrt(s)), a residual turn-on bias of 0.1 deg/h (4.8e-7 rad/s)."""
+        s) = 4.0e-9 rad/s/sqrt(s)), a residual turn-on bias of 0.1 deg/h (4.8e-7 rad/s),
+        bandwidth 440 Hz."""
         values = dict(noise_density=0.012 * _DEG / 60.0, bias=0.1 * _DEG / 3600.0,
-                      bias_walk=0.05 * _DEG / 3600.0 / 60.0)
+                      bias_walk=0.05 * _DEG / 3600.0 / 60.0, bandwidth=440.0)
         return cls(**{**values, **changes})
 
     @classmethod
@@ -142,9 +148,10 @@ class GyroModel:
         """A MEMS gyro, Analog Devices ADXRS453 class (ADXRS453 datasheet, Rev. B): rate
         noise density 0.015 deg/s/sqrt(Hz) (2.6e-4 rad/s/sqrt(Hz)), bias instability 16
         deg/h (as a rate random walk over 100 s: 16 deg/h / 10 sqrt(s) = 7.8e-6
-        rad/s/sqrt(s)), a turn-on bias left after calibration of 0.01 deg/s (1.7e-4 rad/s)."""
+        rad/s/sqrt(s)), a turn-on bias left after calibration of 0.01 deg/s (1.7e-4 rad/s),
+        its output filter's 77.5 Hz bandwidth."""
         values = dict(noise_density=0.015 * _DEG, bias=0.01 * _DEG,
-                      bias_walk=16.0 * _DEG / 3600.0 / 10.0)
+                      bias_walk=16.0 * _DEG / 3600.0 / 10.0, bandwidth=77.5)
         return cls(**{**values, **changes})
 
 
@@ -317,6 +324,7 @@ class _Gyro:
         self.walk = np.zeros(3)
         self.last_good: np.ndarray | None = None
         self.held = np.zeros(3)
+        self.output: np.ndarray | None = None  # the output filter's state
 
     def reset_gate(self) -> None:
         """The capture's rate jump is real: the next sample is taken as it comes."""
@@ -337,6 +345,11 @@ class _Gyro:
             std = self.walk_std * math.sqrt(steps / model.period_steps)
             self.walk = self.walk + std * self.rng.standard_normal(3)
         self.last_k = k
+        if model.bandwidth > 0.0:  # the sensor's own output filter (before the bus's faults)
+            self.output = reading if self.output is None else self.output + (
+                1.0 - math.exp(-2.0 * math.pi * model.bandwidth * self.period)) * (
+                    reading - self.output)
+            reading = self.output
         missing = False
         for fault in self.faults.at(t):
             if fault.kind == "dropout":

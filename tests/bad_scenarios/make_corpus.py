@@ -38,7 +38,7 @@ NUMBER_RULES = {
     "training.stage_factor": "open_unit", "training.pso_c1": "ge0", "training.pso_c2": "ge0",
     "training.pso_w": "ge0", "training.validation_fraction": "open_unit",
     "sensors.gyro.noise_density": "ge0", "sensors.gyro.bias_walk": "ge0",
-    "sensors.gyro.rate": "gt0", "sensors.gyro.spike_gate": "gt0",
+    "sensors.gyro.rate": "gt0", "sensors.gyro.spike_gate": "gt0", "sensors.gyro.bandwidth": "ge0",
     "sensors.encoders.counts_per_rev": "gt0", "sensors.encoders.linear_resolution": "ge0",
     "sensors.encoders.rate": "gt0", "sensors.encoders.rate_cutoff": "ge0",
     "sensors.encoders.spike_gate": "gt0", "sensors.encoders.stuck_counts": "gt0",
