@@ -11,9 +11,9 @@ import pinocchio as pin
 import pytest
 
 from arns_pin import FrameNotFound, ModelError, Payload, attach_payload, load_robot
+from arns_pin.cli import main
 from arns_pin.exceptions import MasslessRoot
 from arns_pin.model import Base
-from arns_pin.cli import main
 
 URDF = Path(__file__).resolve().parent.parent / "urdf"
 ALL_URDF = sorted(URDF.glob("*.urdf"))
