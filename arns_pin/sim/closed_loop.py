@@ -389,12 +389,12 @@ class _Loop:
         period = config.dt * config.sampling.period_steps
         tic = clock()
         meas = _measure(plant, t, config.noise, self.rng, self.last_u)
-        good = True
+        good, rates = True, meas.v[6:]
         if not self.sensors.passive:
             if just_captured:
                 self.sensors.capture()
-            meas, joints, good = self.sensors.measure(k, meas, joints, self.qdot_d_prev,
-                                                      self.step_out)
+            meas, joints, rates, good = self.sensors.measure(k, meas, joints, self.qdot_d_prev,
+                                                             self.step_out)
         self.meas = meas
         if not good:  # a model-based law that identifies (ct_id) skips its update too
             controller_skip = getattr(self.controller, "skip_update", None)
@@ -423,7 +423,7 @@ class _Loop:
         timers.planner += tic - toc
         inertia = joint_inertia_diagonal(self.robot, self.nominal_data, meas.q)
         self.controller.observe(meas.q, meas.v)
-        u = self.clock.command(self.controller.torque(joints, meas.v[6:], ref, inertia, period))
+        u = self.clock.command(self.controller.torque(joints, rates, ref, inertia, period))
         self.last_u = u  # the next measurement's tau (a planner may read the torque)
         timers.controller += clock() - tic
         self.qdot_d, self.ref, self.inertia, self.qdot_d_prev = qdot_d, ref, inertia, qdot_d

@@ -499,15 +499,20 @@ class SensorSuite:
         self.plain = robot.nq == robot.nv + 1
         self.momentum_held: np.ndarray | None = None  # L_g through a gyro outage
         self._omega_filtered: np.ndarray | None = None
+        self._rates_filtered: np.ndarray | None = None
 
     def capture(self) -> None:
         """At the grasp: the gyro's next sample is not gated (the base rate jumps)."""
         self.gyro.reset_gate()
 
     def measure(self, k: int, meas: Measurement, joints: np.ndarray, qdot_d: np.ndarray,
-                last_plan: PlannerStep | None) -> tuple[Measurement, np.ndarray, bool]:
-        """The sensed measurement, the sensed multi-turn joints, and whether every sample of
-        this step was good (else the planner skips its estimator update).
+                last_plan: PlannerStep | None
+                ) -> tuple[Measurement, np.ndarray, np.ndarray, bool]:
+        """The planner's measurement, the sensed multi-turn joints, the controller's joint
+        rates, and whether every sample of this step was good (else the planner skips its
+        estimator update). The planner's rates are matched: each channel also passes the
+        other's filter, so ``omega_b`` and ``qdot`` carry one lag; the controller's rates are
+        the encoders' own (no extra lag in the servo loop).
 
         ``qdot_d`` (n,) is the last commanded rate (the stuck-encoder test and its dead
         reckoning), ``last_plan`` the planner's last output: a bad gyro sample is replaced by
@@ -519,7 +524,7 @@ class SensorSuite:
                                                           qdot_d)
         v = meas.v.copy()
         v[3:6] = self._matched(k, self.gyro.held)
-        v[6:] = rate
+        v[6:] = self._matched_rates(k, rate)
         if good_gyro:
             self.momentum_held = None
         elif last_plan is not None and last_plan.L_g is not None:
@@ -528,7 +533,7 @@ class SensorSuite:
             if self.momentum_held is None:
                 self.momentum_held = np.array(last_plan.L_g, dtype=float)
             predicted = momentum_base_rate(last_plan.coupling.H_w, last_plan.coupling.H_wphi,
-                                           self.momentum_held, rate)
+                                           self.momentum_held, v[6:])
             if np.isfinite(predicted).all():
                 v[3:6] = predicted
         if self.plain:
@@ -538,7 +543,22 @@ class SensorSuite:
             delta = np.zeros(self.model.nv)
             delta[6:] = theta - joints
             q = pin.integrate(self.model, meas.q, delta)
-        return Measurement(meas.t, q, v, meas.tau), theta.copy(), good_gyro and good_encoders
+        return (Measurement(meas.t, q, v, meas.tau), theta.copy(), rate.copy(),
+                good_gyro and good_encoders)
+
+    def _matched_rates(self, k: int, rate: np.ndarray) -> np.ndarray:
+        """The joint rates through the gyro's output filter (its ``bandwidth``), for the
+        planner: a 77.5 Hz MEMS filter is a 2 ms lag, and VFF-RLS on ``paper_planar`` with it
+        on the gyro only loses the base (peak 2.1 rad, seed 1)."""
+        bandwidth = self.gyro.model.bandwidth
+        if bandwidth == 0.0:
+            return rate
+        if self._rates_filtered is None:
+            self._rates_filtered = rate.copy()
+        elif k % self.encoders.model.period_steps == 0:
+            a = 1.0 - math.exp(-2.0 * math.pi * bandwidth * self.encoders.period)
+            self._rates_filtered = self._rates_filtered + a * (rate - self._rates_filtered)
+        return self._rates_filtered
 
     def _matched(self, k: int, omega: np.ndarray) -> np.ndarray:
         """The gyro's rate through the encoders' rate filter (same cut-off, same sample
