@@ -275,3 +275,43 @@ def test_pendulum_strike_by_hand_eq_50_51():
     assert pendulum_strike_torque() == pytest.approx(tau, rel=1e-12)
     # the paper's stated F ~ 10 N, tau_e ~ 0.5 N m are 7.6x smaller than its own numbers give
     assert 7.0 < tau / 0.5 < 8.0
+
+
+def _regression_residual(matched: bool) -> float:
+    """RMS of ``omega_m - 0.3 qdot_m`` (rad/s) when the truth is ``omega = 0.3 qdot`` (a
+    linear map, as the ARNS regression assumes), through a 77.5 Hz gyro and 20-bit encoders
+    with the EAC58P preset's 20 Hz rate filter (a fine count: the lags, not the quantisation)."""
+    from arns_pin.builders import build_robot
+    from arns_pin.planning import Measurement
+    from arns_pin.sim.sensors import SensorSuite
+
+    robot = build_robot(Scenario.load("paper_planar"))
+    suite = SensorSuite(robot, GyroModel(bandwidth=77.5), EncoderModel.bits(20, rate_cutoff=20.0),
+                        (),
+                        np.full(3, np.inf), 1e-3, np.random.default_rng(0), np.zeros(3))
+    if not matched:
+        suite._matched = lambda k, omega: omega
+        suite._matched_rates = lambda k, rate: rate
+    residual = []
+    for k in range(2000):
+        t = k * 1e-3
+        qdot = np.full(3, np.sin(2 * np.pi * 2.0 * t))  # 2 Hz, 1 rad/s
+        theta = np.full(3, (1 - np.cos(2 * np.pi * 2.0 * t)) / (2 * np.pi * 2.0))
+        v = np.zeros(robot.nv)
+        v[5], v[6:] = 0.3 * qdot[0], qdot
+        meas, _, _, good = suite.measure(k, Measurement(t, robot.configuration(theta), v),
+                                         theta, np.zeros(3), None)
+        assert good
+        if t >= 0.5:
+            residual.append(meas.v[5] - 0.3 * meas.v[6])
+    return float(np.sqrt(np.mean(np.square(residual))))
+
+
+def test_the_planner_sees_gyro_and_joint_rates_with_one_lag():
+    # By hand, at 2 Hz: a first-order filter at f_c lags by atan(f / f_c) / (2 pi f): 7.9 ms at
+    # 20 Hz, 2.05 ms at 77.5 Hz; the count difference adds half a sample, 0.5 ms. Unmatched,
+    # the relative lag is 6.4 ms: a residual of 0.3 * 2 pi 2 Hz * 6.4 ms / sqrt(2) = 0.0171
+    # rad/s RMS; matched, only the half sample: 0.3 * 2 pi 2 Hz * 0.5 ms / sqrt(2) = 1.33e-3.
+    unmatched, matched = _regression_residual(False), _regression_residual(True)
+    assert abs(unmatched / 0.0171 - 1.0) < 0.10, unmatched
+    assert abs(matched / 1.33e-3 - 1.0) < 0.15, matched
