@@ -512,6 +512,14 @@ class FaultTable(_Table):
         return self
 
 
+class ReportTable(_Table):
+    """``[report]``: what the run's report compares with."""
+
+    paper_table: Literal["table3", "table4"] = Field(
+        "table3", description="the paper's mean joint errors beside ours: table3 (§4 "
+        "simulation) or table4 (§5 semi-physical experiment)")
+
+
 class ScenarioData(_Table):
     """A whole scenario file."""
 
@@ -533,6 +541,7 @@ class ScenarioData(_Table):
     training: TrainingTable = TrainingTable()
     sensors: SensorsTable = SensorsTable()
     faults: list[FaultTable] = Field([], description="scheduled sensor and actuator faults")
+    report: ReportTable = ReportTable()
 
     @field_validator("variants")
     @classmethod

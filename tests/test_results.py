@@ -177,3 +177,20 @@ def test_write_report_prints_the_paths(run_dir, tmp_path, capsys):
     md_path, html_path = write_report(metrics, tmp_path)
     out = capsys.readouterr().out
     assert str(md_path) in out and str(html_path) in out
+
+
+def test_the_experiment_report_compares_with_table4(run_dir):
+    """``[report] paper_table = "table4"`` (paper_experiment) sets the experiment's values
+    beside ours; the default stays Table 3."""
+    from arns_pin.results.report import PAPER_TABLE4, tracking_table
+
+    metrics = _metrics(run_dir)
+    run = SimResult.load(run_dir / "arns_vffrls.npz")
+    run.meta["controller"] = "elm"  # the controller column is read from the run's meta
+    table = tracking_table({"runs": {"arns_vffrls+elm": metrics["runs"]["arns_vffrls"]}},
+                           {"arns_vffrls+elm": run}, "table4")
+    assert table.title.startswith("Joint tracking (Table 4 analogue)")
+    assert table.rows[0][-1] == "-7.6e-06 (ELM)" and PAPER_TABLE4["elm"] == -7.6e-6
+    assert "semi-physical experiment" in table.note
+    assert load_scenario("paper_experiment").report.paper_table == "table4"
+    assert load_scenario("paper_planar").report.paper_table == "table3"

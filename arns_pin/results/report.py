@@ -33,10 +33,17 @@ from ..sim.result import SimResult
 from .figures import write_figures
 from .run_source import find_run_scenario
 
-__all__ = ["PAPER_TABLE3", "find_run_scenario", "load_runs", "write_report"]
+__all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "write_report"]
 
 #: The paper's Table 3: average joint tracking error of each controller in simulation [rad].
 PAPER_TABLE3: dict[str, float] = {"ssade_elm": -3.0e-7, "elm": -4.5e-7, "pso_elm": -4.2e-7}
+#: The paper's Table 4: the same, in the semi-physical experiment of §5 [rad].
+PAPER_TABLE4: dict[str, float] = {"ssade_elm": -5.3e-6, "elm": -7.6e-6, "pso_elm": -6.9e-6}
+#: ``[report] paper_table`` -> (the table, what it measured).
+PAPER_TABLES: dict[str, tuple[dict[str, float], str]] = {
+    "table3": (PAPER_TABLE3, "Table 3 (simulation, average error)"),
+    "table4": (PAPER_TABLE4, "Table 4 (semi-physical experiment, §5, average error)"),
+}
 _PAPER_NAMES = {"ssade_elm": "SSADE-ELM", "elm": "ELM", "pso_elm": "PSO-ELM"}
 
 _CAPTIONS = {
@@ -158,8 +165,12 @@ def arns_table(metrics: dict, results: dict[str, SimResult]) -> Table:
     )
 
 
-def tracking_table(metrics: dict, results: dict[str, SimResult]) -> Table:
-    """The Table 3 analogue: tracking error per joint of the controller runs."""
+def tracking_table(metrics: dict, results: dict[str, SimResult],
+                   paper_table: str = "table3") -> Table:
+    """The Table 3 (or 4) analogue: tracking error per joint of the controller runs, beside
+    the paper's ``paper_table`` (``[report] paper_table``)."""
+    paper_values, paper_label = PAPER_TABLES[paper_table]
+    number = paper_table[-1]
     names = [name for name in metrics["runs"] if "+" in name] or list(metrics["runs"])
     n = max((len(metrics["runs"][name].get("tracking_mean_rad", [])) for name in names),
             default=0)
@@ -170,7 +181,7 @@ def tracking_table(metrics: dict, results: dict[str, SimResult]) -> Table:
                + [f"mean {j} [rad]" for j in joints] + ["mean over joints [rad]"]
                + [f"RMS {j} [rad]" for j in joints]
                + [f"max |{j}| [rad]" for j in joints]
-               + ["optimization [s]", "paper Table 3 [rad]"])
+               + ["optimization [s]", f"paper Table {number} [rad]"])
     rows = []
     for name in names:
         m = metrics["runs"][name]
@@ -178,7 +189,7 @@ def tracking_table(metrics: dict, results: dict[str, SimResult]) -> Table:
         mean = list(m.get("tracking_mean_rad", []))
         pad = ["-"] * (n - len(mean))
         overall = sum(mean) / len(mean) if mean else None
-        paper = PAPER_TABLE3.get(controller)
+        paper = paper_values.get(controller)
         rows.append(
             [name, controller]
             + [_fmt(x, "{:+.2e}") for x in mean] + pad + [_fmt(overall, "{:+.2e}")]
@@ -187,13 +198,13 @@ def tracking_table(metrics: dict, results: dict[str, SimResult]) -> Table:
             + [_fmt(m.get("optimize_s"), "{:.2f}"),
                _fmt(paper, "{:+.1e}") + (f" ({_PAPER_NAMES[controller]})" if paper else "")]
         )
-    published = ", ".join(f"{_PAPER_NAMES[k]} {v:+.1e} rad" for k, v in PAPER_TABLE3.items())
+    published = ", ".join(f"{_PAPER_NAMES[k]} {v:+.1e} rad" for k, v in paper_values.items())
     return Table(
-        "Joint tracking (Table 3 analogue): e = q - q_d after capture",
+        f"Joint tracking (Table {number} analogue): e = q - q_d after capture",
         headers,
         rows,
-        f"Paper, Table 3 (simulation, average error): {published}. The paper gives one number "
-        "per controller; it is compared with the mean over joints.",
+        f"Paper, {paper_label}: {published}. The paper gives one number per controller; it is "
+        "compared with the mean over joints.",
     )
 
 
@@ -359,7 +370,8 @@ def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = Fal
     meta = next(iter(results.values())).meta if results else None
     scenario = find_run_scenario(metrics, out, meta)
     figures = write_figures(results, out / "figures", jobs=jobs)
-    tables = [arns_table(metrics, results), tracking_table(metrics, results)]
+    paper_table = scenario.report.paper_table if scenario is not None else "table3"
+    tables = [arns_table(metrics, results), tracking_table(metrics, results, paper_table)]
     panels = estimate_panels(metrics, out, results, problems)
     md_path, html_path = out / "report.md", out / "report.html"
     md_path.write_text(_markdown(metrics, scenario, results, tables, figures, problems, panels),

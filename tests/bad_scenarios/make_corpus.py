@@ -60,7 +60,7 @@ BOOLEAN = ["robot.ignore_joint_limits", "sim.project_momentum", "sim.full_log",
            "controller.disturbance_observer", "sensors.actuators.urdf_effort"]
 STRING = ["robot.ee_frame", "controller.type", "planner.regression", "description",
           "planner.joint_scaling", "inertial.momentum_source", "sensors.gyro.preset",
-          "sensors.encoders.preset"]
+          "sensors.encoders.preset", "report.paper_table"]
 TABLES = ["robot", "robot.base", "target", "sim", "disturbance", "planner", "estimator",
           "inertial", "controller", "training", "sensors", "sensors.gyro", "sensors.encoders",
           "sensors.sampling", "sensors.actuators"]
@@ -140,6 +140,7 @@ def cases() -> dict[str, str]:
     out["inertial.momentum_source.unknown"] = scenario_text("inertial.momentum_source", "guess")
     out["sensors.gyro.preset.unknown"] = scenario_text("sensors.gyro.preset", "laser")
     out["sensors.encoders.preset.unknown"] = scenario_text("sensors.encoders.preset", "bits9")
+    out["report.paper_table.unknown"] = scenario_text("report.paper_table", "table5")
     out["planner.safety_above_margin"] = scenario_text(
         raw="[planner]\njoint_limit_margin = 0.1\njoint_limit_safety = 0.2\n")
     out["planner.joint_scaling.momentum_form"] = scenario_text(
