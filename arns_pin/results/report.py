@@ -49,9 +49,11 @@ _PAPER_NAMES = {"ssade_elm": "SSADE-ELM", "elm": "ELM", "pso_elm": "PSO-ELM"}
 _CAPTIONS = {
     "fig6_momentum.png": "Fig. 6 analogue: total angular momentum |L_g| and its components "
                          "[N m s], and the relative drift of the centroidal momentum.",
-    "fig7_attitude.png": "Fig. 7 analogue: (a) base angle [rad], (b) base rate [rad/s], "
-                         "joint angles [rad] and rates [rad/s] per planner.",
-    "fig8_tracking.png": "Fig. 8 analogue: joint tracking error e = q - q_d [rad] per joint.",
+    "fig7_attitude.png": "Fig. 7 analogue (Fig. 10 in the §5 experiment): (a) base angle "
+                         "[rad], (b) base rate [rad/s], joint angles [rad] and rates [rad/s] "
+                         "per planner.",
+    "fig8_tracking.png": "Fig. 8 analogue (Fig. 11 in the §5 experiment): joint tracking error "
+                         "e = q - q_d [rad] per joint.",
     "coupling_error.png": "Relative error of the believed attitude map and coupling matrices "
                           "against Pinocchio's truth (log scale).",
     "estimator.png": "Estimator: forgetting factor lambda(k) and trace P.",
