@@ -109,11 +109,22 @@ def _chromium() -> str:
 def _screenshot(url: str, out: Path) -> np.ndarray:  # ~2 s per page
     """RGB (600, 800, 3) floats in [0, 1] of ``url`` rendered by headless Chromium."""
     chromium = _chromium()
-    with tempfile.TemporaryDirectory() as profile:
-        proc = subprocess.run(
-            [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={out}", url],
-            capture_output=True, timeout=90,
-        )
+    # Headless Chromium here sometimes never returns under --virtual-time-budget (intermittent,
+    # on an idle machine): a hung browser is stopped and the page rendered in real time.
+    real_time = tuple(f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget"))
+    for flags in (CHROMIUM_FLAGS, real_time):
+        with tempfile.TemporaryDirectory() as profile:
+            try:
+                proc = subprocess.run(
+                    [chromium, *flags, f"--user-data-dir={profile}", f"--screenshot={out}", url],
+                    capture_output=True, timeout=45,
+                )
+            except subprocess.TimeoutExpired:
+                print(f"chromium hung on {url}; trying in real time")
+                continue
+        break
+    else:
+        raise AssertionError(f"chromium hung on {url} with and without virtual time")
     assert out.is_file(), f"chromium wrote no screenshot: {proc.stderr.decode()[-800:]}"
     return mpimg.imread(out)[..., :3]
 
