@@ -348,8 +348,7 @@ def load_robot(
         strict: Refuse the URDF's benign export defects instead of repairing them.
 
     Returns:
-        The robot with a free-flyer root joint and zero gravity; ``robot.repairs`` lists what
-        was repaired, each also logged once per process as one warning line.
+        The robot: free-flyer root, zero gravity, ``robot.repairs`` (each logged once).
 
     Raises:
         ModelError: the file is missing or broken, the name is unknown, a body is physically
@@ -366,9 +365,8 @@ def load_robot(
     model = _build_model(urdf_path, xml, source_str, base, locked)
     validate_model_inertias(model, source=source_str)
     _check_base_mass(model, source_str, mounted=base is not None)
-    base_frame_id = (
-        model.getFrameId("satellite") if base is not None else _root_body_frame(model)
-    )
+    base_frame_id = model.getFrameId("satellite") if base is not None else \
+        _root_body_frame(model)
     ee_id = _resolve_ee_frame(model, source_str, ee_frame, default_ee)
     robot = SpaceRobot(
         model=model,
