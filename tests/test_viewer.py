@@ -106,25 +106,28 @@ def _chromium() -> str:
                 "chromium-driver) to enable the browser tests")
 
 
-def _screenshot(url: str, out: Path) -> np.ndarray:  # ~2 s per page
-    """RGB (600, 800, 3) floats in [0, 1] of ``url`` rendered by headless Chromium."""
+def _chromium_run(url: str, *action: str) -> tuple[subprocess.CompletedProcess, bool]:
+    """Headless Chromium on ``url`` with ``action`` (``--screenshot=...``, ``--dump-dom``):
+    ``(process, virtual)``. Chromium here sometimes never returns under
+    ``--virtual-time-budget`` (intermittent, on an idle machine): a hung browser is stopped
+    after 45 s and the page run again in real time (``virtual`` false)."""
     chromium = _chromium()
-    # Headless Chromium here sometimes never returns under --virtual-time-budget (intermittent,
-    # on an idle machine): a hung browser is stopped and the page rendered in real time.
     real_time = tuple(f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget"))
-    for flags in (CHROMIUM_FLAGS, real_time):
+    for flags, virtual in ((CHROMIUM_FLAGS, True), (real_time, False)):
         with tempfile.TemporaryDirectory() as profile:
             try:
-                proc = subprocess.run(
-                    [chromium, *flags, f"--user-data-dir={profile}", f"--screenshot={out}", url],
-                    capture_output=True, timeout=45,
-                )
+                proc = subprocess.run([chromium, *flags, f"--user-data-dir={profile}", *action,
+                                       url], capture_output=True, timeout=45)
             except subprocess.TimeoutExpired:
-                print(f"chromium hung on {url}; trying in real time")
+                print(f"chromium hung on {url} (virtual time: {virtual}); trying in real time")
                 continue
-        break
-    else:
-        raise AssertionError(f"chromium hung on {url} with and without virtual time")
+        return proc, virtual
+    raise AssertionError(f"chromium hung on {url} with and without virtual time")
+
+
+def _screenshot(url: str, out: Path) -> np.ndarray:  # ~2 s per page
+    """RGB (600, 800, 3) floats in [0, 1] of ``url`` rendered by headless Chromium."""
+    proc, _ = _chromium_run(url, f"--screenshot={out}")
     assert out.is_file(), f"chromium wrote no screenshot: {proc.stderr.decode()[-800:]}"
     return mpimg.imread(out)[..., :3]
 

@@ -8,14 +8,11 @@ it they skip with the reason), as ``test_viewer.py`` does.
 from __future__ import annotations
 
 import json
-import subprocess
-import tempfile
 from pathlib import Path
 
-import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from test_viewer import CHROMIUM_FLAGS, _chromium, no_leftover_server  # noqa: F401
+from test_viewer import _chromium, _chromium_run, _screenshot, no_leftover_server  # noqa: F401
 
 from arns_pin.cli import main
 from arns_pin.results import estimate_overlay
@@ -145,36 +142,6 @@ def test_a_stopped_belief_draws_the_ghost_up_to_its_step(run_dir, tmp_path, caps
     series = coupling_series(result)
     for key in ("t", "H_true", "H_hat", "error_whole", "error_identifiable"):
         assert np.isfinite(series[key]).all(), key
-
-
-#: Headless Chromium on this kind of machine sometimes never returns from a page with the
-#: Bokeh plot under --virtual-time-budget (the same file rendered in 3 s an hour earlier, and
-#: renders in 3 s without the budget). Such a browser is stopped and the page is rendered again
-#: in real time: the pixels are the same page at its first frame.
-REAL_TIME_FLAGS = tuple(f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget"))
-
-
-def _chromium_run(url: str, *action: str) -> tuple[subprocess.CompletedProcess, bool]:
-    """Chromium on ``url``: ``(process, virtual)``, ``virtual`` false when the virtual-time
-    run hung and the real-time one answered."""
-    chromium = _chromium()
-    for flags, virtual in ((CHROMIUM_FLAGS, True), (REAL_TIME_FLAGS, False)):
-        with tempfile.TemporaryDirectory() as profile:
-            try:
-                proc = subprocess.run([chromium, *flags, f"--user-data-dir={profile}", *action,
-                                       url], capture_output=True, timeout=45)
-            except subprocess.TimeoutExpired:
-                print(f"chromium hung on {url} (virtual time: {virtual}); trying in real time")
-                continue
-        return proc, virtual
-    raise AssertionError(f"chromium hung on {url} with and without virtual time")
-
-
-def _screenshot(url: str, out: Path) -> np.ndarray:
-    """RGB floats in [0, 1] of ``url`` rendered by headless Chromium."""
-    proc, _ = _chromium_run(url, f"--screenshot={out}")
-    assert out.is_file(), f"chromium wrote no screenshot: {proc.stderr.decode()[-800:]}"
-    return mpimg.imread(out)[..., :3]
 
 
 def _dump_dom(url: str) -> tuple[str, bool]:
