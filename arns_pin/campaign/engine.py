@@ -280,11 +280,15 @@ def _dashboard(client, local: bool) -> str:
 
 
 def _run_dask(campaign, todo: list[TaskKey], log_dir, sink: _Sink, client, echo,
-              local: bool) -> None:
+              local: bool, worker_log: Path | None) -> None:
     from dask.distributed import as_completed
 
     echo(_dashboard(client, local))
     _load_plugins_on_workers(client)
+    if local and worker_log is not None:
+        from .worker_plugin import WorkerLogToFile
+
+        client.register_plugin(WorkerLogToFile(str(worker_log)))
     [shared] = client.scatter([campaign], broadcast=True, hash=False)
     token = uuid.uuid4().hex[:8]
     futures = {client.submit(run_task, shared, key.draw, key.variant, log_dir,
@@ -352,8 +356,10 @@ def dask_log(path: Path, verbose: bool):
                 logger.setLevel(level)
 
 
-def _run_todo(campaign, todo, log_dir, sink, workers, scheduler, dashboard_address, echo):
-    """Run ``todo``; ``(interrupted, start-up time [s])``. The cluster is closed in any case."""
+def _run_todo(campaign, todo, log_dir, sink, workers, scheduler, dashboard_address, echo,
+              worker_log: Path | None = None):
+    """Run ``todo``; ``(interrupted, start-up time [s])``. The cluster is closed in any case.
+    ``worker_log``: the file a local cluster's workers log to (``None``: their terminal)."""
     start = time.perf_counter()
     client = cluster = None
     try:
@@ -362,7 +368,8 @@ def _run_todo(campaign, todo, log_dir, sink, workers, scheduler, dashboard_addre
         elif todo:
             client, cluster = _start_client(workers, scheduler, dashboard_address)
             startup_s = time.perf_counter() - start
-            _run_dask(campaign, todo, log_dir, sink, client, echo, local=cluster is not None)
+            _run_dask(campaign, todo, log_dir, sink, client, echo, local=cluster is not None,
+                      worker_log=worker_log)
             return False, startup_s
     except KeyboardInterrupt:
         return True, 0.0 if client is None else startup_s
@@ -414,8 +421,9 @@ def execute(
     sink = _Sink(out / "tasks", len(todo), progress)
     try:
         with dask_log(out / CAMPAIGN_LOG, verbose):
-            interrupted, startup_s = _run_todo(campaign, todo, log_dir, sink, workers,
-                                               scheduler, dashboard_address, echo)
+            interrupted, startup_s = _run_todo(
+                campaign, todo, log_dir, sink, workers, scheduler, dashboard_address, echo,
+                worker_log=None if verbose else (out / CAMPAIGN_LOG).resolve())
     finally:
         sink.close()
     ids = {key.id for key in tasks}

@@ -25,3 +25,26 @@ class PluginLoader(WorkerPlugin):
         from .. import registry
 
         registry.adopt(self.registrations)
+
+
+class WorkerLogToFile(WorkerPlugin):
+    """Each worker of a local cluster writes its Dask log lines to the campaign's log file
+    instead of the terminal it inherited. Why: on Ctrl-C the scheduler closes before the
+    workers, and a worker's failed heartbeat is logged at ERROR with its traceback; the user
+    should see one "interrupted" line, and the log file keep the detail."""
+
+    name = "arns-pin-worker-log"
+
+    def __init__(self, path: str):
+        self.path = path
+
+    def setup(self, worker=None) -> None:
+        import logging
+
+        handler = logging.FileHandler(self.path, encoding="utf-8")
+        handler.setFormatter(logging.Formatter(
+            "%(asctime)s worker %(process)d %(name)s %(levelname)s %(message)s"))
+        for name in ("distributed", "dask", "tornado"):
+            logger = logging.getLogger(name)
+            logger.handlers = [handler]
+            logger.propagate = False
