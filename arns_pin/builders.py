@@ -19,13 +19,24 @@ from .control import paper_gains
 from .control.base import JointController
 from .control.disturbance_observer import DisturbanceObserver
 from .exceptions import ModelError, PluginError, ScenarioError
-from .model import LOCKED_JOINTS_ELEMENT, Base, Payload, SpaceRobot, attach_payload, load_robot
+from .model import (
+    LOCKED_JOINTS_ELEMENT,
+    Base,
+    Payload,
+    SpaceRobot,
+    Wheel,
+    add_wheels,
+    attach_payload,
+    load_robot,
+    wheels_from_joints,
+)
 from .planning import InertialARNSPlanner, NullSpaceMotion, Planner, RNSSettings
 from .planning.limits import JointLimits
 from .plugins import BuildContext, CheckedController, CheckedEstimator, CheckedPlanner
-from .scenario import Scenario
+from .scenario import MAX_WHEELS, Scenario
 from .sensing import sensor_settings
 from .sim import Impulse, JointDisturbance, SensorNoise, SimConfig, TargetMotion
+from .sim.wheeled import arm_view
 
 __all__ = [
     "RunObjects",
@@ -78,10 +89,43 @@ def build_robot(scenario: Scenario, *, check: bool = True) -> SpaceRobot:
         raise ScenarioError(f"{scenario.path or '<scenario>'}: robot.source = {table.source!r}: "
                             "the robot has no joint to plan with (every joint fixed or "
                             "locked); a run needs an arm: arns-pin inspect shows its H_w")
+    robot = _with_wheels(scenario, robot)
     if check:
         scenario.check_robot(robot.n_joints, robot.joint_names, table.source)
         _check_repairs(scenario, robot)
     return robot
+
+
+def _with_wheels(scenario: Scenario, robot: SpaceRobot) -> SpaceRobot:
+    """The robot with the URDF's ``robot.wheel_joints`` and the ``[[robot.wheels]]`` added
+    (their joints last in ``q`` and ``v``); unchanged without either."""
+    table, where = scenario.robot, scenario.path or "<scenario>"
+    if table.wheel_joints:
+        repeated = sorted({n for n in table.wheel_joints if table.wheel_joints.count(n) > 1})
+        if repeated:
+            raise ScenarioError(f"{where}: robot.wheel_joints names a joint more than once: "
+                                f"{repeated}")
+        try:
+            robot = wheels_from_joints(robot, table.wheel_joints)
+        except ModelError as exc:
+            raise ScenarioError(f"{where}: {exc.rule}") from None
+    if not table.wheels:
+        return robot
+    if len(table.wheels) + len(robot.wheels) > MAX_WHEELS:
+        raise ScenarioError(f"{where}: robot.wheels: {len(table.wheels)} wheels and "
+                            f"{len(robot.wheels)} wheel joints: a base mounts at most "
+                            f"{MAX_WHEELS}")
+    wheels = []
+    for i, w in enumerate(table.wheels):
+        name = w.name or f"wheel_{i}"
+        wheels.append(Wheel(axis=np.asarray(w.axis), spin_inertia=w.spin_inertia,
+                            max_torque=w.max_torque, max_momentum=w.max_momentum,
+                            initial_speed=w.initial_speed, mount=np.asarray(w.mount),
+                            mass=w.mass, name=name))
+    try:
+        return add_wheels(robot, wheels)
+    except ModelError as exc:
+        raise ScenarioError(f"{where}: robot.wheels: {exc.rule}") from None
 
 
 def _check_repairs(scenario: Scenario, robot: SpaceRobot) -> None:
@@ -252,21 +296,34 @@ def initial_configuration(scenario: Scenario, robot: SpaceRobot) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RunObjects:
-    """Everything one run is built from (the planner and controller are built per run)."""
+    """Everything one run is built from (the planner and controller are built per run).
+
+    With reaction wheels, ``robot`` and ``captured`` are the arm views (wheels locked, what
+    the planner and the controller model: :func:`arns_pin.sim.wheeled.arm_view`) and
+    ``plant_robot`` the whole wheeled model that :func:`~arns_pin.sim.simulate` integrates.
+    """
 
     robot: SpaceRobot
     captured: SpaceRobot
     payload: Payload
     config: SimConfig
     q0: np.ndarray
+    plant_robot: SpaceRobot | None = None
+
+    @property
+    def simulated(self) -> SpaceRobot:
+        """The robot the plant integrates (the wheeled model, if any)."""
+        return self.robot if self.plant_robot is None else self.plant_robot
 
 
 def build_run(scenario: Scenario, duration: float | None = None) -> RunObjects:
     """Robot, captured robot, target, settings and initial configuration of a scenario."""
-    robot = build_robot(scenario)
+    wheeled = build_robot(scenario)
+    robot = arm_view(wheeled)
     payload, motion = build_payload(scenario)
     if duration is not None:
         scenario = scenario.replace(**{"sim.duration": duration})
     config = build_config(scenario, motion, robot)
     return RunObjects(robot, attach_payload(robot, payload), payload, config,
-                      initial_configuration(scenario, robot))
+                      initial_configuration(scenario, robot),
+                      plant_robot=wheeled if wheeled.wheels else None)

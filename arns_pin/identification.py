@@ -71,7 +71,7 @@ def identification_run(scenario: Scenario, planner_name: str, seed: int,
     # The ELM laws' targets are the residual of the law without the disturbance observer.
     law = build_controller(scenario.replace(**{"controller.disturbance_observer": False}),
                            controller, objects.robot)
-    return simulate(objects.robot, objects.payload, planner, law, objects.config,
+    return simulate(objects.simulated, objects.payload, planner, law, objects.config,
                     np.random.default_rng(seed), q0=objects.q0, name="identification")
 
 

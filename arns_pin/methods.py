@@ -76,6 +76,36 @@ def _inertial(context) -> Planner:
     )
 
 
+def _wheel_table(context):
+    """``[wheel_control]``, the table every wheeled planner reads (``wheels_pd`` owns it)."""
+    return context.scenario.data.wheel_control
+
+
+def _wheels_pd(context) -> Planner:
+    from .planning.wheels import WheelsPDPlanner
+
+    return WheelsPDPlanner(context.robot, context.settings, _wheel_table(context))
+
+
+def _oracle_wheels(context) -> Planner:
+    from .planning.wheels import WheelsRNSPlanner
+
+    return WheelsRNSPlanner(context.captured, context.settings, _wheel_table(context))
+
+
+def _register_wheel_planners(register_planner) -> None:
+    """The planners of a base with reaction wheels (:mod:`arns_pin.planning.wheels`), on the
+    plug-in interfaces like a user's method."""
+    from .planning.wheels import WheelControlTable
+
+    register_planner("wheels_pd", _wheels_pd, table=WheelControlTable,
+                     table_name="wheel_control",
+                     description="the arm holds still, the reaction wheels hold the attitude")
+    register_planner("rns_oracle_wheels", _oracle_wheels, uses_truth=True,
+                     description="the arm's exact RNS takes the capture, the wheels take it "
+                     "over and the arm returns (Pinocchio's captured coupling)")
+
+
 @dataclass(frozen=True)
 class _ShippedController:
     """:func:`~arns_pin.control.make_controller` of ``name`` with the ``[controller]`` keys."""
@@ -138,6 +168,7 @@ def register_shipped() -> None:
                          description=f"{spec.description}, with attitude feedback",
                          attitude_feedback=True, uses_truth=spec.uses_truth,
                          _family=spec.family, _estimator=spec.estimator)
+    _register_wheel_planners(register_planner)
     for name, spec in CONTROLLER_SPECS.items():
         register_controller(
             name, _ShippedController(name), description=spec.description,

@@ -45,6 +45,7 @@ __all__ = [
     "GraspLink",
     "Wheel",
     "add_wheels",
+    "wheels_from_joints",
     "Payload",
     "SpaceRobot",
     "attach_payload",
@@ -162,6 +163,8 @@ class Wheel:
         mount: (3,) rotor centre in the base frame [m].
         mass: Rotor mass [kg], > 0.
         name: Joint name in the model.
+        transverse_inertia: About the rotor centre, across the axis [kg m^2]; default
+            ``J_s / 2`` (a thin disc).
     """
 
     axis: np.ndarray
@@ -172,6 +175,7 @@ class Wheel:
     mount: np.ndarray = field(default_factory=lambda: np.zeros(3))
     mass: float = 1.0
     name: str = "wheel"
+    transverse_inertia: float | None = None
 
     def __post_init__(self) -> None:
         axis = np.asarray(self.axis, dtype=float).reshape(-1)
@@ -187,6 +191,10 @@ class Wheel:
             value = float(getattr(self, key))
             if not (np.isfinite(value) and value > 0.0):
                 raise ModelError(f"{key} = {value!r}: must be finite and > 0", **where)
+        if self.transverse_inertia is not None and not (
+                np.isfinite(self.transverse_inertia) and self.transverse_inertia > 0.0):
+            raise ModelError(f"transverse_inertia = {self.transverse_inertia!r}: must be finite "
+                             "and > 0", **where)
         if not (np.isfinite(self.initial_speed)
                 and abs(self.initial_speed) * self.spin_inertia <= self.max_momentum):
             raise ModelError(f"initial_speed = {self.initial_speed!r} [rad/s]: beyond the "
@@ -200,9 +208,12 @@ class Wheel:
         return self.max_momentum / self.spin_inertia
 
     def rotor_inertia(self) -> pin.Inertia:
-        """The rotor about its centre, wheel-joint axes: ``J_s`` on the axis, ``J_s / 2`` across."""
+        """The rotor about its centre, wheel-joint axes: ``J_s`` on the axis, the transverse
+        inertia across (``J_s / 2``, a thin disc, unless given)."""
         a = self.axis
-        rotational = self.spin_inertia * (0.5 * np.eye(3) + 0.5 * np.outer(a, a))
+        across = 0.5 * self.spin_inertia if self.transverse_inertia is None \
+            else self.transverse_inertia
+        rotational = across * np.eye(3) + (self.spin_inertia - across) * np.outer(a, a)
         return pin.Inertia(self.mass, np.zeros(3), rotational)
 
 
@@ -227,6 +238,8 @@ class SpaceRobot:
             where the file was read as it is.
         wheels: The reaction wheels, whose joints come last in ``q`` and ``v``
             (:func:`add_wheels`); none for a free-floating robot without them.
+        rotors: The wheels of an arm view (:func:`arns_pin.sim.wheeled.arm_view`): locked,
+            their rotors part of the base; their speeds come with each measurement.
     """
 
     model: pin.Model
@@ -242,6 +255,7 @@ class SpaceRobot:
     repairs: tuple[Repair, ...] = ()
     urdf_xml: str | None = None
     wheels: tuple[Wheel, ...] = ()
+    rotors: tuple[Wheel, ...] = ()
 
     @property
     def nq(self) -> int:
@@ -464,6 +478,82 @@ def add_wheels(robot: SpaceRobot, wheels: Sequence[Wheel]) -> SpaceRobot:
     out.wheels = (*robot.wheels, *wheels)
     out.__dict__.pop("_geometry", None)
     return out
+
+
+#: Pinocchio's continuous joints: a wheel in a URDF must be one (its angle is unbounded).
+CONTINUOUS_JOINTS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
+                     "JointModelRevoluteUnboundedUnaligned")
+
+
+def wheels_from_joints(robot: SpaceRobot, names: Sequence[str]) -> SpaceRobot:
+    """A new robot whose URDF ``continuous`` joints ``names`` are reaction wheels.
+
+    Each joint must hang on the base (the free flyer) and carry one axisymmetric rotor with its
+    centre on the axis and nothing below it; its ``<limit effort velocity>`` give the torque
+    limit [N m] and the speed limit [rad/s] (momentum limit ``J_s * velocity``). The joint is
+    taken out of the arm and added back as a :class:`Wheel` with the URDF's mass, spin and
+    transverse inertia, so its joint comes last in ``q`` and ``v`` (:func:`add_wheels`).
+    """
+    model = robot.model.copy()
+    wheels = [_wheel_of_joint(model, name, robot.source) for name in names]
+    for name in names:
+        model.inertias[model.getJointId(name)] = pin.Inertia.Zero()  # the Wheel carries it
+    reduced = pin.buildReducedModel(model, [model.getJointId(n) for n in names],
+                                    pin.neutral(model))
+    reduced.gravity = pin.Motion.Zero()
+    out = robot.copy()
+    out.model, out.data = reduced, reduced.createData()
+    out.base_frame_id = reduced.getFrameId(model.frames[robot.base_frame_id].name)
+    out.ee_frame_id = reduced.getFrameId(model.frames[robot.ee_frame_id].name)
+    return add_wheels(out, wheels)
+
+
+def _wheel_of_joint(model: pin.Model, name: str, source: str) -> Wheel:
+    """The :class:`Wheel` that the URDF joint ``name`` describes (the rules of
+    :func:`wheels_from_joints`), or one :class:`ModelError` naming the joint."""
+    def refuse(rule: str) -> ModelError:
+        return ModelError(f"robot.wheel_joints: joint {name!r} {rule}", source=source)
+
+    if not model.existJointName(name):
+        raise refuse("is not a joint of the URDF")
+    jid = model.getJointId(name)
+    joint = model.joints[jid]
+    if joint.shortname() not in CONTINUOUS_JOINTS:
+        raise refuse(f"is {joint.shortname()}: a wheel must be a continuous joint")
+    if model.parents[jid] != 1:
+        raise refuse(f"hangs on {model.names[model.parents[jid]]!r}: a wheel sits on the base")
+    if list(model.subtrees[jid]) != [jid]:
+        raise refuse("carries other joints: a wheel's rotor has nothing below it")
+    placement, inertia = model.jointPlacements[jid], model.inertias[jid]
+    axis_local = _joint_axis(model, jid)
+    lever = inertia.lever
+    off_axis = lever - lever.dot(axis_local) * axis_local
+    rotational = inertia.inertia
+    spin = float(axis_local @ rotational @ axis_local)
+    transverse = np.linalg.eigvalsh(rotational - spin * np.outer(axis_local, axis_local))[1:]
+    if not (inertia.mass > 0.0 and spin > 0.0):
+        raise refuse("has no rotor (zero mass or zero spin inertia)")
+    if np.linalg.norm(off_axis) > 1e-3 or abs(transverse[1] - transverse[0]) > \
+            0.01 * max(transverse[1], spin):
+        raise refuse("has a rotor that is not axisymmetric about the axis with its centre on "
+                     "it (to 1 mm and 1 %): a wheel's spin must move no mass")
+    effort, velocity = model.effortLimit[model.idx_vs[jid]], model.velocityLimit[model.idx_vs[jid]]
+    if not (np.isfinite(effort) and effort > 0.0 and np.isfinite(velocity) and velocity > 0.0):
+        raise refuse(f"needs <limit effort=... velocity=...> > 0 (torque [N m], speed "
+                     f"[rad/s]); it has effort {effort:g}, velocity {velocity:g}")
+    R = placement.rotation
+    return Wheel(axis=R @ axis_local, spin_inertia=spin, max_torque=float(effort),
+                 max_momentum=spin * float(velocity), mount=placement.act(lever),
+                 mass=float(inertia.mass), name=name, transverse_inertia=float(transverse.mean()))
+
+
+def _joint_axis(model: pin.Model, jid: int) -> np.ndarray:
+    """The unit axis of a one-DoF joint in its own frame (its motion subspace's angular part)."""
+    data = model.createData()
+    q = pin.neutral(model)
+    pin.computeJointJacobians(model, data, q)
+    J = pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.LOCAL)
+    return J[3:, model.idx_vs[jid]].copy()
 
 
 def attach_payload(robot: SpaceRobot, payload: Payload, frame: str | None = None) -> SpaceRobot:

@@ -117,7 +117,7 @@ def run_variant(spec: RunSpec, *, progress: bool = False) -> SimResult:
             cache_dir=spec.cache_dir)
     controller = build_controller(scenario, controller_name, objects.robot, trained)
     bar = _progress_bar(spec.name, objects.config.steps) if progress else None
-    result = simulate(objects.robot, objects.payload, planner, controller, objects.config,
+    result = simulate(objects.simulated, objects.payload, planner, controller, objects.config,
                       np.random.default_rng(spec.seed), q0=objects.q0, name=spec.name,
                       progress=bar)
     if bar is not None:

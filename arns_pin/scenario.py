@@ -164,6 +164,39 @@ class BaseTable(_Table):
         return v
 
 
+#: The most reaction wheels a base takes: three orthogonal, four in a pyramid, and up to six for
+#: redundancy is what flies; more would be a typo (one line per wheel copied too often).
+MAX_WHEELS = 6
+
+
+class WheelTable(_Table):
+    """``[[robot.wheels]]``: one reaction wheel on the base (:class:`arns_pin.model.Wheel`)."""
+
+    axis: Vector3 = Field(description="spin axis in base axes (normalised), non-zero")
+    spin_inertia: float = Field(gt=0, description="[kg m^2] rotor inertia about its axis J_s")
+    max_torque: float = Field(gt=0, description="[N m] motor torque limit")
+    max_momentum: float = Field(gt=0, description="[N m s] |J_s Omega| limit")
+    initial_speed: float = Field(0.0, description="[rad/s] Omega at t = 0, within the limit")
+    mount: Vector3 = Field([0.0, 0.0, 0.0], description="[m] rotor centre in the base frame")
+    mass: float = Field(1.0, gt=0, description="[kg] rotor mass")
+    name: str | None = Field(None, min_length=1, description="joint name; default: wheel_<i>")
+
+    @field_validator("axis")
+    @classmethod
+    def _nonzero_axis(cls, v: list[float]) -> list[float]:
+        if sum(x * x for x in v) ** 0.5 < 1e-9:
+            raise ValueError("must have a non-zero length (a unit spin axis, base axes)")
+        return v
+
+    @model_validator(mode="after")
+    def _speed_within_limit(self) -> WheelTable:
+        if abs(self.initial_speed) * self.spin_inertia > self.max_momentum:
+            raise ValueError(f"initial_speed = {self.initial_speed!r} [rad/s] is beyond the "
+                             f"momentum limit max_momentum / spin_inertia = "
+                             f"{self.max_momentum / self.spin_inertia:.6g} rad/s")
+        return self
+
+
 class RobotTable(_Table):
     """``[robot]``: the arm."""
 
@@ -184,6 +217,12 @@ class RobotTable(_Table):
     repairs: list[str] | None = Field(
         None, description="the repairs the URDF needed when this file was written (kind: "
         "element), for the record: a run warns if loading repairs something else")
+    wheels: list[WheelTable] = Field(
+        [], max_length=MAX_WHEELS, description="reaction wheels added on the base; none: "
+        "a free-floating base, as without the key")
+    wheel_joints: list[str] | None = Field(
+        None, description="continuous joints of the URDF that are reaction wheels on the base "
+        "(their rotor inertia and the limits from the URDF: effort [N m], velocity [rad/s])")
 
     @field_validator("locked_joints")
     @classmethod

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -55,12 +55,16 @@ class Measurement(NamedTuple):
             [rad/s] and joint rates [rad/s].
         tau: (n,) the actuation torque ``u`` applied over the previous control step [N m]
             (the disturbance not included), or ``None`` before the first step.
+        wheels: The reaction wheels' speeds and momentum
+            (:class:`~arns_pin.sim.wheeled.WheelState`), ``None`` on a robot without wheels.
+            ``q`` and ``v`` are then the arm view's (wheels locked, :mod:`arns_pin.sim.wheeled`).
     """
 
     t: float
     q: np.ndarray
     v: np.ndarray
     tau: np.ndarray | None = None
+    wheels: Any = None
 
 
 class PlannerStep(NamedTuple):
@@ -74,6 +78,8 @@ class PlannerStep(NamedTuple):
         forgetting_factor: ``lambda(k)`` of the estimator (NaN without one).
         trace_P: trace of the estimator covariance (NaN without one).
         prior_error: norm of the estimator's a-priori residual (NaN without one).
+        wheel_torque: (k,) the reaction-wheel motor torques [N m] (on the rotors, about their
+            axes), held to the next control tick; ``None``: the wheels coast.
     """
 
     qdot_d: np.ndarray
@@ -82,6 +88,7 @@ class PlannerStep(NamedTuple):
     forgetting_factor: float = float("nan")
     trace_P: float = float("nan")
     prior_error: float = float("nan")
+    wheel_torque: np.ndarray | None = None
 
     @property
     def H_hat(self) -> np.ndarray:

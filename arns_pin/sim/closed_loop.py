@@ -50,6 +50,7 @@ from .plant import Plant
 from .result import SimResult
 from .run_metrics import LoopMetrics
 from .sensors import ControlClock, ControlSampling, EncoderModel, Fault, GyroModel, SensorSuite
+from .wheeled import WheeledPlant, arm_view, wheel_meta, wheel_metrics
 
 __all__ = ["JointOdometer", "SimConfig", "joint_inertia_diagonal", "simulate"]
 
@@ -250,23 +251,26 @@ class _Loop:
     """The objects and state of one run (built by :func:`simulate`)."""
 
     def __init__(self, robot, payload, planner, controller, config, rng, q0, name):
+        wheeled = robot
+        robot = arm_view(wheeled)  # the robot itself without wheels
         self.robot, self.payload, self.config, self.rng = robot, payload, config, rng
         self.planner, self.controller = planner, controller
         q_init = robot.neutral() if q0 is None else np.asarray(q0, dtype=float)
         self.captured = attach_payload(robot, payload)
-        self.plant = Plant(robot, q_init, np.zeros(robot.nv),
-                           project_momentum=config.project_momentum)
+        self.plant = _plant(wheeled, payload, q_init, config)
         self.nominal_data = robot.model.createData()
         frame = self.captured.model.getFrameId(payload.name)
         self.payload_joint = self.captured.model.frames[frame].parentJoint
         self.capture_step = capture_step(config)
         self.rows = log_steps(config)
-        self.log = SimResult.allocate(name, self.rows.size, robot.nq, robot.nv, robot.n_joints)
+        self.log = SimResult.allocate(name, self.rows.size, robot.nq, robot.nv, robot.n_joints,
+                                      len(wheeled.wheels))
         self.metrics = LoopMetrics(robot.nq, robot.nv, robot.n_joints, config.dt,
                                    joint_limits=config.joint_limits)
         self.timers = _Timers()
         self.odometer = JointOdometer(robot, q_init)
         self.q_d = self.odometer.theta.copy()
+        self.theta_0 = self.q_d.copy()  # the nominal posture, for the arm's return (wheels)
         self.zero = np.zeros(robot.n_joints)
         self.belief: BelievedBase | None = None
         self.last_u: np.ndarray | None = None
@@ -279,6 +283,7 @@ class _Loop:
         self.limited = self.sensors.limits(0.0) is not None or any(
             fault.sensor == "actuator" for fault in config.faults)
         self.meas: Measurement | None = None
+        self.wheels = self.plant if isinstance(self.plant, WheeledPlant) else None
 
     def _believe(self, t: float, meas: Measurement, row: int, just_captured: bool) -> None:
         """The believed base rate of this step (before the plan's update), buffered for the
@@ -370,11 +375,15 @@ class _Loop:
         if row >= 0:
             self.log.record(row, t, plant, joints, A_g, u, d, self.ref, self.step_out,
                             self.inertia)
+            if self.wheels is not None:
+                self.log.wheel_speed[row] = self.wheels.speed
         tic = clock()
         timers.other += tic - toc
         plant.step(u + d, dt)
         if row >= 0:
             self.log.qddot[row] = plant.last_acceleration[6:]
+            if self.wheels is not None:
+                self.log.wheel_torque[row] = self.wheels.applied
         timers.plant += clock() - tic
         self.q_d = self.q_d + dt * qdot_d
 
@@ -414,6 +423,8 @@ class _Loop:
                     skip(meas)
             self.step_out = self.planner.plan(meas)
             qdot_d = self.step_out.qdot_d
+            if self.wheels is not None:
+                self.wheels.command = _wheel_command(self.step_out, self.wheels.k)
         else:
             qdot_d = self.zero
         if just_captured:  # first step after capture: the plan starts without a jump term
@@ -435,6 +446,10 @@ class _Loop:
         log.meta["loop_metrics"] = self.metrics.finish()
         # the counts of the measurement path: not signals a log could be reduced to again
         log.meta["sensor_faults"] = self.sensors.metrics(plant.saturated_steps)
+        if self.wheels is not None:
+            log.meta["wheels"] = wheel_meta(self.wheels)
+            log.meta["loop_metrics"].update(wheel_metrics(self.wheels, self.odometer.theta,
+                                                          self.theta_0))
         if self.belief is not None:
             belief = self.belief.finish()
             log.meta["believed_base"] = {
@@ -473,6 +488,31 @@ class _Loop:
         return log
 
 
+def _wheel_command(step, k: int) -> np.ndarray:
+    """The wheel torques (k,) [N m] a plan commands (zero if none: the wheels coast)."""
+    torque = getattr(step, "wheel_torque", None)
+    if torque is None:
+        return np.zeros(k)
+    torque = np.asarray(torque, dtype=float)
+    if torque.shape != (k,):
+        raise SimulationError(f"wheel_torque must have one entry per wheel ({k}), got shape "
+                              f"{torque.shape}")
+    return torque
+
+
+def _plant(robot: SpaceRobot, payload: Payload, q_arm: np.ndarray,
+           config: SimConfig) -> Plant | WheeledPlant:
+    """The plant from ``q_arm`` at rest; with wheels, the wheeled plant seen as the arm view
+    (:mod:`.wheeled`), wheels at angle 0 and their initial speeds."""
+    if not robot.wheels:
+        return Plant(robot, q_arm, np.zeros(robot.nv), project_momentum=config.project_momentum)
+    speeds = np.array([w.initial_speed for w in robot.wheels])
+    q = np.concatenate([q_arm, np.zeros(speeds.size)])
+    v = np.concatenate([np.zeros(robot.nv - speeds.size), speeds])
+    full = Plant(robot, q, v, project_momentum=config.project_momentum)
+    return WheeledPlant(full, attach_payload(robot, payload), config.dt)
+
+
 def _sensor_rng(rng: np.random.Generator) -> np.random.Generator:
     """The sensors' generator, derived from the run's seed without drawing from the run's
     generator (its stream, the disturbance's, is the same with or without sensors)."""
@@ -491,4 +531,5 @@ def _measure(plant: Plant, t: float, noise: SensorNoise, rng: np.random.Generato
     if noise.enabled:
         v[3:6] += noise.omega_std * rng.standard_normal(3)
         v[6:] += noise.qdot_std * rng.standard_normal(v.size - 6)
-    return Measurement(t, plant.q.copy(), v, tau)
+    wheels = plant.wheel_state() if isinstance(plant, WheeledPlant) else None
+    return Measurement(t, plant.q.copy(), v, tau, wheels)

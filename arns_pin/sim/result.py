@@ -34,7 +34,8 @@ _ARRAYS = (
     "t", "q", "v", "joint_positions", "tau", "disturbance", "q_d", "qdot_d", "qddot_d", "qddot",
     "inertia_diag",
     "H_true", "H_hat", "L_true", "L_hat", "momentum", "momentum_ref", "forgetting_factor",
-    "trace_P", "prior_error", "believed_base_rate", "believed_base_attitude",
+    "trace_P", "prior_error", "believed_base_rate", "believed_base_attitude", "wheel_speed",
+    "wheel_torque",
 )
 
 #: Arrays kept in float64 on disk (see the module docstring); the others are float32.
@@ -52,6 +53,7 @@ DIMS: dict[str, tuple[str, ...]] = {
     "momentum": ("time", "momentum_component"), "momentum_ref": ("time", "momentum_component"),
     "forgetting_factor": ("time",), "trace_P": ("time",), "prior_error": ("time",),
     "believed_base_rate": ("time", "axis"), "believed_base_attitude": ("time", "quaternion"),
+    "wheel_speed": ("time", "wheel"), "wheel_torque": ("time", "wheel"),
 }
 
 #: Arrays added after the first files were written: NaN when an older file lacks them
@@ -90,6 +92,9 @@ class SimResult:
             in world axes, integrated from the capture (:mod:`arns_pin.sim.belief`; NaN where
             there is none, and after a step where ``H_w_hat`` was singular).
             ``meta["believed_base"]`` says whether the run has it, and where it stopped.
+        wheel_speed: (N, k) reaction-wheel speeds ``Ω`` relative to the base [rad/s]
+            (``k = 0`` without wheels); ``meta["wheels"]`` has their axes, inertias and limits.
+        wheel_torque: (N, k) the wheel torques the plant applied, after the limits [N m].
         capture_index: Step index of the grasp.
         meta: JSON-able settings and timings.
     """
@@ -117,11 +122,14 @@ class SimResult:
     prior_error: np.ndarray
     believed_base_rate: np.ndarray
     believed_base_attitude: np.ndarray
+    wheel_speed: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    wheel_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     capture_index: int = 0
     meta: dict = field(default_factory=dict)
 
     @classmethod
-    def allocate(cls, name: str, steps: int, nq: int, nv: int, n: int) -> SimResult:
+    def allocate(cls, name: str, steps: int, nq: int, nv: int, n: int,
+                 n_wheels: int = 0) -> SimResult:
         """Preallocated arrays for ``steps`` rows (NaN where a signal may not exist)."""
 
         def nan(*shape):
@@ -138,6 +146,7 @@ class SimResult:
             momentum_ref=np.zeros((steps, 6)), forgetting_factor=nan(steps), trace_P=nan(steps),
             prior_error=nan(steps), believed_base_rate=nan(steps, 3),
             believed_base_attitude=nan(steps, 4),
+            wheel_speed=np.zeros((steps, n_wheels)), wheel_torque=np.zeros((steps, n_wheels)),
         )
 
     @staticmethod
@@ -215,6 +224,8 @@ class SimResult:
                 rows = kwargs["t"].shape[0]
                 for name, width in zip(_OPTIONAL, (3, 4)):  # files from before the belief
                     kwargs.setdefault(name, np.full((rows, width), np.nan))
+                for name in ("wheel_speed", "wheel_torque"):  # files from before the wheels
+                    kwargs.setdefault(name, np.zeros((rows, 0)))
                 kwargs["name"] = str(npz["name"])
                 kwargs["capture_index"] = int(npz["capture_index"])
                 kwargs["meta"] = json.loads(str(npz["meta"]))

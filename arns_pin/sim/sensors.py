@@ -543,7 +543,7 @@ class SensorSuite:
             delta = np.zeros(self.model.nv)
             delta[6:] = theta - joints
             q = pin.integrate(self.model, meas.q, delta)
-        return (Measurement(meas.t, q, v, meas.tau), theta.copy(), rate.copy(),
+        return (Measurement(meas.t, q, v, meas.tau, meas.wheels), theta.copy(), rate.copy(),
                 good_gyro and good_encoders)
 
     def _matched_rates(self, k: int, rate: np.ndarray) -> np.ndarray:
