@@ -25,6 +25,10 @@ Sizing rules (``M̄ = M_qq - M_qb M_bb⁻¹ M_bq``, the free-floating joint-spac
   ahead of the grasp frame along the arm's reach, spinning about the arm's joint axis if the
   arm is planar, else about a skew axis, at the rate whose momentum turns the passive base at
   0.01 rad/s (0.1-2 rad/s).
+- ``[[robot.wheels]]``, written commented out (the base floats freely as written): three
+  orthogonal wheels whose momentum limit is twice the target's momentum (each may have to hold
+  all of it along its axis; twice leaves room for a target drawn up to twice as fast), whose
+  torque takes that momentum over in 10 s, at 6000 rpm with 10 cm rotors.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from pydantic import BaseModel
 
 from .exceptions import MasslessRoot, ModelError, UsageError
 from .joint_choice import JointChoice, choose_joints
@@ -57,6 +62,10 @@ GAIN_LAMBDA0 = 5.0  # [1/s] sliding-surface slope
 DISTURBANCE_ACCEL = 0.01  # [rad/s^2] the paper's bias on its joint 1, per unit inertia
 EE_NULL_SPEED = 0.05  # [m/s] end-effector speed of the null-space motion
 DURATION = 10.0  # [s]
+WHEEL_MARGIN = 2.0  # [-] wheel momentum limit / the sized target's momentum
+WHEEL_TAKEOVER = 10.0  # [s] at full torque, the wheels take over the target's momentum in this
+WHEEL_SPEED = 628.3  # [rad/s] speed limit of the example wheels (6000 rpm, as flown)
+WHEEL_RADIUS = 0.1  # [m] their rotors' radius (J_s = m r^2 / 2)
 POSTURE_DRAWS = 300
 
 
@@ -193,6 +202,24 @@ def _target_table(robot: SpaceRobot, q0: np.ndarray) -> tuple[dict, Payload]:
     return table, payload
 
 
+def _wheel_example(robot: SpaceRobot, payload: Payload, q0: np.ndarray,
+                   spin: np.ndarray) -> list[dict]:
+    """Three orthogonal wheels for the commented ``[[robot.wheels]]`` block: momentum limit
+    :data:`WHEEL_MARGIN` times the target's momentum about its CoM (any one wheel may have to
+    hold all of it), torque limit that takes it over in :data:`WHEEL_TAKEOVER` s."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q0)
+    R = data.oMf[robot.ee_frame_id].rotation
+    momentum = float(np.linalg.norm(R @ payload.inertia @ R.T @ spin))
+    h_max = float(f"{WHEEL_MARGIN * momentum:.2g}")
+    spin_inertia = h_max / WHEEL_SPEED
+    return [{"axis": np.eye(3)[i].tolist(), "spin_inertia": spin_inertia,
+             "max_torque": float(f"{momentum / WHEEL_TAKEOVER:.2g}"), "max_momentum": h_max,
+             "mount": (0.1 * np.eye(3)[i]).tolist(),
+             "mass": 2.0 * spin_inertia / WHEEL_RADIUS**2, "name": f"wheel_{'xyz'[i]}"}
+            for i in range(3)]
+
+
 def _spin_rate(robot: SpaceRobot, q0: np.ndarray, mass: float, *, com_offset: float,
                inertia: float, axis: np.ndarray) -> float:
     """Spin [rad/s] whose momentum turns the passive base at :data:`PASSIVE_BASE_RATE`.
@@ -253,8 +280,11 @@ def size_scenario(source: str, name: str, *, seed: int = 0,
     dt = ScenarioData.model_fields["sim"].default.dt
     lower, upper, _ = _limits(robot)
     joints = _initial_joints(robot, lower, upper, np.random.default_rng(seed))
-    values, payload = _target_table(robot, robot.configuration(joints))
+    q0 = robot.configuration(joints)
+    values, payload = _target_table(robot, q0)
     values.update(_arm_tables(robot, payload, joints, dt))
+    values[WHEEL_EXAMPLE] = _wheel_example(robot, payload, q0,
+                                           np.asarray(values["target.angular_velocity"]))
     values.update({"name": name, "robot.source": source, "robot.ee_frame": robot.ee_frame,
                    "robot.locked_joints": list(robot.locked_joints),
                    "robot.repairs": [r.key for r in robot.repairs if not r.is_note],
@@ -302,7 +332,7 @@ def _render(values: dict, notes: list[str]) -> str:
 
 def _render_table(prefix: str, field, values: dict) -> list[str]:
     if typing.get_origin(field.annotation) is list:
-        return _render_array_of_tables(prefix, field)
+        return _render_array_of_tables(prefix, field, values)
     cls = _table_class(field.annotation)
     if field.default is None and not any(k.startswith(prefix + ".") for k in values):
         return []  # an optional table (robot.base) that this robot does not need
@@ -311,7 +341,7 @@ def _render_table(prefix: str, field, values: dict) -> list[str]:
     subtables = []
     for key, sub in cls.model_fields.items():
         dotted = f"{prefix}.{key}"
-        if _table_class(sub.annotation) is not None:
+        if _table_class(sub.annotation) is not None or _is_table_list(sub.annotation):
             subtables.append((dotted, sub))
             continue
         value = values.get(dotted, sub.default)
@@ -324,9 +354,21 @@ def _render_table(prefix: str, field, values: dict) -> list[str]:
     return lines
 
 
-def _render_array_of_tables(prefix: str, field) -> list[str]:
+#: The key of ``ScenarioSizing.values`` that holds the sized example wheels (not a scenario key).
+WHEEL_EXAMPLE = "robot.wheels#example"
+
+
+def _is_table_list(annotation) -> bool:
+    """``list[SomeTable]``: an array of tables (``[[robot.wheels]]``), not a list value."""
+    args = typing.get_args(annotation) if typing.get_origin(annotation) is list else ()
+    return bool(args) and isinstance(args[0], type) and issubclass(args[0], BaseModel)
+
+
+def _render_array_of_tables(prefix: str, field, values: dict | None = None) -> list[str]:
     """An array of tables (``[[faults]]``): empty by default, so a commented example entry
-    with every key and its description."""
+    with every key and its description; ``[[robot.wheels]]``: the sized example wheels."""
+    if prefix == "robot.wheels" and values and values.get(WHEEL_EXAMPLE):
+        return _render_wheels(values[WHEEL_EXAMPLE])
     cls = _table_class(field.annotation)
     doc = (cls.__doc__ or "").splitlines()[0].split(":", 1)[-1].strip()
     lines = ["", f"# [[{prefix}]]  # {field.description or doc} (none by default; an entry:)"]
@@ -334,6 +376,18 @@ def _render_array_of_tables(prefix: str, field) -> list[str]:
         shown = "" if sub.is_required() or sub.default is None else _toml_value(
             _plain(sub.default))
         lines.append(f"# {key} = {shown}  # {sub.description}")
+    return lines
+
+
+def _render_wheels(wheels: list[dict]) -> list[str]:
+    """The commented ``[[robot.wheels]]`` block (a free-floating base as written)."""
+    lines = ["", "# Reaction wheels, sized to this base and target (arns_pin/sizing.py: momentum "
+             f"limit {WHEEL_MARGIN:g} x", "# the target's, taken over in "
+             f"{WHEEL_TAKEOVER:g} s at full torque). Uncomment to fly them; variants",
+             "# wheels_pd and rns_oracle_wheels use them ([wheel_control])."]
+    for wheel in wheels:
+        lines.append("# [[robot.wheels]]")
+        lines += [f"# {key} = {_toml_value(_plain(value))}" for key, value in wheel.items()]
     return lines
 
 

@@ -167,3 +167,37 @@ def test_a_wheel_joint_that_is_not_continuous_is_one_line(tmp_path):
     message = _cli_error(tmp_path, text)
     assert "robot.wheel_joints: joint 'panda_joint7'" in message
     assert "a wheel must be a continuous joint" in message
+
+
+def _uncommented_wheels(text: str) -> str:
+    """The scenario text with its commented ``[[robot.wheels]]`` entries switched on."""
+    lines, inside = [], False
+    for line in text.splitlines():
+        inside = inside or line.startswith("# [[robot.wheels]]")
+        if inside and not line.strip():
+            inside = False
+        lines.append(line[2:] if inside and line.startswith("# ") and (
+            "=" in line or "[[robot.wheels]]" in line) else line)
+    return "\n".join(lines) + "\n"
+
+
+def test_init_writes_wheels_sized_to_the_target_commented_out(tmp_path):
+    path = tmp_path / "panda.toml"
+    subprocess.run([sys.executable, "-m", "arns_pin", "init", "panda", "--out", str(path)],
+                   check=True, capture_output=True, timeout=120)
+    as_written = load_scenario(str(path))
+    assert as_written.robot.wheels == []  # a free-floating base, as before
+    wheeled_path = tmp_path / "panda_wheels.toml"
+    wheeled_path.write_text(_uncommented_wheels(path.read_text(encoding="utf-8")),
+                            encoding="utf-8")
+    wheels = load_scenario(str(wheeled_path)).robot.wheels
+    assert [w.axis for w in wheels] == np.eye(3).tolist()
+    target = as_written.target
+    momentum = target.inertia[0] * np.linalg.norm(target.angular_velocity)  # isotropic target
+    for wheel in wheels:  # twice the target's momentum, taken over in 10 s at full torque
+        assert wheel.max_momentum == pytest.approx(2 * momentum, rel=0.05)
+        assert wheel.max_torque == pytest.approx(momentum / 10.0, rel=0.05)
+    run = subprocess.run([sys.executable, "-m", "arns_pin", "run", str(wheeled_path), "--out",
+                          str(tmp_path / "out"), "--variants", "rns_oracle_wheels",
+                          "--duration", "0.3"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr

@@ -51,8 +51,9 @@ __all__ = ["WheelControlTable", "WheelSharing", "WheelsPDPlanner", "WheelsRNSPla
 
 
 class WheelControlTable(Table):
-    """``[wheel_control]``: the wheel laws of the wheeled planners (``wheels_pd``,
-    ``rns_oracle_wheels``, ``arns_*_wheels``)."""
+    """``[wheel_control]``: the wheel laws of the planners of a base with reaction wheels.
+
+    Read by ``wheels_pd``, ``rns_oracle_wheels`` and the ARNS planners with wheels."""
 
     natural_frequency: float = Field(0.1, gt=0, description="[rad/s] wheels_pd attitude loop "
                                      "omega_n (k_p = omega_n^2, k_d = 2 zeta omega_n)")
