@@ -501,6 +501,11 @@ def wheels_from_joints(robot: SpaceRobot, names: Sequence[str]) -> SpaceRobot:
     reduced = pin.buildReducedModel(model, [model.getJointId(n) for n in names],
                                     pin.neutral(model))
     reduced.gravity = pin.Motion.Zero()
+    for i, frame in enumerate(reduced.frames):  # the locked joint's frame gives way to the wheel's
+        if frame.name in names:
+            reduced.frames[i] = pin.Frame(f"{frame.name}_mount", frame.parentJoint,
+                                          frame.parentFrame, frame.placement, frame.type,
+                                          frame.inertia)
     out = robot.copy()
     out.model, out.data = reduced, reduced.createData()
     out.base_frame_id = reduced.getFrameId(model.frames[robot.base_frame_id].name)

@@ -201,3 +201,62 @@ def test_init_writes_wheels_sized_to_the_target_commented_out(tmp_path):
                           str(tmp_path / "out"), "--variants", "rns_oracle_wheels",
                           "--duration", "0.3"], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
+
+
+ROTOR_JOINT = """
+  <joint name="rw" type="continuous">
+    <parent link="base_link"/>
+    <child link="rotor"/>
+    <origin xyz="0 0.2 -0.1" rpy="0.3 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit effort="0.2" velocity="600"/>
+  </joint>
+  <link name="rotor">
+    <inertial>
+      <origin xyz="0 0 0.01" rpy="0 0 0"/>
+      <mass value="2.0"/>
+      <inertia ixx="{ixx}" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.02"/>
+    </inertial>
+  </link>
+</robot>"""
+
+
+def _urdf_with_rotor(tmp_path, ixx: float = 0.01):
+    text = (load_scenario("paper_planar").robot_source())
+    with open(text, encoding="utf-8") as f:
+        urdf = f.read().replace("</robot>", ROTOR_JOINT.format(ixx=ixx))
+    path = tmp_path / "planar_with_wheel.urdf"
+    path.write_text(urdf, encoding="utf-8")
+    return path
+
+
+def test_a_urdf_continuous_joint_named_a_wheel_is_the_same_wheel_as_declared(tmp_path):
+    from arns_pin.builders import build_robot
+    from arns_pin.scenario import Scenario
+
+    path = _urdf_with_rotor(tmp_path)
+    from_urdf = build_robot(Scenario.from_dict(
+        {"name": "w", "robot": {"source": str(path), "wheel_joints": ["rw"]}}))
+    declared = build_robot(Scenario.from_dict({"name": "w", "robot": {
+        "source": load_scenario("paper_planar").robot_source(),
+        "wheels": [{"axis": [0.0, -np.sin(0.3), np.cos(0.3)], "spin_inertia": 0.02,
+                    "max_torque": 0.2, "max_momentum": 0.02 * 600, "mass": 2.0,
+                    "mount": [0.0, 0.2 - 0.01 * np.sin(0.3), -0.1 + 0.01 * np.cos(0.3)],
+                    "name": "rw"}]}}))
+    wheel = from_urdf.wheels[0]
+    assert wheel.max_torque == 0.2 and wheel.max_momentum == pytest.approx(12.0, rel=1e-14)
+    assert from_urdf.joint_names == declared.joint_names == ["joint1", "joint2", "joint3"]
+    rng = np.random.default_rng(4)
+    q = pin.integrate(from_urdf.model, from_urdf.neutral(), rng.normal(size=from_urdf.nv))
+    # Both rotors are thin discs across (I = J_s / 2 = 0.01): the same centroidal map.
+    A_urdf = pin.computeCentroidalMap(from_urdf.model, from_urdf.data, q)
+    A_declared = pin.computeCentroidalMap(declared.model, declared.data, q)
+    np.testing.assert_allclose(A_urdf, A_declared, rtol=0, atol=1e-12)
+    assert np.linalg.norm(A_urdf[3:, -1]) == pytest.approx(0.02, rel=1e-12)  # J_s |R ĝ|
+
+
+def test_a_urdf_wheel_whose_rotor_is_not_axisymmetric_is_one_line(tmp_path):
+    path = _urdf_with_rotor(tmp_path, ixx=0.013)
+    text = f'name = "w"\n[robot]\nsource = "{path.as_posix()}"\nwheel_joints = ["rw"]\n'
+    message = _cli_error(tmp_path, text)
+    assert "robot.wheel_joints: joint 'rw'" in message and "not axisymmetric" in message
