@@ -32,6 +32,11 @@ What each method receives and returns (``n`` arm joints)
       H_wphi (3, n))`` it believes (Pinocchio's frames) and ``L_g`` (3,) [N m s].
       Optionally ``believed_base_rate(measurement)`` -> (3,) [rad/s] or ``None``: the base rate
       its estimate implies (the believed base of the viewer and the figures).
+      On a base with reaction wheels, ``q`` and ``v`` are the arm view's (the wheels locked,
+      their rotors part of the base: :mod:`arns_pin.sim.wheeled`), ``measurement.wheels`` holds
+      the wheels' speeds and momentum (else ``None``), and the planner may command their motor
+      torques (k,) [N m] in ``PlannerStep.wheel_torque`` (``None``: they coast); the robot's
+      ``rotors`` give their axes, inertias and limits (:mod:`arns_pin.planning.wheels`).
     * An **estimator** (:class:`EstimatorInterface`) is the regression ``y = Theta^T phi``
       (Eq. 24) inside the shipped ARNS planner: ``reset(theta0=(p, m) prior)`` at capture,
       ``update(phi (p,), y (m,))`` every ``[planner] estimator_period`` returning an
