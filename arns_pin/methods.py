@@ -10,6 +10,7 @@ before the registry was opened, from the same tables, so a run is the same bit f
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 from .control import make_controller
 from .control.training import CONTROLLER_SPECS
@@ -52,11 +53,16 @@ class ARNSFactory:
         from .builders import build_estimator
 
         p = context.scenario.planner
-        planner_class = ARNSPlanner if p.regression == "momentum" else AttitudeARNSPlanner
+        planner_class = self.planner_class(context)
         estimator = build_estimator(context, self.estimator)
         return planner_class(context.robot, estimator, context.settings,
                              estimator_period=p.estimator_period, omega_scale=p.omega_scale,
                              joint_scaling=p.joint_scaling)
+
+    def planner_class(self, context):
+        """The planner of ``[planner] regression``: called with ``ARNSPlanner``'s arguments."""
+        momentum = context.scenario.planner.regression == "momentum"
+        return ARNSPlanner if momentum else AttitudeARNSPlanner
 
 
 def _hold(context) -> Planner:
@@ -67,12 +73,12 @@ def _oracle(context) -> Planner:
     return RNSPlanner(context.captured, context.settings)
 
 
-def _inertial(context) -> Planner:
+def _inertial(context, planner_class=InertialARNSPlanner, **options) -> Planner:
     i = context.scenario.inertial
-    return InertialARNSPlanner(
+    return planner_class(
         context.robot, context.settings, estimator_period=i.estimator_period,
         forgetting_factor=i.forgetting_factor, delta=i.delta, confidence=i.confidence,
-        trust_ramp=i.trust_ramp, momentum_source=i.momentum_source,
+        trust_ramp=i.trust_ramp, momentum_source=i.momentum_source, **options,
     )
 
 
@@ -93,6 +99,32 @@ def _oracle_wheels(context) -> Planner:
     return WheelsRNSPlanner(context.captured, context.settings, _wheel_table(context))
 
 
+def _wheel_sharing(context):
+    """The wheels' law of ``[wheel_control]`` on the nominal arm view (one line on a robot
+    without wheels)."""
+    from .planning.wheels import WheelSharing
+
+    return WheelSharing(context.robot, _wheel_table(context), context.name)
+
+
+@dataclass(frozen=True)
+class _WheelsARNSFactory(ARNSFactory):
+    """``arns_<estimator>_wheels``: the ARNS planner with wheels
+    (:mod:`arns_pin.planning.wheels_arns`) in ``[planner] regression``'s form."""
+
+    def planner_class(self, context):
+        from .planning.wheels_arns import wheels_arns_class
+
+        regression = context.scenario.planner.regression
+        return partial(wheels_arns_class(regression), sharing=_wheel_sharing(context))
+
+
+def _inertial_wheels(context) -> Planner:
+    from .planning.wheels_arns import InertialWheelsARNSPlanner
+
+    return _inertial(context, InertialWheelsARNSPlanner, sharing=_wheel_sharing(context))
+
+
 def _register_wheel_planners(register_planner) -> None:
     """The planners of a base with reaction wheels (:mod:`arns_pin.planning.wheels`), on the
     plug-in interfaces like a user's method."""
@@ -104,6 +136,14 @@ def _register_wheel_planners(register_planner) -> None:
     register_planner("rns_oracle_wheels", _oracle_wheels, uses_truth=True,
                      description="the arm's exact RNS takes the capture, the wheels take it "
                      "over and the arm returns (Pinocchio's captured coupling)")
+    for estimator in ("rls", "vffrls"):
+        register_planner(f"arns_{estimator}_wheels", _WheelsARNSFactory(estimator),
+                         _family="arns", _estimator=estimator,
+                         description=f"rns_oracle_wheels' sharing on the coupling "
+                         f"arns_{estimator} estimates, the wheels' momentum measured")
+    register_planner("arns_inertial_wheels", _inertial_wheels, _family="inertial",
+                     description="rns_oracle_wheels' sharing on the target identified "
+                     "(arns_inertial's estimate), the wheels' momentum measured")
 
 
 @dataclass(frozen=True)
