@@ -32,6 +32,7 @@ from .model import (
 )
 from .planning import InertialARNSPlanner, NullSpaceMotion, Planner, RNSSettings
 from .planning.limits import JointLimits
+from .planning.mission import check_arms
 from .plugins import BuildContext, CheckedController, CheckedEstimator, CheckedPlanner
 from .scenario import MAX_WHEELS, Scenario
 from .sensing import sensor_settings
@@ -92,6 +93,7 @@ def build_robot(scenario: Scenario, *, check: bool = True) -> SpaceRobot:
     robot = _with_wheels(scenario, robot)
     if check:
         scenario.check_robot(robot.n_joints, robot.joint_names, table.source)
+        check_arms(table.arms, robot, scenario.path or "<scenario>")
         _check_repairs(scenario, robot)
     return robot
 

@@ -223,6 +223,10 @@ class RobotTable(_Table):
     wheel_joints: list[str] | None = Field(
         None, description="continuous joints of the URDF that are reaction wheels on the base "
         "(their rotor inertia and the limits from the URDF: effort [N m], velocity [rad/s])")
+    arms: dict[str, list[str]] | None = Field(
+        None, description="the joints of each arm of a robot with several arms, e.g. { mission "
+        "= [...], balance = [...] }: every planned joint in one arm, 'mission' the arm of "
+        "ee_frame (checked against the robot); default: the mission arm is ee_frame's chain")
 
     @field_validator("locked_joints")
     @classmethod

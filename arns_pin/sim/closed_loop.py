@@ -266,7 +266,8 @@ class _Loop:
         self.log = SimResult.allocate(name, self.rows.size, robot.nq, robot.nv, robot.n_joints,
                                       len(wheeled.wheels))
         self.metrics = LoopMetrics(robot.nq, robot.nv, robot.n_joints, config.dt,
-                                   joint_limits=config.joint_limits)
+                                   joint_limits=config.joint_limits,
+                                   task=getattr(planner, "task_monitor", None))
         self.timers = _Timers()
         self.odometer = JointOdometer(robot, q_init)
         self.q_d = self.odometer.theta.copy()

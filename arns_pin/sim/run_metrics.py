@@ -14,7 +14,11 @@ loop computed them. Signals (all per step, after capture):
 - the information matrix ``sum v v^T`` of ``[omega_b; qdot]`` and ``sum v`` (the identifiable
   ``H`` and attitude-map errors, :mod:`arns_pin.identifiability`);
 - ``e = joint_positions - q_d`` (mean, RMS, max per joint), ``max |qdot|``, joint-limit
-  crossings when limits are given.
+  crossings when limits are given;
+- with a ``task`` monitor (a planner's ``task_monitor``, e.g. the mission arm's stow task of
+  :mod:`arns_pin.planning.mission`), the task error of the true state: the monitor gets each
+  chunk's configurations and the index of its first step after capture
+  (``task.reduce(q, first_step, dt)``) and adds its keys at the end (``task.finish()``).
 """
 
 from __future__ import annotations
@@ -83,14 +87,17 @@ class LoopMetrics:
         joint_limits: ``(lower, upper)`` (n,) in multi-turn joint coordinates [rad] / [m]
             (``inf`` where unlimited), or ``None``.
         chunk: Rows buffered between reductions (memory ``chunk * 6 nv`` floats).
+        task: A task monitor (module docstring), or ``None``.
     """
 
     #: The identifiable ``H`` error is also reported this long after capture [s].
     SNAPSHOT_S = 2.0
 
     def __init__(self, nq: int, nv: int, n_joints: int, dt: float, *,
-                 joint_limits: tuple[np.ndarray, np.ndarray] | None = None, chunk: int = 256):
+                 joint_limits: tuple[np.ndarray, np.ndarray] | None = None, chunk: int = 256,
+                 task=None):
         n = n_joints
+        self.task, self.dt = task, dt
         self.q = np.empty((chunk, nq))
         self.v = np.empty((chunk, nv))
         self.A_g = np.empty((chunk, 6, nv))
@@ -202,6 +209,8 @@ class LoopMetrics:
                       "H_true": H_true[-1].copy()}
         self._tracking(self.joints[:m], self.q_d[:m])
         self._excitation(v[:, 3:], H_true)
+        if self.task is not None:
+            self.task.reduce(q, self.count, self.dt)
         self.count += m
         self.rows = 0
         self.H_hat[:m] = np.nan
@@ -249,7 +258,7 @@ class LoopMetrics:
         at_2s = _identifiable(*self._snapshot) if self._snapshot is not None else (None, None)
         limits = (self._crossings, self._excess.tolist()) if self.limits is not None else (
             None, None)
-        return {
+        out = {
             "base_attitude_peak_rad": self._max["attitude"],
             "base_attitude_final_rad": last.get("attitude", 0.0),
             "base_rate_rms": float(np.sqrt(self._sum["omega_sq"] / N)),
@@ -271,6 +280,9 @@ class LoopMetrics:
             "joint_limit_excess_max": limits[1],
             "metric_steps": self.count,
         }
+        if self.task is not None:
+            out.update(self.task.finish())
+        return out
 
 
 def _finite(x: float) -> float | None:
