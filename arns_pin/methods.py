@@ -146,6 +146,75 @@ def _register_wheel_planners(register_planner) -> None:
                      "(arns_inertial's estimate), the wheels' momentum measured")
 
 
+def _dual_task(context, *, balance_held: bool = False):
+    """The mission arm's task of ``[mission]`` (``rns_oracle_dual`` owns the table) on the
+    nominal robot's kinematics, with ``robot.arms``."""
+    from .planning.dual_arm import DualArmTask
+
+    return DualArmTask(context.robot, context.scenario.data.mission, context.settings,
+                       context.scenario.robot.arms, balance_held=balance_held)
+
+
+@dataclass(frozen=True)
+class _DualOracle:
+    """``rns_oracle_dual``, or with ``balance_held`` its baseline ``rns_oracle_dual_held``."""
+
+    balance_held: bool = False
+
+    def __call__(self, context) -> Planner:
+        from .planning.dual_arm import DualArmOraclePlanner
+
+        task = _dual_task(context, balance_held=self.balance_held)
+        return DualArmOraclePlanner(context.captured, task, context.settings)
+
+
+@dataclass(frozen=True)
+class _DualARNS:
+    """``arns_<estimator>_dual``: the registered estimator in ``[planner] regression``'s form."""
+
+    estimator: str
+
+    def __call__(self, context) -> Planner:
+        from .builders import build_estimator
+        from .planning.dual_arm import DualAttitudeARNSPlanner, DualMomentumARNSPlanner
+
+        p = context.scenario.planner
+        planner_class = (DualMomentumARNSPlanner if p.regression == "momentum"
+                         else DualAttitudeARNSPlanner)
+        return planner_class(context.robot, build_estimator(context, self.estimator),
+                             context.settings, estimator_period=p.estimator_period,
+                             omega_scale=p.omega_scale, joint_scaling=p.joint_scaling,
+                             task=_dual_task(context))
+
+
+def _dual_inertial(context) -> Planner:
+    from .planning.dual_arm import DualArmInertialPlanner
+
+    i = context.scenario.inertial
+    return DualArmInertialPlanner(
+        context.robot, context.settings, task=_dual_task(context),
+        estimator_period=i.estimator_period, forgetting_factor=i.forgetting_factor,
+        delta=i.delta, confidence=i.confidence, trust_ramp=i.trust_ramp,
+        momentum_source=i.momentum_source)
+
+
+def _register_dual_arm_planners(register_planner) -> None:
+    """The planners of a robot with several arms (:mod:`arns_pin.planning.dual_arm`): the
+    mission arm's task first, the base second; on the plug-in interfaces like a user's."""
+    from .planning.mission import MissionTable
+
+    register_planner("rns_oracle_dual", _DualOracle(), uses_truth=True, table=MissionTable,
+                     table_name="mission", description="the mission arm's task first, every "
+                     "other joint keeps the base still (Pinocchio's captured coupling)")
+    register_planner("rns_oracle_dual_held", _DualOracle(balance_held=True), uses_truth=True,
+                     description="rns_oracle_dual with the balance arm held still (baseline)")
+    register_planner("arns_vffrls_dual", _DualARNS("vffrls"), estimates_coupling=True,
+                     description="rns_oracle_dual's plan on the coupling VFF-RLS estimates")
+    register_planner("arns_inertial_dual", _dual_inertial, estimates_coupling=True,
+                     description="rns_oracle_dual's plan on the target identified "
+                     "(arns_inertial's estimate)")
+
+
 @dataclass(frozen=True)
 class _ShippedController:
     """:func:`~arns_pin.control.make_controller` of ``name`` with the ``[controller]`` keys."""
@@ -209,6 +278,7 @@ def register_shipped() -> None:
                          attitude_feedback=True, uses_truth=spec.uses_truth,
                          _family=spec.family, _estimator=spec.estimator)
     _register_wheel_planners(register_planner)
+    _register_dual_arm_planners(register_planner)
     for name, spec in CONTROLLER_SPECS.items():
         register_controller(
             name, _ShippedController(name), description=spec.description,

@@ -85,6 +85,7 @@ METRICS: dict[str, str] = {
     "H_error_rel_final": "H error [-]",
     "tracking_rms_max_rad": "tracking RMS, max over joints [rad]",
     "tracking_rms_joints_rad": "tracking RMS over joints [rad]",
+    "ee_task_rms_m": "end-effector task RMS [m]",
 }
 
 
