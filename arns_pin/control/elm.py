@@ -394,7 +394,8 @@ class PopulationFitness:
     The data are converted once (inputs transposed and augmented, in the chosen precision)
     and the work arrays are kept between calls, so that a generation allocates nothing large:
     fresh multi-megabyte arrays cost page faults on every call (measured: ``tanh`` into a new
-    5 MB array 3.0 ms, in place 0.6 ms).
+    5 MB array 3.0 ms, in place 0.6 ms). Both precisions load ``-[A, b]`` into the GEMM rows
+    (step 1 gives ``-z``, where both activations start).
 
     Computation (``l`` nodes, ``n`` samples, ``n_in = 5``; each individual has ``r`` rows,
     ``l + 2`` padded with zero rows to a multiple of 16, :func:`_padded`). Steps 1-3 and 5 run
@@ -417,12 +418,13 @@ class PopulationFitness:
        ``H_val beta - t_val`` is one batched product of ``[beta, 0, -1, 0]`` with the block.
 
     Precision ``"float32"`` (half the memory traffic, the search's default for ridge >=
-    1e-4) folds the sigmoid's affine map: ``g(z) = (1 + tanh(z / 2)) / 2``. The weights carry
-    the 1/2, step 2 is a single ``tanh`` pass giving ``T = 2 H - 1``, and the Gram matrix of
+    1e-4) folds the sigmoid's affine map: ``g(z) = (1 + tanh(z / 2)) / 2``. Step 2 gives
+    ``T = 2 H - 1 = tanh(z / 2)`` from ``-z`` through ``exp`` (:func:`_tanh_half_from_negative`:
+    numpy's float32 ``exp`` costs less than its ``tanh``), and the Gram matrix of
     ``H`` follows from that of ``[T; 1; t]`` (:func:`_fold_tanh_gram`):
     ``H^T H = (T^T T + s 1^T + 1 s^T + n 1 1^T) / 4`` with ``s = T^T 1``, and
     ``H^T t = (T^T t + 1^T t 1) / 2``; likewise ``H_val beta = (T_val beta + 1^T beta) / 2``.
-    That removes the two elementwise passes (scale, shift) over both blocks; zero sample
+    That removes the scale and shift passes over both blocks; zero sample
     columns pad ``n`` to a multiple of 16 (they drop out exactly, see ``__init__``). Its error
     is bounded by :data:`FLOAT32_FITNESS_RTOL`, where the fold measured 5-8x more accurate than
     rounding ``H`` itself to float32; the selected network is refit in float64.
@@ -487,7 +489,7 @@ class PopulationFitness:
             raise ControlError(f"pop must have shape (N, D), got {pop.shape}")
         a, b = decode_hidden_layer(pop, self.n_inputs)
         work = self._workspace(*b.shape)
-        work.load(a, b, weight_scale=0.5 if self._fold else -1.0)
+        work.load(a, b, weight_scale=-1.0)  # the GEMM gives -z: both activations start there
         # The large blocks chunk by chunk (they stay in cache); the small (l, l) algebra once
         # for the whole population (fewer calls).
         for sl in _chunks(work.n_pop, work.hidden_train.shape[0]):
@@ -650,13 +652,13 @@ def _validation_residuals(work: _FitnessWork, sl: slice, val: np.ndarray, fold: 
 
 def _hidden_rows(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray, l_nodes: int,
                  fold: bool) -> np.ndarray:
-    """Step 1-2: ``out`` (c, l + 2, n) = GEMM of the stacked rows with the augmented inputs,
-    then the activation on the node rows (``tanh`` of ``z / 2`` folded, else the sigmoid
-    from ``-z``)."""
+    """Step 1-2: ``out`` (c, l + 2, n) = GEMM of the stacked rows (weights ``-[A, b]``) with
+    the augmented inputs, then the activation on the node rows from ``-z``: ``tanh(z / 2)``
+    folded, else the sigmoid."""
     np.matmul(weights, inputs, out=out.reshape(weights.shape[0], -1))
     nodes = out[:, :l_nodes]
     if fold:
-        np.tanh(nodes, out=nodes)
+        _tanh_half_from_negative(nodes)
     else:
         _sigmoid_from_negative(nodes)
     return out
@@ -686,20 +688,24 @@ _PRECISIONS = {"float64": np.float64, "float32": np.float32}
 FLOAT32_FITNESS_RTOL = 1e-3
 """Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
 
-Why. The float32 path rounds each ``T = tanh(z / 2) = 2 H - 1``, with a relative error of
-a few ``2^-24 = 6e-8``, and accumulates the Gram sums with a relative error of about
-``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700); the fold to ``H^T H`` is done in
-float64. A relative perturbation ``eps`` of the regularized Gram matrix moves ``beta`` by at
-most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`): 6e5 for
-l = 60, ridge = 1e-4, i.e. a worst case of ~1 relative. The fitness, however, is the
-validation residual, and the directions in which ``beta`` is poorly determined are those of
-small singular values of ``H``, along which the prediction barely moves. Measured on five
-seeded populations of 30 x 60 nodes, 700 + 300 samples, the worst relative difference is
-1.1e-5 at the scenario's ridge 1e-3, 3.5e-5 at 1e-4, 9.7e-5 at 1e-5 and 1.6e-4 at 1e-6, with
-the float64 order kept every time (``tests/test_elm_fitness.py``). Rounding ``H`` itself to
-float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4 and 1.3e-3 and changed the
-order of close candidates from 1e-5 on: the fold is the more accurate of the two, because
-``T`` keeps its relative precision where ``H`` is near 1/2. The bound is stated (and
+Why. The float32 path computes each ``T = tanh(z / 2) = 2 H - 1`` with an absolute error of a
+few ``2^-24 = 6e-8`` (:func:`_tanh_half_from_negative`), and accumulates the Gram sums with a
+relative error of about ``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700); the fold to
+``H^T H`` is done in float64. A relative perturbation ``eps`` of the regularized Gram matrix
+moves ``beta`` by at most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge``
+(:data:`DEFAULT_RIDGE`): 6e5 for l = 60, ridge = 1e-4, i.e. a worst case of ~1 relative. The
+fitness, however, is the validation residual, and the directions in which ``beta`` is poorly
+determined are those of small singular values of ``H``, along which the prediction barely moves.
+Measured on five seeded populations of 30 x 60 nodes, 700 + 300 samples (``_problem`` of
+``tests/test_elm_fitness.py``, seeds 0-4), the worst relative difference is 4.3e-6 at the
+scenario's ridge 1e-3, 2.0e-5 at 1e-4, 4.9e-5 at 1e-5 and 6.3e-5 at 1e-6, with the float64 order
+kept every time; ``np.tanh`` in place of the ``exp`` form gave 4.8e-6, 2.4e-5, 5.4e-5 and
+6.1e-5. Rounding ``H`` itself to float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4
+and 1.3e-3 and changed the order of close candidates from 1e-5 on: the fold is the more
+accurate, because the float32 Gram sums of ``T`` carry only the variation of the outputs, where
+those of ``H`` also sum the common ``1/4`` and lose the variation's digits to it. That ``T``'s
+relative precision near 0 is not what matters is shown by the ``exp`` form, whose absolute error
+there is larger than ``tanh``'s and whose fitness is as accurate. The bound is stated (and
 :func:`~arns_pin.control.elm_fit.train_elm` picks float32) from ridge 1e-4 on.
 """
 
@@ -718,6 +724,23 @@ def _check_fitness_data(train_z, train_target, val_z, val_target) -> None:
             f"val_target (n_val,); got {train_z.shape}, {train_target.shape}, {val_z.shape}, "
             f"{val_target.shape}"
         )
+
+
+def _tanh_half_from_negative(neg_z: np.ndarray) -> np.ndarray:
+    """In place: ``T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1`` from ``-z``.
+
+    Four passes (``exp``, add, divide, subtract) instead of one ``np.tanh``: numpy's float32
+    ``exp`` is its cheapest transcendental, and on Table 2's blocks the four measured 0.63-0.68
+    of ``np.tanh``'s time (``benchmarks/ssade_floor.py``). The error is absolute, a few
+    ``2^-24`` (``tanh``'s is relative), which is what the Gram matrix of ``[T; 1; t]`` needs
+    (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits: ``exp`` overflowing to ``inf``
+    gives -1, a zero padding column (``-z = 0``) gives 0.
+    """
+    with np.errstate(over="ignore"):  # exp overflow -> inf -> T = -1, exact
+        np.exp(neg_z, out=neg_z)
+    np.add(neg_z, 1.0, out=neg_z)
+    np.divide(2.0, neg_z, out=neg_z)
+    return np.subtract(neg_z, 1.0, out=neg_z)
 
 
 def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:
