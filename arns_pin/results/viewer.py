@@ -8,7 +8,12 @@ replays the logged configurations ``q(t)`` (Pinocchio free-flyer layout, see
 - the URDF's visual geometry (``pinocchio.visualize.MeshcatVisualizer``), the satellite box gold
   and the target its own red body (:func:`arns_pin.model.attach_payload`);
 - the base frame's axes (a triad, x red, y green, z blue) that move with the base;
-- the end-effector trail: a line through the end-effector positions of the whole run [m].
+- the end-effector trail: a line through the end-effector positions of the whole run [m];
+- a wheeled run's reaction wheels: a disc each at its mount that spins at its logged speed and
+  turns red at its momentum limit, the base translucent (:mod:`.wheel_overlay`).
+
+A wheeled run logs the arm view's configuration (wheels locked: :func:`arns_pin.sim.wheeled.
+arm_view`), so the robot is rebuilt as that view, and the wheels are drawn from their own log.
 
 The target is drawn attached to the end effector for the whole replay (the runs of arns-pin
 capture at ``t = 0`` by default). The whole replay is shifted so that the centre of its bounding
@@ -54,6 +59,7 @@ from .meshcat_server import (
     _import_meshcat,
     offline_visualizer,
 )
+from .wheel_overlay import WheelDrawing, draw_wheels, translucent_base, wheel_legend
 
 __all__ = [
     "DEFAULT_WEB_PORT",
@@ -165,13 +171,13 @@ def load_run(path: str | os.PathLike, variant: str | None = None) -> RunToView:
 
 
 def robot_for_run(run: RunToView):
-    """The captured robot of ``run`` (:class:`arns_pin.model.SpaceRobot` with the target).
+    """The captured robot of ``run`` (:class:`arns_pin.model.SpaceRobot` with the target); with
+    reaction wheels, the arm view (wheels locked, ``rotors`` the wheels) whose configurations
+    the run logs.
 
     The scenario is found with :func:`arns_pin.results.run_source.find_run_scenario`; without it,
     ``meta["robot"]`` and the scenario defaults (the Table 1 target) are used.
     """
-    from ..builders import build_payload, build_robot
-    from ..model import attach_payload
     from ..scenario import Scenario
     from .run_source import find_run_scenario
 
@@ -188,17 +194,36 @@ def robot_for_run(run: RunToView):
         scenario = Scenario.from_dict({"name": name, "robot": {"source": str(source)}},
                                       str(run.run_dir / f"{name}.toml"))
     try:
-        robot = build_robot(scenario)
-        payload, _ = build_payload(scenario)
-        captured = attach_payload(robot, payload)
+        captured = _captured_arm_view(scenario)
     except ArnsPinError as exc:
         raise ViewerError(f"{run.name}: cannot rebuild the robot of the run: {exc}") from exc
-    if captured.nq != run.result.q.shape[1]:
-        raise ViewerError(
-            f"{run.name}: the run has nq = {run.result.q.shape[1]} but the robot of scenario "
-            f"{scenario.name!r} has nq = {captured.nq}; was the scenario changed?"
-        )
+    _check_robot_fits(run.name, scenario.name, captured, run.result)
     return captured
+
+
+def _captured_arm_view(scenario, check: bool = True):
+    """The scenario's robot as the loop logs it (the arm view: wheels locked) with the target."""
+    from ..builders import build_payload, build_robot
+    from ..model import attach_payload
+    from ..sim.wheeled import arm_view
+
+    robot = arm_view(build_robot(scenario, check=check))
+    return attach_payload(robot, build_payload(scenario)[0])
+
+
+def _check_robot_fits(name: str, scenario: str, captured, result: SimResult) -> None:
+    """The rebuilt robot has the run's ``nq`` and its wheels (one line otherwise)."""
+    if captured.nq != result.q.shape[1]:
+        raise ViewerError(
+            f"{name}: the run has nq = {result.q.shape[1]} but the robot of scenario "
+            f"{scenario!r} has nq = {captured.nq}; was the scenario changed?"
+        )
+    k = result.wheel_speed.shape[1] if result.wheel_speed.ndim == 2 else 0
+    if k != len(captured.rotors):
+        raise ViewerError(
+            f"{name}: the run logs {k} reaction wheels but the robot of scenario {scenario!r} "
+            f"has {len(captured.rotors)}; was the scenario changed?"
+        )
 
 
 # --------------------------------------------------------------------------- the scene
@@ -219,6 +244,8 @@ class Scene:
             ``None`` (not asked for, or nothing to draw).
         note: One line on the estimate: why it is not drawn, or where it stopped ("" if
             nothing to say).
+        wheels: What was drawn of the reaction wheels (:mod:`.wheel_overlay`), or ``None``
+            (a run without wheels).
     """
 
     frames: int
@@ -230,6 +257,7 @@ class Scene:
     extent: float
     estimate: EstimateDrawing | None = None
     note: str = ""
+    wheels: WheelDrawing | None = None
 
 
 def frame_indices(t: np.ndarray, fps: float = FPS) -> np.ndarray:
@@ -260,6 +288,9 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
     from pinocchio.visualize import MeshcatVisualizer
 
     model, visual = robot.model, robot.visual_model
+    wheeled = result.wheel_speed.ndim == 2 and result.wheel_speed.shape[1] > 0
+    if wheeled:  # the wheels sit inside the base's body
+        visual = translucent_base(visual)
     viz = MeshcatVisualizer(model, None, visual)
     viz.initViewer(viewer=vis)
     viz.loadViewerModel(rootNodeName=f"{ROOT_NODE}/robot")
@@ -271,6 +302,7 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
     viz.display(result.q[indices[0]])
     pin.updateFramePlacements(model, viz.data)
     axes_length = _draw_base_axes_and_trail(vis, robot, viz.data, radii, trail, extent)
+    wheels = draw_wheels(vis, anim, robot, result, indices, ROOT_NODE) if wheeled else None
     drawing, note = None, ""
     if estimate:
         drawable, note = estimate_status(result)
@@ -282,7 +314,7 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
     return Scene(
         frames=int(indices.size), fps=fps, duration=float(result.t[indices[-1]] - result.t[0]),
         objects=tuple(obj.name for obj in visual.geometryObjects), ee_trail=trail,
-        center=center, extent=extent, estimate=drawing, note=note,
+        center=center, extent=extent, estimate=drawing, note=note, wheels=wheels,
     )
 
 
@@ -425,6 +457,9 @@ def replay_page(meshcat_page: str, result: SimResult, scene: Scene, link: bool =
     from .coupling_plot import bokeh_resources, coupling_components, link_script
 
     legend = legend_html(result, scene.estimate, scene.note)
+    if scene.wheels is not None:
+        legend = legend.replace("</ul>", wheel_legend(result, scene.wheels, scene.fps) + "</ul>",
+                                1)
     if scene.estimate is None:
         head, body = _CORNER_STYLE, f'<div id="arns-panel">{legend}</div>'
     else:
@@ -472,12 +507,10 @@ def _robot_from_tables(meta: dict):
     tables = meta.get("scenario_tables")
     if not tables:
         return None
-    from ..builders import build_payload, build_robot
-    from ..model import attach_payload
     from ..scenario import Scenario
 
     scenario = Scenario.from_dict(tables, meta.get("scenario_path"))
-    return attach_payload(build_robot(scenario, check=False), build_payload(scenario)[0])
+    return _captured_arm_view(scenario, check=False)
 
 
 def show(result: SimResult, estimate: bool = True) -> InlineReplay:
@@ -490,7 +523,11 @@ def show(result: SimResult, estimate: bool = True) -> InlineReplay:
     meta = result.meta
     metrics = {"scenario": meta.get("scenario"), "source": meta.get("scenario_path")}
     run = RunToView(name=result.name, result=result, metrics=metrics, run_dir=Path.cwd())
-    robot = _robot_from_tables(meta) or robot_for_run(run)
+    robot = _robot_from_tables(meta)
+    if robot is None:
+        robot = robot_for_run(run)
+    else:
+        _check_robot_fits(result.name, str(meta.get("scenario", "?")), robot, result)
     vis = offline_visualizer()
     scene = load_scene(vis, robot, result, estimate=estimate)
     page = vis.static_html()
