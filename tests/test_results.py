@@ -67,8 +67,8 @@ def _with_optimizer(result: SimResult, name: str, seed: int) -> SimResult:
 def test_every_figure_is_written_and_shows_data(run_dir):
     figures = sorted((run_dir / "figures").glob("*.png"))
     names = {f.name for f in figures}
-    # PD runs have no optimizer, so the convergence figure is the only one not written.
-    assert names == set(FIGURES) - {"ssade_convergence.png"}
+    # PD runs have no optimizer and paper_planar no wheels: their figures are not written.
+    assert names == set(FIGURES) - {"ssade_convergence.png", "wheel_momentum.png"}
     for path in figures:
         variance = _pixel_variance(path)
         assert variance > MIN_PIXEL_VARIANCE, f"{path.name} looks blank (variance {variance:.2e})"
@@ -79,7 +79,7 @@ def test_ssade_convergence_figure_from_optimizer_history(run_dir, tmp_path):
     results = {"arns_vffrls+ssade_elm": _with_optimizer(base, "arns_vffrls+ssade_elm", 1),
                "arns_vffrls+pso_elm": _with_optimizer(base, "arns_vffrls+pso_elm", 2)}
     written = {p.name: p for p in write_figures(results, tmp_path)}
-    assert set(written) == set(FIGURES)
+    assert set(written) == set(FIGURES) - {"wheel_momentum.png"}  # no wheels
     assert _pixel_variance(written["ssade_convergence.png"]) > MIN_PIXEL_VARIANCE
     # Each joint has a fitness panel and a stage strip; the strip has one bar per stage (3).
     fig = fig_ssade_convergence({"x+ssade_elm": results["arns_vffrls+ssade_elm"]})

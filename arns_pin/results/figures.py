@@ -19,6 +19,9 @@ most :data:`MAX_POINTS` samples per curve.
 - ``estimator.png``: forgetting factor ``lambda(k)`` and ``trace P`` of the estimating runs.
 - ``ssade_convergence.png``: best fitness per generation, per joint ELM, with the SSADE stage
   (1: exploration, 2: balance, 3: exploitation), when a run's ``meta["optimizer"]`` exists.
+- ``wheel_momentum.png``: each reaction wheel's ``J_s Ω / h_max`` [-] over time, one panel per
+  wheel and one line per run, the limits ±1 dashed, and each run's time at the limit in the
+  legend (:mod:`arns_pin.results.wheel_log`), for runs with wheels.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import numpy as np
 from .. import registry
 from ..sim.result import SimResult
 from .metrics import base_attitude, relative_errors
+from .wheel_log import momentum_fraction, time_at_limit, wheel_names
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -47,6 +51,7 @@ __all__ = [
     "fig_coupling_error",
     "fig_estimator",
     "fig_ssade_convergence",
+    "fig_wheel_momentum",
     "write_figures",
 ]
 
@@ -425,6 +430,70 @@ def _label_stage_strip(ax, ax_stage, staged: list[str], *, with_legend: bool) ->
                         bbox_to_anchor=(1.0, 1.0), frameon=False)
 
 
+def _limit_label(name: str, seconds: float, result: SimResult, j: int) -> str:
+    """``RUN T s at the limit``, with the loop's own count (every plant step,
+    ``meta["wheels"]["time_at_limit_s"]``) where it differs from the log's by a log step."""
+    label = f"{name} {seconds:.2f} s at the limit"
+    loop = (result.meta.get("wheels") or {}).get("time_at_limit_s") or []
+    step = float(np.max(np.diff(result.t), initial=0.0))
+    if j < len(loop) and abs(float(loop[j]) - seconds) > step + 1e-9:
+        label += f" (loop's count {float(loop[j]):.2f} s)"
+    return label
+
+
+#: Below this peak ``|J_s Ω| / h_max`` of every run the wheel figure's y axis is symmetric-log,
+#: so that a spin-up far from the limits shows beside them.
+WHEEL_SYMLOG_BELOW = 0.1
+
+
+def _wheel_axis_scale(ax, peak: float) -> str:
+    """Linear within ±1.15, or symmetric-log (linear within a tenth of ``peak``) when ``peak``
+    < :data:`WHEEL_SYMLOG_BELOW`; the title's note on the scale."""
+    ax.set_ylim(-1.15, 1.15)
+    if not peak < WHEEL_SYMLOG_BELOW:
+        return ""
+    linear = 10.0 ** np.floor(np.log10(max(peak, 1e-12)) - 1.0)
+    ax.set_yscale("symlog", linthresh=linear)
+    ax.set_ylim(-1.5, 1.5)
+    return f" (symmetric log scale, linear within ±{linear:.0e})"
+
+
+def fig_wheel_momentum(results: dict[str, SimResult]) -> Figure | None:
+    """Each wheel's momentum fraction ``J_s Ω / h_max`` [-] per run, the limits ±1, and the
+    peak and the time at the limit by the log (:func:`~.wheel_log.time_at_limit`) in the
+    legend; ``None`` without wheels.
+    """
+    fractions = {name: momentum_fraction(r) for name, r in results.items()}
+    fractions = {name: f for name, f in fractions.items() if f is not None}
+    if not fractions:
+        return None
+    k = max(f.shape[1] for f in fractions.values())
+    fig = _new_figure(9.0, 2.4 * k + 0.8)
+    axes = np.atleast_1d(fig.subplots(k, 1, sharex=True))
+    colours = _colours(results)
+    for name, fraction in fractions.items():
+        r = results[name]
+        s = _stride(r.t.size)
+        at_limit_s = time_at_limit(r.t, fraction)
+        peaks = np.abs(fraction).max(axis=0, initial=0.0)
+        for j in range(fraction.shape[1]):
+            label = _limit_label(f"{name}: peak {peaks[j]:.3g},", float(at_limit_s[j]), r, j)
+            axes[j].plot(r.t[s], fraction[s, j], color=colours[name], gid=name, label=label)
+    names = max((wheel_names(results[n]) for n in fractions), key=len)
+    peak = max(float(np.abs(f).max(initial=0.0)) for f in fractions.values())
+    for j, ax in enumerate(axes):
+        for bound in (1.0, -1.0):
+            ax.axhline(bound, color="k", ls="--", lw=0.9, gid="limit")
+        scale = _wheel_axis_scale(ax, peak)
+        ax.set_title(f"({'abcdefghij'[j % 10]}) reaction wheel {names[j]}{scale}",
+                     fontsize="medium")
+        ax.set_ylabel(r"$J_s \Omega / h_{max}$ [-]")
+        ax.grid(True, alpha=0.3)
+        _legend(ax, loc="lower left")
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
 #: File name -> figure function, in the order written.
 FIGURES: dict[str, Callable[[dict[str, SimResult]], Figure | None]] = {
     "fig6_momentum.png": fig6_momentum,
@@ -433,6 +502,7 @@ FIGURES: dict[str, Callable[[dict[str, SimResult]], Figure | None]] = {
     "coupling_error.png": fig_coupling_error,
     "estimator.png": fig_estimator,
     "ssade_convergence.png": fig_ssade_convergence,
+    "wheel_momentum.png": fig_wheel_momentum,
 }
 
 

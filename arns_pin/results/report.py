@@ -59,6 +59,9 @@ _CAPTIONS = {
     "estimator.png": "Estimator: forgetting factor lambda(k) and trace P.",
     "ssade_convergence.png": "Optimizer convergence: best fitness per generation and SSADE "
                              "stage, per joint ELM.",
+    "wheel_momentum.png": "Reaction wheels: momentum J_s Omega / h_max [-] of each wheel per "
+                          "run, the limits +-1 dashed, and the time each run spends at the "
+                          "limit [s].",
 }
 
 
