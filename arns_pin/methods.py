@@ -169,7 +169,7 @@ class _DualOracle:
 
 
 @dataclass(frozen=True)
-class _DualARNS:
+class _DualARNSFactory:
     """``arns_<estimator>_dual``: the registered estimator in ``[planner] regression``'s form."""
 
     estimator: str
@@ -208,7 +208,7 @@ def _register_dual_arm_planners(register_planner) -> None:
                      "other joint keeps the base still (Pinocchio's captured coupling)")
     register_planner("rns_oracle_dual_held", _DualOracle(balance_held=True), uses_truth=True,
                      description="rns_oracle_dual with the balance arm held still (baseline)")
-    register_planner("arns_vffrls_dual", _DualARNS("vffrls"), estimates_coupling=True,
+    register_planner("arns_vffrls_dual", _DualARNSFactory("vffrls"), estimates_coupling=True,
                      description="rns_oracle_dual's plan on the coupling VFF-RLS estimates")
     register_planner("arns_inertial_dual", _dual_inertial, estimates_coupling=True,
                      description="rns_oracle_dual's plan on the target identified "

@@ -19,12 +19,14 @@ Eq. 18-19 as the second level):
    whole run drifts through its joint space; this moves it back wherever the two levels leave
    it free, without changing either.
 
-Then the limits, as the other planners enforce them (:mod:`.limits`, with ``N_2`` for the
-null space): within ``[planner] joint_limit_margin`` of a URDF position limit the velocity
-damper's active-set correction moves the joints only in ``N_2``, so neither the task nor the
-base feels it while ``N_2`` can give the joint its bound; its last-resort clip and the rate bound
-(``[planner] qdot_max`` and the URDF's velocities) leave both levels. Those plans are counted.
-With ``robot.ignore_joint_limits`` only the rate bound, one uniform scale.
+Then the bounds, as the other planners enforce them (:mod:`.limits`), with the task's rates
+``J⁺ ẋ_cmd`` as the particular part and levels 2-3 as the null-space part, so that a bound
+gives way on the base before the task: the rate bound (``[planner] qdot_max`` and the URDF's
+velocities) scales the null-space part by the largest factor in [0, 1] that meets it, and only
+a task that breaks it alone is scaled itself; within ``[planner] joint_limit_margin`` of a URDF
+position limit the velocity damper's active-set correction moves the joints only in ``N_2``, so
+neither level feels it while ``N_2`` can give the joint its bound; its last-resort clip leaves
+both. Those plans are counted. With ``robot.ignore_joint_limits``, only ``qdot_max``.
 
 What cannot be done is reported (:class:`~.mission.PriorityRecord`, in the loop metrics and
 ``report()``): the task residual (a task outside the range of ``J``), the momentum residual
@@ -56,6 +58,7 @@ from ..momentum import Coupling, coupling_from_map
 from .arns import ARNSPlanner, AttitudeARNSPlanner
 from .base import ZERO_RATE, Measurement, PlannerStep, RNSSettings
 from .inertial import InertialARNSPlanner
+from .limits import _null_space_scale as null_space_scale
 from .limits import enforce_limits, far_from_limits_rates
 from .mission import (
     BaseFrameKinematics,
@@ -108,7 +111,8 @@ class DualArmTask:
         self.q_capture = meas.q.copy()
 
     def command(self, meas: Measurement) -> tuple[np.ndarray, np.ndarray]:
-        """``(J (m, n), ẋ_cmd (m,))``: the task's rows and its closed-loop rate, base axes."""
+        """``(J (m, n), ẋ_cmd (m,))``: the task's rows [m/rad; 1] and its closed-loop rate
+        ``[v (3,) m/s; ω (3,) rad/s]`` of the grasp frame, base axes (m = 3: ``v`` alone)."""
         J, p, R = self.kinematics.jacobian(meas.q)
         p_d, R_d, v_d, w_d = self.trajectory.at(meas.t)
         linear = v_d + self.table.position_gain * (p_d - p)
@@ -123,14 +127,16 @@ class DualArmTask:
         J, xdot = self.command(meas)
         H, cols = coupling.H_wphi, self.active
         out = prioritized_rates(J[:, cols], xdot, H[:, cols], L_target)
-        planned = np.zeros(self.n)
-        planned[cols] = out.qdot
-        projector, homogeneous = None, self._zero
+        task_part, planned = np.zeros(self.n), np.zeros(self.n)
+        task_part[cols], planned[cols] = out.qdot_task, out.qdot
+        homogeneous = planned - task_part  # the base level, in the task's null space
         if self.table.posture_gain > 0.0:
             projector = self._remaining_projector(J, H)
-            homogeneous = projector @ self._posture_rate(meas.q)
-        qdot = self._limited(planned, homogeneous, projector, meas.q, J, H)
-        changed = not np.array_equal(qdot, planned + homogeneous)
+            homogeneous = homogeneous + projector @ self._posture_rate(meas.q)
+        else:
+            projector = None
+        qdot = self._limited(task_part, homogeneous, projector, meas.q, J, H)
+        changed = not np.array_equal(qdot, task_part + homogeneous)
         task, momentum = out.task_residual, out.momentum_residual
         if changed:  # what the bounded rates leave undone, not the plan's
             task = float(np.linalg.norm(J @ qdot - xdot))
@@ -149,11 +155,13 @@ class DualArmTask:
     def _limited(self, particular: np.ndarray, homogeneous: np.ndarray,
                  projector: np.ndarray | None, q: np.ndarray, J: np.ndarray,
                  H_wphi: np.ndarray) -> np.ndarray:
-        """The rate bound, and the URDF's position limits in the null space of both levels
-        (:func:`~.limits.enforce_limits` with the projector ``N_2`` of ``[J; H_wphi]``)."""
+        """The task's rates ``particular`` and the rest ``homogeneous`` (n,) [rad/s] within the
+        rate bound (the rest gives way first) and the URDF's position limits in the null space
+        of both levels (:func:`~.limits.enforce_limits` with ``N_2`` of ``[J; H_wphi]``)."""
         limits, qdot_max = self.settings.joint_limits, self.settings.qdot_max
         if limits is None:
-            return bound_rates(particular + homogeneous, qdot_max)[0]
+            scale = null_space_scale(particular, homogeneous, qdot_max)
+            return bound_rates(particular + scale * homogeneous, qdot_max)[0]
         positions = limits.positions(q)
         if limits.damper_inactive(positions):
             qdot, _ = far_from_limits_rates(particular, homogeneous, limits, qdot_max)

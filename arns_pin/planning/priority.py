@@ -47,6 +47,9 @@ class PrioritizedRates(NamedTuple):
         momentum_residual: ``‖H_wphi q̇ − L_g‖`` [N m s]: what the base must absorb.
         task_rank: Rank of ``J``.
         base_rank: Rank of ``H_wphi N``: the momentum directions the task leaves to the arms.
+        qdot_task: (n,) the task level alone, ``J⁺ ẋ_d`` [rad/s] (``qdot − qdot_task`` is the
+            base level, in the task's null space): a bound on the rates can then give way on
+            the base before the task.
     """
 
     qdot: np.ndarray
@@ -54,6 +57,7 @@ class PrioritizedRates(NamedTuple):
     momentum_residual: float
     task_rank: int
     base_rank: int
+    qdot_task: np.ndarray | None = None
 
 
 def _pinv(matrix: np.ndarray, cutoff: float, damping: float) -> tuple[np.ndarray, int]:
@@ -97,4 +101,5 @@ def prioritized_rates(J: np.ndarray, xdot: np.ndarray, H_wphi: np.ndarray,
     base_pinv, base_rank = _pinv(H @ null, rcond * _largest_singular_value(H), damping)
     qdot = qdot_task + null @ (base_pinv @ (L_target - H @ qdot_task))
     return PrioritizedRates(qdot, float(np.linalg.norm(J @ qdot - xdot)),
-                            float(np.linalg.norm(H @ qdot - L_target)), task_rank, base_rank)
+                            float(np.linalg.norm(H @ qdot - L_target)), task_rank, base_rank,
+                            qdot_task)
