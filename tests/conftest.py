@@ -40,6 +40,22 @@ def pytest_sessionstart(session) -> None:
     _STATUS.append(law.status())
 
 
+#: Modules whose tests take fixed ports (the viewer's 6000/7000), start Dask clusters or a
+#: browser, or time a Ctrl-C: under ``pytest -n 2`` they all run on one worker, one at a time,
+#: so they never race each other for a port or both cores.
+EXCLUSIVE_MODULES = frozenset({
+    "test_viewer.py", "test_viewer_estimate.py", "test_campaign.py", "test_campaign_engine.py",
+    "test_plugin_package.py", "test_online_gate.py", "test_urdf_repairs.py",
+    "test_cli_faults.py", "test_background_build.py", "test_notebook.py",
+})
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if item.path.name in EXCLUSIVE_MODULES:
+            item.add_marker(pytest.mark.xdist_group("exclusive"))
+
+
 def pytest_report_header(config) -> str:
     plant, law = _STATUS if len(_STATUS) == 2 else ("unknown", "unknown")
     return f"arns-pin plant step: {plant}\narns-pin control law: {law}"
