@@ -260,3 +260,18 @@ def test_a_urdf_wheel_whose_rotor_is_not_axisymmetric_is_one_line(tmp_path):
     text = f'name = "w"\n[robot]\nsource = "{path.as_posix()}"\nwheel_joints = ["rw"]\n'
     message = _cli_error(tmp_path, text)
     assert "robot.wheel_joints: joint 'rw'" in message and "not axisymmetric" in message
+
+
+@pytest.mark.parametrize("name", ["paper_planar", "panda_satellite"])
+def test_no_wheels_is_today_bit_for_bit(name):
+    """``robot.wheels = []`` is the free-floating loop itself: the same arrays, bit for bit, as
+    the scenario without the key (which tests/test_fast_loop.py holds bit for bit against the
+    frozen reference loop of tests/reference_loop.py)."""
+    scenario = load_scenario(name).replace(**{"sim.duration": 0.3, "sim.capture_time": 0.05})
+    with_key = scenario.replace(**{"robot.wheels": []})
+    objects = build_run(with_key)
+    assert objects.plant_robot is None and objects.simulated is objects.robot
+    runs = [run_variant(RunSpec(s, "arns_vffrls", "arns_vffrls", 3)) for s in (scenario, with_key)]
+    for field in ("q", "v", "tau", "H_hat", "momentum"):
+        np.testing.assert_array_equal(getattr(runs[0], field), getattr(runs[1], field))
+    assert runs[1].wheel_speed.shape == (runs[1].t.size, 0)
