@@ -12,14 +12,24 @@ At Table 2's budget on ``paper_planar`` (30 individuals, 60 hidden nodes, ~1000 
 2. times, in the same process, a single-precision BLAS-3 product (``sgemm``) of the same
    flop count, (N l, n_train) x (n_train, m): that is the floor, the time the fitness would
    take at the machine's BLAS-3 rate;
-3. times the library's fitness (the search's evaluator, kept across calls), and a whole
+3. times, in the same process, one float32 ``np.exp`` per activation (node and sample of
+   both blocks), the cheapest transcendental numpy evaluates: the activations are necessary
+   work too, and no BLAS call does them, so ``BLAS + activations`` is a second floor, reported
+   beside the first (not instead of it);
+4. times the activation step itself both ways on the fitness's node blocks: ``np.tanh`` of
+   ``z / 2`` (one pass, the library's step 2 until issue 24) and the ``exp`` form the
+   library uses now (:func:`arns_pin.control.elm._tanh_half_from_negative`, four passes);
+5. times the library's fitness (the search's evaluator, kept across calls), and a whole
    SSADE training of one joint (:func:`arns_pin.control.train_elm`, ``--generations``), and
-   reports both as ratios to the floor: fitness / floor, and (training / generations) /
+   reports both as ratios to both floors: fitness / floor, and (training / generations) /
    floor, the optimizer's own work included.
 
 CPU seconds of this process (``time.process_time``), best of ``--repeat``, one BLAS thread,
 so that the other processes of the shared machine inflate them less; the load average is
-printed. Run: ``python benchmarks/ssade_floor.py [--generations 1000] [--samples 1000]``.
+printed. A generation of the training is timed from the progress callback, each one: the
+median is the statistic comparable with a best-of (a burst of the machine's load moves the
+mean, not the median), the mean (the whole training's time) is printed beside it.
+Run: ``python benchmarks/ssade_floor.py [--generations 1000] [--samples 1000]``.
 """
 
 from __future__ import annotations
@@ -29,10 +39,16 @@ import os
 import time
 
 import numpy as np
+from scipy.linalg.blas import ssyrk
 from threadpoolctl import threadpool_limits
 
 from arns_pin.control import train_elm
-from arns_pin.control.elm import InputNormalizer, PopulationFitness
+from arns_pin.control.elm import (
+    InputNormalizer,
+    PopulationFitness,
+    _batched_cholesky_solve,
+    _tanh_half_from_negative,
+)
 
 
 def fitness_flops(n_pop: int, l_nodes: int, n_train: int, n_val: int,
@@ -82,6 +98,130 @@ def floor_product_s(flops: float, rows: int, inner: int, repeat: int) -> tuple[f
     return best_cpu_s(lambda: np.matmul(a, b, out=out), repeat, number=20), m
 
 
+def activation_floor_s(count: int, repeat: int) -> float:
+    """CPU time of one float32 ``np.exp`` per activation: ``count`` of them, out of place
+    into a kept array (no page faults), arguments in the sigmoid's working range."""
+    src = np.random.default_rng(4).uniform(-6.0, 6.0, count).astype(np.float32)
+    out = np.empty_like(src)
+    return best_cpu_s(lambda: np.exp(src, out=out), repeat, number=10)
+
+
+def activation_step_s(work, repeat: int) -> dict[str, float]:
+    """Step 2 on the fitness's own node blocks (both of them, one population): ``np.tanh`` of
+    ``z / 2`` against the ``exp`` form from ``-z``; in place, repeated on its own output
+    (both stay in [-1, 1], so no overflow or subnormal path is timed)."""
+    blocks = [block[:, : work.l_nodes].copy() for block in (work.hidden_train, work.hidden_val)]
+
+    def run(step):
+        return lambda: [step(block) for block in blocks]
+
+    return {"np.tanh, one pass (before)": best_cpu_s(run(lambda b: np.tanh(b, out=b)), repeat, 10),
+            "exp form, four passes (now)": best_cpu_s(run(_tanh_half_from_negative), repeat, 10)}
+
+
+def gram_step_s(work, repeat: int) -> dict[str, float]:
+    """Step 3 three ways on the training blocks: numpy's batched ``h @ h^T`` (what the library
+    calls; numpy hands a product of a matrix with its own transpose to ``syrk``), the same
+    product of two distinct buffers (``gemm``, twice the flops), one SciPy ``ssyrk`` call per
+    individual (Python per individual)."""
+    h = work.hidden_train
+    other, out = h.copy(), np.empty((h.shape[0], h.shape[1], h.shape[1]), dtype=h.dtype)
+    return {"numpy batched h h^T (syrk; now)":
+            best_cpu_s(lambda: np.matmul(h, h.transpose(0, 2, 1), out=out), repeat, 10),
+            "numpy batched, two buffers (gemm)":
+            best_cpu_s(lambda: np.matmul(h, other.transpose(0, 2, 1), out=out), repeat, 10),
+            "scipy ssyrk per individual":
+            best_cpu_s(lambda: [ssyrk(1.0, block) for block in h], repeat, 10)}
+
+
+def solve_step_s(work, repeat: int) -> dict[str, float]:
+    """Step 4's factorizations three ways, on this population's regularized Gram matrices:
+    one LAPACK ``dposv`` per individual (the library), numpy's batched Cholesky (a C loop;
+    the factor only, no solve), numpy's batched LU solve."""
+    gram, rhs = work.gram.copy(), work.rhs.copy()
+    full = np.triu(gram) + np.triu(gram, 1).transpose(0, 2, 1)
+    return {"dposv per individual (now)":
+            best_cpu_s(lambda: _batched_cholesky_solve(gram, rhs), repeat, 10),
+            "np.linalg.cholesky batched, factor only":
+            best_cpu_s(lambda: np.linalg.cholesky(full), repeat, 10),
+            "np.linalg.solve batched (LU)":
+            best_cpu_s(lambda: np.linalg.solve(full, rhs[..., None]), repeat, 10)}
+
+
+def steps_s(fitness: PopulationFitness, per_individual: PopulationFitness, pop: np.ndarray,
+            repeat: int) -> dict[str, dict]:
+    """The alternatives of steps 2-4 measured on the work arrays of one evaluation of
+    ``pop``, and the fitness with one individual per chunk (``per_individual``: its blocks
+    then stay in the L2 cache between the GEMM, the activation and the Gram product)."""
+    fitness(pop)
+    work = fitness._work
+    return {"activation step (2), both blocks": activation_step_s(work, repeat),
+            "Gram matrices (3), training blocks": gram_step_s(work, repeat),
+            "factorizations (4)": solve_step_s(work, repeat),
+            "fitness, chunks": {
+                "whole population per pass (now)": best_cpu_s(lambda: fitness(pop), repeat, 10),
+                "one individual per pass": best_cpu_s(lambda: per_individual(pop), repeat, 10)}}
+
+
+def measure(args) -> dict[str, object]:
+    """Every timing of the table, in one process and one BLAS thread."""
+    X, target = table2_data(args.samples)
+    n_train = int(round(0.7 * args.samples))
+    parts = fitness_flops(args.pop, args.nodes, n_train, args.samples - n_train)
+    flops = sum(v for k, v in parts.items() if "not BLAS" not in k)
+    z = InputNormalizer.from_data(X)(X)
+    pop = np.random.default_rng(2).uniform(-1.0, 1.0, (args.pop, args.nodes * 6))
+    with threadpool_limits(1):
+        floor_s, m = floor_product_s(flops, args.pop * args.nodes, n_train, args.repeat)
+        act_floor_s = activation_floor_s(int(parts["activations (not BLAS)"]), args.repeat)
+        data = (z[:n_train], target[:n_train], z[n_train:], target[n_train:])
+        fitness = PopulationFitness(*data, ridge=1e-3, precision="float32")
+        per_individual = PopulationFitness(*data, ridge=1e-3, precision="float32", max_bytes=1.0)
+        steps = steps_s(fitness, per_individual, pop, args.repeat)
+        fitness_s = best_cpu_s(lambda: fitness(pop), args.repeat, number=10)
+        ticks = [time.process_time()]
+        trained = train_elm(X, target, method="ssade", hidden_nodes=args.nodes,
+                            rng=np.random.default_rng(3), max_iter=args.generations,
+                            pop_size=args.pop, ridge=1e-3,
+                            progress=lambda *_: ticks.append(time.process_time()))
+        train_s = time.process_time() - ticks[0]
+    return {"parts": parts, "flops": flops, "n_train": n_train, "m": m, "floor_s": floor_s,
+            "act_floor_s": act_floor_s, "steps": steps, "fitness_s": fitness_s,
+            "train_s": train_s, "generation_s": float(np.median(np.diff(ticks[1:]))),
+            "validation_rms": trained.validation_rms}
+
+
+def report(args, r: dict) -> None:
+    """Print the table of :func:`measure`'s timings, as ratios to both floors."""
+    n_train, floor_s, act_s = r["n_train"], r["floor_s"], r["act_floor_s"]
+    both_s = floor_s + act_s
+    print(f"SSADE-ELM at N_p={args.pop}, l={args.nodes}, {n_train} + {args.samples - n_train} "
+          f"samples, float32, one BLAS thread; CPU time; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print("flops of one population's fitness")
+    for name, value in r["parts"].items():
+        print(f"  {name:<28} {value / 1e6:9.2f} M")
+    print(f"  {'total BLAS-countable':<28} {r['flops'] / 1e6:9.2f} M")
+    print(f"floor: sgemm ({args.pop * args.nodes} x {n_train}) x ({n_train} x {r['m']}) of the "
+          f"same flops: {floor_s * 1e3:.2f} ms ({r['flops'] / floor_s / 1e9:.1f} GFLOP/s)")
+    print(f"activations: one float32 np.exp each: {act_s * 1e3:.2f} ms "
+          f"({r['parts']['activations (not BLAS)'] / act_s / 1e9:.2f} G/s); "
+          f"floor BLAS + activations {both_s * 1e3:.2f} ms")
+    print(f"{'':<46} {'ms':>8} {'/ floor':>8} {'/ BLAS+act':>11}")
+    groups = dict(r["steps"])
+    groups["the library"] = {
+        "fitness of one population": r["fitness_s"],
+        "one generation of the training, median": r["generation_s"],
+        "one generation of the training, mean": r["train_s"] / args.generations}
+    for group, rows in groups.items():
+        print(group)
+        for name, value in rows.items():
+            print(f"  {name:<44} {value * 1e3:8.2f} {value / floor_s:8.2f} "
+                  f"{value / both_s:11.2f}")
+    print(f"({args.generations} generations in {r['train_s']:.1f} s; validation RMS "
+          f"{r['validation_rms']:.4g})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pop", type=int, default=30)
@@ -90,39 +230,7 @@ def main() -> None:
     parser.add_argument("--generations", type=int, default=1000)
     parser.add_argument("--repeat", type=int, default=15)
     args = parser.parse_args()
-    X, target = table2_data(args.samples)
-    n_train = int(round(0.7 * args.samples))
-    n_val = args.samples - n_train
-    parts = fitness_flops(args.pop, args.nodes, n_train, n_val)
-    flops = sum(v for k, v in parts.items() if "not BLAS" not in k)
-    z = InputNormalizer.from_data(X)(X)
-    rng = np.random.default_rng(2)
-    pop = rng.uniform(-1.0, 1.0, (args.pop, args.nodes * 6))
-    with threadpool_limits(1):
-        floor_s, m = floor_product_s(flops, args.pop * args.nodes, n_train, args.repeat)
-        fitness = PopulationFitness(z[:n_train], target[:n_train], z[n_train:], target[n_train:],
-                                    ridge=1e-3, precision="float32")
-        fitness_s = best_cpu_s(lambda: fitness(pop), args.repeat, number=10)
-        start = time.process_time()
-        trained = train_elm(X, target, method="ssade", hidden_nodes=args.nodes,
-                            rng=np.random.default_rng(3), max_iter=args.generations,
-                            pop_size=args.pop, ridge=1e-3)
-        train_s = time.process_time() - start
-    per_generation = train_s / args.generations
-    print(f"SSADE-ELM at N_p={args.pop}, l={args.nodes}, {n_train} + {n_val} samples, float32, "
-          f"one BLAS thread; CPU time; load average {os.getloadavg()[0]:.1f} on "
-          f"{os.cpu_count()} cores")
-    print("flops of one population's fitness")
-    for name, value in parts.items():
-        print(f"  {name:<28} {value / 1e6:9.2f} M")
-    print(f"  {'total BLAS-countable':<28} {flops / 1e6:9.2f} M")
-    print(f"floor: sgemm ({args.pop * args.nodes} x {n_train}) x ({n_train} x {m}) of the same "
-          f"flops: {floor_s * 1e3:.2f} ms ({flops / floor_s / 1e9:.1f} GFLOP/s)")
-    print(f"fitness of one population        {fitness_s * 1e3:8.2f} ms  "
-          f"{fitness_s / floor_s:5.2f} x floor")
-    print(f"one generation of the training   {per_generation * 1e3:8.2f} ms  "
-          f"{per_generation / floor_s:5.2f} x floor  ({args.generations} generations in "
-          f"{train_s:.1f} s; validation RMS {trained.validation_rms:.4g})")
+    report(args, measure(args))
 
 
 if __name__ == "__main__":
