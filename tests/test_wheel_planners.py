@@ -25,6 +25,9 @@ from arns_pin.runner import RunSpec, run_variant
 from arns_pin.scenario import load_scenario
 from arns_pin.sim.wheeled import WheelState
 
+#: One xdist worker for the whole module: the runs of the module's fixture are made once.
+pytestmark = pytest.mark.xdist_group("wheel_planners")
+
 WHEELED_ARNS = ("arns_rls_wheels", "arns_vffrls_wheels", "arns_inertial_wheels")
 DURATION = 1.0  # [s]: the wheels, torque-limited at 0.2 N m, take over a third of the momentum
 
@@ -54,19 +57,24 @@ def _samples(result, every: int = 50):
     return out
 
 
-def _planner(scenario, name: str, first: Measurement):
-    objects = build_run(scenario)
+@pytest.fixture(scope="module")
+def objects():
+    """The nominal and captured arm views of the scenario (what the planners are built on)."""
+    return build_run(_scenario())
+
+
+def _planner(scenario, name: str, objects, first: Measurement):
     planner = build_planner(scenario, name, objects.robot, objects.captured)
     planner.reset(first)
-    return planner, objects
+    return planner
 
 
-def test_the_momentum_regression_holds_with_one_conserved_momentum(runs):
+def test_the_momentum_regression_holds_with_one_conserved_momentum(runs, objects):
     """``y = L_g − ΔH_w ω_b − ΔH_wphi q̇`` (times ``1/s_L``) with a single ``L_g``: the one of
     the first sample, total (arm view and wheels), while the wheels take a third of it."""
     samples = _samples(runs["arns_inertial_wheels"])
     scenario = _scenario(**{"planner.regression": "momentum"})
-    planner, objects = _planner(scenario, "arns_vffrls_wheels", samples[0])
+    planner = _planner(scenario, "arns_vffrls_wheels", objects, samples[0])
     scale = planner.scales.momentum
     L_total = None
     for meas in samples:
@@ -84,11 +92,11 @@ def test_the_momentum_regression_holds_with_one_conserved_momentum(runs):
     assert moved > 0.2 * np.abs(L_total).max()  # without h_w in y the test could not pass
 
 
-def test_the_attitude_regression_leaves_only_the_inverse_inertia_term(runs):
+def test_the_attitude_regression_leaves_only_the_inverse_inertia_term(runs, objects):
     """``y s_y − (b + ΔA q̇)`` is exactly ``r s_y = −ΔB h_w`` (``b = H_w⁻¹ L_g`` with the first
     sample's total ``L_g``), and ``r`` is below 1 % of the wheels' term ``H_w,nom⁻¹ h_w``."""
     samples = _samples(runs["arns_inertial_wheels"])
-    planner, objects = _planner(_scenario(), "arns_vffrls_wheels", samples[0])
+    planner = _planner(_scenario(), "arns_vffrls_wheels", objects, samples[0])
     scale = planner.scales.omega
     first = coupling_matrices(objects.captured, samples[0].q)
     L_total = (first.H_w @ samples[0].v[3:6] + first.H_wphi @ samples[0].v[6:]
@@ -115,11 +123,11 @@ def _momentum_about_origin(model, q, v) -> np.ndarray:
     return h
 
 
-def test_the_inertial_regression_plus_the_target_is_the_conserved_momentum(runs):
+def test_the_inertial_regression_plus_the_target_is_the_conserved_momentum(runs, objects):
     """``y + X_g^* Y π`` is constant: ``y = h_O,nom + [0; h_w]`` and the target's momentum
     ``h_O,true − h_O,nom`` (Pinocchio on both models) sum to the total ``h_0``."""
     samples = _samples(runs["arns_inertial_wheels"])
-    planner, objects = _planner(_scenario(), "arns_inertial_wheels", samples[0])
+    planner = _planner(_scenario(), "arns_inertial_wheels", objects, samples[0])
     totals = []
     for meas in samples:
         planner._see(meas)
@@ -135,7 +143,7 @@ def test_the_inertial_regression_plus_the_target_is_the_conserved_momentum(runs)
     assert moved > 0.1 * scale
 
 
-def test_the_inertial_estimate_converges_toward_the_truth(runs):
+def test_the_inertial_estimate_converges_toward_the_truth(runs, objects):
     """From the nominal prior (no target) to within 5 % of that prior's error of the scenario's
     target (mass, first moment), and a coupling 10x closer to Pinocchio's truth than the
     nominal model's at the end (whole ``[H_w H_wphi]``, relative Frobenius)."""
@@ -145,7 +153,6 @@ def test_the_inertial_estimate_converges_toward_the_truth(runs):
     assert true[0] == pytest.approx(3.0)  # wheeled_satellite's target [kg]
     assert abs(estimate[0] - true[0]) < 0.05 * true[0]
     assert np.linalg.norm(estimate[1:4] - true[1:4]) < 0.05 * np.linalg.norm(true[1:4])
-    objects = build_run(_scenario())
     q_end = result.q[-1]
     H_true = coupling_matrices(objects.captured, q_end).stacked
     nominal_error = (np.linalg.norm(coupling_matrices(objects.robot, q_end).stacked - H_true)
@@ -166,9 +173,9 @@ def test_the_arns_planners_keep_the_base_stiller_than_the_wheels_alone(runs, nam
 @pytest.mark.parametrize("name", WHEELED_ARNS)
 def test_a_robot_without_wheels_is_refused_in_one_line(name):
     scenario = load_scenario("panda_satellite")
-    objects = build_run(scenario)
+    panda = build_run(scenario)
     with pytest.raises(ScenarioError, match=f"planner '{name}' needs reaction wheels") as info:
-        build_planner(scenario, name, objects.robot, objects.captured)
+        build_planner(scenario, name, panda.robot, panda.captured)
     assert "\n" not in str(info.value)
 
 
