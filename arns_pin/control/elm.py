@@ -409,11 +409,15 @@ class PopulationFitness:
     2. The activation in place on the node rows only.
     3. One batched product of the chunk's ``(r, n)`` blocks with their transposes: the Gram
        matrix of each ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at
-       once (no separate right-hand-side product). It replaced one ``syrk`` per individual
-       (half the flops, but a Python call each): on Table 2's population the two gave the
-       same bits and the same time (``benchmarks/ssade_floor.py``).
+       once (no separate right-hand-side product). numpy hands the product of a block with
+       its own transpose to ``syrk`` (half a GEMM's flops) and loops over the individuals in
+       C; one SciPy ``ssyrk`` call per individual measured ~2x slower, a GEMM of two
+       buffers ~1.5x (``benchmarks/ssade_floor.py``).
     4. Ridge (:func:`fit_output_weights`) and Cholesky solve per individual in float64
-       (:func:`_batched_cholesky_solve`).
+       (:func:`_batched_cholesky_solve`): one LAPACK call each, the one step with Python per
+       individual (30 calls, ~2 us each of ~15 us); numpy's batched Cholesky (a C loop)
+       measured no faster for the factor alone, its batched LU solve slower
+       (``benchmarks/ssade_floor.py``).
     5. The validation block by the same GEMM on ``[Z_val^T; 1; t_val^T]``; the residual
        ``H_val beta - t_val`` is one batched product of ``[beta, 0, -1, 0]`` with the block.
 
