@@ -117,12 +117,15 @@ def _with_wheels(scenario: Scenario, robot: SpaceRobot) -> SpaceRobot:
         raise ScenarioError(f"{where}: robot.wheels: {len(table.wheels)} wheels and "
                             f"{len(robot.wheels)} wheel joints: a base mounts at most "
                             f"{MAX_WHEELS}")
+    # The table's axes and mounts are in the base body's frame (the satellite's, at its CoM,
+    # for a mounted arm); the wheel joints hang on the free flyer, the frame of omega_b.
+    base = robot.model.frames[robot.base_frame_id].placement
     wheels = []
     for i, w in enumerate(table.wheels):
         name = w.name or f"wheel_{i}"
-        wheels.append(Wheel(axis=np.asarray(w.axis), spin_inertia=w.spin_inertia,
+        wheels.append(Wheel(axis=base.rotation @ np.asarray(w.axis), spin_inertia=w.spin_inertia,
                             max_torque=w.max_torque, max_momentum=w.max_momentum,
-                            initial_speed=w.initial_speed, mount=np.asarray(w.mount),
+                            initial_speed=w.initial_speed, mount=base.act(np.asarray(w.mount)),
                             mass=w.mass, name=name))
     try:
         return add_wheels(robot, wheels)

@@ -153,14 +153,16 @@ class Wheel:
     coupling_matrices`; its transverse inertia and mass belong to ``H_w``.
 
     Attributes:
-        axis: (3,) spin axis in base axes, normalised here (its norm must be > 1e-9).
+        axis: (3,) spin axis in the free flyer's axes (those of ``ω_b``), normalised here (its
+            norm must be > 1e-9). A scenario's ``[[robot.wheels]]`` give it in the base body's
+            frame (the satellite's for a mounted arm), converted by the builders.
         spin_inertia: ``J_s`` [kg m^2], > 0.
         max_torque: Motor torque limit [N m], > 0 (0.2 for a large wheel, 0.004 for a
             small-satellite one).
         max_momentum: ``|J_s Ω|`` limit [N m s], > 0 (50 and 0.015): the speed limit is
             ``max_momentum / J_s`` [rad/s].
         initial_speed: ``Ω`` at t = 0 [rad/s], within the speed limit.
-        mount: (3,) rotor centre in the base frame [m].
+        mount: (3,) rotor centre in the free flyer's frame [m].
         mass: Rotor mass [kg], > 0.
         name: Joint name in the model.
         transverse_inertia: About the rotor centre, across the axis [kg m^2]; default

@@ -172,12 +172,14 @@ MAX_WHEELS = 6
 class WheelTable(_Table):
     """``[[robot.wheels]]``: one reaction wheel on the base (:class:`arns_pin.model.Wheel`)."""
 
-    axis: Vector3 = Field(description="spin axis in base axes (normalised), non-zero")
+    axis: Vector3 = Field(description="spin axis in the base body's axes (robot.base: the "
+                          "satellite's; else the URDF root link's), normalised, non-zero")
     spin_inertia: float = Field(gt=0, description="[kg m^2] rotor inertia about its axis J_s")
     max_torque: float = Field(gt=0, description="[N m] motor torque limit")
     max_momentum: float = Field(gt=0, description="[N m s] |J_s Omega| limit")
     initial_speed: float = Field(0.0, description="[rad/s] Omega at t = 0, within the limit")
-    mount: Vector3 = Field([0.0, 0.0, 0.0], description="[m] rotor centre in the base frame")
+    mount: Vector3 = Field([0.0, 0.0, 0.0], description="[m] rotor centre in the base body's "
+                           "frame (robot.base: origin at the satellite CoM)")
     mass: float = Field(1.0, gt=0, description="[kg] rotor mass")
     name: str | None = Field(None, min_length=1, description="joint name; default: wheel_<i>")
 

@@ -103,7 +103,8 @@ def test_the_limits_clip_and_count_a_hand_built_case():
     assert limits.apply(np.array([0.25]), np.array([8.0]))[0] == 0.0
     assert limits.apply(np.array([-0.25]), np.array([8.0]))[0] == -0.25
     assert (limits.torque_clips[0], limits.momentum_clips[0]) == (1, 2)
-    assert limits.time_at_limit[0] == 2 * 2.0**-7 and limits.peak_fraction[0] == 1.0
+    # At its limit on all three steps: the first was cut by it, the other two start on it.
+    assert limits.time_at_limit[0] == 3 * 2.0**-7 and limits.peak_fraction[0] == 1.0
     assert limits.apply(np.array([np.nan]), np.array([0.0]))[0] == 0.0  # a NaN applies nothing
     assert limits.torque_clips[0] == 2
 

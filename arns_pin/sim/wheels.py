@@ -27,6 +27,7 @@ orthogonal wheels give ``τ = −Gᵀ T_b``). With ``I_b`` the base's inertia, `
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -43,7 +44,7 @@ class WheelLimits:
     Attributes:
         torque_clips: (k,) steps at which the torque command was clipped.
         momentum_clips: (k,) steps at which the momentum limit cut the torque.
-        time_at_limit: (k,) [s] time spent with ``|Ω| >= Ω_max`` (within 1e-12 relative).
+        time_at_limit: (k,) [s] time at the momentum limit (cut by it, or within 1e-6 of it).
         peak_fraction: (k,) peak of ``|J_s Ω| / h_max`` [-].
     """
 
@@ -54,6 +55,10 @@ class WheelLimits:
         self.max_torque = np.array([w.max_torque for w in wheels])
         self.max_speed = np.array([w.max_speed for w in wheels])
         self.spin_inertia = np.array([w.spin_inertia for w in wheels])
+        # Python floats for the per-wheel loop of apply (indexing a numpy array costs more).
+        self._max_torque = self.max_torque.tolist()
+        self._max_speed = self.max_speed.tolist()
+        self._spin = self.spin_inertia.tolist()
         k = len(wheels)
         self.torque_clips = np.zeros(k, dtype=int)
         self.momentum_clips = np.zeros(k, dtype=int)
@@ -62,19 +67,38 @@ class WheelLimits:
 
     def apply(self, torque: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """The torques [N m] the motors apply for the commanded ``torque`` (k,) at the wheel
-        speeds ``speed`` (k,) [rad/s]; a non-finite command applies 0 (and counts as clipped)."""
-        command = np.where(np.isfinite(torque), torque, 0.0)
-        clipped = np.clip(command, -self.max_torque, self.max_torque)
-        self.torque_clips += (clipped != command) | ~np.isfinite(torque)
-        # The torque that ends the step exactly at +-Omega_max, for each direction.
-        to_upper = (self.max_speed - speed) * self.spin_inertia / self.dt
-        to_lower = (-self.max_speed - speed) * self.spin_inertia / self.dt
-        applied = np.clip(clipped, np.minimum(to_lower, 0.0), np.maximum(to_upper, 0.0))
-        self.momentum_clips += applied != clipped
-        fraction = np.abs(speed) / self.max_speed
-        self.peak_fraction = np.maximum(self.peak_fraction, fraction)
-        self.time_at_limit += self.dt * (fraction >= 1.0 - 1e-12)
-        return applied
+        speeds ``speed`` (k,) [rad/s]; a non-finite command applies 0 (and counts as clipped).
+
+        A wheel counts as at its limit on a step that the momentum limit cut, or whose speed
+        is within 1e-6 of the limit (a pinned wheel ends its steps a few 1e-8 below it: the
+        base's reaction along its axis). Per wheel in plain Python: for k <= 6 wheels that
+        is ~4 x faster than the dozen small numpy calls it replaces."""
+        applied = []
+        dt = self.dt
+        for j, (command, omega) in enumerate(zip(torque.tolist(), speed.tolist())):
+            limit, top, inertia = self._max_torque[j], self._max_speed[j], self._spin[j]
+            clipped = 0.0 if command != command or abs(command) == math.inf else command
+            clipped = min(max(clipped, -limit), limit)
+            if clipped != command:
+                self.torque_clips[j] += 1
+            # The torque that ends the step exactly at +-Omega_max, for each direction.
+            upper = max((top - omega) * inertia / dt, 0.0)
+            lower = min((-top - omega) * inertia / dt, 0.0)
+            cut = min(max(clipped, lower), upper)
+            at_limit = cut != clipped
+            if at_limit:
+                self.momentum_clips[j] += 1
+            fraction = abs(omega) / top
+            if fraction > self.peak_fraction[j]:
+                self.peak_fraction[j] = fraction
+            if at_limit or fraction >= 1.0 - AT_LIMIT_TOLERANCE:
+                self.time_at_limit[j] += dt
+            applied.append(cut)
+        return np.array(applied)
+
+
+#: Relative distance to the speed limit within which a wheel counts as at its limit.
+AT_LIMIT_TOLERANCE = 1e-6
 
 
 def wheel_attitude_torques(axes: np.ndarray, base_inertia: np.ndarray, R_WB: np.ndarray,
