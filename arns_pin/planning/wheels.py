@@ -38,14 +38,8 @@ from pydantic import Field
 from ..model import SpaceRobot
 from ..momentum import coupling_from_map
 from ..plugins import Table
-from .base import (
-    Measurement,
-    Planner,
-    PlannerStep,
-    RNSSettings,
-    momentum_base_rate,
-    rns_joint_rates,
-)
+from .base import Measurement, Planner, PlannerStep, RNSSettings, rns_joint_rates
+from .rns import RNSPlanner
 
 __all__ = ["WheelControlTable", "WheelSharing", "WheelsPDPlanner", "WheelsRNSPlanner"]
 
@@ -148,9 +142,10 @@ class WheelSharing:
         return self.unload_gain * (target - wheels.momentum_per_wheel)
 
 
-class WheelsRNSPlanner(Planner):
+class WheelsRNSPlanner(RNSPlanner):
     """``rns_oracle_wheels``: the module docstring's sharing with Pinocchio's exact captured
-    coupling (a reference, like ``rns_oracle``).
+    coupling (a reference, like ``rns_oracle``, whose believed base it keeps: the arm view's
+    ``H_w⁻¹ (L_arm − H_wphi q̇)``).
 
     Args:
         robot: The true arm view, target attached.
@@ -161,8 +156,7 @@ class WheelsRNSPlanner(Planner):
     name = "rns_oracle_wheels"
 
     def __init__(self, robot: SpaceRobot, settings: RNSSettings, table: WheelControlTable):
-        super().__init__(settings)
-        self.robot, self.data = robot, robot.model.createData()
+        super().__init__(robot, settings)
         self.sharing = WheelSharing(robot, table, self.name)
 
     def reset(self, meas: Measurement) -> None:
@@ -179,11 +173,3 @@ class WheelsRNSPlanner(Planner):
         torque = self.sharing.torques(meas.q, coupling.H_wphi, L_arm + meas.wheels.momentum,
                                       back, meas.wheels)
         return PlannerStep(qdot_d, coupling, L_arm, wheel_torque=torque)
-
-    def believed_base_rate(self, meas: Measurement) -> np.ndarray:
-        """The truth's: ``H_w⁻¹ (L_arm − H_wphi q̇)`` (the measured ``ω_b`` to round-off)."""
-        data = self.__dict__.get("_belief_data") or self.__dict__.setdefault(
-            "_belief_data", self.robot.model.createData())
-        coupling = coupling_from_map(self.robot.model, data, meas.q)
-        L_arm = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
-        return momentum_base_rate(coupling.H_w, coupling.H_wphi, L_arm, meas.v[6:])
