@@ -734,11 +734,11 @@ def _tanh_half_from_negative(neg_z: np.ndarray) -> np.ndarray:
     """In place: ``T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1`` from ``-z``.
 
     Four passes (``exp``, add, divide, subtract) instead of one ``np.tanh``: numpy's float32
-    ``exp`` is its cheapest transcendental, and on Table 2's blocks the four measured 0.63-0.68
-    of ``np.tanh``'s time (``benchmarks/ssade_floor.py``). The error is absolute, a few
-    ``2^-24`` (``tanh``'s is relative), which is what the Gram matrix of ``[T; 1; t]`` needs
-    (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits: ``exp`` overflowing to ``inf``
-    gives -1, a zero padding column (``-z = 0``) gives 0.
+    ``exp`` is its cheapest transcendental, and on Table 2's blocks the four measured 0.65-0.83
+    of ``np.tanh``'s time (five runs of ``benchmarks/ssade_floor.py`` on the shared machine).
+    The error is absolute, a few ``2^-24`` (``tanh``'s is relative), which is what the Gram
+    matrix of ``[T; 1; t]`` needs (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits:
+    ``exp`` overflowing to ``inf`` gives -1, a zero padding column (``-z = 0``) gives 0.
     """
     with np.errstate(over="ignore"):  # exp overflow -> inf -> T = -1, exact
         np.exp(neg_z, out=neg_z)
