@@ -16,9 +16,13 @@ At Table 2's budget on ``paper_planar`` (30 individuals, 60 hidden nodes, ~1000 
    both blocks), the cheapest transcendental numpy evaluates: the activations are necessary
    work too, and no BLAS call does them, so ``BLAS + activations`` is a second floor, reported
    beside the first (not instead of it);
-4. times the activation step itself both ways on the fitness's node blocks: ``np.tanh`` of
-   ``z / 2`` (one pass, the library's step 2 until issue 24) and the ``exp`` form the
-   library uses now (:func:`arns_pin.control.elm._tanh_half_from_negative`, four passes);
+4. times steps 2-4 each way the library could take them, on the fitness's own work arrays:
+   the activation by ``np.tanh`` of ``z / 2`` (one pass, the library's step 2 before) or by
+   the ``exp`` form it uses now (:func:`arns_pin.control.elm._tanh_half_from_negative`, four
+   passes); the Gram matrices by numpy's batched ``h h^T`` (``syrk``), by a GEMM of two
+   buffers, by one SciPy ``ssyrk`` per individual; the factorizations by one ``dposv`` per
+   individual, numpy's batched Cholesky, numpy's batched LU; the whole population per pass
+   or one individual per pass (blocks in L2);
 5. times the library's fitness (the search's evaluator, kept across calls), and a whole
    SSADE training of one joint (:func:`arns_pin.control.train_elm`, ``--generations``), and
    reports both as ratios to both floors: fitness / floor, and (training / generations) /
@@ -30,6 +34,17 @@ printed. A generation of the training is timed from the progress callback, each 
 median is the statistic comparable with a best-of (a burst of the machine's load moves the
 mean, not the median), the mean (the whole training's time) is printed beside it.
 Run: ``python benchmarks/ssade_floor.py [--generations 1000] [--samples 1000]``.
+
+Measured (issue 24, five runs on the shared 2-core machine, load average 3-12; BLAS floor
+1.35-2.0 ms, BLAS + activations floor 3.8-5.5 ms): the ``exp`` form 0.65-0.83 of ``np.tanh``'s
+time; the fitness 4.1-5.5 x the BLAS floor (1.5-1.7 x BLAS + activations); a training
+generation 4.8-6.4 x (1.7-2.3 x). The 3 x goal on the BLAS floor is not met: the activations
+alone, at numpy's float32 ``exp`` rate (0.5-0.7 G/s here, against 52-76 GFLOP/s for
+``sgemm``), cost 1.8-2.2 x that floor, so only a compiled activation (a SIMD ``exp`` or
+``tanh`` fused with the GEMM) could reach it. The alternatives of steps 3 and 4 are not
+faster: ``syrk`` is numpy's choice already, SciPy's per individual ~2 x slower, numpy's
+batched Cholesky as fast as the ``dposv`` loop for the factor alone, its batched LU ~1.8 x
+slower; one individual per pass is within the noise of the whole population.
 """
 
 from __future__ import annotations
