@@ -37,14 +37,14 @@ Run: ``python benchmarks/ssade_floor.py [--generations 1000] [--samples 1000]``.
 
 Measured (issue 24, five runs on the shared 2-core machine, load average 3-12; BLAS floor
 1.35-2.0 ms, BLAS + activations floor 3.8-5.5 ms): the ``exp`` form 0.65-0.83 of ``np.tanh``'s
-time; the fitness 4.1-5.5 x the BLAS floor (1.5-1.7 x BLAS + activations); a training
-generation 4.8-6.4 x (1.7-2.3 x). The 3 x goal on the BLAS floor is not met: the activations
-alone, at numpy's float32 ``exp`` rate (0.5-0.7 G/s here, against 52-76 GFLOP/s for
-``sgemm``), cost 1.8-2.2 x that floor, so only a compiled activation (a SIMD ``exp`` or
-``tanh`` fused with the GEMM) could reach it. The alternatives of steps 3 and 4 are not
-faster: ``syrk`` is numpy's choice already, SciPy's per individual ~2 x slower, numpy's
-batched Cholesky as fast as the ``dposv`` loop for the factor alone, its batched LU ~1.8 x
-slower; one individual per pass is within the noise of the whole population.
+time; the fitness 4.1-5.5 x the BLAS floor (1.5-1.7 x BLAS + activations); a training generation
+4.8-6.4 x (1.7-2.3 x). The 3 x goal on the BLAS floor is not met: the activations alone, at
+numpy's float32 ``exp`` rate (0.5-0.7 G/s here, against 52-76 GFLOP/s for ``sgemm``), cost
+1.8-2.2 x that floor, so it takes a compiled activation (a SIMD ``exp`` or ``tanh``, best fused
+with the GEMM; not measured here) to come near it. The alternatives of steps 3 and 4 are not
+faster: ``syrk`` is numpy's choice already, SciPy's per individual ~2 x slower, numpy's batched
+Cholesky as fast as the ``dposv`` loop for the factor alone, its batched LU ~1.8 x slower; one
+individual per pass is within the noise of the whole population.
 """
 
 from __future__ import annotations
