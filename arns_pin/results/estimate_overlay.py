@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.result import SimResult
+from .animation import key_pose
 
 __all__ = ["BELIEVED_ARROW", "GHOST_RGBA", "TRUE_ARROW", "EstimateDrawing", "draw_estimate",
            "estimate_status", "legend_html"]
@@ -188,8 +189,8 @@ def draw_estimate(vis, anim, robot, result: SimResult, indices: np.ndarray, root
         com = pin.centerOfMass(model, true_data, result.q[indices[i]])
         with anim.at_frame(vis, i) as frame:
             for gid, node in enumerate(names):
-                frame[node].set_transform(gdata.oMg[gid].homogeneous)
-            frame[f"{root}/{GHOST_AXES}"].set_transform(data.oMf[robot.base_frame_id].homogeneous)
+                key_pose(frame[node], gdata.oMg[gid])
+            key_pose(frame[f"{root}/{GHOST_AXES}"], data.oMf[robot.base_frame_id])
             if not bool(np.all(shown)):  # a visibility track only where the ghost hides
                 frame[f"{root}/{GHOST_NODE}"].set_property("visible", "boolean", bool(shown[i]))
                 frame[f"{root}/{GHOST_AXES}"].set_property("visible", "boolean", bool(shown[i]))
@@ -197,7 +198,7 @@ def draw_estimate(vis, anim, robot, result: SimResult, indices: np.ndarray, root
                 finite = bool(np.isfinite(L).all())
                 vector = L if finite else np.zeros(3)
                 node = frame[f"{root}/{ARROWS}/{name}"]
-                node.set_transform(_arrow_transform(com, vector))
+                key_pose(node, _arrow_transform(com, vector))
                 node.set_property("scale", "vector3",
                                   [1.0, max(scale * float(np.linalg.norm(vector)), 1e-6), 1.0])
         if stopped_at is None and not shown[i] and indices[i] >= result.capture_index:

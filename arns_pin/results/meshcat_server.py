@@ -309,9 +309,24 @@ def _release(process: subprocess.Popen, reader: threading.Thread, stderr) -> Non
     stderr.close()
 
 
+def pack_command(data: dict) -> bytes:
+    """A lowered meshcat command as msgpack bytes, the same bytes as meshcat's own
+    ``umsgpack.packb`` (its numpy arrays are ``umsgpack.Ext``, packed as the same extension
+    types) from the C packer: a replay's animation is ~10^5 keys, which pure-Python umsgpack
+    packs at ~10 us each."""
+    import msgpack
+    import umsgpack
+
+    def extension(obj):
+        if isinstance(obj, umsgpack.Ext):
+            return msgpack.ExtType(obj.type, obj.data)
+        raise TypeError(f"meshcat command holds an unpackable {type(obj).__name__}")
+
+    return msgpack.packb(data, default=extension, use_bin_type=True)
+
+
 def _offline_window():
     _import_meshcat()
-    import umsgpack
     from meshcat.servers.tree import SceneTree
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
     from meshcat.visualizer import ViewerWindow
@@ -350,7 +365,7 @@ def _offline_window():
             data = command.lower()
             reply = self.bridge.request(
                 [data["type"].encode("utf-8"), data["path"].encode("utf-8"),
-                 umsgpack.packb(data)]
+                 pack_command(data)]
             )
             if reply != b"ok":
                 raise ViewerError(f"meshcat rejected a {data['type']} command: {reply!r}")

@@ -50,6 +50,7 @@ import numpy as np
 
 from ..exceptions import ArnsPinError, ViewerError
 from ..sim.result import SimResult
+from .animation import key_pose
 from .estimate_overlay import EstimateDrawing, draw_estimate, estimate_status, legend_html
 from .meshcat_server import (
     DEFAULT_WEB_PORT,
@@ -342,8 +343,8 @@ def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
                 M = gdata.oMg[gid]
                 lo = np.minimum(lo, M.translation - radii[gid])
                 hi = np.maximum(hi, M.translation + radii[gid])
-                frame[node].set_transform(M.homogeneous)
-            frame[f"{ROOT_NODE}/base_axes"].set_transform(data.oMf[robot.base_frame_id].homogeneous)
+                key_pose(frame[node], M)
+            key_pose(frame[f"{ROOT_NODE}/base_axes"], data.oMf[robot.base_frame_id])
     lo, hi = np.minimum(lo, trail.min(axis=0)), np.maximum(hi, trail.max(axis=0))
     return trail, (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..exceptions import ViewerError
 from ..sim.result import SimResult
+from .animation import key_pose
 from .wheel_log import at_limit, momentum_fraction, wheel_table
 
 __all__ = ["BASE_ALPHA", "LIMIT_COLOUR", "WHEEL_COLOUR", "WHEEL_NODE", "WheelDrawing",
@@ -185,7 +186,7 @@ def draw_wheels(vis, anim, robot, result: SimResult, indices: np.ndarray,
         with anim.at_frame(vis, i) as frame:
             for j, path in enumerate(paths):
                 local = pin.SE3(aligned[j] @ _spin_y(float(angles[i, j])), np.zeros(3))
-                frame[path].set_transform((base * mounts[j] * local).homogeneous)
+                key_pose(frame[path], base * mounts[j] * local)
                 frame[f"{path}/limit"].set_property("visible", "boolean", bool(red[i, j]))
                 frame[f"{path}/disc"].set_property("visible", "boolean", not red[i, j])
     for j, path in enumerate(paths):  # the first frame, before the animation runs
