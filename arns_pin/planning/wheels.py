@@ -25,6 +25,23 @@ locked inertia ``I_b = R_WBᵀ H_w``, base axes).
    ``L_arm = H_wphi q̇_r``, so the RNS rate is ``H_wphi⁺ H_wphi q̇_r + (I − H_wphi⁺ H_wphi) q̇_r
    = q̇_r``: the arm moves back along ``q̇_r`` with the base still, and ``θ → θ_0``.
 
+   **The return waits for the torque the takeover leaves.** Split the torque of step 2 into
+   the takeover ``τ_L = k_u (G⁺ R_WBᵀ L_g − J_s Ω)`` and the return's part
+   ``τ_r = −k_u G⁺ R_WBᵀ H_wphi q̇_r``. The return's momentum ``H_wphi q̇_r`` is not small: panda
+   moving back at 0.4 rad/s with a 5 kg target holds about 1 N m s, as much as the capture. The
+   plant clips ``τ_L + τ_r`` at ``τ_max``, and measured over the campaign's draws the clipped
+   wheels then lag ``h_w*`` while the arm, moving by ``H_wphi⁺ (L_arm − H_wphi q̇_r)`` rather
+   than ``q̇_r``, changes ``H_wphi`` and so ``h_w*`` itself: at ``k_r = 0.3 1/s`` the largest
+   target drove the arm into its joint limits and turned the base 0.063 rad. So the wheels apply
+   ``τ = τ_L + σ τ_r`` with the largest ``σ ∈ [0, 1]`` for which no wheel's torque exceeds
+   ``max(τ_max, |τ_L|)`` (:func:`return_share`, closed form per wheel): the return takes only
+   the torque the takeover leaves and never deepens a saturation (a reference governor on the
+   return). The wheels then hold ``h_w* = L_g − σ H_wphi q̇_r``, the RNS rate is
+   ``σ H_wphi⁺ H_wphi q̇_r + (I − H_wphi⁺ H_wphi) q̇_r``: the null-space part of the return
+   is free (it stores no momentum) and never waits, the range part goes at ``σ``. Both move
+   ``θ`` toward ``θ_0``: ``(θ − θ_0)ᵀ q̇ = −k_r (θ − θ_0)ᵀ (σ P + I − P) (θ − θ_0) ≤ 0``
+   (``P = H_wphi⁺ H_wphi``).
+
 While the wheels are at their momentum limit, the arm keeps what they cannot hold: nothing is
 dropped, and the metrics report the time at the limit.
 """
@@ -69,13 +86,28 @@ def _robot_wheels(robot: SpaceRobot, name: str):
 
 
 class _WheelGeometry:
-    """The wheels' axes ``G`` (3, k), ``G⁺`` and spin inertias ``J_s`` (k,), base axes."""
+    """The wheels' axes ``G`` (3, k), ``G⁺``, spin inertias ``J_s`` (k,) [kg m^2] and torque
+    limits (k,) [N m], base axes."""
 
     def __init__(self, robot: SpaceRobot, name: str):
         rotors = _robot_wheels(robot, name)
         self.axes = np.column_stack([w.axis for w in rotors])
         self.axes_pinv = np.linalg.pinv(self.axes)
         self.spin_inertia = np.array([w.spin_inertia for w in rotors])
+        self.max_torque = tuple(float(w.max_torque) for w in rotors)
+
+
+def return_share(takeover: np.ndarray, demand: np.ndarray, max_torque: tuple[float, ...]) -> float:
+    """The largest ``σ`` in [0, 1] with ``|τ_L,i + σ τ_r,i| <= max(τ_max,i, |τ_L,i|)`` on every
+    wheel (step 3 of the module docstring): the return may use the torque the takeover leaves,
+    and never deepens a wheel's saturation. ``takeover`` ``τ_L`` and ``demand`` ``τ_r`` (k,)
+    [N m], ``max_torque`` (k,) [N m]. Per wheel in plain Python (k <= 6 floats)."""
+    share = 1.0
+    for a, b, limit in zip(takeover.tolist(), demand.tolist(), max_torque):
+        if b != 0.0:
+            bound = max(limit, abs(a))
+            share = min(share, (bound - a) / b if b > 0.0 else (bound + a) / -b)
+    return share
 
 
 class WheelsPDPlanner(Planner):
@@ -126,9 +158,11 @@ class WheelSharing:
         self.model = robot.model
         self.unload_gain, self.return_gain = table.unload_gain, table.return_gain
         self.q_nominal: np.ndarray | None = None
+        self.share = 1.0
 
     def reset(self, meas: Measurement) -> None:
         self.q_nominal = meas.q.copy()
+        self.share = 1.0
 
     def return_rate(self, q: np.ndarray) -> np.ndarray:
         """``q̇_r = −k_r (θ − θ_0)`` (n,) [rad/s] (``pin.difference``: continuous joints too)."""
@@ -136,10 +170,15 @@ class WheelSharing:
 
     def torques(self, q: np.ndarray, H_wphi: np.ndarray, L_g: np.ndarray,
                 return_rate: np.ndarray, wheels) -> np.ndarray:
-        """``τ = k_u (G⁺ R_WBᵀ (L_g − H_wphi q̇_r) − J_s Ω)`` (k,) [N m]; ``L_g`` world [N m s]."""
-        R = pin.Quaternion(q[3:7]).toRotationMatrix()
-        target = self.wheels.axes_pinv @ (R.T @ (L_g - H_wphi.dot(return_rate)))
-        return self.unload_gain * (target - wheels.momentum_per_wheel)
+        """``τ = τ_L + σ τ_r`` (k,) [N m]: the takeover ``τ_L = k_u (G⁺ R_WBᵀ L_g − J_s Ω)``, the
+        return's share ``τ_r = −k_u G⁺ R_WBᵀ H_wphi q̇_r`` scaled by :func:`return_share`;
+        ``L_g`` world [N m s]. ``self.share`` keeps this step's ``σ``."""
+        R_T = pin.Quaternion(q[3:7]).toRotationMatrix().T
+        pinv, gain = self.wheels.axes_pinv, self.unload_gain
+        takeover = gain * (pinv @ (R_T @ L_g) - wheels.momentum_per_wheel)
+        demand = -gain * (pinv @ (R_T @ H_wphi.dot(return_rate)))
+        self.share = return_share(takeover, demand, self.wheels.max_torque)
+        return takeover + self.share * demand
 
 
 class WheelsRNSPlanner(RNSPlanner):
