@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 __all__ = [
     "FIGURES",
     "MAX_POINTS",
+    "draw_figure",
+    "figure_cost",
     "fig6_momentum",
     "fig7_attitude",
     "fig8_tracking",
@@ -509,6 +511,16 @@ FIGURES: dict[str, Callable[[dict[str, SimResult]], Figure | None]] = {
 #: Relative drawing cost of each figure (measured: Fig. 7's ten panels take the longest), so a
 #: pool draws the longest first.
 _DRAW_COST = {"fig7_attitude.png": 3.0, "ssade_convergence.png": 1.5}
+
+
+def figure_cost(filename: str) -> float:
+    """A figure's expected drawing cost, relative (:data:`_DRAW_COST`; 1 if not listed)."""
+    return _DRAW_COST.get(filename, 1.0)
+
+
+def draw_figure(filename: str, results: dict[str, SimResult], out: Path) -> Path | None:
+    """Draw one figure of :data:`FIGURES` into ``out`` (which exists); ``None`` without data."""
+    return _draw(filename, results, out)
 
 
 def _draw(filename: str, results: dict[str, SimResult], out: Path) -> Path | None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import base64
 import html
+import multiprocessing
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +31,7 @@ from pathlib import Path
 from ..exceptions import SimulationError
 from ..scenario import ControllerTable, Scenario
 from ..sim.result import SimResult
-from .figures import write_figures
+from .figures import FIGURES, draw_figure, figure_cost, write_figures
 from .run_source import find_run_scenario
 
 __all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "write_report"]
@@ -262,31 +263,101 @@ def _estimating(results: dict[str, SimResult]) -> list[str]:
             if (r.meta.get("believed_base") or {}).get("available")]
 
 
-def estimate_panels(metrics: dict, out: Path, results: dict[str, SimResult],
-                    problems: list[str]) -> list[EstimatePanel]:
-    """The panels of the estimating runs; writes ``out/replays/RUN.html`` of each (a replay
-    that cannot be built, e.g. without the robot's files, is a line in ``problems``)."""
+def _panel(name: str, result: SimResult, metrics: dict, out: Path,
+           robots: dict) -> tuple[EstimatePanel, str | None]:
+    """One estimating run's panel and ``out/replays/RUN.html``; the problem line if the replay
+    cannot be built (e.g. without the robot's files). ``robots`` caches the rebuilt robot (the
+    runs of a folder share the scenario's robot)."""
     from ..exceptions import ArnsPinError
     from .coupling_plot import coupling_components
     from .viewer import RunToView, load_scene, offline_visualizer, replay_page, robot_for_run
 
-    panels, robot = [], None
+    replay, problem = f"replays/{name}.html", None
+    try:
+        if "robot" not in robots:
+            robots["robot"] = robot_for_run(RunToView(name, result, metrics, out))
+        vis = offline_visualizer()
+        scene = load_scene(vis, robots["robot"], result, estimate=True)
+        (out / "replays").mkdir(exist_ok=True)
+        (out / replay).write_text(replay_page(vis.static_html(), result, scene),
+                                  encoding="utf-8")
+    except (ArnsPinError, OSError) as exc:
+        problem, replay = f"{name}: no replay page ({exc})", None
+    return EstimatePanel(name, replay, *coupling_components(result)), problem
+
+
+def estimate_panels(metrics: dict, out: Path, results: dict[str, SimResult],
+                    problems: list[str]) -> list[EstimatePanel]:
+    """The panels of the estimating runs, here one by one; writes ``out/replays/RUN.html`` of
+    each (a replay that cannot be built is a line in ``problems``)."""
+    panels, robots = [], {}
     for name in _estimating(results):
-        result = results[name]
-        replay = f"replays/{name}.html"
-        try:
-            if robot is None:  # the runs of a folder share the scenario's robot
-                robot = robot_for_run(RunToView(name, result, metrics, out))
-            vis = offline_visualizer()
-            scene = load_scene(vis, robot, result, estimate=True)
-            (out / "replays").mkdir(exist_ok=True)
-            (out / replay).write_text(replay_page(vis.static_html(), result, scene),
-                                      encoding="utf-8")
-        except (ArnsPinError, OSError) as exc:
-            problems.append(f"{name}: no replay page ({exc})")
-            replay = None
-        panels.append(EstimatePanel(name, replay, *coupling_components(result)))
+        panel, problem = _panel(name, results[name], metrics, out, robots)
+        panels.append(panel)
+        if problem is not None:
+            problems.append(problem)
     return panels
+
+
+#: What a forked rendering process reads (set before the fork: never pickled, never copied).
+_SHARED: dict[str, object] = {}
+#: The robot a rendering process rebuilt for its panels (one per process).
+_WORKER_ROBOTS: dict = {}
+#: Expected cost of a panel against a figure's 1 (measured: a replay and its coupling plot take
+#: 2-3 figures' time), so a pool starts the panels and the long figures first.
+_PANEL_COST = 2.5
+
+
+def _render_shared(payload: tuple[str, str]):
+    kind, name = payload
+    results, out = _SHARED["results"], _SHARED["out"]
+    if kind == "figure":
+        return draw_figure(name, results, out / "figures")
+    return _panel(name, results[name], _SHARED["metrics"], out, _WORKER_ROBOTS)
+
+
+def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: list[str],
+           jobs: int = 1) -> tuple[list[Path], list[EstimatePanel]]:
+    """The figures (:func:`~.figures.write_figures`) and the estimate panels, drawn together on
+    ``jobs`` processes forked from this one (the logs are shared, not sent), longest first; one
+    by one here for ``jobs`` 1 or without ``fork``. A task that failed in a worker is drawn
+    again here, so that its error is raised as it is."""
+    from ..schedule import Task, execute
+
+    if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return (write_figures(results, out / "figures", jobs=1),
+                estimate_panels(metrics, out, results, problems))
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    tasks = [Task(f"figure:{name}", figure_cost(name), payload=("figure", name))
+             for name in FIGURES]
+    tasks += [Task(f"panel:{name}", _PANEL_COST, payload=("panel", name))
+              for name in _estimating(results)]
+    done: dict = {}
+    _SHARED.update(results=results, out=out, metrics=metrics)
+    try:
+        execute(tasks, _render_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
+                context=multiprocessing.get_context("fork"), in_workers=True)
+    finally:
+        _SHARED.clear()
+    values = {task.key: (done[task.key].value if done[task.key].error is None
+                         else _render_again(task.payload, metrics, out, results))
+              for task in tasks}
+    figures = [values[f"figure:{name}"] for name in FIGURES if values[f"figure:{name}"]]
+    panels = []
+    for name in _estimating(results):
+        panel, problem = values[f"panel:{name}"]
+        panels.append(panel)
+        if problem is not None:
+            problems.append(problem)
+    return figures, panels
+
+
+def _render_again(payload: tuple[str, str], metrics: dict, out: Path,
+                  results: dict[str, SimResult]):
+    kind, name = payload
+    if kind == "figure":
+        return draw_figure(name, results, out / "figures")
+    return _panel(name, results[name], metrics, out, {})
 
 
 def _estimate_markdown(panels: list[EstimatePanel]) -> list[str]:
@@ -374,10 +445,9 @@ def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = Fal
     results, problems = load_runs(metrics, out)
     meta = next(iter(results.values())).meta if results else None
     scenario = find_run_scenario(metrics, out, meta)
-    figures = write_figures(results, out / "figures", jobs=jobs)
+    figures, panels = render(metrics, out, results, problems, jobs) if results else ([], [])
     paper_table = scenario.report.paper_table if scenario is not None else "table3"
     tables = [arns_table(metrics, results), tracking_table(metrics, results, paper_table)]
-    panels = estimate_panels(metrics, out, results, problems)
     md_path, html_path = out / "report.md", out / "report.html"
     md_path.write_text(_markdown(metrics, scenario, results, tables, figures, problems, panels),
                        encoding="utf-8")
