@@ -273,17 +273,18 @@ def _panel(name: str, result: SimResult, metrics: dict, out: Path,
     from .viewer import RunToView, load_scene, offline_visualizer, replay_page, robot_for_run
 
     replay, problem = f"replays/{name}.html", None
+    components = coupling_components(result)  # in the report and in the replay page
     try:
         if "robot" not in robots:
             robots["robot"] = robot_for_run(RunToView(name, result, metrics, out))
         vis = offline_visualizer()
         scene = load_scene(vis, robots["robot"], result, estimate=True)
         (out / "replays").mkdir(exist_ok=True)
-        (out / replay).write_text(replay_page(vis.static_html(), result, scene),
-                                  encoding="utf-8")
+        page = replay_page(vis.static_html(), result, scene, components=components)
+        (out / replay).write_text(page, encoding="utf-8")
     except (ArnsPinError, OSError) as exc:
         problem, replay = f"{name}: no replay page ({exc})", None
-    return EstimatePanel(name, replay, *coupling_components(result)), problem
+    return EstimatePanel(name, replay, *components), problem
 
 
 def estimate_panels(metrics: dict, out: Path, results: dict[str, SimResult],

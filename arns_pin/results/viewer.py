@@ -451,10 +451,13 @@ _CORNER_STYLE = """<style>
 </style>"""
 
 
-def replay_page(meshcat_page: str, result: SimResult, scene: Scene, link: bool = True) -> str:
+def replay_page(meshcat_page: str, result: SimResult, scene: Scene, link: bool = True,
+                components: tuple[str, str] | None = None) -> str:
     """meshcat's static page of ``scene`` with the legend and caption, and, where the estimate
     was drawn, the coupling plot beside it, its cursor linked to the animation clock
-    (``link``; :mod:`.coupling_plot`): one self-contained page."""
+    (``link``; :mod:`.coupling_plot`): one self-contained page. ``components``: the plot's
+    ``coupling_components(result)`` if the caller has them already (the report embeds the
+    same plot)."""
     from .coupling_plot import bokeh_resources, coupling_components, link_script
 
     legend = legend_html(result, scene.estimate, scene.note)
@@ -464,7 +467,7 @@ def replay_page(meshcat_page: str, result: SimResult, scene: Scene, link: bool =
     if scene.estimate is None:
         head, body = _CORNER_STYLE, f'<div id="arns-panel">{legend}</div>'
     else:
-        script, div = coupling_components(result)
+        script, div = components if components is not None else coupling_components(result)
         head = _SIDE_PANEL_STYLE + bokeh_resources()
         body = (f'<div id="arns-panel">{legend}{div}</div>{script}'
                 + (link_script(float(result.t[0])) if link else ""))
