@@ -52,10 +52,13 @@ def saturating_run():
 def test_momentum_is_conserved_through_capture_spin_up_and_saturation(saturating_run):
     result = saturating_run
     wheels = result.meta["wheels"]
-    # The case is the one asked for: every wheel torque-clipped, and the two that the target's
-    # momentum (about x and z) loads held at their momentum limit.
-    assert min(wheels["torque_clips"]) > 100
-    assert sorted(c > 0 for c in wheels["momentum_clips"]) == [False, True, True]
+    # The case is the one asked for: the two wheels that the target's momentum (about x and z)
+    # loads torque-clipped and held at their momentum limit. The third (y) holds almost none of
+    # it, and the arm's return may not push it past its torque (the return's governor,
+    # arns_pin/planning/wheels.py): never clipped.
+    torque_clips, momentum_clips = wheels["torque_clips"], wheels["momentum_clips"]
+    assert torque_clips[0] > 100 and torque_clips[2] > 100 and torque_clips[1] == 0
+    assert momentum_clips[0] > 0 and momentum_clips[2] > 0 and momentum_clips[1] == 0
     assert max(wheels["time_at_limit_s"]) > 0.05
     after = result.capture_index
     L = _total_angular_momentum(result)[after:]
