@@ -190,12 +190,20 @@ def mujoco_rk4_us(scenario: str, number: int) -> float | str:
 def mujoco_model(scenario: str):
     """``(MjModel, MjData)``: the scenario's URDF, geometry stripped, a free joint at the root,
     zero gravity, RK4 at 1 ms, all velocities 0.1 (needs ``mujoco``)."""
-    import mujoco
 
     robot = scenario_robot(scenario)
+    return free_floating_mujoco(robot, _strip_geometry(Path(robot.urdf_path)))
+
+
+def free_floating_mujoco(robot, urdf_text: str, add_bodies=None):
+    """``(MjModel, MjData)`` of ``urdf_text``: a free joint at the root, the satellite's mass
+    and inertia on it (``robot.base``), zero gravity, RK4 at 1 ms, all velocities 0.1;
+    ``add_bodies(root)`` adds bodies to the root before compiling (needs ``mujoco``)."""
+    import mujoco
+
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "robot.urdf"
-        path.write_text(_strip_geometry(Path(robot.urdf_path)))
+        path.write_text(urdf_text, encoding="utf-8")
         spec = mujoco.MjSpec.from_file(str(path))
     spec.option.gravity = [0.0, 0.0, 0.0]
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
@@ -207,6 +215,8 @@ def mujoco_model(scenario: str):
         root.mass = robot.base.mass
         root.fullinertia = [J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
         root.explicitinertial = True
+    if add_bodies is not None:
+        add_bodies(root)
     model = spec.compile()
     data = mujoco.MjData(model)
     data.qvel[:] = 0.1

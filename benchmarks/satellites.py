@@ -36,7 +36,6 @@ import argparse
 import os
 import re
 import sys
-import tempfile
 import time
 import timeit
 from pathlib import Path
@@ -50,6 +49,9 @@ from arns_pin.model import attach_payload
 from arns_pin.scenario import load_scenario
 from arns_pin.sim import Plant, native, simulate
 from arns_pin.sim.wheeled import WheeledPlant
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from loop import free_floating_mujoco  # noqa: E402  (benchmarks/loop.py: the MuJoCo anchor)
 
 #: (scenario, label): the single-arm row first, the anchor of the other two.
 MODELS = (("panda_satellite", "single arm"), ("wheeled_satellite", "wheeled (3 wheels)"),
@@ -137,26 +139,8 @@ def mujoco_model(scenario: str):
     except ImportError:
         return None
     robot = build_run(load_scenario(scenario)).simulated
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "robot.urdf"
-        path.write_text(_mujoco_urdf(Path(robot.urdf_path), robot.locked_joints),
-                        encoding="utf-8")
-        spec = mujoco.MjSpec.from_file(str(path))
-    spec.option.gravity = [0.0, 0.0, 0.0]
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
-    spec.option.timestep = 1e-3
-    root = spec.worldbody.first_body()
-    root.add_freejoint()
-    if robot.base is not None:  # the satellite the arm is mounted on
-        J = robot.base.inertia
-        root.mass = robot.base.mass
-        root.fullinertia = [J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
-        root.explicitinertial = True
-    _add_wheels(mujoco, root, robot.wheels)
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    data.qvel[:] = 0.1
-    return model, data
+    text = _mujoco_urdf(Path(robot.urdf_path), robot.locked_joints)
+    return free_floating_mujoco(robot, text, lambda root: _add_wheels(mujoco, root, robot.wheels))
 
 
 def mujoco_call(scenario: str) -> tuple | None:
