@@ -188,7 +188,26 @@ def momentum_target(coupling: Coupling, L_g: np.ndarray, omega_des: np.ndarray) 
     return L_g if omega_des is ZERO_RATE else L_g - coupling.H_w @ omega_des
 
 
-class DualArmOraclePlanner(RNSPlanner):
+class _MissionTaskPlanner:
+    """What every dual-arm planner adds to its parent (before it in the MRO): the mission task
+    (``task``, its monitor for the loop metrics), reset with the planner, and its record as
+    the planner's report."""
+
+    def __init__(self, *args, task: DualArmTask, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.task = task
+        self.task_monitor = task.monitor
+
+    def reset(self, meas: Measurement) -> None:
+        super().reset(meas)
+        self.task.reset(meas)
+
+    def report(self) -> dict:
+        """What the plans left undone (:class:`~.mission.PriorityRecord`)."""
+        return self.task.record.report()
+
+
+class DualArmOraclePlanner(_MissionTaskPlanner, RNSPlanner):
     """``rns_oracle_dual`` (and ``rns_oracle_dual_held``): the module docstring's plan with
     Pinocchio's exact captured coupling.
 
@@ -201,13 +220,7 @@ class DualArmOraclePlanner(RNSPlanner):
     name = "rns_oracle_dual"
 
     def __init__(self, captured: SpaceRobot, task: DualArmTask, settings: RNSSettings):
-        super().__init__(captured, settings)
-        self.task = task
-        self.task_monitor = task.monitor
-
-    def reset(self, meas: Measurement) -> None:
-        super().reset(meas)
-        self.task.reset(meas)
+        super().__init__(captured, settings, task=task)
 
     def plan(self, meas: Measurement) -> PlannerStep:
         coupling = coupling_from_map(self.robot.model, self.data, meas.q)
@@ -215,22 +228,9 @@ class DualArmOraclePlanner(RNSPlanner):
         target = momentum_target(coupling, L_g, self.omega_des(meas))
         return PlannerStep(self.task.rates(meas, coupling, target), coupling, L_g)
 
-    def report(self) -> dict:
-        """What the plans left undone (:class:`~.mission.PriorityRecord`)."""
-        return self.task.record.report()
 
-
-class _DualARNS:
+class _DualARNS(_MissionTaskPlanner):
     """The ARNS regression of :mod:`.arns` (its update, its estimate) under the dual-arm plan."""
-
-    def __init__(self, *args, task: DualArmTask, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.task = task
-        self.task_monitor = task.monitor
-
-    def reset(self, meas: Measurement) -> None:
-        super().reset(meas)
-        self.task.reset(meas)
 
     def _update_if_due(self, meas: Measurement, nominal: Coupling) -> None:
         """:meth:`ARNSPlanner.plan`'s estimator update, on its schedule."""
@@ -250,9 +250,6 @@ class _DualARNS:
         target = momentum_target(coupling, L_g, self.omega_des(meas))
         return PlannerStep(self.task.rates(meas, coupling, target), coupling, L_g, *self._last)
 
-    def report(self) -> dict:
-        return self.task.record.report()
-
 
 class DualAttitudeARNSPlanner(_DualARNS, AttitudeARNSPlanner):
     """``arns_<estimator>_dual`` on the attitude regression (``[planner] regression``'s
@@ -267,7 +264,7 @@ class DualMomentumARNSPlanner(_DualARNS, ARNSPlanner):
     name = "arns_dual"
 
 
-class DualArmInertialPlanner(InertialARNSPlanner):
+class DualArmInertialPlanner(_MissionTaskPlanner, InertialARNSPlanner):
     """``arns_inertial_dual``: the inertial planner's identification (its schedule, trust and
     ramp of the estimated body into ``model_est``) under the dual-arm plan.
 
@@ -278,13 +275,7 @@ class DualArmInertialPlanner(InertialARNSPlanner):
 
     def __init__(self, nominal: SpaceRobot, settings: RNSSettings, *, task: DualArmTask,
                  **kwargs):
-        super().__init__(nominal, settings, **kwargs)
-        self.task = task
-        self.task_monitor = task.monitor
-
-    def reset(self, meas: Measurement) -> None:
-        super().reset(meas)
-        self.task.reset(meas)
+        super().__init__(nominal, settings, task=task, **kwargs)
 
     def plan(self, meas: Measurement) -> PlannerStep:
         if self._scales is None:
@@ -299,6 +290,3 @@ class DualArmInertialPlanner(InertialARNSPlanner):
         target = momentum_target(coupling, L_g, self.omega_des(meas))
         return PlannerStep(self.task.rates(meas, coupling, target), coupling, L_g,
                            self.estimator.forgetting_factor, self._trace_P, self._last_error)
-
-    def report(self) -> dict:
-        return self.task.record.report()
