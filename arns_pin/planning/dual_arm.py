@@ -223,8 +223,7 @@ class DualArmOraclePlanner(_MissionTaskPlanner, RNSPlanner):
         super().__init__(captured, settings, task=task)
 
     def plan(self, meas: Measurement) -> PlannerStep:
-        coupling = coupling_from_map(self.robot.model, self.data, meas.q)
-        L_g = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
+        coupling, L_g = self.measured_coupling(meas)
         target = momentum_target(coupling, L_g, self.omega_des(meas))
         return PlannerStep(self.task.rates(meas, coupling, target), coupling, L_g)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import SpaceRobot
-from ..momentum import coupling_from_map
+from ..momentum import Coupling, coupling_from_map
 from .base import (
     Measurement,
     Planner,
@@ -35,9 +35,16 @@ class RNSPlanner(Planner):
         self.robot = robot
         self.data = robot.model.createData()
 
+    def measured_coupling(self, meas: Measurement, data=None) -> tuple[Coupling, np.ndarray]:
+        """Pinocchio's coupling of ``self.robot`` at the measured ``q`` (into ``data``, default
+        the planner's) and the momentum ``L_g = H_w ω_b + H_wphi q̇`` of the measured ``v``
+        [N m s], world axes: what every oracle plans with."""
+        coupling = coupling_from_map(self.robot.model, self.data if data is None else data,
+                                     meas.q)
+        return coupling, coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
+
     def plan(self, meas: Measurement) -> PlannerStep:
-        coupling = coupling_from_map(self.robot.model, self.data, meas.q)
-        L_g = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
+        coupling, L_g = self.measured_coupling(meas)
         xi_dot = self.settings.null_space(meas.t)
         qdot_d = rns_joint_rates(coupling, L_g, xi_dot, self.omega_des(meas), self.settings,
                                  meas.q)
@@ -49,8 +56,7 @@ class RNSPlanner(Planner):
         measured ``omega_b`` to round-off: the end-to-end check of the believed base."""
         data = self.__dict__.get("_belief_data") or self.__dict__.setdefault(
             "_belief_data", self.robot.model.createData())
-        coupling = coupling_from_map(self.robot.model, data, meas.q)
-        L_g = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
+        coupling, L_g = self.measured_coupling(meas, data)
         return momentum_base_rate(coupling.H_w, coupling.H_wphi, L_g, meas.v[6:])
 
 

@@ -203,8 +203,7 @@ class WheelsRNSPlanner(RNSPlanner):
         self.sharing.reset(meas)
 
     def plan(self, meas: Measurement) -> PlannerStep:
-        coupling = coupling_from_map(self.robot.model, self.data, meas.q)
-        L_arm = coupling.H_w.dot(meas.v[3:6]) + coupling.H_wphi.dot(meas.v[6:])
+        coupling, L_arm = self.measured_coupling(meas)  # the arm view's: wheels locked
         back = self.sharing.return_rate(meas.q)
         xi_dot = self.settings.null_space(meas.t) + back
         qdot_d = rns_joint_rates(coupling, L_arm, xi_dot, self.omega_des(meas), self.settings,
