@@ -158,11 +158,9 @@ class WheelSharing:
         self.model = robot.model
         self.unload_gain, self.return_gain = table.unload_gain, table.return_gain
         self.q_nominal: np.ndarray | None = None
-        self.share = 1.0
 
     def reset(self, meas: Measurement) -> None:
         self.q_nominal = meas.q.copy()
-        self.share = 1.0
 
     def return_rate(self, q: np.ndarray) -> np.ndarray:
         """``q̇_r = −k_r (θ − θ_0)`` (n,) [rad/s] (``pin.difference``: continuous joints too)."""
@@ -172,13 +170,12 @@ class WheelSharing:
                 return_rate: np.ndarray, wheels) -> np.ndarray:
         """``τ = τ_L + σ τ_r`` (k,) [N m]: the takeover ``τ_L = k_u (G⁺ R_WBᵀ L_g − J_s Ω)``, the
         return's share ``τ_r = −k_u G⁺ R_WBᵀ H_wphi q̇_r`` scaled by :func:`return_share`;
-        ``L_g`` world [N m s]. ``self.share`` keeps this step's ``σ``."""
+        ``L_g`` world [N m s]."""
         R_T = pin.Quaternion(q[3:7]).toRotationMatrix().T
         pinv, gain = self.wheels.axes_pinv, self.unload_gain
         takeover = gain * (pinv @ (R_T @ L_g) - wheels.momentum_per_wheel)
         demand = -gain * (pinv @ (R_T @ H_wphi.dot(return_rate)))
-        self.share = return_share(takeover, demand, self.wheels.max_torque)
-        return takeover + self.share * demand
+        return takeover + return_share(takeover, demand, self.wheels.max_torque) * demand
 
 
 class WheelsRNSPlanner(RNSPlanner):
