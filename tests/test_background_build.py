@@ -200,3 +200,22 @@ def test_a_failed_background_build_is_remembered(env, tmp_path):
     assert second.stdout.startswith("python: false failed (1)"), second.stdout
     log = (Path(env["ARNS_PIN_CACHE"]) / "native" / "build.log").read_text()
     assert log.count(": building") == 1, log
+
+
+@pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="no autogroup scheduling")
+def test_the_builder_yields_its_whole_session_to_the_runs():
+    """The builder runs in its own session, so in its own autogroup, and autogroups share the
+    CPU before nice values do: a niced builder still took half of a 2-core machine. It lowers
+    its group's weight too. Read back in a process of a new session, as the builder is."""
+    probe = textwrap.dedent("""\
+        import os
+        from arns_pin.native.__main__ import yield_cpu
+        yield_cpu()
+        print(os.nice(0))
+        print(open("/proc/self/autogroup").read().split()[-1])
+    """)
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=TIMEOUT, start_new_session=True, check=True)
+    nice, group_nice = (int(word) for word in done.stdout.split())
+    assert nice == min(os.nice(0) + 10, 19)
+    assert group_nice == 19

@@ -4,6 +4,13 @@ cache lacks and report what, where and how long (exit 1 if one could not be buil
 ``--background`` is the detached builder a run starts
 (:func:`arns_pin.native.start_background_build`):
 it runs niced and writes its report, with the time, to the cache's ``build.log``.
+
+Niced is not enough on Linux with autogroup scheduling (``kernel.sched_autogroup_enabled``, the
+default of desktop and many server kernels): the builder runs in its own session, so in its own
+autogroup, and CPU time is shared between autogroups first; a process's nice value only orders
+the processes of its own group. The niced builder then took half of a 2-core machine from the
+run that started it (measured: the trainings of a cold ``paper_planar`` run got 24 CPU s in 48 s
+wall). So the builder also lowers its autogroup's weight (:func:`yield_cpu`).
 """
 
 from __future__ import annotations
@@ -15,6 +22,19 @@ import sys
 import time
 
 
+def yield_cpu(nice: int = 10) -> None:
+    """Lower this process's priority by ``nice`` and, where the kernel groups processes by
+    session (``/proc/self/autogroup``), that of its whole group (its compiler processes too)
+    to 19, the lowest: the runs in other sessions come first. Best effort: a kernel without
+    autogroups, or one that refuses the write, leaves only the nice value."""
+    os.nice(nice)
+    try:
+        with open("/proc/self/autogroup", "w") as group:
+            group.write("19")
+    except OSError:  # no autogroup (not Linux, or CONFIG_SCHED_AUTOGROUP off): nice alone
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m arns_pin.native")
     parser.add_argument("command", choices=["build"])
@@ -23,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(format="%(message)s")
     if args.background:
-        os.nice(10)  # the runs that started it come first on a shared machine
+        yield_cpu()  # the runs that started it come first on a shared machine
         print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()}: building", flush=True)
     from .build import build_all, format_report
 
