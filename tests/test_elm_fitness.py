@@ -98,8 +98,8 @@ def test_float32_fitness_ranks_like_float64(seed: int, ridge: float):
     The bound's derivation is in the docstring of ``FLOAT32_FITNESS_RTOL``: rounding of
     ``H`` (2^-24) and of the Gram sums (~sqrt(n) 2^-24), amplified by at most
     ``cond(G) <= l / ridge`` in ``beta`` but much less in the validation residual; measured
-    worst 4.2e-6 (ridge 1e-3) and 2.0e-5 (1e-4) over these seeds with the tanh fold, ``T``
-    through ``exp``.
+    worst 5.3e-6 (ridge 1e-3) and 2.1e-5 (1e-4) over seeds 0-4 with the tanh fold, ``T``
+    by the float32 activation of ``arns_pin.native.activation``.
     """
     pop, *data = _problem(seed)
     assert data[0].shape[0] % 16 and data[2].shape[0] % 16  # the padded-sample path is used
@@ -113,8 +113,8 @@ def test_float32_fitness_ranks_like_float64(seed: int, ridge: float):
 
 def test_tanh_half_through_exp_is_accurate_to_a_few_float32_ulps_and_exact_at_the_limits():
     """``T = 2 / (1 + exp(-z)) - 1`` in float32 against float64 ``tanh(z / 2)``: absolute
-    error within 4 x 2^-24 over the range, ``exp`` overflow (``-z`` > 88.7) gives exactly -1
-    without a warning, ``-z = 0`` (the zero padding columns) exactly 0."""
+    error within 4 x 2^-24 over the range, large ``-z`` (beyond float32 ``exp``'s overflow at
+    88.7) gives exactly -1 without a warning, ``-z = 0`` (the zero padding columns) exactly 0."""
     z = np.concatenate([np.linspace(-40.0, 40.0, 200_001), [-200.0, -89.0, 89.0, 200.0, 0.0]])
     t = _tanh_half_from_negative((-z).astype(np.float32))
     assert t.dtype == np.float32

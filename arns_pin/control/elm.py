@@ -36,7 +36,7 @@ number of samples. ``ridge -> 0`` recovers ``h^+ t`` on full-rank ``H``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
@@ -44,6 +44,7 @@ from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dpotrs as _dpotrs
 
 from ..exceptions import ControlError
+from ..native import activation as _activation
 
 __all__ = [
     "DEFAULT_RIDGE",
@@ -424,7 +425,7 @@ class PopulationFitness:
     Precision ``"float32"`` (half the memory traffic, the search's default for ridge >=
     1e-4) folds the sigmoid's affine map: ``g(z) = (1 + tanh(z / 2)) / 2``. Step 2 gives
     ``T = 2 H - 1 = tanh(z / 2)`` from ``-z`` through ``exp`` (:func:`_tanh_half_from_negative`:
-    numpy's float32 ``exp`` costs less than its ``tanh``), and the Gram matrix of
+    a compiled float32 kernel, or its numpy twin, bit for bit), and the Gram matrix of
     ``H`` follows from that of ``[T; 1; t]`` (:func:`_fold_tanh_gram`):
     ``H^T H = (T^T T + s 1^T + 1 s^T + n 1 1^T) / 4`` with ``s = T^T 1``, and
     ``H^T t = (T^T t + 1^T t 1) / 2``; likewise ``H_val beta = (T_val beta + 1^T beta) / 2``.
@@ -484,6 +485,9 @@ class PopulationFitness:
         self._val = _augmented_inputs(val_z, val_target, self._dtype, pad)
         self._n_val = val_z.shape[0]
         self._work: _FitnessWork | None = None
+        # A kernel built in the background since the last evaluator: this one uses it (an
+        # evaluator's calls never switch, though both give the same bits).
+        _activation.refresh()
 
     def __call__(self, pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(f, beta_norm)`` of the (N, D) population ``pop`` (see
@@ -569,6 +573,7 @@ class _FitnessWork:
         coef: (N, 1, r) validation coefficients ``[beta, 0, -1, 0]`` (folded: see there).
         resid: (N, 1, n_val) validation residuals [rad/s^2].
         gram_chunk: (C, r, r) the chunk's Gram matrices in the working precision.
+        scratch: The numpy activation's work arrays (allocated only if it runs).
     """
 
     n_pop: int
@@ -582,6 +587,7 @@ class _FitnessWork:
     coef: np.ndarray
     resid: np.ndarray
     gram_chunk: np.ndarray
+    scratch: _activation.ActivationScratch = field(default_factory=_activation.ActivationScratch)
 
     @classmethod
     def allocate(cls, n_pop: int, chunks: tuple[int, int], l_nodes: int, n_in: int,
@@ -619,7 +625,7 @@ def _training_gram(work: _FitnessWork, sl: slice, train: np.ndarray, fold: bool)
     is read)."""
     c = sl.stop - sl.start
     weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
-    h = _hidden_rows(weights, train, work.hidden_train[:c], work.l_nodes, fold)
+    h = _hidden_rows(weights, train, work.hidden_train[:c], work, fold)
     gram = work.gram_chunk[:c]
     np.matmul(h, h.transpose(0, 2, 1), out=gram)
     work.gram_aug[sl] = gram
@@ -650,19 +656,19 @@ def _validation_residuals(work: _FitnessWork, sl: slice, val: np.ndarray, fold: 
     padding columns give 0)."""
     c = sl.stop - sl.start
     weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
-    hv = _hidden_rows(weights, val, work.hidden_val[:c], work.l_nodes, fold)
+    hv = _hidden_rows(weights, val, work.hidden_val[:c], work, fold)
     np.matmul(work.coef[sl], hv, out=work.resid[sl])
 
 
-def _hidden_rows(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray, l_nodes: int,
+def _hidden_rows(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray, work: _FitnessWork,
                  fold: bool) -> np.ndarray:
     """Step 1-2: ``out`` (c, l + 2, n) = GEMM of the stacked rows (weights ``-[A, b]``) with
     the augmented inputs, then the activation on the node rows from ``-z``: ``tanh(z / 2)``
     folded, else the sigmoid."""
     np.matmul(weights, inputs, out=out.reshape(weights.shape[0], -1))
-    nodes = out[:, :l_nodes]
+    nodes = out[:, : work.l_nodes]
     if fold:
-        _tanh_half_from_negative(nodes)
+        _tanh_half_from_negative(nodes, work.scratch)
     else:
         _sigmoid_from_negative(nodes)
     return out
@@ -692,24 +698,25 @@ _PRECISIONS = {"float64": np.float64, "float32": np.float32}
 FLOAT32_FITNESS_RTOL = 1e-3
 """Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
 
-Why. The float32 path computes each ``T = tanh(z / 2) = 2 H - 1`` with an absolute error of a
-few ``2^-24 = 6e-8`` (:func:`_tanh_half_from_negative`), and accumulates the Gram sums with a
+Why. The float32 path computes each ``T = tanh(z / 2) = 2 H - 1`` with an absolute error of at most
+``3 x 2^-24 = 1.8e-7`` (:func:`_tanh_half_from_negative`), and accumulates the Gram sums with a
 relative error of about ``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700); the fold to
-``H^T H`` is done in float64. A relative perturbation ``eps`` of the regularized Gram matrix
-moves ``beta`` by at most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge``
-(:data:`DEFAULT_RIDGE`): 6e5 for l = 60, ridge = 1e-4, i.e. a worst case of ~1 relative. The
-fitness, however, is the validation residual, and the directions in which ``beta`` is poorly
-determined are those of small singular values of ``H``, along which the prediction barely moves.
-Measured on five seeded populations of 30 x 60 nodes, 700 + 300 samples (``_problem`` of
-``tests/test_elm_fitness.py``, seeds 0-4), the worst relative difference is 4.3e-6 at the
-scenario's ridge 1e-3, 2.0e-5 at 1e-4, 4.9e-5 at 1e-5 and 6.3e-5 at 1e-6, with the float64 order
-kept every time; ``np.tanh`` in place of the ``exp`` form gave 4.8e-6, 2.4e-5, 5.4e-5 and
-6.1e-5. Rounding ``H`` itself to float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4
-and 1.3e-3 and changed the order of close candidates from 1e-5 on: the fold is the more
-accurate, because the float32 Gram sums of ``T`` carry only the variation of the outputs, where
-those of ``H`` also sum the common ``1/4`` and lose the variation's digits to it. That ``T``'s
-relative precision near 0 is not what matters is shown by the ``exp`` form, whose absolute error
-there is larger than ``tanh``'s and whose fitness is as accurate. The bound is stated (and
+``H^T H`` is done in float64. A relative perturbation ``eps`` of the regularized Gram matrix moves
+``beta`` by at most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`):
+6e5 for l = 60, ridge = 1e-4, i.e. a worst case of ~1 relative. The fitness, however, is the
+validation residual, and the directions in which ``beta`` is poorly determined are those of small
+singular values of ``H``, along which the prediction barely moves. Measured on five seeded
+populations of 30 x 60 nodes, 700 + 300 samples (``_problem`` of ``tests/test_elm_fitness.py``,
+seeds 0-4), the worst relative difference is 5.3e-6 at the scenario's ridge 1e-3, 2.1e-5 at 1e-4,
+4.9e-5 at 1e-5 and 5.8e-5 at 1e-6, with the float64 order kept every time (issue 24, the compiled
+activation of :mod:`arns_pin.native.activation`); numpy's float32 ``exp`` in the same formula (the
+path before it) gave 4.3e-6, 2.0e-5, 4.9e-5 and 6.3e-5, and ``np.tanh`` 4.8e-6, 2.4e-5, 5.4e-5 and
+6.1e-5. Rounding ``H`` itself to float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4 and
+1.3e-3 and changed the order of close candidates from 1e-5 on: the fold is the more accurate,
+because the float32 Gram sums of ``T`` carry only the variation of the outputs, where those of ``H``
+also sum the common ``1/4`` and lose the variation's digits to it. That ``T``'s relative precision
+near 0 is not what matters is shown by the ``exp`` form, whose absolute error there is larger than
+``tanh``'s and whose fitness is as accurate. The bound is stated (and
 :func:`~arns_pin.control.elm_fit.train_elm` picks float32) from ridge 1e-4 on.
 """
 
@@ -730,21 +737,19 @@ def _check_fitness_data(train_z, train_target, val_z, val_target) -> None:
         )
 
 
-def _tanh_half_from_negative(neg_z: np.ndarray) -> np.ndarray:
-    """In place: ``T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1`` from ``-z``.
+def _tanh_half_from_negative(neg_z: np.ndarray,
+                             scratch: _activation.ActivationScratch | None = None) -> np.ndarray:
+    """In place: ``T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1`` from the float32 ``-z``.
 
-    Four passes (``exp``, add, divide, subtract) instead of one ``np.tanh``: numpy's float32
-    ``exp`` is its cheapest transcendental, and on Table 2's blocks the four measured 0.65-0.83
-    of ``np.tanh``'s time (five runs of ``benchmarks/ssade_floor.py`` on the shared machine).
-    The error is absolute, a few ``2^-24`` (``tanh``'s is relative), which is what the Gram
-    matrix of ``[T; 1; t]`` needs (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits:
-    ``exp`` overflowing to ``inf`` gives -1, a zero padding column (``-z = 0``) gives 0.
+    :func:`arns_pin.native.activation.tanh_half_from_negative`: the compiled kernel where it is
+    built, else its numpy twin, bit for bit the same (``tests/test_native_activation.py``). Its
+    ``exp`` is a Cody-Waite reduction and Cephes' polynomial in float32, one pass in registers:
+    numpy's float32 ``exp`` (0.5-0.7 G/s here) was half of the fitness's time. The error is
+    absolute, at most 3 x ``2^-24`` (``tanh``'s is relative), which is what the Gram matrix of
+    ``[T; 1; t]`` needs (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits: ``|z| >= 18.1``
+    gives ``+-1``, a zero padding column (``-z = 0``) gives 0.
     """
-    with np.errstate(over="ignore"):  # exp overflow -> inf -> T = -1, exact
-        np.exp(neg_z, out=neg_z)
-    np.add(neg_z, 1.0, out=neg_z)
-    np.divide(2.0, neg_z, out=neg_z)
-    return np.subtract(neg_z, 1.0, out=neg_z)
+    return _activation.tanh_half_from_negative(neg_z, scratch)
 
 
 def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:

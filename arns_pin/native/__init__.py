@@ -275,13 +275,7 @@ def refresh_pending() -> None:
     failed), so the next plant, law or plan of this process uses the library. Called where a
     simulation starts (:class:`~arns_pin.sim.Plant`), never within one."""
     for loader in _LOADERS:
-        pending = loader.state.get("pending")
-        if pending is None:
-            continue
-        done = pending.exists() or (pending.parent / "failed").exists()
-        if done or not builder_running():
-            loader.state.clear()
-            loader.state["announced"] = True  # the first line was said: no second one
+        loader.refresh()
 
 
 def numpy_blas_symbol(names: Iterable[str], library_file: str | None = None) -> int:
@@ -378,6 +372,17 @@ class Loader:
         or a failed check of its bits against the Python code)."""
         self.state.update(library=None, reason=reason)
         log.warning("arns-pin: the Python %s is used (%s)", self.what, reason)
+
+    def refresh(self) -> None:
+        """If this loader waits for a background build that has ended (built or failed), let
+        it load again (:func:`refresh_pending`, for this kernel only)."""
+        pending = self.state.get("pending")
+        if pending is None:
+            return
+        done = pending.exists() or (pending.parent / "failed").exists()
+        if done or not builder_running():
+            self.state.clear()
+            self.state["announced"] = True  # the first line was said: no second one
 
     def status(self) -> str:
         """``"native: <library path>"`` or ``"python: <why>"`` (loads the library if needed)."""

@@ -5,7 +5,8 @@ was built, where and how long it took. The same function is the background build
 process finding a kernel missing starts (:func:`arns_pin.native.start_background_build`).
 
 The kernels are built one after the other (each Pinocchio kernel compiles its two translation
-units side by side, ~2.2 GB): the law (~1 s) first, so a run that starts meanwhile gets it soon.
+units side by side, ~2.2 GB): the ELM activation (<1 s) and the law (~1 s) first, so a run that
+starts meanwhile (an SSADE training, a closed loop) gets them soon.
 A campaign on ``--scheduler`` builds once per worker host: the cache is per user and host
 (:func:`arns_pin.native.cache_dir`), and its locks let one process build while the others run the
 Python code; ``ARNS_PIN_CACHE`` on a shared file system shares one build between hosts of the
@@ -26,7 +27,9 @@ __all__ = ["KERNELS", "Built", "build_all", "format_report"]
 
 #: (what, module) of every kernel; each module has ``build() -> Path``. Imported by name: the
 #: plant step lives above this package (``arns_pin.sim.native``).
-KERNELS = (("control law", "arns_pin.native.law"), ("plant step", "arns_pin.sim.native"),
+KERNELS = (("ELM activation", "arns_pin.native.activation"),
+           ("control law", "arns_pin.native.law"),
+           ("plant step", "arns_pin.sim.native"),
            ("planner algebra", "arns_pin.native.plan"))
 
 

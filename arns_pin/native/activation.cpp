@@ -1,0 +1,90 @@
+// The float32 activation of the ELM population fitness, compiled (issue 24, part 3).
+//
+// T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1 from y = -z, in place, for
+// arns_pin.control.elm.PopulationFitness's float32 path. numpy's float32 exp runs at ~0.55 G/s
+// on an AVX2 machine and was half of the fitness's time; this loop vectorizes (8 lanes on
+// AVX2) and runs every step in registers, in one pass over the block.
+//
+// The arithmetic is that of the numpy twin (arns_pin/native/activation.py, _twin_segment),
+// operation for operation in the same order, each one IEEE float32 (multiply, add, subtract,
+// divide, compare, integer add and shift), so both give the same bits whatever the vector
+// width:
+//   x = clamp(y, -32, 32)            beyond |y| = 18.1, T is +-1 in float32 anyway: the clamp
+//                                    changes no result and keeps every step normal
+//   t = x * log2(e) + 1.5 * 2^23     n = round-to-nearest-even(x log2 e) in t's low bits
+//   m = t - 1.5 * 2^23               n as a float (exact)
+//   r = (x - m C1) - m C2            Cody-Waite: C1 + C2 = ln 2, m C1 exact (C1 has 9 bits)
+//   p = Cephes expf's degree-5 polynomial in Horner form, then p (r r) + r + 1  (exp(r))
+//   e = p 2^n                        n added to p's exponent field: bits(t) << 23 is n << 23
+//                                    modulo 2^32 (1.5 * 2^23's own bits shift out)
+//   T = 2 / (e + 1) - 1
+// Built with -ffp-contract=off (no FMA contraction: numpy rounds each multiply and add) and no
+// -ffast-math (no reassociation, no reciprocal approximation). The loader checks the result
+// against the numpy twin once per process before it uses this library.
+//
+// C ABI only (loaded through ctypes): no Python headers.
+
+#include <cstdint>
+#include <cstring>
+
+namespace {
+
+constexpr float kLow = -32.0f;
+constexpr float kHigh = 32.0f;
+constexpr float kLog2e = 1.44269504088896341f;
+constexpr float kMagic = 12582912.0f;  // 1.5 * 2^23: adding it rounds to an integer
+constexpr float kC1 = 0.693359375f;
+constexpr float kC2 = -2.12194440e-4f;
+// Cephes expf, |error| ~1 ulp on [-ln 2 / 2, ln 2 / 2].
+constexpr float kP0 = 1.9875691500e-4f;
+constexpr float kP1 = 1.3981999507e-3f;
+constexpr float kP2 = 8.3334519073e-3f;
+constexpr float kP3 = 4.1665795894e-2f;
+constexpr float kP4 = 1.6666665459e-1f;
+constexpr float kP5 = 5.0000001201e-1f;
+
+}  // namespace
+
+// One clone per instruction set, chosen by the loader of the host (an ifunc): AVX2 where the
+// CPU has it, the x86-64 baseline (SSE2) elsewhere; the bits are the same in both.
+#if defined(__x86_64__) && defined(__linux__) && defined(__GNUC__)
+#define ARNS_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define ARNS_CLONES
+#endif
+
+// One contiguous segment of n floats, in place.
+ARNS_CLONES __attribute__((visibility("hidden"))) void arns_tanh_half_segment(
+    float* __restrict y, std::int64_t n) {
+  for (std::int64_t i = 0; i < n; ++i) {
+    float x = y[i];
+    x = x > kHigh ? kHigh : x;  // NaN kept, as np.minimum and np.maximum keep it
+    x = x < kLow ? kLow : x;
+    const float t = x * kLog2e + kMagic;
+    const float m = t - kMagic;
+    const float r = (x - m * kC1) - m * kC2;
+    float p = r * kP0 + kP1;
+    p = p * r + kP2;
+    p = p * r + kP3;
+    p = p * r + kP4;
+    p = p * r + kP5;
+    p = p * (r * r);
+    p = p + r;
+    p = p + 1.0f;
+    std::uint32_t p_bits, t_bits;
+    std::memcpy(&p_bits, &p, sizeof p);
+    std::memcpy(&t_bits, &t, sizeof t);
+    p_bits += t_bits << 23;
+    std::memcpy(&p, &p_bits, sizeof p);
+    y[i] = 2.0f / (p + 1.0f) - 1.0f;
+  }
+}
+
+// rows segments of cols floats each, the first at data, the next row_stride floats further.
+extern "C" __attribute__((visibility("default"))) void arns_tanh_half(
+    float* data, std::int64_t rows, std::int64_t cols, std::int64_t row_stride) {
+  for (std::int64_t k = 0; k < rows; ++k) arns_tanh_half_segment(data + k * row_stride, cols);
+}
+
+// The layout version the loader expects (a stale library is refused).
+extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 1; }

@@ -1,0 +1,293 @@
+"""The float32 activation of the ELM population fitness (``activation.cpp``, issue 24 part 3).
+
+``T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1`` from ``y = -z``, in place on float32 arrays: step 2
+of :class:`~arns_pin.control.elm.PopulationFitness`'s float32 path. numpy's float32 ``exp``
+runs at ~0.55 G/s on the AVX2 development machine and was half of the fitness's time; the
+compiled loop evaluates the whole formula in registers, 8 lanes at a time.
+
+The arithmetic is defined here, in :func:`_twin_segment` (the numpy twin), and ``activation.cpp``
+repeats it operation for operation: each step is one IEEE float32 operation (multiply, add,
+subtract, divide, min, max, integer add and shift), so both give the same bits whatever the
+vector width, and the twin runs wherever the library does not (while it builds in the
+background, with ``ARNS_PIN_NATIVE=0``, without a compiler). The steps:
+
+1. ``x = clamp(y, -32, 32)``: beyond ``|y| = 18.1``, ``T`` is ``+-1`` in float32 (both the
+   true value rounded and this formula's), so the clamp changes no result; it keeps ``2^n``
+   and every intermediate normal (no overflow, no subnormal slow path);
+2. ``n = rint(x log2 e)`` by the magic number ``1.5 * 2^23`` (adding it rounds to the nearest
+   integer, ties to even, exactly; the integer sits in the sum's low mantissa bits);
+3. ``r = (x - n C1) - n C2``, Cody and Waite's two-part ``ln 2`` (``n C1`` is exact);
+4. ``exp(r)`` by Cephes ``expf``'s degree-5 polynomial (Horner), ``p (r r) + r + 1``;
+5. ``e = exp(r) 2^n`` by adding ``n`` to the exponent field (the magic sum's bits shifted by
+   23 are ``n << 23`` modulo ``2^32``);
+6. ``T = 2 / (e + 1) - 1``.
+
+Accuracy (``tests/test_native_activation.py``, against float64 ``np.tanh(z / 2)``): absolute
+error at most 3 x ``2^-24`` over the whole range (the same as numpy's ``exp`` form before it),
+``-z = 0`` (the zero padding columns) gives exactly 0, ``|z| >= 18.1`` exactly ``+-1``.
+
+The library is built like the control law (:mod:`arns_pin.native`: the cache, the lock, the
+background builder, ``ARNS_PIN_CXX``, ``ARNS_PIN_NATIVE=0``), first of all kernels (it compiles
+in a fraction of a second), and checked against the twin once per process before it is used.
+A process that found it missing picks it up at its next :class:`PopulationFitness`
+(:func:`refresh`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import ControlError
+from . import (
+    Loader,
+    NativeUnavailable,
+    build_cached,
+    cache_dir,
+    cache_key,
+    check,
+    compiler,
+    compiler_version,
+)
+
+__all__ = ["ActivationScratch", "build", "disabled", "load", "refresh", "reset", "status",
+           "tanh_half_from_negative", "tanh_half_numpy"]
+
+SOURCE = Path(__file__).parent / "activation.cpp"
+#: -ffp-contract=off: no FMA contraction (numpy rounds each multiply and add); no -ffast-math
+#: (no reassociation, no reciprocal approximation); -fno-trapping-math lets GCC if-convert the
+#: clamp and so vectorize the loop (it changes no value: FP exceptions are never read here).
+CXXFLAGS = ("-std=c++17", "-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
+            "-fno-trapping-math", "-fvisibility=hidden", "-w")
+VERSION = 1  # activation.cpp's arns_activation_version
+
+_F = np.float32
+LOW, HIGH = _F(-32.0), _F(32.0)  # the clamp of y = -z [-]
+LOG2E = _F(1.44269504088896341)
+MAGIC = _F(12582912.0)  # 1.5 * 2^23
+C1, C2 = _F(0.693359375), _F(-2.12194440e-4)  # ln 2 = C1 + C2, C1 with 9 significant bits
+#: Cephes expf's polynomial, highest degree first: exp(r) = p(r) r^2 + r + 1 on |r| <= ln 2 / 2.
+POLYNOMIAL = tuple(_F(c) for c in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3,
+                                   4.1665795894e-2, 1.6666665459e-1, 5.0000001201e-1))
+ONE, TWO = _F(1.0), _F(2.0)
+#: Floats per segment of the twin: its four work arrays (1 MB) stay in a 1-2 MB L2 cache, and
+#: a segment is long enough that numpy's ~1 us per call is small beside its work.
+CHUNK = 65536
+
+
+@dataclass
+class ActivationScratch:
+    """The twin's work arrays, allocated on first use (none while the library is used)."""
+
+    buffers: list[np.ndarray] = field(default_factory=list)
+
+    def views(self, k: int) -> list[np.ndarray]:
+        """Four float32 work arrays of ``k <= CHUNK`` elements."""
+        if not self.buffers:
+            self.buffers = [np.empty(CHUNK, dtype=np.float32) for _ in range(4)]
+        return [b[:k] for b in self.buffers]
+
+
+def _twin_segment(y: np.ndarray, scratch: ActivationScratch) -> None:
+    """In place on the contiguous 1-D float32 ``y`` (at most :data:`CHUNK`): the module's
+    steps 1-6, each one float32 ufunc into preallocated work arrays."""
+    x, t, p, r = scratch.views(y.shape[0])
+    np.minimum(y, HIGH, out=x)  # NaN kept
+    np.maximum(x, LOW, out=x)
+    np.multiply(x, LOG2E, out=t)
+    np.add(t, MAGIC, out=t)  # n + 1.5 * 2^23, exactly
+    np.subtract(t, MAGIC, out=p)  # n
+    np.multiply(p, C1, out=r)
+    np.subtract(x, r, out=x)
+    np.multiply(p, C2, out=r)
+    np.subtract(x, r, out=r)  # r = (x - n C1) - n C2
+    np.multiply(r, POLYNOMIAL[0], out=p)
+    np.add(p, POLYNOMIAL[1], out=p)
+    for coefficient in POLYNOMIAL[2:]:
+        np.multiply(p, r, out=p)
+        np.add(p, coefficient, out=p)
+    np.multiply(r, r, out=x)
+    np.multiply(p, x, out=p)
+    np.add(p, r, out=p)
+    np.add(p, ONE, out=p)  # exp(r)
+    t_bits, p_bits = t.view(np.uint32), p.view(np.uint32)
+    np.left_shift(t_bits, 23, out=t_bits)  # n << 23
+    np.add(p_bits, t_bits, out=p_bits)  # e = exp(r) 2^n
+    np.add(p, ONE, out=p)
+    np.divide(TWO, p, out=p)
+    np.subtract(p, ONE, out=y)
+
+
+def _rows(a: np.ndarray) -> tuple[int, int, int] | None:
+    """``(rows, cols, row_stride)`` [floats] of ``a`` seen as rows of contiguous floats
+    sharing its memory (a C-ordered block of trailing axes, the leading axes with one
+    stride), or ``None`` if it has no such view."""
+    itemsize = a.itemsize
+    shape, strides = a.shape, a.strides
+    k, cols = a.ndim, 1
+    while k > 0 and (shape[k - 1] == 1 or strides[k - 1] == itemsize * cols):
+        cols *= shape[k - 1]
+        k -= 1
+    lead = [(n, s) for n, s in zip(shape[:k], strides[:k], strict=True) if n != 1]
+    for (_, outer), (n, inner) in zip(lead, lead[1:], strict=False):
+        if outer != inner * n:
+            return None
+    rows = int(np.prod([n for n, _ in lead])) if lead else 1
+    stride = lead[-1][1] if lead else itemsize * cols
+    if stride <= 0 or stride % itemsize:
+        return None
+    return rows, cols, stride // itemsize
+
+
+def _segments(a: np.ndarray, layout: tuple[int, int, int]):
+    """The 1-D views of ``a``'s rows, each cut into pieces of at most :data:`CHUNK`."""
+    rows, cols, stride = layout
+    if rows * cols == 0:
+        return
+    flat = np.lib.stride_tricks.as_strided(a, (rows, cols), (stride * a.itemsize, a.itemsize))
+    for row in flat:
+        for start in range(0, cols, CHUNK):
+            yield row[start:start + CHUNK]
+
+
+def tanh_half_numpy(neg_z: np.ndarray, scratch: ActivationScratch | None = None) -> np.ndarray:
+    """In place: ``T = tanh(z / 2)`` from the float32 ``neg_z = -z``, by the numpy twin."""
+    _check(neg_z)
+    layout = _rows(neg_z)
+    if neg_z.size == 0:
+        return neg_z
+    if layout is None:  # no view of contiguous rows: work on a copy (the same bits)
+        work = np.ascontiguousarray(neg_z)
+        neg_z[...] = tanh_half_numpy(work, scratch)
+        return neg_z
+    scratch = ActivationScratch() if scratch is None else scratch
+    for segment in _segments(neg_z, layout):
+        _twin_segment(segment, scratch)
+    return neg_z
+
+
+def tanh_half_from_negative(neg_z: np.ndarray,
+                            scratch: ActivationScratch | None = None) -> np.ndarray:
+    """In place: ``T = tanh(z / 2)`` from the float32 ``neg_z = -z``, by the compiled kernel
+    where it is loaded, else by the numpy twin (the same bits); returns ``neg_z``."""
+    library = _LOADER.load()
+    if library is None:
+        return tanh_half_numpy(neg_z, scratch)
+    _check(neg_z)
+    layout = _rows(neg_z)
+    if neg_z.size == 0:
+        return neg_z
+    if layout is None:
+        work = np.ascontiguousarray(neg_z)
+        library.run(work, _rows(work))
+        neg_z[...] = work
+    else:
+        library.run(neg_z, layout)
+    return neg_z
+
+
+def _check(a: np.ndarray) -> None:
+    if not isinstance(a, np.ndarray) or a.dtype != np.float32 or not a.flags.writeable:
+        raise ControlError("the float32 activation works in place on a writeable float32 "
+                           f"array, got {getattr(a, 'dtype', type(a).__name__)}")
+
+
+# -- the compiled kernel -----------------------------------------------------------------------
+
+
+def _compile(compiler_path: str, out: Path) -> None:
+    cmd = [compiler_path, *CXXFLAGS, str(SOURCE), "-o", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    check(cmd, done.stdout + done.stderr, done.returncode)
+
+
+def build() -> Path:
+    """The path of the compiled activation, building it first if the cache has none (<1 s).
+
+    Raises:
+        NativeUnavailable: no compiler, or the build failed (first error lines).
+    """
+    path = compiler()
+    key = cache_key([SOURCE], (compiler_version(path), *CXXFLAGS, sys.platform))
+    return build_cached(cache_dir() / f"activation-{key}", "libarns_activation.so",
+                        lambda out: _compile(path, out),
+                        "arns-pin: compiling the native ELM activation once (<1 s) into %s")
+
+
+@dataclass
+class _Library:
+    dll: ctypes.CDLL
+    path: Path
+
+    def run(self, a: np.ndarray, layout: tuple[int, int, int]) -> None:
+        """The kernel on ``a``'s rows (``layout`` from :func:`_rows`)."""
+        rows, cols, stride = layout
+        self.dll.arns_tanh_half(a.ctypes.data, rows, cols, stride)
+
+
+#: The load check's inputs [-z]: both clamps and their neighbours, zeros, tiny and huge values,
+#: infinities, then a seeded sweep of the whole range.
+_PROBE_SPECIALS = (0.0, -0.0, 1e-45, -1e-45, 1e-30, -1e-30, 32.0, -32.0, 31.999998, -31.999998,
+                   18.1, -18.1, 88.0, -88.0, 1e30, -1e30, np.inf, -np.inf)
+
+
+def _bits_agree(library: _Library) -> None:
+    """:class:`NativeUnavailable` unless the kernel gives the twin's bits on the probe."""
+    sweep = np.random.default_rng(24).uniform(-40.0, 40.0, 4093)
+    probe = np.concatenate([_PROBE_SPECIALS, sweep]).astype(np.float32)
+    native, twin = probe.copy(), probe.copy()
+    library.run(native, _rows(native))
+    tanh_half_numpy(twin)
+    if not np.array_equal(native.view(np.uint32), twin.view(np.uint32)):
+        worst = int(np.argmax(native != twin))
+        raise NativeUnavailable(f"{library.path} differs from the numpy twin at -z = "
+                                f"{probe[worst]!r}: {native[worst]!r} != {twin[worst]!r}")
+
+
+def _open(path: Path) -> _Library:
+    dll = ctypes.CDLL(str(path))  # releases the GIL: a call of about a millisecond
+    dll.arns_tanh_half.restype = None
+    dll.arns_tanh_half.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                   ctypes.c_int64]
+    dll.arns_activation_version.restype = ctypes.c_int
+    if dll.arns_activation_version() != VERSION:
+        raise NativeUnavailable(f"{path} is version {dll.arns_activation_version()}, "
+                                f"not {VERSION}")
+    library = _Library(dll, path)
+    _bits_agree(library)
+    return library
+
+
+_LOADER = Loader("ELM activation", lambda: _open(build()))
+
+
+def load() -> _Library | None:
+    """The loaded (and checked) library, building it if needed; ``None`` (and one logged
+    line) if it cannot be used here. The outcome is kept for the process."""
+    return _LOADER.load()
+
+
+def status() -> str:
+    """Which activation the float32 fitness of this process runs, and why."""
+    return _LOADER.status()
+
+
+def refresh() -> None:
+    """Load again if this process waited for a background build that has ended (a new
+    :class:`~arns_pin.control.elm.PopulationFitness`, never within one)."""
+    _LOADER.refresh()
+
+
+def reset() -> None:
+    """Forget this process's outcome (tests change the environment and load again)."""
+    _LOADER.reset()
+
+
+def disabled():
+    """Inside, the numpy twin runs (benchmarks time both)."""
+    return _LOADER.disabled("disabled by arns_pin.native.activation.disabled()")
