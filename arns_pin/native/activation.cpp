@@ -29,8 +29,6 @@
 
 namespace {
 
-constexpr float kLow = -32.0f;
-constexpr float kHigh = 32.0f;
 constexpr float kLog2e = 1.44269504088896341f;
 constexpr float kMagic = 12582912.0f;  // 1.5 * 2^23: adding it rounds to an integer
 constexpr float kC1 = 0.693359375f;
@@ -53,13 +51,16 @@ constexpr float kP5 = 5.0000001201e-1f;
 #define ARNS_CLONES
 #endif
 
-// One contiguous segment of n floats, in place.
+// One contiguous segment of n floats, in place. The clamp's bounds come from the caller (the
+// twin's own constants): as compile-time constants, GCC splits the loop's paths at the clamp
+// and blends precomputed results (~20 % slower); as values it emits one vminps and one vmaxps,
+// in the operand order that keeps NaN, as np.minimum and np.maximum keep it.
 ARNS_CLONES __attribute__((visibility("hidden"))) void arns_tanh_half_segment(
-    float* __restrict y, std::int64_t n) {
+    float* __restrict y, std::int64_t n, float low, float high) {
   for (std::int64_t i = 0; i < n; ++i) {
     float x = y[i];
-    x = x > kHigh ? kHigh : x;  // NaN kept, as np.minimum and np.maximum keep it
-    x = x < kLow ? kLow : x;
+    x = high < x ? high : x;
+    x = low > x ? low : x;
     const float t = x * kLog2e + kMagic;
     const float m = t - kMagic;
     const float r = (x - m * kC1) - m * kC2;
@@ -80,11 +81,15 @@ ARNS_CLONES __attribute__((visibility("hidden"))) void arns_tanh_half_segment(
   }
 }
 
-// rows segments of cols floats each, the first at data, the next row_stride floats further.
+// rows segments of cols floats each, the first at data, the next row_stride floats further;
+// x clamped to [low, high] (-32, 32).
 extern "C" __attribute__((visibility("default"))) void arns_tanh_half(
-    float* data, std::int64_t rows, std::int64_t cols, std::int64_t row_stride) {
-  for (std::int64_t k = 0; k < rows; ++k) arns_tanh_half_segment(data + k * row_stride, cols);
+    float* data, std::int64_t rows, std::int64_t cols, std::int64_t row_stride, float low,
+    float high) {
+  for (std::int64_t k = 0; k < rows; ++k) {
+    arns_tanh_half_segment(data + k * row_stride, cols, low, high);
+  }
 }
 
 // The layout version the loader expects (a stale library is refused).
-extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 1; }
+extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 2; }

@@ -64,7 +64,7 @@ SOURCE = Path(__file__).parent / "activation.cpp"
 #: clamp and so vectorize the loop (it changes no value: FP exceptions are never read here).
 CXXFLAGS = ("-std=c++17", "-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
             "-fno-trapping-math", "-fvisibility=hidden", "-w")
-VERSION = 1  # activation.cpp's arns_activation_version
+VERSION = 2  # activation.cpp's arns_activation_version
 
 _F = np.float32
 LOW, HIGH = _F(-32.0), _F(32.0)  # the clamp of y = -z [-]
@@ -227,7 +227,7 @@ class _Library:
     def run(self, a: np.ndarray, layout: tuple[int, int, int]) -> None:
         """The kernel on ``a``'s rows (``layout`` from :func:`_rows`)."""
         rows, cols, stride = layout
-        self.dll.arns_tanh_half(a.ctypes.data, rows, cols, stride)
+        self.dll.arns_tanh_half(a.ctypes.data, rows, cols, stride, float(LOW), float(HIGH))
 
 
 #: The load check's inputs [-z]: both clamps and their neighbours, zeros, tiny and huge values,
@@ -253,7 +253,7 @@ def _open(path: Path) -> _Library:
     dll = ctypes.CDLL(str(path))  # releases the GIL: a call of about a millisecond
     dll.arns_tanh_half.restype = None
     dll.arns_tanh_half.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
-                                   ctypes.c_int64]
+                                   ctypes.c_int64, ctypes.c_float, ctypes.c_float]
     dll.arns_activation_version.restype = ctypes.c_int
     if dll.arns_activation_version() != VERSION:
         raise NativeUnavailable(f"{path} is version {dll.arns_activation_version()}, "
