@@ -17,12 +17,14 @@ At Table 2's budget on ``paper_planar`` (30 individuals, 60 hidden nodes, ~1000 
    work too, and no BLAS call does them, so ``BLAS + activations`` is a second floor, reported
    beside the first (not instead of it);
 4. times steps 2-4 each way the library could take them, on the fitness's own work arrays:
-   the activation by ``np.tanh`` of ``z / 2`` (one pass, the library's step 2 before) or by
-   the ``exp`` form it uses now (:func:`arns_pin.control.elm._tanh_half_from_negative`, four
-   passes); the Gram matrices by numpy's batched ``h h^T`` (``syrk``), by a GEMM of two
-   buffers, by one SciPy ``ssyrk`` per individual; the factorizations by one ``dposv`` per
-   individual, numpy's batched Cholesky, numpy's batched LU; the whole population per pass
-   or one individual per pass (blocks in L2);
+   the activation by ``np.tanh`` of ``z / 2`` (one pass, the library's first step 2), by
+   numpy's float32 ``exp`` in ``2 / (1 + exp(-z)) - 1`` (four passes, its step 2 before), by
+   the compiled kernel it uses now (:mod:`arns_pin.native.activation`, one pass in registers)
+   or by that kernel's numpy twin (the same bits, its fallback without a compiler); the Gram
+   matrices by numpy's batched ``h h^T`` (``syrk``), by a GEMM of two buffers, by one SciPy
+   ``ssyrk`` per individual; the factorizations by one ``dposv`` per individual, numpy's
+   batched Cholesky, numpy's batched LU; the whole population per pass or one individual per
+   pass (blocks in L2);
 5. times the library's fitness (the search's evaluator, kept across calls), and a whole
    SSADE training of one joint (:func:`arns_pin.control.train_elm`, ``--generations``), and
    reports both as ratios to both floors: fitness / floor, and (training / generations) /
@@ -62,8 +64,8 @@ from arns_pin.control.elm import (
     InputNormalizer,
     PopulationFitness,
     _batched_cholesky_solve,
-    _tanh_half_from_negative,
 )
+from arns_pin.native import activation
 
 
 def fitness_flops(n_pop: int, l_nodes: int, n_train: int, n_val: int,
@@ -121,17 +123,36 @@ def activation_floor_s(count: int, repeat: int) -> float:
     return best_cpu_s(lambda: np.exp(src, out=out), repeat, number=10)
 
 
+def numpy_exp_form(neg_z: np.ndarray) -> np.ndarray:
+    """The library's step 2 before the compiled kernel: ``2 / (1 + exp(-z)) - 1`` in place by
+    four float32 ufuncs (numpy's ``exp``, add, divide, subtract)."""
+    with np.errstate(over="ignore"):  # exp overflow -> inf -> T = -1, exact
+        np.exp(neg_z, out=neg_z)
+    np.add(neg_z, 1.0, out=neg_z)
+    np.divide(2.0, neg_z, out=neg_z)
+    return np.subtract(neg_z, 1.0, out=neg_z)
+
+
 def activation_step_s(work, repeat: int) -> dict[str, float]:
-    """Step 2 on the fitness's own node blocks (both of them, one population): ``np.tanh`` of
-    ``z / 2`` against the ``exp`` form from ``-z``; in place, repeated on its own output
-    (both stay in [-1, 1], so no overflow or subnormal path is timed)."""
-    blocks = [block[:, : work.l_nodes].copy() for block in (work.hidden_train, work.hidden_val)]
+    """Step 2 on the fitness's own node blocks (both of them, one population), in place,
+    repeated on its own output (in [-1, 1]: no overflow or subnormal path is timed), four
+    ways: ``np.tanh`` of ``z / 2``, numpy's ``exp`` form, the compiled kernel (if built), its
+    numpy twin."""
+    # copies of the whole blocks, then their node rows: strided as in the fitness
+    views = [np.copy(block)[:, : work.l_nodes] for block in (work.hidden_train, work.hidden_val)]
+    scratch = activation.ActivationScratch()
 
     def run(step):
-        return lambda: [step(block) for block in blocks]
+        return lambda: [step(view) for view in views]
 
-    return {"np.tanh, one pass (before)": best_cpu_s(run(lambda b: np.tanh(b, out=b)), repeat, 10),
-            "exp form, four passes (now)": best_cpu_s(run(_tanh_half_from_negative), repeat, 10)}
+    times = {"np.tanh, one pass (first)": best_cpu_s(run(lambda b: np.tanh(b, out=b)), repeat, 10),
+             "numpy exp form, four passes (before)": best_cpu_s(run(numpy_exp_form), repeat, 10)}
+    if activation.load() is not None:
+        times["compiled kernel, one pass (now)"] = best_cpu_s(
+            run(lambda b: activation.tanh_half_from_negative(b, scratch)), repeat, 10)
+    times["its numpy twin (fallback)"] = best_cpu_s(
+        run(lambda b: activation.tanh_half_numpy(b, scratch)), repeat, 10)
+    return times
 
 
 def gram_step_s(work, repeat: int) -> dict[str, float]:
@@ -213,6 +234,7 @@ def report(args, r: dict) -> None:
     print(f"SSADE-ELM at N_p={args.pop}, l={args.nodes}, {n_train} + {args.samples - n_train} "
           f"samples, float32, one BLAS thread; CPU time; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"the library's activation: {activation.status()}")
     print("flops of one population's fitness")
     for name, value in r["parts"].items():
         print(f"  {name:<28} {value / 1e6:9.2f} M")
