@@ -1,6 +1,8 @@
 """The replay pages' fast paths against meshcat's own (the viewer's build-time work, issue 24):
 the C msgpack packer against meshcat's umsgpack, byte for byte, on the commands a replay sends;
-:func:`arns_pin.results.animation.key_pose` against meshcat's ``set_transform`` keys.
+:func:`arns_pin.results.animation.key_pose` against meshcat's ``set_transform`` keys; a node's
+whole track at once against keying frame by frame; the vectorised arrow rotation against the
+one-arrow form.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import meshcat.commands as mc  # noqa: E402
 import meshcat.geometry as mg  # noqa: E402
 import umsgpack  # noqa: E402
 
-from arns_pin.results.animation import key_pose  # noqa: E402
+from arns_pin.results.animation import key_pose, key_poses, key_track, pose_values  # noqa: E402
+from arns_pin.results.estimate_overlay import _arrow_transform, arrow_quaternions  # noqa: E402
 from arns_pin.results.meshcat_server import pack_command  # noqa: E402
 
 
@@ -85,3 +88,56 @@ def test_key_pose_takes_a_matrix_as_well():
     with anim_b.at_frame(vis, 0) as frame:
         key_pose(frame["n"], M.homogeneous)
     assert anim_a.lower() == anim_b.lower()
+
+
+def _visualizer():
+    vis = meshcat.Visualizer.__new__(meshcat.Visualizer)  # a path only: nothing is sent
+    vis.path = meshcat.path.Path(("meshcat",))
+    return vis
+
+
+def test_whole_tracks_lower_as_keying_frame_by_frame():
+    """key_poses/key_track (a node's track at once) against key_pose and set_property frame
+    by frame: the same lowered animation, nodes and tracks in the same order, the same bits."""
+    pin.seed(11)
+    frames, nodes = 5, ("robot/a", "robot/b", "robot/base_axes")
+    poses = {node: [pin.SE3.Random() for _ in range(frames)] for node in nodes}
+    shown = [True, True, False, False, True]
+    vis = _visualizer()
+    by_frame = ma.Animation(default_framerate=30)
+    for i in range(frames):
+        with by_frame.at_frame(vis, i) as frame:
+            for node in nodes:
+                key_pose(frame[node], poses[node][i])
+            frame["robot"].set_property("visible", "boolean", shown[i])
+            frame["robot/a"].set_property("scale", "vector3", [1.0, 0.5 + i, 1.0])
+    whole = ma.Animation(default_framerate=30)
+    for node in nodes:
+        key_poses(whole, vis, node, *pose_values(poses[node]))
+    key_track(whole, vis, "robot", "visible", "boolean", shown)
+    key_track(whole, vis, "robot/a", "scale", "vector3", [[1.0, 0.5 + i, 1.0]
+                                                          for i in range(frames)])
+    assert whole.lower() == by_frame.lower()
+    assert umsgpack.packb(mc.SetAnimation(whole).lower()) == pack_command(
+        mc.SetAnimation(by_frame).lower())
+
+
+def test_pose_values_take_xyzquat_rows_as_well():
+    pin.seed(13)
+    poses = [pin.SE3.Random() for _ in range(4)]
+    assert pose_values(poses) == pose_values([pin.SE3ToXYZQUAT(M) for M in poses])
+
+
+def test_arrow_quaternions_are_the_arrow_transforms_rotation():
+    """The vectorised arrow rotation against the one-arrow Rodrigues form, on random vectors,
+    +-y (no axis), tiny and zero vectors: the same rotation (quaternions up to the sign)."""
+    rng = np.random.default_rng(17)
+    vectors = np.vstack([rng.normal(size=(50, 3)), [[0, 1, 0], [0, -2, 0], [0, 0, 0],
+                                                    [1e-9, -1.0, 0.0], [3e-14, 0, 0]]])
+    quats = arrow_quaternions(vectors)
+    for v, q in zip(vectors, quats):
+        expected = _arrow_transform(np.zeros(3), v)[:3, :3]
+        x, y, z, w = q
+        np.testing.assert_allclose(pin.Quaternion(w, x, y, z).toRotationMatrix(), expected,
+                                   atol=1e-9)  # near -y the Rodrigues form loses ~1e-10
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-12

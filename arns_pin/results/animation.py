@@ -7,14 +7,22 @@ replay's build time. :func:`key_pose` sets the same two tracks (``position`` [m]
 ``quaternion`` (x, y, z, w), the node's parent frame) through meshcat's public
 ``set_property``, the quaternion from Pinocchio (C++). A rotation has two quaternions, ``±q``;
 three.js interpolates keyframes along the shorter arc either way.
+
+Keying frame by frame still costs meshcat's bookkeeping per key (a path object, a clip lookup
+and a sorted insert: ~6 us, ~10^5 keys a page). :func:`key_track` and :func:`key_poses` set a
+node's whole track at once, frames ``0 .. F-1``, into the same ``meshcat.animation`` objects
+(``AnimationClip``, ``AnimationTrack``): the lowered animation is the same as keying every
+frame in turn, in the same order of nodes and tracks (tested against it).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["key_pose"]
+__all__ = ["key_pose", "key_poses", "key_track", "pose_values"]
 
 
 def key_pose(frame, placement: pin.SE3 | np.ndarray) -> None:
@@ -25,3 +33,34 @@ def key_pose(frame, placement: pin.SE3 | np.ndarray) -> None:
     frame.set_property("position", "vector3", placement.translation.tolist())
     frame.set_property("quaternion", "quaternion",
                        pin.Quaternion(placement.rotation).coeffs().tolist())
+
+
+def pose_values(placements: Sequence[pin.SE3 | np.ndarray]) -> tuple[list, list]:
+    """``(positions, quaternions)`` of ``placements`` (``pin.SE3``, or rows ``(x, y, z, qx,
+    qy, qz, qw)`` of ``pin.SE3ToXYZQUAT``): the values :func:`key_pose` keys, as lists
+    (position [m]; quaternion (x, y, z, w), the same bits as ``pin.Quaternion(R)``)."""
+    rows = np.array([pin.SE3ToXYZQUAT(M) if isinstance(M, pin.SE3) else M
+                     for M in placements], dtype=float).reshape(-1, 7)
+    return rows[:, :3].tolist(), rows[:, 3:].tolist()
+
+
+def key_track(anim, vis, node: str, prop: str, jstype: str, values: Sequence) -> None:
+    """Key ``vis[node]``'s property ``prop`` (meshcat type ``jstype``) at frames ``0 .. F-1``
+    of ``anim`` (a ``meshcat.animation.Animation``) to ``values`` (F items), replacing any
+    keys it had: what ``anim.at_frame(vis, i)[node].set_property(prop, jstype, values[i])``
+    for every ``i`` does, in one step."""
+    from meshcat.animation import AnimationClip, AnimationTrack
+
+    path = vis.path.append(node)  # what anim.at_frame(vis, i)[node] keys
+    clip = anim.clips.get(path)
+    if clip is None:
+        clip = anim.clips[path] = AnimationClip(fps=anim.default_framerate)
+    clip.tracks[prop] = AnimationTrack(prop, jstype, frames=list(range(len(values))),
+                                       values=list(values))
+
+
+def key_poses(anim, vis, node: str, positions: Sequence, quaternions: Sequence) -> None:
+    """Key ``vis[node]``'s pose at frames ``0 .. F-1`` (:func:`pose_values`): the tracks
+    :func:`key_pose` keys frame by frame, position first."""
+    key_track(anim, vis, node, "position", "vector3", positions)
+    key_track(anim, vis, node, "quaternion", "quaternion", quaternions)

@@ -29,10 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.result import SimResult
-from .animation import key_pose
+from .animation import key_poses, key_track, pose_values
 
-__all__ = ["BELIEVED_ARROW", "GHOST_RGBA", "TRUE_ARROW", "EstimateDrawing", "draw_estimate",
-           "estimate_status", "legend_html"]
+__all__ = ["BELIEVED_ARROW", "GHOST_RGBA", "TRUE_ARROW", "EstimateDrawing", "arrow_quaternions",
+           "draw_estimate", "estimate_status", "legend_html"]
 
 #: The ghost: RGBA in [0, 1] (cyan, 40 % opaque: the arm's own links are blue).
 GHOST_RGBA = (0.0, 0.9, 0.85, 0.4)
@@ -131,6 +131,46 @@ def _arrow_transform(origin: np.ndarray, vector: np.ndarray) -> np.ndarray:
     return T
 
 
+
+def arrow_quaternions(vectors: np.ndarray) -> np.ndarray:
+    """(F, 4) quaternions (x, y, z, w) of the arrows along the rows of ``vectors`` (F, 3):
+    the rotation of :func:`_arrow_transform`, for every row at once (the shortest arc from
+    +y, meshcat's cylinder axis, to the vector: ``(y x d, 1 + y . d)`` normalised; half a
+    turn about x for ``-y``; the identity for a zero vector)."""
+    vectors = np.asarray(vectors, dtype=float)
+    norms = np.linalg.norm(vectors, axis=1)
+    safe = np.where(norms > 0.0, norms, 1.0)
+    d = vectors / safe[:, None]
+    # y x d = (d_z, 0, -d_x); w = 1 + y . d = 1 + d_y (>= 0: the arc is at most half a turn)
+    q = np.column_stack([d[:, 2], np.zeros(len(d)), -d[:, 0], 1.0 + d[:, 1]])
+    size = np.linalg.norm(q, axis=1)
+    opposite = (norms > 0.0) & (size < 1e-9)
+    q = q / np.where(size > 0.0, size, 1.0)[:, None]
+    q[opposite] = (1.0, 0.0, 0.0, 0.0)
+    q[~(norms > 0.0)] = (0.0, 0.0, 0.0, 1.0)
+    return q
+
+
+def _key_ghost(vis, anim, robot, ghost, names: list[str], q_ghost: np.ndarray,
+               root: str) -> None:
+    """Key the ghost's geometries and its triad at the configurations ``q_ghost`` (frames, nq),
+    a node's whole track at once."""
+    import pinocchio as pin
+
+    model, visual = robot.model, robot.visual_model
+    data, gdata = ghost.data, ghost.visual_data
+    placements: list[list] = [[] for _ in range(len(names) + 1)]  # the last: the triad
+    for q in q_ghost:
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.updateGeometryPlacements(model, data, visual, gdata)
+        for gid in range(len(names)):
+            placements[gid].append(pin.SE3ToXYZQUAT(gdata.oMg[gid]))
+        placements[-1].append(pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id]))
+    for node, poses in zip(names + [f"{root}/{GHOST_AXES}"], placements):
+        key_poses(anim, vis, node, *pose_values(poses))
+
+
 def _draw_arrow(vis, path: str, colour: int, radius: float) -> None:
     import meshcat.geometry as mg
     import meshcat.transformations as tf
@@ -180,29 +220,20 @@ def draw_estimate(vis, anim, robot, result: SimResult, indices: np.ndarray, root
     radius = 0.01 * extent
     _draw_arrow(vis, f"{root}/{ARROWS}/L_true", TRUE_ARROW, radius)
     _draw_arrow(vis, f"{root}/{ARROWS}/L_believed", BELIEVED_ARROW, 0.7 * radius)
-    data, gdata, true_data = ghost.data, ghost.visual_data, model.createData()
-    stopped_at = None
-    for i, q in enumerate(q_ghost):
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        pin.updateGeometryPlacements(model, data, visual, gdata)
-        com = pin.centerOfMass(model, true_data, result.q[indices[i]])
-        with anim.at_frame(vis, i) as frame:
-            for gid, node in enumerate(names):
-                key_pose(frame[node], gdata.oMg[gid])
-            key_pose(frame[f"{root}/{GHOST_AXES}"], data.oMf[robot.base_frame_id])
-            if not bool(np.all(shown)):  # a visibility track only where the ghost hides
-                frame[f"{root}/{GHOST_NODE}"].set_property("visible", "boolean", bool(shown[i]))
-                frame[f"{root}/{GHOST_AXES}"].set_property("visible", "boolean", bool(shown[i]))
-            for name, L in (("L_true", L_true[i]), ("L_believed", L_hat[i])):
-                finite = bool(np.isfinite(L).all())
-                vector = L if finite else np.zeros(3)
-                node = frame[f"{root}/{ARROWS}/{name}"]
-                key_pose(node, _arrow_transform(com, vector))
-                node.set_property("scale", "vector3",
-                                  [1.0, max(scale * float(np.linalg.norm(vector)), 1e-6), 1.0])
-        if stopped_at is None and not shown[i] and indices[i] >= result.capture_index:
-            stopped_at = i / fps
+    _key_ghost(vis, anim, robot, ghost, names, q_ghost, root)
+    if not bool(np.all(shown)):  # a visibility track only where the ghost hides
+        for node in (f"{root}/{GHOST_NODE}", f"{root}/{GHOST_AXES}"):
+            key_track(anim, vis, node, "visible", "boolean", shown.tolist())
+    true_data = model.createData()
+    com = np.array([pin.centerOfMass(model, true_data, q).copy() for q in result.q[indices]])
+    for name, L in (("L_true", L_true), ("L_believed", L_hat)):
+        vectors = np.where(np.isfinite(L).all(axis=1)[:, None], L, 0.0)
+        node = f"{root}/{ARROWS}/{name}"
+        key_poses(anim, vis, node, com.tolist(), arrow_quaternions(vectors).tolist())
+        lengths = np.maximum(scale * np.linalg.norm(vectors, axis=1), 1e-6)
+        key_track(anim, vis, node, "scale", "vector3", [[1.0, y, 1.0] for y in lengths.tolist()])
+    hidden = np.flatnonzero(~shown & (indices >= result.capture_index))
+    stopped_at = float(hidden[0]) / fps if hidden.size else None
     return EstimateDrawing(arrow_scale=scale, momentum_max=momentum_max, stopped_at=stopped_at,
                            note=note)
 

@@ -50,7 +50,7 @@ import numpy as np
 
 from ..exceptions import ArnsPinError, ViewerError
 from ..sim.result import SimResult
-from .animation import key_pose
+from .animation import key_poses, pose_values
 from .estimate_overlay import EstimateDrawing, draw_estimate, estimate_status, legend_html
 from .meshcat_server import (
     DEFAULT_WEB_PORT,
@@ -321,7 +321,8 @@ def load_scene(vis, robot, result: SimResult, *, fps: float = FPS, play: bool = 
 
 def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
              radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Key every geometry and the base axes at each frame configuration (rows of ``frames``).
+    """Key every geometry and the base axes at each frame configuration (rows of ``frames``),
+    a node's whole track at once (:func:`~.animation.key_poses`).
 
     Returns:
         ``(trail, center, extent)``: the end-effector path (frames, 3) [m, world], and the centre
@@ -332,20 +333,23 @@ def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
     model, visual = robot.model, robot.visual_model
     data, gdata = viz.data, viz.visual_data
     trail = np.zeros((frames.shape[0], 3))
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    placements: list[list] = [[] for _ in range(len(names) + 1)]  # the last: the base axes
     for i, q in enumerate(frames):
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         pin.updateGeometryPlacements(model, data, visual, gdata)
         trail[i] = data.oMf[robot.ee_frame_id].translation
-        with anim.at_frame(vis, i) as frame:
-            for gid, node in enumerate(names):
-                M = gdata.oMg[gid]
-                lo = np.minimum(lo, M.translation - radii[gid])
-                hi = np.maximum(hi, M.translation + radii[gid])
-                key_pose(frame[node], M)
-            key_pose(frame[f"{ROOT_NODE}/base_axes"], data.oMf[robot.base_frame_id])
-    lo, hi = np.minimum(lo, trail.min(axis=0)), np.maximum(hi, trail.max(axis=0))
+        for gid in range(len(names)):
+            placements[gid].append(pin.SE3ToXYZQUAT(gdata.oMg[gid]))
+        placements[-1].append(pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id]))
+    lo, hi = trail.min(axis=0), trail.max(axis=0)
+    for gid, node in enumerate(names + [f"{ROOT_NODE}/base_axes"]):
+        positions, quaternions = pose_values(placements[gid])
+        if gid < len(names):
+            moved = np.asarray(positions)
+            lo = np.minimum(lo, moved.min(axis=0) - radii[gid])
+            hi = np.maximum(hi, moved.max(axis=0) + radii[gid])
+        key_poses(anim, vis, node, positions, quaternions)
     return trail, (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
 
 
