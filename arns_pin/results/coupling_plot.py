@@ -29,14 +29,16 @@ companion page with a static cursor at the capture, and the replay has meshcat's
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
-from ..identifiability import excited_subspace_from_information, identifiable_H_error
+from ..identifiability import EXCITATION_REL_TOL
 from ..sim.result import SimResult
 from ..sim.run_metrics import coupling_errors
 
 __all__ = ["CURSOR_NAME", "coupling_components", "coupling_html", "coupling_series",
-           "link_script", "plot_coupling"]
+           "identifiable_errors", "link_script", "plot_coupling"]
 
 #: Name of the replay cursor (a Bokeh ``Span``) in every panel: the link script finds it.
 CURSOR_NAME = "replay_cursor"
@@ -48,6 +50,25 @@ def _joint_labels(result: SimResult) -> list[str]:
     names = result.meta.get("joint_names") or []
     n = result.n_joints
     return list(names) if len(names) == n else [f"q{j + 1}" for j in range(n)]
+
+
+def identifiable_errors(H_hat: np.ndarray, H_true: np.ndarray, info: np.ndarray,
+                        rel_tol: float = EXCITATION_REL_TOL) -> np.ndarray:
+    """:func:`~arns_pin.identifiability.identifiable_H_error` of each row (N,), on the excited
+    subspace of each information matrix ``info`` (N, 3 + n, 3 + n)
+    (:func:`~arns_pin.identifiability.excited_subspace_from_information`), all rows at once
+    (one batched ``eigh``: a row at a time was most of the plot's own arithmetic); NaN where
+    ``H_hat`` is not finite or nothing is excited."""
+    finite = np.isfinite(H_hat).all(axis=(1, 2))
+    w, V = np.linalg.eigh(info)
+    excited = (w > rel_tol * w[:, -1:]) & (w[:, -1:] > 0.0)
+    # |D V_sel|_F^2 is the sum over the kept columns of |D v_k|^2 (V is orthonormal)
+    D = np.where(finite[:, None, None], H_hat - H_true, 0.0)
+    column_sq = np.sum((D @ V) ** 2, axis=1)
+    scale = np.linalg.norm(H_true, axis=(1, 2))
+    error = np.sqrt(np.sum(np.where(excited, column_sq, 0.0), axis=1)) / np.where(
+        scale > 0.0, scale, 1.0)
+    return np.where(finite & excited.any(axis=1) & (scale > 0.0), error, np.nan)
 
 
 def coupling_series(result: SimResult) -> dict:
@@ -66,11 +87,8 @@ def coupling_series(result: SimResult) -> dict:
     rows = np.arange(0, t.size, step)
     if rows[-1] != t.size - 1:
         rows = np.append(rows, t.size - 1)
-    identifiable = np.full(rows.size, np.nan)
-    for i, k in enumerate(rows):
-        if np.isfinite(H_hat[k]).all():
-            basis = excited_subspace_from_information(info[k] / (k + 1))
-            identifiable[i] = identifiable_H_error(H_hat[k], H_true[k], basis)
+    identifiable = identifiable_errors(H_hat[rows], H_true[rows], info[rows] / (rows + 1)[:, None,
+                                                                                        None])
     belief = result.meta.get("believed_base") or {}
     return {"t": t[rows], "H_true": H_true[rows], "H_hat": H_hat[rows],
             "error_whole": whole[rows], "error_identifiable": identifiable,
@@ -86,21 +104,37 @@ def _entry_names(result: SimResult) -> tuple[list[str], list[str]]:
     return H_w, H_wphi
 
 
-def _marks(fig, series: dict) -> None:
-    """The capture, trust and cursor lines of one panel."""
+def _tap_code(t0: float) -> str:
+    # A tap seeks the replay (when meshcat's viewer is in the same page; else nothing).
+    return ("if (typeof viewer !== 'undefined' && viewer.animator) "
+            f"viewer.animator.seek(Math.max(0, cb_obj.x - {t0!r}));")
+
+
+def _marks(fig, trusted: bool) -> list:
+    """The capture, trust (if ``trusted``) and cursor lines of one panel, and its tap action:
+    the models :func:`_fill_marks` sets."""
     from bokeh.models import CustomJS, Span
 
-    fig.add_layout(Span(location=series["capture_s"], dimension="height", line_color="grey",
-                        line_dash="dotted", line_width=1))
-    if series["trusted_s"] is not None:
-        fig.add_layout(Span(location=series["trusted_s"], dimension="height",
-                            line_color="#1a9850", line_dash="dashdot", line_width=2))
-    fig.add_layout(Span(location=series["capture_s"], dimension="height", line_color="#ff7f00",
-                        line_width=2, name=CURSOR_NAME))
-    # A tap seeks the replay (when meshcat's viewer is in the same page; else nothing).
-    fig.js_on_event("tap", CustomJS(code=(
-        "if (typeof viewer !== 'undefined' && viewer.animator) "
-        f"viewer.animator.seek(Math.max(0, cb_obj.x - {series['t0']!r}));")))
+    capture = Span(location=0.0, dimension="height", line_color="grey", line_dash="dotted",
+                   line_width=1)
+    trust = (Span(location=0.0, dimension="height", line_color="#1a9850", line_dash="dashdot",
+                  line_width=2) if trusted else None)
+    cursor = Span(location=0.0, dimension="height", line_color="#ff7f00", line_width=2,
+                  name=CURSOR_NAME)
+    for span in (capture, trust, cursor):
+        if span is not None:
+            fig.add_layout(span)
+    tap = CustomJS(code=_tap_code(0.0))
+    fig.js_on_event("tap", tap)
+    return [capture, trust, cursor, tap]
+
+
+def _fill_marks(marks: list, series: dict) -> None:
+    capture, trust, cursor, tap = marks
+    capture.location = cursor.location = series["capture_s"]
+    if trust is not None:
+        trust.location = series["trusted_s"]
+    tap.code = _tap_code(series["t0"])
 
 
 def _finite(values: np.ndarray) -> np.ndarray:
@@ -108,73 +142,139 @@ def _finite(values: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(values), values, np.nan)
 
 
-def _entry_panel(title: str, y_label: str, t: np.ndarray, true: np.ndarray, hat: np.ndarray,
-                 names: list[str], series: dict, x_range=None):
-    """One panel: each entry's truth (solid) and estimate (dashed), one colour per entry."""
+def _entry_panel(title: str, y_label: str, names: list[str], trusted: bool, x_range=None):
+    """One panel: each entry's truth (solid) and estimate (dashed), one colour per entry;
+    ``(figure, its source, its marks)``, filled by :func:`_entry_data` and :func:`_fill_marks`.
+
+    All the panel's lines are one ``multi_line`` glyph on one source (colour, dash and the
+    line's name ``"<entry> true"``/``"<entry> estimated"`` per row): Bokeh builds and
+    serialises ~10 models per glyph in Python, so 18-36 glyphs of one line each were most of
+    the report's time."""
     from bokeh.models import ColumnDataSource, HoverTool
-    from bokeh.palettes import Category10_10, Category20_20
     from bokeh.plotting import figure
 
     fig = figure(title=title, height=260, sizing_mode="stretch_width", x_axis_label="t [s]",
                  y_axis_label=y_label, tools="pan,box_zoom,wheel_zoom,reset,save,tap",
                  **({"x_range": x_range} if x_range is not None else {}))
+    source = ColumnDataSource({"t": [], "y": [], "colour": [], "dash": [], "entry": []})
+    fig.multi_line("t", "y", source=source, line_color="colour", line_dash="dash",
+                   line_width=1.5)
+    fig.add_tools(HoverTool(tooltips=[("entry", "@entry"), ("t [s]", "$x{0.000}"),
+                                      ("value", "$y{0.0000e}")]))
+    return fig, source, _marks(fig, trusted)
+
+
+def _entry_data(t: np.ndarray, true: np.ndarray, hat: np.ndarray, names: list[str]) -> dict:
+    """The source of an entry panel: per line its time, values, colour, dash and name."""
+    from bokeh.palettes import Category10_10, Category20_20
+
     palette = Category10_10 if len(names) <= 10 else Category20_20
-    for j, name in enumerate(names):
-        colour = palette[j % len(palette)]
-        for values, dash, kind in ((true[:, j], "solid", "true"), (hat[:, j], "dashed",
-                                                                   "estimated")):
-            source = ColumnDataSource({"t": t, "y": _finite(values)})
-            fig.line("t", "y", source=source, line_color=colour, line_dash=dash, line_width=1.5,
-                     name=f"{name} {kind}")
-    fig.add_tools(HoverTool(tooltips=[("entry", "$name"), ("t [s]", "@t{0.000}"),
-                                      ("value", "@y{0.0000e}")]))
-    _marks(fig, series)
-    return fig
+    colours = [palette[j % len(palette)] for j in range(len(names))]
+    return {
+        "t": [t] * (2 * len(names)),
+        "y": [_finite(values) for j in range(len(names)) for values in (true[:, j], hat[:, j])],
+        "colour": [c for c in colours for _ in range(2)],
+        "dash": ["solid", "dashed"] * len(names),
+        "entry": [f"{name} {kind}" for name in names for kind in ("true", "estimated")],
+    }
+
+
+_ERROR_LINES = (("error_whole", "#4575b4", "H error whole"),
+                ("error_identifiable", "#d73027", "H error identifiable"))
+
+
+@dataclass
+class _CouplingPlot:
+    """A coupling plot's layout and the models a run fills in (:func:`_fill`).
+
+    Attributes:
+        layout: The Bokeh column of the three panels.
+        names: The entries of ``H_w`` and of ``H_wphi`` (what the layout was built for).
+        entries: The sources of the ``H_w`` and ``H_wphi`` panels.
+        errors: The sources of the two error lines.
+        marks: Each panel's capture, trust and cursor lines and tap action.
+    """
+
+    layout: object
+    names: tuple[list[str], list[str]]
+    entries: list
+    errors: list
+    marks: list = field(default_factory=list)
+
+
+def _build(names_w: list[str], names_phi: list[str], trusted: bool) -> _CouplingPlot:
+    from bokeh.layouts import column
+    from bokeh.models import ColumnDataSource
+    from bokeh.plotting import figure
+
+    w, w_source, w_marks = _entry_panel("H_w: true (solid) and estimated (dashed)", "[kg m^2]",
+                                        names_w, trusted)
+    phi, phi_source, phi_marks = _entry_panel("H_wphi: true (solid) and estimated (dashed)",
+                                              "[kg m^2] / [kg m]", names_phi, trusted,
+                                              x_range=w.x_range)
+    err = figure(title="relative H error |H_hat - H|_F / |H|_F", height=220, y_axis_type="log",
+                 sizing_mode="stretch_width", x_axis_label="t [s]", x_range=w.x_range,
+                 tools="pan,box_zoom,wheel_zoom,reset,save,tap")
+    errors = []
+    for _, colour, label in _ERROR_LINES:
+        errors.append(ColumnDataSource({"t": [], "y": []}))
+        err.line("t", "y", source=errors[-1], line_color=colour, line_width=2,
+                 legend_label=label, name=label)
+    err.legend.location = "bottom_left"
+    marks = [w_marks, phi_marks, _marks(err, trusted)]
+    return _CouplingPlot(column(w, phi, err, sizing_mode="stretch_width"), (names_w, names_phi),
+                         [w_source, phi_source], errors, marks)
+
+
+def _fill(plot: _CouplingPlot, result: SimResult, series: dict) -> _CouplingPlot:
+    """Set ``plot``'s data to ``result``'s (``series``: :func:`coupling_series`)."""
+    t, n = series["t"], result.n_joints
+    names_w, names_phi = plot.names
+    flat = {key: series[key].reshape(t.size, 3, 3 + n) for key in ("H_true", "H_hat")}
+    plot.entries[0].data = _entry_data(t, flat["H_true"][:, :, :3].reshape(t.size, 9),
+                                       flat["H_hat"][:, :, :3].reshape(t.size, 9), names_w)
+    plot.entries[1].data = _entry_data(t, flat["H_true"][:, :, 3:].reshape(t.size, 3 * n),
+                                       flat["H_hat"][:, :, 3:].reshape(t.size, 3 * n), names_phi)
+    for source, (key, _, _) in zip(plot.errors, _ERROR_LINES):
+        values = series[key]
+        source.data = {"t": t, "y": np.where(np.isfinite(values) & (values > 0), values, np.nan)}
+    for marks in plot.marks:
+        _fill_marks(marks, series)
+    return plot
 
 
 def plot_coupling(result: SimResult):
     """The coupling plot of ``result`` (a Bokeh layout; show it with ``bokeh.io.show`` or
     inline in Jupyter after ``bokeh.io.output_notebook()``): ``ap.plot_coupling(run)``.
 
-    Each line is named ``"<entry> true"`` or ``"<entry> estimated"``
-    (``H_w[x,y]``, ``H_wphi[z,joint]``); the error panel's ``"H error whole"`` and
-    ``"H error identifiable"``.
+    The entries' lines of a panel are one ``multi_line`` whose ``entry`` column names each
+    ``"<entry> true"`` or ``"<entry> estimated"`` (``H_w[x,y]``, ``H_wphi[z,joint]``; the
+    hover shows it, and the cursor's time and value); the error panel's lines are named
+    ``"H error whole"`` and ``"H error identifiable"``.
     """
-    from bokeh.layouts import column
-    from bokeh.models import ColumnDataSource
-    from bokeh.plotting import figure
-
     series = coupling_series(result)
-    t, n = series["t"], result.n_joints
-    names_w, names_phi = _entry_names(result)
-    flat = {key: series[key].reshape(t.size, 3, 3 + n) for key in ("H_true", "H_hat")}
-    w = _entry_panel("H_w: true (solid) and estimated (dashed)", "[kg m^2]", t,
-                     flat["H_true"][:, :, :3].reshape(t.size, 9),
-                     flat["H_hat"][:, :, :3].reshape(t.size, 9), names_w, series)
-    phi = _entry_panel("H_wphi: true (solid) and estimated (dashed)", "[kg m^2] / [kg m]", t,
-                       flat["H_true"][:, :, 3:].reshape(t.size, 3 * n),
-                       flat["H_hat"][:, :, 3:].reshape(t.size, 3 * n), names_phi, series,
-                       x_range=w.x_range)
-    err = figure(title="relative H error |H_hat - H|_F / |H|_F", height=220, y_axis_type="log",
-                 sizing_mode="stretch_width", x_axis_label="t [s]", x_range=w.x_range,
-                 tools="pan,box_zoom,wheel_zoom,reset,save,tap")
-    for key, colour, label in (("error_whole", "#4575b4", "H error whole"),
-                               ("error_identifiable", "#d73027", "H error identifiable")):
-        values = series[key]
-        values = np.where(np.isfinite(values) & (values > 0), values, np.nan)
-        err.line("t", "y", source=ColumnDataSource({"t": t, "y": values}), line_color=colour,
-                 line_width=2, legend_label=label, name=label)
-    err.legend.location = "bottom_left"
-    _marks(err, series)
-    return column(w, phi, err, sizing_mode="stretch_width")
+    plot = _build(*_entry_names(result), series["trusted_s"] is not None)
+    return _fill(plot, result, series).layout
+
+
+#: The plots :func:`coupling_components` reuses in this process, one per shape (the entries,
+#: with or without a trust line): a run's data replaces the last one's, as Bokeh builds its
+#: models in Python at ~1 ms each.
+_REUSED: dict[tuple, _CouplingPlot] = {}
 
 
 def coupling_components(result: SimResult) -> tuple[str, str]:
     """``(script, div)`` of :func:`plot_coupling` to embed in a page that loads Bokeh's
-    resources (:func:`bokeh_resources`)."""
+    resources (:func:`bokeh_resources`): the same document, from a plot of this shape built
+    once in this process and refilled (each call serialises it anew)."""
     from bokeh.embed import components
 
-    return components(plot_coupling(result))
+    series = coupling_series(result)
+    names_w, names_phi = _entry_names(result)
+    key = (tuple(names_w), tuple(names_phi), series["trusted_s"] is not None)
+    if key not in _REUSED:
+        _REUSED[key] = _build(names_w, names_phi, key[2])
+    return components(_fill(_REUSED[key], result, series).layout)
 
 
 #: BokehJS fetches MathJax from a CDN when a label holds TeX; these plots hold none, and the
