@@ -45,7 +45,7 @@ from ..native import plan_check
 from ..planning import Measurement, Planner
 from .belief import BelievedBase
 from .capture import TargetMotion, capture_velocity
-from .disturbances import Impulse, JointDisturbance, SensorNoise
+from .disturbances import DisturbanceStream, Impulse, JointDisturbance, SensorNoise
 from .plant import Plant
 from .result import SimResult
 from .run_metrics import LoopMetrics
@@ -285,6 +285,11 @@ class _Loop:
             fault.sensor == "actuator" for fault in config.faults)
         self.meas: Measurement | None = None
         self.wheels = self.plant if isinstance(self.plant, WheeledPlant) else None
+        # The disturbance's numbers in blocks, where nothing else draws from the run's
+        # generator between them (the sensor noise does).
+        self.disturbance = (
+            DisturbanceStream(config.disturbance, rng, self.plant.v.size - 6)
+            if config.disturbance is not None and not config.noise.enabled else None)
 
     def _believe(self, t: float, meas: Measurement, row: int, just_captured: bool) -> None:
         """The believed base rate of this step (before the plan's update), buffered for the
@@ -336,15 +341,19 @@ class _Loop:
         rows = self.rows.tolist() + [-1]
         row = 0
         self.qdot_d_prev, self.step_out, self.is_captured = self.zero, None, False
-        for k in range(steps):
-            if k == self.capture_step:
-                self._capture(rows.index(k))
-                self.is_captured = True
-            logged = rows[row] == k
-            self._step(k, row if logged else -1)
-            row += logged
-            if progress is not None and k % 100 == 0:
-                progress(k, steps)
+        try:
+            for k in range(steps):
+                if k == self.capture_step:
+                    self._capture(rows.index(k))
+                    self.is_captured = True
+                logged = rows[row] == k
+                self._step(k, row if logged else -1)
+                row += logged
+                if progress is not None and k % 100 == 0:
+                    progress(k, steps)
+        finally:  # the generator as per-step draws leave it, also after an error
+            if self.disturbance is not None:
+                self.disturbance.close()
         return self._finish(wall_start)
 
     def _step(self, k: int, row: int) -> None:
@@ -364,7 +373,10 @@ class _Loop:
         if self.limited:
             plant.torque_limit = self.sensors.limits(t)
             u = plant.saturate(u)
-        d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
+        if self.disturbance is not None:
+            d = self.disturbance.sample(plant.v[6:])
+        else:
+            d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
         impulse = config.impulse
         if impulse is not None and is_captured:
             plant.set_external_couple(

@@ -8,7 +8,8 @@ import numpy as np
 
 from ..exceptions import ScenarioError
 
-__all__ = ["Impulse", "JointDisturbance", "SensorNoise", "pendulum_strike_torque"]
+__all__ = ["DisturbanceStream", "Impulse", "JointDisturbance", "SensorNoise",
+           "pendulum_strike_torque"]
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,62 @@ class JointDisturbance:
             )
 
     def sample(self, qdot: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """``d`` (n,) [N m] for the joint rates ``qdot`` (n,) [rad/s], one draw of ``rng``."""
         return self.bias + self.scale * rng.random(qdot.shape) * np.sign(qdot)
+
+
+class DisturbanceStream:
+    """:meth:`JointDisturbance.sample` of one run, its uniform numbers drawn in blocks.
+
+    ``Generator.random`` fills its doubles one after the other from the bit generator, so one
+    draw of ``(block, n)`` holds the numbers of ``block`` successive draws of ``(n,)``, in the
+    same order (``tests/test_disturbances.py``): one call of the generator per block instead of
+    one per step (~7 k instructions a step, ``benchmarks/loop_callgrind.py``), and the same
+    torques bit for bit (``scale * U`` is rounded per element whether it is computed a row or a
+    block at a time). :meth:`close` puts the generator where the per-step draws would have left
+    it. Only for a generator nothing else draws from meanwhile (the loop's, without noise).
+
+    Args:
+        disturbance: The disturbance law.
+        rng: The run's generator.
+        n: Joints.
+        block: Steps per draw, >= 1.
+    """
+
+    def __init__(self, disturbance: JointDisturbance, rng: np.random.Generator, n: int,
+                 block: int = 1024) -> None:
+        if block < 1:
+            raise ScenarioError(f"disturbance block must be >= 1 step, got {block}")
+        self.rng, self.n, self.block = rng, n, block
+        # (n,) arrays: an array plus an array costs less than a Python float plus an array.
+        self._bias = np.broadcast_to(np.asarray(disturbance.bias, dtype=float), (n,)).copy()
+        self._scale = disturbance.scale
+        self._scaled = np.empty((0, n))  # scale * U of the current block
+        self._next = 0
+        self._state: dict | None = None  # the generator's state before the current block
+
+    def sample(self, qdot: np.ndarray) -> np.ndarray:
+        """``d`` (n,) [N m] for the joint rates ``qdot`` (n,) [rad/s]: the next row."""
+        i = self._next
+        if i == self._scaled.shape[0]:
+            self._draw()
+            i = 0
+        self._next = i + 1
+        return self._bias + self._scaled[i] * np.sign(qdot)
+
+    def _draw(self) -> None:
+        self._state = self.rng.bit_generator.state
+        self._scaled = self._scale * self.rng.random((self.block, self.n))
+        self._next = 0
+
+    def close(self) -> None:
+        """Leave the generator as the per-step draws would: after the rows used, not after
+        the block (the unused rows are drawn again by whoever draws next)."""
+        if self._state is None:
+            return
+        self.rng.bit_generator.state = self._state
+        self.rng.random((self._next, self.n))
+        self._state, self._scaled, self._next = None, np.empty((0, self.n)), 0
 
 
 def pendulum_strike_torque(
