@@ -699,7 +699,7 @@ FLOAT32_FITNESS_RTOL = 1e-3
 """Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
 
 Why. The float32 path computes each ``T = tanh(z / 2) = 2 H - 1`` with an absolute error of at most
-``3 x 2^-24 = 1.8e-7`` (:func:`_tanh_half_from_negative`), and accumulates the Gram sums with a
+``3.1 x 2^-24 = 1.9e-7`` (:func:`_tanh_half_from_negative`), and accumulates the Gram sums with a
 relative error of about ``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700); the fold to
 ``H^T H`` is done in float64. A relative perturbation ``eps`` of the regularized Gram matrix moves
 ``beta`` by at most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`):
@@ -707,8 +707,8 @@ relative error of about ``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700
 validation residual, and the directions in which ``beta`` is poorly determined are those of small
 singular values of ``H``, along which the prediction barely moves. Measured on five seeded
 populations of 30 x 60 nodes, 700 + 300 samples (``_problem`` of ``tests/test_elm_fitness.py``,
-seeds 0-4), the worst relative difference is 5.3e-6 at the scenario's ridge 1e-3, 2.1e-5 at 1e-4,
-4.9e-5 at 1e-5 and 5.8e-5 at 1e-6, with the float64 order kept every time (issue 24, the compiled
+seeds 0-4), the worst relative difference is 5.9e-6 at the scenario's ridge 1e-3, 2.3e-5 at 1e-4,
+5.3e-5 at 1e-5 and 6.2e-5 at 1e-6, with the float64 order kept every time (issue 24, the compiled
 activation of :mod:`arns_pin.native.activation`); numpy's float32 ``exp`` in the same formula (the
 path before it) gave 4.3e-6, 2.0e-5, 4.9e-5 and 6.3e-5, and ``np.tanh`` 4.8e-6, 2.4e-5, 5.4e-5 and
 6.1e-5. Rounding ``H`` itself to float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4 and
@@ -743,9 +743,9 @@ def _tanh_half_from_negative(neg_z: np.ndarray,
 
     :func:`arns_pin.native.activation.tanh_half_from_negative`: the compiled kernel where it is
     built, else its numpy twin, bit for bit the same (``tests/test_native_activation.py``). Its
-    ``exp`` is a Cody-Waite reduction and Cephes' polynomial in float32, one pass in registers:
+    ``exp`` is a range reduction by ``ln 2`` and a polynomial in float32, one pass in registers:
     numpy's float32 ``exp`` (0.5-0.7 G/s here) was half of the fitness's time. The error is
-    absolute, at most 3 x ``2^-24`` (``tanh``'s is relative), which is what the Gram matrix of
+    absolute, at most 3.1 x ``2^-24`` (``tanh``'s is relative), which is what the Gram matrix of
     ``[T; 1; t]`` needs (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits: ``|z| >= 18.1``
     gives ``+-1``, a zero padding column (``-z = 0``) gives 0.
     """

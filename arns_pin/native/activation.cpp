@@ -13,8 +13,10 @@
 //                                    changes no result and keeps every step normal
 //   t = x * log2(e) + 1.5 * 2^23     n = round-to-nearest-even(x log2 e) in t's low bits
 //   m = t - 1.5 * 2^23               n as a float (exact)
-//   r = (x - m C1) - m C2            Cody-Waite: C1 + C2 = ln 2, m C1 exact (C1 has 9 bits)
-//   p = Cephes expf's degree-5 polynomial in Horner form, then p (r r) + r + 1  (exp(r))
+//   r = x - m ln2                    one float32 ln 2: the reduction's error grows with |n|,
+//                                    where T's sensitivity to e, 2e / (1 + e)^2, decays as
+//                                    e^-|y| (T stays within 3.1 x 2^-24: no Cody-Waite pair)
+//   p = a degree-3 polynomial in Horner form, then p (r r) + r + 1  (exp(r) to ~3 ulp)
 //   e = p 2^n                        n added to p's exponent field: bits(t) << 23 is n << 23
 //                                    modulo 2^32 (1.5 * 2^23's own bits shift out)
 //   T = 2 / (e + 1) - 1
@@ -31,15 +33,12 @@ namespace {
 
 constexpr float kLog2e = 1.44269504088896341f;
 constexpr float kMagic = 12582912.0f;  // 1.5 * 2^23: adding it rounds to an integer
-constexpr float kC1 = 0.693359375f;
-constexpr float kC2 = -2.12194440e-4f;
-// Cephes expf, |error| ~1 ulp on [-ln 2 / 2, ln 2 / 2].
-constexpr float kP0 = 1.9875691500e-4f;
-constexpr float kP1 = 1.3981999507e-3f;
-constexpr float kP2 = 8.3334519073e-3f;
-constexpr float kP3 = 4.1665795894e-2f;
-constexpr float kP4 = 1.6666665459e-1f;
-constexpr float kP5 = 5.0000001201e-1f;
+constexpr float kLn2 = 0.6931472f;
+// (exp(r) - 1 - r) / r^2 on [-ln 2 / 2, ln 2 / 2], fitted for the relative error of exp(r).
+constexpr float kP0 = 0.008333755f;
+constexpr float kP1 = 0.04189851f;
+constexpr float kP2 = 0.16666888f;
+constexpr float kP3 = 0.49999145f;
 
 }  // namespace
 
@@ -63,12 +62,10 @@ ARNS_CLONES __attribute__((visibility("hidden"))) void arns_tanh_half_segment(
     x = low > x ? low : x;
     const float t = x * kLog2e + kMagic;
     const float m = t - kMagic;
-    const float r = (x - m * kC1) - m * kC2;
+    const float r = x - m * kLn2;
     float p = r * kP0 + kP1;
     p = p * r + kP2;
     p = p * r + kP3;
-    p = p * r + kP4;
-    p = p * r + kP5;
     p = p * (r * r);
     p = p + r;
     p = p + 1.0f;
@@ -92,4 +89,4 @@ extern "C" __attribute__((visibility("default"))) void arns_tanh_half(
 }
 
 // The layout version the loader expects (a stale library is refused).
-extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 2; }
+extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 3; }

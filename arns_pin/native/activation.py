@@ -16,14 +16,19 @@ background, with ``ARNS_PIN_NATIVE=0``, without a compiler). The steps:
    and every intermediate normal (no overflow, no subnormal slow path);
 2. ``n = rint(x log2 e)`` by the magic number ``1.5 * 2^23`` (adding it rounds to the nearest
    integer, ties to even, exactly; the integer sits in the sum's low mantissa bits);
-3. ``r = (x - n C1) - n C2``, Cody and Waite's two-part ``ln 2`` (``n C1`` is exact);
-4. ``exp(r)`` by Cephes ``expf``'s degree-5 polynomial (Horner), ``p (r r) + r + 1``;
+3. ``r = x - n ln 2`` with one float32 ``ln 2``: its error grows with ``|n|``, where the
+   sensitivity of ``T`` to ``e``, ``2 e / (1 + e)^2``, decays as ``e^-|y|``, so Cody and Waite's
+   two-part ``ln 2`` (two more operations) would not change ``T``'s error bound;
+4. ``exp(r)`` to ~3 ulp by ``p(r) r^2 + r + 1``, ``p`` of degree 3 (Horner), fitted for the
+   relative error of ``exp`` on ``|r| <= ln 2 / 2``; Cephes ``expf``'s degree 5 (1 ulp) gave
+   the same error of ``T`` (the last steps' rounding dominates) and cost 20 % more;
 5. ``e = exp(r) 2^n`` by adding ``n`` to the exponent field (the magic sum's bits shifted by
    23 are ``n << 23`` modulo ``2^32``);
 6. ``T = 2 / (e + 1) - 1``.
 
 Accuracy (``tests/test_native_activation.py``, against float64 ``np.tanh(z / 2)``): absolute
-error at most 3 x ``2^-24`` over the whole range (the same as numpy's ``exp`` form before it),
+error at most 3.1 x ``2^-24`` over the whole range (measured on 25 M seeded points; numpy's
+``exp`` form before it: 3.0 x),
 ``-z = 0`` (the zero padding columns) gives exactly 0, ``|z| >= 18.1`` exactly ``+-1``.
 
 The library is built like the control law (:mod:`arns_pin.native`: the cache, the lock, the
@@ -64,16 +69,15 @@ SOURCE = Path(__file__).parent / "activation.cpp"
 #: clamp and so vectorize the loop (it changes no value: FP exceptions are never read here).
 CXXFLAGS = ("-std=c++17", "-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
             "-fno-trapping-math", "-fvisibility=hidden", "-w")
-VERSION = 2  # activation.cpp's arns_activation_version
+VERSION = 3  # activation.cpp's arns_activation_version
 
 _F = np.float32
 LOW, HIGH = _F(-32.0), _F(32.0)  # the clamp of y = -z [-]
 LOG2E = _F(1.44269504088896341)
 MAGIC = _F(12582912.0)  # 1.5 * 2^23
-C1, C2 = _F(0.693359375), _F(-2.12194440e-4)  # ln 2 = C1 + C2, C1 with 9 significant bits
-#: Cephes expf's polynomial, highest degree first: exp(r) = p(r) r^2 + r + 1 on |r| <= ln 2 / 2.
-POLYNOMIAL = tuple(_F(c) for c in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3,
-                                   4.1665795894e-2, 1.6666665459e-1, 5.0000001201e-1))
+LN2 = _F(0.6931472)
+#: p, highest degree first: exp(r) = p(r) r^2 + r + 1 on |r| <= ln 2 / 2.
+POLYNOMIAL = tuple(_F(c) for c in (0.008333755, 0.04189851, 0.16666888, 0.49999145))
 ONE, TWO = _F(1.0), _F(2.0)
 #: Floats per segment of the twin: its four work arrays (1 MB) stay in a 1-2 MB L2 cache, and
 #: a segment is long enough that numpy's ~1 us per call is small beside its work.
@@ -102,10 +106,8 @@ def _twin_segment(y: np.ndarray, scratch: ActivationScratch) -> None:
     np.multiply(x, LOG2E, out=t)
     np.add(t, MAGIC, out=t)  # n + 1.5 * 2^23, exactly
     np.subtract(t, MAGIC, out=p)  # n
-    np.multiply(p, C1, out=r)
-    np.subtract(x, r, out=x)
-    np.multiply(p, C2, out=r)
-    np.subtract(x, r, out=r)  # r = (x - n C1) - n C2
+    np.multiply(p, LN2, out=r)
+    np.subtract(x, r, out=r)  # r = x - n ln 2
     np.multiply(r, POLYNOMIAL[0], out=p)
     np.add(p, POLYNOMIAL[1], out=p)
     for coefficient in POLYNOMIAL[2:]:
