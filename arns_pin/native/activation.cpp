@@ -21,8 +21,9 @@
 //                                    modulo 2^32 (1.5 * 2^23's own bits shift out)
 //   T = 2 / (e + 1) - 1
 // Built with -ffp-contract=off (no FMA contraction: numpy rounds each multiply and add) and no
-// -ffast-math (no reassociation, no reciprocal approximation). The loader checks the result
-// against the numpy twin once per process before it uses this library.
+// -ffast-math (no reassociation, no reciprocal approximation); -fno-trapping-math only lets GCC
+// if-convert the clamp (no value changes). The loader checks the result against the numpy
+// twin once per process before it uses this library.
 //
 // C ABI only (loaded through ctypes): no Python headers.
 

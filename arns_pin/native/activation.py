@@ -18,18 +18,19 @@ background, with ``ARNS_PIN_NATIVE=0``, without a compiler). The steps:
    integer, ties to even, exactly; the integer sits in the sum's low mantissa bits);
 3. ``r = x - n ln 2`` with one float32 ``ln 2``: its error grows with ``|n|``, where the
    sensitivity of ``T`` to ``e``, ``2 e / (1 + e)^2``, decays as ``e^-|y|``, so Cody and Waite's
-   two-part ``ln 2`` (two more operations) would not change ``T``'s error bound;
+   two-part ``ln 2`` (two more operations) does not change ``T``'s error (measured);
 4. ``exp(r)`` to ~3 ulp by ``p(r) r^2 + r + 1``, ``p`` of degree 3 (Horner), fitted for the
-   relative error of ``exp`` on ``|r| <= ln 2 / 2``; Cephes ``expf``'s degree 5 (1 ulp) gave
-   the same error of ``T`` (the last steps' rounding dominates) and cost 20 % more;
+   relative error of ``exp`` on ``|r| <= ln 2 / 2``; Cephes ``expf``'s degree 5 (1 ulp) and
+   the two-part ``ln 2`` gave 3.0 instead of 3.1 x ``2^-24`` for ``T`` (the last steps'
+   rounding dominates) and cost ~30 % more time;
 5. ``e = exp(r) 2^n`` by adding ``n`` to the exponent field (the magic sum's bits shifted by
    23 are ``n << 23`` modulo ``2^32``);
 6. ``T = 2 / (e + 1) - 1``.
 
 Accuracy (``tests/test_native_activation.py``, against float64 ``np.tanh(z / 2)``): absolute
 error at most 3.1 x ``2^-24`` over the whole range (measured on 25 M seeded points; numpy's
-``exp`` form before it: 3.0 x),
-``-z = 0`` (the zero padding columns) gives exactly 0, ``|z| >= 18.1`` exactly ``+-1``.
+``exp`` form before it: 3.0 x); ``-z = 0`` (the zero padding columns) gives exactly 0,
+``|z| >= 18.1`` exactly ``+-1``.
 
 The library is built like the control law (:mod:`arns_pin.native`: the cache, the lock, the
 background builder, ``ARNS_PIN_CXX``, ``ARNS_PIN_NATIVE=0``), first of all kernels (it compiles
