@@ -97,6 +97,7 @@ from arns_pin.sim import (  # noqa: E402
     native,
     simulate,  # noqa: E402
 )
+from arns_pin.sim.disturbances import DisturbanceStream  # noqa: E402
 
 #: (scenario, planner, controller): the issue's four closed-loop rows, then the PD rows.
 LOOP_CASES = (("paper_planar", "arns_vffrls", "ssade_elm"),
@@ -355,6 +356,7 @@ def step_parts(scenario: str, planner: str, controller_name: str, *, extras: boo
     coupling = p.plan(meas).coupling
     tau = np.zeros(n)
     limits = p.settings.joint_limits
+    disturbance = DisturbanceStream(case.config.disturbance, rng, n)  # the loop's draws
 
     def plan():
         # Every call from the same q_d: repeated plans would otherwise walk q_d into a limit
@@ -369,7 +371,7 @@ def step_parts(scenario: str, planner: str, controller_name: str, *, extras: boo
         "M_ii (joint_inertia_diagonal)": lambda: joint_inertia_diagonal(robot, data, q),
         f"controller.torque ({controller_name}, {getattr(controller, 'backend', 'python')} law)":
             lambda: controller.torque(q[7:], v[6:], ref, inertia, 1e-3),
-        "disturbance.sample": lambda: case.config.disturbance.sample(v[6:], rng),
+        "disturbance (block draws)": lambda: disturbance.sample(v[6:]),
         "metrics.record": lambda: metrics.record(q, v, A_g, plant.h_ref, coupling, q[7:],
                                                  q[7:]),
         "measurement copies": lambda: Measurement(0.5, q.copy(), v.copy()),
@@ -443,7 +445,10 @@ def _instrumented_step(loop, k: int, row: int, clock: _SectionClock) -> None:
     loop.controller.observe(meas.q, meas.v)
     u = loop.controller.torque(joints, meas.v[6:], ref, inertia, dt)
     clock.lap("controller.observe, torque")
-    d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
+    if loop.disturbance is not None:  # the loop's block draws
+        d = loop.disturbance.sample(plant.v[6:])
+    else:
+        d = config.disturbance.sample(plant.v[6:], rng) if config.disturbance else zero
     clock.lap("disturbance")
     if config.impulse is not None and is_captured:
         plant.set_external_couple(loop.payload_joint, config.impulse.torque
