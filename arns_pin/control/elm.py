@@ -642,7 +642,7 @@ def _output_weights(work: _FitnessWork, ridge: float, fold: bool) -> np.ndarray:
         gram[:] = work.gram_aug[:, :l_nodes, :l_nodes]
         rhs[:] = work.gram_aug[:, :l_nodes, l_nodes + 1]
     _add_ridge(gram, ridge)
-    beta = _batched_cholesky_solve(gram, rhs)
+    beta = _batched_cholesky_solve(gram, rhs, overwrite=True)  # refilled by the next call
     if fold:  # H_val beta = (T_val beta + 1^T beta) / 2
         np.multiply(beta, 0.5, out=coef[:, 0, :l_nodes])
         coef[:, 0, l_nodes] = 0.5 * beta.sum(axis=1)
@@ -760,20 +760,24 @@ def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:
     return np.reciprocal(neg_z, out=neg_z)
 
 
-def _batched_cholesky_solve(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+def _batched_cholesky_solve(gram: np.ndarray, rhs: np.ndarray, *,
+                            overwrite: bool = False) -> np.ndarray:
     """Solve ``gram[k] x[k] = rhs[k]`` for a stack of SPD float64 matrices via Cholesky.
 
-    Only the upper triangle of each ``gram[k]`` is read; ``gram`` is left unchanged.
+    Only the upper triangle of each ``gram[k]`` is read; ``gram`` is left unchanged, unless
+    ``overwrite`` (it then holds the factors; measured ~10 % less time for 30 x 60 x 60, the
+    same bits).
 
     LAPACK ``dposv`` per matrix: the Cholesky factorization and its two triangular solves in
     one call (a general LU solve on the factors would cost ~3x more). It is handed the
     transpose, a Fortran-ordered view whose lower triangle is ``gram[k]``'s upper one, so the
-    wrapper makes no copy (10 x 60 x 60: 129 us against 160 us for ``potrf`` + ``potrs``).
+    wrapper converts no layout (10 x 60 x 60: 129 us against 160 us for ``potrf`` +
+    ``potrs``); it still copies the matrix to keep ``gram``, unless ``overwrite``.
     A failed factorization (not positive definite) gives a row of NaN instead of raising.
     """
     out = np.empty(rhs.shape)
     for k in range(gram.shape[0]):
-        _, out[k], info = _dposv(gram[k].T, rhs[k], lower=1)
+        _, out[k], info = _dposv(gram[k].T, rhs[k], lower=1, overwrite_a=overwrite)
         if info != 0:
             out[k] = np.nan
     return out
