@@ -35,12 +35,16 @@ def key_pose(frame, placement: pin.SE3 | np.ndarray) -> None:
                        pin.Quaternion(placement.rotation).coeffs().tolist())
 
 
-def pose_values(placements: Sequence[pin.SE3 | np.ndarray]) -> tuple[list, list]:
+def pose_values(placements: Sequence[pin.SE3 | np.ndarray] | np.ndarray) -> tuple[list, list]:
     """``(positions, quaternions)`` of ``placements`` (``pin.SE3``, or rows ``(x, y, z, qx,
-    qy, qz, qw)`` of ``pin.SE3ToXYZQUAT``): the values :func:`key_pose` keys, as lists
-    (position [m]; quaternion (x, y, z, w), the same bits as ``pin.Quaternion(R)``)."""
-    rows = np.array([pin.SE3ToXYZQUAT(M) if isinstance(M, pin.SE3) else M
-                     for M in placements], dtype=float).reshape(-1, 7)
+    qy, qz, qw)`` of ``pin.SE3ToXYZQUAT``, or an (F, 7) array of them): the values
+    :func:`key_pose` keys, as lists (position [m]; quaternion (x, y, z, w), the same bits as
+    ``pin.Quaternion(R)``)."""
+    if isinstance(placements, np.ndarray):
+        rows = placements.reshape(-1, 7)
+    else:
+        rows = np.array([pin.SE3ToXYZQUAT(M) if isinstance(M, pin.SE3) else M
+                         for M in placements], dtype=float).reshape(-1, 7)
     return rows[:, :3].tolist(), rows[:, 3:].tolist()
 
 

@@ -159,14 +159,14 @@ def _key_ghost(vis, anim, robot, ghost, names: list[str], q_ghost: np.ndarray,
 
     model, visual = robot.model, robot.visual_model
     data, gdata = ghost.data, ghost.visual_data
-    placements: list[list] = [[] for _ in range(len(names) + 1)]  # the last: the triad
-    for q in q_ghost:
+    placements = np.empty((len(names) + 1, len(q_ghost), 7))  # the last node: the triad
+    for i, q in enumerate(q_ghost):
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         pin.updateGeometryPlacements(model, data, visual, gdata)
         for gid in range(len(names)):
-            placements[gid].append(pin.SE3ToXYZQUAT(gdata.oMg[gid]))
-        placements[-1].append(pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id]))
+            placements[gid, i] = pin.SE3ToXYZQUAT(gdata.oMg[gid])
+        placements[-1, i] = pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id])
     for node, poses in zip(names + [f"{root}/{GHOST_AXES}"], placements):
         key_poses(anim, vis, node, *pose_values(poses))
 

@@ -333,15 +333,16 @@ def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
     model, visual = robot.model, robot.visual_model
     data, gdata = viz.data, viz.visual_data
     trail = np.zeros((frames.shape[0], 3))
-    placements: list[list] = [[] for _ in range(len(names) + 1)]  # the last: the base axes
+    # (node, frame, x y z qx qy qz qw): the last node the base axes
+    placements = np.empty((len(names) + 1, frames.shape[0], 7))
     for i, q in enumerate(frames):
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         pin.updateGeometryPlacements(model, data, visual, gdata)
         trail[i] = data.oMf[robot.ee_frame_id].translation
         for gid in range(len(names)):
-            placements[gid].append(pin.SE3ToXYZQUAT(gdata.oMg[gid]))
-        placements[-1].append(pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id]))
+            placements[gid, i] = pin.SE3ToXYZQUAT(gdata.oMg[gid])
+        placements[-1, i] = pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id])
     lo, hi = trail.min(axis=0), trail.max(axis=0)
     for gid, node in enumerate(names + [f"{ROOT_NODE}/base_axes"]):
         positions, quaternions = pose_values(placements[gid])
