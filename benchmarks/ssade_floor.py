@@ -37,16 +37,24 @@ median is the statistic comparable with a best-of (a burst of the machine's load
 mean, not the median), the mean (the whole training's time) is printed beside it.
 Run: ``python benchmarks/ssade_floor.py [--generations 1000] [--samples 1000]``.
 
-Measured (issue 24, five runs on the shared 2-core machine, load average 3-12; BLAS floor
-1.35-2.0 ms, BLAS + activations floor 3.8-5.5 ms): the ``exp`` form 0.65-0.83 of ``np.tanh``'s
-time; the fitness 4.1-5.5 x the BLAS floor (1.5-1.7 x BLAS + activations); a training generation
-4.8-6.4 x (1.7-2.3 x). The 3 x goal on the BLAS floor is not met: the activations alone, at
-numpy's float32 ``exp`` rate (0.5-0.7 G/s here, against 52-76 GFLOP/s for ``sgemm``), cost
-1.8-2.2 x that floor, so it takes a compiled activation (a SIMD ``exp`` or ``tanh``, best fused
-with the GEMM; not measured here) to come near it. The alternatives of steps 3 and 4 are not
-faster: ``syrk`` is numpy's choice already, SciPy's per individual ~2 x slower, numpy's batched
-Cholesky as fast as the ``dposv`` loop for the factor alone, its batched LU ~1.8 x slower; one
-individual per pass is within the noise of the whole population.
+Measured (issue 24, part 3: four runs on the shared 2-core AMD EPYC machine, AVX2, load average
+1.5-2.7, each beside a run of the code before the compiled activation; BLAS floor 1.39-1.44 ms):
+the compiled activation (:mod:`arns_pin.native.activation`) 0.96-1.05 ms for both blocks,
+0.69-0.74 x the floor, against 2.99-3.23 ms (2.1-2.3 x) for numpy's ``exp`` form before it and
+4.7-4.9 ms for ``np.tanh``; its numpy twin, the fallback without a compiler, 6.5-7.4 ms (22
+float32 passes: 2.2 x the ``exp`` form it replaced, the price of the same bits as the kernel).
+The fitness 4.26-4.65 ms, 3.0-3.2 x the floor (before: 4.4-5.1 x); a training generation,
+median, 3.5-4.3 x (before: 5.1-5.5 x). The 3 x goal is not met: the fitness is at it, a
+generation above it. What remains, by part: the Gram matrices (``syrk``, already at the
+``sgemm`` rate) 1.0-1.2 x the floor, the activations 0.7 x, the hidden-layer GEMMs (K = 7:
+bound by writing the blocks) ~0.45 x, the 30 ``dposv`` ~0.3 x, the fold and the small algebra
+~0.2 x; the optimizer's own work (the draws, mutants, re-draws, crossover, selection on
+30 x 360 arrays, ``arns_pin.optim.ssade``, already in place) 0.42 ms a generation, 0.3 x, on top.
+The alternatives of steps 3 and 4 are not faster: ``syrk`` is numpy's choice already, SciPy's
+per individual ~2 x slower, numpy's batched Cholesky as fast as the ``dposv`` loop for the
+factor alone, its batched LU ~1.8 x slower; one individual per pass is now slower than the
+whole population (~1.2 x: the compiled activation leaves the Python calls per individual
+exposed).
 """
 
 from __future__ import annotations
@@ -63,9 +71,13 @@ from arns_pin.control import train_elm
 from arns_pin.control.elm import (
     InputNormalizer,
     PopulationFitness,
+    _add_ridge,
     _batched_cholesky_solve,
+    _fold_tanh_gram,
 )
 from arns_pin.native import activation
+
+RIDGE = 1e-3  # [-] Table 2's relative ridge (the scenario's), as the library's search uses
 
 
 def fitness_flops(n_pop: int, l_nodes: int, n_train: int, n_val: int,
@@ -172,9 +184,12 @@ def gram_step_s(work, repeat: int) -> dict[str, float]:
 
 def solve_step_s(work, repeat: int) -> dict[str, float]:
     """Step 4's factorizations three ways, on this population's regularized Gram matrices:
-    one LAPACK ``dposv`` per individual (the library), numpy's batched Cholesky (a C loop;
-    the factor only, no solve), numpy's batched LU solve."""
-    gram, rhs = work.gram.copy(), work.rhs.copy()
+    one LAPACK ``dposv`` per individual (the library; here keeping the matrices, which the
+    library's call overwrites), numpy's batched Cholesky (a C loop; the factor only, no
+    solve), numpy's batched LU solve."""
+    gram, rhs = np.empty_like(work.gram), np.empty_like(work.rhs)
+    _fold_tanh_gram(work.gram_aug, gram, rhs)  # work.gram holds the factors by now
+    _add_ridge(gram, RIDGE)
     full = np.triu(gram) + np.triu(gram, 1).transpose(0, 2, 1)
     return {"dposv per individual (now)":
             best_cpu_s(lambda: _batched_cholesky_solve(gram, rhs), repeat, 10),
@@ -211,14 +226,14 @@ def measure(args) -> dict[str, object]:
         floor_s, m = floor_product_s(flops, args.pop * args.nodes, n_train, args.repeat)
         act_floor_s = activation_floor_s(int(parts["activations (not BLAS)"]), args.repeat)
         data = (z[:n_train], target[:n_train], z[n_train:], target[n_train:])
-        fitness = PopulationFitness(*data, ridge=1e-3, precision="float32")
-        per_individual = PopulationFitness(*data, ridge=1e-3, precision="float32", max_bytes=1.0)
+        fitness = PopulationFitness(*data, ridge=RIDGE, precision="float32")
+        per_individual = PopulationFitness(*data, ridge=RIDGE, precision="float32", max_bytes=1.0)
         steps = steps_s(fitness, per_individual, pop, args.repeat)
         fitness_s = best_cpu_s(lambda: fitness(pop), args.repeat, number=10)
         ticks = [time.process_time()]
         trained = train_elm(X, target, method="ssade", hidden_nodes=args.nodes,
                             rng=np.random.default_rng(3), max_iter=args.generations,
-                            pop_size=args.pop, ridge=1e-3,
+                            pop_size=args.pop, ridge=RIDGE,
                             progress=lambda *_: ticks.append(time.process_time()))
         train_s = time.process_time() - ticks[0]
     return {"parts": parts, "flops": flops, "n_train": n_train, "m": m, "floor_s": floor_s,
