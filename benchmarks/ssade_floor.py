@@ -37,13 +37,13 @@ median is the statistic comparable with a best-of (a burst of the machine's load
 mean, not the median), the mean (the whole training's time) is printed beside it.
 Run: ``python benchmarks/ssade_floor.py [--generations 1000] [--samples 1000]``.
 
-Measured (issue 24, part 3: four runs on the shared 2-core AMD EPYC machine, AVX2, load average
-1.5-2.7, each beside a run of the code before the compiled activation; BLAS floor 1.39-1.44 ms):
+Measured (issue 24, part 3: five runs on the shared 2-core AMD EPYC machine, AVX2, load average
+1.5-3.3, each beside a run of the code before the compiled activation; BLAS floor 1.35-1.44 ms):
 the compiled activation (:mod:`arns_pin.native.activation`) 0.96-1.05 ms for both blocks,
 0.69-0.74 x the floor, against 2.99-3.23 ms (2.1-2.3 x) for numpy's ``exp`` form before it and
 4.7-4.9 ms for ``np.tanh``; its numpy twin, the fallback without a compiler, 6.5-7.4 ms (22
 float32 passes: 2.2 x the ``exp`` form it replaced, the price of the same bits as the kernel).
-The fitness 4.26-4.65 ms, 3.0-3.2 x the floor (before: 4.4-5.1 x); a training generation,
+The fitness 4.15-4.65 ms, 3.0-3.2 x the floor (before: 4.4-5.1 x); a training generation,
 median, 3.5-4.3 x (before: 5.1-5.5 x). The 3 x goal is not met: the fitness is at it, a
 generation above it. What remains, by part: the Gram matrices (``syrk``, already at the
 ``sgemm`` rate) 1.0-1.2 x the floor, the activations 0.7 x, the hidden-layer GEMMs (K = 7:
