@@ -165,6 +165,10 @@ from .elm import ELM, ERROR_INPUTS, N_INPUTS, InputNormalizer
 
 __all__ = ["AdaptiveRobustController", "CompensationGuard", "OnlineGate"]
 
+#: ``np.concatenate`` without its ``__array_function__`` dispatch (~2.6 k instructions per
+#: call, a Python function that lists the arguments): the law's inputs are plain arrays.
+_concatenate = getattr(np.concatenate, "_implementation", np.concatenate)
+
 DEFAULT_GATE_TIME_CONSTANT = 0.5
 """[s] Memory ``T`` of the online gate's averages. The gate weighs its signals through the
 error dynamics, whose slow pole ``Lambda`` (Table 2: 1-2 [1/s]) sets their correlation time
@@ -563,8 +567,8 @@ class AdaptiveRobustController(JointController):
         law = self._law
         if law is not None:
             try:  # one copy of every input into the buffer the compiled law reads
-                np.concatenate((q, qdot, ref.q, ref.qdot, ref.qddot, inertia_diag),
-                               out=law.inputs)
+                _concatenate((q, qdot, ref.q, ref.qdot, ref.qddot, inertia_diag),
+                             out=law.inputs)
             except (ValueError, TypeError):  # a reference that broadcasts: the Python law
                 pass
             else:
