@@ -167,6 +167,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
 
     def on_done(outcome, index: int, total: int) -> None:
+        if jobs > 1 and not args.no_figures and total - index < jobs:
+            # Fewer runs left than workers: a core is free for the report's imports (the
+            # runs' workers forked at the start; the report's fork from here inherits them).
+            from .results.report import preload_renderers
+
+            preload_renderers()
         state = "done" if outcome.error is None else f"FAILED: {outcome.error}"
         log.info("  [%d/%d] %s %s (%.0f s)", index, total, outcome.name, state,
                  time.perf_counter() - start)

@@ -25,6 +25,7 @@ import base64
 import html
 import multiprocessing
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +35,8 @@ from ..sim.result import SimResult
 from .figures import FIGURES, draw_figure, figure_cost, write_figures
 from .run_source import find_run_scenario
 
-__all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "write_report"]
+__all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "preload_renderers",
+           "write_report"]
 
 #: The paper's Table 3: average joint tracking error of each controller in simulation [rad].
 PAPER_TABLE3: dict[str, float] = {"ssade_elm": -3.0e-7, "elm": -4.5e-7, "pso_elm": -4.2e-7}
@@ -309,6 +311,42 @@ _WORKER_ROBOTS: dict = {}
 _PANEL_COST = 2.5
 
 
+#: The thread of :func:`preload_renderers`, once started (joined before a render forks).
+_PRELOAD: list[threading.Thread] = []
+
+
+def _import_renderers() -> None:
+    from matplotlib.backends import backend_agg  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
+
+    from .meshcat_server import _import_meshcat
+
+    _import_meshcat()
+    import bokeh.embed  # noqa: F401
+    import bokeh.layouts  # noqa: F401
+    import bokeh.models  # noqa: F401
+    import bokeh.plotting  # noqa: F401
+
+
+def preload_renderers() -> None:
+    """Import what the figures and the replays draw with (matplotlib, meshcat, Bokeh: ~1.5 CPU
+    s) in a background thread of this process, once.
+
+    :func:`render` forks its workers from this process: they inherit the modules instead of
+    each importing them. The command starts it while its last runs finish (their pool forked
+    long before; a fork while the thread imports could copy a held lock), and :func:`render`
+    waits for it before it forks."""
+    if not _PRELOAD:
+        _PRELOAD.append(threading.Thread(target=_import_renderers, name="arns-pin-preload",
+                                         daemon=True))
+        _PRELOAD[0].start()
+
+
+def _await_preload() -> None:
+    for thread in _PRELOAD:
+        thread.join()
+
+
 def _render_shared(payload: tuple[str, str]):
     kind, name = payload
     results, out = _SHARED["results"], _SHARED["out"]
@@ -325,6 +363,7 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
     again here, so that its error is raised as it is."""
     from ..schedule import Task, execute
 
+    _await_preload()  # no fork while it imports
     if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
         return (write_figures(results, out / "figures", jobs=1),
                 estimate_panels(metrics, out, results, problems))
