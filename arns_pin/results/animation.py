@@ -53,14 +53,35 @@ def key_track(anim, vis, node: str, prop: str, jstype: str, values: Sequence) ->
     of ``anim`` (a ``meshcat.animation.Animation``) to ``values`` (F items), replacing any
     keys it had: what ``anim.at_frame(vis, i)[node].set_property(prop, jstype, values[i])``
     for every ``i`` does, in one step."""
-    from meshcat.animation import AnimationClip, AnimationTrack
+    from meshcat.animation import AnimationClip
 
     path = vis.path.append(node)  # what anim.at_frame(vis, i)[node] keys
     clip = anim.clips.get(path)
     if clip is None:
         clip = anim.clips[path] = AnimationClip(fps=anim.default_framerate)
-    clip.tracks[prop] = AnimationTrack(prop, jstype, frames=list(range(len(values))),
-                                       values=list(values))
+    clip.tracks[prop] = _whole_track_class()(prop, jstype, frames=list(range(len(values))),
+                                             values=list(values))
+
+
+_WHOLE_TRACK: list[type] = []
+
+
+def _whole_track_class() -> type:
+    """meshcat's ``AnimationTrack`` whose ``lower`` pairs frames and values by ``zip`` (the
+    same dicts; meshcat's indexes both lists per key, ~10^5 keys a page)."""
+    if not _WHOLE_TRACK:
+        from meshcat.animation import AnimationTrack
+
+        class WholeTrack(AnimationTrack):
+            __slots__ = ()
+
+            def lower(self) -> dict:
+                return {"name": "." + self.name, "type": self.jstype,
+                        "keys": [{"time": frame, "value": value}
+                                 for frame, value in zip(self.frames, self.values)]}
+
+        _WHOLE_TRACK.append(WholeTrack)
+    return _WHOLE_TRACK[0]
 
 
 def key_poses(anim, vis, node: str, positions: Sequence, quaternions: Sequence) -> None:
