@@ -87,6 +87,53 @@ def test_non_contiguous_and_odd_layouts_are_bit_identical(library, shape_and_vie
     np.testing.assert_array_equal(native_base[~touched], outside_before[~touched])
 
 
+def _hidden_problem(seed: int, k_in: int, shape: tuple[int, int, int]):
+    """Weights ``-[A, b]`` across both clamps (some ``|z|`` beyond 32), augmented inputs with
+    a ones row and zero padding columns, and the fitness's layout: the node rows of padded
+    blocks, the weights' rows of a wider work array."""
+    rng = np.random.default_rng(seed)
+    c, nodes, n = shape
+    weights = rng.uniform(-8.0, 8.0, (c, nodes + 4, k_in + 1)).astype(np.float32)
+    inputs = rng.normal(size=(k_in + 1, n + 16)).astype(np.float32)
+    inputs[-2] = 1.0
+    inputs[:, n:] = 0.0  # zero padding columns: T = 0 exactly
+    return weights[:, :nodes, :k_in], inputs[:k_in], np.zeros((c, nodes + 3, n + 16),
+                                                              dtype=np.float32)
+
+
+@pytest.mark.parametrize("k_in", [6, 3, 1])  # 6: the vectorized path of the ELM's 5 inputs
+@pytest.mark.parametrize("shape", [(3, 60, 700), (1, 1, 1), (2, 5, 37)])
+def test_fused_hidden_layer_equals_its_numpy_twin_bit_for_bit(library, k_in, shape):
+    weights, inputs, base = _hidden_problem(k_in + shape[2], k_in, shape)
+    native_base, twin_base = base.copy(), base.copy()
+    nodes = shape[1]
+    activation.hidden_tanh_half(weights, inputs, native_base[:, :nodes])
+    activation.hidden_tanh_half_numpy(weights, inputs, twin_base[:, :nodes])
+    np.testing.assert_array_equal(_bits(native_base), _bits(twin_base))
+    assert not native_base[:, nodes:].any()  # only the node rows are written
+
+
+def test_fused_hidden_layer_is_the_product_then_the_activation():
+    """Against an independent formula: float64 ``tanh(-(W X) / 2)``, within the activation's
+    bound plus the float32 sum's rounding (at most 6 x 2^-24 of ``sum |w x|`` in ``z``, where
+    ``tanh(z / 2)``'s slope is at most 1/2: loose by 2); exactly 0 at the zero padding
+    columns."""
+    weights, inputs, base = _hidden_problem(9, 6, (4, 60, 300))
+    out = activation.hidden_tanh_half_numpy(weights, inputs, base[:, :60])
+    want = np.tanh(-(weights.astype(float) @ inputs.astype(float)) / 2.0)
+    sum_bound = 6 * ULP_OF_ONE * np.abs(weights).astype(float) @ np.abs(inputs).astype(float)
+    assert (np.abs(out - want) <= ERROR_BOUND * ULP_OF_ONE + sum_bound).all()
+    assert (out[:, :, 300:] == 0.0).all()
+
+
+def test_fused_hidden_layer_refuses_mismatched_shapes():
+    weights, inputs, base = _hidden_problem(1, 6, (2, 5, 37))
+    with pytest.raises(ControlError, match="weights \\(C, l, K\\)"):
+        activation.hidden_tanh_half(weights, inputs[:5], base[:, :5])
+    with pytest.raises(ControlError, match="float32"):
+        activation.hidden_tanh_half(weights.astype(float), inputs, base[:, :5])
+
+
 def test_nan_stays_nan_on_both_paths(library):
     y = np.array([np.nan, 1.0, -np.nan], dtype=np.float32)
     native, twin = y.copy(), y.copy()

@@ -407,7 +407,8 @@ class PopulationFitness:
        ``[Z^T; 1; t^T]`` ``(n_in + 2, n)``. Each individual's rows are ``[A_j, b_j, 0]`` for
        its nodes, then ``e_1 = [0, .., 1, 0]``, ``e_t = [0, .., 0, 1]`` and zeros, so its block
        of the product is ``[A Z^T + b; 1; t^T; 0]`` (exact rows: products with 0 and 1).
-    2. The activation in place on the node rows only.
+    2. The activation in place on the node rows only. In float32, steps 1 and 2 are one
+       fused pass over the node rows (:func:`_hidden_tanh_half`), the other rows written once.
     3. One batched product of the chunk's ``(r, n)`` blocks with their transposes: the Gram
        matrix of each ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at
        once (no separate right-hand-side product). numpy hands the product of a block with
@@ -522,6 +523,8 @@ class PopulationFitness:
         if work is None or work.sizes != (n_pop, *chunks, l_nodes):
             work = _FitnessWork.allocate(n_pop, chunks, l_nodes, self.n_inputs,
                                          self._train.shape[1], self._val.shape[1], self._dtype)
+            if self._fold:
+                work.fill_rows(self._train, self._val)
             self._work = work
         return work
 
@@ -606,6 +609,15 @@ class _FitnessWork:
                    np.empty((n_pop, l_nodes)), coef, np.empty((n_pop, 1, n_val), dtype=dtype),
                    np.empty((chunks[0], rows, rows), dtype=dtype))
 
+    def fill_rows(self, train: np.ndarray, val: np.ndarray) -> None:
+        """The rows after the nodes of every hidden block: ones, targets, zeros (the rows
+        ``e_1``, ``e_t`` and zeros of the GEMM give them exactly), for the fused kernel,
+        which writes only the node rows."""
+        for block, inputs in ((self.hidden_train, train), (self.hidden_val, val)):
+            block[:, self.l_nodes:] = 0.0
+            block[:, self.l_nodes] = inputs[-2]  # the ones row (0 in the padding columns)
+            block[:, self.l_nodes + 1] = inputs[-1]  # the targets
+
     def load(self, a: np.ndarray, b: np.ndarray, weight_scale: float) -> None:
         """Node rows ``weight_scale [A_j, b_j]`` of the (N, l, n_in) and (N, l) layers."""
         n_in = a.shape[2]
@@ -624,8 +636,7 @@ def _training_gram(work: _FitnessWork, sl: slice, train: np.ndarray, fold: bool)
     over the individuals in C: no Python per individual; both triangles, of which the upper
     is read)."""
     c = sl.stop - sl.start
-    weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
-    h = _hidden_rows(weights, train, work.hidden_train[:c], work, fold)
+    h = _hidden_rows(work, sl, train, work.hidden_train[:c], fold)
     gram = work.gram_chunk[:c]
     np.matmul(h, h.transpose(0, 2, 1), out=gram)
     work.gram_aug[sl] = gram
@@ -655,22 +666,28 @@ def _validation_residuals(work: _FitnessWork, sl: slice, val: np.ndarray, fold: 
     """Step 5 for the individuals ``sl``: ``work.resid[sl] = H_val beta - t_val`` (the zero
     padding columns give 0)."""
     c = sl.stop - sl.start
-    weights = work.weights[sl].reshape(c * work.weights.shape[1], -1)
-    hv = _hidden_rows(weights, val, work.hidden_val[:c], work, fold)
+    hv = _hidden_rows(work, sl, val, work.hidden_val[:c], fold)
     np.matmul(work.coef[sl], hv, out=work.resid[sl])
 
 
-def _hidden_rows(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray, work: _FitnessWork,
+def _hidden_rows(work: _FitnessWork, sl: slice, inputs: np.ndarray, out: np.ndarray,
                  fold: bool) -> np.ndarray:
-    """Step 1-2: ``out`` (c, l + 2, n) = GEMM of the stacked rows (weights ``-[A, b]``) with
-    the augmented inputs, then the activation on the node rows from ``-z``: ``tanh(z / 2)``
-    folded, else the sigmoid."""
-    np.matmul(weights, inputs, out=out.reshape(weights.shape[0], -1))
-    nodes = out[:, : work.l_nodes]
+    """Step 1-2 for the individuals ``sl``: ``out`` (c, r, n), the node rows from the weights
+    ``-[A, b]`` and the augmented inputs, activated from ``-z``: ``tanh(z / 2)`` folded, else
+    the sigmoid.
+
+    Folded, the node rows come from the fused kernel (:func:`_hidden_tanh_half`) and the
+    other rows (ones, targets, zeros) were written once (:meth:`_FitnessWork.fill_rows`);
+    else one GEMM of the stacked rows writes them all, then the sigmoid runs on the nodes.
+    """
+    l_nodes, k_in = work.l_nodes, inputs.shape[0] - 1  # the inputs and the ones row
     if fold:
-        _tanh_half_from_negative(nodes, work.scratch)
-    else:
-        _sigmoid_from_negative(nodes)
+        _hidden_tanh_half(work.weights[sl, :l_nodes, :k_in], inputs[:k_in],
+                          out[:, :l_nodes], work.scratch)
+        return out
+    weights = work.weights[sl].reshape(out.shape[0] * work.weights.shape[1], -1)
+    np.matmul(weights, inputs, out=out.reshape(weights.shape[0], -1))
+    _sigmoid_from_negative(out[:, :l_nodes])
     return out
 
 
@@ -707,10 +724,11 @@ relative error of about ``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700
 validation residual, and the directions in which ``beta`` is poorly determined are those of small
 singular values of ``H``, along which the prediction barely moves. Measured on five seeded
 populations of 30 x 60 nodes, 700 + 300 samples (``_problem`` of ``tests/test_elm_fitness.py``,
-seeds 0-4), the worst relative difference is 5.9e-6 at the scenario's ridge 1e-3, 2.3e-5 at 1e-4,
-5.3e-5 at 1e-5 and 6.2e-5 at 1e-6, with the float64 order kept every time (issue 24, the compiled
-activation of :mod:`arns_pin.native.activation`); numpy's float32 ``exp`` in the same formula (the
-path before it) gave 4.3e-6, 2.0e-5, 4.9e-5 and 6.3e-5, and ``np.tanh`` 4.8e-6, 2.4e-5, 5.4e-5 and
+seeds 0-4), the worst relative difference is 5.6e-6 at the scenario's ridge 1e-3, 2.1e-5 at 1e-4,
+4.7e-5 at 1e-5 and 6.0e-5 at 1e-6, with the float64 order kept every time (issue 24, the fused
+hidden layer and activation of :mod:`arns_pin.native.activation`); with ``z`` from a GEMM and the
+same activation (the path before it) 5.9e-6, 2.3e-5, 5.3e-5 and 6.2e-5, numpy's float32 ``exp`` in
+the same formula 4.3e-6, 2.0e-5, 4.9e-5 and 6.3e-5, and ``np.tanh`` 4.8e-6, 2.4e-5, 5.4e-5 and
 6.1e-5. Rounding ``H`` itself to float32 (the path before the fold) gave 5.4e-5, 2.9e-4, 8.1e-4 and
 1.3e-3 and changed the order of close candidates from 1e-5 on: the fold is the more accurate,
 because the float32 Gram sums of ``T`` carry only the variation of the outputs, where those of ``H``
@@ -750,6 +768,21 @@ def _tanh_half_from_negative(neg_z: np.ndarray,
     gives ``+-1``, a zero padding column (``-z = 0``) gives 0.
     """
     return _activation.tanh_half_from_negative(neg_z, scratch)
+
+
+def _hidden_tanh_half(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray,
+                      scratch: _activation.ActivationScratch | None = None) -> np.ndarray:
+    """Steps 1-2 folded, in one pass: ``out = T`` of ``-z = -[A, b] [Z^T; 1]``, float32.
+
+    :func:`arns_pin.native.activation.hidden_tanh_half`: the compiled kernel where it is
+    built, else its numpy twin, bit for bit the same. Each ``-z`` is summed over the ``n_in +
+    1`` inputs left to right, each product and sum rounded (a GEMM's order and fused
+    multiply-adds are its own, so ``z``'s last bits differ from a GEMM's), then
+    :func:`_tanh_half_from_negative`'s activation. With an inner dimension of 6, the GEMM was
+    bound by writing the block, which the activation then read back: fused, it is written
+    once (``benchmarks/ssade_floor.py``).
+    """
+    return _activation.hidden_tanh_half(weights, inputs, out, scratch)
 
 
 def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:

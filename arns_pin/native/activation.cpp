@@ -3,7 +3,10 @@
 // T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1 from y = -z, in place, for
 // arns_pin.control.elm.PopulationFitness's float32 path. numpy's float32 exp runs at ~0.55 G/s
 // on an AVX2 machine and was half of the fitness's time; this loop vectorizes (8 lanes on
-// AVX2) and runs every step in registers, in one pass over the block.
+// AVX2) and runs every step in registers, in one pass over the block. arns_hidden_tanh_half
+// also computes y itself, -[A, b] [Z^T; 1], each node row of samples summed over the K = 6
+// inputs left to right (the twin's order) into an L1-resident row, then activated: the
+// GEMM of inner dimension 6 it replaces wrote the block that the activation read back.
 //
 // The arithmetic is that of the numpy twin (arns_pin/native/activation.py, _twin_segment),
 // operation for operation in the same order, each one IEEE float32 (multiply, add, subtract,
@@ -51,6 +54,27 @@ constexpr float kP3 = 0.49999145f;
 #define ARNS_CLONES
 #endif
 
+// T of one value y = -z: the steps above, in their order (inlined into each loop below).
+inline float tanh_half(float x, float low, float high) {
+  x = high < x ? high : x;
+  x = low > x ? low : x;
+  const float t = x * kLog2e + kMagic;
+  const float m = t - kMagic;
+  const float r = x - m * kLn2;
+  float p = r * kP0 + kP1;
+  p = p * r + kP2;
+  p = p * r + kP3;
+  p = p * (r * r);
+  p = p + r;
+  p = p + 1.0f;
+  std::uint32_t p_bits, t_bits;
+  std::memcpy(&p_bits, &p, sizeof p);
+  std::memcpy(&t_bits, &t, sizeof t);
+  p_bits += t_bits << 23;
+  std::memcpy(&p, &p_bits, sizeof p);
+  return 2.0f / (p + 1.0f) - 1.0f;
+}
+
 // One contiguous segment of n floats, in place. The clamp's bounds come from the caller (the
 // twin's own constants): as compile-time constants, GCC splits the loop's paths at the clamp
 // and blends precomputed results (~20 % slower); as values it emits one vminps and one vmaxps,
@@ -58,24 +82,45 @@ constexpr float kP3 = 0.49999145f;
 ARNS_CLONES __attribute__((visibility("hidden"))) void arns_tanh_half_segment(
     float* __restrict y, std::int64_t n, float low, float high) {
   for (std::int64_t i = 0; i < n; ++i) {
-    float x = y[i];
-    x = high < x ? high : x;
-    x = low > x ? low : x;
-    const float t = x * kLog2e + kMagic;
-    const float m = t - kMagic;
-    const float r = x - m * kLn2;
-    float p = r * kP0 + kP1;
-    p = p * r + kP2;
-    p = p * r + kP3;
-    p = p * (r * r);
-    p = p + r;
-    p = p + 1.0f;
-    std::uint32_t p_bits, t_bits;
-    std::memcpy(&p_bits, &p, sizeof p);
-    std::memcpy(&t_bits, &t, sizeof t);
-    p_bits += t_bits << 23;
-    std::memcpy(&p, &p_bits, sizeof p);
-    y[i] = 2.0f / (p + 1.0f) - 1.0f;
+    y[i] = tanh_half(y[i], low, high);
+  }
+}
+
+// One node row of the fused hidden layer, K inputs known at compile time (the unrolled sum
+// vectorizes over the samples): y[s] = T(w[0] x[0][s] + w[1] x[1][s] + ... + w[K-1] x[K-1][s]),
+// the products added left to right, each rounded (no FMA): the twin's order.
+template <int K>
+inline void hidden_row_fixed(const float* __restrict w, const float* __restrict x,
+                             std::int64_t x_row, std::int64_t n, float* __restrict y, float low,
+                             float high) {
+  float wk[K];
+  for (int k = 0; k < K; ++k) wk[k] = w[k];
+  for (std::int64_t s = 0; s < n; ++s) {
+    float acc = wk[0] * x[s];
+    for (int k = 1; k < K; ++k) acc = acc + wk[k] * x[k * x_row + s];
+    y[s] = acc;
+  }
+  for (std::int64_t s = 0; s < n; ++s) y[s] = tanh_half(y[s], low, high);
+}
+
+// The same for any number of inputs (not vectorized; the library's ELM has K = 6).
+inline void hidden_row_any(const float* __restrict w, std::int64_t k_in,
+                           const float* __restrict x, std::int64_t x_row, std::int64_t n,
+                           float* __restrict y, float low, float high) {
+  for (std::int64_t s = 0; s < n; ++s) {
+    float acc = w[0] * x[s];
+    for (std::int64_t k = 1; k < k_in; ++k) acc = acc + w[k] * x[k * x_row + s];
+    y[s] = tanh_half(acc, low, high);
+  }
+}
+
+ARNS_CLONES __attribute__((visibility("hidden"))) void arns_hidden_row(
+    const float* w, std::int64_t k_in, const float* x, std::int64_t x_row, std::int64_t n,
+    float* y, float low, float high) {
+  if (k_in == 6) {
+    hidden_row_fixed<6>(w, x, x_row, n, y, low, high);
+  } else {
+    hidden_row_any(w, k_in, x, x_row, n, y, low, high);
   }
 }
 
@@ -89,5 +134,21 @@ extern "C" __attribute__((visibility("default"))) void arns_tanh_half(
   }
 }
 
+// The fused hidden layer and activation of blocks x nodes rows: row j of block c has the
+// weights w + c w_block + j w_row (k_in of them, contiguous), reads the k_in input rows x,
+// x + x_row, ... (n contiguous samples each) and writes its n values of T at
+// y + c y_block + j y_row. All strides in floats.
+extern "C" __attribute__((visibility("default"))) void arns_hidden_tanh_half(
+    const float* w, std::int64_t blocks, std::int64_t nodes, std::int64_t k_in,
+    std::int64_t w_block, std::int64_t w_row, const float* x, std::int64_t x_row,
+    std::int64_t n, float* y, std::int64_t y_block, std::int64_t y_row, float low, float high) {
+  for (std::int64_t c = 0; c < blocks; ++c) {
+    for (std::int64_t j = 0; j < nodes; ++j) {
+      arns_hidden_row(w + c * w_block + j * w_row, k_in, x, x_row, n, y + c * y_block + j * y_row,
+                      low, high);
+    }
+  }
+}
+
 // The layout version the loader expects (a stale library is refused).
-extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 3; }
+extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 4; }

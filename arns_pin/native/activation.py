@@ -4,6 +4,10 @@
 of :class:`~arns_pin.control.elm.PopulationFitness`'s float32 path. numpy's float32 ``exp``
 runs at ~0.55 G/s on the AVX2 development machine and was half of the fitness's time; the
 compiled loop evaluates the whole formula in registers, 8 lanes at a time.
+:func:`hidden_tanh_half` fuses the hidden layer before it: ``-z = -[A, b] [Z^T; 1]`` summed
+over the 6 inputs in a fixed order (a GEMM of inner dimension 6 is bound by writing its block,
+which the activation then read back), and its twin :func:`hidden_tanh_half_numpy` sums in the
+same order.
 
 The arithmetic is defined here, in :func:`_twin_segment` (the numpy twin), and ``activation.cpp``
 repeats it operation for operation: each step is one IEEE float32 operation (multiply, add,
@@ -61,8 +65,8 @@ from . import (
     compiler_version,
 )
 
-__all__ = ["ActivationScratch", "build", "disabled", "load", "refresh", "reset", "status",
-           "tanh_half_from_negative", "tanh_half_numpy"]
+__all__ = ["ActivationScratch", "build", "disabled", "hidden_tanh_half", "hidden_tanh_half_numpy",
+           "load", "refresh", "reset", "status", "tanh_half_from_negative", "tanh_half_numpy"]
 
 SOURCE = Path(__file__).parent / "activation.cpp"
 #: -ffp-contract=off: no FMA contraction (numpy rounds each multiply and add); no -ffast-math
@@ -70,7 +74,7 @@ SOURCE = Path(__file__).parent / "activation.cpp"
 #: clamp and so vectorize the loop (it changes no value: FP exceptions are never read here).
 CXXFLAGS = ("-std=c++17", "-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
             "-fno-trapping-math", "-fvisibility=hidden", "-w")
-VERSION = 3  # activation.cpp's arns_activation_version
+VERSION = 4  # activation.cpp's arns_activation_version
 
 _F = np.float32
 LOW, HIGH = _F(-32.0), _F(32.0)  # the clamp of y = -z [-]
@@ -90,12 +94,20 @@ class ActivationScratch:
     """The twin's work arrays, allocated on first use (none while the library is used)."""
 
     buffers: list[np.ndarray] = field(default_factory=list)
+    product: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.float32))
 
     def views(self, k: int) -> list[np.ndarray]:
         """Four float32 work arrays of ``k <= CHUNK`` elements."""
         if not self.buffers:
             self.buffers = [np.empty(CHUNK, dtype=np.float32) for _ in range(4)]
         return [b[:k] for b in self.buffers]
+
+    def products(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A float32 work array of ``shape`` for the twin's hidden layer (kept, grown once)."""
+        size = int(np.prod(shape))
+        if self.product.size < size:
+            self.product = np.empty(size, dtype=np.float32)
+        return self.product[:size].reshape(shape)
 
 
 def _twin_segment(y: np.ndarray, scratch: ActivationScratch) -> None:
@@ -194,6 +206,61 @@ def tanh_half_from_negative(neg_z: np.ndarray,
     return neg_z
 
 
+def hidden_tanh_half_numpy(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray,
+                           scratch: ActivationScratch | None = None) -> np.ndarray:
+    """``out[c, j, s] = T(y)`` with ``y = sum_k weights[c, j, k] inputs[k, s]`` by the numpy
+    twin: the hidden layer and the activation of :func:`hidden_tanh_half` (the same bits).
+
+    ``y`` is summed over ``k`` left to right, each product and sum rounded to float32 (a GEMM
+    sums in an order of its own, and may fuse them): ``weights`` (C, l, K) ``-[A, b]``,
+    ``inputs`` (K, n) ``[Z^T; 1]``, ``out`` (C, l, n) gives ``tanh(z / 2)``.
+    """
+    _check_hidden(weights, inputs, out)
+    scratch = ActivationScratch() if scratch is None else scratch
+    product = scratch.products(out.shape)
+    np.multiply(weights[..., 0, None], inputs[0], out=out)
+    for k in range(1, weights.shape[-1]):
+        np.multiply(weights[..., k, None], inputs[k], out=product)
+        np.add(out, product, out=out)
+    return tanh_half_numpy(out, scratch)
+
+
+def hidden_tanh_half(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray,
+                     scratch: ActivationScratch | None = None) -> np.ndarray:
+    """The hidden layer and its activation in one pass: ``out[c, j, s] = T(y)``, ``y = sum_k
+    weights[c, j, k] inputs[k, s]`` (:func:`hidden_tanh_half_numpy` gives the sum's order), by
+    the compiled kernel where it is loaded, else by the twin; returns ``out``.
+
+    Why fused: the product has an inner dimension of only ``K = n_in + 1``, so as a GEMM it is
+    bound by writing its block, which the activation then reads back; here each row of
+    samples is summed and activated in registers and written once. Each of ``weights``,
+    ``inputs`` and ``out`` has contiguous last-axis elements (any other strides).
+    """
+    library = _LOADER.load()
+    if library is None:
+        return hidden_tanh_half_numpy(weights, inputs, out, scratch)
+    _check_hidden(weights, inputs, out)
+    library.hidden(weights, inputs, out)
+    return out
+
+
+def _check_hidden(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray) -> None:
+    for a in (weights, inputs):
+        if not isinstance(a, np.ndarray) or a.dtype != np.float32:
+            raise ControlError("the fused hidden layer takes float32 weights and inputs, got "
+                               f"{getattr(a, 'dtype', type(a).__name__)}")
+    _check(out)
+    c, nodes, k_in = weights.shape
+    if inputs.shape[0] != k_in or out.shape != (c, nodes, inputs.shape[1]) or k_in == 0:
+        raise ControlError(f"weights (C, l, K), inputs (K, n) and out (C, l, n) needed, got "
+                           f"{weights.shape}, {inputs.shape}, {out.shape}")
+    for a in (weights, inputs, out):
+        if a.size and (a.strides[-1] != a.itemsize or min(a.strides) < 0
+                       or any(s % a.itemsize for s in a.strides)):
+            raise ControlError("the fused hidden layer needs contiguous rows (last axis) and "
+                               f"positive strides, got strides {a.strides}")
+
+
 def _check(a: np.ndarray) -> None:
     if not isinstance(a, np.ndarray) or a.dtype != np.float32 or not a.flags.writeable:
         raise ControlError("the float32 activation works in place on a writeable float32 "
@@ -232,6 +299,18 @@ class _Library:
         rows, cols, stride = layout
         self.dll.arns_tanh_half(a.ctypes.data, rows, cols, stride, float(LOW), float(HIGH))
 
+    def hidden(self, weights: np.ndarray, inputs: np.ndarray, out: np.ndarray) -> None:
+        """The fused kernel (arguments checked by :func:`_check_hidden`)."""
+        if out.size == 0:
+            return
+        f = weights.itemsize  # strides in floats
+        c, nodes, k_in = weights.shape
+        self.dll.arns_hidden_tanh_half(
+            weights.ctypes.data, c, nodes, k_in, weights.strides[0] // f,
+            weights.strides[1] // f, inputs.ctypes.data, inputs.strides[0] // f,
+            inputs.shape[1], out.ctypes.data, out.strides[0] // f, out.strides[1] // f,
+            float(LOW), float(HIGH))
+
 
 #: The load check's inputs [-z]: both clamps and their neighbours, zeros, tiny and huge values,
 #: infinities, then a seeded sweep of the whole range.
@@ -241,7 +320,8 @@ _PROBE_SPECIALS = (0.0, -0.0, 1e-45, -1e-45, 1e-30, -1e-30, 32.0, -32.0, 31.9999
 
 def _bits_agree(library: _Library) -> None:
     """:class:`NativeUnavailable` unless the kernel gives the twin's bits on the probe."""
-    sweep = np.random.default_rng(24).uniform(-40.0, 40.0, 4093)
+    rng_probe = np.random.default_rng(24)
+    sweep = rng_probe.uniform(-40.0, 40.0, 4093)
     probe = np.concatenate([_PROBE_SPECIALS, sweep]).astype(np.float32)
     native, twin = probe.copy(), probe.copy()
     library.run(native, _rows(native))
@@ -250,6 +330,16 @@ def _bits_agree(library: _Library) -> None:
         worst = int(np.argmax(native != twin))
         raise NativeUnavailable(f"{library.path} differs from the numpy twin at -z = "
                                 f"{probe[worst]!r}: {native[worst]!r} != {twin[worst]!r}")
+    # the fused kernel: K = 6 (the vectorized path) and 3, values across both clamps
+    for k_in in (6, 3):
+        weights = rng_probe.uniform(-8.0, 8.0, (2, 3, k_in)).astype(np.float32)
+        inputs = rng_probe.uniform(-3.0, 3.0, (k_in, 37)).astype(np.float32)
+        native, twin = (np.empty((2, 3, 37), dtype=np.float32) for _ in range(2))
+        library.hidden(weights, inputs, native)
+        hidden_tanh_half_numpy(weights, inputs, twin)
+        if not np.array_equal(native.view(np.uint32), twin.view(np.uint32)):
+            raise NativeUnavailable(f"{library.path}'s fused hidden layer differs from the "
+                                    f"numpy twin (K = {k_in})")
 
 
 def _open(path: Path) -> _Library:
@@ -257,6 +347,10 @@ def _open(path: Path) -> _Library:
     dll.arns_tanh_half.restype = None
     dll.arns_tanh_half.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
                                    ctypes.c_int64, ctypes.c_float, ctypes.c_float]
+    dll.arns_hidden_tanh_half.restype = None
+    dll.arns_hidden_tanh_half.argtypes = [
+        ctypes.c_void_p, *[ctypes.c_int64] * 5, ctypes.c_void_p, *[ctypes.c_int64] * 2,
+        ctypes.c_void_p, *[ctypes.c_int64] * 2, ctypes.c_float, ctypes.c_float]
     dll.arns_activation_version.restype = ctypes.c_int
     if dll.arns_activation_version() != VERSION:
         raise NativeUnavailable(f"{path} is version {dll.arns_activation_version()}, "
