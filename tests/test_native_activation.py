@@ -126,6 +126,18 @@ def test_fused_hidden_layer_is_the_product_then_the_activation():
     assert (out[:, :, 300:] == 0.0).all()
 
 
+@pytest.mark.parametrize("n_pop, l_nodes, rows", [(30, 60, 64), (1, 1, 16), (3, 7, 9)])
+def test_compiled_gram_fold_equals_the_numpy_fold_bit_for_bit(library, n_pop, l_nodes, rows):
+    blocks = np.random.default_rng(l_nodes).normal(size=(n_pop, rows, 50))
+    gram_aug = blocks @ blocks.transpose(0, 2, 1)
+    native = np.empty((n_pop, l_nodes, l_nodes)), np.empty((n_pop, l_nodes))
+    twin = np.empty((n_pop, l_nodes, l_nodes)), np.empty((n_pop, l_nodes))
+    activation.fold_tanh_gram(gram_aug, *native)
+    activation.fold_tanh_gram_numpy(gram_aug, *twin)
+    for got, want in zip(native, twin, strict=True):
+        np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
 def test_fused_hidden_layer_refuses_mismatched_shapes():
     weights, inputs, base = _hidden_problem(1, 6, (2, 5, 37))
     with pytest.raises(ControlError, match="weights \\(C, l, K\\)"):

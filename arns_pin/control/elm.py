@@ -695,19 +695,14 @@ def _fold_tanh_gram(gram_aug: np.ndarray, gram: np.ndarray, rhs: np.ndarray) -> 
     """``4 H^T H`` and ``4 H^T t`` of ``H = (1 + T) / 2`` from the Gram matrix of ``[T; 1; t]``.
 
     In place into ``gram`` (C, l, l) and ``rhs`` (C, l); only upper triangles are read and
-    the upper triangle of ``gram`` is written:
+    (at least) the upper triangle of ``gram`` is written:
     ``4 H^T H = T^T T + s 1^T + 1 s^T + n 1 1^T`` and ``4 H^T t = 2 (T^T t + (1^T t) 1)``,
     with ``s = T^T 1`` (column ``l`` of ``gram_aug``) and ``n = 1^T 1`` (entry ``(l, l)``).
     The common factor 4 is left in: the ridge is relative to the trace (:func:`_add_ridge`),
     so ``beta`` is the same, and skipping the scaling saves a pass (a power of 2: no rounding).
     """
-    l_nodes = gram.shape[-1]
-    s = gram_aug[:, :l_nodes, l_nodes]
-    s_plus_n = s + gram_aug[:, l_nodes, l_nodes, None]
-    np.add(gram_aug[:, :l_nodes, :l_nodes], s[:, :, None], out=gram)
-    gram += s_plus_n[:, None, :]
-    np.add(gram_aug[:, :l_nodes, l_nodes + 1], gram_aug[:, l_nodes, l_nodes + 1, None], out=rhs)
-    rhs *= 2.0
+    # compiled where the kernel is loaded, else numpy: the same bits (the same additions)
+    _activation.fold_tanh_gram(gram_aug, gram, rhs)
 
 
 _PRECISIONS = {"float64": np.float64, "float32": np.float32}

@@ -150,5 +150,28 @@ extern "C" __attribute__((visibility("default"))) void arns_hidden_tanh_half(
   }
 }
 
+// The fold of the float32 fitness's Gram matrices, float64, for n_pop individuals: from the
+// Gram matrix a (r x r, contiguous) of [T; 1; t], g = 4 H^T H (l x l) and rhs = 4 H^T t of
+// H = (1 + T) / 2, as the numpy twin (fold_tanh_gram_numpy) computes them, in its order:
+// g[i][j] = (a[i][j] + s[i]) + (s[j] + n), rhs[i] = (a[i][l + 1] + a[l][l + 1]) * 2, with
+// s = column l of a, n = a[l][l]. numpy runs this as 1800 broadcast loops of 60 elements
+// (~0.25 ms for Table 2's population); here it is a few microseconds.
+extern "C" __attribute__((visibility("default"))) void arns_fold_tanh_gram(
+    const double* a, std::int64_t n_pop, std::int64_t r, std::int64_t l, double* g,
+    double* rhs) {
+  for (std::int64_t k = 0; k < n_pop; ++k) {
+    const double* ak = a + k * r * r;
+    const double n = ak[l * r + l];
+    double* gk = g + k * l * l;
+    for (std::int64_t i = 0; i < l; ++i) {
+      const double si = ak[i * r + l];
+      for (std::int64_t j = 0; j < l; ++j) {
+        gk[i * l + j] = (ak[i * r + j] + si) + (ak[j * r + l] + n);
+      }
+      rhs[k * l + i] = (ak[i * r + l + 1] + ak[l * r + l + 1]) * 2.0;
+    }
+  }
+}
+
 // The layout version the loader expects (a stale library is refused).
-extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 4; }
+extern "C" __attribute__((visibility("default"))) int arns_activation_version() { return 5; }

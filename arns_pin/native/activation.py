@@ -65,8 +65,9 @@ from . import (
     compiler_version,
 )
 
-__all__ = ["ActivationScratch", "build", "disabled", "hidden_tanh_half", "hidden_tanh_half_numpy",
-           "load", "refresh", "reset", "status", "tanh_half_from_negative", "tanh_half_numpy"]
+__all__ = ["ActivationScratch", "build", "disabled", "fold_tanh_gram", "fold_tanh_gram_numpy",
+           "hidden_tanh_half", "hidden_tanh_half_numpy", "load", "refresh", "reset", "status",
+           "tanh_half_from_negative", "tanh_half_numpy"]
 
 SOURCE = Path(__file__).parent / "activation.cpp"
 #: -ffp-contract=off: no FMA contraction (numpy rounds each multiply and add); no -ffast-math
@@ -74,7 +75,7 @@ SOURCE = Path(__file__).parent / "activation.cpp"
 #: clamp and so vectorize the loop (it changes no value: FP exceptions are never read here).
 CXXFLAGS = ("-std=c++17", "-O3", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math",
             "-fno-trapping-math", "-fvisibility=hidden", "-w")
-VERSION = 4  # activation.cpp's arns_activation_version
+VERSION = 5  # activation.cpp's arns_activation_version
 
 _F = np.float32
 LOW, HIGH = _F(-32.0), _F(32.0)  # the clamp of y = -z [-]
@@ -244,6 +245,41 @@ def hidden_tanh_half(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray,
     return out
 
 
+def fold_tanh_gram_numpy(gram_aug: np.ndarray, gram: np.ndarray, rhs: np.ndarray) -> None:
+    """The fold of :func:`arns_pin.control.elm._fold_tanh_gram` by numpy (the twin): from
+    the float64 Gram matrices ``gram_aug`` (N, r, r) of ``[T; 1; t]``, ``gram`` (N, l, l)
+    ``= (T^T T + s 1^T) + (1 s^T + n 1 1^T)`` and ``rhs`` (N, l) ``= 2 (T^T t + (1^T t) 1)``,
+    ``s`` column ``l``, ``n`` entry ``(l, l)``; only the upper triangle of ``gram_aug`` is
+    read, the whole of ``gram`` written."""
+    l_nodes = gram.shape[-1]
+    s = gram_aug[:, :l_nodes, l_nodes]
+    s_plus_n = s + gram_aug[:, l_nodes, l_nodes, None]
+    np.add(gram_aug[:, :l_nodes, :l_nodes], s[:, :, None], out=gram)
+    gram += s_plus_n[:, None, :]
+    np.add(gram_aug[:, :l_nodes, l_nodes + 1], gram_aug[:, l_nodes, l_nodes + 1, None], out=rhs)
+    rhs *= 2.0
+
+
+def fold_tanh_gram(gram_aug: np.ndarray, gram: np.ndarray, rhs: np.ndarray) -> None:
+    """:func:`fold_tanh_gram_numpy` by the compiled kernel where it is loaded (the same bits:
+    additions in the same order, float64), else by numpy. Why: numpy runs it as one broadcast
+    loop of ``l`` elements per row (~0.25 ms for 30 x 60 x 60), the kernel in microseconds.
+    The arrays must be C-contiguous float64 (the fitness's work arrays)."""
+    library = _LOADER.load()
+    n_pop, l_nodes = rhs.shape
+    contiguous = all(isinstance(a, np.ndarray) and a.dtype == np.float64
+                     and a.flags.c_contiguous for a in (gram_aug, gram, rhs))
+    if library is None or not contiguous or gram_aug.shape[0] != n_pop or n_pop == 0:
+        fold_tanh_gram_numpy(gram_aug, gram, rhs)
+        return
+    if gram.shape != (n_pop, l_nodes, l_nodes) or gram_aug.shape[1] < l_nodes + 2 or (
+            not gram.flags.writeable or not rhs.flags.writeable):
+        raise ControlError(f"fold: gram_aug (N, r, r), gram (N, l, l), rhs (N, l) needed, got "
+                           f"{gram_aug.shape}, {gram.shape}, {rhs.shape}")
+    library.dll.arns_fold_tanh_gram(gram_aug.ctypes.data, n_pop, gram_aug.shape[1], l_nodes,
+                                    gram.ctypes.data, rhs.ctypes.data)
+
+
 def _check_hidden(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray) -> None:
     for a in (weights, inputs):
         if not isinstance(a, np.ndarray) or a.dtype != np.float32:
@@ -340,6 +376,17 @@ def _bits_agree(library: _Library) -> None:
         if not np.array_equal(native.view(np.uint32), twin.view(np.uint32)):
             raise NativeUnavailable(f"{library.path}'s fused hidden layer differs from the "
                                     f"numpy twin (K = {k_in})")
+    # the fold: a symmetric Gram matrix of [T; 1; t] with 5 nodes, 3 padding rows
+    rows = rng_probe.normal(size=(2, 10, 23))
+    gram_aug = rows @ rows.transpose(0, 2, 1)
+    native_fold, twin_fold = (np.empty((2, 5, 5)) for _ in range(2))
+    native_rhs, twin_rhs = (np.empty((2, 5)) for _ in range(2))
+    library.dll.arns_fold_tanh_gram(gram_aug.ctypes.data, 2, 10, 5, native_fold.ctypes.data,
+                                    native_rhs.ctypes.data)
+    fold_tanh_gram_numpy(gram_aug, twin_fold, twin_rhs)
+    if not (np.array_equal(native_fold.view(np.uint64), twin_fold.view(np.uint64))
+            and np.array_equal(native_rhs.view(np.uint64), twin_rhs.view(np.uint64))):
+        raise NativeUnavailable(f"{library.path}'s Gram fold differs from the numpy twin")
 
 
 def _open(path: Path) -> _Library:
@@ -351,6 +398,9 @@ def _open(path: Path) -> _Library:
     dll.arns_hidden_tanh_half.argtypes = [
         ctypes.c_void_p, *[ctypes.c_int64] * 5, ctypes.c_void_p, *[ctypes.c_int64] * 2,
         ctypes.c_void_p, *[ctypes.c_int64] * 2, ctypes.c_float, ctypes.c_float]
+    dll.arns_fold_tanh_gram.restype = None
+    dll.arns_fold_tanh_gram.argtypes = [ctypes.c_void_p, *[ctypes.c_int64] * 3, ctypes.c_void_p,
+                                        ctypes.c_void_p]
     dll.arns_activation_version.restype = ctypes.c_int
     if dll.arns_activation_version() != VERSION:
         raise NativeUnavailable(f"{path} is version {dll.arns_activation_version()}, "
