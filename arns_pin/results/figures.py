@@ -511,7 +511,7 @@ FIGURES: dict[str, Callable[[dict[str, SimResult]], Figure | None]] = {
 
 #: Relative drawing cost of each figure (measured: Fig. 7's ten panels take the longest), so a
 #: pool draws the longest first.
-_DRAW_COST = {"fig7_attitude.png": 3.0, "ssade_convergence.png": 1.5}
+_DRAW_COST = {"fig7_attitude.png": 2.2, "ssade_convergence.png": 1.3}
 
 
 def figure_cost(filename: str) -> float:

@@ -306,9 +306,10 @@ def estimate_panels(metrics: dict, out: Path, results: dict[str, SimResult],
 _SHARED: dict[str, object] = {}
 #: The robot a rendering process rebuilt for its panels (one per process).
 _WORKER_ROBOTS: dict = {}
-#: Expected cost of a panel against a figure's 1 (measured: a replay and its coupling plot take
-#: 2-3 figures' time), so a pool starts the panels and the long figures first.
-_PANEL_COST = 2.5
+#: Expected cost of a panel against a figure's 1 (measured on paper_planar: a replay and its
+#: coupling plot 0.2-0.3 CPU s, a figure 0.5-0.9, Fig. 7 1.5), so a pool starts the long figures
+#: first and the short panels fill the end.
+_PANEL_COST = 0.4
 
 
 #: The thread of :func:`preload_renderers`, once started (joined before a render forks).
