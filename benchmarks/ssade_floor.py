@@ -160,10 +160,40 @@ def activation_step_s(work, repeat: int) -> dict[str, float]:
     times = {"np.tanh, one pass (first)": best_cpu_s(run(lambda b: np.tanh(b, out=b)), repeat, 10),
              "numpy exp form, four passes (before)": best_cpu_s(run(numpy_exp_form), repeat, 10)}
     if activation.load() is not None:
-        times["compiled kernel, one pass (now)"] = best_cpu_s(
+        times["compiled kernel, one pass (after a GEMM)"] = best_cpu_s(
             run(lambda b: activation.tanh_half_from_negative(b, scratch)), repeat, 10)
     times["its numpy twin (fallback)"] = best_cpu_s(
         run(lambda b: activation.tanh_half_numpy(b, scratch)), repeat, 10)
+    return times
+
+
+def hidden_step_s(fitness: PopulationFitness, work, repeat: int) -> dict[str, float]:
+    """Steps 1-2 together on both blocks (one population), into copies of the fitness's
+    blocks: a GEMM (inner dimension 7, all rows) then the compiled activation on the node rows
+    (the library before), the fused kernel on the node rows (now: the other rows are written
+    once), its numpy twin (the fallback)."""
+    l_nodes, k_in = work.l_nodes, fitness.n_inputs + 1
+    cases = [(np.copy(block), inputs) for block, inputs in
+             ((work.hidden_train, fitness._train), (work.hidden_val, fitness._val))]
+    scratch = activation.ActivationScratch()
+
+    def gemm_then_activation():
+        for block, inputs in cases:
+            weights = work.weights[: block.shape[0]].reshape(-1, inputs.shape[0])
+            np.matmul(weights, inputs, out=block.reshape(weights.shape[0], -1))
+            activation.tanh_half_from_negative(block[:, :l_nodes], scratch)
+
+    def fused(kernel):
+        return lambda: [kernel(work.weights[: block.shape[0], :l_nodes, :k_in], inputs[:k_in],
+                               block[:, :l_nodes], scratch) for block, inputs in cases]
+
+    times = {"GEMM, then the compiled activation (before)":
+             best_cpu_s(gemm_then_activation, repeat, 10)}
+    if activation.load() is not None:
+        times["fused kernel, one pass (now)"] = best_cpu_s(
+            fused(activation.hidden_tanh_half), repeat, 10)
+    times["its numpy twin (fallback)"] = best_cpu_s(
+        fused(activation.hidden_tanh_half_numpy), repeat, 10)
     return times
 
 
@@ -191,7 +221,13 @@ def solve_step_s(work, repeat: int) -> dict[str, float]:
     _fold_tanh_gram(work.gram_aug, gram, rhs)  # work.gram holds the factors by now
     _add_ridge(gram, RIDGE)
     full = np.triu(gram) + np.triu(gram, 1).transpose(0, 2, 1)
-    return {"dposv per individual (now)":
+    folded, folded_rhs = np.empty_like(gram), np.empty_like(rhs)
+    return {"fold, numpy (before; the fallback)": best_cpu_s(
+                lambda: activation.fold_tanh_gram_numpy(work.gram_aug, folded, folded_rhs),
+                repeat, 10),
+            "fold, compiled (now)": best_cpu_s(
+                lambda: activation.fold_tanh_gram(work.gram_aug, folded, folded_rhs), repeat, 10),
+            "dposv per individual (now)":
             best_cpu_s(lambda: _batched_cholesky_solve(gram, rhs), repeat, 10),
             "np.linalg.cholesky batched, factor only":
             best_cpu_s(lambda: np.linalg.cholesky(full), repeat, 10),
@@ -207,8 +243,9 @@ def steps_s(fitness: PopulationFitness, per_individual: PopulationFitness, pop: 
     fitness(pop)
     work = fitness._work
     return {"activation step (2), both blocks": activation_step_s(work, repeat),
+            "hidden layer and activation (1-2), both blocks": hidden_step_s(fitness, work, repeat),
             "Gram matrices (3), training blocks": gram_step_s(work, repeat),
-            "factorizations (4)": solve_step_s(work, repeat),
+            "fold and factorizations (4)": solve_step_s(work, repeat),
             "fitness, chunks": {
                 "whole population per pass (now)": best_cpu_s(lambda: fitness(pop), repeat, 10),
                 "one individual per pass": best_cpu_s(lambda: per_individual(pop), repeat, 10)}}
