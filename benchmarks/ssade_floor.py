@@ -16,11 +16,13 @@ At Table 2's budget on ``paper_planar`` (30 individuals, 60 hidden nodes, ~1000 
    both blocks), the cheapest transcendental numpy evaluates: the activations are necessary
    work too, and no BLAS call does them, so ``BLAS + activations`` is a second floor, reported
    beside the first (not instead of it);
-4. times steps 2-4 each way the library could take them, on the fitness's own work arrays:
+4. times steps 1-4 each way the library could take them, on the fitness's own work arrays:
    the activation by ``np.tanh`` of ``z / 2`` (one pass, the library's first step 2), by
    numpy's float32 ``exp`` in ``2 / (1 + exp(-z)) - 1`` (four passes, its step 2 before), by
-   the compiled kernel it uses now (:mod:`arns_pin.native.activation`, one pass in registers)
-   or by that kernel's numpy twin (the same bits, its fallback without a compiler); the Gram
+   the compiled kernel (:mod:`arns_pin.native.activation`, one pass in registers) or by that
+   kernel's numpy twin (the same bits, its fallback without a compiler); steps 1-2 together
+   by a GEMM and then that kernel (the library before), by the fused kernel it uses now
+   (``hidden_tanh_half``) or by its twin; the fold by numpy or compiled; the Gram
    matrices by numpy's batched ``h h^T`` (``syrk``), by a GEMM of two buffers, by one SciPy
    ``ssyrk`` per individual; the factorizations by one ``dposv`` per individual, numpy's
    batched Cholesky, numpy's batched LU; the whole population per pass or one individual per
@@ -44,17 +46,38 @@ the compiled activation (:mod:`arns_pin.native.activation`) 0.96-1.05 ms for bot
 4.7-4.9 ms for ``np.tanh``; its numpy twin, the fallback without a compiler, 6.5-7.4 ms (22
 float32 passes: 2.2 x the ``exp`` form it replaced, the price of the same bits as the kernel).
 The fitness 4.15-4.65 ms, 3.0-3.2 x the floor (before: 4.4-5.1 x); a training generation,
-median, 3.5-4.3 x (before: 5.1-5.5 x). The 3 x goal is not met: the fitness is at it, a
-generation above it. What remains, by part: the Gram matrices (``syrk``, already at the
-``sgemm`` rate) 1.0-1.2 x the floor, the activations 0.7 x, the hidden-layer GEMMs (K = 7:
-bound by writing the blocks) ~0.45 x, the 30 ``dposv`` ~0.3 x, the fold and the small algebra
-~0.2 x; the optimizer's own work (the draws, mutants, re-draws, crossover, selection on
-30 x 360 arrays, ``arns_pin.optim.ssade``, already in place) 0.42 ms a generation, 0.3 x, on top.
+median, 3.5-4.3 x (before: 5.1-5.5 x).
+
+Then (five more paired runs, load average 1.9-3.0, floor 1.32-1.56 ms; each beside a run of
+the code before this step) the hidden layer fused with the activation (``hidden_tanh_half``:
+``-z`` summed over the 6 inputs in a fixed order into an L1-resident row, then activated; the
+ones, target and zero rows written once) and the Gram fold compiled (``fold_tanh_gram``, the
+same float64 additions as numpy's): steps 1-2 on both blocks 1.38-1.92 ms, 1.02-1.23 x the
+floor, against 1.63-2.37 ms (1.20-1.51 x) for the GEMM and then the compiled activation in the
+same runs; the fold 0.05-0.09 ms against numpy's 0.15-0.22 ms (1800 broadcast loops of 60).
+The fitness 2.74-2.96 x the floor in the three quieter pairs (before, beside them: 3.02-3.37 x),
+a training generation, median, 3.24-3.65 x (before: 3.58-4.29 x); the two other pairs were each
+disturbed on one side (a fitness row of 4.96 x, a generation of 5.66 x; a floor of 1.77 ms).
+The 3 x goal is met by the fitness, not by a generation. What remains, by part: the Gram
+matrices (``syrk``, at the ``sgemm`` rate) 1.0-1.2 x, the fused hidden layer and activation
+~1.05 x (compute-bound: ~30 float32 operations and a division per value, 8 lanes; splitting
+the activation into more passes over the L1 row measured no faster), the 30 ``dposv`` ~0.3 x
+(a compiled loop over SciPy's own ``dposv``, tried, saved only ~0.05 ms: the LAPACK work
+dominates), the small algebra and the Python of the fitness ~0.2 x, and the optimizer's own
+work (``arns_pin.optim.ssade``, mostly its 21 600 uniform draws, which fix the run) ~0.4 ms a
+generation, 0.3 x, with more in the median when the machine's other processes share the
+caches. Without a compiler, the fused layer's twin takes 11.9-14.4 ms (``z`` by 11 float32
+broadcast passes in the kernel's order, then the activation's twin): ~1.7 x the GEMM and
+activation twin it replaces, the price of the kernel's bits (the fitness with
+``ARNS_PIN_NATIVE=0``: 15 ms, against 9.9 ms before the fused layer and 3.6 ms with the kernel,
+one quiet run each). Since ``z``'s last bits are no
+longer a GEMM's, the float32 fitness changed by ~1e-7 relative (its error against float64 was
+re-measured: :data:`~arns_pin.control.elm.FLOAT32_FITNESS_RTOL`); the four ELM runs of
+``arns-pin run paper_planar`` gave the same trajectories, bit for bit, before and after.
 The alternatives of steps 3 and 4 are not faster: ``syrk`` is numpy's choice already, SciPy's
 per individual ~2 x slower, numpy's batched Cholesky as fast as the ``dposv`` loop for the
-factor alone, its batched LU ~1.8 x slower; one individual per pass is now slower than the
-whole population (~1.2 x: the compiled activation leaves the Python calls per individual
-exposed).
+factor alone, its batched LU ~1.8 x slower; one individual per pass is slower than the whole
+population (the Python calls per individual are exposed).
 """
 
 from __future__ import annotations
