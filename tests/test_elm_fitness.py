@@ -98,8 +98,8 @@ def test_float32_fitness_ranks_like_float64(seed: int, ridge: float):
     The bound's derivation is in the docstring of ``FLOAT32_FITNESS_RTOL``: rounding of
     ``H`` (2^-24) and of the Gram sums (~sqrt(n) 2^-24), amplified by at most
     ``cond(G) <= l / ridge`` in ``beta`` but much less in the validation residual; measured
-    worst 5.9e-6 (ridge 1e-3) and 2.3e-5 (1e-4) over seeds 0-4 with the tanh fold, ``T``
-    by the float32 activation of ``arns_pin.native.activation``.
+    worst 5.6e-6 (ridge 1e-3) and 2.1e-5 (1e-4) over seeds 0-4 with the tanh fold, ``T``
+    by the fused float32 hidden layer and activation of ``arns_pin.native.activation``.
     """
     pop, *data = _problem(seed)
     assert data[0].shape[0] % 16 and data[2].shape[0] % 16  # the padded-sample path is used
