@@ -220,3 +220,25 @@ def test_the_builder_yields_its_whole_session_to_the_runs():
     nice, group_nice = (int(word) for word in done.stdout.split())
     assert nice == min(os.nice(0) + 10, 19)
     assert group_nice == 19
+
+
+def test_the_builder_yields_only_before_the_heavy_kernels(monkeypatch, tmp_path):
+    """The light kernels (the ELM activation, the law) are built at the run's priority, the
+    heavy ones after ``before_heavy``, called once: a fake kernel list records the order."""
+    import types
+
+    from arns_pin.native import build as build_module
+
+    order: list[str] = []
+    kernels = []
+    for name, heavy in (("light_a", False), ("light_b", False), ("heavy_a", True),
+                        ("heavy_b", True)):
+        module = types.ModuleType(f"fake_kernel_{name}")
+        module.build = lambda name=name: order.append(name) or tmp_path / f"{name}.so"
+        monkeypatch.setitem(sys.modules, module.__name__, module)
+        kernels.append((name, module.__name__, heavy))
+    monkeypatch.setattr(build_module, "KERNELS", tuple(kernels))
+    monkeypatch.setenv("ARNS_PIN_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("ARNS_PIN_BUILD", "wait")
+    build_module.build_all(before_heavy=lambda: order.append("yield"))
+    assert order == ["light_a", "light_b", "yield", "heavy_a", "heavy_b"]

@@ -10,7 +10,11 @@ default of desktop and many server kernels): the builder runs in its own session
 autogroup, and CPU time is shared between autogroups first; a process's nice value only orders
 the processes of its own group. The niced builder then took half of a 2-core machine from the
 run that started it (measured: the trainings of a cold ``paper_planar`` run got 24 CPU s in 48 s
-wall). So the builder also lowers its autogroup's weight (:func:`yield_cpu`).
+wall). So the builder also lowers its autogroup's weight (:func:`yield_cpu`), and it does so
+only before the first heavy kernel (the Pinocchio ones, ~40 CPU s each): the light ones (the
+ELM activation, the control law, about a CPU second each) are built at the run's own priority
+first, so that the run's trainings and loops get them within seconds; at the lowest weight they
+would wait for a free core, which a run on every core never leaves.
 """
 
 from __future__ import annotations
@@ -43,11 +47,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(format="%(message)s")
     if args.background:
-        yield_cpu()  # the runs that started it come first on a shared machine
         print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()}: building", flush=True)
     from .build import build_all, format_report
 
-    built = build_all(args.lock_fd)
+    # the light kernels first at the run's priority; then the runs come first (a shared machine)
+    built = build_all(args.lock_fd, before_heavy=yield_cpu if args.background else None)
     print(format_report(built), flush=True)
     return 1 if any(item.path is None for item in built) else 0
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import importlib
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,12 +26,13 @@ from . import COMPILED, NativeUnavailable, builder_running, cache_dir, hold_buil
 
 __all__ = ["KERNELS", "Built", "build_all", "format_report"]
 
-#: (what, module) of every kernel; each module has ``build() -> Path``. Imported by name: the
-#: plant step lives above this package (``arns_pin.sim.native``).
-KERNELS = (("ELM activation", "arns_pin.native.activation"),
-           ("control law", "arns_pin.native.law"),
-           ("plant step", "arns_pin.sim.native"),
-           ("planner algebra", "arns_pin.native.plan"))
+#: (what, module, heavy) of every kernel; each module has ``build() -> Path``. Imported by name:
+#: the plant step lives above this package (``arns_pin.sim.native``). ``heavy``: compiled
+#: against Pinocchio's headers (~40 CPU s, 2.2 GB); the others take about a CPU second.
+KERNELS = (("ELM activation", "arns_pin.native.activation", False),
+           ("control law", "arns_pin.native.law", False),
+           ("plant step", "arns_pin.sim.native", True),
+           ("planner algebra", "arns_pin.native.plan", True))
 
 
 @dataclass(frozen=True)
@@ -52,15 +54,21 @@ class Built:
     error: str = ""
 
 
-def build_all(lock_fd: int | None = None) -> list[Built]:
+def build_all(lock_fd: int | None = None,
+              before_heavy: Callable[[], None] | None = None) -> list[Built]:
     """Build every kernel missing from the cache (blocking), under ``builder.lock`` (inherited
-    as ``lock_fd`` by the background builder; else taken, waiting for a builder that runs)."""
+    as ``lock_fd`` by the background builder; else taken, waiting for a builder that runs).
+    ``before_heavy`` is called once, before the first heavy kernel (the background builder
+    yields the CPU there: :mod:`arns_pin.native.__main__`)."""
     os.environ["ARNS_PIN_BUILD"] = "wait"  # this process is the builder
     done = []
     if lock_fd is None and builder_running():
         print(f"waiting for the background builder ({cache_dir() / 'build.log'})", flush=True)
     with hold_builder_lock(lock_fd):
-        for what, module_name in KERNELS:
+        for what, module_name, heavy in KERNELS:
+            if heavy and before_heavy is not None:
+                before_heavy()
+                before_heavy = None
             start = time.perf_counter()
             try:
                 path = importlib.import_module(module_name).build()
