@@ -84,3 +84,16 @@ def test_every_entry_is_a_named_line(estimating_runs):
         for kind in ("true", "estimated"):
             assert f'"{name} {kind}"' in script, name
     assert '"H error whole"' in script and '"H error identifiable"' in script
+
+
+def test_coupling_page_is_self_contained(estimating_runs):
+    """``coupling_html`` gives a whole page (it raised inside Bokeh 3.9's ``file_html``): the
+    plot's div and script, Bokeh's library inline, nothing fetched from the network."""
+    result = estimating_runs["arns_vffrls"]
+    page = coupling_plot.coupling_html(result, title="a <b> title")
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    assert "<title>a &lt;b&gt; title</title>" in page
+    assert "Bokeh.embed.embed_items" in page  # the plot's script
+    assert 'data-root-id="' in page  # its div
+    assert "src=\"http" not in page and "src='http" not in page
+    assert '"H_w[x,x] true"' in page

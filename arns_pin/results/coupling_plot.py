@@ -29,6 +29,7 @@ companion page with a static cursor at the capture, and the replay has meshcat's
 
 from __future__ import annotations
 
+import html
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -300,11 +301,17 @@ def bokeh_resources() -> str:
 
 
 def coupling_html(result: SimResult, title: str | None = None) -> str:
-    """A self-contained page of :func:`plot_coupling` (``bokeh.embed.file_html``, INLINE)."""
-    from bokeh.embed import file_html
+    """A self-contained page of :func:`plot_coupling`: Bokeh's core library inline
+    (:func:`bokeh_resources`) and the plot's script and div (``bokeh.embed.components``).
+    Not ``file_html``: with the core-only resources it fails on Bokeh >= 3.9 (its bundle
+    removes the widgets component it assumes every resource list has)."""
+    from bokeh.embed import components
 
-    return _offline(file_html(plot_coupling(result), _resources(),
-                              title or f"{result.name}: coupling"))
+    script, div = components(plot_coupling(result))
+    page_title = html.escape(title or f"{result.name}: coupling")
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f"<title>{page_title}</title>\n{bokeh_resources()}\n{_offline(script)}\n</head>\n"
+            f"<body>\n{div}\n</body>\n</html>\n")
 
 
 def link_script(t0: float) -> str:
