@@ -49,9 +49,9 @@ from ..exceptions import ArnsPinError
 from ..store import user_cache_root
 
 __all__ = ["BuildPending", "Loader", "NativeUnavailable", "build_cached", "build_mode",
-           "builder_running", "cache_dir", "cache_key", "compiler", "compiler_version",
-           "gemv_pointer", "gesv_pointer", "numpy_blas_symbol", "refresh_pending",
-           "scipy_lapack_pointer", "start_background_build"]
+           "build_one_source", "builder_running", "cache_dir", "cache_key", "compiler",
+           "compiler_version", "gemv_pointer", "gesv_pointer", "numpy_blas_symbol",
+           "refresh_pending", "scipy_lapack_pointer", "start_background_build"]
 
 log = logging.getLogger("arns_pin")
 
@@ -192,6 +192,23 @@ def build_cached(folder: Path, name: str, compile_into: Callable[[Path], None],
                 os.replace(partial, target)
                 COMPILED.add(target)
     return target
+
+
+def build_one_source(source: Path, flags: tuple[str, ...], prefix: str, name: str,
+                     message: str, libraries: tuple[str, ...] = ()) -> Path:
+    """:func:`build_cached` for a kernel of one translation unit and no headers but the
+    standard library's (the law, the ELM activation): ``prefix-<key>/name``, keyed by the
+    source, the compiler's version, ``flags`` and the platform; ``libraries`` (``-lm``) are
+    linked after the source and do not enter the key."""
+    compiler_path = compiler()
+    key = cache_key([source], (compiler_version(compiler_path), *flags, sys.platform))
+
+    def compile_into(out: Path) -> None:
+        cmd = [compiler_path, *flags, str(source), "-o", str(out), *libraries]
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        check(cmd, done.stdout + done.stderr, done.returncode)
+
+    return build_cached(cache_dir() / f"{prefix}-{key}", name, compile_into, message)
 
 
 # -- the background builder --------------------------------------------------------------------

@@ -46,8 +46,6 @@ A process that found it missing picks it up at its next :class:`PopulationFitnes
 from __future__ import annotations
 
 import ctypes
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,12 +55,7 @@ from ..exceptions import ControlError
 from . import (
     Loader,
     NativeUnavailable,
-    build_cached,
-    cache_dir,
-    cache_key,
-    check,
-    compiler,
-    compiler_version,
+    build_one_source,
 )
 
 __all__ = ["ActivationScratch", "build", "disabled", "fold_tanh_gram", "fold_tanh_gram_numpy",
@@ -306,23 +299,14 @@ def _check(a: np.ndarray) -> None:
 # -- the compiled kernel -----------------------------------------------------------------------
 
 
-def _compile(compiler_path: str, out: Path) -> None:
-    cmd = [compiler_path, *CXXFLAGS, str(SOURCE), "-o", str(out)]
-    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    check(cmd, done.stdout + done.stderr, done.returncode)
-
-
 def build() -> Path:
     """The path of the compiled activation, building it first if the cache has none (<1 s).
 
     Raises:
         NativeUnavailable: no compiler, or the build failed (first error lines).
     """
-    path = compiler()
-    key = cache_key([SOURCE], (compiler_version(path), *CXXFLAGS, sys.platform))
-    return build_cached(cache_dir() / f"activation-{key}", "libarns_activation.so",
-                        lambda out: _compile(path, out),
-                        "arns-pin: compiling the native ELM activation once (<1 s) into %s")
+    return build_one_source(SOURCE, CXXFLAGS, "activation", "libarns_activation.so",
+                            "arns-pin: compiling the native ELM activation once (<1 s) into %s")
 
 
 @dataclass

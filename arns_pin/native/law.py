@@ -14,8 +14,6 @@ written in place, so everything that reads them sees the same state as with the 
 from __future__ import annotations
 
 import ctypes
-import subprocess
-import sys
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,12 +24,7 @@ from ..exceptions import ControlError
 from . import (
     Loader,
     NativeUnavailable,
-    build_cached,
-    cache_dir,
-    cache_key,
-    check,
-    compiler,
-    compiler_version,
+    build_one_source,
     gemv_pointer,
 )
 
@@ -54,23 +47,15 @@ class LawUnavailable(ControlError, NativeUnavailable):
     """The compiled law cannot be built, loaded or bound here (the message says why)."""
 
 
-def _compile(compiler_path: str, out: Path) -> None:
-    cmd = [compiler_path, *CXXFLAGS, str(SOURCE), "-o", str(out), "-lm"]
-    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    check(cmd, done.stdout + done.stderr, done.returncode)
-
-
 def build() -> Path:
     """The path of the compiled law, building it first if the cache has none (~1 s).
 
     Raises:
         NativeUnavailable: no compiler, or the build failed (first error lines).
     """
-    path = compiler()
-    key = cache_key([SOURCE], (compiler_version(path), *CXXFLAGS, sys.platform))
-    return build_cached(cache_dir() / f"law-{key}", "libarns_law.so",
-                        lambda out: _compile(path, out),
-                        "arns-pin: compiling the native control law once (~1 s) into %s")
+    return build_one_source(SOURCE, CXXFLAGS, "law", "libarns_law.so",
+                            "arns-pin: compiling the native control law once (~1 s) into %s",
+                            ("-lm",))
 
 
 @dataclass
