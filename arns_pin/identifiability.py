@@ -68,6 +68,7 @@ __all__ = [
     "excited_subspace",
     "excited_subspace_from_information",
     "identifiable_H_error",
+    "identifiable_H_errors",
     "identifiable_map_error",
 ]
 
@@ -143,6 +144,25 @@ def identifiable_H_error(H_hat: np.ndarray, H_true: np.ndarray, basis: np.ndarra
     if basis.shape[1] == 0 or scale == 0.0:
         return float("nan")
     return float(np.linalg.norm((H_hat - H_true) @ basis)) / scale
+
+
+def identifiable_H_errors(H_hat: np.ndarray, H_true: np.ndarray, info: np.ndarray,
+                        rel_tol: float = EXCITATION_REL_TOL) -> np.ndarray:
+    """:func:`identifiable_H_error` of each of N rows (N,), on the excited subspace of each
+    information matrix ``info`` (N, 3 + n, 3 + n) (:func:`excited_subspace_from_information`'s
+    rule), all rows at once: one batched ``eigh`` (a row at a time was most of the coupling
+    plot's own arithmetic); NaN where ``H_hat`` is not finite or nothing is excited.
+    ``H_hat``, ``H_true``: (N, 3, 3 + n)."""
+    finite = np.isfinite(H_hat).all(axis=(1, 2))
+    w, V = np.linalg.eigh(info)
+    excited = (w > rel_tol * w[:, -1:]) & (w[:, -1:] > 0.0)
+    # |D V_sel|_F^2 is the sum over the kept columns of |D v_k|^2 (V is orthonormal)
+    D = np.where(finite[:, None, None], H_hat - H_true, 0.0)
+    column_sq = np.sum((D @ V) ** 2, axis=1)
+    scale = np.linalg.norm(H_true, axis=(1, 2))
+    error = np.sqrt(np.sum(np.where(excited, column_sq, 0.0), axis=1)) / np.where(
+        scale > 0.0, scale, 1.0)
+    return np.where(finite & excited.any(axis=1) & (scale > 0.0), error, np.nan)
 
 
 def identifiable_map_error(A_hat: np.ndarray, A_true: np.ndarray, basis: np.ndarray) -> float:

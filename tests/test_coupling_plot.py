@@ -9,9 +9,13 @@ import re
 import numpy as np
 import pytest
 
-from arns_pin.identifiability import excited_subspace_from_information, identifiable_H_error
+from arns_pin.identifiability import (
+    excited_subspace_from_information,
+    identifiable_H_error,
+    identifiable_H_errors,
+)
 from arns_pin.results import coupling_plot
-from arns_pin.results.coupling_plot import coupling_components, identifiable_errors
+from arns_pin.results.coupling_plot import coupling_components
 from arns_pin.runner import run_scenario
 from arns_pin.scenario import load_scenario
 from arns_pin.sim import SimResult
@@ -37,7 +41,7 @@ def test_identifiable_errors_match_the_row_by_row_form():
     expected = np.array([
         identifiable_H_error(H_hat[k], H_true[k], excited_subspace_from_information(info[k]))
         if np.isfinite(H_hat[k]).all() else np.nan for k in range(N)])
-    got = identifiable_errors(H_hat, H_true, info)
+    got = identifiable_H_errors(H_hat, H_true, info)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
     assert np.isnan(got[[3, 5, 6, 7]]).all()
     np.testing.assert_allclose(got, expected, rtol=1e-12)  # a sum of squares reordered

@@ -34,12 +34,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..identifiability import EXCITATION_REL_TOL
+from ..identifiability import identifiable_H_errors
 from ..sim.result import SimResult
 from ..sim.run_metrics import coupling_errors
 
 __all__ = ["CURSOR_NAME", "coupling_components", "coupling_html", "coupling_series",
-           "identifiable_errors", "link_script", "plot_coupling"]
+           "link_script", "plot_coupling"]
 
 #: Name of the replay cursor (a Bokeh ``Span``) in every panel: the link script finds it.
 CURSOR_NAME = "replay_cursor"
@@ -51,25 +51,6 @@ def _joint_labels(result: SimResult) -> list[str]:
     names = result.meta.get("joint_names") or []
     n = result.n_joints
     return list(names) if len(names) == n else [f"q{j + 1}" for j in range(n)]
-
-
-def identifiable_errors(H_hat: np.ndarray, H_true: np.ndarray, info: np.ndarray,
-                        rel_tol: float = EXCITATION_REL_TOL) -> np.ndarray:
-    """:func:`~arns_pin.identifiability.identifiable_H_error` of each row (N,), on the excited
-    subspace of each information matrix ``info`` (N, 3 + n, 3 + n)
-    (:func:`~arns_pin.identifiability.excited_subspace_from_information`), all rows at once
-    (one batched ``eigh``: a row at a time was most of the plot's own arithmetic); NaN where
-    ``H_hat`` is not finite or nothing is excited."""
-    finite = np.isfinite(H_hat).all(axis=(1, 2))
-    w, V = np.linalg.eigh(info)
-    excited = (w > rel_tol * w[:, -1:]) & (w[:, -1:] > 0.0)
-    # |D V_sel|_F^2 is the sum over the kept columns of |D v_k|^2 (V is orthonormal)
-    D = np.where(finite[:, None, None], H_hat - H_true, 0.0)
-    column_sq = np.sum((D @ V) ** 2, axis=1)
-    scale = np.linalg.norm(H_true, axis=(1, 2))
-    error = np.sqrt(np.sum(np.where(excited, column_sq, 0.0), axis=1)) / np.where(
-        scale > 0.0, scale, 1.0)
-    return np.where(finite & excited.any(axis=1) & (scale > 0.0), error, np.nan)
 
 
 def coupling_series(result: SimResult) -> dict:
@@ -88,7 +69,7 @@ def coupling_series(result: SimResult) -> dict:
     rows = np.arange(0, t.size, step)
     if rows[-1] != t.size - 1:
         rows = np.append(rows, t.size - 1)
-    identifiable = identifiable_errors(H_hat[rows], H_true[rows], info[rows] / (rows + 1)[:, None,
+    identifiable = identifiable_H_errors(H_hat[rows], H_true[rows], info[rows] / (rows + 1)[:, None,
                                                                                         None])
     belief = result.meta.get("believed_base") or {}
     return {"t": t[rows], "H_true": H_true[rows], "H_hat": H_hat[rows],
