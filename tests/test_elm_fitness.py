@@ -14,11 +14,11 @@ from arns_pin.control.elm import (
     PopulationFitness,
     _batched_cholesky_solve,
     _fold_tanh_gram,
-    _tanh_half_from_negative,
     decode_hidden_layer,
     elm_population_fitness,
 )
 from arns_pin.exceptions import ControlError
+from arns_pin.native.activation import tanh_half_from_negative
 
 
 def _problem(seed: int, n_samples: int = 1000, l_nodes: int = 60, n_pop: int = 30):
@@ -116,7 +116,7 @@ def test_tanh_half_through_exp_is_accurate_to_a_few_float32_ulps_and_exact_at_th
     error within 4 x 2^-24 over the range, large ``-z`` (beyond float32 ``exp``'s overflow at
     88.7) gives exactly -1 without a warning, ``-z = 0`` (the zero padding columns) exactly 0."""
     z = np.concatenate([np.linspace(-40.0, 40.0, 200_001), [-200.0, -89.0, 89.0, 200.0, 0.0]])
-    t = _tanh_half_from_negative((-z).astype(np.float32))
+    t = tanh_half_from_negative((-z).astype(np.float32))
     assert t.dtype == np.float32
     assert np.abs(t - np.tanh(z / 2.0)).max() <= 4 * 2.0**-24
     assert t[-5] == -1.0 and t[-4] == -1.0 and t[-3] == 1.0 and t[-2] == 1.0 and t[-1] == 0.0

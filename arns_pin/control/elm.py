@@ -408,7 +408,8 @@ class PopulationFitness:
        its nodes, then ``e_1 = [0, .., 1, 0]``, ``e_t = [0, .., 0, 1]`` and zeros, so its block
        of the product is ``[A Z^T + b; 1; t^T; 0]`` (exact rows: products with 0 and 1).
     2. The activation in place on the node rows only. In float32, steps 1 and 2 are one
-       fused pass over the node rows (:func:`_hidden_tanh_half`), the other rows written once.
+       fused pass over the node rows (:func:`arns_pin.native.activation.hidden_tanh_half`),
+       the other rows written once.
     3. One batched product of the chunk's ``(r, n)`` blocks with their transposes: the Gram
        matrix of each ``[H; 1; t]``, which holds ``H^T H``, ``H^T 1``, ``n``, ``H^T t`` at
        once (no separate right-hand-side product). numpy hands the product of a block with
@@ -425,7 +426,7 @@ class PopulationFitness:
 
     Precision ``"float32"`` (half the memory traffic, the search's default for ridge >=
     1e-4) folds the sigmoid's affine map: ``g(z) = (1 + tanh(z / 2)) / 2``. Step 2 gives
-    ``T = 2 H - 1 = tanh(z / 2)`` from ``-z`` through ``exp`` (:func:`_tanh_half_from_negative`:
+    ``T = 2 H - 1 = tanh(z / 2)`` from ``-z`` through ``exp`` (:mod:`arns_pin.native.activation`:
     a compiled float32 kernel, or its numpy twin, bit for bit), and the Gram matrix of
     ``H`` follows from that of ``[T; 1; t]`` (:func:`_fold_tanh_gram`):
     ``H^T H = (T^T T + s 1^T + 1 s^T + n 1 1^T) / 4`` with ``s = T^T 1``, and
@@ -676,14 +677,17 @@ def _hidden_rows(work: _FitnessWork, sl: slice, inputs: np.ndarray, out: np.ndar
     ``-[A, b]`` and the augmented inputs, activated from ``-z``: ``tanh(z / 2)`` folded, else
     the sigmoid.
 
-    Folded, the node rows come from the fused kernel (:func:`_hidden_tanh_half`) and the
+    Folded, the node rows come from the fused kernel
+    (:func:`arns_pin.native.activation.hidden_tanh_half`: each ``-z`` summed over the inputs
+    left to right, so its last bits are not a GEMM's; with an inner dimension of 6 a GEMM was
+    bound by writing the block the activation then read back) and the
     other rows (ones, targets, zeros) were written once (:meth:`_FitnessWork.fill_rows`);
     else one GEMM of the stacked rows writes them all, then the sigmoid runs on the nodes.
     """
     l_nodes, k_in = work.l_nodes, inputs.shape[0] - 1  # the inputs and the ones row
     if fold:
-        _hidden_tanh_half(work.weights[sl, :l_nodes, :k_in], inputs[:k_in],
-                          out[:, :l_nodes], work.scratch)
+        _activation.hidden_tanh_half(work.weights[sl, :l_nodes, :k_in], inputs[:k_in],
+                                     out[:, :l_nodes], work.scratch)
         return out
     weights = work.weights[sl].reshape(out.shape[0] * work.weights.shape[1], -1)
     np.matmul(weights, inputs, out=out.reshape(weights.shape[0], -1))
@@ -711,7 +715,7 @@ FLOAT32_FITNESS_RTOL = 1e-3
 """Bound [-] on ``|f_32 - f_64| / f_64`` of :func:`elm_population_fitness` for ridge >= 1e-4.
 
 Why. The float32 path computes each ``T = tanh(z / 2) = 2 H - 1`` with an absolute error of at most
-``3.1 x 2^-24 = 1.9e-7`` (:func:`_tanh_half_from_negative`), and accumulates the Gram sums with a
+``3.1 x 2^-24 = 1.9e-7`` (:mod:`arns_pin.native.activation`), and accumulates the Gram sums with a
 relative error of about ``sqrt(n) 2^-24`` (blocked BLAS sums; 1.6e-6 for n = 700); the fold to
 ``H^T H`` is done in float64. A relative perturbation ``eps`` of the regularized Gram matrix moves
 ``beta`` by at most ``cond(G) eps`` relative, with ``cond(G) <= l / ridge`` (:data:`DEFAULT_RIDGE`):
@@ -748,36 +752,6 @@ def _check_fitness_data(train_z, train_target, val_z, val_target) -> None:
             f"val_target (n_val,); got {train_z.shape}, {train_target.shape}, {val_z.shape}, "
             f"{val_target.shape}"
         )
-
-
-def _tanh_half_from_negative(neg_z: np.ndarray,
-                             scratch: _activation.ActivationScratch | None = None) -> np.ndarray:
-    """In place: ``T = tanh(z / 2) = 2 / (1 + exp(-z)) - 1`` from the float32 ``-z``.
-
-    :func:`arns_pin.native.activation.tanh_half_from_negative`: the compiled kernel where it is
-    built, else its numpy twin, bit for bit the same (``tests/test_native_activation.py``). Its
-    ``exp`` is a range reduction by ``ln 2`` and a polynomial in float32, one pass in registers:
-    numpy's float32 ``exp`` (0.5-0.7 G/s here) was half of the fitness's time. The error is
-    absolute, at most 3.1 x ``2^-24`` (``tanh``'s is relative), which is what the Gram matrix of
-    ``[T; 1; t]`` needs (:data:`FLOAT32_FITNESS_RTOL`). Exact at the limits: ``|z| >= 18.1``
-    gives ``+-1``, a zero padding column (``-z = 0``) gives 0.
-    """
-    return _activation.tanh_half_from_negative(neg_z, scratch)
-
-
-def _hidden_tanh_half(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray,
-                      scratch: _activation.ActivationScratch | None = None) -> np.ndarray:
-    """Steps 1-2 folded, in one pass: ``out = T`` of ``-z = -[A, b] [Z^T; 1]``, float32.
-
-    :func:`arns_pin.native.activation.hidden_tanh_half`: the compiled kernel where it is
-    built, else its numpy twin, bit for bit the same. Each ``-z`` is summed over the ``n_in +
-    1`` inputs left to right, each product and sum rounded (a GEMM's order and fused
-    multiply-adds are its own, so ``z``'s last bits differ from a GEMM's), then
-    :func:`_tanh_half_from_negative`'s activation. With an inner dimension of 6, the GEMM was
-    bound by writing the block, which the activation then read back: fused, it is written
-    once (``benchmarks/ssade_floor.py``).
-    """
-    return _activation.hidden_tanh_half(weights, inputs, out, scratch)
 
 
 def _sigmoid_from_negative(neg_z: np.ndarray) -> np.ndarray:
