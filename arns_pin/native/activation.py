@@ -164,20 +164,31 @@ def _segments(a: np.ndarray, layout: tuple[int, int, int]):
             yield row[start:start + CHUNK]
 
 
-def tanh_half_numpy(neg_z: np.ndarray, scratch: ActivationScratch | None = None) -> np.ndarray:
-    """In place: ``T = tanh(z / 2)`` from the float32 ``neg_z = -z``, by the numpy twin."""
+def _in_place(neg_z: np.ndarray, on_rows) -> np.ndarray:
+    """``on_rows(a, layout)`` on ``neg_z``'s rows (:func:`_rows`), in place; on a contiguous
+    copy if ``neg_z`` has no view of contiguous rows (the same bits). Returns ``neg_z``."""
     _check(neg_z)
-    layout = _rows(neg_z)
     if neg_z.size == 0:
         return neg_z
-    if layout is None:  # no view of contiguous rows: work on a copy (the same bits)
+    layout = _rows(neg_z)
+    if layout is None:
         work = np.ascontiguousarray(neg_z)
-        neg_z[...] = tanh_half_numpy(work, scratch)
-        return neg_z
-    scratch = ActivationScratch() if scratch is None else scratch
-    for segment in _segments(neg_z, layout):
-        _twin_segment(segment, scratch)
+        on_rows(work, _rows(work))
+        neg_z[...] = work
+    else:
+        on_rows(neg_z, layout)
     return neg_z
+
+
+def tanh_half_numpy(neg_z: np.ndarray, scratch: ActivationScratch | None = None) -> np.ndarray:
+    """In place: ``T = tanh(z / 2)`` from the float32 ``neg_z = -z``, by the numpy twin."""
+    scratch = ActivationScratch() if scratch is None else scratch
+
+    def on_rows(a: np.ndarray, layout: tuple[int, int, int]) -> None:
+        for segment in _segments(a, layout):
+            _twin_segment(segment, scratch)
+
+    return _in_place(neg_z, on_rows)
 
 
 def tanh_half_from_negative(neg_z: np.ndarray,
@@ -187,17 +198,7 @@ def tanh_half_from_negative(neg_z: np.ndarray,
     library = _LOADER.load()
     if library is None:
         return tanh_half_numpy(neg_z, scratch)
-    _check(neg_z)
-    layout = _rows(neg_z)
-    if neg_z.size == 0:
-        return neg_z
-    if layout is None:
-        work = np.ascontiguousarray(neg_z)
-        library.run(work, _rows(work))
-        neg_z[...] = work
-    else:
-        library.run(neg_z, layout)
-    return neg_z
+    return _in_place(neg_z, library.run)
 
 
 def hidden_tanh_half_numpy(weights: np.ndarray, inputs: np.ndarray, out: np.ndarray,
