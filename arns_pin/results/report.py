@@ -348,12 +348,19 @@ def _await_preload() -> None:
         thread.join()
 
 
-def _render_shared(payload: tuple[str, str]):
+def _render_one(payload: tuple[str, str], metrics: dict, out: Path,
+                results: dict[str, SimResult], robots: dict):
+    """One task of :func:`render`: a figure's path, or a panel and its problem line."""
     kind, name = payload
-    results, out = _SHARED["results"], _SHARED["out"]
     if kind == "figure":
         return draw_figure(name, results, out / "figures")
-    return _panel(name, results[name], _SHARED["metrics"], out, _WORKER_ROBOTS)
+    return _panel(name, results[name], metrics, out, robots)
+
+
+def _render_shared(payload: tuple[str, str]):
+    """:func:`_render_one` in a forked worker, on the logs shared before the fork."""
+    return _render_one(payload, _SHARED["metrics"], _SHARED["out"], _SHARED["results"],
+                       _WORKER_ROBOTS)
 
 
 def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: list[str],
@@ -381,7 +388,7 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
     finally:
         _SHARED.clear()
     values = {task.key: (done[task.key].value if done[task.key].error is None
-                         else _render_again(task.payload, metrics, out, results))
+                         else _render_one(task.payload, metrics, out, results, {}))
               for task in tasks}
     figures = [values[f"figure:{name}"] for name in FIGURES if values[f"figure:{name}"]]
     panels = []
@@ -391,14 +398,6 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
         if problem is not None:
             problems.append(problem)
     return figures, panels
-
-
-def _render_again(payload: tuple[str, str], metrics: dict, out: Path,
-                  results: dict[str, SimResult]):
-    kind, name = payload
-    if kind == "figure":
-        return draw_figure(name, results, out / "figures")
-    return _panel(name, results[name], metrics, out, {})
 
 
 def _estimate_markdown(panels: list[EstimatePanel]) -> list[str]:
