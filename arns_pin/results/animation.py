@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["key_pose", "key_poses", "key_track", "pose_values"]
+__all__ = ["key_pose", "key_poses", "key_track", "placements_along", "pose_values"]
 
 
 def key_pose(frame, placement: pin.SE3 | np.ndarray) -> None:
@@ -89,3 +89,26 @@ def key_poses(anim, vis, node: str, positions: Sequence, quaternions: Sequence) 
     :func:`key_pose` keys frame by frame, position first."""
     key_track(anim, vis, node, "position", "vector3", positions)
     key_track(anim, vis, node, "quaternion", "quaternion", quaternions)
+
+
+def placements_along(robot, data: pin.Data, visual_data: pin.GeometryData,
+                     configurations: np.ndarray,
+                     frame_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The world placements of ``robot``'s visual geometries and of the frames ``frame_ids``
+    at each of the configurations (F, nq), as rows ``(x, y, z, qx, qy, qz, qw)`` of
+    ``pin.SE3ToXYZQUAT``: ``(geometries (G, F, 7), frames (len(frame_ids), F, 7))`` [m], for
+    :func:`key_poses` (through :func:`pose_values`). ``data`` and ``visual_data`` are the
+    caller's work (a replay's robot, or its ghost's)."""
+    model, visual = robot.model, robot.visual_model
+    n_frames = len(configurations)
+    geometries = np.empty((visual.ngeoms, n_frames, 7))
+    frames = np.empty((len(frame_ids), n_frames, 7))
+    for i, q in enumerate(configurations):
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.updateGeometryPlacements(model, data, visual, visual_data)
+        for gid in range(visual.ngeoms):
+            geometries[gid, i] = pin.SE3ToXYZQUAT(visual_data.oMg[gid])
+        for k, frame_id in enumerate(frame_ids):
+            frames[k, i] = pin.SE3ToXYZQUAT(data.oMf[frame_id])
+    return geometries, frames

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.result import SimResult
-from .animation import key_poses, key_track, pose_values
+from .animation import key_poses, key_track, placements_along, pose_values
 
 __all__ = ["BELIEVED_ARROW", "GHOST_RGBA", "TRUE_ARROW", "EstimateDrawing", "arrow_quaternions",
            "draw_estimate", "estimate_status", "legend_html"]
@@ -155,19 +155,9 @@ def _key_ghost(vis, anim, robot, ghost, names: list[str], q_ghost: np.ndarray,
                root: str) -> None:
     """Key the ghost's geometries and its triad at the configurations ``q_ghost`` (frames, nq),
     a node's whole track at once."""
-    import pinocchio as pin
-
-    model, visual = robot.model, robot.visual_model
-    data, gdata = ghost.data, ghost.visual_data
-    placements = np.empty((len(names) + 1, len(q_ghost), 7))  # the last node: the triad
-    for i, q in enumerate(q_ghost):
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        pin.updateGeometryPlacements(model, data, visual, gdata)
-        for gid in range(len(names)):
-            placements[gid, i] = pin.SE3ToXYZQUAT(gdata.oMg[gid])
-        placements[-1, i] = pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id])
-    for node, poses in zip(names + [f"{root}/{GHOST_AXES}"], placements):
+    geometries, (triad,) = placements_along(robot, ghost.data, ghost.visual_data, q_ghost,
+                                            [robot.base_frame_id])
+    for node, poses in zip([*names, f"{root}/{GHOST_AXES}"], [*geometries, triad]):
         key_poses(anim, vis, node, *pose_values(poses))
 
 

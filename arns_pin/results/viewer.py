@@ -50,7 +50,7 @@ import numpy as np
 
 from ..exceptions import ArnsPinError, ViewerError
 from ..sim.result import SimResult
-from .animation import key_poses, pose_values
+from .animation import key_poses, placements_along, pose_values
 from .estimate_overlay import EstimateDrawing, draw_estimate, estimate_status, legend_html
 from .meshcat_server import (
     DEFAULT_WEB_PORT,
@@ -328,29 +328,16 @@ def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
         ``(trail, center, extent)``: the end-effector path (frames, 3) [m, world], and the centre
         [m] and size [m] of a box that holds the whole motion, for the camera.
     """
-    import pinocchio as pin
-
-    model, visual = robot.model, robot.visual_model
-    data, gdata = viz.data, viz.visual_data
-    trail = np.zeros((frames.shape[0], 3))
-    # (node, frame, x y z qx qy qz qw): the last node the base axes
-    placements = np.empty((len(names) + 1, frames.shape[0], 7))
-    for i, q in enumerate(frames):
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        pin.updateGeometryPlacements(model, data, visual, gdata)
-        trail[i] = data.oMf[robot.ee_frame_id].translation
-        for gid in range(len(names)):
-            placements[gid, i] = pin.SE3ToXYZQUAT(gdata.oMg[gid])
-        placements[-1, i] = pin.SE3ToXYZQUAT(data.oMf[robot.base_frame_id])
+    geometries, (base, hand) = placements_along(robot, viz.data, viz.visual_data, frames,
+                                                [robot.base_frame_id, robot.ee_frame_id])
+    trail = hand[:, :3].copy()
     lo, hi = trail.min(axis=0), trail.max(axis=0)
-    for gid, node in enumerate(names + [f"{ROOT_NODE}/base_axes"]):
-        positions, quaternions = pose_values(placements[gid])
-        if gid < len(names):
-            moved = np.asarray(positions)
-            lo = np.minimum(lo, moved.min(axis=0) - radii[gid])
-            hi = np.maximum(hi, moved.max(axis=0) + radii[gid])
-        key_poses(anim, vis, node, positions, quaternions)
+    for gid, (node, poses) in enumerate(zip([*names, f"{ROOT_NODE}/base_axes"],
+                                            [*geometries, base])):
+        if gid < len(names):  # the geometries' extent (the base axes have none)
+            lo = np.minimum(lo, poses[:, :3].min(axis=0) - radii[gid])
+            hi = np.maximum(hi, poses[:, :3].max(axis=0) + radii[gid])
+        key_poses(anim, vis, node, *pose_values(poses))
     return trail, (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
 
 
