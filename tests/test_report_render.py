@@ -1,6 +1,6 @@
-"""The report's drawing shortcuts against the plain paths (issue 24): a figure laid out once
-against matplotlib's own ``savefig``, byte for byte; the preloaded renderers joined before a
-render forks."""
+"""The report's drawing shortcuts (issue 24): a figure laid out in one measurement keeps its
+decorations in the figure and apart, its axes about as large as matplotlib's constrained layout
+makes them; the preloaded renderers joined before a render forks."""
 
 from __future__ import annotations
 
@@ -33,17 +33,42 @@ def results(run_dir):
     return loaded
 
 
-def test_laid_out_once_is_savefig_byte_for_byte(results, tmp_path):
+def _overlap(a, b, tolerance: float) -> bool:
+    """Whether boxes ``a`` and ``b`` [px] overlap by more than ``tolerance`` [px] both ways."""
+    return (min(a.x1, b.x1) - max(a.x0, b.x0) > tolerance
+            and min(a.y1, b.y1) - max(a.y0, b.y0) > tolerance)
+
+
+def _axes_area(fig) -> float:
+    return sum(ax.bbox.width * ax.bbox.height for ax in fig.axes)
+
+
+def test_fitted_layout_keeps_the_decorations_in_the_figure_apart_and_the_axes_large(results):
+    """Measured again where the axes stand after :func:`figures.fit_layout`, every axes'
+    decorations (tick labels, labels, title, legend) lie in the figure and off every other
+    axes' decorations; the axes cover about as much as matplotlib's constrained layout
+    gives them (the reference)."""
     drawn = 0
     for name, draw in figures.FIGURES.items():
         fig = draw(results)
         if fig is None:
             continue
-        fig.savefig(tmp_path / f"plain_{name}", dpi=figures.DPI)  # the engine's own dry draw
-        once = draw(results)
-        figures.save_laid_out(once, tmp_path / name)
-        assert once.get_layout_engine() is None
-        assert (tmp_path / name).read_bytes() == (tmp_path / f"plain_{name}").read_bytes(), name
+        figures.fit_layout(fig)
+        renderer = fig.canvas.get_renderer()
+        page = fig.bbox
+        tights = [ax.get_tightbbox(renderer, for_layout_only=True) for ax in fig.axes]
+        for i, tight in enumerate(tights):
+            # 1 px: a tick label the moved axes' locator adds or drops
+            assert page.x0 - 1 <= tight.x0 and tight.x1 <= page.x1 + 1, name
+            assert page.y0 - 1 <= tight.y0 and tight.y1 <= page.y1 + 1, name
+            for j in range(i + 1, len(tights)):
+                assert not _overlap(tight, tights[j], 1.0), (name, i, j)
+        reference = draw(results)
+        reference.set_layout_engine("constrained")
+        reference.get_layout_engine().execute(reference)
+        # 0.9: the gaps are the largest overhang on each edge plus a 4 pt pad; constrained
+        # layout's are set per pair of axes
+        assert _axes_area(fig) > 0.9 * _axes_area(reference), name
         drawn += 1
     assert drawn >= 4  # momentum, attitude, tracking, coupling error, estimator
 

@@ -54,7 +54,8 @@ __all__ = [
     "fig_estimator",
     "fig_ssade_convergence",
     "fig_wheel_momentum",
-    "save_laid_out",
+    "fit_layout",
+    "save_figure",
     "write_figures",
 ]
 
@@ -74,12 +75,14 @@ def _stride(n: int, max_points: int = MAX_POINTS) -> slice:
 
 
 def _new_figure(width: float, height: float) -> Figure:
+    """An empty ``width`` x ``height`` [in] figure on an Agg canvas, without a layout engine
+    (:func:`fit_layout` places its axes once, before it is saved)."""
     # matplotlib is imported where a figure is drawn, not with this module: the process that
     # runs the simulations and only hands the drawing to a forked one never loads it (~25 MB).
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
 
@@ -529,24 +532,103 @@ def _draw(filename: str, results: dict[str, SimResult], out: Path) -> Path | Non
     if fig is None:
         return None
     path = out / filename
-    save_laid_out(fig, path)
+    save_figure(fig, path)
     return path
 
 
-def save_laid_out(fig: Figure, path: Path) -> None:
-    """``fig.savefig(path)``, its layout engine run once, here.
+#: Space kept between an axes' decorations and the figure's edge or the next axes [in].
+LAYOUT_PAD = 4.0 / 72.0
 
-    ``savefig`` lays out a figure that has an engine (``layout="constrained"``) in a dry draw
-    and then draws it again; the layout computed here and the engine removed, it draws once:
-    the same pixels (tested), ~15 % less time."""
-    import matplotlib
 
-    engine = fig.get_layout_engine()
-    if engine is not None:
-        engine.execute(fig)
-        with matplotlib.rc_context({"figure.autolayout": False,
-                                    "figure.constrained_layout.use": False}):
-            fig.set_layout_engine(None)  # None, not "none" (a placeholder engine, a dry draw)
+def _decorations(ax, renderer):
+    """``(box, extent, beside)``: the axes' box, the box of it and its decorations [px], and
+    the right edge of a legend beside it (outside, to the right; ``-inf`` if none) [px].
+
+    A legend beside the axes widens the right margin only: it may hang lower than its axes
+    (13 runs), and counted in the gap below it would shrink every row to make room."""
+    legend = ax.get_legend()
+    beside = -np.inf
+    if legend is not None and legend.get_in_layout():
+        bbox = legend.get_window_extent(renderer)
+        if bbox.x0 >= ax.bbox.x1:
+            beside = bbox.x1
+            legend.set_in_layout(False)
+    try:
+        return ax.bbox, ax.get_tightbbox(renderer, for_layout_only=True), beside
+    finally:
+        if beside > -np.inf:
+            legend.set_in_layout(True)
+        _freeze_ticks(ax)
+
+
+def _freeze_ticks(ax) -> None:
+    """Keep the ticks the axes have now: their labels were measured, and a locator picks
+    ticks by the axis' length (``nbins="auto"``), which the layout then changes."""
+    from matplotlib.ticker import FixedLocator
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(FixedLocator(axis.get_majorticklocs()))
+        axis.set_minor_locator(FixedLocator(axis.get_minorticklocs()))
+
+
+def _overhangs(fig: Figure) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """How far the decorations of the axes (tick labels, labels, title, legend) reach past the
+    axes boxes [in], per grid edge: ``(left of column c, right of column c, above row r,
+    below row r)``, the largest over the axes on that edge."""
+    grid = fig.axes[0].get_subplotspec().get_gridspec()
+    nrows, ncols = grid.get_geometry()
+    left, right = np.zeros(ncols), np.zeros(ncols)
+    top, bottom = np.zeros(nrows), np.zeros(nrows)
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        box, tight, beside = _decorations(ax, renderer)
+        rows, cols = ax.get_subplotspec().rowspan, ax.get_subplotspec().colspan
+        left[cols.start] = max(left[cols.start], box.x0 - tight.x0)
+        right[cols.stop - 1] = max(right[cols.stop - 1], tight.x1 - box.x1, beside - box.x1)
+        top[rows.start] = max(top[rows.start], tight.y1 - box.y1)
+        bottom[rows.stop - 1] = max(bottom[rows.stop - 1], box.y0 - tight.y0)
+    return tuple(np.maximum(x, 0.0) / fig.dpi for x in (left, right, top, bottom))
+
+
+def _edges(size: float, ratios, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The ``(start, end)`` [in] of each cell along one side of ``size`` [in]: the margins and
+    the gap between neighbours as wide as the decorations there reach (``before`` and ``after``
+    each cell, [in]) plus :data:`LAYOUT_PAD`, the rest shared by ``ratios``."""
+    n = before.size
+    ratios = np.ones(n) if ratios is None else np.asarray(ratios, dtype=float)
+    gaps = np.concatenate([[before[0]], after[:-1] + before[1:], [after[-1]]]) + LAYOUT_PAD
+    cells = max(size - gaps.sum(), 0.1 * size) * ratios / ratios.sum()
+    starts = np.cumsum(gaps[:-1]) + np.concatenate([[0.0], np.cumsum(cells[:-1])])
+    return np.stack([starts, starts + cells], axis=1)
+
+
+def fit_layout(fig: Figure) -> None:
+    """Place the axes of ``fig`` (one grid) so that their decorations fit, in one measurement.
+
+    The decorations of every axes are measured once where the axes stand, and each margin of
+    the figure and each gap between rows or columns of the grid is made as wide as the
+    largest overhang there plus :data:`LAYOUT_PAD` (the grid's height and width ratios kept).
+    matplotlib's constrained layout measures them twice and solves for the gaps; it was ~40 %
+    of a figure's time. A moved axes keeps its decorations (a tick count that changes with the
+    axes' length moves a label by far less than the pad)."""
+    if not fig.axes:
+        return
+    left, right, top, bottom = _overhangs(fig)
+    grid = fig.axes[0].get_subplotspec().get_gridspec()
+    width, height = fig.get_size_inches()
+    columns = _edges(width, grid.get_width_ratios(), left, right)
+    rows = _edges(height, grid.get_height_ratios(), top, bottom)  # from the top
+    for ax in fig.axes:
+        spec = ax.get_subplotspec()
+        x0, x1 = columns[spec.colspan.start, 0], columns[spec.colspan.stop - 1, 1]
+        y_top, y_bottom = rows[spec.rowspan.start, 0], rows[spec.rowspan.stop - 1, 1]
+        ax.set_position([x0 / width, 1.0 - y_bottom / height, (x1 - x0) / width,
+                         (y_bottom - y_top) / height])
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """Lay ``fig`` out (:func:`fit_layout`) and save it as PNG at :data:`DPI`, drawn once."""
+    fit_layout(fig)
     fig.savefig(path, dpi=DPI)
 
 
