@@ -538,6 +538,9 @@ def _draw(filename: str, results: dict[str, SimResult], out: Path) -> Path | Non
 
 #: Space kept between an axes' decorations and the figure's edge or the next axes [in].
 LAYOUT_PAD = 4.0 / 72.0
+#: zlib level of the PNGs: 3 encodes in ~0.6 of the time of matplotlib's 6 (paper_planar's
+#: figures), the files ~4 % larger (1: no faster, ~8 % larger).
+PNG_COMPRESS_LEVEL = 3
 
 
 def _decorations(ax, renderer):
@@ -629,7 +632,7 @@ def fit_layout(fig: Figure) -> None:
 def save_figure(fig: Figure, path: Path) -> None:
     """Lay ``fig`` out (:func:`fit_layout`) and save it as PNG at :data:`DPI`, drawn once."""
     fit_layout(fig)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
 #: The logs a forked drawing process reads (set before the fork: never pickled, never copied).
