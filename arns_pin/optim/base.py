@@ -350,6 +350,8 @@ def evaluate(
             "fitness must return (f, secondary) on every call or on none; it changed between "
             "generations"
         )
+    if _plainly_valid(f, sec, n):
+        return f, sec
     for name, arr in (("f", f), ("secondary", sec)):
         if arr is None:
             continue
@@ -370,8 +372,19 @@ def evaluate(
     return f, sec
 
 
+def _plainly_valid(f: np.ndarray, sec: np.ndarray | None, n: int) -> bool:
+    """Whether a fitness output passes :func:`evaluate`'s checks, tested by two reductions
+    (its detailed checks, which name the bad individual, cost ~10 numpy calls a generation):
+    the minimum of ``f`` is NaN if any value is, and ``-inf`` if any is; the sum of
+    ``secondary`` is NaN if any value is (or on ``inf - inf``: the detailed checks decide)."""
+    if n == 0 or f.shape != (n,) or not np.minimum.reduce(f) > -math.inf:
+        return False
+    return sec is None or (sec.shape == (n,) and not math.isnan(np.add.reduce(sec)))
+
+
 def redraw_out_of_bounds(
-    v: np.ndarray, lower: np.ndarray, upper: np.ndarray, u: np.ndarray
+    v: np.ndarray, lower: np.ndarray, upper: np.ndarray, u: np.ndarray, *,
+    scratch: np.ndarray | None = None,
 ) -> np.ndarray:
     """Re-draw the out-of-bounds components of mutants uniformly in the box (Eq. 42).
 
@@ -383,13 +396,17 @@ def redraw_out_of_bounds(
         lower: ``(D,)`` lower bounds ``t^L``.
         upper: ``(D,)`` upper bounds ``t^U``.
         u: ``(N, D)`` uniform draws in [0, 1), drawn in one batch by the caller.
+        scratch: Optional ``(N, D)`` float64 array for the re-drawn values (no fresh array).
 
     Returns:
         ``v``, with every component inside the bounds.
     """
-    out = (v < lower) | (v > upper)
+    out = v < lower
+    out |= v > upper
     if out.any():  # a masked copy: no boolean gather and scatter (measured 1.2-1.6x faster)
-        np.copyto(v, lower + u * (upper - lower), where=out)
+        redrawn = np.multiply(u, upper - lower, out=scratch)
+        redrawn += lower  # lower + u (upper - lower): IEEE addition commutes, the same bits
+        np.copyto(v, redrawn, where=out)
     return v
 
 
@@ -450,12 +467,28 @@ def select_trials(
     """
     if sec_trial is None or sec_target is None:
         return f_trial <= f_target
+    if tie_tolerance >= 0.0 and math.isfinite(np.add.reduce(f_trial) + np.add.reduce(f_target)):
+        # every value finite (an overflowing sum only takes the general path): no inf - inf,
+        # tau needs no guard, and an exact tie is inside the band |f_trial - f_target| <= tau
+        tau = np.abs(f_target)
+        tau *= tie_tolerance
+        better = f_trial < f_target - tau
+        tie = np.abs(f_trial - f_target) <= tau
+    else:
+        better, tie = _better_and_tie(f_trial, f_target, tie_tolerance)
+    tie_win = (sec_trial < sec_target) | ((sec_trial == sec_target) & (f_trial <= f_target))
+    return better | (tie & tie_win)
+
+
+def _better_and_tie(f_trial: np.ndarray, f_target: np.ndarray,
+                    tie_tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The masks "clearly better" and "in the tie band" of :func:`select_trials` when some
+    fitness values are infinite."""
     with np.errstate(invalid="ignore"):  # inf - inf is NaN; equal infinities tie via ==
         tau = np.where(np.isfinite(f_target), tie_tolerance * np.abs(f_target), 0.0)
         better = f_trial < f_target - tau
         tie = (f_trial == f_target) | (np.abs(f_trial - f_target) <= tau)
-    tie_win = (sec_trial < sec_target) | ((sec_trial == sec_target) & (f_trial <= f_target))
-    return better | (tie & tie_win)
+    return better, tie
 
 
 # ----------------------------------------------------------------------------------------------
@@ -610,5 +643,7 @@ def _best_of(state: PopulationState) -> tuple[np.ndarray, float, float | None]:
     if state.secondary is None:
         i = int(np.argmin(state.fun))
         return state.x[i].copy(), float(state.fun[i]), None
-    i = int(np.lexsort((state.secondary, state.fun))[0])
+    i = int(np.argmin(state.fun))  # the first minimum: lexsort's answer unless it is tied
+    if np.count_nonzero(state.fun == state.fun[i]) > 1:
+        i = int(np.lexsort((state.secondary, state.fun))[0])
     return state.x[i].copy(), float(state.fun[i]), float(state.secondary[i])

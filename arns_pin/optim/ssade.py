@@ -56,12 +56,16 @@ Readings of the paper, where it is ambiguous:
   ``> 1`` truncated to 1. ``CR ~ N(0.5, 0.3)`` is clipped to [0, 1].
 - Every random number of a generation is drawn in one batch by :func:`draw_generation`, in a
   fixed order and whatever the stage, so that a per-individual reference implementation can
-  replay the same stream (``benchmarks/optimizers.py`` does, and the tests compare the two).
+  replay the same stream (``benchmarks/optimizers.py`` does, and the tests compare the two;
+  ``tests/test_ssade_stream.py`` also against one that draws each quantity by its own call).
+
+A generation reuses the run's work arrays (the uniforms, the mutants, one scratch array):
+drawn and computed in place, the same bits as the textbook expressions.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -108,6 +112,12 @@ class GenerationDraws(NamedTuple):
     j_rand: np.ndarray
 
 
+def uniform_count(n: int, d: int) -> int:
+    """How many uniforms one generation draws: the keys, ``pbest_u``, ``redraw_u`` and
+    ``crossover_u`` of :class:`GenerationDraws`, ``N^2 + N + 2 N D``."""
+    return n * n + n + 2 * n * d
+
+
 def draw_generation(
     rng: np.random.Generator,
     n: int,
@@ -117,8 +127,16 @@ def draw_generation(
     f_scale: float = 0.1,
     cr_mean: float = 0.5,
     cr_std: float = 0.3,
+    out: np.ndarray | None = None,
 ) -> GenerationDraws:
     """Draw the random numbers of one SSADE generation, in a fixed order.
+
+    The order is: ``F`` (Cauchy, with its redraws), ``CR`` (normal), the ``(N, N)`` keys,
+    ``pbest_u`` ``(N,)``, ``redraw_u`` ``(N, D)``, ``crossover_u`` ``(N, D)``, ``j_rand``.
+    The four uniform blocks are drawn by one call and split into views: each double takes
+    the same draw of the stream whichever call asks for it, so one call gives the numbers of
+    four calls in sequence, bit for bit (``tests/test_ssade_stream.py``), with one Python
+    call instead of four and no fresh array when ``out`` is given.
 
     Args:
         rng: Random generator.
@@ -128,6 +146,8 @@ def draw_generation(
         f_scale: Scale of the Cauchy law of ``F`` (Eq. 39) [-].
         cr_mean: Mean of the normal law of ``CR`` (Eq. 43) [-].
         cr_std: Standard deviation of the normal law of ``CR`` (Eq. 43) [-].
+        out: Optional C-contiguous float64 buffer of :func:`uniform_count` ``(n, d)``
+            elements the uniforms are drawn into; the returned blocks are views of it.
 
     Returns:
         The :class:`GenerationDraws`.
@@ -138,27 +158,32 @@ def draw_generation(
         f[bad] = f_location + f_scale * rng.standard_cauchy(int(bad.sum()))
         bad = f <= 0.0
     np.minimum(f, 1.0, out=f)
-    cr = np.clip(rng.normal(cr_mean, cr_std, n), 0.0, 1.0)
-    keys = rng.random((n, n))
-    pbest_u = rng.random(n)
-    redraw_u = rng.random((n, d))
-    crossover_u = rng.random((n, d))
-    j_rand = rng.integers(0, d, n)
-    return GenerationDraws(f, cr, keys, pbest_u, redraw_u, crossover_u, j_rand)
+    cr = rng.normal(cr_mean, cr_std, n)
+    np.clip(cr, 0.0, 1.0, out=cr)
+    uniforms = rng.random(uniform_count(n, d)) if out is None else rng.random(out=out)
+    end_keys, end_pbest = n * n, n * n + n
+    end_redraw = end_pbest + n * d
+    return GenerationDraws(f, cr, uniforms[:end_keys].reshape(n, n),
+                           uniforms[end_keys:end_pbest],
+                           uniforms[end_pbest:end_redraw].reshape(n, d),
+                           uniforms[end_redraw:].reshape(n, d), rng.integers(0, d, n))
 
 
-def mean_distance_to_best(x: np.ndarray, best: int) -> float:
+def mean_distance_to_best(x: np.ndarray, best: int, out: np.ndarray | None = None) -> float:
     """Average Euclidean distance of the individuals to the best one, ``d_ave`` (Eq. 36).
 
     Args:
         x: ``(N, D)`` population.
         best: Row index of the best individual.
+        out: Optional ``(N, D)`` float64 scratch for the differences (no fresh array).
 
     Returns:
         ``d_ave`` [unit of x].
     """
-    diff = x - x[best]
-    return float(np.sqrt(np.einsum("ij,ij->i", diff, diff)).mean())
+    diff = np.subtract(x, x[best], out=out)
+    distances = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    # add.reduce / N is what ndarray.mean computes (the same bits), without its Python layer
+    return float(np.add.reduce(distances) / distances.size)
 
 
 def evolution_stage(d_bar: float, stage_factor: float) -> int:
@@ -180,7 +205,19 @@ def evolution_stage(d_bar: float, stage_factor: float) -> int:
 
 @dataclass
 class _SSADEState(PopulationState):
+    """The run state of :class:`SSADE` with the work arrays its generations reuse (fresh
+    (N, D) arrays each generation cost their allocation and their first touch of memory)."""
+
     d_max: float = 0.0  # running maximum of d_ave (Eq. 37) [unit of x]
+    uniforms: np.ndarray = field(default_factory=lambda: np.empty(0))  # draw_generation's out
+    mutant: np.ndarray = field(default_factory=lambda: np.empty(0))  # (N, D) mutants V
+    scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # (N, D) differences
+
+    def __post_init__(self) -> None:
+        n, d = self.x.shape
+        self.uniforms = np.empty(uniform_count(n, d))
+        self.mutant = np.empty((n, d))
+        self.scratch = np.empty((n, d))
 
 
 class SSADE(Optimizer):
@@ -277,56 +314,74 @@ class SSADE(Optimizer):
             f_scale=self.f_scale,
             cr_mean=self.cr_mean,
             cr_std=self.cr_std,
+            out=state.uniforms,
         )
         best = int(np.argmin(fun))
-        d_ave = mean_distance_to_best(x, best)  # Eq. 36
+        d_ave = mean_distance_to_best(x, best, out=state.scratch)  # Eq. 36
         state.d_max = max(state.d_max, d_ave)
         d_bar = d_ave / state.d_max if state.d_max > 0.0 else 0.0  # Eq. 37, d_min = 0
         stage = evolution_stage(d_bar, self.stage_factor)  # Eq. 38
 
-        keys = draws.keys
-        rows = np.arange(n)
-        keys[rows, rows] = np.inf  # r_k != i
-        if stage == STAGE_EXPLOIT:
-            keys[:, best] = np.inf  # r1, r2 != best (Eq. 41)
-        r = np.argsort(keys, axis=1)[:, :3]
-        v = self._mutants(stage, x, fun, best, r, draws)
-        redraw_out_of_bounds(v, state.lower, state.upper, draws.redraw_u)  # Eq. 42
+        r = random_indices(draws.keys, best if stage == STAGE_EXPLOIT else None)
+        v = self._mutants(stage, x, fun, best, r, draws, out=state.mutant, scratch=state.scratch)
+        redraw_out_of_bounds(v, state.lower, state.upper, draws.redraw_u,  # Eq. 42
+                             scratch=state.scratch)
         trial = binomial_crossover(x, v, draws.crossover_rate, draws.crossover_u, draws.j_rand)
 
         state.offer(fitness, trial, self.tie_tolerance)
         return stage
 
-
     def _mutants(self, stage: int, x: np.ndarray, fun: np.ndarray, best: int, r: np.ndarray,
-                 draws: GenerationDraws) -> np.ndarray:
-        """The (N, D) mutants of the stage's strategy (Eq. 39-41).
+                 draws: GenerationDraws, *, out: np.ndarray | None = None,
+                 scratch: np.ndarray | None = None) -> np.ndarray:
+        """The (N, D) mutants of the stage's strategy (Eq. 39-41), into ``out`` if given
+        (``scratch``, another (N, D) float64 array, holds the gathered rows).
 
-        Written with in-place operations, one new array per difference instead of one per
-        operation; IEEE addition and multiplication commute, so the result has the same bits
-        as the textbook expression (e.g. ``T_r1 + F (T_r2 - T_r3)``), which the
-        per-individual reference ``benchmarks/optimizers.py:ssade_loop`` evaluates.
+        Written with in-place operations into kept arrays, no new array per operation; IEEE
+        addition and multiplication commute, so the result has the same bits as the textbook
+        expression (e.g. ``T_r1 + F (T_r2 - T_r3)``), which the per-individual references
+        (``benchmarks/optimizers.py:ssade_loop``, ``tests/test_ssade_stream.py``) evaluate.
         """
+        v = np.empty_like(x) if out is None else out
+        tmp = np.empty_like(x) if scratch is None else scratch
         f = draws.scale_factor[:, None]
-        if stage == STAGE_EXPLORE:  # DE/rand/1, Eq. 39
-            v = np.subtract(x[r[:, 1]], x[r[:, 2]])
-            v *= f
-            v += x[r[:, 0]]
-        elif stage == STAGE_BALANCE:  # DE/pbest/1, Eq. 40
-            top = np.argsort(fun, kind="stable")[: self.n_pbest]
-            pbest = top[(draws.pbest_u * self.n_pbest).astype(np.intp)]
-            v = np.subtract(x[r[:, 0]], x[r[:, 1]])
-            v *= f
-            v += x[pbest]
-        else:  # DE/current-to-best/1, Eq. 41
+        if stage == STAGE_EXPLOIT:  # DE/current-to-best/1, Eq. 41
             lam = f if self.difference_weight is None else self.difference_weight
-            v = np.subtract(x[best], x)
+            np.subtract(x[best], x, out=v)
             v *= f
             v += x  # x + F (T_best - x)
-            diff = np.subtract(x[r[:, 0]], x[r[:, 1]])
-            diff *= lam
-            v += diff
+            _rows(x, r[:, 0], v=tmp)
+            tmp -= x[r[:, 1]]
+            tmp *= lam
+            v += tmp
+            return v
+        if stage == STAGE_EXPLORE:  # DE/rand/1, Eq. 39
+            base, first, second = r[:, 0], r[:, 1], r[:, 2]
+        else:  # DE/pbest/1, Eq. 40
+            top = np.argsort(fun, kind="stable")[: self.n_pbest]
+            base = top[(draws.pbest_u * self.n_pbest).astype(np.intp)]
+            first, second = r[:, 0], r[:, 1]
+        _rows(x, first, v=v)
+        v -= _rows(x, second, v=tmp)
+        v *= f
+        v += _rows(x, base, v=tmp)
         return v
+
+
+def _rows(x: np.ndarray, index: np.ndarray, *, v: np.ndarray) -> np.ndarray:
+    """``x[index]`` into ``v`` (no fresh array); ``mode="clip"`` because numpy buffers an
+    ``out`` under the default ``"raise"``; the indices are in range (an argsort's)."""
+    return np.take(x, index, axis=0, out=v, mode="clip")
+
+
+def random_indices(keys: np.ndarray, best: int | None = None) -> np.ndarray:
+    """The ``(N, 3)`` random indices ``r1, r2, r3`` of every individual from its row of keys
+    (distinct, ``!= i``, and ``!= best`` if ``best`` is given, as Eq. 41 asks): the row's
+    three smallest keys once the excluded ones are set to ``+inf`` (in place)."""
+    keys.flat[:: keys.shape[0] + 1] = np.inf  # the diagonal: r_k != i
+    if best is not None:
+        keys[:, best] = np.inf
+    return np.argsort(keys, axis=1)[:, :3]
 
 
 def ssade(
