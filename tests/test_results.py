@@ -13,8 +13,8 @@ import pytest
 
 from arns_pin.results.figures import (
     FIGURES,
-    MAX_POINTS,
-    _stride,
+    envelope,
+    fig8_tracking,
     fig_ssade_convergence,
     write_figures,
 )
@@ -90,11 +90,54 @@ def test_ssade_convergence_figure_from_optimizer_history(run_dir, tmp_path):
     assert fig_ssade_convergence({"free": base}) is None
 
 
-def test_figures_thin_long_logs():
-    for n in (10, MAX_POINTS, MAX_POINTS + 1, 20001):
-        kept = np.arange(n)[_stride(n)]
-        assert 1 <= kept.size <= MAX_POINTS
-        assert kept[0] == 0
+def _column_extremes(t: np.ndarray, y: np.ndarray, columns: int) -> dict[int, tuple]:
+    """Column -> (min, max, has a gap) of the finite samples of ``y(t)``, one sample at a
+    time (the reference for :func:`envelope`)."""
+    out: dict[int, tuple] = {}
+    for tk, yk in zip(t, y):
+        c = min(int((tk - t[0]) / (t[-1] - t[0]) * columns), columns - 1)
+        lo, hi, gap = out.get(c, (np.inf, -np.inf, False))
+        out[c] = (min(lo, yk), max(hi, yk), gap) if np.isfinite(yk) else (lo, hi, True)
+    return out
+
+
+def test_envelope_keeps_every_columns_extremes_and_gaps():
+    rng = np.random.default_rng(24)
+    columns = 97
+    t = np.sort(rng.uniform(0.0, 30.0, 30_000))  # uneven steps
+    y = np.cumsum(rng.normal(size=t.size))
+    y[rng.integers(0, t.size, 40)] += rng.normal(scale=200.0, size=40)  # single-sample spikes
+    y[12_000:12_500] = np.nan  # a gap
+    keep = envelope(t, y, columns)
+    assert np.all(np.diff(keep) > 0) and keep[0] == 0 and keep[-1] == t.size - 1
+    assert keep.size <= 4 * columns + 1
+    assert _column_extremes(t[keep], y[keep], columns) == _column_extremes(t, y, columns)
+    assert np.nanmax(y[keep]) == np.nanmax(y) and np.nanmin(y[keep]) == np.nanmin(y)
+
+
+def test_envelope_keeps_a_short_curve_whole():
+    t = np.linspace(0.0, 1.0, 400)
+    np.testing.assert_array_equal(envelope(t, np.sin(t), 100), np.arange(400))
+
+
+def test_a_long_run_is_drawn_with_its_peaks(run_dir):
+    """A 30 000-sample log in Fig. 8: fewer points drawn than logged, the same extremes."""
+    metrics = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    results, _ = load_runs(metrics, run_dir)
+    base = results["arns_vffrls"]
+    n = 30_000
+    rows = np.arange(n) % base.t.size
+    long = copy.deepcopy(base)
+    long.t = np.arange(n) * 1e-3
+    long.joint_positions = base.joint_positions[rows].copy()
+    long.q_d = base.q_d[rows].copy()
+    long.tau = base.tau[rows].copy()
+    long.joint_positions[12_345, 0] += 0.5  # a one-sample peak on the first arm joint
+    fig = fig8_tracking({"long": long})
+    line = fig.get_axes()[0].get_lines()[0]
+    e = long.joint_positions[:, 0] - long.q_d[:, 0]
+    assert len(line.get_ydata()) < n // 4
+    assert np.max(line.get_ydata()) == np.max(e) and np.min(line.get_ydata()) == np.min(e)
 
 
 def test_reports_name_every_run_and_embed_the_figures(run_dir):

@@ -3,8 +3,9 @@
 Each ``fig_*`` function takes ``{run name: SimResult}`` and returns a
 :class:`matplotlib.figure.Figure` (or ``None`` when it has nothing to show);
 :func:`write_figures` saves them all. The figures are drawn with the object-oriented API on
-an Agg canvas (no pyplot, no display, safe in worker threads), and long logs are thinned to at
-most :data:`MAX_POINTS` samples per curve.
+an Agg canvas (no pyplot, no display, safe in worker threads), and a long log is drawn from
+the samples that show at the figure's pixel resolution (:func:`envelope`: each pixel column's
+first, smallest and largest sample, so its peaks stay).
 
 - ``fig6_momentum.png``: ``|L_g|`` and its components [N m s] over time, and the relative drift
   ``|h - h_ref| / |h_ref|`` of the centroidal momentum (paper Fig. 6).
@@ -44,8 +45,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FIGURES",
-    "MAX_POINTS",
     "draw_figure",
+    "envelope",
     "figure_cost",
     "fig6_momentum",
     "fig7_attitude",
@@ -59,8 +60,6 @@ __all__ = [
     "write_figures",
 ]
 
-#: Most samples drawn per curve; longer logs are strided (a 20 s run at 1 kHz has 20 000).
-MAX_POINTS = 4000
 #: Floor of the log-scale plots (a drift of exactly 0 would not show) [-].
 LOG_FLOOR = 1e-18
 #: Runs shown in the joint panels of Fig. 7, in this order (the paper's VFF-RLS and RLS first).
@@ -68,10 +67,39 @@ FIG7_PLANNERS = ("arns_vffrls", "arns_rls", "rns_oracle", "free")
 DPI = 110
 
 
-def _stride(n: int, max_points: int = MAX_POINTS) -> slice:
-    """A slice that keeps at most ``max_points`` of ``n`` samples, the last one included."""
-    step = max(1, int(np.ceil(n / max_points)))
-    return slice(None, None, step)
+def envelope(t: np.ndarray, y: np.ndarray, columns: int) -> np.ndarray:
+    """The samples of the curve ``y(t)`` that draw it at ``columns`` columns: indices into
+    ``t`` (N,) [s] (ascending) and ``y`` (N,), sorted.
+
+    ``[t[0], t[-1]]`` is cut into ``columns`` equal spans; of each span the first sample, the
+    smallest and the largest finite ``y`` and, if any, a non-finite one (the curve's gap)
+    are kept, and the last sample. Drawn with at least as many pixel columns as ``columns``,
+    the curve shows the same: every column keeps its extremes (its peaks) and its gaps. A
+    curve of at most ``4 * columns`` samples is kept whole."""
+    n = t.size
+    if n <= 4 * columns:
+        return np.arange(n)
+    span = float(t[-1] - t[0]) or 1.0
+    column = np.minimum(((t - t[0]) * (columns / span)).astype(np.int64), columns - 1)
+    starts = np.flatnonzero(np.diff(column, prepend=-1))
+    counts = np.diff(np.append(starts, n))
+    finite = np.isfinite(y)
+    low, high = np.where(finite, y, np.inf), np.where(finite, y, -np.inf)
+    kept = [starts, [n - 1]]
+    for values, reduce in ((low, np.minimum), (high, np.maximum)):
+        extreme = np.repeat(reduce.reduceat(values, starts), counts)
+        hit = np.flatnonzero(values == extreme)  # the extreme of its span
+        kept.append(hit[np.diff(column[hit], prepend=-1) != 0])  # its first sample there
+    gaps = np.flatnonzero(~finite)
+    kept.append(gaps[np.diff(column[gaps], prepend=-1) != 0])
+    return np.unique(np.concatenate(kept))
+
+
+def _curve(ax, t: np.ndarray, y: np.ndarray, plot: Callable | None = None, **style) -> None:
+    """``(plot or ax.plot)(t, y, **style)``, of the samples that draw it at the figure's
+    pixel resolution (:func:`envelope`, a column per pixel of the figure's width)."""
+    keep = envelope(t, y, int(ax.figure.get_figwidth() * DPI))
+    (plot or ax.plot)(t[keep], y[keep], **style)
 
 
 def _new_figure(width: float, height: float) -> Figure:
@@ -146,15 +174,14 @@ def fig6_momentum(results: dict[str, SimResult]) -> Figure:
     colours = _colours(results)
     styles = ("-", "--", ":")
     for name, r in results.items():
-        s = _stride(r.t.size)
         L = r.momentum[:, 3:6]
-        ax_norm.plot(r.t[s], np.linalg.norm(L, axis=1)[s], color=colours[name], label=name)
+        _curve(ax_norm, r.t, np.linalg.norm(L, axis=1), color=colours[name], label=name)
         for i in range(3):
-            ax_comp.plot(r.t[s], L[s, i], color=colours[name], ls=styles[i])
+            _curve(ax_comp, r.t, L[:, i], color=colours[name], ls=styles[i])
         ref = np.maximum(np.linalg.norm(r.momentum_ref, axis=1), 1e-12)
         drift = np.linalg.norm(r.momentum - r.momentum_ref, axis=1) / ref
-        ax_drift.semilogy(r.t[s], np.maximum(drift[s], LOG_FLOOR), color=colours[name],
-                          label=name)
+        _curve(ax_drift, r.t, np.maximum(drift, LOG_FLOOR), ax_drift.semilogy,
+               color=colours[name], label=name)
     for i, axis in enumerate("xyz"):  # one legend entry per component; colours as above
         ax_comp.plot([], [], color="k", ls=styles[i], label=f"$L_{axis}$")
     peak = max(float(np.linalg.norm(r.momentum[:, 3:6], axis=1).max()) for r in results.values())
@@ -201,15 +228,14 @@ def fig7_attitude(results: dict[str, SimResult]) -> Figure:
     ax_rate = fig.add_subplot(grid[0, ncols:])
     colours = _colours(results)
     for name, r in results.items():
-        s = _stride(r.t.size)
         rot = attitudes[name]
         omega = r.v[:, 3:6]
         if planar:
             angle, rate = rot[:, 2], omega[:, 2]
         else:
             angle, rate = np.linalg.norm(rot, axis=1), np.linalg.norm(omega, axis=1)
-        ax_angle.plot(r.t[s], angle[s], color=colours[name], label=name)
-        ax_rate.plot(r.t[s], rate[s], color=colours[name], label=name)
+        _curve(ax_angle, r.t, angle, color=colours[name], label=name)
+        _curve(ax_rate, r.t, rate, color=colours[name], label=name)
     ax_angle.set_title("(a) base angle" + (" (yaw)" if planar else " since capture"))
     ax_angle.set_ylabel(r"$\theta_0$ [rad]" if planar else r"$|\log_3(R_c^T R)|$ [rad]")
     ax_rate.set_title("(b) base angular velocity" + (" (z)" if planar else " (norm)"))
@@ -225,14 +251,13 @@ def fig7_attitude(results: dict[str, SimResult]) -> Figure:
     letters = "cdefghijkl"
     for col, name in enumerate(joint_runs):
         r = results[name]
-        s = _stride(r.t.size)
         span = slice(2 * col, 2 * col + 2)
         ax_q = fig.add_subplot(grid[1, span])
         ax_v = fig.add_subplot(grid[2, span])
         q, qdot = _joints(r), r.v[:, 6:]
         for j in range(r.n_joints):
-            ax_q.plot(r.t[s], q[s, j], color=f"C{j}", label=joint_name(r, j))
-            ax_v.plot(r.t[s], qdot[s, j], color=f"C{j}", label=joint_name(r, j))
+            _curve(ax_q, r.t, q[:, j], color=f"C{j}", label=joint_name(r, j))
+            _curve(ax_v, r.t, qdot[:, j], color=f"C{j}", label=joint_name(r, j))
         ax_q.set_title(f"({letters[2 * col]}) joint angles: {name}", fontsize="medium")
         ax_v.set_title(f"({letters[2 * col + 1]}) joint rates: {name}", fontsize="medium")
         ax_q.set_ylabel(r"$q$ [rad]")
@@ -258,10 +283,9 @@ def fig8_tracking(results: dict[str, SimResult]) -> Figure:
     colours = _colours(names)
     for name in names:
         r = results[name]
-        s = _stride(r.t.size)
         e = _joints(r) - r.q_d
         for j in range(r.n_joints):
-            axes[j].plot(r.t[s], e[s, j], color=colours[name], label=name)
+            _curve(axes[j], r.t, e[:, j], color=colours[name], label=name)
     for j, ax in enumerate(axes):
         ax.set_title(f"({'abcdefghij'[j % 10]}) tracking error of "
                      f"{joint_name(next(iter(results.values())), j)}",
@@ -288,15 +312,15 @@ def fig_coupling_error(results: dict[str, SimResult]) -> Figure | None:
     for name, r in results.items():
         map_error, H_error = relative_errors(r)
         t = r.t[r.after_capture]
-        s = _stride(t.size)
         solid = name in estimating
         finite = np.isfinite(map_error)
         if solid or (np.any(finite) and np.nanmax(map_error) > 0.0):
-            ax_map.semilogy(t[s], np.maximum(map_error[s], LOG_FLOOR), color=colours[name],
-                            ls="-" if solid else "--", label=name if solid else f"{name} (ref.)")
+            _curve(ax_map, t, np.maximum(map_error, LOG_FLOOR), ax_map.semilogy,
+                   color=colours[name], ls="-" if solid else "--",
+                   label=name if solid else f"{name} (ref.)")
         if solid:
-            ax_H.semilogy(t[s], np.maximum(H_error[s], LOG_FLOOR), color=colours[name],
-                          label=name)
+            _curve(ax_H, t, np.maximum(H_error, LOG_FLOOR), ax_H.semilogy,
+                   color=colours[name], label=name)
     ax_map.set_title(r"Attitude map $A = -H_w^{-1} H_{w\phi}$ believed by the planner")
     ax_map.set_ylabel(r"$|\hat A - A|_F / |A|_F$ [-]")
     ax_H.set_title(r"Estimated coupling $[\hat H_w\ \hat H_{w\phi}]$")
@@ -323,11 +347,10 @@ def fig_estimator(results: dict[str, SimResult]) -> Figure | None:
         r = results[name]
         keep = np.isfinite(r.forgetting_factor) & np.isfinite(r.trace_P)
         t, lam, trace = r.t[keep], r.forgetting_factor[keep], r.trace_P[keep]
-        s = _stride(t.size)
-        ax_lam.plot(t[s], lam[s], color=colours[name], label=name)
+        _curve(ax_lam, t, lam, color=colours[name], label=name)
         positive = bool(np.all(trace > 0.0))
-        (ax_P.semilogy if positive else ax_P.plot)(t[s], trace[s], color=colours[name],
-                                                   label=name)
+        _curve(ax_P, t, trace, ax_P.semilogy if positive else ax_P.plot,
+               color=colours[name], label=name)
     ax_lam.set_title(r"Forgetting factor $\lambda(k)$")
     ax_lam.set_ylabel(r"$\lambda$ [-]")
     ax_P.set_title(r"Covariance trace $\mathrm{tr}\,P(k)$")
@@ -479,12 +502,11 @@ def fig_wheel_momentum(results: dict[str, SimResult]) -> Figure | None:
     colours = _colours(results)
     for name, fraction in fractions.items():
         r = results[name]
-        s = _stride(r.t.size)
         at_limit_s = time_at_limit(r.t, fraction)
         peaks = np.abs(fraction).max(axis=0, initial=0.0)
         for j in range(fraction.shape[1]):
             label = _limit_label(f"{name}: peak {peaks[j]:.3g},", float(at_limit_s[j]), r, j)
-            axes[j].plot(r.t[s], fraction[s, j], color=colours[name], gid=name, label=label)
+            _curve(axes[j], r.t, fraction[:, j], color=colours[name], gid=name, label=label)
     names = max((wheel_names(results[n]) for n in fractions), key=len)
     peak = max(float(np.abs(f).max(initial=0.0)) for f in fractions.values())
     for j, ax in enumerate(axes):
