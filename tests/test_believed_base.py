@@ -8,13 +8,21 @@ paths switched off (the same believed rates, bit for bit).
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pinocchio as pin
 import pytest
 from loop_cases import LOGGED, build_case, run_case, scenario_robot
 from threadpoolctl import threadpool_limits
 
-from arns_pin.builders import build_payload, build_planner
+from arns_pin.builders import (
+    build_config,
+    build_controller,
+    build_payload,
+    build_planner,
+    initial_configuration,
+)
 from arns_pin.model import attach_payload
 from arns_pin.native import plan as compiled
 from arns_pin.planning import Measurement, Planner
@@ -187,6 +195,43 @@ def test_belief_is_observation_only_and_the_same_on_the_compiled_path(planner, m
     blind_metrics = {k: v for k, v in blind.meta["loop_metrics"].items()
                      if not k.startswith("believed_base")}
     assert repr(fast_metrics) == repr(blind_metrics)
+
+
+def _sampled_case(planner: str, period: float):
+    """paper_planar for 1 s with the control computer at ``period`` [s] (the loop's held
+    measurement then gives the belief of the steps between ticks)."""
+    data = load_scenario("paper_planar").replace(
+        **{"sim.duration": 1.0, "sim.full_log": True, "sensors.sampling.period": period})
+    robot = scenario_robot("paper_planar")
+    payload, motion = build_payload(data)
+    captured = attach_payload(robot, payload)
+    return (robot, payload, build_planner(data, planner, robot, captured),
+            build_controller(data, "pd", robot), build_config(data, motion, robot),
+            np.random.default_rng(1), initial_configuration(data, robot))
+
+
+@pytest.mark.parametrize("planner", ["arns_vffrls", "arns_rls"])
+@pytest.mark.parametrize("period", [0.001, 0.003])
+@pytest.mark.parametrize("compiled_plan", [True, False])
+def test_the_belief_read_after_the_plan_is_the_a_priori_one(planner, period, compiled_plan):
+    """A planner with ``planned_belief`` is asked after its plan, from what the plan kept;
+    without it, before the plan (the interface's order, a second code path: ``Theta`` not yet
+    updated, its own nominal map), every believed rate is the same bit for bit, on ticks with
+    an estimator update, between them, and on the steps between control ticks."""
+    def run(after: bool):
+        robot, payload, plan, control, config, rng, q0 = _sampled_case(planner, period)
+        assert callable(plan.planned_belief)
+        with pytest.MonkeyPatch.context() as patch:
+            if not after:  # the loop then asks believed_base_rate before the plan
+                patch.setattr(type(plan), "planned_belief", None)
+            with threadpool_limits(1), (contextlib.nullcontext() if compiled_plan
+                                        else compiled.disabled()):
+                return simulate(robot, payload, plan, control, config, rng, q0=q0)
+
+    after, before = run(True), run(False)
+    assert np.isfinite(after.believed_base_rate[after.capture_index:]).all()
+    for name in ("believed_base_rate", "believed_base_attitude", *LOGGED):
+        assert getattr(after, name).tobytes() == getattr(before, name).tobytes(), name
 
 
 def test_singular_estimate_stops_the_ghost_in_a_run():

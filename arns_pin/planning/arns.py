@@ -340,11 +340,16 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
 
     def plan(self, meas: Measurement) -> PlannerStep:
         """:meth:`ARNSPlanner.plan`; between estimator updates one compiled call where the
-        library builds (:mod:`arns_pin.native.plan`, bit for bit the Python code)."""
+        library builds (:mod:`arns_pin.native.plan`, bit for bit the Python code).
+
+        It keeps, for :meth:`planned_belief`, the nominal map of the compiled call (no update:
+        ``Theta`` is still the a-priori one), or a copy of ``Theta`` before the Python plan's
+        update."""
         if self.scales is not None and meas.t < self._next_update - 1e-12:
             step = self._compiled_plan(meas)
             if step is not None:
                 return step
+        self._planned = None if self.scales is None else (meas, None, self.estimator.theta.copy())
         return super().plan(meas)
 
     def _kernel(self):
@@ -370,6 +375,7 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         if step is None:
             return None
         qdot, (A_g, H_wphi, L_g) = step
+        self._planned = (meas, A_g, None)  # the kernel's A_g: computeCentroidalMap's bits
         return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], H_wphi), L_g, *self._last)
 
     def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
@@ -382,12 +388,43 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         first :meth:`reset`."""
         if self.scales is None:
             return None
+        theta_A, theta_b, _ = self._views
         nominal = self._belief_nominal(meas.q)
+        return self._prior_rate(nominal.H_w, nominal.H_wphi, theta_A, theta_b, meas)
+
+    @property
+    def planned_belief(self):
+        """:meth:`_planned_belief`, or ``None`` where :meth:`believed_base_rate` is not this
+        class's (a subclass's or an instance's own: the loop then asks that before the plan,
+        the interface's order)."""
+        if ("believed_base_rate" in self.__dict__
+                or type(self).believed_base_rate is not _ATTITUDE_BELIEF):
+            return None
+        return self._planned_belief
+
+    def _planned_belief(self, meas: Measurement) -> np.ndarray | None:
+        """:meth:`believed_base_rate` of ``meas`` as it was before :meth:`plan` of the same
+        ``meas``, asked once right after that plan (the loop's order: the compiled plan's
+        nominal map serves again, where the interface's order computes its own). The same
+        bits; any other call is :meth:`believed_base_rate`."""
+        planned, self._planned = getattr(self, "_planned", None), None
+        if planned is None or planned[0] is not meas:
+            return self.believed_base_rate(meas)
+        _, A_g, theta = planned
+        if A_g is not None:
+            theta_A, theta_b, _ = self._views
+            return self._prior_rate(A_g[3:6, 3:6], A_g[3:6, 6:], theta_A, theta_b, meas)
+        nominal = self._belief_nominal(meas.q)
+        return self._prior_rate(nominal.H_w, nominal.H_wphi, theta[1:].T, theta[0], meas)
+
+    def _prior_rate(self, H_w: np.ndarray, H_wphi: np.ndarray, theta_A: np.ndarray,
+                    theta_b: np.ndarray, meas: Measurement) -> np.ndarray:
+        """``A_nom qdot + s_y / s_q Theta_A qdot + s_y Theta_b`` (3,) [rad/s] at the nominal
+        ``(H_w, H_wphi)`` of ``meas.q`` [kg m^2]."""
         qdot = meas.v[6:]
-        theta_A, theta_b, ratio = self._views
         # A_nom qdot = -H_w,nom^-1 H_wphi,nom qdot: one solve with a vector, no (3, n) map.
-        nominal_rate = momentum_base_rate(nominal.H_w, nominal.H_wphi, ZERO_MOMENTUM, qdot)
-        return nominal_rate + theta_A.dot(ratio * qdot) + self.scales.omega * theta_b
+        nominal_rate = momentum_base_rate(H_w, H_wphi, ZERO_MOMENTUM, qdot)
+        return nominal_rate + theta_A.dot(self._views[2] * qdot) + self.scales.omega * theta_b
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         # The ratio and the views of theta are made once per reset (the estimator's theta is
@@ -396,6 +433,10 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         A = self._A_nom + ratio * theta_A
         b = self.scales.omega * theta_b
         return Coupling(nominal.H_w, (-nominal.H_w).dot(A)), nominal.H_w.dot(b)
+
+
+#: The class's own belief, as defined (a patched or overriding one is not what the plan keeps).
+_ATTITUDE_BELIEF = AttitudeARNSPlanner.believed_base_rate
 
 
 def _attitude_reference(model, data, q: np.ndarray, theta: np.ndarray, ratio, omega_scale: float,

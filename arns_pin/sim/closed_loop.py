@@ -291,13 +291,15 @@ class _Loop:
             DisturbanceStream(config.disturbance, rng, self.plant.v.size - 6)
             if config.disturbance is not None and not config.noise.enabled else None)
 
-    def _believe(self, t: float, meas: Measurement, row: int, just_captured: bool) -> None:
+    def _believe(self, t: float, meas: Measurement, row: int, just_captured: bool,
+                 believed=None) -> None:
         """The believed base rate of this step (before the plan's update), buffered for the
-        believed attitude and stored in the log row (if any). At the capture step it decides:
-        a planner that returns ``None`` holds no estimate of ``H``, and no belief is kept."""
+        believed attitude and stored in the log row (if any); ``believed(meas)`` gives it
+        (default: the planner's ``believed_base_rate``). At the capture step it decides: a
+        planner that returns ``None`` holds no estimate of ``H``, and no belief is kept."""
         if just_captured:
             # A plug-in planner that implements only the plan interface has no belief to give.
-            believed = getattr(self.planner, "believed_base_rate", None)
+            believed = believed or getattr(self.planner, "believed_base_rate", None)
             rate = believed(meas) if believed is not None else None
             if rate is None:
                 self.log.meta["believed_base"] = {
@@ -312,7 +314,7 @@ class _Loop:
         elif self.belief is None:
             return
         else:
-            rate = self.planner.believed_base_rate(meas)
+            rate = (believed or self.planner.believed_base_rate)(meas)
         plant = self.plant
         self.belief.record(t, plant.q, plant.v, rate, row)
         if row >= 0:
@@ -424,7 +426,10 @@ class _Loop:
                 controller_skip()
         if just_captured:
             self.planner.reset(meas)
-        if is_captured:
+        # A planner that keeps its a-priori belief through its plan is asked after it (the
+        # belief then reuses the plan's nominal map); any other before the plan's update.
+        planned_belief = getattr(self.planner, "planned_belief", None)
+        if is_captured and planned_belief is None:
             self._believe(t, meas, row, just_captured)
         toc = clock()
         timers.other += toc - tic
@@ -435,6 +440,8 @@ class _Loop:
                 if skip is not None:
                     skip(meas)
             self.step_out = self.planner.plan(meas)
+            if planned_belief is not None:
+                self._believe(t, meas, row, just_captured, planned_belief)
             qdot_d = self.step_out.qdot_d
             if self.wheels is not None:
                 self.wheels.command = _wheel_command(self.step_out, self.wheels.k)
