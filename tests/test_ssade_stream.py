@@ -13,7 +13,15 @@ import numpy as np
 import pytest
 
 from arns_pin.control.elm import InputNormalizer, PopulationFitness
+from arns_pin.exceptions import OptimizerError
 from arns_pin.optim import SSADE
+from arns_pin.optim.base import (
+    binomial_crossover,
+    evaluate,
+    redraw_out_of_bounds,
+    redrawn_crossover,
+    select_trials,
+)
 from arns_pin.optim.ssade import draw_generation
 
 
@@ -172,3 +180,37 @@ def test_draw_into_a_kept_buffer_equals_fresh_arrays() -> None:
         for got, want in zip(kept, fresh, strict=True):
             np.testing.assert_array_equal(got, want)
     assert np.shares_memory(kept.redraw_u, buffer)
+
+
+def test_redrawn_crossover_equals_redraw_then_crossover() -> None:
+    rng = np.random.default_rng(13)
+    n, d = 8, 11
+    for _ in range(50):
+        x = rng.uniform(-1.0, 1.0, (n, d))
+        lower, upper = rng.uniform(-1.0, -0.5, d), rng.uniform(0.5, 1.0, d)
+        mutant = rng.uniform(-2.0, 2.0, (d, n)).T  # not C-contiguous: flat indices still hold
+        redraw_u, crossover_u = rng.random((n, d)), rng.random((d, n)).T
+        cr, j_rand = rng.random(n), rng.integers(0, d, n)
+        want = binomial_crossover(x, redraw_out_of_bounds(mutant.copy(), lower, upper, redraw_u),
+                                  cr, crossover_u, j_rand)
+        got = redrawn_crossover(x, mutant, lower, upper, cr, redraw_u, crossover_u, j_rand)
+        np.testing.assert_array_equal(got, want)
+
+
+def test_selection_fast_path_equals_the_scalar_rule() -> None:
+    rng = np.random.default_rng(17)
+    for tie in (0.0, 1e-3, 0.05):
+        f_old = np.round(rng.uniform(0.0, 2.0, 200), 2)
+        f_new = np.where(rng.random(200) < 0.3, f_old, np.round(rng.uniform(0.0, 2.0, 200), 2))
+        s_old, s_new = np.round(rng.random(200), 1), np.round(rng.random(200), 1)  # with ties
+        want = [_wins(*values, tie) for values in zip(f_new, f_old, s_new, s_old, strict=True)]
+        np.testing.assert_array_equal(select_trials(f_new, f_old, s_new, s_old, tie), want)
+
+
+def test_evaluate_accepts_opposite_infinite_secondaries() -> None:
+    """``inf - inf`` fails the quick check of the secondary; the detailed one accepts it."""
+    pop = np.zeros((4, 2))
+    f, sec = evaluate(lambda p: (np.ones(4), np.array([np.inf, -np.inf, 0.0, 1.0])), pop)
+    np.testing.assert_array_equal(sec, [np.inf, -np.inf, 0.0, 1.0])
+    with pytest.raises(OptimizerError, match="individual 2"):
+        evaluate(lambda p: np.array([0.0, 1.0, -np.inf, 2.0]), pop)

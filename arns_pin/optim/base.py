@@ -95,10 +95,11 @@ class PopulationState:
         """
         f_trial, s_trial = evaluate(fitness, trial, self.secondary is not None)
         keep = select_trials(f_trial, self.fun, s_trial, self.secondary, tie_tolerance)
-        self.x[keep] = trial[keep]
-        self.fun[keep] = f_trial[keep]
+        rows = np.flatnonzero(keep)  # once, for the three copies (a mask finds them each time)
+        self.x[rows] = trial[rows]
+        self.fun[rows] = f_trial[rows]
         if self.secondary is not None and s_trial is not None:
-            self.secondary[keep] = s_trial[keep]
+            self.secondary[rows] = s_trial[rows]
         return keep
 
 
@@ -375,11 +376,17 @@ def evaluate(
 def _plainly_valid(f: np.ndarray, sec: np.ndarray | None, n: int) -> bool:
     """Whether a fitness output passes :func:`evaluate`'s checks, tested by two reductions
     (its detailed checks, which name the bad individual, cost ~10 numpy calls a generation):
-    the minimum of ``f`` is NaN if any value is, and ``-inf`` if any is; the sum of
-    ``secondary`` is NaN if any value is (or on ``inf - inf``: the detailed checks decide)."""
+    the minimum of ``f`` is NaN if any value is, and ``-inf`` if any is; the maximum of
+    ``secondary`` is NaN if any value is."""
     if n == 0 or f.shape != (n,) or not np.minimum.reduce(f) > -math.inf:
         return False
-    return sec is None or (sec.shape == (n,) and not math.isnan(np.add.reduce(sec)))
+    return sec is None or (sec.shape == (n,) and not math.isnan(np.maximum.reduce(sec)))
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """Whether every value of the non-empty ``a`` is finite, by two reductions (NaN
+    propagates through both, and no arithmetic can overflow)."""
+    return -math.inf < np.minimum.reduce(a) and np.maximum.reduce(a) < math.inf
 
 
 def redraw_out_of_bounds(
@@ -433,6 +440,43 @@ def binomial_crossover(
     return np.where(take, mutant, target)
 
 
+def redrawn_crossover(
+    target: np.ndarray, mutant: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    cr: np.ndarray, redraw_u: np.ndarray, crossover_u: np.ndarray, j_rand: np.ndarray,
+) -> np.ndarray:
+    """:func:`redraw_out_of_bounds` (Eq. 42) then :func:`binomial_crossover` (Eq. 43), the
+    same trials, with only the components the trials take re-drawn.
+
+    Why: the others are discarded by the crossover, and the few that remain (~4 % of them in
+    an SSADE-ELM run) are re-drawn by a gather, instead of the full-size products and masked
+    copy of the re-draw; each is ``lower + u (upper - lower)`` as there, the same bits.
+
+    Args:
+        target: ``(N, D)`` target individuals ``T``.
+        mutant: ``(N, D)`` mutants ``V``; the out-of-bounds components the trials take are
+            re-drawn in place.
+        lower: ``(D,)`` lower bounds ``t^L``.
+        upper: ``(D,)`` upper bounds ``t^U``.
+        cr: ``(N,)`` crossover rates ``CR`` in [0, 1].
+        redraw_u: ``(N, D)`` uniform draws in [0, 1) of the re-draw.
+        crossover_u: ``(N, D)`` uniform draws ``R`` in [0, 1) of the crossover.
+        j_rand: ``(N,)`` ints in ``[0, D)``.
+
+    Returns:
+        The ``(N, D)`` trial individuals, inside the bounds.
+    """
+    take = crossover_u <= np.reshape(cr, (-1, 1))
+    take[np.arange(target.shape[0]), j_rand] = True
+    redraw = mutant < lower
+    redraw |= mutant > upper
+    redraw &= take
+    flat = np.flatnonzero(redraw)
+    if flat.size:
+        col = flat % mutant.shape[1]  # flat indices in C order, whatever the layouts
+        np.put(mutant, flat, lower[col] + np.take(redraw_u, flat) * (upper - lower)[col])
+    return np.where(take, mutant, target)
+
+
 def select_trials(
     f_trial: np.ndarray,
     f_target: np.ndarray,
@@ -467,9 +511,9 @@ def select_trials(
     """
     if sec_trial is None or sec_target is None:
         return f_trial <= f_target
-    if tie_tolerance >= 0.0 and math.isfinite(np.add.reduce(f_trial) + np.add.reduce(f_target)):
-        # every value finite (an overflowing sum only takes the general path): no inf - inf,
-        # tau needs no guard, and an exact tie is inside the band |f_trial - f_target| <= tau
+    if tie_tolerance >= 0.0 and f_trial.size and _all_finite(f_trial) and _all_finite(f_target):
+        # every value finite: no inf - inf, tau needs no guard, and an exact tie is inside
+        # the band |f_trial - f_target| <= tau (a difference of 0, tau >= 0)
         tau = np.abs(f_target)
         tau *= tie_tolerance
         better = f_trial < f_target - tau

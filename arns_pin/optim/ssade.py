@@ -76,9 +76,8 @@ from arns_pin.optim.base import (
     Optimizer,
     OptimizeResult,
     PopulationState,
-    binomial_crossover,
     check_float,
-    redraw_out_of_bounds,
+    redrawn_crossover,
 )
 
 STAGE_EXPLORE = 1
@@ -324,9 +323,8 @@ class SSADE(Optimizer):
 
         r = random_indices(draws.keys, best if stage == STAGE_EXPLOIT else None)
         v = self._mutants(stage, x, fun, best, r, draws, out=state.mutant, scratch=state.scratch)
-        redraw_out_of_bounds(v, state.lower, state.upper, draws.redraw_u,  # Eq. 42
-                             scratch=state.scratch)
-        trial = binomial_crossover(x, v, draws.crossover_rate, draws.crossover_u, draws.j_rand)
+        trial = redrawn_crossover(x, v, state.lower, state.upper, draws.crossover_rate,  # Eq. 42-43
+                                  draws.redraw_u, draws.crossover_u, draws.j_rand)
 
         state.offer(fitness, trial, self.tie_tolerance)
         return stage
