@@ -84,7 +84,7 @@ class _Calls:
         def counted_attitude(kernel, *args):
             self.attitude += 1
             out = attitude(kernel, *args)
-            code, (particular, homogeneous, qdot) = out[0], out[4]
+            code, (particular, homogeneous, qdot) = out[0], out[-1]
             self.over_bound += code == 1
             self.scaled += code == 0 and qdot.tobytes() != (particular + homogeneous).tobytes()
             return out
@@ -432,8 +432,11 @@ def test_attitude_plan_single_calls(library, monkeypatch, scenario, feedback):
             p.estimator._theta[...] = theta  # the same estimate in both (in place)
         meas = Measurement(1e-4 * (k % 9 + 1), q, v.copy())  # before the next update (10 ms)
         with compiled.disabled():
+            want_belief = twin.believed_base_rate(meas)  # the interface's order: before
             want = twin.plan(meas)
         got = planner.plan(meas)
+        # after the compiled plan, the belief it computed from the same nominal map and theta
+        assert planner.planned_belief(meas).tobytes() == want_belief.tobytes(), k
         for name in ("qdot_d", "L_g"):
             assert getattr(got, name).tobytes() == getattr(want, name).tobytes(), (k, name)
         assert got.H_hat.tobytes() == want.H_hat.tobytes(), k

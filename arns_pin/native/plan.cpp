@@ -207,17 +207,48 @@ struct Attitude {
   Gesv gesv;
   Rates rates;
   int n, nv;
-  std::vector<double> in;  // q (nq), ratio (n), omega_scale (1): written by Python
-  std::vector<double> lu, x, a_hat, h_w;
+  // q (nq), ratio (n), omega_scale (1), the measured qdot (n): written by Python
+  std::vector<double> in;
+  std::vector<double> lu, x, a_hat, h_w, hwphi_c, weighted;
   Attitude(const Model& m, Gemm g, Gemv v, Gesdd d, Gesv s)
       : model(m), data(m), gesv(s), rates(m.nv - 6, g, v, d), n(m.nv - 6), nv(m.nv) {
-    in.resize(static_cast<std::size_t>(m.nq + n + 1));
+    in.resize(static_cast<std::size_t>(m.nq + 2 * n + 1));
     lu.resize(9);
     x.resize(static_cast<std::size_t>(3 * n));
     a_hat.resize(static_cast<std::size_t>(3 * n));
     h_w.resize(9);
+    hwphi_c.resize(static_cast<std::size_t>(3 * n));
+    weighted.resize(static_cast<std::size_t>(n));
   }
 };
+
+// AttitudeARNSPlanner._prior_rate on the nominal A_g (C order, 6 x nv) of this step, from the
+// a-priori theta (1 + n, 3): momentum_base_rate(H_w, H_wphi, 0, qdot) (numpy's gemv of the C
+// copy of the strided H_wphi, 0 - that, scipy's dgesv of f2py's Fortran copy of H_w, one right
+// side), + theta_A.dot(ratio * qdot) (theta_A = theta[1:].T, F-contiguous: a column-major
+// gemv), + omega_scale * theta_b, added left to right. Returns dgesv's info (then NaN).
+int prior_rate(Attitude& p, const double* ag, const double* theta, const double* ratio,
+               double omega_scale, const double* qdot, double* out) {
+  const int n = p.n, nv = p.nv;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < n; ++j) p.hwphi_c[static_cast<std::size_t>(i * n + j)] = ag[(3 + i) * nv + 6 + j];
+    for (int j = 0; j < 3; ++j) p.lu[static_cast<std::size_t>(i + 3 * j)] = ag[(3 + i) * nv + 3 + j];
+  }
+  double rhs[3], moment[3];
+  product(p.rates, false, 3, n, p.hwphi_c.data(), qdot, moment);
+  for (int i = 0; i < 3; ++i) rhs[i] = 0.0 - moment[i];
+  int three = 3, one = 1, lda = 3, ldb = 3, pivots[3], info = 0;
+  p.gesv(&three, &one, p.lu.data(), &lda, pivots, rhs, &ldb, &info);
+  if (info != 0) {
+    for (int i = 0; i < 3; ++i) out[i] = std::nan("");
+    return info;
+  }
+  for (int j = 0; j < n; ++j) p.weighted[static_cast<std::size_t>(j)] = ratio[j] * qdot[j];
+  double estimated[3];
+  product(p.rates, true, 3, n, theta + 3, p.weighted.data(), estimated);
+  for (int i = 0; i < 3; ++i) out[i] = rhs[i] + estimated[i] + omega_scale * theta[i];
+  return 0;
+}
 
 // InertialARNSPlanner.plan between estimator updates once its ramp is done (planning/
 // inertial.py): Pinocchio's A_g on the estimated model, L_g = H_w omega_b + H_wphi qdot with
@@ -350,7 +381,8 @@ ARNS_API double* arns_attitude_rates_inputs(void* handle) {
 }
 
 // out = A_g (6 nv, C order), H_wphi_hat (3 n, C), L_g_hat (3), then rns's p, h, qdot (n each),
-// from theta (1 + n, 3), C order. Returns run_rates's code, or 4 if H_w is singular (dgesv).
+// then the a-priori believed base rate (3, prior_rate), from theta (1 + n, 3), C order. Returns
+// run_rates's code, or 4 if H_w is singular (dgesv).
 ARNS_API int arns_attitude_run(void* handle, const double* theta, int flags, double eps,
                                double* out, int* info) {
   Attitude& p = *static_cast<Attitude*>(handle);
@@ -371,6 +403,7 @@ ARNS_API int arns_attitude_run(void* handle, const double* theta, int flags, dou
   *info = 0;
   p.gesv(&three, &nrhs, p.lu.data(), &lda, pivots, p.x.data(), &ldb, info);
   if (*info != 0) return 4;
+  prior_rate(p, ag, theta, ratio, omega_scale, ratio + n + 1, out + 6 * nv + 6 * n + 3);
   // estimate: A = A_nom + ratio * theta_A (both Fortran-ordered 3 x n, theta_A = theta[1:].T).
   for (int j = 0; j < n; ++j) {
     for (int i = 0; i < 3; ++i) {

@@ -446,8 +446,9 @@ class NativeAttitude:
         self.library, self.model = library, model
         nq, nv = model.nq, model.nv
         n = self.n = nv - 6
-        inputs = _doubles(dll.arns_attitude_inputs(handle), nq + n + 1)
-        self.q, self.ratio, self.scalars = inputs[:nq], inputs[nq:nq + n], inputs[nq + n:]
+        inputs = _doubles(dll.arns_attitude_inputs(handle), nq + 2 * n + 1)
+        self.q, self.ratio = inputs[:nq], inputs[nq:nq + n]
+        self.scalars, self.qdot = inputs[nq + n:nq + n + 1], inputs[nq + n + 1:]
         rates = _doubles(dll.arns_attitude_rates_inputs(handle), 24 + 8 * n)
         at = 18 + 6 * n
         self.xi, self.omega = rates[at + 3:at + 3 + n], rates[at + 3 + n:at + 6 + n]
@@ -458,7 +459,7 @@ class NativeAttitude:
         self._info_ref = ctypes.byref(self._info)
         self._handle, self._run = handle, dll.arns_attitude_run
         self._theta: tuple[object, int] = (None, 0)
-        self._width = 6 * nv + 6 * n + 3
+        self._width = 6 * nv + 6 * n + 6
         self._next = _Arena.STEPS
 
     def _new_arena(self) -> None:
@@ -469,20 +470,25 @@ class NativeAttitude:
         at = 6 * nv
         self._H = arena[:, at:at + 3 * n].reshape(steps, 3, n)
         self._L = arena[:, at + 3 * n:at + 3 * n + 3]
-        self._rates = arena[:, at + 3 * n + 3:].reshape(steps, 3, n)
+        self._rates = arena[:, at + 3 * n + 3:at + 6 * n + 3].reshape(steps, 3, n)
+        self._belief = arena[:, at + 6 * n + 3:]
 
     def set_scales(self, ratio, omega_scale: float) -> None:
         """The estimate's ``s_y / s_q`` ((n,) or a number) and ``s_y`` (once per reset)."""
         self.ratio[...] = ratio
         self.scalars[0] = omega_scale
 
-    def run(self, q: np.ndarray, theta: np.ndarray, xi_dot: np.ndarray,
+    def run(self, q: np.ndarray, qdot: np.ndarray, theta: np.ndarray, xi_dot: np.ndarray,
             omega_des: np.ndarray | None, bound: np.ndarray, eps: float, limits: bool):
-        """``(code, A_g, H_wphi_hat, L_g_hat, (p, h, qdot))``; code as
-        :meth:`NativeRates.run`'s, or 4 for a singular ``H_w``."""
+        """``(code, A_g, H_wphi_hat, L_g_hat, omega_hat, (p, h, qdot_d))`` at ``q`` (nq,) and
+        the measured ``qdot`` (n,) [rad/s]: code as :meth:`NativeRates.run`'s, or 4 for a
+        singular ``H_w``; ``omega_hat`` (3,) [rad/s, base axes] the base rate ``theta``
+        predicts for ``qdot`` (:meth:`AttitudeARNSPlanner.planned_belief
+        <arns_pin.planning.arns.AttitudeARNSPlanner.planned_belief>`)."""
         if theta is not self._theta[0]:  # the estimator's theta: one array for the run
             self._theta = (theta, theta.ctypes.data)
         self.q[...] = q
+        self.qdot[...] = qdot
         self.xi[...] = xi_dot
         self.bound[...] = bound
         flags = LIMITS if limits else 0
@@ -498,7 +504,7 @@ class NativeAttitude:
                          self._base + 8 * self._width * k, self._info_ref)
         if code == 3:
             raise np.linalg.LinAlgError(f"SVD did not converge (dgesdd info {self._info.value})")
-        return code, self._A[k], self._H[k], self._L[k], self._rates[k]
+        return code, self._A[k], self._H[k], self._L[k], self._belief[k], self._rates[k]
 
 
 class NativeMeasured:

@@ -100,8 +100,8 @@ def check_inertia(library, reference: Callable) -> None:
 
 def check_attitude(library, reference: Callable) -> None:
     """Raise :class:`NativeUnavailable` if the compiled attitude plan differs from
-    ``reference(model, data, q, theta, ratio, omega_scale, xi_dot, omega_des or None, bound)
-    -> (H_wphi_hat, L_g_hat, qdot)``."""
+    ``reference(model, data, q, qdot, theta, ratio, omega_scale, xi_dot, omega_des or None,
+    bound) -> (H_wphi_hat, L_g_hat, qdot_d, omega_hat)``."""
     model, configurations, rng = _sample()
     data, n = model.createData(), model.nv - 6
     kernel = NativeAttitude(library, model)
@@ -111,9 +111,11 @@ def check_attitude(library, reference: Callable) -> None:
         theta = rng.normal(0.0, 0.3, (1 + n, 3))
         xi, bound = rng.normal(size=n), np.full(n, 0.5 if case == 1 else 1e3)
         omega = None if case < 2 else rng.normal(size=3)
-        want = reference(model, data, q, theta, ratio, omega_scale, xi, omega, bound)
-        code, _, H_wphi, L_g, rates = kernel.run(q, theta, xi, omega, bound, 0.05, False)
-        got = (H_wphi.tobytes(), L_g.tobytes(), rates[2].tobytes())
+        qdot = rng.normal(0.0, 0.2, n)
+        want = reference(model, data, q, qdot, theta, ratio, omega_scale, xi, omega, bound)
+        code, _, H_wphi, L_g, belief, rates = kernel.run(q, qdot, theta, xi, omega, bound, 0.05,
+                                                         False)
+        got = (H_wphi.tobytes(), L_g.tobytes(), rates[2].tobytes(), belief.tobytes())
         if code != 0 or got != tuple(a.tobytes() for a in want):
             raise NativeUnavailable(f"the compiled attitude plan differs from numpy's (case "
                                     f"{case}): another BLAS or LAPACK build?")

@@ -371,11 +371,11 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         if kernel is None or getattr(meas.q, "shape", None) != kernel.q_shape:
             return None
         step = compiled_plan_step(
-            self, meas, lambda *args: kernel.run(meas.q, self.estimator.theta, *args))
+            self, meas, lambda *args: kernel.run(meas.q, meas.v[6:], self.estimator.theta, *args))
         if step is None:
             return None
-        qdot, (A_g, H_wphi, L_g) = step
-        self._planned = (meas, A_g, None)  # the kernel's A_g: computeCentroidalMap's bits
+        qdot, (A_g, H_wphi, L_g, belief) = step
+        self._planned = (meas, belief, None)
         return PlannerStep(qdot, Coupling(A_g[3:6, 3:6], H_wphi), L_g, *self._last)
 
     def believed_base_rate(self, meas: Measurement) -> np.ndarray | None:
@@ -388,9 +388,9 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         first :meth:`reset`."""
         if self.scales is None:
             return None
-        theta_A, theta_b, _ = self._views
         nominal = self._belief_nominal(meas.q)
-        return self._prior_rate(nominal.H_w, nominal.H_wphi, theta_A, theta_b, meas)
+        return prior_base_rate(nominal.H_w, nominal.H_wphi, self.estimator.theta,
+                               self._views[2], self.scales.omega, meas.v[6:])
 
     @property
     def planned_belief(self):
@@ -410,21 +410,12 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         planned, self._planned = getattr(self, "_planned", None), None
         if planned is None or planned[0] is not meas:
             return self.believed_base_rate(meas)
-        _, A_g, theta = planned
-        if A_g is not None:
-            theta_A, theta_b, _ = self._views
-            return self._prior_rate(A_g[3:6, 3:6], A_g[3:6, 6:], theta_A, theta_b, meas)
+        _, compiled_rate, theta = planned
+        if compiled_rate is not None:  # the compiled plan's, from Theta it did not change
+            return compiled_rate
         nominal = self._belief_nominal(meas.q)
-        return self._prior_rate(nominal.H_w, nominal.H_wphi, theta[1:].T, theta[0], meas)
-
-    def _prior_rate(self, H_w: np.ndarray, H_wphi: np.ndarray, theta_A: np.ndarray,
-                    theta_b: np.ndarray, meas: Measurement) -> np.ndarray:
-        """``A_nom qdot + s_y / s_q Theta_A qdot + s_y Theta_b`` (3,) [rad/s] at the nominal
-        ``(H_w, H_wphi)`` of ``meas.q`` [kg m^2]."""
-        qdot = meas.v[6:]
-        # A_nom qdot = -H_w,nom^-1 H_wphi,nom qdot: one solve with a vector, no (3, n) map.
-        nominal_rate = momentum_base_rate(H_w, H_wphi, ZERO_MOMENTUM, qdot)
-        return nominal_rate + theta_A.dot(self._views[2] * qdot) + self.scales.omega * theta_b
+        return prior_base_rate(nominal.H_w, nominal.H_wphi, theta, self._views[2],
+                               self.scales.omega, meas.v[6:])
 
     def estimate(self, nominal: Coupling) -> tuple[Coupling, np.ndarray]:
         # The ratio and the views of theta are made once per reset (the estimator's theta is
@@ -435,22 +426,38 @@ class AttitudeARNSPlanner(native_plan.KernelHolder, ARNSPlanner):
         return Coupling(nominal.H_w, (-nominal.H_w).dot(A)), nominal.H_w.dot(b)
 
 
+def prior_base_rate(H_w: np.ndarray, H_wphi: np.ndarray, theta: np.ndarray, ratio,
+                    omega_scale: float, qdot: np.ndarray) -> np.ndarray:
+    """The attitude form's believed base rate ``A_nom qdot + s_y / s_q Theta_A qdot + s_y
+    Theta_b`` (3,) [rad/s, base axes] at the nominal ``(H_w, H_wphi)`` [kg m^2] of this step,
+    from ``theta`` (1 + n, 3) (``Theta_b = theta[0]``, ``Theta_A = theta[1:].T``), ``ratio``
+    ``s_y / s_q`` (a number or (n,)), ``omega_scale`` ``s_y`` [rad/s] and the measured ``qdot``
+    (n,) [rad/s]. ``plan.cpp``'s ``prior_rate`` is its twin, bit for bit."""
+    # A_nom qdot = -H_w,nom^-1 H_wphi,nom qdot: one solve with a vector, no (3, n) map.
+    nominal_rate = momentum_base_rate(H_w, H_wphi, ZERO_MOMENTUM, qdot)
+    return nominal_rate + theta[1:].T.dot(ratio * qdot) + omega_scale * theta[0]
+
+
 #: The class's own belief, as defined (a patched or overriding one is not what the plan keeps).
 _ATTITUDE_BELIEF = AttitudeARNSPlanner.believed_base_rate
 
 
-def _attitude_reference(model, data, q: np.ndarray, theta: np.ndarray, ratio, omega_scale: float,
-                        xi_dot: np.ndarray, omega_des: np.ndarray | None, bound: np.ndarray):
+def _attitude_reference(model, data, q: np.ndarray, qdot: np.ndarray, theta: np.ndarray, ratio,
+                        omega_scale: float, xi_dot: np.ndarray, omega_des: np.ndarray | None,
+                        bound: np.ndarray):
     """The attitude form's plan between updates in Python (``_nominal``, :meth:`estimate`,
-    :func:`python_joint_rates`): the load-time check of the compiled one.
+    :func:`python_joint_rates`, :func:`prior_base_rate`): the load-time check of the compiled
+    one.
 
-    Returns ``(H_wphi_hat, L_g_hat, qdot_d)``.
+    Returns ``(H_wphi_hat, L_g_hat, qdot_d, omega_hat)``.
     """
     nominal = coupling_from_map(model, data, q)
     planner = SimpleNamespace(_views=(theta[1:].T, theta[0], ratio), _A_nom=nominal.attitude_map,
                               scales=SimpleNamespace(omega=omega_scale))
     coupling, L_g = AttitudeARNSPlanner.estimate(planner, nominal)
-    return coupling.H_wphi, L_g, reference_joint_rates(coupling, L_g, xi_dot, omega_des, bound)
+    belief = prior_base_rate(nominal.H_w, nominal.H_wphi, theta, ratio, omega_scale, qdot)
+    return (coupling.H_wphi, L_g, reference_joint_rates(coupling, L_g, xi_dot, omega_des, bound),
+            belief)
 
 
 native_plan.register_check(
