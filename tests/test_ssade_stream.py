@@ -189,12 +189,22 @@ def test_redrawn_crossover_equals_redraw_then_crossover() -> None:
         x = rng.uniform(-1.0, 1.0, (n, d))
         lower, upper = rng.uniform(-1.0, -0.5, d), rng.uniform(0.5, 1.0, d)
         mutant = rng.uniform(-2.0, 2.0, (d, n)).T  # not C-contiguous: flat indices still hold
+        assert not mutant.copy(order="K").flags.c_contiguous
         redraw_u, crossover_u = rng.random((n, d)), rng.random((d, n)).T
         cr, j_rand = rng.random(n), rng.integers(0, d, n)
         want = binomial_crossover(x, redraw_out_of_bounds(mutant.copy(), lower, upper, redraw_u),
                                   cr, crossover_u, j_rand)
-        got = redrawn_crossover(x, mutant, lower, upper, cr, redraw_u, crossover_u, j_rand)
+        got = redrawn_crossover(x, mutant.copy(order="K"), lower, upper, cr, redraw_u, crossover_u,
+                                j_rand)
         np.testing.assert_array_equal(got, want)
+        # bounds equal in every component, as two floats or as arrays: the same trials
+        box = (np.full(d, -0.7), np.full(d, 0.9))
+        want = binomial_crossover(x, redraw_out_of_bounds(mutant.copy(), *box, redraw_u),
+                                  cr, crossover_u, j_rand)
+        for bounds in (box, (-0.7, 0.9)):
+            got = redrawn_crossover(x, mutant.copy(order="K"), *bounds, cr, redraw_u, crossover_u,
+                                    j_rand)
+            np.testing.assert_array_equal(got, want)
 
 
 def test_selection_fast_path_equals_the_scalar_rule() -> None:

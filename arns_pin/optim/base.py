@@ -441,22 +441,26 @@ def binomial_crossover(
 
 
 def redrawn_crossover(
-    target: np.ndarray, mutant: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-    cr: np.ndarray, redraw_u: np.ndarray, crossover_u: np.ndarray, j_rand: np.ndarray,
+    target: np.ndarray, mutant: np.ndarray, lower: np.ndarray | float,
+    upper: np.ndarray | float, cr: np.ndarray, redraw_u: np.ndarray, crossover_u: np.ndarray,
+    j_rand: np.ndarray,
 ) -> np.ndarray:
     """:func:`redraw_out_of_bounds` (Eq. 42) then :func:`binomial_crossover` (Eq. 43), the
     same trials, with only the components the trials take re-drawn.
 
-    Why: the others are discarded by the crossover, and the few that remain (~4 % of them in
+    Why: the others are discarded by the crossover, and the few that remain (~3 % of them in
     an SSADE-ELM run) are re-drawn by a gather, instead of the full-size products and masked
     copy of the re-draw; each is ``lower + u (upper - lower)`` as there, the same bits.
+    Bounds equal in every component may be given as two floats: numpy compares an array
+    with a scalar ~3x faster than with a broadcast row (measured 2.0 against 6.1 us for
+    30 x 360), and the re-drawn values are the same (the same float64 operations).
 
     Args:
         target: ``(N, D)`` target individuals ``T``.
         mutant: ``(N, D)`` mutants ``V``; the out-of-bounds components the trials take are
             re-drawn in place.
-        lower: ``(D,)`` lower bounds ``t^L``.
-        upper: ``(D,)`` upper bounds ``t^U``.
+        lower: ``(D,)`` lower bounds ``t^L``, or one float for all.
+        upper: ``(D,)`` upper bounds ``t^U``, or one float for all.
         cr: ``(N,)`` crossover rates ``CR`` in [0, 1].
         redraw_u: ``(N, D)`` uniform draws in [0, 1) of the re-draw.
         crossover_u: ``(N, D)`` uniform draws ``R`` in [0, 1) of the crossover.
@@ -472,8 +476,14 @@ def redrawn_crossover(
     redraw &= take
     flat = np.flatnonzero(redraw)
     if flat.size:
-        col = flat % mutant.shape[1]  # flat indices in C order, whatever the layouts
-        np.put(mutant, flat, lower[col] + np.take(redraw_u, flat) * (upper - lower)[col])
+        u = np.take(redraw_u, flat)  # flat indices in C order, whatever the layouts
+        if np.ndim(lower) == 0 and np.ndim(upper) == 0:
+            np.put(mutant, flat, lower + u * (upper - lower))
+        else:
+            col = flat % mutant.shape[1]
+            low = np.broadcast_to(lower, mutant.shape[1:])
+            width = np.broadcast_to(np.subtract(upper, lower), mutant.shape[1:])
+            np.put(mutant, flat, low[col] + u * width[col])
     return np.where(take, mutant, target)
 
 

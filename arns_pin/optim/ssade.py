@@ -212,11 +212,18 @@ class _SSADEState(PopulationState):
     mutant: np.ndarray = field(default_factory=lambda: np.empty(0))  # (N, D) mutants V
     scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # (N, D) differences
 
+    box: tuple[np.ndarray | float, np.ndarray | float] = (0.0, 0.0)  # (lower, upper)
+
     def __post_init__(self) -> None:
         n, d = self.x.shape
         self.uniforms = np.empty(uniform_count(n, d))
         self.mutant = np.empty((n, d))
         self.scratch = np.empty((n, d))
+        uniform = (self.lower == self.lower[0]).all() and (self.upper == self.upper[0]).all()
+        # one float per bound when they are equal in every component (Step 1: [-1, 1]^D):
+        # redrawn_crossover compares with scalars, ~3x faster than with a broadcast row
+        self.box = ((float(self.lower[0]), float(self.upper[0])) if uniform
+                    else (self.lower, self.upper))
 
 
 class SSADE(Optimizer):
@@ -323,7 +330,7 @@ class SSADE(Optimizer):
 
         r = random_indices(draws.keys, best if stage == STAGE_EXPLOIT else None)
         v = self._mutants(stage, x, fun, best, r, draws, out=state.mutant, scratch=state.scratch)
-        trial = redrawn_crossover(x, v, state.lower, state.upper, draws.crossover_rate,  # Eq. 42-43
+        trial = redrawn_crossover(x, v, *state.box, draws.crossover_rate,  # Eq. 42-43
                                   draws.redraw_u, draws.crossover_u, draws.j_rand)
 
         state.offer(fitness, trial, self.tie_tolerance)
