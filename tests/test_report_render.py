@@ -99,3 +99,19 @@ def test_render_waits_for_the_preload_before_it_forks(results, run_dir, monkeypa
         report.render(metrics, run_dir, results, [], jobs=2)
     assert events == ["imported", "forked"]
     assert not report._PRELOAD[0].is_alive()
+
+
+def test_a_frozen_heap_is_frozen_in_a_forked_child_and_thawed_here_after():
+    import gc
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    assert gc.get_freeze_count() == 0
+    context = multiprocessing.get_context("fork")
+    with pytest.raises(RuntimeError, match="inside"), figures.frozen_heap():
+        assert gc.get_freeze_count() > 1000  # the modules and their objects at least
+        with context.Pool(1) as pool:
+            assert pool.apply(gc.get_freeze_count) > 1000
+        raise RuntimeError("inside")
+    assert gc.get_freeze_count() == 0

@@ -27,9 +27,11 @@ first, smallest and largest sample, so its peaks stay).
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -55,6 +57,7 @@ __all__ = [
     "fig_estimator",
     "fig_ssade_convergence",
     "fig_wheel_momentum",
+    "frozen_heap",
     "fit_layout",
     "save_figure",
     "write_figures",
@@ -657,6 +660,21 @@ def save_figure(fig: Figure, path: Path) -> None:
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
+@contextmanager
+def frozen_heap() -> Iterator[None]:
+    """The objects of this process kept out of its cyclic garbage collections while inside
+    (``gc.freeze``), and so out of those of the processes it forks meanwhile, for good.
+
+    A process forked to draw inherits the whole heap (matplotlib, meshcat, Bokeh, the logs:
+    ~2 x 10^5 objects), and each of its full collections walked it: ~1.2 of the ~7 CPU s that
+    paper_planar's figures and panels take. Here they still collect what they allocate."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 #: The logs a forked drawing process reads (set before the fork: never pickled, never copied).
 _SHARED: dict[str, object] = {}
 
@@ -697,8 +715,9 @@ def _draw_forked(results: dict[str, SimResult], out: Path, jobs: int) -> dict[st
     done: dict = {}
     _SHARED.update(results=results, out=out)
     try:
-        execute(tasks, _draw_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
-                context=multiprocessing.get_context("fork"), in_workers=True)
+        with frozen_heap():
+            execute(tasks, _draw_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
+                    context=multiprocessing.get_context("fork"), in_workers=True)
     finally:
         _SHARED.clear()
     # A figure that failed in a worker is drawn again here, so its error is raised as it is.

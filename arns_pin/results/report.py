@@ -32,7 +32,7 @@ from pathlib import Path
 from ..exceptions import SimulationError
 from ..scenario import ControllerTable, Scenario
 from ..sim.result import SimResult
-from .figures import FIGURES, draw_figure, figure_cost, write_figures
+from .figures import FIGURES, draw_figure, figure_cost, frozen_heap, write_figures
 from .run_source import find_run_scenario
 
 __all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "preload_renderers",
@@ -383,8 +383,9 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
     done: dict = {}
     _SHARED.update(results=results, out=out, metrics=metrics)
     try:
-        execute(tasks, _render_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
-                context=multiprocessing.get_context("fork"), in_workers=True)
+        with frozen_heap():  # the workers' collections skip the heap they inherit
+            execute(tasks, _render_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
+                    context=multiprocessing.get_context("fork"), in_workers=True)
     finally:
         _SHARED.clear()
     values = {task.key: (done[task.key].value if done[task.key].error is None
