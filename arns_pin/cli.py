@@ -187,8 +187,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"scenario {scenario.name}: {n_ok} runs in {time.perf_counter() - start:.1f} s -> {out}")
     print(format_table(metrics))
     if not args.no_figures and n_ok:
+        import atexit
+        import gc
+
         from .results.report import write_report
 
+        # The report's libraries (matplotlib, meshcat, Bokeh: ~2 x 10^5 objects) are in this
+        # process now; the interpreter's collections at exit walked them (~0.7 s): frozen first.
+        atexit.register(gc.freeze)
         write_report(metrics, out, quiet=args.verbosity < 0, jobs=jobs)
     if n_failed:
         runs = "; ".join(f"run {name} (variant {f['variant']}, seed {f['seed']}): {f['error']}"
