@@ -204,10 +204,16 @@ def test_a_failed_background_build_is_remembered(env, tmp_path):
 
 
 @pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="no autogroup scheduling")
-def test_the_builder_yields_its_whole_session_to_the_runs():
+@pytest.mark.parametrize(("setting", "expected"), [(None, 19), ("7", 7), ("0", 0), ("25", 19),
+                                                   ("low", 19), ("", 19)])
+def test_the_builder_yields_its_whole_session_to_the_runs(setting, expected):
     """The builder runs in its own session, so in its own autogroup, and autogroups share the
     CPU before nice values do: a niced builder still took half of a 2-core machine. It lowers
-    its group's weight too. Read back in a process of a new session, as the builder is."""
+    its group's weight too, to ``ARNS_PIN_BUILD_NICE`` (0-19; else 19). Read back in a process
+    of a new session, as the builder is."""
+    from arns_pin.native.__main__ import GROUP_NICE_DEFAULT
+
+    assert GROUP_NICE_DEFAULT == 19
     probe = textwrap.dedent("""\
         import os
         from arns_pin.native.__main__ import yield_cpu
@@ -215,11 +221,14 @@ def test_the_builder_yields_its_whole_session_to_the_runs():
         print(os.nice(0))
         print(open("/proc/self/autogroup").read().split()[-1])
     """)
+    env = {key: value for key, value in os.environ.items() if key != "ARNS_PIN_BUILD_NICE"}
+    if setting is not None:
+        env["ARNS_PIN_BUILD_NICE"] = setting
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                          timeout=TIMEOUT, start_new_session=True, check=True)
+                          timeout=TIMEOUT, start_new_session=True, check=True, env=env)
     nice, group_nice = (int(word) for word in done.stdout.split())
     assert nice == min(os.nice(0) + 10, 19)
-    assert group_nice == 19
+    assert group_nice == expected
 
 
 def test_the_builder_yields_only_before_the_heavy_kernels(monkeypatch, tmp_path):

@@ -25,16 +25,28 @@ import os
 import sys
 import time
 
+#: ``ARNS_PIN_BUILD_NICE``: the background builder's autogroup nice value, 0-19 (19: a run in
+#: another session gets the CPU first; 0: the builder shares it with one run equally).
+GROUP_NICE_DEFAULT = 19
+
+
+def group_nice() -> int:
+    """``$ARNS_PIN_BUILD_NICE`` as an int in [0, 19]; unset, empty or not such a number: the
+    default (the builder is detached: it has no terminal to report a bad value on)."""
+    text = os.environ.get("ARNS_PIN_BUILD_NICE", "").strip()
+    return int(text) if text.isdigit() and int(text) <= 19 else GROUP_NICE_DEFAULT
+
 
 def yield_cpu(nice: int = 10) -> None:
     """Lower this process's priority by ``nice`` and, where the kernel groups processes by
     session (``/proc/self/autogroup``), that of its whole group (its compiler processes too)
-    to 19, the lowest: the runs in other sessions come first. Best effort: a kernel without
-    autogroups, or one that refuses the write, leaves only the nice value."""
+    to :func:`group_nice` (19, the lowest, by default): the runs in other sessions come first.
+    Best effort: a kernel without autogroups, or one that refuses the write, leaves only the
+    nice value."""
     os.nice(nice)
     try:
         with open("/proc/self/autogroup", "w") as group:
-            group.write("19")
+            group.write(str(group_nice()))
     except OSError:  # no autogroup (not Linux, or CONFIG_SCHED_AUTOGROUP off): nice alone
         pass
 
