@@ -64,13 +64,13 @@ matrices (``syrk``, at the ``sgemm`` rate) 1.0-1.2 x, the fused hidden layer and
 the activation into more passes over the L1 row measured no faster), the 30 ``dposv`` ~0.3 x
 (a compiled loop over SciPy's own ``dposv``, tried, saved only ~0.05 ms: the LAPACK work
 dominates), the small algebra and the Python of the fitness ~0.2 x, and the optimizer's own
-work (``arns_pin.optim.ssade``, mostly its 21 600 uniform draws, which fix the run) ~0.4 ms a
-generation, 0.3 x, with more in the median when the machine's other processes share the
-caches. Without a compiler, the fused layer's twin takes 11.9-14.4 ms (``z`` by 11 float32
-broadcast passes in the kernel's order, then the activation's twin): ~1.7 x the GEMM and
-activation twin it replaces, the price of the kernel's bits (the fitness with
-``ARNS_PIN_NATIVE=0``: 15 ms, against 9.9 ms before the fused layer and 3.6 ms with the kernel,
-one quiet run each). Since ``z``'s last bits are no
+work (``arns_pin.optim.ssade``) ~0.4 ms a generation, 0.3 x, with more in the median when the
+machine's other processes share the caches (of which the 21 630 uniform draws, which fix the
+run, are only ~60 us: see the next paragraph). Without a compiler, the fused layer's twin takes
+11.9-14.4 ms (``z`` by 11 float32 broadcast passes in the kernel's order, then the activation's
+twin): ~1.7 x the GEMM and activation twin it replaces, the price of the kernel's bits (the
+fitness with ``ARNS_PIN_NATIVE=0``: 15 ms, against 9.9 ms before the fused layer and 3.6 ms
+with the kernel, one quiet run each). Since ``z``'s last bits are no
 longer a GEMM's, the float32 fitness changed by ~1e-7 relative (its error against float64 was
 re-measured: :data:`~arns_pin.control.elm.FLOAT32_FITNESS_RTOL`); the four ELM runs of
 ``arns-pin run paper_planar`` gave the same trajectories, bit for bit, before and after.
@@ -78,6 +78,30 @@ The alternatives of steps 3 and 4 are not faster: ``syrk`` is numpy's choice alr
 per individual ~2 x slower, numpy's batched Cholesky as fast as the ``dposv`` loop for the
 factor alone, its batched LU ~1.8 x slower; one individual per pass is slower than the whole
 population (the Python calls per individual are exposed).
+
+Then the optimizer's own work (issue 24, part 3; six paired runs, load average 2.5-4.3, floor
+1.32-1.52 ms, each beside a run of the code before this step): a generation's uniforms drawn
+by one call into a kept buffer (one double per draw of the stream, whichever call asks: the
+same numbers), the mutants and differences in kept arrays, the re-draw of Eq. 42 only on the
+~3 % of components that the crossover takes, bounds equal in every component compared as
+two floats (numpy compares with a scalar in 2.0 us, with a broadcast row of 30 x 360 in 6.1),
+the fitness output's checks and the selection's finite case by a few reductions. The same
+trajectories, bit for bit (``tests/test_ssade_stream.py``: against a plain reference that
+draws each quantity by its own call; and four trainings of this script's data, SSADE and DE,
+seeds 3 and 11, gave the same networks before and after). In one process, the old and the
+new optimizer alternately: alone (a fitness that costs nothing) 385 -> 344 us a generation,
+median of 8 runs of 500; in the training (a generation minus its fitness) 497 -> 448 us,
+median of 12 runs of 300, i.e. ~0.36 -> ~0.33 x the floor. In the six pairs the generation's
+median 3.08-3.75 x, median 3.34 x (before, beside them: 3.36-3.80 x, median 3.64 x); the
+fitness, unchanged, 2.54-2.81 x (before: 2.67-3.35 x: the spread is the machine's). The 3 x
+goal of a generation is still not met. What the optimizer's ~0.45 ms are: PCG64's 21 630
+doubles ~62 us (2.9 ns each: they fix the run; drawing fewer would change every trained
+network), ~90 numpy calls of 1-8 us each on (30,) and (30, 360) arrays (an operand broadcast
+along a row or a column costs ~3 x a contiguous or scalar one), and the Python between them;
+what a numpy optimizer could still save is a few tens of us. Tried in the fitness, the same
+bits and not faster: steps 3-4 in sub-chunks of 3-10 individuals (their Gram matrices in the
+L2 cache), 3-13 % slower; the validation block in chunks of 3-10, the same within the noise;
+the weights loaded by a cast copy and a negation in float32, slower than one casting multiply.
 """
 
 from __future__ import annotations
