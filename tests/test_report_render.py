@@ -115,3 +115,26 @@ def test_a_frozen_heap_is_frozen_in_a_forked_child_and_thawed_here_after():
             assert pool.apply(gc.get_freeze_count) > 1000
         raise RuntimeError("inside")
     assert gc.get_freeze_count() == 0
+
+
+def test_plain_powers_read_as_matplotlibs_tex_labels():
+    from matplotlib.ticker import LogFormatterSciNotation
+
+    superscript = dict(zip("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻"))
+    tex = LogFormatterSciNotation(10.0)
+    for exponent in range(-18, 6):
+        expected = "10" + "".join(superscript[c] for c in str(exponent))
+        assert figures.plain_power(tex(10.0 ** exponent)) == expected
+    assert figures.plain_power(r"$\mathdefault{2\times10^{-1}}$") == "2×10⁻¹"
+    assert figures.plain_power(r"$\mathdefault{-10^{2}}$") == "−10²"  # U+2212, as mathtext
+    for other in (r"$\mathdefault{0}$", "0.5", r"$|L_g|$ [N m s]"):
+        assert figures.plain_power(other) == other
+
+
+def test_log_axes_are_labelled_in_plain_powers(results, tmp_path):
+    fig = figures.fig_coupling_error(results)
+    figures.save_figure(fig, tmp_path / "coupling_error.png")
+    labels = [t.get_text() for ax in fig.axes for t in ax.get_yticklabels() if t.get_text()]
+    assert labels and not any("$" in label for label in labels)
+    assert any(label.startswith("10") and label[2:] in ("⁻¹", "⁻²", "⁻³", "⁰")
+               for label in labels)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import gc
 import multiprocessing
 import os
+import re
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -58,6 +59,7 @@ __all__ = [
     "fig_ssade_convergence",
     "fig_wheel_momentum",
     "frozen_heap",
+    "plain_power",
     "fit_layout",
     "save_figure",
     "write_figures",
@@ -654,8 +656,74 @@ def fit_layout(fig: Figure) -> None:
                          (y_bottom - y_top) / height])
 
 
+_SUPERSCRIPT = str.maketrans("0123456789-", "\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077"
+                             "\u2078\u2079\u207b")
+#: A log axis' tick label as matplotlib writes it: ``$\mathdefault{10^{-5}}$``,
+#: ``$\mathdefault{2\times10^{-1}}$`` (sign, coefficient, exponent).
+_POWER_LABEL = re.compile(r"\$\\mathdefault\{(-?)(?:([0-9.]+)\\times)?10\^\{(-?[0-9]+)\}\}\$")
+
+
+def plain_power(label: str) -> str:
+    r"""A log-axis tick label ``$\mathdefault{2\times10^{-1}}$`` as plain text, ``2×10⁻¹``
+    (superscript digits); any other label as it is.
+
+    Each distinct TeX label costs matplotlib's mathtext parser ~10 ms in every drawing
+    process (~25 on paper_planar's log axes); the plain text draws the same power of ten."""
+    match = _POWER_LABEL.fullmatch(label)
+    if match is None:
+        return label
+    sign, coefficient, exponent = match.groups()
+    return (("\u2212" if sign else "") + (f"{coefficient}\u00d7" if coefficient else "")
+            + "10" + exponent.translate(_SUPERSCRIPT))
+
+
+_PLAIN_POWERS: list[type] = []
+
+
+def _plain_powers_class() -> type:
+    """A tick formatter that writes what another writes, through :func:`plain_power`."""
+    if not _PLAIN_POWERS:
+        from matplotlib.ticker import Formatter
+
+        class PlainPowers(Formatter):
+            def __init__(self, inner) -> None:
+                self.inner = inner
+
+            def set_axis(self, axis) -> None:
+                super().set_axis(axis)
+                self.inner.set_axis(axis)
+
+            def set_locs(self, locs) -> None:
+                self.inner.set_locs(locs)
+
+            def __call__(self, x, pos=None) -> str:
+                return plain_power(self.inner(x, pos))
+
+            def format_ticks(self, values) -> list[str]:
+                return [plain_power(label) for label in self.inner.format_ticks(values)]
+
+            def format_data(self, value) -> str:
+                return self.inner.format_data(value)
+
+        _PLAIN_POWERS.append(PlainPowers)
+    return _PLAIN_POWERS[0]
+
+
+def _plain_log_labels(fig: Figure) -> None:
+    """The tick labels of every log and symmetric-log axis of ``fig`` as :func:`plain_power`."""
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() not in ("log", "symlog"):
+                continue
+            plain = _plain_powers_class()
+            axis.set_major_formatter(plain(axis.get_major_formatter()))
+            axis.set_minor_formatter(plain(axis.get_minor_formatter()))
+
+
 def save_figure(fig: Figure, path: Path) -> None:
-    """Lay ``fig`` out (:func:`fit_layout`) and save it as PNG at :data:`DPI`, drawn once."""
+    """Lay ``fig`` out (:func:`fit_layout`; log axes labelled :func:`plain_power`) and save it
+    as PNG at :data:`DPI`, drawn once."""
+    _plain_log_labels(fig)
     fit_layout(fig)
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
