@@ -138,3 +138,17 @@ def test_log_axes_are_labelled_in_plain_powers(results, tmp_path):
     assert labels and not any("$" in label for label in labels)
     assert any(label.startswith("10") and label[2:] in ("⁻¹", "⁻²", "⁻³", "⁰")
                for label in labels)
+
+
+def test_pinned_titles_draw_the_pixels_of_titles_placed_at_each_draw(results, tmp_path,
+                                                                      monkeypatch):
+    """A title pinned after the layout (no y offset text in the way) stands where matplotlib
+    would have placed it: the same PNG bytes as without the pin."""
+    pinned = {name: figures.draw_figure(name, results, tmp_path) for name in figures.FIGURES}
+    monkeypatch.setattr(figures, "_pin_title", lambda ax: None)
+    (tmp_path / "placed").mkdir()
+    for name, path in pinned.items():
+        placed = figures.draw_figure(name, results, tmp_path / "placed")
+        assert (path is None) == (placed is None), name
+        if path is not None:
+            assert path.read_bytes() == placed.read_bytes(), name

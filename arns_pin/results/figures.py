@@ -589,6 +589,14 @@ def _decorations(ax, renderer):
         if beside > -np.inf:
             legend.set_in_layout(True)
         _freeze_ticks(ax)
+        _pin_title(ax)
+
+
+def _pin_title(ax) -> None:
+    """Keep the title where it stands: at each draw matplotlib places it anew, above the y
+    axis' offset text if that is in the way (left to it where the axis has one)."""
+    if ax.get_title() and not ax.yaxis.get_offset_text().get_text():
+        ax.set_title(ax.get_title(), y=1.0, fontsize=ax.title.get_fontsize())
 
 
 def _freeze_ticks(ax) -> None:
