@@ -572,7 +572,8 @@ PNG_COMPRESS_LEVEL = 3
 
 def _decorations(ax, renderer):
     """``(box, extent, beside)``: the axes' box, the box of it and its decorations [px], and
-    the right edge of a legend beside it (outside, to the right; ``-inf`` if none) [px].
+    the right edge of a legend beside it (outside, to the right; ``-inf`` if none) [px]; the
+    ticks and the title then kept as measured (:func:`_freeze_ticks`, :func:`_pin_title`).
 
     A legend beside the axes widens the right margin only: it may hang lower than its axes
     (13 runs), and counted in the gap below it would shrink every row to make room."""
@@ -594,7 +595,7 @@ def _decorations(ax, renderer):
 
 def _pin_title(ax) -> None:
     """Keep the title where it stands: at each draw matplotlib places it anew, above the y
-    axis' offset text if that is in the way (left to it where the axis has one)."""
+    axis' offset text if that is in the way (so an axis with offset text keeps that)."""
     if ax.get_title() and not ax.yaxis.get_offset_text().get_text():
         ax.set_title(ax.get_title(), y=1.0, fontsize=ax.title.get_fontsize())
 
@@ -646,9 +647,9 @@ def fit_layout(fig: Figure) -> None:
     The decorations of every axes are measured once where the axes stand, and each margin of
     the figure and each gap between rows or columns of the grid is made as wide as the
     largest overhang there plus :data:`LAYOUT_PAD` (the grid's height and width ratios kept).
-    matplotlib's constrained layout measures them twice and solves for the gaps; it was ~40 %
-    of a figure's time. A moved axes keeps its decorations (a tick count that changes with the
-    axes' length moves a label by far less than the pad)."""
+    matplotlib's constrained layout measures them twice and solves for the gaps: ~1/4 of
+    paper_planar's figure time, this ~1/6. A moved axes keeps its decorations: its ticks are
+    kept as measured, and a legend beside it moves with its edge."""
     if not fig.axes:
         return
     left, right, top, bottom = _overhangs(fig)
