@@ -274,6 +274,9 @@ class _Loop:
         self.theta_0 = self.q_d.copy()  # the nominal posture, for the arm's return (wheels)
         self.zero = np.zeros(robot.n_joints)
         self.belief: BelievedBase | None = None
+        # A planner that keeps its a-priori belief through its plan is asked after it (the
+        # belief then reuses the plan's nominal map); any other before the plan's update.
+        self.planned_belief = getattr(planner, "planned_belief", None)
         self.last_u: np.ndarray | None = None
         self.sensors = SensorSuite(
             robot, config.gyro, config.encoders, config.faults,
@@ -426,9 +429,7 @@ class _Loop:
                 controller_skip()
         if just_captured:
             self.planner.reset(meas)
-        # A planner that keeps its a-priori belief through its plan is asked after it (the
-        # belief then reuses the plan's nominal map); any other before the plan's update.
-        planned_belief = getattr(self.planner, "planned_belief", None)
+        planned_belief = self.planned_belief
         if is_captured and planned_belief is None:
             self._believe(t, meas, row, just_captured)
         toc = clock()
