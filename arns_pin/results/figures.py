@@ -50,6 +50,7 @@ __all__ = [
     "FIGURES",
     "draw_figure",
     "envelope",
+    "execute_forked",
     "figure_cost",
     "fig6_momentum",
     "fig7_attitude",
@@ -785,18 +786,29 @@ def write_figures(results: dict[str, SimResult], out_dir: str | os.PathLike,
     return [drawn[name] for name in FIGURES if drawn[name] is not None]
 
 
-def _draw_forked(results: dict[str, SimResult], out: Path, jobs: int) -> dict[str, Path | None]:
-    from ..schedule import Task, execute
+def execute_forked(tasks: list, work: Callable, jobs: int, shared: dict, **values) -> dict:
+    """:func:`arns_pin.schedule.execute` of ``tasks`` on ``jobs`` processes forked from this
+    one, which read ``values`` (the logs) from the module dict ``shared``, filled before the
+    fork (shared, not sent) and emptied after; the heap frozen meanwhile (:func:`frozen_heap`).
+    Returns each task's :class:`~arns_pin.schedule.Done` by its key."""
+    from ..schedule import execute
 
-    tasks = [Task(name, _DRAW_COST.get(name, 1.0), payload=name) for name in FIGURES]
     done: dict = {}
-    _SHARED.update(results=results, out=out)
+    shared.update(values)
     try:
-        with frozen_heap():
-            execute(tasks, _draw_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
+        with frozen_heap():  # the workers' collections skip the heap they inherit
+            execute(tasks, work, jobs, lambda d: done.__setitem__(d.task.key, d),
                     context=multiprocessing.get_context("fork"), in_workers=True)
     finally:
-        _SHARED.clear()
+        shared.clear()
+    return done
+
+
+def _draw_forked(results: dict[str, SimResult], out: Path, jobs: int) -> dict[str, Path | None]:
+    from ..schedule import Task
+
+    tasks = [Task(name, _DRAW_COST.get(name, 1.0), payload=name) for name in FIGURES]
+    done = execute_forked(tasks, _draw_shared, jobs, _SHARED, results=results, out=out)
     # A figure that failed in a worker is drawn again here, so its error is raised as it is.
     return {name: d.value if d.error is None else _draw(name, results, out)
             for name, d in done.items()}

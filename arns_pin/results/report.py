@@ -32,7 +32,7 @@ from pathlib import Path
 from ..exceptions import SimulationError
 from ..scenario import ControllerTable, Scenario
 from ..sim.result import SimResult
-from .figures import FIGURES, draw_figure, figure_cost, frozen_heap, write_figures
+from .figures import FIGURES, draw_figure, execute_forked, figure_cost, write_figures
 from .run_source import find_run_scenario
 
 __all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "preload_renderers",
@@ -369,7 +369,7 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
     ``jobs`` processes forked from this one (the logs are shared, not sent), longest first; one
     by one here for ``jobs`` 1 or without ``fork``. A task that failed in a worker is drawn
     again here, so that its error is raised as it is."""
-    from ..schedule import Task, execute
+    from ..schedule import Task
 
     _await_preload()  # no fork while it imports
     if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
@@ -380,14 +380,8 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
              for name in FIGURES]
     tasks += [Task(f"panel:{name}", _PANEL_COST, payload=("panel", name))
               for name in _estimating(results)]
-    done: dict = {}
-    _SHARED.update(results=results, out=out, metrics=metrics)
-    try:
-        with frozen_heap():  # the workers' collections skip the heap they inherit
-            execute(tasks, _render_shared, jobs, lambda d: done.__setitem__(d.task.key, d),
-                    context=multiprocessing.get_context("fork"), in_workers=True)
-    finally:
-        _SHARED.clear()
+    done = execute_forked(tasks, _render_shared, jobs, _SHARED, results=results, out=out,
+                          metrics=metrics)
     values = {task.key: (done[task.key].value if done[task.key].error is None
                          else _render_one(task.payload, metrics, out, results, {}))
               for task in tasks}
