@@ -390,8 +390,7 @@ def _all_finite(a: np.ndarray) -> bool:
 
 
 def redraw_out_of_bounds(
-    v: np.ndarray, lower: np.ndarray, upper: np.ndarray, u: np.ndarray, *,
-    scratch: np.ndarray | None = None,
+    v: np.ndarray, lower: np.ndarray, upper: np.ndarray, u: np.ndarray
 ) -> np.ndarray:
     """Re-draw the out-of-bounds components of mutants uniformly in the box (Eq. 42).
 
@@ -403,7 +402,6 @@ def redraw_out_of_bounds(
         lower: ``(D,)`` lower bounds ``t^L``.
         upper: ``(D,)`` upper bounds ``t^U``.
         u: ``(N, D)`` uniform draws in [0, 1), drawn in one batch by the caller.
-        scratch: Optional ``(N, D)`` float64 array for the re-drawn values (no fresh array).
 
     Returns:
         ``v``, with every component inside the bounds.
@@ -411,9 +409,7 @@ def redraw_out_of_bounds(
     out = v < lower
     out |= v > upper
     if out.any():  # a masked copy: no boolean gather and scatter (measured 1.2-1.6x faster)
-        redrawn = np.multiply(u, upper - lower, out=scratch)
-        redrawn += lower  # lower + u (upper - lower): IEEE addition commutes, the same bits
-        np.copyto(v, redrawn, where=out)
+        np.copyto(v, lower + u * (upper - lower), where=out)
     return v
 
 
