@@ -29,6 +29,7 @@ from arns_pin.cli import main
 from arns_pin.results.viewer import (
     SERVER_MARKER,
     MeshcatServer,
+    _announce_and_hold,
     export_static_html,
     load_run,
     load_scene,
@@ -338,6 +339,22 @@ def test_view_with_default_ports_taken_serves_elsewhere(run_dir, tmp_path, no_le
         proc.stderr.close()
         for sock in held:
             sock.close()
+
+
+def test_a_ctrl_c_as_the_url_is_printed_ends_the_hold():
+    """The signal lands inside the announcement, before the sleep begins (as on a loaded machine
+    that deschedules the viewer between the two): the hold still ends quietly, at once."""
+    said = []
+
+    def announce() -> None:
+        said.append("url")
+        os.kill(os.getpid(), signal.SIGINT)  # the handler runs before the next bytecode
+        said.append("not reached")
+
+    started = time.monotonic()
+    _announce_and_hold(announce, 60.0)
+    assert said == ["url"]
+    assert time.monotonic() - started < 5.0
 
 
 def test_live_server_in_process_writes_the_page_and_stops(run_dir, tmp_path, capsys,

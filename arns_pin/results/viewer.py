@@ -552,9 +552,16 @@ def _open_browser(url: str, wait: float = 0.0) -> None:
         thread.join(timeout=wait)
 
 
-def _hold(seconds: float | None) -> None:
-    """Sleep ``seconds`` [s], or until Ctrl-C when ``None``."""
+def _announce_and_hold(announce: Callable[[], None], seconds: float | None) -> None:
+    """Say the viewer is ready (``announce``), then sleep ``seconds`` [s], or until Ctrl-C when
+    ``None``.
+
+    A Ctrl-C from the first byte of the announcement on ends the hold (exit 0): whoever reads the
+    URL may stop the viewer at once, even before this process reaches its sleep (a loaded machine
+    can deschedule it between the two).
+    """
     try:
+        announce()
         if seconds is None:
             print("serving; press Ctrl-C to stop", flush=True)
             while True:
@@ -642,9 +649,13 @@ def _view_live(run: RunToView, robot, port, timeout: float, hold: float, html_ou
             page = export_static_html(vis, html_out,
                                       lambda page: replay_page(page, run.result, scene))
             print(f"wrote {page}")
-        print(f"meshcat: {server.web_url}  {_replay_label(run.result)}, {scene.frames} frames "
-              f"at {scene.fps:g} fps, {scene.duration:.2f} s", flush=True)
-        if open_browser:
-            _open_browser(server.web_url)
-        _hold(hold if hold > 0 else None)
+        ready = (f"meshcat: {server.web_url}  {_replay_label(run.result)}, {scene.frames} "
+                 f"frames at {scene.fps:g} fps, {scene.duration:.2f} s")
+
+        def announce() -> None:
+            print(ready, flush=True)
+            if open_browser:
+                _open_browser(server.web_url)
+
+        _announce_and_hold(announce, hold if hold > 0 else None)
     return 0
