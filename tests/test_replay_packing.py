@@ -1,8 +1,8 @@
 """The replay pages' fast paths against meshcat's own (the viewer's build-time work, issue 24):
 the C msgpack packer against meshcat's umsgpack, byte for byte, on the commands a replay sends;
 :func:`arns_pin.results.animation.key_pose` against meshcat's ``set_transform`` keys; a node's
-whole track at once against keying frame by frame; the vectorised arrow rotation against the
-one-arrow form.
+whole track at once against keying frame by frame; the keys packed from arrays against msgpack
+of meshcat's lowering; the vectorised arrow rotation against the one-arrow form.
 """
 
 from __future__ import annotations
@@ -17,9 +17,20 @@ import meshcat.commands as mc  # noqa: E402
 import meshcat.geometry as mg  # noqa: E402
 import umsgpack  # noqa: E402
 
-from arns_pin.results.animation import key_pose, key_poses, key_track, pose_values  # noqa: E402
+from arns_pin.results.animation import (  # noqa: E402
+    key_pose,
+    key_poses,
+    key_track,
+    packed_keys,
+    pose_values,
+)
 from arns_pin.results.estimate_overlay import _arrow_transform, arrow_quaternions  # noqa: E402
-from arns_pin.results.meshcat_server import pack_command  # noqa: E402
+from arns_pin.results.meshcat_server import (  # noqa: E402
+    _Packed,
+    lower_animation,
+    pack_command,
+    pack_with_parts,
+)
 
 
 def _animation(keyer) -> ma.Animation:
@@ -141,3 +152,66 @@ def test_arrow_quaternions_are_the_arrow_transforms_rotation():
         np.testing.assert_allclose(pin.Quaternion(w, x, y, z).toRotationMatrix(), expected,
                                    atol=1e-9)  # near -y the Rodrigues form loses ~1e-10
         assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+
+
+def _array_track(values: np.ndarray, jstype: str = "vector3"):
+    anim = ma.Animation(default_framerate=30)
+    key_track(anim, _visualizer(), "robot/a", "position", jstype, values)
+    return anim, next(iter(anim.clips.values())).tracks["position"]
+
+
+@pytest.mark.parametrize("frames", [0, 1, 15, 16, 127, 128, 129, 255, 256, 257, 65535, 65536,
+                                    65537])
+def test_packed_keys_are_msgpack_of_the_lowered_keys(frames):
+    """At every length where msgpack changes the frame number's or the list's form, float rows
+    (NaN, +-inf, -0.0 and denormals among them) and booleans: the same bytes as msgpack of
+    the lowered list of key dicts."""
+    import msgpack
+
+    rng = np.random.default_rng(frames)
+    values = rng.normal(size=(frames, 4)) * 10.0 ** rng.integers(-300, 300, size=(frames, 4))
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 5e-324, 0.0, 1.0])
+    values.flat[:min(values.size, special.size)] = special[:values.size]
+    for array in (values, values[:, :3], rng.random(frames) < 0.5):
+        _, track = _array_track(array, "boolean" if array.ndim == 1 else "vector3")
+        assert packed_keys(track) == msgpack.packb(track.lower()["keys"])
+
+
+def test_packed_keys_leave_other_tracks_to_msgpack():
+    assert packed_keys(_array_track(np.zeros((3, 16)))[1]) is None  # no fixarray
+    assert packed_keys(_array_track(np.zeros((3, 3), dtype=np.float32))[1]) is None
+    assert packed_keys(_array_track([[0.0, 1.0, 2.0]] * 3)[1]) is None  # a list
+    anim, track = _array_track(np.zeros((3, 3)))
+    track.set_property(7, [1.0, 2.0, 3.0])  # a key added frame by frame: a list again
+    assert packed_keys(track) is None
+    assert track.lower()["keys"][-1] == {"time": 7, "value": [1.0, 2.0, 3.0]}
+
+
+def test_animation_packed_from_arrays_is_umsgpack_of_meshcat_lowering():
+    """A replay's animation keyed from arrays (poses, a visibility track, a scale) beside a
+    node keyed frame by frame: lower_animation packed with its parts, byte for byte meshcat's
+    own lowering packed by umsgpack."""
+    rng = np.random.default_rng(23)
+    frames, vis = 300, _visualizer()
+    anim = ma.Animation(default_framerate=30)
+    poses = rng.normal(size=(frames, 7))
+    key_poses(anim, vis, "robot/a", poses[:, :3], poses[:, 3:])
+    key_track(anim, vis, "robot", "visible", "boolean", rng.random(frames) < 0.7)
+    key_track(anim, vis, "robot/a", "scale", "vector3", np.column_stack(
+        [np.ones(frames), rng.random(frames), np.ones(frames)]))
+    for i in range(3):
+        with anim.at_frame(vis, i) as frame:
+            key_pose(frame["robot/b"], pin.SE3.Random())
+    command = mc.SetAnimation(anim, play=False, repetitions=2)
+    assert pack_with_parts(lower_animation(command)) == umsgpack.packb(command.lower())
+
+
+def test_pack_with_parts_packs_the_slow_way_if_the_marker_is_in_the_data(monkeypatch):
+    import arns_pin.results.meshcat_server as server
+
+    token = bytes(range(16))
+    monkeypatch.setattr(server.os, "urandom", lambda n: token)
+    _, track = _array_track(np.arange(6.0).reshape(2, 3))
+    data = {"blob": b"\xd8\x61" + token, "keys": _Packed(packed_keys(track))}
+    assert pack_with_parts(data) == umsgpack.packb(
+        {"blob": b"\xd8\x61" + token, "keys": track.lower()["keys"]})

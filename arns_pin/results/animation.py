@@ -13,6 +13,11 @@ and a sorted insert: ~6 us, ~10^5 keys a page). :func:`key_track` and :func:`key
 node's whole track at once, frames ``0 .. F-1``, into the same ``meshcat.animation`` objects
 (``AnimationClip``, ``AnimationTrack``): the lowered animation is the same as keying every
 frame in turn, in the same order of nodes and tracks (tested against it).
+
+Lowering such a track still made a dict and a list of Python floats per key, which msgpack then
+packed (~1.1 of a replay page's ~1.5 CPU s on paper_planar). A track keyed with a numpy array
+(float64 rows, or booleans) keeps it, and :func:`packed_keys` writes the msgpack bytes of its
+lowered keys from the array at once: the bytes msgpack writes for the lowered list (tested).
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["key_pose", "key_poses", "key_track", "placements_along", "pose_values"]
+__all__ = ["key_pose", "key_poses", "key_track", "packed_keys", "placements_along",
+           "pose_values"]
 
 
 def key_pose(frame, placement: pin.SE3 | np.ndarray) -> None:
@@ -48,19 +54,22 @@ def pose_values(placements: Sequence[pin.SE3 | np.ndarray] | np.ndarray) -> tupl
     return rows[:, :3].tolist(), rows[:, 3:].tolist()
 
 
-def key_track(anim, vis, node: str, prop: str, jstype: str, values: Sequence) -> None:
+def key_track(anim, vis, node: str, prop: str, jstype: str,
+              values: Sequence | np.ndarray) -> None:
     """Key ``vis[node]``'s property ``prop`` (meshcat type ``jstype``) at frames ``0 .. F-1``
     of ``anim`` (a ``meshcat.animation.Animation``) to ``values`` (F items), replacing any
     keys it had: what ``anim.at_frame(vis, i)[node].set_property(prop, jstype, values[i])``
-    for every ``i`` does, in one step."""
+    for every ``i`` does, in one step. An array of ``values`` (F, k) or (F,) is kept as it is
+    (key ``i`` is ``values[i].tolist()``), for :func:`packed_keys`."""
     from meshcat.animation import AnimationClip
 
     path = vis.path.append(node)  # what anim.at_frame(vis, i)[node] keys
     clip = anim.clips.get(path)
     if clip is None:
         clip = anim.clips[path] = AnimationClip(fps=anim.default_framerate)
+    kept = values.copy() if isinstance(values, np.ndarray) else list(values)
     clip.tracks[prop] = _whole_track_class()(prop, jstype, frames=list(range(len(values))),
-                                             values=list(values))
+                                             values=kept)
 
 
 _WHOLE_TRACK: list[type] = []
@@ -76,19 +85,81 @@ def _whole_track_class() -> type:
             __slots__ = ()
 
             def lower(self) -> dict:
+                values = self.values
+                if isinstance(values, np.ndarray):  # Python floats and bools, as keyed
+                    values = values.tolist()
                 return {"name": "." + self.name, "type": self.jstype,
                         "keys": [{"time": frame, "value": value}
-                                 for frame, value in zip(self.frames, self.values)]}
+                                 for frame, value in zip(self.frames, values)]}
+
+            def set_property(self, frame, value) -> None:  # a key added later: a list again
+                if isinstance(self.values, np.ndarray):
+                    self.values = self.values.tolist()
+                super().set_property(frame, value)
 
         _WHOLE_TRACK.append(WholeTrack)
     return _WHOLE_TRACK[0]
 
 
-def key_poses(anim, vis, node: str, positions: Sequence, quaternions: Sequence) -> None:
-    """Key ``vis[node]``'s pose at frames ``0 .. F-1`` (:func:`pose_values`): the tracks
-    :func:`key_pose` keys frame by frame, position first."""
+def key_poses(anim, vis, node: str, positions: Sequence | np.ndarray,
+              quaternions: Sequence | np.ndarray) -> None:
+    """Key ``vis[node]``'s pose at frames ``0 .. F-1`` (:func:`pose_values`, or its arrays
+    (F, 3) [m] and (F, 4)): the tracks :func:`key_pose` keys frame by frame, position first."""
     key_track(anim, vis, node, "position", "vector3", positions)
     key_track(anim, vis, node, "quaternion", "quaternion", quaternions)
+
+
+def packed_keys(track) -> bytes | None:
+    """The msgpack bytes of ``track.lower()["keys"]`` (what ``msgpack.packb`` writes for that
+    list), written from the array :func:`key_track` kept: float64 rows of at most 15 values
+    (keys ``[x, ...]``) or booleans, at frames ``0 .. F-1``; ``None`` for any other track."""
+    values = getattr(track, "values", None)
+    if not isinstance(values, np.ndarray) or list(track.frames) != list(range(len(values))):
+        return None
+    n = len(values)
+    if values.dtype == np.bool_ and values.ndim == 1:
+        body = np.where(values, 0xC3, 0xC2).astype(np.uint8)[:, None]  # true, false
+    elif values.dtype == np.float64 and values.ndim == 2 and values.shape[1] <= 15:
+        k = values.shape[1]
+        body = np.empty((n, 1 + 9 * k), dtype=np.uint8)
+        body[:, 0] = 0x90 | k  # fixarray of k
+        cells = body[:, 1:].reshape(n, k, 9)
+        cells[:, :, 0] = 0xCB  # float 64, big-endian, the same bits
+        cells[:, :, 1:] = values.astype(">f8").view(np.uint8).reshape(n, k, 8)
+    else:
+        return None
+    return _array_header(n) + b"".join(_key_records(body, lo, hi, width, marker)
+                                       for lo, hi, width, marker in _FRAME_INTS if lo < n)
+
+
+#: msgpack's shortest form of a frame number: ``(first, end, bytes, marker)`` per range
+#: (positive fixint, uint 8, uint 16, uint 32), as msgpack writes a Python ``int``.
+_FRAME_INTS = ((0, 1 << 7, 1, None), (1 << 7, 1 << 8, 2, 0xCC), (1 << 8, 1 << 16, 3, 0xCD),
+               (1 << 16, 1 << 32, 5, 0xCE))
+_TIME, _VALUE = b"\x82\xa4time", b"\xa5value"  # fixmap of 2, "time": the frame, "value": ...
+
+
+def _array_header(n: int) -> bytes:
+    if n < 16:
+        return bytes([0x90 | n])
+    return b"\xdc" + n.to_bytes(2, "big") if n < 1 << 16 else b"\xdd" + n.to_bytes(4, "big")
+
+
+def _key_records(body: np.ndarray, lo: int, hi: int, width: int, marker: int | None) -> bytes:
+    """The keys ``{"time": i, "value": body[i]}`` of frames ``lo <= i < min(hi, F)``."""
+    frames = np.arange(lo, min(hi, len(body)), dtype=np.uint64)
+    head, tail = len(_TIME) + width, len(_TIME) + width + len(_VALUE)
+    records = np.empty((frames.size, tail + body.shape[1]), dtype=np.uint8)
+    records[:, :len(_TIME)] = np.frombuffer(_TIME, dtype=np.uint8)
+    if marker is None:
+        records[:, len(_TIME)] = frames
+    else:
+        records[:, len(_TIME)] = marker
+        number = frames.astype(f">u{width - 1}").view(np.uint8).reshape(frames.size, width - 1)
+        records[:, len(_TIME) + 1:head] = number
+    records[:, head:tail] = np.frombuffer(_VALUE, dtype=np.uint8)
+    records[:, tail:] = body[lo:lo + frames.size]
+    return records.tobytes()
 
 
 def placements_along(robot, data: pin.Data, visual_data: pin.GeometryData,
@@ -97,7 +168,7 @@ def placements_along(robot, data: pin.Data, visual_data: pin.GeometryData,
     """The world placements of ``robot``'s visual geometries and of the frames ``frame_ids``
     at each of the configurations (F, nq), as rows ``(x, y, z, qx, qy, qz, qw)`` of
     ``pin.SE3ToXYZQUAT``: ``(geometries (G, F, 7), frames (len(frame_ids), F, 7))`` [m], for
-    :func:`key_poses` (through :func:`pose_values`). ``data`` and ``visual_data`` are the
+    :func:`key_poses` (its first 3 and last 4 columns). ``data`` and ``visual_data`` are the
     caller's work (a replay's robot, or its ghost's)."""
     model, visual = robot.model, robot.visual_model
     n_frames = len(configurations)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sim.result import SimResult
-from .animation import key_poses, key_track, placements_along, pose_values
+from .animation import key_poses, key_track, placements_along
 
 __all__ = ["BELIEVED_ARROW", "GHOST_RGBA", "TRUE_ARROW", "EstimateDrawing", "arrow_quaternions",
            "draw_estimate", "estimate_status", "legend_html"]
@@ -158,7 +158,7 @@ def _key_ghost(vis, anim, robot, ghost, names: list[str], q_ghost: np.ndarray,
     geometries, (triad,) = placements_along(robot, ghost.data, ghost.visual_data, q_ghost,
                                             [robot.base_frame_id])
     for node, poses in zip([*names, f"{root}/{GHOST_AXES}"], [*geometries, triad]):
-        key_poses(anim, vis, node, *pose_values(poses))
+        key_poses(anim, vis, node, poses[:, :3], poses[:, 3:])  # kept as arrays
 
 
 def _draw_arrow(vis, path: str, colour: int, radius: float) -> None:
@@ -213,15 +213,16 @@ def draw_estimate(vis, anim, robot, result: SimResult, indices: np.ndarray, root
     _key_ghost(vis, anim, robot, ghost, names, q_ghost, root)
     if not bool(np.all(shown)):  # a visibility track only where the ghost hides
         for node in (f"{root}/{GHOST_NODE}", f"{root}/{GHOST_AXES}"):
-            key_track(anim, vis, node, "visible", "boolean", shown.tolist())
+            key_track(anim, vis, node, "visible", "boolean", shown)
     true_data = model.createData()
     com = np.array([pin.centerOfMass(model, true_data, q).copy() for q in result.q[indices]])
     for name, L in (("L_true", L_true), ("L_believed", L_hat)):
         vectors = np.where(np.isfinite(L).all(axis=1)[:, None], L, 0.0)
         node = f"{root}/{ARROWS}/{name}"
-        key_poses(anim, vis, node, com.tolist(), arrow_quaternions(vectors).tolist())
+        key_poses(anim, vis, node, com, arrow_quaternions(vectors))
         lengths = np.maximum(scale * np.linalg.norm(vectors, axis=1), 1e-6)
-        key_track(anim, vis, node, "scale", "vector3", [[1.0, y, 1.0] for y in lengths.tolist()])
+        ones = np.ones_like(lengths)
+        key_track(anim, vis, node, "scale", "vector3", np.column_stack([ones, lengths, ones]))
     hidden = np.flatnonzero(~shown & (indices >= result.capture_index))
     stopped_at = float(hidden[0]) / fps if hidden.size else None
     return EstimateDrawing(arrow_scale=scale, momentum_max=momentum_max, stopped_at=stopped_at,

@@ -325,8 +325,79 @@ def pack_command(data: dict) -> bytes:
     return msgpack.packb(data, default=extension, use_bin_type=True)
 
 
+class _Packed:
+    """A part of a lowered command already in msgpack bytes (:func:`pack_with_parts`)."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes):
+        self.data = data
+
+
+def pack_with_parts(data: dict) -> bytes:
+    """:func:`pack_command` of ``data`` whose values may be :class:`_Packed` bytes: each is
+    written in place as it is. msgpack cannot take bytes as packed, so each is packed as one
+    marker (a 16-byte random token in an extension) and the markers are replaced in the
+    output; a marker found anywhere else (a chance of 2^-128) packs everything the slow way."""
+    import msgpack
+    import umsgpack
+
+    token = os.urandom(16)
+    parts: list[bytes] = []
+
+    def extension(obj):
+        if isinstance(obj, _Packed):
+            parts.append(obj.data)
+            return msgpack.ExtType(0x61, token)
+        if isinstance(obj, umsgpack.Ext):
+            return msgpack.ExtType(obj.type, obj.data)
+        raise TypeError(f"meshcat command holds an unpackable {type(obj).__name__}")
+
+    packed = msgpack.packb(data, default=extension, use_bin_type=True)
+    pieces = packed.split(b"\xd8\x61" + token)  # fixext 16 of type 0x61
+    if len(pieces) != len(parts) + 1:
+        return pack_command(_unpacked(data))
+    out = [pieces[0]]
+    for part, piece in zip(parts, pieces[1:]):
+        out += [part, piece]
+    return b"".join(out)
+
+
+def _unpacked(data):
+    import msgpack
+
+    if isinstance(data, _Packed):
+        return msgpack.unpackb(data.data, raw=False, strict_map_key=False)
+    if isinstance(data, dict):
+        return {key: _unpacked(value) for key, value in data.items()}
+    if isinstance(data, list):
+        return [_unpacked(value) for value in data]
+    return data
+
+
+def lower_animation(command) -> dict:
+    """``command.lower()`` of a meshcat ``SetAnimation``, each track that
+    :func:`~.animation.packed_keys` packs from its array given as those bytes
+    (:func:`pack_with_parts`): the same command, without a dict and a list per key."""
+    from .animation import packed_keys
+
+    def track(item) -> dict:
+        keys = packed_keys(item)
+        if keys is None:
+            return item.lower()
+        return {"name": str("." + item.name), "type": str(item.jstype), "keys": _Packed(keys)}
+
+    animations = [{"path": path.lower(),
+                   "clip": {"fps": clip.fps, "name": str(clip.name),
+                            "tracks": [track(t) for t in clip.tracks.values()]}}
+                  for path, clip in command.animation.clips.items()]
+    return {"type": "set_animation", "animations": animations,
+            "options": {"play": command.play, "repetitions": command.repetitions}, "path": ""}
+
+
 def _offline_window():
     _import_meshcat()
+    from meshcat.commands import SetAnimation
     from meshcat.servers.tree import SceneTree
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
     from meshcat.visualizer import ViewerWindow
@@ -362,11 +433,14 @@ def _offline_window():
             pass
 
         def send(self, command) -> None:
-            data = command.lower()
+            if isinstance(command, SetAnimation):  # its keys packed from the arrays
+                data = lower_animation(command)
+                packed = pack_with_parts(data)
+            else:
+                data = command.lower()
+                packed = pack_command(data)
             reply = self.bridge.request(
-                [data["type"].encode("utf-8"), data["path"].encode("utf-8"),
-                 pack_command(data)]
-            )
+                [data["type"].encode("utf-8"), data["path"].encode("utf-8"), packed])
             if reply != b"ok":
                 raise ViewerError(f"meshcat rejected a {data['type']} command: {reply!r}")
 

@@ -50,7 +50,7 @@ import numpy as np
 
 from ..exceptions import ArnsPinError, ViewerError
 from ..sim.result import SimResult
-from .animation import key_poses, placements_along, pose_values
+from .animation import key_poses, placements_along
 from .estimate_overlay import EstimateDrawing, draw_estimate, estimate_status, legend_html
 from .meshcat_server import (
     DEFAULT_WEB_PORT,
@@ -337,7 +337,7 @@ def _animate(vis, anim, robot, viz, frames: np.ndarray, names: list[str],
         if gid < len(names):  # the geometries' extent (the base axes have none)
             lo = np.minimum(lo, poses[:, :3].min(axis=0) - radii[gid])
             hi = np.maximum(hi, poses[:, :3].max(axis=0) + radii[gid])
-        key_poses(anim, vis, node, *pose_values(poses))
+        key_poses(anim, vis, node, poses[:, :3], poses[:, 3:])  # kept as arrays
     return trail, (lo + hi) / 2.0, float(max(np.max(hi - lo), 0.5))
 
 
