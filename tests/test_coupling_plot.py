@@ -101,3 +101,22 @@ def test_coupling_page_is_self_contained(estimating_runs):
     assert 'data-root-id="' in page  # its div
     assert "src=\"http" not in page and "src='http" not in page
     assert '"H_w[x,x] true"' in page
+
+
+def test_refilled_document_is_bokehs_serialisation_of_the_same_models(estimating_runs,
+                                                                      monkeypatch):
+    """Each refill's script and div against ``bokeh.embed.components`` of the very models
+    refilled (the same model ids): equal but for the document's and the root's random ids."""
+    from bokeh.embed import components
+
+    monkeypatch.setattr(coupling_plot, "_REUSED", {})
+    uuid = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
+    calls = 0
+    for name in [*estimating_runs, *reversed(estimating_runs), *estimating_runs]:
+        script, div = coupling_components(estimating_runs[name])
+        (plot,) = coupling_plot._REUSED.values()
+        fresh_script, fresh_div = components(plot.layout)
+        assert uuid.sub("U", script) == uuid.sub("U", fresh_script), name
+        assert uuid.sub("U", div) == uuid.sub("U", fresh_div), name
+        calls += plot.embedded is not None
+    assert calls == 6  # all but the first through the kept document

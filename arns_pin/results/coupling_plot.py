@@ -182,6 +182,22 @@ class _CouplingPlot:
     entries: list
     errors: list
     marks: list = field(default_factory=list)
+    embedded: _Embedded | None = None
+
+
+@dataclass
+class _Embedded:
+    """A coupling plot's document as Bokeh serialised it once (:func:`_embed`).
+
+    Attributes:
+        doc_json: ``Document.to_json(deferred=False)`` of the plot's document, whose refilled
+            attributes :func:`_embed` overwrites in place.
+        refilled: ``(model, attribute name, the attributes dict of the model in doc_json)`` of
+            every value :func:`_fill` sets.
+    """
+
+    doc_json: dict
+    refilled: list[tuple[object, str, dict]]
 
 
 def _build(names_w: list[str], names_phi: list[str], trusted: bool) -> _CouplingPlot:
@@ -248,15 +264,79 @@ _REUSED: dict[tuple, _CouplingPlot] = {}
 def coupling_components(result: SimResult) -> tuple[str, str]:
     """``(script, div)`` of :func:`plot_coupling` to embed in a page that loads Bokeh's
     resources (:func:`bokeh_resources`): the same document, from a plot of this shape built
-    once in this process and refilled (each call serialises it anew)."""
-    from bokeh.embed import components
-
+    and serialised once in this process and refilled (:func:`_embed`)."""
     series = coupling_series(result)
     names_w, names_phi = _entry_names(result)
     key = (tuple(names_w), tuple(names_phi), series["trusted_s"] is not None)
     if key not in _REUSED:
         _REUSED[key] = _build(names_w, names_phi, key[2])
-    return components(_fill(_REUSED[key], result, series).layout)
+    return _embed(_fill(_REUSED[key], result, series))
+
+
+def _refilled_values(plot: _CouplingPlot) -> list[tuple[object, str]]:
+    """``(model, attribute)`` of every value :func:`_fill` sets: all that differs between two
+    runs' documents of one plot."""
+    values = [(source, "data") for source in (*plot.entries, *plot.errors)]
+    for capture, trust, cursor, tap in plot.marks:
+        values += [(span, "location") for span in (capture, trust, cursor) if span is not None]
+        values.append((tap, "code"))
+    return values
+
+
+def _embed(plot: _CouplingPlot) -> tuple[str, str]:
+    """``bokeh.embed.components(plot.layout)``, the same script and div (up to the document's
+    random ids; tested): Bokeh's serialisation walks every model's properties (~130 models,
+    ~0.1 CPU s a plot), of which a refill changes a few values. The first call serialises the
+    document as ``components`` does and keeps it; later calls encode only the refilled values
+    into it (Bokeh's own encoder), and render the script and div as ``components`` does."""
+    from bokeh.core.serialization import Serializer
+    from bokeh.embed.util import (
+        OutputDocumentFor,
+        RenderItem,
+        standalone_docs_json_and_render_items,
+    )
+    from bokeh.util.serialization import make_globally_unique_css_safe_id, make_globally_unique_id
+
+    if plot.embedded is None:
+        with OutputDocumentFor([plot.layout]):
+            docs_json, (item,) = standalone_docs_json_and_render_items([plot.layout])
+        (doc_json,) = docs_json.values()
+        objects = _serialised_objects(doc_json)
+        plot.embedded = _Embedded(doc_json, [(model, name, objects[model.id])
+                                             for model, name in _refilled_values(plot)])
+        return _script_and_div(docs_json, item)
+    serializer = Serializer(deferred=False)
+    for model, name, attributes in plot.embedded.refilled:
+        attributes[name] = serializer.encode(getattr(model, name))
+    item = RenderItem(make_globally_unique_id(),
+                      roots={plot.layout: make_globally_unique_css_safe_id()})
+    return _script_and_div({item.docid: plot.embedded.doc_json}, item)
+
+
+def _serialised_objects(node, found: dict | None = None) -> dict[str, dict]:
+    """The ``attributes`` dict of every model written out in a serialised document, by id."""
+    found = {} if found is None else found
+    if isinstance(node, dict):
+        if node.get("type") == "object" and "id" in node and "attributes" in node:
+            found[node["id"]] = node["attributes"]
+        for value in node.values():
+            _serialised_objects(value, found)
+    elif isinstance(node, (list, tuple)):  # a map's entries are (key, value) tuples
+        for value in node:
+            _serialised_objects(value, found)
+    return found
+
+
+def _script_and_div(docs_json: dict, item) -> tuple[str, str]:
+    """The last steps of ``bokeh.embed.components`` for one root: the script and its div."""
+    from bokeh.core.templates import MACROS, ROOT_DIV
+    from bokeh.embed.bundle import Script, bundle_for_objs_and_resources
+    from bokeh.embed.elements import script_for_render_items
+
+    bundle = bundle_for_objs_and_resources(None, None)
+    bundle.add(Script(script_for_render_items(docs_json, [item])))
+    (root,) = item.roots
+    return bundle.scripts(tag=True), ROOT_DIV.render(root=root, macros=MACROS)
 
 
 #: BokehJS fetches MathJax from a CDN when a label holds TeX; these plots hold none, and the
