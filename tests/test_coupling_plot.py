@@ -120,3 +120,7 @@ def test_refilled_document_is_bokehs_serialisation_of_the_same_models(estimating
         assert uuid.sub("U", div) == uuid.sub("U", fresh_div), name
         calls += plot.embedded is not None
     assert calls == 6  # all but the first through the kept document
+    # coupling_components falls back on components() if Bokeh's internals moved: the fast
+    # path itself must work on this Bokeh, or the comparisons above proved nothing.
+    script, div = coupling_plot._embed(plot)
+    assert uuid.sub("U", div) == uuid.sub("U", components(plot.layout)[1])

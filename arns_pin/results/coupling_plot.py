@@ -270,7 +270,15 @@ def coupling_components(result: SimResult) -> tuple[str, str]:
     key = (tuple(names_w), tuple(names_phi), series["trusted_s"] is not None)
     if key not in _REUSED:
         _REUSED[key] = _build(names_w, names_phi, key[2])
-    return _embed(_fill(_REUSED[key], result, series))
+    plot = _fill(_REUSED[key], result, series)
+    try:
+        return _embed(plot)
+    except (ImportError, AttributeError, TypeError, ValueError):
+        # _embed reads Bokeh's embedding internals (bokeh.embed.util, .elements, .bundle), which
+        # a Bokeh release may move: the public components() gives the same page, only slower.
+        from bokeh.embed import components
+
+        return components(plot.layout)
 
 
 def _refilled_values(plot: _CouplingPlot) -> list[tuple[object, str]]:
