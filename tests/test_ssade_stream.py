@@ -22,7 +22,7 @@ from arns_pin.optim.base import (
     redrawn_crossover,
     select_trials,
 )
-from arns_pin.optim.ssade import draw_generation
+from arns_pin.optim.ssade import _GenerationWork, _kept_crossover, _select_bits, draw_generation
 
 
 def _reference_draws(rng: np.random.Generator, n: int, d: int) -> dict[str, np.ndarray]:
@@ -224,3 +224,35 @@ def test_evaluate_accepts_opposite_infinite_secondaries() -> None:
     np.testing.assert_array_equal(sec, [np.inf, -np.inf, 0.0, 1.0])
     with pytest.raises(OptimizerError, match="individual 2"):
         evaluate(lambda p: np.array([0.0, 1.0, -np.inf, 2.0]), pop)
+
+
+def test_kept_crossover_equals_redrawn_crossover() -> None:
+    """SSADE's crossover on its kept arrays (masks in place, ``|V| > u`` for a box [-u, u],
+    the trials selected by bits) gives the trials of ``redrawn_crossover``, every box form."""
+    rng = np.random.default_rng(29)
+    n, d = 9, 14
+    boxes = [(np.full(d, -1.0), np.ones(d)), (np.full(d, -0.7), np.full(d, 0.9)),
+             (rng.uniform(-1.0, -0.5, d), rng.uniform(0.5, 1.0, d))]
+    for lower, upper in boxes:
+        work = _GenerationWork((n, d), lower, upper)
+        for _ in range(20):
+            x = rng.uniform(lower, upper, (n, d))
+            draws = work.draw(rng, n, d, 0.5, 0.1, 0.5, 0.3)
+            work.mutant[...] = rng.uniform(-2.0, 2.0, (n, d))
+            mutant = work.mutant.copy()
+            want = redrawn_crossover(x, mutant, lower, upper, draws.crossover_rate,
+                                     draws.redraw_u, draws.crossover_u, draws.j_rand)
+            got = _kept_crossover(x, work, draws)
+            assert not np.shares_memory(got, work.mutant)  # fresh, as np.where's
+            np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def test_select_by_bits_equals_where() -> None:
+    """The bit select copies each component's bits, signed zeros and NaN payloads too."""
+    rng = np.random.default_rng(31)
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, -1.0])
+    a, b = rng.choice(special, (6, 7)), rng.choice(special, (6, 7))
+    take = rng.random((6, 7)) < 0.5
+    want = np.where(take, a, b)
+    got = _select_bits(take, a.copy(), b, np.empty((6, 7), dtype=np.int64))
+    np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))

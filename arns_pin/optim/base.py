@@ -95,7 +95,7 @@ class PopulationState:
         """
         f_trial, s_trial = evaluate(fitness, trial, self.secondary is not None)
         keep = select_trials(f_trial, self.fun, s_trial, self.secondary, tie_tolerance)
-        rows = np.flatnonzero(keep)  # once, for the three copies (a mask finds them each time)
+        rows = keep.nonzero()[0]  # once, for the three copies (a mask finds them each time)
         self.x[rows] = trial[rows]
         self.fun[rows] = f_trial[rows]
         if self.secondary is not None and s_trial is not None:
@@ -523,11 +523,17 @@ def select_trials(
         tau = np.abs(f_target)
         tau *= tie_tolerance
         better = f_trial < f_target - tau
-        tie = np.abs(f_trial - f_target) <= tau
+        diff = f_trial - f_target
+        tie = np.abs(diff, out=diff) <= tau
     else:
         better, tie = _better_and_tie(f_trial, f_target, tie_tolerance)
-    tie_win = (sec_trial < sec_target) | ((sec_trial == sec_target) & (f_trial <= f_target))
-    return better | (tie & tie_win)
+    win = sec_trial < sec_target  # tie_win, then tie & tie_win | better, in place
+    equal = sec_trial == sec_target
+    equal &= f_trial <= f_target
+    win |= equal
+    win &= tie
+    win |= better
+    return win
 
 
 def _better_and_tie(f_trial: np.ndarray, f_target: np.ndarray,
@@ -677,9 +683,11 @@ class Optimizer(ABC):
         for g in range(self.max_iter):
             stage = self._generation(state, fitness, rng)
             nit = g + 1
-            cx, cf, cs = _best_of(state)
+            i = _best_index(state)  # the row copied only when it improves the record
+            cf = float(state.fun[i])
+            cs = None if state.secondary is None else float(state.secondary[i])
             if cf < best_f or (cf == best_f and cs is not None and cs < best_s):
-                best_x, best_f, best_s = cx, cf, cs
+                best_x, best_f, best_s = state.x[i].copy(), cf, cs
             best_history[nit] = best_f
             stage_history[g] = stage
             stop = callback is not None and bool(callback(nit, best_f, stage))
@@ -690,10 +698,14 @@ class Optimizer(ABC):
 
 def _best_of(state: PopulationState) -> tuple[np.ndarray, float, float | None]:
     """Best individual of the state: smallest ``fun``, exact ties broken by ``secondary``."""
-    if state.secondary is None:
-        i = int(np.argmin(state.fun))
-        return state.x[i].copy(), float(state.fun[i]), None
-    i = int(np.argmin(state.fun))  # the first minimum: lexsort's answer unless it is tied
-    if np.count_nonzero(state.fun == state.fun[i]) > 1:
+    i = _best_index(state)
+    secondary = None if state.secondary is None else float(state.secondary[i])
+    return state.x[i].copy(), float(state.fun[i]), secondary
+
+
+def _best_index(state: PopulationState) -> int:
+    """The row of :func:`_best_of`'s individual."""
+    i = int(state.fun.argmin())  # the first minimum: lexsort's answer unless it is tied
+    if state.secondary is not None and np.count_nonzero(state.fun == state.fun[i]) > 1:
         i = int(np.lexsort((state.secondary, state.fun))[0])
-    return state.x[i].copy(), float(state.fun[i]), float(state.secondary[i])
+    return i

@@ -65,7 +65,7 @@ drawn and computed in place, the same bits as the textbook expressions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -77,7 +77,6 @@ from arns_pin.optim.base import (
     OptimizeResult,
     PopulationState,
     check_float,
-    redrawn_crossover,
 )
 
 STAGE_EXPLORE = 1
@@ -151,14 +150,7 @@ def draw_generation(
     Returns:
         The :class:`GenerationDraws`.
     """
-    f = f_location + f_scale * rng.standard_cauchy(n)
-    bad = f <= 0.0
-    while bad.any():  # regenerate non-positive F (JADE); loops over redraws, not individuals
-        f[bad] = f_location + f_scale * rng.standard_cauchy(int(bad.sum()))
-        bad = f <= 0.0
-    np.minimum(f, 1.0, out=f)
-    cr = rng.normal(cr_mean, cr_std, n)
-    np.clip(cr, 0.0, 1.0, out=cr)
+    f, cr = _scale_and_rate(rng, n, f_location, f_scale, cr_mean, cr_std)
     uniforms = rng.random(uniform_count(n, d)) if out is None else rng.random(out=out)
     end_keys, end_pbest = n * n, n * n + n
     end_redraw = end_pbest + n * d
@@ -166,6 +158,21 @@ def draw_generation(
                            uniforms[end_keys:end_pbest],
                            uniforms[end_pbest:end_redraw].reshape(n, d),
                            uniforms[end_redraw:].reshape(n, d), rng.integers(0, d, n))
+
+
+def _scale_and_rate(rng: np.random.Generator, n: int, f_location: float, f_scale: float,
+                    cr_mean: float, cr_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """The first two draws of a generation: ``F`` (Eq. 39; a draw ``<= 0`` regenerated, one
+    ``> 1`` truncated, as JADE) and ``CR`` (Eq. 43, clipped to [0, 1])."""
+    f = f_location + f_scale * rng.standard_cauchy(n)
+    bad = f <= 0.0
+    while bad.any():  # regenerate non-positive F (JADE); loops over redraws, not individuals
+        f[bad] = f_location + f_scale * rng.standard_cauchy(int(bad.sum()))
+        bad = f <= 0.0
+    np.minimum(f, 1.0, out=f)
+    cr = rng.normal(cr_mean, cr_std, n)
+    cr.clip(0.0, 1.0, out=cr)  # the method np.clip calls, without its dispatch (~2 us)
+    return f, cr
 
 
 def mean_distance_to_best(x: np.ndarray, best: int, out: np.ndarray | None = None) -> float:
@@ -205,25 +212,67 @@ def evolution_stage(d_bar: float, stage_factor: float) -> int:
 @dataclass
 class _SSADEState(PopulationState):
     """The run state of :class:`SSADE` with the work arrays its generations reuse (fresh
-    (N, D) arrays each generation cost their allocation and their first touch of memory)."""
+    (N, D) arrays each generation cost their allocation and their first touch of memory),
+    and the views of them each generation reads (built once: a view costs a Python call)."""
 
     d_max: float = 0.0  # running maximum of d_ave (Eq. 37) [unit of x]
-    uniforms: np.ndarray = field(default_factory=lambda: np.empty(0))  # draw_generation's out
-    mutant: np.ndarray = field(default_factory=lambda: np.empty(0))  # (N, D) mutants V
-    scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # (N, D) differences
-
-    box: tuple[np.ndarray | float, np.ndarray | float] = (0.0, 0.0)  # (lower, upper)
+    work: _GenerationWork | None = None
 
     def __post_init__(self) -> None:
-        n, d = self.x.shape
+        self.work = _GenerationWork(self.x.shape, self.lower, self.upper)
+
+
+class _GenerationWork:
+    """The kept arrays of an SSADE generation: the uniforms of :func:`draw_generation` and
+    their blocks, the mutants, two (N, D) scratch arrays, the crossover's masks.
+
+    Attributes:
+        uniforms: ``(uniform_count(N, D),)`` the buffer the uniforms are drawn into.
+        keys, pbest_u, redraw_u, crossover_u: its blocks, as in :class:`GenerationDraws`.
+        keys_diagonal: the diagonal of ``keys``, a strided view (``r_k != i``).
+        redraw_u_flat: ``redraw_u`` as one row (gathered by flat index).
+        mutant, scratch, spare: ``(N, D)`` float64.
+        take, redraw, above: ``(N, D)`` bool: the components the trials take (Eq. 43),
+            those of them out of the box (Eq. 42), a scratch mask; ``take_flat``,
+            ``redraw_flat`` the flat views of the first two.
+        mask: ``(N, D)`` int64, ``take`` as all-ones or zero bits.
+        row_start: ``(N,)`` the flat index of each row's first component.
+        box: ``(lower, upper)``, one float each when they are equal in every component
+            (Step 1: [-1, 1]^D): numpy compares with a scalar ~3x faster than with a
+            broadcast row.
+        symmetric: the box is ``[-u, u]`` with one float ``u > 0``.
+    """
+
+    def __init__(self, shape: tuple[int, int], lower: np.ndarray, upper: np.ndarray) -> None:
+        n, d = shape
         self.uniforms = np.empty(uniform_count(n, d))
-        self.mutant = np.empty((n, d))
-        self.scratch = np.empty((n, d))
-        uniform = (self.lower == self.lower[0]).all() and (self.upper == self.upper[0]).all()
-        # one float per bound when they are equal in every component (Step 1: [-1, 1]^D):
-        # redrawn_crossover compares with scalars, ~3x faster than with a broadcast row
-        self.box = ((float(self.lower[0]), float(self.upper[0])) if uniform
-                    else (self.lower, self.upper))
+        end_keys, end_pbest = n * n, n * n + n
+        end_redraw = end_pbest + n * d
+        self.keys = self.uniforms[:end_keys].reshape(n, n)
+        self.keys_diagonal = self.uniforms[:end_keys:n + 1]
+        self.pbest_u = self.uniforms[end_keys:end_pbest]
+        self.redraw_u_flat = self.uniforms[end_pbest:end_redraw]
+        self.redraw_u = self.redraw_u_flat.reshape(n, d)
+        self.crossover_u = self.uniforms[end_redraw:].reshape(n, d)
+        self.mutant, self.scratch, self.spare = np.empty((n, d)), np.empty((n, d)), np.empty((n, d))
+        self.take, self.redraw = np.empty((n, d), dtype=bool), np.empty((n, d), dtype=bool)
+        self.above = np.empty((n, d), dtype=bool)  # V > t^U, for a box of another form
+        self.mask = np.empty((n, d), dtype=np.int64)  # take's bits, for _select_bits
+        self.take_flat, self.redraw_flat = self.take.reshape(-1), self.redraw.reshape(-1)
+        self.row_start = np.arange(n) * d
+        uniform = (lower == lower[0]).all() and (upper == upper[0]).all()
+        self.box: tuple[np.ndarray | float, np.ndarray | float] = (
+            (float(lower[0]), float(upper[0])) if uniform else (lower, upper))
+        self.symmetric = uniform and self.box[0] == -self.box[1] and self.box[1] > 0.0
+
+    def draw(self, rng: np.random.Generator, n: int, d: int, f_location: float, f_scale: float,
+             cr_mean: float, cr_std: float) -> GenerationDraws:
+        """:func:`draw_generation` into the kept buffer: the same calls in the same order,
+        the blocks' views reused."""
+        f, cr = _scale_and_rate(rng, n, f_location, f_scale, cr_mean, cr_std)
+        rng.random(out=self.uniforms)
+        return GenerationDraws(f, cr, self.keys, self.pbest_u, self.redraw_u, self.crossover_u,
+                               rng.integers(0, d, n))
 
 
 class SSADE(Optimizer):
@@ -310,37 +359,29 @@ class SSADE(Optimizer):
     ) -> int:
         if not isinstance(state, _SSADEState):  # pragma: no cover - internal misuse
             raise TypeError("SSADE._generation needs the state built by SSADE._start")
-        x, fun = state.x, state.fun
+        x, fun, work = state.x, state.fun, state.work
         n, d = x.shape
-        draws = draw_generation(
-            rng,
-            n,
-            d,
-            f_location=self.f_location,
-            f_scale=self.f_scale,
-            cr_mean=self.cr_mean,
-            cr_std=self.cr_std,
-            out=state.uniforms,
-        )
-        best = int(np.argmin(fun))
-        d_ave = mean_distance_to_best(x, best, out=state.scratch)  # Eq. 36
+        draws = work.draw(rng, n, d, self.f_location, self.f_scale, self.cr_mean, self.cr_std)
+        best = int(fun.argmin())  # the method: np.argmin's dispatch costs ~1 us more
+        d_ave = mean_distance_to_best(x, best, out=work.scratch)  # Eq. 36
         state.d_max = max(state.d_max, d_ave)
         d_bar = d_ave / state.d_max if state.d_max > 0.0 else 0.0  # Eq. 37, d_min = 0
         stage = evolution_stage(d_bar, self.stage_factor)  # Eq. 38
 
-        r = random_indices(draws.keys, best if stage == STAGE_EXPLOIT else None)
-        v = self._mutants(stage, x, fun, best, r, draws, out=state.mutant, scratch=state.scratch)
-        trial = redrawn_crossover(x, v, *state.box, draws.crossover_rate,  # Eq. 42-43
-                                  draws.redraw_u, draws.crossover_u, draws.j_rand)
-
+        work.keys_diagonal.fill(np.inf)  # random_indices on the kept diagonal view
+        r = random_indices(work.keys, best if stage == STAGE_EXPLOIT else None, diagonal=False)
+        self._mutants(stage, x, fun, best, r, draws, out=work.mutant, scratch=work.scratch,
+                      spare=work.spare)  # into work.mutant, which the crossover reads
+        trial = _kept_crossover(x, work, draws)  # Eq. 42-43
         state.offer(fitness, trial, self.tie_tolerance)
         return stage
 
     def _mutants(self, stage: int, x: np.ndarray, fun: np.ndarray, best: int, r: np.ndarray,
                  draws: GenerationDraws, *, out: np.ndarray | None = None,
-                 scratch: np.ndarray | None = None) -> np.ndarray:
+                 scratch: np.ndarray | None = None,
+                 spare: np.ndarray | None = None) -> np.ndarray:
         """The (N, D) mutants of the stage's strategy (Eq. 39-41), into ``out`` if given
-        (``scratch``, another (N, D) float64 array, holds the gathered rows).
+        (``scratch`` and ``spare``, two more (N, D) float64 arrays, hold the gathered rows).
 
         Written with in-place operations into kept arrays, no new array per operation; IEEE
         addition and multiplication commute, so the result has the same bits as the textbook
@@ -356,7 +397,7 @@ class SSADE(Optimizer):
             v *= f
             v += x  # x + F (T_best - x)
             _rows(x, r[:, 0], v=tmp)
-            tmp -= x[r[:, 1]]
+            tmp -= _rows(x, r[:, 1], v=np.empty_like(x) if spare is None else spare)
             tmp *= lam
             v += tmp
             return v
@@ -376,17 +417,68 @@ class SSADE(Optimizer):
 def _rows(x: np.ndarray, index: np.ndarray, *, v: np.ndarray) -> np.ndarray:
     """``x[index]`` into ``v`` (no fresh array); ``mode="clip"`` because numpy buffers an
     ``out`` under the default ``"raise"``; the indices are in range (an argsort's)."""
-    return np.take(x, index, axis=0, out=v, mode="clip")
+    return x.take(index, axis=0, out=v, mode="clip")  # the method: no dispatch
 
 
-def random_indices(keys: np.ndarray, best: int | None = None) -> np.ndarray:
+def random_indices(keys: np.ndarray, best: int | None = None, *,
+                   diagonal: bool = True) -> np.ndarray:
     """The ``(N, 3)`` random indices ``r1, r2, r3`` of every individual from its row of keys
     (distinct, ``!= i``, and ``!= best`` if ``best`` is given, as Eq. 41 asks): the row's
-    three smallest keys once the excluded ones are set to ``+inf`` (in place)."""
-    keys.flat[:: keys.shape[0] + 1] = np.inf  # the diagonal: r_k != i
+    three smallest keys once the excluded ones are set to ``+inf`` (in place; the diagonal
+    only if ``diagonal``: a caller with a kept view of it sets it itself)."""
+    if diagonal:
+        keys.flat[:: keys.shape[0] + 1] = np.inf  # the diagonal: r_k != i
     if best is not None:
         keys[:, best] = np.inf
-    return np.argsort(keys, axis=1)[:, :3]
+    return keys.argsort(axis=1)[:, :3]  # the method: np.argsort's dispatch costs ~3 us
+
+
+def _kept_crossover(x: np.ndarray, work: _GenerationWork, draws: GenerationDraws) -> np.ndarray:
+    """:func:`~arns_pin.optim.base.redrawn_crossover` on the kept arrays: the same trials.
+
+    Why: its masks into kept arrays, the ``j_rand`` components set by flat index, and, for a
+    box ``[-u, u]``, ``|V| > u`` in place of ``V < -u or V > u`` (``abs`` is exact and a NaN
+    fails both), fewer calls and no fresh mask. The re-drawn values are computed by the same
+    float64 operations (``lower + u (upper - lower)``, commuted). The trials are selected by
+    bits, ``T ^ ((T ^ V) & mask)``, which copies each component's bits from ``V`` or ``T``
+    exactly as ``np.where`` does, without its branch per component: the crossover's mask is
+    random, so the branch is mispredicted about half the time (measured on fresh 30 x 360
+    masks: ``np.where`` 49 us, the select by bits 22 us)."""
+    take, redraw, mutant = work.take, work.redraw, work.mutant
+    lower, upper = work.box
+    np.less_equal(draws.crossover_u, draws.crossover_rate[:, None], out=take)
+    work.take_flat[work.row_start + draws.j_rand] = True
+    if work.symmetric:
+        np.greater(np.abs(mutant, out=work.scratch), upper, out=redraw)
+    else:
+        np.less(mutant, lower, out=redraw)
+        redraw |= np.greater(mutant, upper, out=work.above)
+    redraw &= take
+    flat = work.redraw_flat.nonzero()[0]
+    if flat.size:
+        u = work.redraw_u_flat.take(flat)
+        if isinstance(lower, float):
+            u *= upper - lower
+            u += lower
+        else:
+            col = flat % mutant.shape[1]
+            u *= np.subtract(upper, lower)[col]
+            u += lower[col]
+        mutant.put(flat, u)
+    return _select_bits(take, mutant, x, work.mask)
+
+
+def _select_bits(take: np.ndarray, mutant: np.ndarray, target: np.ndarray,
+                 mask: np.ndarray) -> np.ndarray:
+    """``np.where(take, mutant, target)`` as a fresh float64 array, by bit operations
+    (``mutant`` is overwritten; ``mask`` is an int64 array of ``take``'s shape)."""
+    np.multiply(take, -1, out=mask)  # all ones where take, else 0
+    mutant_bits, target_bits = mutant.view(np.uint64), target.view(np.uint64)
+    np.bitwise_xor(mutant_bits, target_bits, out=mutant_bits)
+    np.bitwise_and(mutant_bits, mask.view(np.uint64), out=mutant_bits)
+    trial = np.empty_like(target)  # fresh, as np.where's: the fitness may keep its input
+    np.bitwise_xor(mutant_bits, target_bits, out=trial.view(np.uint64))
+    return trial
 
 
 def ssade(
