@@ -152,3 +152,35 @@ def test_pinned_titles_draw_the_pixels_of_titles_placed_at_each_draw(results, tm
         assert (path is None) == (placed is None), name
         if path is not None:
             assert path.read_bytes() == placed.read_bytes(), name
+
+
+def test_one_measurement_per_axes_gives_matplotlibs_boxes_and_the_same_pixels(results, tmp_path,
+                                                                               monkeypatch):
+    """Each axes measured with its ticks updated once and its legend placed once
+    (:func:`figures._decorations` under :func:`figures._ticks_kept`) has the tight box that
+    matplotlib's own ``get_tightbbox`` gives on the same figure (every ask updating the ticks,
+    the legend inside it), and the figures drawn without the kept ticks are the same PNG."""
+    import contextlib
+
+    measured = 0
+    for name, draw in figures.FIGURES.items():
+        fig, reference = draw(results), draw(results)
+        if fig is None:
+            continue
+        renderer, renderer_ref = fig.canvas.get_renderer(), reference.canvas.get_renderer()
+        with figures._ticks_kept(fig):
+            boxes = [figures._decorations(ax, renderer) for ax in fig.axes]
+        for (_, tight, beside), ax in zip(boxes, reference.axes):
+            expected = ax.get_tightbbox(renderer_ref, for_layout_only=True)
+            assert beside == -float("inf"), name  # these 3 runs' legends sit inside
+            assert tight.bounds == pytest.approx(expected.bounds, abs=1e-9), name
+            measured += 1
+    assert measured >= 10
+    kept = {name: figures.draw_figure(name, results, tmp_path) for name in figures.FIGURES}
+    monkeypatch.setattr(figures, "_ticks_kept", lambda fig: contextlib.nullcontext())
+    (tmp_path / "asked").mkdir()
+    for name, path in kept.items():
+        asked = figures.draw_figure(name, results, tmp_path / "asked")
+        assert (path is None) == (asked is None), name
+        if path is not None:
+            assert path.read_bytes() == asked.read_bytes(), name

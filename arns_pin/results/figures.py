@@ -578,20 +578,31 @@ def _decorations(ax, renderer):
 
     A legend beside the axes widens the right margin only: it may hang lower than its axes
     (13 runs), and counted in the gap below it would shrink every row to make room."""
+    from matplotlib.transforms import Bbox
+
     legend = ax.get_legend()
-    beside = -np.inf
-    if legend is not None and legend.get_in_layout():
+    if legend is None or not legend.get_in_layout():
+        legend = None
+    beside, bbox = -np.inf, None
+    if legend is not None:
+        # Measured once: the tight box below would place it again (for ``loc="best"`` a search
+        # over the axes' lines), so it is left out there and its box joined here, as the
+        # tight box joins it (a union: the order does not matter).
         bbox = legend.get_window_extent(renderer)
         if bbox.x0 >= ax.bbox.x1:
             beside = bbox.x1
-            legend.set_in_layout(False)
+        legend.set_in_layout(False)
     try:
-        return ax.bbox, ax.get_tightbbox(renderer, for_layout_only=True), beside
+        tight = ax.get_tightbbox(renderer, for_layout_only=True)
     finally:
-        if beside > -np.inf:
+        if legend is not None:
             legend.set_in_layout(True)
         _freeze_ticks(ax)
         _pin_title(ax)
+    if beside == -np.inf and bbox is not None and bbox._is_finite() and (
+            bbox.width != 0 or bbox.height != 0):
+        tight = Bbox.union([tight, bbox])
+    return ax.bbox, tight, beside
 
 
 def _pin_title(ax) -> None:
@@ -611,6 +622,42 @@ def _freeze_ticks(ax) -> None:
         axis.set_minor_locator(FixedLocator(axis.get_minorticklocs()))
 
 
+@contextmanager
+def _ticks_kept(fig: Figure) -> Iterator[None]:
+    """Each axis of ``fig`` updates its ticks once while inside, and then hands out that list.
+
+    A measurement asks an axis for its ticks ~9 times (its own box, each of its two spines'
+    boxes, the label alignment of it and of its siblings), and each time matplotlib locates
+    the ticks and formats their labels anew (``Axis._update_ticks``), though nothing they
+    depend on (limits, size, locator, formatter) changes until the layout moves the axes.
+    Without that private method (another matplotlib) it measures as before."""
+    kept = []
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            update = getattr(type(axis), "_update_ticks", None)
+            if update is None or "_update_ticks" in vars(axis):
+                continue
+            axis._update_ticks = _once(update.__get__(axis))
+            kept.append(axis)
+    try:
+        yield
+    finally:
+        for axis in kept:
+            del axis._update_ticks
+
+
+def _once(update: Callable[[], list]) -> Callable[[], list]:
+    """``update`` called the first time, its list (a copy) returned every time."""
+    ticks: list[list] = []
+
+    def once() -> list:
+        if not ticks:
+            ticks.append(update())
+        return list(ticks[0])
+
+    return once
+
+
 def _overhangs(fig: Figure) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """How far the decorations of the axes (tick labels, labels, title, legend) reach past the
     axes boxes [in], per grid edge: ``(left of column c, right of column c, above row r,
@@ -620,8 +667,9 @@ def _overhangs(fig: Figure) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
     left, right = np.zeros(ncols), np.zeros(ncols)
     top, bottom = np.zeros(nrows), np.zeros(nrows)
     renderer = fig.canvas.get_renderer()
-    for ax in fig.axes:
-        box, tight, beside = _decorations(ax, renderer)
+    with _ticks_kept(fig):
+        boxes = [_decorations(ax, renderer) for ax in fig.axes]
+    for ax, (box, tight, beside) in zip(fig.axes, boxes):
         rows, cols = ax.get_subplotspec().rowspan, ax.get_subplotspec().colspan
         left[cols.start] = max(left[cols.start], box.x0 - tight.x0)
         right[cols.stop - 1] = max(right[cols.stop - 1], tight.x1 - box.x1, beside - box.x1)
@@ -734,8 +782,9 @@ def save_figure(fig: Figure, path: Path) -> None:
     """Lay ``fig`` out (:func:`fit_layout`; log axes labelled :func:`plain_power`) and save it
     as PNG at :data:`DPI`, drawn once."""
     _plain_log_labels(fig)
-    fit_layout(fig)
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    with _ticks_kept(fig):  # the draw's ticks are the measured ones (frozen by the layout)
+        fit_layout(fig)
+        fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
 @contextmanager
