@@ -102,6 +102,32 @@ what a numpy optimizer could still save is a few tens of us. Tried in the fitnes
 bits and not faster: steps 3-4 in sub-chunks of 3-10 individuals (their Gram matrices in the
 L2 cache), 3-13 % slower; the validation block in chunks of 3-10, the same within the noise;
 the weights loaded by a cast copy and a negation in float32, slower than one casting multiply.
+
+Then the generation split (six paired runs, load average 1.2-2.1, floor 1.33-1.46 ms, each
+beside a run of the code before this step). A second training (``--breakdown`` generations)
+times each fitness call inside it, so a generation's median is read as its fitness call plus
+the rest (the optimizer's step and the glue: evaluate, selection, the record, the callback),
+generation by generation; the fitness is also timed by the median of single calls, the
+statistic of a generation's median, beside its best-of. The optimizer's step: the draws, masks
+and trials in kept arrays and views built once; the trials selected by bits, ``T ^ ((T ^ V) &
+mask)``, because ``np.where``'s branch per component is mispredicted on the crossover's random
+mask (49 -> 22 us on fresh 30 x 360 masks); the record's row copied only when it improves;
+numpy's methods in place of its dispatching functions (``np.argsort`` ~3 us more than
+``.argsort``). The same networks bit for bit (``tests/test_ssade_stream.py``; four trainings of
+this script's data and ``paper_planar``'s three ``ssade_elm`` joints at Table 2's budget hashed
+equal). The optimizer alone 343 -> 290 us a generation (10 alternated runs of 500); in the
+training, the rest of a generation 0.50 -> 0.44 ms, median of the six pairs (0.37 -> 0.32 x the
+floor); the generation's median 2.97-3.64 x, median 3.29 x (before: 3.13-3.54 x, 3.35 x); the
+fitness 2.64-3.03 x (before 2.50-2.80 x: the spread is the machine's). The 3 x goal is met in
+two runs of six and not by the median. What the rest is, timed in the training: PCG64's 21 630
+doubles ~140 us (~720 k instructions by callgrind, 40 % of the optimizer's: they fix the run),
+the crossover ~100 us, the mutants ~55, Eq. 36's distances ~40, the selection and copies ~40;
+a (30, 360) pass costs 2-4 x in the training what it costs alone (the fitness's blocks have
+evicted the optimizer's arrays from the L2 cache), and numpy cannot fuse its ~30 passes. The
+fitness's own median of single calls is up to 0.3 x above its best-of on this machine (in
+eleven of the twelve runs; 1.5 x in one), so a generation within 3 x the best-of floor needs
+the rest near 0.1 x: one compiled pass for Eq. 36-43 (bit for bit this numpy code), not more
+numpy.
 """
 
 from __future__ import annotations
@@ -114,6 +140,7 @@ import numpy as np
 from scipy.linalg.blas import ssyrk
 from threadpoolctl import threadpool_limits
 
+import arns_pin.control.elm_fit as elm_fit
 from arns_pin.control import train_elm
 from arns_pin.control.elm import (
     InputNormalizer,
@@ -151,6 +178,17 @@ def best_cpu_s(fn, repeat: int, number: int = 1) -> float:
             fn()
         best = min(best, (time.process_time() - start) / number)
     return float(best)
+
+
+def median_cpu_s(fn, calls: int) -> float:
+    """Median CPU time of ``calls`` single calls [s]: the statistic of a generation's median,
+    beside the best-of of :func:`best_cpu_s` (a loaded machine moves the two apart)."""
+    times = []
+    for _ in range(calls):
+        start = time.process_time()
+        fn()
+        times.append(time.process_time() - start)
+    return float(np.median(times))
 
 
 def table2_data(n_samples: int, seed: int = 0):
@@ -298,6 +336,39 @@ def steps_s(fitness: PopulationFitness, per_individual: PopulationFitness, pop: 
                 "one individual per pass": best_cpu_s(lambda: per_individual(pop), repeat, 10)}}
 
 
+class _TimedFitness(PopulationFitness):
+    """The library's evaluator, each call's CPU time recorded (two clock reads a call)."""
+
+    calls: list[float] = []
+
+    def __call__(self, pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        start = time.process_time()
+        out = super().__call__(pop)
+        self.calls.append(time.process_time() - start)
+        return out
+
+
+def generation_breakdown(X: np.ndarray, target: np.ndarray, args) -> dict[str, float]:
+    """A second training, its fitness calls timed: the medians of a generation, of its
+    fitness call and of the rest (the optimizer's own step and the glue around the call),
+    generation by generation, so that the rest is what a generation costs beyond its
+    fitness in the same generation (not against the best-of fitness of the table)."""
+    original, _TimedFitness.calls = elm_fit.PopulationFitness, []
+    elm_fit.PopulationFitness = _TimedFitness
+    ticks = [time.process_time()]
+    try:
+        train_elm(X, target, method="ssade", hidden_nodes=args.nodes,
+                  rng=np.random.default_rng(3), max_iter=args.breakdown, pop_size=args.pop,
+                  ridge=RIDGE, progress=lambda *_: ticks.append(time.process_time()))
+    finally:
+        elm_fit.PopulationFitness = original
+    generation = np.diff(ticks[1:])  # generations 2, 3, ...: calls[0] is the initial one
+    fit = np.asarray(_TimedFitness.calls[2:2 + generation.size])
+    return {"a generation, median": float(np.median(generation)),
+            "its fitness call, median": float(np.median(fit)),
+            "the rest (optimizer and glue), median": float(np.median(generation - fit))}
+
+
 def measure(args) -> dict[str, object]:
     """Every timing of the table, in one process and one BLAS thread."""
     X, target = table2_data(args.samples)
@@ -314,16 +385,19 @@ def measure(args) -> dict[str, object]:
         per_individual = PopulationFitness(*data, ridge=RIDGE, precision="float32", max_bytes=1.0)
         steps = steps_s(fitness, per_individual, pop, args.repeat)
         fitness_s = best_cpu_s(lambda: fitness(pop), args.repeat, number=10)
+        fitness_median_s = median_cpu_s(lambda: fitness(pop), 10 * args.repeat)
         ticks = [time.process_time()]
         trained = train_elm(X, target, method="ssade", hidden_nodes=args.nodes,
                             rng=np.random.default_rng(3), max_iter=args.generations,
                             pop_size=args.pop, ridge=RIDGE,
                             progress=lambda *_: ticks.append(time.process_time()))
         train_s = time.process_time() - ticks[0]
+        breakdown = generation_breakdown(X, target, args) if args.breakdown > 1 else {}
     return {"parts": parts, "flops": flops, "n_train": n_train, "m": m, "floor_s": floor_s,
             "act_floor_s": act_floor_s, "steps": steps, "fitness_s": fitness_s,
+            "fitness_median_s": fitness_median_s,
             "train_s": train_s, "generation_s": float(np.median(np.diff(ticks[1:]))),
-            "validation_rms": trained.validation_rms}
+            "breakdown": breakdown, "validation_rms": trained.validation_rms}
 
 
 def report(args, r: dict) -> None:
@@ -347,8 +421,11 @@ def report(args, r: dict) -> None:
     groups = dict(r["steps"])
     groups["the library"] = {
         "fitness of one population": r["fitness_s"],
+        "fitness, median of single calls": r["fitness_median_s"],
         "one generation of the training, median": r["generation_s"],
         "one generation of the training, mean": r["train_s"] / args.generations}
+    if r["breakdown"]:
+        groups[f"a second training of {args.breakdown} generations, each split"] = r["breakdown"]
     for group, rows in groups.items():
         print(group)
         for name, value in rows.items():
@@ -365,6 +442,8 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--generations", type=int, default=1000)
     parser.add_argument("--repeat", type=int, default=15)
+    parser.add_argument("--breakdown", type=int, default=500,
+                        help="generations of the second, split training (0: none)")
     args = parser.parse_args()
     report(args, measure(args))
 
