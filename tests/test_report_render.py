@@ -101,6 +101,47 @@ def test_render_waits_for_the_preload_before_it_forks(results, run_dir, monkeypa
     assert not report._PRELOAD[0].is_alive()
 
 
+def test_the_robot_prepared_in_the_preload_is_what_the_workers_get(results, run_dir,
+                                                                   monkeypatch):
+    """The preload's :func:`report.prepare_render` builds the folder's robot once here; the
+    forked workers read that one (the robot :func:`viewer.robot_for_run` builds for the run),
+    and the render drops it after."""
+    from arns_pin.results.viewer import RunToView, robot_for_run
+
+    seen = {}
+
+    def execute(tasks, work, jobs, done, **kwargs):
+        seen.update(report._SHARED)
+        raise RuntimeError("stop here")
+
+    import arns_pin.schedule
+
+    monkeypatch.setattr(report, "_PRELOAD", [])
+    monkeypatch.setattr(arns_pin.schedule, "execute", execute)
+    metrics = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    report.preload_renderers(lambda: report.prepare_render(metrics, run_dir, results))
+    with pytest.raises(RuntimeError, match="stop here"):
+        report.render(metrics, run_dir, results, [], jobs=2)
+    name = report._estimating(results)[0]
+    expected = robot_for_run(RunToView(name, results[name], metrics, run_dir))
+    robot = seen["robots"]["robot"]
+    assert robot is not expected and list(robot.model.names) == list(expected.model.names)
+    assert robot.model.nq == expected.model.nq == results[name].q.shape[1]
+    assert str(run_dir) not in report._PREPARED and not report._SHARED
+
+
+def test_runs_already_loaded_are_kept_and_the_others_read(results, run_dir):
+    metrics = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    first = next(iter(results))
+    again, problems = report.load_runs(metrics, run_dir, {first: results[first]})
+    assert not problems and list(again) == list(metrics["runs"])
+    assert again[first] is results[first]
+    for name in again:
+        if name != first:
+            assert again[name] is not results[name]
+            assert again[name].q.tobytes() == results[name].q.tobytes()
+
+
 def test_a_frozen_heap_is_frozen_in_a_forked_child_and_thawed_here_after():
     import gc
     import multiprocessing

@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import base64
 import html
+import logging
 import multiprocessing
 import os
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,8 +37,8 @@ from ..sim.result import SimResult
 from .figures import FIGURES, draw_figure, execute_forked, figure_cost, write_figures
 from .run_source import find_run_scenario
 
-__all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "preload_renderers",
-           "write_report"]
+__all__ = ["PAPER_TABLE3", "PAPER_TABLE4", "find_run_scenario", "load_runs", "prepare_render",
+           "preload_renderers", "write_report"]
 
 #: The paper's Table 3: average joint tracking error of each controller in simulation [rad].
 PAPER_TABLE3: dict[str, float] = {"ssade_elm": -3.0e-7, "elm": -4.5e-7, "pso_elm": -4.2e-7}
@@ -47,6 +49,7 @@ PAPER_TABLES: dict[str, tuple[dict[str, float], str]] = {
     "table3": (PAPER_TABLE3, "Table 3 (simulation, average error)"),
     "table4": (PAPER_TABLE4, "Table 4 (semi-physical experiment, §5, average error)"),
 }
+log = logging.getLogger(__name__)
 _PAPER_NAMES = {"ssade_elm": "SSADE-ELM", "elm": "ELM", "pso_elm": "PSO-ELM"}
 
 _CAPTIONS = {
@@ -68,11 +71,16 @@ _CAPTIONS = {
 }
 
 
-def load_runs(metrics: dict, out_dir: str | os.PathLike) -> tuple[dict[str, SimResult], list[str]]:
-    """``({run: SimResult}, [problems])`` for the runs of ``metrics`` found in ``out_dir``."""
+def load_runs(metrics: dict, out_dir: str | os.PathLike,
+              loaded: dict[str, SimResult] | None = None) -> tuple[dict[str, SimResult], list[str]]:
+    """``({run: SimResult}, [problems])`` for the runs of ``metrics`` found in ``out_dir``, in
+    the order of ``metrics``; ``loaded``: runs of it already read from there (kept as given)."""
     results: dict[str, SimResult] = {}
     problems = []
     for name in metrics.get("runs", {}):
+        if loaded is not None and name in loaded:
+            results[name] = loaded[name]
+            continue
         path = Path(out_dir) / f"{name}.npz"
         if not path.is_file():
             problems.append(f"{name}: log {path.name} is missing")
@@ -304,8 +312,9 @@ def estimate_panels(metrics: dict, out: Path, results: dict[str, SimResult],
 
 #: What a forked rendering process reads (set before the fork: never pickled, never copied).
 _SHARED: dict[str, object] = {}
-#: The robot a rendering process rebuilt for its panels (one per process).
-_WORKER_ROBOTS: dict = {}
+#: The robot of each run folder (by its path) built in this process before a render forks
+#: (:func:`prepare_render`), handed to the rendering processes and dropped after the render.
+_PREPARED: dict[str, dict] = {}
 #: Expected cost of a panel against a figure's 1 (measured on paper_planar: a replay and its
 #: coupling plot 0.2-0.3 CPU s, a figure 0.5-0.9, Fig. 7 1.5), so a pool starts the long figures
 #: first and the short panels fill the end.
@@ -329,18 +338,29 @@ def _import_renderers() -> None:
     import bokeh.plotting  # noqa: F401
 
 
-def preload_renderers() -> None:
+def preload_renderers(prepare: Callable[[], object] | None = None) -> None:
     """Import what the figures and the replays draw with (matplotlib, meshcat, Bokeh: ~1.5 CPU
-    s) in a background thread of this process, once.
+    s) in a background thread of this process, once, and then call ``prepare`` there (e.g.
+    :func:`prepare_render` of the runs finished so far).
 
     :func:`render` forks its workers from this process: they inherit the modules instead of
     each importing them. The command starts it while its last runs finish (their pool forked
     long before; a fork while the thread imports could copy a held lock), and :func:`render`
     waits for it before it forks."""
     if not _PRELOAD:
-        _PRELOAD.append(threading.Thread(target=_import_renderers, name="arns-pin-preload",
-                                         daemon=True))
+        _PRELOAD.append(threading.Thread(target=_preload, args=(prepare,),
+                                         name="arns-pin-preload", daemon=True))
         _PRELOAD[0].start()
+
+
+def _preload(prepare: Callable[[], object] | None) -> None:
+    _import_renderers()
+    if prepare is None:
+        return
+    try:
+        prepare()
+    except Exception:  # noqa: BLE001 - render() prepares again in its own thread, and raises there
+        log.debug("preparing the render in the background failed", exc_info=True)
 
 
 def _await_preload() -> None:
@@ -358,9 +378,37 @@ def _render_one(payload: tuple[str, str], metrics: dict, out: Path,
 
 
 def _render_shared(payload: tuple[str, str]):
-    """:func:`_render_one` in a forked worker, on the logs shared before the fork."""
+    """:func:`_render_one` in a forked worker, on the logs (and the robot, if built) shared
+    before the fork; a robot the worker builds stays in its copy of ``robots``."""
     return _render_one(payload, _SHARED["metrics"], _SHARED["out"], _SHARED["results"],
-                       _WORKER_ROBOTS)
+                       _SHARED["robots"])
+
+
+def prepare_render(metrics: dict, out: Path, results: dict[str, SimResult],
+                   robots: dict | None = None) -> dict:
+    """Build in this process what each rendering process otherwise builds for its first replay
+    panel (~0.25 CPU s a process): the run folder's robot, and the coupling plot of the first
+    estimating run's shape, serialised once (:func:`~.coupling_plot.coupling_components`;
+    a folder's runs share one shape, unless some mark a trust time and some not). The
+    processes that :func:`render` forks for ``out`` inherit them. A robot that cannot be built
+    is left to the panels, which say why.
+
+    Returns ``robots`` (default: the one kept for ``out`` until its render), the robot in it."""
+    from ..exceptions import ArnsPinError
+    from .coupling_plot import coupling_components
+    from .viewer import RunToView, robot_for_run
+
+    estimating = _estimating(results)
+    robots = _PREPARED.setdefault(str(out), {}) if robots is None else robots
+    if not estimating or "robot" in robots:
+        return robots
+    name = estimating[0]
+    coupling_components(results[name])
+    try:
+        robots["robot"] = robot_for_run(RunToView(name, results[name], metrics, out))
+    except (ArnsPinError, OSError):
+        pass
+    return robots
 
 
 def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: list[str],
@@ -372,6 +420,7 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
     from ..schedule import Task
 
     _await_preload()  # no fork while it imports
+    robots = _PREPARED.pop(str(out), {})  # what it built for this folder, if anything
     if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
         return (write_figures(results, out / "figures", jobs=1),
                 estimate_panels(metrics, out, results, problems))
@@ -380,8 +429,9 @@ def render(metrics: dict, out: Path, results: dict[str, SimResult], problems: li
              for name in FIGURES]
     tasks += [Task(f"panel:{name}", _PANEL_COST, payload=("panel", name))
               for name in _estimating(results)]
+    prepare_render(metrics, out, results, robots)  # once here, not once in each worker
     done = execute_forked(tasks, _render_shared, jobs, _SHARED, results=results, out=out,
-                          metrics=metrics)
+                          metrics=metrics, robots=robots)
     values = {task.key: (done[task.key].value if done[task.key].error is None
                          else _render_one(task.payload, metrics, out, results, {}))
               for task in tasks}
@@ -464,7 +514,7 @@ def _html(metrics, scenario, results, tables, figures, problems, panels=()) -> s
 
 
 def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = False,
-                 jobs: int = 1) -> tuple[Path, Path]:
+                 jobs: int = 1, loaded: dict[str, SimResult] | None = None) -> tuple[Path, Path]:
     """Write ``out_dir/report.md``, ``out_dir/report.html`` and ``out_dir/figures/*.png``.
 
     Args:
@@ -472,12 +522,14 @@ def write_report(metrics: dict, out_dir: str | os.PathLike, *, quiet: bool = Fal
         out_dir: The run folder that holds ``RUN.npz`` of every run.
         quiet: Do not print the paths written.
         jobs: Processes drawing the figures at once (:func:`~.figures.write_figures`).
+        loaded: Runs of ``out_dir`` already read from their files (e.g. as each run ended);
+            the others are read here (:func:`load_runs`).
 
     Returns:
         ``(report.md, report.html)``.
     """
     out = Path(out_dir)
-    results, problems = load_runs(metrics, out)
+    results, problems = load_runs(metrics, out, loaded)
     meta = next(iter(results.values())).meta if results else None
     scenario = find_run_scenario(metrics, out, meta)
     figures, panels = render(metrics, out, results, problems, jobs) if results else ([], [])
