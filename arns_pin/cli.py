@@ -15,6 +15,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -147,6 +148,19 @@ def _take_scenario(args: argparse.Namespace) -> None:
         raise UsageError("run: give a SCENARIO (a TOML file or a registered name)")
 
 
+def _read_for_report(out: str, name: str, loaded: dict) -> None:
+    """Read run ``name``'s log from ``out`` into ``loaded`` while the other runs go on (after
+    the last run the report would read them all: 0.2-0.45 s of wall on paper_planar). A file
+    that cannot be read is left to the report, which says why."""
+    from .exceptions import SimulationError
+    from .sim.result import SimResult
+
+    try:
+        loaded[name] = SimResult.load(Path(out) / f"{name}.npz")
+    except SimulationError:
+        pass
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     # Not the report (matplotlib) yet: the workers fork from this process and would carry it.
     from .runner import format_table, run_scenario
@@ -165,14 +179,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out or os.path.join("runs", scenario.name)
     jobs = args.jobs or (os.cpu_count() or 1)
     start = time.perf_counter()
+    loaded: dict = {}  # the runs' logs, read for the report as each run ends
 
     def on_done(outcome, index: int, total: int) -> None:
+        if not args.no_figures and outcome.error is None:
+            _read_for_report(out, outcome.name, loaded)
         if jobs > 1 and not args.no_figures and total - index < jobs:
-            # Fewer runs left than workers: a core is free for the report's imports (the
-            # runs' workers forked at the start; the report's fork from here inherits them).
-            from .results.report import preload_renderers
+            # Fewer runs left than workers: a core is free for the report's imports and the
+            # replays' robot and plot (the runs' workers forked at the start; the report's fork
+            # from here inherits them).
+            from .results.report import preload_renderers, prepare_render
 
-            preload_renderers()
+            finished = dict(loaded)
+            header = {"scenario": scenario.name, "source": scenario.path}
+            preload_renderers(lambda: prepare_render(header, Path(out), finished))
         state = "done" if outcome.error is None else f"FAILED: {outcome.error}"
         log.info("  [%d/%d] %s %s (%.0f s)", index, total, outcome.name, state,
                  time.perf_counter() - start)
@@ -195,7 +215,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         # The report's libraries (matplotlib, meshcat, Bokeh: ~2 x 10^5 objects) are in this
         # process now; the interpreter's collections at exit walked them (~0.7 s): frozen first.
         atexit.register(gc.freeze)
-        write_report(metrics, out, quiet=args.verbosity < 0, jobs=jobs)
+        write_report(metrics, out, quiet=args.verbosity < 0, jobs=jobs, loaded=loaded)
     if n_failed:
         runs = "; ".join(f"run {name} (variant {f['variant']}, seed {f['seed']}): {f['error']}"
                          for name, f in metrics["failed"].items())
