@@ -14,6 +14,7 @@ import pytest
 
 from arns_pin.control.elm import InputNormalizer, PopulationFitness
 from arns_pin.exceptions import OptimizerError
+from arns_pin.native import ssade_step
 from arns_pin.optim import SSADE
 from arns_pin.optim.base import (
     binomial_crossover,
@@ -139,8 +140,23 @@ def _elm_fitness() -> PopulationFitness:
                              precision="float32")
 
 
+@pytest.fixture(params=["compiled", "numpy"])
+def step_backend(request):
+    """Each trajectory test twice: with the compiled SSADE step (skipped where it does not
+    build) and with its numpy twin."""
+    if request.param == "numpy":
+        with ssade_step.disabled():
+            yield request.param
+        return
+    ssade_step.reset()
+    if ssade_step.load() is None:
+        pytest.skip(f"no compiled SSADE step here: {ssade_step.status()}")
+    yield request.param
+
+
 @pytest.mark.parametrize(("name", "generations"), [("rastrigin", 120), ("elm", 120)])
-def test_ssade_trajectory_equals_plain_reference(name: str, generations: int) -> None:
+def test_ssade_trajectory_equals_plain_reference(name: str, generations: int,
+                                                 step_backend: str) -> None:
     if name == "rastrigin":
         fitness, lower, upper, n = _rastrigin_with_norm, np.full(9, -5.12), np.full(9, 5.12), 12
     else:  # 6 nodes, 10 individuals: all three stages within 120 generations

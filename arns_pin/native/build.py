@@ -31,6 +31,7 @@ __all__ = ["KERNELS", "Built", "build_all", "format_report"]
 #: against Pinocchio's headers (~40 CPU s, 2.2 GB); the others take about a CPU second.
 KERNELS = (("ELM activation", "arns_pin.native.activation", False),
            ("control law", "arns_pin.native.law", False),
+           ("SSADE step", "arns_pin.native.ssade_step", False),
            ("plant step", "arns_pin.sim.native", True),
            ("planner algebra", "arns_pin.native.plan", True))
 

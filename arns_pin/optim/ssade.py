@@ -61,6 +61,11 @@ Readings of the paper, where it is ambiguous:
 
 A generation reuses the run's work arrays (the uniforms, the mutants, one scratch array):
 drawn and computed in place, the same bits as the textbook expressions.
+
+Where the compiled step builds (:mod:`arns_pin.native.ssade_step`), Steps 1-5 but the draws
+run in two compiled calls a generation, around the fitness; the numpy code here is its twin
+(the same bits, checked at load by :func:`_check_native`) and runs wherever the library does
+not (being built, refused, ``ARNS_PIN_NATIVE=0``).
 """
 
 from __future__ import annotations
@@ -70,6 +75,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from arns_pin.native import NativeUnavailable, ssade_step
 from arns_pin.optim.base import (
     Callback,
     Fitness,
@@ -77,6 +83,7 @@ from arns_pin.optim.base import (
     OptimizeResult,
     PopulationState,
     check_float,
+    evaluate,
 )
 
 STAGE_EXPLORE = 1
@@ -217,6 +224,7 @@ class _SSADEState(PopulationState):
 
     d_max: float = 0.0  # running maximum of d_ave (Eq. 37) [unit of x]
     work: _GenerationWork | None = None
+    native: ssade_step.NativeStep | None = None  # the compiled step, bound by SSADE._start
 
     def __post_init__(self) -> None:
         self.work = _GenerationWork(self.x.shape, self.lower, self.upper)
@@ -352,7 +360,23 @@ class SSADE(Optimizer):
     def _start(
         self, state: PopulationState, fitness: Fitness, rng: np.random.Generator
     ) -> _SSADEState:
-        return _SSADEState(state.x, state.fun, state.secondary, state.lower, state.upper)
+        run = _SSADEState(state.x, state.fun, state.secondary, state.lower, state.upper)
+        ssade_step.refresh()  # a background build that ended since the last run
+        run.native = self._bind(run, ssade_step.load())
+        return run
+
+    def _bind(self, state: _SSADEState,
+              library: ssade_step._Library | None) -> ssade_step.NativeStep | None:
+        """The compiled step over ``state``'s arrays, or ``None`` (the twin runs)."""
+        if library is None:
+            return None
+        try:
+            return ssade_step.NativeStep(
+                library, state.x, state.fun, state.secondary, state.lower, state.upper,
+                state.work.uniforms, stage_factor=self.stage_factor, n_pbest=self.n_pbest,
+                difference_weight=self.difference_weight, tie_tolerance=self.tie_tolerance)
+        except NativeUnavailable:  # e.g. a non-contiguous population: the twin
+            return None
 
     def _generation(
         self, state: PopulationState, fitness: Fitness, rng: np.random.Generator
@@ -362,6 +386,15 @@ class SSADE(Optimizer):
         x, fun, work = state.x, state.fun, state.work
         n, d = x.shape
         draws = work.draw(rng, n, d, self.f_location, self.f_scale, self.cr_mean, self.cr_std)
+        native = state.native
+        if native is not None:  # the compiled step; None where it declines (tied keys)
+            trial = native.trial(draws.scale_factor, draws.crossover_rate, draws.j_rand,
+                                 state.d_max)
+            if trial is not None:
+                state.d_max = native.d_max
+                f_trial, s_trial = evaluate(fitness, trial, state.secondary is not None)
+                native.select(trial, f_trial, s_trial)
+                return native.stage
         best = int(fun.argmin())  # the method: np.argmin's dispatch costs ~1 us more
         d_ave = mean_distance_to_best(x, best, out=work.scratch)  # Eq. 36
         state.d_max = max(state.d_max, d_ave)
@@ -513,3 +546,58 @@ def ssade(
     """
     opt = SSADE(pop_size, max_iter, stage_factor, **kw)  # type: ignore[arg-type]
     return opt.minimize(fitness, bounds, rng=rng, dim=dim, x0=x0, callback=callback)
+
+
+#: The load check's cases: (N, D, box, secondary, lambda); the boxes are [-1, 1] (scalar,
+#: symmetric), [-2, 3] (scalar) and one per component.
+_CHECK_CASES = ((6, 5, (-1.0, 1.0), True, None), (30, 37, "per-dimension", True, None),
+                (11, 360, (-2.0, 3.0), False, 0.7), (4, 3, (-1.0, 1.0), True, None))
+
+
+def _check_fitness(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A fitness with exact ties (rounded) and infeasible individuals (+inf), and a rounded
+    secondary value, so that the check meets every branch of the selection."""
+    f = np.round(np.einsum("ij,ij->i", pop, pop), 1)
+    f[pop[:, 0] > 0.8 * np.abs(pop[:, 0]).max()] = np.inf
+    return f, np.round(np.abs(pop[:, -1]), 1)
+
+
+def _check_run(library: ssade_step._Library | None, n: int, d: int, box: object,
+               secondary: bool, weight: float | None, generations: int = 9
+               ) -> list[np.ndarray]:
+    """A short seeded run of ``SSADE._generation``, compiled (``library``) or the twin, each
+    stage in turn (``d_max`` set before each generation: S1, S2, S3); its final state."""
+    if box == "per-dimension":
+        lower = -np.linspace(0.5, 2.0, d)
+        upper = np.linspace(0.25, 3.0, d)
+    else:
+        lower, upper = np.full(d, box[0]), np.full(d, box[1])
+    rng = np.random.default_rng(n * 1000 + d)
+    x = lower + rng.random((n, d)) * (upper - lower)
+    x[1] = x[0]  # a duplicate individual: a zero distance, tied fitness
+    fitness = (lambda p: _check_fitness(p)) if secondary else (lambda p: _check_fitness(p)[0])
+    f, s = evaluate(fitness, x)
+    opt = SSADE(n, generations, difference_weight=weight, tie_tolerance=0.05)
+    state = _SSADEState(x, f, s, lower, upper)
+    state.native = opt._bind(state, library)
+    stages = []
+    for g in range(generations):
+        d_ave = mean_distance_to_best(state.x, int(state.fun.argmin()))
+        state.d_max = (0.0, 2.0 * d_ave, 1e300)[g % 3]
+        stages.append(opt._generation(state, fitness, rng))
+    rows = [state.x, state.fun, np.array([state.d_max]), np.array(stages, dtype=float)]
+    return rows if s is None else [*rows, state.secondary]
+
+
+def _check_native(library: ssade_step._Library) -> None:
+    """The compiled step against the twin on :data:`_CHECK_CASES`, bit for bit (registered
+    with :func:`arns_pin.native.ssade_step.register_check`)."""
+    for case in _CHECK_CASES:
+        native, twin = _check_run(library, *case), _check_run(None, *case)
+        for a, b in zip(native, twin, strict=True):
+            if not np.array_equal(a.view(np.uint64), b.view(np.uint64)):
+                raise NativeUnavailable(f"{library.path}'s SSADE step differs from the numpy "
+                                        f"twin (N, D = {case[0]}, {case[1]})")
+
+
+ssade_step.register_check(_check_native)
