@@ -20,10 +20,11 @@ from pathlib import Path
 
 import pytest
 
-from arns_pin.native import activation, law, plan
+from arns_pin.native import activation, law, plan, ssade_step
 from arns_pin.sim import native as plant
 
-LIBRARIES = ("libarns_activation.so", "libarns_law.so", "libarns_plant.so", "libarns_plan.so")
+LIBRARIES = ("libarns_activation.so", "libarns_law.so", "libarns_ssade.so", "libarns_plant.so",
+             "libarns_plan.so")  # in build.KERNELS' order
 TIMEOUT = 120  # [s] bound on every process here; each takes a few seconds
 
 FAKE_CXX = """\
@@ -48,7 +49,7 @@ else:
 def built() -> dict[str, str]:
     """The libraries of the user's cache (built at the session's start), by file name."""
     paths = {}
-    for module in (activation, law, plant, plan):
+    for module in (activation, law, ssade_step, plant, plan):
         try:
             path = module.build()
         except module.NativeUnavailable as error:
@@ -163,7 +164,7 @@ def test_processes_racing_to_build_get_one_library_each(env):
     reports = [b.communicate(timeout=TIMEOUT)[0] for b in builds]
     assert [b.returncode for b in builds] == [0, 0], reports
     assert sorted(links(env)) == sorted(LIBRARIES)
-    assert sorted(r.count("built in") for r in reports) == [0, 4], reports
+    assert sorted(r.count("built in") for r in reports) == [0, 5], reports
     assert cache_libraries(env) == sorted(LIBRARIES)
 
 
@@ -172,17 +173,17 @@ def test_build_on_an_empty_cache_builds_every_kernel_then_is_a_no_op(env):
                            capture_output=True, text=True, timeout=TIMEOUT)
     assert first.returncode == 0, first.stderr
     lines = first.stdout.splitlines()
-    names = ("ELM activation", "control law", "plant step", "planner algebra")
+    names = ("ELM activation", "control law", "SSADE step", "plant step", "planner algebra")
     for what, library in zip(names, LIBRARIES, strict=True):
         [line] = [line for line in lines if line.startswith(what)]
         assert " built in " in line and line.endswith(library), line
         assert Path(line.split()[-1]).is_file()
-    assert lines[-1].startswith("built 4 of 4 kernels in ")
+    assert lines[-1].startswith("built 5 of 5 kernels in ")
     assert sorted(links(env)) == sorted(LIBRARIES)
     second = subprocess.run([sys.executable, "-m", "arns_pin", "build"], env=env,
                             capture_output=True, text=True, timeout=TIMEOUT)
     assert second.returncode == 0, second.stderr
-    assert second.stdout.count("already built") == 4, second.stdout
+    assert second.stdout.count("already built") == 5, second.stdout
     assert second.stdout.splitlines()[-1].startswith("nothing to build")
     assert sorted(links(env)) == sorted(LIBRARIES)  # no compiler started the second time
 
