@@ -43,10 +43,11 @@ SOURCE = Path(__file__).parent / "ssade.cpp"
 #: -ffp-contract=off: no FMA contraction (numpy rounds each multiply and add); no -ffast-math
 #: (no reassociation: the reductions keep numpy's order). -ftree-vectorize with
 #: -fno-trapping-math lets GCC turn the trial's selects into blends over 4 lanes (AVX2 clone):
-#: each lane the same IEEE operations, the same bits; FP exceptions are never read. Measured
-#: on 30 x 360: 18.5 us a step, against 33 us scalar at plain -O2.
-CXXFLAGS = ("-std=c++17", "-O2", "-ftree-vectorize", "-fno-trapping-math", "-fPIC", "-shared",
-            "-ffp-contract=off", "-fno-fast-math", "-fvisibility=hidden", "-w")
+#: each lane the same IEEE operations, the same bits; FP exceptions are never read. It must
+#: follow -fno-fast-math, which turns trapping math back on (and the loop back into branches
+#: on the random crossover mask). Measured on 30 x 360: 18.5 us a step, against 33 us scalar.
+CXXFLAGS = ("-std=c++17", "-O2", "-ftree-vectorize", "-fPIC", "-shared", "-ffp-contract=off",
+            "-fno-fast-math", "-fno-trapping-math", "-fvisibility=hidden", "-w")
 VERSION = 1  # ssade.cpp's kVersion
 
 #: The arrays the kernel reads and writes, in the order of ``ssade.cpp``'s ``Slot``.
