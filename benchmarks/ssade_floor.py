@@ -128,6 +128,23 @@ fitness's own median of single calls is up to 0.3 x above its best-of on this ma
 eleven of the twelve runs; 1.5 x in one), so a generation within 3 x the best-of floor needs
 the rest near 0.1 x: one compiled pass for Eq. 36-43 (bit for bit this numpy code), not more
 numpy.
+
+Then that compiled pass (:mod:`arns_pin.native.ssade_step`, issue 24 item 3; four paired runs,
+load average 0.5-0.95, floor 1.31-1.41 ms, each beside a run of the code before it): Eq. 36-43
+in one call before the fitness, Eq. 44 and the copies in one after it, the draws still numpy's
+(the same Generator calls); the numpy code is its twin, checked bit for bit at load. The same
+networks bit for bit, the kernel on and off (the four trainings and ``paper_planar``'s three
+joints above hashed equal). The step alone 17-27 us (30 x 360), against ~230 us of numpy
+passes; timed in a training: the draws ~170 us, the compiled trial ~45 us, the selection ~20
+us. The rest of a generation 0.20-0.28 ms, 0.15-0.20 x the floor (before, beside them:
+0.34-0.46 ms, 0.24-0.35 x); the generation's median 3.03-3.11 x in the three quiet pairs and
+3.81 x in one whose fitness was disturbed (a median of single calls 5.5 x), median 3.09 x
+(before: 3.10-3.56 x, median 3.30 x); the fitness 2.64-3.26 x. The 3 x goal of a generation is
+still not met: what remains beyond the fitness is mostly PCG64's 21 630 doubles and the calls
+around them (~0.12 x in the training; they fix the run), and the fitness's own median of
+single calls is 2.66-2.90 x in the quiet pairs. A first build (flags in another order) let
+``-fno-fast-math`` turn trapping math back on, so GCC kept a branch on the random crossover
+mask: 112 us in place of 27 us a step after each draw (the predictor relearns the mask).
 """
 
 from __future__ import annotations
@@ -149,7 +166,7 @@ from arns_pin.control.elm import (
     _batched_cholesky_solve,
     _fold_tanh_gram,
 )
-from arns_pin.native import activation
+from arns_pin.native import activation, ssade_step
 
 RIDGE = 1e-3  # [-] Table 2's relative ridge (the scenario's), as the library's search uses
 
@@ -408,6 +425,7 @@ def report(args, r: dict) -> None:
           f"samples, float32, one BLAS thread; CPU time; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"the library's activation: {activation.status()}")
+    print(f"the SSADE step: {ssade_step.status()}")
     print("flops of one population's fitness")
     for name, value in r["parts"].items():
         print(f"  {name:<28} {value / 1e6:9.2f} M")
