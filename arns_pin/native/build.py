@@ -5,8 +5,9 @@ was built, where and how long it took. The same function is the background build
 process finding a kernel missing starts (:func:`arns_pin.native.start_background_build`).
 
 The kernels are built one after the other (each Pinocchio kernel compiles its two translation
-units side by side, ~2.2 GB): the ELM activation (<1 s) and the law (~1 s) first, so a run that
-starts meanwhile (an SSADE training, a closed loop) gets them soon.
+units side by side, ~2.2 GB): the three light ones first, the ELM activation (<1 s), the law
+(~1 s) and the SSADE step (~0.5 s), so a run that starts meanwhile (an SSADE training, a closed
+loop) gets them soon.
 A campaign on ``--scheduler`` builds once per worker host: the cache is per user and host
 (:func:`arns_pin.native.cache_dir`), and its locks let one process build while the others run the
 Python code; ``ARNS_PIN_CACHE`` on a shared file system shares one build between hosts of the
