@@ -476,7 +476,7 @@ def test_the_load_check_of_the_attitude_plan_sees_a_wrong_bit(library, monkeypat
 def test_a_check_registered_after_the_load_runs_at_once(library, monkeypatch, caplog):
     """A module imported after the library loaded still has its kernel checked before use."""
     saved = dict(compiled._STATE)
-    monkeypatch.setattr(compiled, "_CHECKS", list(compiled._CHECKS))
+    monkeypatch.setattr(compiled._LOADER, "checks", list(compiled._LOADER.checks))
 
     def parts(lib):
         raise compiled.NativeUnavailable("the kernel differs (a test)")

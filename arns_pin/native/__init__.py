@@ -357,7 +357,27 @@ class Loader:
         self.what = what
         self.open_library = open_library
         self.state: dict[str, object] = {}
+        #: The checks of the library's bits against its Python twin (:meth:`register_check`).
+        self.checks: list[Callable[[object], None]] = []
         _LOADERS.append(self)
+
+    def register_check(self, kernel_check: Callable[[object], None]) -> None:
+        """Run ``kernel_check(library)`` (raising :class:`NativeUnavailable` on a difference
+        from the Python twin) before the library is used: at load, or now if it is loaded
+        already (a failure then turns the library off for the process, with one logged line)."""
+        self.checks.append(kernel_check)
+        library = self.state.get("library")
+        if library is not None:
+            try:
+                kernel_check(library)
+            except NativeUnavailable as error:
+                self.refuse(str(error))
+
+    def _open_checked(self):
+        library = self.open_library()
+        for run_check in list(self.checks):  # raises NativeUnavailable: load() logs it
+            run_check(library)
+        return library
 
     def load(self):
         """The loaded library, or ``None`` (and one logged line) if it cannot be used here."""
@@ -367,7 +387,7 @@ class Loader:
                 state.update(library=None, reason="turned off by ARNS_PIN_NATIVE=0")
             else:
                 try:
-                    state.update(library=self.open_library(), reason="")
+                    state.update(library=self._open_checked(), reason="")
                 except BuildPending as pending:
                     self._wait_for(pending)
                 except LOAD_ERRORS as error:

@@ -216,32 +216,13 @@ def _open(path: Path) -> _Library:
                     numpy_lapack_pointer("dgesv"), numpy_lapack_pointer("dsyevd"), dot_pointer())
 
 
-#: The checks of the library against the Python code, registered by the modules that use it.
-_CHECKS: list[Callable[[_Library], None]] = []
-
-
-def _open_checked() -> _Library:
-    library = _open(build())
-    for run_check in list(_CHECKS):  # raises NativeUnavailable: the loader logs it
-        run_check(library)
-    return library
-
-
-_LOADER = Loader("planner algebra", _open_checked)
+_LOADER = Loader("planner algebra", lambda: _open(build()))
 _STATE = _LOADER.state
 
 
 def register_check(kernel_check: Callable[[_Library], None]) -> None:
-    """Run ``kernel_check(library)`` (raising :class:`NativeUnavailable` on a difference from the
-    Python code) before the library is used: at load, or now if it is loaded already (a
-    failure then turns the library off for the process, with one logged line)."""
-    _CHECKS.append(kernel_check)
-    library = _STATE.get("library")
-    if library is not None:
-        try:
-            kernel_check(library)
-        except NativeUnavailable as error:
-            _LOADER.refuse(str(error))
+    """:meth:`~arns_pin.native.Loader.register_check` of this kernel."""
+    _LOADER.register_check(kernel_check)
 
 
 def load() -> _Library | None:
