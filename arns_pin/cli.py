@@ -161,9 +161,9 @@ def _read_for_report(out: str, name: str, loaded: dict) -> None:
         pass
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    # Not the report (matplotlib) yet: the workers fork from this process and would carry it.
-    from .runner import format_table, run_scenario
+def _scenario_to_run(args: argparse.Namespace):
+    """``run``'s arguments checked and its scenario loaded, with ``--full-log`` and
+    ``--strict`` applied."""
     from .scenario import load_scenario
 
     _take_scenario(args)
@@ -176,6 +176,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = scenario.replace(**{"sim.full_log": True})
     if args.strict:
         scenario = scenario.replace(**{"robot.strict": True})
+    return scenario
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    # Not the report (matplotlib) yet: the workers fork from this process and would carry it.
+    from .runner import format_table, run_scenario
+
+    scenario = _scenario_to_run(args)
     out = args.out or os.path.join("runs", scenario.name)
     jobs = args.jobs or (os.cpu_count() or 1)
     start = time.perf_counter()
