@@ -11,6 +11,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from native_kernels import loaded_or_skip
 
 from arns_pin.control.elm import PopulationFitness
 from arns_pin.exceptions import ControlError
@@ -26,10 +27,7 @@ ERROR_BOUND = 3.25
 @pytest.fixture
 def library():
     activation.reset()
-    loaded = activation.load()
-    if loaded is None:
-        pytest.skip(f"no compiled activation here: {activation.status()}")
-    yield loaded
+    yield loaded_or_skip(activation.load, activation.status, "activation")
     activation.reset()
 
 

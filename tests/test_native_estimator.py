@@ -18,6 +18,7 @@ import logging
 import numpy as np
 import pytest
 from loop_cases import LOGGED, scenario_robot
+from native_kernels import loaded_or_skip
 from test_native_law import make_law
 from threadpoolctl import threadpool_limits
 
@@ -41,12 +42,7 @@ from arns_pin.sim import simulate
 @pytest.fixture(scope="module")
 def library():
     with threadpool_limits(1):
-        lib = compiled.load()
-    if lib is None:
-        if "differs" in compiled.status():  # built, but its bits part from numpy's: a bug
-            pytest.fail(compiled.status())
-        pytest.skip(compiled.status())
-    return lib
+        return loaded_or_skip(compiled.load, compiled.status)
 
 
 class _Counts:

@@ -21,6 +21,7 @@ import pickle
 import numpy as np
 import pytest
 from loop_cases import LOGGED, build_case
+from native_kernels import loaded_or_skip
 from threadpoolctl import threadpool_limits
 
 from arns_pin.control import adaptive_robust
@@ -62,10 +63,7 @@ INPUT_SCALE = np.array([0.5, 0.2, 0.5, 0.01, 0.05])
 
 @pytest.fixture(scope="module")
 def library():
-    lib = adaptive_robust._checked_library()
-    if lib is None:
-        pytest.skip(compiled.status())
-    return lib
+    return loaded_or_skip(adaptive_robust._checked_library, compiled.status)
 
 
 def _elms(rng: np.random.Generator, n: int, l_nodes: int = 60) -> list[ELM]:

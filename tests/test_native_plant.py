@@ -20,6 +20,7 @@ import logging
 import numpy as np
 import pytest
 from loop_cases import LOGGED, build_case, scenario_robot
+from native_kernels import loaded_or_skip
 from threadpoolctl import threadpool_limits
 
 from arns_pin.exceptions import SimulationError
@@ -33,10 +34,7 @@ SCENARIOS = ("paper_planar", "spatial_6dof", "panda_satellite")
 @pytest.fixture(scope="module")
 def library():
     """The compiled library (built if needed); the tests of this module need it."""
-    lib = native.load()
-    if lib is None:
-        pytest.skip(native.status())
-    return lib
+    return loaded_or_skip(native.load, native.status)
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from native_kernels import loaded_or_skip
 
 import arns_pin.optim.ssade  # noqa: F401 - the module, not the function arns_pin.optim.ssade
 from arns_pin.exceptions import OptimizerError
@@ -21,10 +22,7 @@ ssade_module = sys.modules["arns_pin.optim.ssade"]
 @pytest.fixture
 def library():
     ssade_step.reset()
-    loaded = ssade_step.load()
-    if loaded is None:
-        pytest.skip(f"no compiled SSADE step here: {ssade_step.status()}")
-    yield loaded
+    yield loaded_or_skip(ssade_step.load, ssade_step.status, "SSADE step")
     ssade_step.reset()
 
 
