@@ -181,18 +181,24 @@ def test_log_axes_are_labelled_in_plain_powers(results, tmp_path):
                for label in labels)
 
 
+def _assert_same_pngs_without(results, tmp_path, monkeypatch, piece: str, stand_in) -> None:
+    """Every figure drawn as shipped and again with ``figures.<piece>`` replaced by
+    ``stand_in``: the same PNG bytes (and the same figures drawn at all)."""
+    shipped = {name: figures.draw_figure(name, results, tmp_path) for name in figures.FIGURES}
+    monkeypatch.setattr(figures, piece, stand_in)
+    (tmp_path / "without").mkdir()
+    for name, path in shipped.items():
+        without = figures.draw_figure(name, results, tmp_path / "without")
+        assert (path is None) == (without is None), name
+        if path is not None:
+            assert path.read_bytes() == without.read_bytes(), name
+
+
 def test_pinned_titles_draw_the_pixels_of_titles_placed_at_each_draw(results, tmp_path,
                                                                       monkeypatch):
     """A title pinned after the layout (no y offset text in the way) stands where matplotlib
     would have placed it: the same PNG bytes as without the pin."""
-    pinned = {name: figures.draw_figure(name, results, tmp_path) for name in figures.FIGURES}
-    monkeypatch.setattr(figures, "_pin_title", lambda ax: None)
-    (tmp_path / "placed").mkdir()
-    for name, path in pinned.items():
-        placed = figures.draw_figure(name, results, tmp_path / "placed")
-        assert (path is None) == (placed is None), name
-        if path is not None:
-            assert path.read_bytes() == placed.read_bytes(), name
+    _assert_same_pngs_without(results, tmp_path, monkeypatch, "_pin_title", lambda ax: None)
 
 
 def test_one_measurement_per_axes_gives_matplotlibs_boxes_and_the_same_pixels(results, tmp_path,
@@ -217,11 +223,5 @@ def test_one_measurement_per_axes_gives_matplotlibs_boxes_and_the_same_pixels(re
             assert tight.bounds == pytest.approx(expected.bounds, abs=1e-9), name
             measured += 1
     assert measured >= 10
-    kept = {name: figures.draw_figure(name, results, tmp_path) for name in figures.FIGURES}
-    monkeypatch.setattr(figures, "_ticks_kept", lambda fig: contextlib.nullcontext())
-    (tmp_path / "asked").mkdir()
-    for name, path in kept.items():
-        asked = figures.draw_figure(name, results, tmp_path / "asked")
-        assert (path is None) == (asked is None), name
-        if path is not None:
-            assert path.read_bytes() == asked.read_bytes(), name
+    _assert_same_pngs_without(results, tmp_path, monkeypatch, "_ticks_kept",
+                              lambda fig: contextlib.nullcontext())
