@@ -36,7 +36,7 @@ import numpy as np
 
 from . import Loader, NativeUnavailable, build_one_source
 
-__all__ = ["SLOTS", "NativeStep", "bind", "build", "disabled", "load", "refresh",
+__all__ = ["SLOTS", "NativeStep", "build", "disabled", "load", "refresh",
            "register_check", "reset", "status"]
 
 SOURCE = Path(__file__).parent / "ssade.cpp"
@@ -211,17 +211,3 @@ class NativeStep:
         if s_trial is not None:
             self.s_trial[:] = s_trial
         return self._select(self._slots, self.n, self.d, trial.ctypes.data)
-
-
-def bind(x: np.ndarray, fun: np.ndarray, secondary: np.ndarray | None, lower: np.ndarray,
-         upper: np.ndarray, uniforms: np.ndarray, **parameters: object) -> NativeStep | None:
-    """A :class:`NativeStep` for this run if the library is usable here and the arrays suit
-    it, else ``None`` (the twin runs)."""
-    library = load()
-    if library is None:
-        return None
-    try:
-        return NativeStep(library, x, fun, secondary, lower, upper, uniforms,
-                          **parameters)  # type: ignore[arg-type]
-    except NativeUnavailable:
-        return None
