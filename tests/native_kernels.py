@@ -14,8 +14,8 @@ import pytest
 
 def loaded_or_skip(load: Callable[[], object | None], status: Callable[[], str],
                    what: str = "") -> object:
-    """``load()``'s library; a failure if ``status()`` says it differs from its twin (or its check failed), else a
-    skip (``what`` names the kernel in the skip's reason)."""
+    """``load()``'s library; a failure if ``status()`` says it differs from its twin (or its
+    check failed), else a skip (``what`` names the kernel in the skip's reason)."""
     library = load()
     if library is None:
         reason = status()
